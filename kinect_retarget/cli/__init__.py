@@ -1,0 +1,80 @@
+"""``python -m kinect_retarget <command>``: the headless command line (SPEC §14).
+
+Each command lives in its own module ``kinect_retarget.cli.<name>`` with
+``add_arguments(parser)`` and ``run(args) -> int``; they are imported only when
+used, so ``--help`` is fast and a command's heavy imports (bpy, sklearn) cost
+nothing elsewhere. Exit codes: 0 ok, 2 bad usage or input (one clear line on
+stderr), 1 internal error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+import traceback
+
+from ..errors import ConfigError, FormatError, KinectRetargetError
+
+COMMANDS = {
+    "devices": "list plugged-in sensors and what each needs",
+    "record": "record a take from a live source to .krec",
+    "convert": "convert NTU/CSV/KERAAL/BVH (optionally simulated) to .krec",
+    "bake": "retarget a take onto a rig and save .blend/.bvh/.fbx/.npz",
+    "eval": "evaluate the turning filter and the IK ablation",
+    "classify": "train, evaluate and run the action classifier",
+    "score": "coach mode, offline: score a take against a reference",
+    "batch": "bake many takes with a process pool or a Dask cluster",
+    "bench": "run the benchmarks and write out/bench.json",
+    "demo": "the bundled demo: takes onto the bundled character -> out/",
+}
+
+
+class UsageExit(Exception):
+    """Raised by the parser instead of exiting, so the code is ours to set."""
+
+
+def _module(name: str):
+    try:
+        return importlib.import_module(f"{__name__}.{name}")
+    except ModuleNotFoundError as e:
+        if e.name == f"{__name__}.{name}":
+            return None
+        raise
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m kinect_retarget", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, help_text in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        mod = _module(name)
+        if mod is not None:
+            mod.add_arguments(p)
+        p.set_defaults(_module=mod)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 2
+    if args._module is None:
+        print(f"error: '{args.command}' is not implemented yet in this version", file=sys.stderr)
+        return 2
+    try:
+        return int(args._module.run(args) or 0)
+    except (ConfigError, FormatError, FileNotFoundError, IsADirectoryError, PermissionError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except KinectRetargetError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    except Exception:  # the one place an unexpected failure becomes exit code 1
+        traceback.print_exc()
+        return 1

@@ -1,0 +1,449 @@
+"""Action recognition for non-humanoid rigs (paper §4.3, SPEC §10): window features and an SVM.
+
+A window of the canonical body (Blender world, metres) becomes one feature
+vector, normalised for position (pelvis), facing (the window's median hip and
+shoulder yaw) and body size (median torso length), so the same action scores
+alike wherever the performer stands, however they face the sensor and however
+tall they are. The vector holds
+
+* per-joint statistics of the body-frame pose (mean, spread, range, speed) on
+  the 16 joints every supported joint set has (Kinect v1 lacks Neck, HandTip
+  and Thumb; OpenNI lacks wrists and ankles, so hands and feet fall back);
+* the descriptors the paper takes from the Kinect SDK's gesture module: whole
+  body or upper body, one hand or two, symmetric or not, hands involved; plus
+  vertical pelvis range, airborne share, turning and torso twist.
+
+The classifier is scikit-learn's ``SVC`` (RBF, one-vs-one) behind a
+``StandardScaler``. The trained model is kept as plain arrays and evaluated here
+in numpy (no scikit-learn needed to predict), and it is saved as ``.npz`` with
+a format version and ``allow_pickle=False`` — loading a model never executes
+code. Rejection ("none of these", the rig waits) has three gates: too little
+motion (idle), too small a one-vs-one vote share, and novelty (the window is
+farther from every training window of the winning class than that class's own
+windows are from each other).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from ..errors import ModelError
+from .skeleton import J, MIRROR, TRACKED
+
+MODEL_FORMAT = "kinect_retarget.actions"
+MODEL_VERSION = 1
+
+FEATURE_JOINTS = (
+    "SpineBase", "SpineMid", "SpineShoulder", "Head",
+    "ShoulderLeft", "ElbowLeft", "HandLeft", "ShoulderRight", "ElbowRight", "HandRight",
+    "HipLeft", "KneeLeft", "FootLeft", "HipRight", "KneeRight", "FootRight",
+)
+# Where a joint set lacks one of them, the nearest joint stands in (OpenNI: no wrists/ankles).
+_FALLBACK = {"HandLeft": "WristLeft", "HandRight": "WristRight", "FootLeft": "AnkleLeft",
+             "FootRight": "AnkleRight", "SpineMid": "SpineBase", "SpineShoulder": "Neck"}
+_FJ = np.array([J[n] for n in FEATURE_JOINTS])
+_FB = np.array([J[_FALLBACK.get(n, n)] for n in FEATURE_JOINTS])
+_LEGS = np.array([FEATURE_JOINTS.index(n) for n in ("KneeLeft", "FootLeft", "KneeRight", "FootRight")])
+_HANDS = (FEATURE_JOINTS.index("HandLeft"), FEATURE_JOINTS.index("HandRight"))
+_ARMS = np.array([FEATURE_JOINTS.index(n) for n in ("ElbowLeft", "HandLeft", "ElbowRight", "HandRight")])
+_HEAD = FEATURE_JOINTS.index("Head")
+_MIRROR_F = np.array([FEATURE_JOINTS.index(FEATURE_JOINTS[i].replace("Left", "#").replace("Right", "Left")
+                                            .replace("#", "Right")) for i in range(len(FEATURE_JOINTS))])
+DESCRIPTORS = ("lower_body_share", "hands_share", "hand_balance", "symmetry", "antisymmetry",
+               "hands_above_head", "hand_height", "pelvis_range", "airborne", "yaw_range", "twist_range",
+               "motion_energy")
+
+
+@dataclass(frozen=True)
+class WindowConfig:
+    """Window length and step in seconds, and samples a window is resampled to (fixed frame rate)."""
+
+    length: float = 1.5
+    hop: float = 0.25
+    samples: int = 24
+
+
+def _yaw(vec: np.ndarray) -> np.ndarray:
+    """Yaw (radians) of a left→right line ``(..., 3)``: 0 when the body faces −Y (left joint at +X)."""
+    return np.arctan2(vec[..., 1], vec[..., 0])
+
+
+def _fill(positions: np.ndarray) -> np.ndarray:
+    """Feature joints ``(F, 16, 3)`` with fall-backs; remaining gaps filled along time (nearest valid)."""
+    p = positions[:, _FJ, :].copy()
+    fb = positions[:, _FB, :]
+    miss = ~np.isfinite(p).all(axis=-1)
+    p[miss] = fb[miss]
+    for j in range(p.shape[1]):
+        ok = np.isfinite(p[:, j]).all(axis=-1)
+        if ok.all():
+            continue
+        if not ok.any():
+            p[:, j] = 0.0
+            continue
+        idx = np.arange(len(p))
+        for c in range(3):
+            p[:, j, c] = np.interp(idx, idx[ok], p[ok, j, c])
+    return p
+
+
+def resample(times: np.ndarray, positions: np.ndarray, samples: int) -> np.ndarray:
+    """Positions ``(F, J, 3)`` at ``samples`` evenly spaced instants over ``times`` (linear)."""
+    grid = np.linspace(times[0], times[-1], samples)
+    flat = positions.reshape(len(times), -1)
+    out = np.empty((samples, flat.shape[1]))
+    for k in range(flat.shape[1]):
+        out[:, k] = np.interp(grid, times, flat[:, k])
+    return out.reshape(samples, *positions.shape[1:])
+
+
+def window_features(times: np.ndarray, positions: np.ndarray, samples: int = 24) -> np.ndarray:
+    """Feature vector ``(D,)`` of one window: ``times (F,)`` s, canonical ``positions (F, 25, 3)`` world metres."""
+    p = resample(np.asarray(times, float), _fill(np.asarray(positions, float)), samples)  # (S, 16, 3)
+    hip_l, hip_r = FEATURE_JOINTS.index("HipLeft"), FEATURE_JOINTS.index("HipRight")
+    sh_l, sh_r = FEATURE_JOINTS.index("ShoulderLeft"), FEATURE_JOINTS.index("ShoulderRight")
+    hip_yaw = np.unwrap(_yaw(p[:, hip_l] - p[:, hip_r]))
+    sh_yaw = np.unwrap(_yaw(p[:, sh_l] - p[:, sh_r]))
+    facing = float(np.median(hip_yaw) * 0.5 + np.median(sh_yaw) * 0.5)
+    c, s = np.cos(-facing), np.sin(-facing)
+    rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    pelvis = p[:, 0, :]
+    torso = np.linalg.norm(p[:, 2] - p[:, 0], axis=-1)
+    size = float(np.median(torso)) if np.median(torso) > 1e-3 else 0.5
+    floor = float(np.min(p[:, :, 2]))
+    origin = np.array([pelvis[:, 0].mean(), pelvis[:, 1].mean(), floor])
+    body = ((p - origin) @ rot.T) / size  # window frame: facing −Y, floor at 0, torso lengths
+    rel = body - body[:, :1, :] * np.array([1.0, 1.0, 0.0])  # each joint relative to the pelvis (x, y)
+    rel[:, 0, :2] = body[:, 0, :2]  # the pelvis keeps its own travel
+    vel = np.diff(body, axis=0)
+    speed = np.linalg.norm(vel, axis=-1)  # (S-1, 16)
+    stats = np.concatenate([rel.mean(0), rel.std(0), rel.max(0) - rel.min(0), np.abs(vel).mean(0)], axis=-1)
+
+    energy = speed.sum(0)  # per joint
+    total = energy.sum() + 1e-9
+    e_l, e_r = energy[_HANDS[0]], energy[_HANDS[1]]
+    hand_l, hand_r = rel[:, _HANDS[0]], rel[:, _HANDS[1]]
+    mirrored_r = hand_r * np.array([-1.0, 1.0, 1.0])
+    dl, dr = hand_l - hand_l.mean(0), mirrored_r - mirrored_r.mean(0)
+    denom = np.sqrt((dl ** 2).sum() * (dr ** 2).sum()) + 1e-9
+    corr = float((dl * dr).sum() / denom)
+    head_z = body[:, _HEAD, 2]
+    descriptors = np.array([
+        energy[_LEGS].sum() / total,                                   # whole body vs upper body
+        (e_l + e_r) / total,                                           # hands involved
+        min(e_l, e_r) / (max(e_l, e_r) + 1e-9),                        # one hand (0) or two (1)
+        max(corr, 0.0),                                                # symmetric
+        max(-corr, 0.0),                                               # alternating
+        float(np.mean((body[:, _HANDS, 2] > head_z[:, None]).any(axis=1))),
+        float(np.mean(body[:, _HANDS, 2]) - np.mean(body[:, FEATURE_JOINTS.index("SpineShoulder"), 2])),
+        float(np.ptp(body[:, 0, 2])),                                  # squat / jump
+        float(np.mean(body[:, [FEATURE_JOINTS.index("FootLeft"), FEATURE_JOINTS.index("FootRight")], 2]
+                      .min(axis=1) > 0.15)),                           # both feet off the floor
+        float(np.ptp(hip_yaw)),                                        # turning
+        float(np.ptp(np.unwrap(sh_yaw - hip_yaw))),                    # torso twist
+        float(np.log1p(total)),                                        # how much moves at all
+    ])
+    return np.concatenate([stats.ravel(), descriptors])
+
+
+def feature_names() -> list[str]:
+    names = [f"{j}.{stat}.{axis}" for j in FEATURE_JOINTS for stat in ("mean", "std", "range", "speed")
+             for axis in "xyz"]
+    return names + list(DESCRIPTORS)
+
+
+def windows(times: np.ndarray, positions: np.ndarray, config: WindowConfig = WindowConfig(),
+            start: float | None = None, end: float | None = None):
+    """Yield ``(t_start, t_end, features)`` for every full window between ``start`` and ``end`` seconds."""
+    times = np.asarray(times, float)
+    lo = times[0] if start is None else max(start, times[0])
+    hi = times[-1] if end is None else min(end, times[-1])
+    t0 = lo
+    while t0 + config.length <= hi + 1e-9:
+        sel = (times >= t0 - 1e-9) & (times <= t0 + config.length + 1e-9)
+        pos = positions[sel]
+        if sel.sum() >= 4 and np.isfinite(pos[:, J["SpineBase"]]).all(axis=-1).mean() > 0.6:
+            ok = np.isfinite(pos[:, J["SpineBase"]]).all(axis=-1)
+            yield t0, t0 + config.length, window_features(times[sel][ok], pos[ok], config.samples)
+        t0 += config.hop
+
+
+# ---------------------------------------------------------------- the model
+
+
+def _rbf(a: np.ndarray, b: np.ndarray, gamma: float) -> np.ndarray:
+    d = (a * a).sum(1)[:, None] + (b * b).sum(1)[None, :] - 2.0 * a @ b.T
+    return np.exp(-gamma * np.maximum(d, 0.0))
+
+
+@dataclass
+class ActionModel:
+    """A trained classifier as arrays: scaler, one-vs-one RBF SVM, novelty references.
+
+    ``predict(features (N, D))`` gives labels (``None`` for rejected windows)
+    and confidences; it needs only numpy.
+    """
+
+    classes: np.ndarray                 # (C,) str
+    mean: np.ndarray                    # (D,)
+    scale: np.ndarray                   # (D,)
+    support_vectors: np.ndarray         # (S, D) scaled
+    dual_coef: np.ndarray               # (C-1, S)
+    intercept: np.ndarray               # (C(C-1)/2,)
+    n_support: np.ndarray               # (C,)
+    gamma: float
+    train_features: np.ndarray          # (N, D) scaled, for novelty
+    train_labels: np.ndarray            # (N,) int
+    novelty_radius: np.ndarray          # (C,) scaled-space distance
+    config: WindowConfig = field(default_factory=WindowConfig)
+    min_vote_share: float = 0.6
+    min_energy: float = 0.0
+    meta: dict = field(default_factory=dict)
+
+    # ------------------------------------------------------------ prediction
+
+    def decision_ovo(self, x_scaled: np.ndarray) -> np.ndarray:
+        """One-vs-one decision values ``(N, C(C-1)/2)``, in scikit-learn's pair order."""
+        k = _rbf(x_scaled, self.support_vectors, self.gamma)  # (N, S)
+        starts = np.r_[0, np.cumsum(self.n_support)]
+        c = len(self.classes)
+        out = np.empty((len(x_scaled), c * (c - 1) // 2))
+        p = 0
+        for i in range(c):
+            for j in range(i + 1, c):
+                si, sj = slice(starts[i], starts[i + 1]), slice(starts[j], starts[j + 1])
+                out[:, p] = (k[:, si] @ self.dual_coef[j - 1, si] + k[:, sj] @ self.dual_coef[i, sj]
+                             + self.intercept[p])
+                p += 1
+        return out
+
+    def votes(self, x_scaled: np.ndarray) -> np.ndarray:
+        """One-vs-one votes per class ``(N, C)``."""
+        dec = self.decision_ovo(x_scaled)
+        c = len(self.classes)
+        votes = np.zeros((len(x_scaled), c))
+        p = 0
+        for i in range(c):
+            for j in range(i + 1, c):
+                votes[:, i] += dec[:, p] > 0
+                votes[:, j] += dec[:, p] <= 0
+                p += 1
+        return votes
+
+    def scale_features(self, features: np.ndarray) -> np.ndarray:
+        return (np.atleast_2d(features) - self.mean) / self.scale
+
+    def predict(self, features: np.ndarray, *, reject: bool = True):
+        """``(labels list[str | None], confidence (N,), winner (N,) int)`` for ``features (N, D)``."""
+        x = self.scale_features(features)
+        v = self.votes(x)
+        winner = v.argmax(1)
+        share = v.max(1) / max(len(self.classes) - 1, 1)
+        dist = np.sqrt(np.maximum(((x[:, None, :] - self.train_features[None]) ** 2).sum(-1), 0))  # (N, T)
+        own = np.where(self.train_labels[None, :] == winner[:, None], dist, np.inf).min(1)
+        novelty = own / np.maximum(self.novelty_radius[winner], 1e-9)
+        confidence = share * np.clip(2.0 - novelty, 0.0, 1.0)
+        labels: list[str | None] = [str(self.classes[w]) for w in winner]
+        if reject:
+            energy = np.atleast_2d(features)[:, -1]
+            for n in range(len(labels)):
+                if share[n] < self.min_vote_share or novelty[n] > 1.0 or energy[n] < self.min_energy:
+                    labels[n] = None
+        return labels, confidence, winner
+
+    # ------------------------------------------------------------ files
+
+    def save(self, path: str | Path) -> Path:
+        """Write the model as ``.npz`` (arrays only; no pickle)."""
+        import json
+
+        path = Path(path)
+        tmp = path.with_name(path.name + ".part.npz")
+        np.savez(tmp, format=np.array(MODEL_FORMAT), version=np.array(MODEL_VERSION),
+                 classes=np.asarray(self.classes, dtype=str), mean=self.mean, scale=self.scale,
+                 support_vectors=self.support_vectors, dual_coef=self.dual_coef, intercept=self.intercept,
+                 n_support=self.n_support.astype(np.int64), gamma=np.array(self.gamma),
+                 train_features=self.train_features.astype(np.float32), train_labels=self.train_labels.astype(np.int64),
+                 novelty_radius=self.novelty_radius,
+                 window=np.array([self.config.length, self.config.hop, self.config.samples], dtype=float),
+                 min_vote_share=np.array(self.min_vote_share), min_energy=np.array(self.min_energy),
+                 feature_count=np.array(self.mean.shape[0]), meta=np.array(json.dumps(self.meta)))
+        tmp.replace(path)
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> "ActionModel":
+        """Read a model written by ``save``; ``ModelError`` for anything else. Never unpickles."""
+        import json
+        import zipfile
+
+        path = Path(path)
+        try:
+            data = np.load(path, allow_pickle=False)
+        except FileNotFoundError:
+            raise
+        except (ValueError, OSError, zipfile.BadZipFile, EOFError) as e:
+            raise ModelError(f"{path}: not an action model (.npz) file ({e})") from None
+        if not isinstance(data, np.lib.npyio.NpzFile):
+            raise ModelError(f"{path}: not an action model (.npz) file")
+        with data:
+            try:
+                fmt = str(data["format"])
+                version = int(data["version"])
+            except (KeyError, ValueError):
+                raise ModelError(f"{path}: not a Kinect Retarget action model (no format/version)") from None
+            if fmt != MODEL_FORMAT:
+                raise ModelError(f"{path}: format {fmt!r} is not {MODEL_FORMAT!r}")
+            if version != MODEL_VERSION:
+                raise ModelError(f"{path}: action model version {version}; this add-on reads version "
+                                 f"{MODEL_VERSION} — retrain it with `classify train`")
+            try:
+                arrays = {k: data[k] for k in ("classes", "mean", "scale", "support_vectors", "dual_coef",
+                                                "intercept", "n_support", "gamma", "train_features",
+                                                "train_labels", "novelty_radius", "window", "min_vote_share",
+                                                "min_energy", "feature_count", "meta")}
+            except KeyError as e:
+                raise ModelError(f"{path}: action model lacks {e}") from None
+            except ValueError as e:  # object arrays need pickle: refused
+                raise ModelError(f"{path}: action model holds non-numeric data ({e})") from None
+        model = cls._from_arrays(arrays, path)
+        return model
+
+    @classmethod
+    def _from_arrays(cls, a: dict, path) -> "ActionModel":
+        import json
+
+        def check(cond, what):
+            if not cond:
+                raise ModelError(f"{path}: malformed action model ({what})")
+
+        classes = a["classes"]
+        check(classes.dtype.kind == "U" and classes.ndim == 1 and len(classes) >= 2, "classes")
+        d = int(a["feature_count"])
+        c = len(classes)
+        check(a["mean"].shape == (d,) and a["scale"].shape == (d,), "scaler shape")
+        sv = a["support_vectors"]
+        check(sv.ndim == 2 and sv.shape[1] == d, "support vectors")
+        check(a["dual_coef"].shape == (c - 1, sv.shape[0]), "dual coefficients")
+        check(a["intercept"].shape == (c * (c - 1) // 2,), "intercepts")
+        check(a["n_support"].shape == (c,) and int(a["n_support"].sum()) == sv.shape[0], "support counts")
+        check(a["train_features"].ndim == 2 and a["train_features"].shape[1] == d, "novelty references")
+        check(a["train_labels"].shape == (a["train_features"].shape[0],), "novelty labels")
+        check(a["novelty_radius"].shape == (c,), "novelty radius")
+        check(a["window"].shape == (3,), "window")
+        for k in ("mean", "scale", "support_vectors", "dual_coef", "intercept", "train_features"):
+            check(a[k].dtype.kind == "f" and np.isfinite(a[k]).all(), k)
+        check(d == len(feature_names()), f"{d} features, this version computes {len(feature_names())}")
+        try:
+            meta = json.loads(str(a["meta"]))
+        except json.JSONDecodeError:
+            meta = {}
+        w = a["window"]
+        return cls(classes=classes, mean=a["mean"], scale=a["scale"], support_vectors=sv,
+                   dual_coef=a["dual_coef"], intercept=a["intercept"], n_support=a["n_support"].astype(int),
+                   gamma=float(a["gamma"]), train_features=a["train_features"],
+                   train_labels=a["train_labels"].astype(int), novelty_radius=a["novelty_radius"],
+                   config=WindowConfig(float(w[0]), float(w[1]), int(w[2])),
+                   min_vote_share=float(a["min_vote_share"]), min_energy=float(a["min_energy"]),
+                   meta=meta if isinstance(meta, dict) else {})
+
+
+def train(features: np.ndarray, labels: Sequence[str], *, config: WindowConfig = WindowConfig(),
+          C: float = 10.0, min_vote_share: float = 0.6, novelty_quantile: float = 0.98,
+          novelty_margin: float = 2.0, meta: dict | None = None) -> ActionModel:
+    """Fit the scaler and the SVM on ``features (N, D)`` with string ``labels (N,)``."""
+    from sklearn.preprocessing import StandardScaler
+    from sklearn.svm import SVC
+
+    features = np.asarray(features, float)
+    labels = np.asarray(labels, dtype=str)
+    classes = np.unique(labels)
+    if len(classes) < 2:
+        raise ModelError(f"training needs at least two actions; got {list(classes)}")
+    scaler = StandardScaler().fit(features)
+    scale = np.where(scaler.scale_ > 1e-9, scaler.scale_, 1.0)
+    x = (features - scaler.mean_) / scale
+    svc = SVC(kernel="rbf", C=C, gamma="scale", decision_function_shape="ovo").fit(x, labels)
+    y = np.searchsorted(classes, labels)
+    radius = np.empty(len(classes))
+    for k in range(len(classes)):
+        xi = x[y == k]
+        if len(xi) < 2:
+            radius[k] = 1.0
+            continue
+        d = np.sqrt(((xi[:, None] - xi[None]) ** 2).sum(-1))
+        np.fill_diagonal(d, np.inf)
+        radius[k] = np.quantile(d.min(1), novelty_quantile) * novelty_margin
+    energy = features[:, -1]
+    return ActionModel(classes=classes, mean=scaler.mean_.copy(), scale=scale,
+                       support_vectors=svc.support_vectors_.copy(), dual_coef=svc.dual_coef_.copy(),
+                       intercept=svc.intercept_.copy(), n_support=svc.n_support_.astype(int),
+                       gamma=float(svc._gamma), train_features=x, train_labels=y, novelty_radius=radius,
+                       config=config, min_vote_share=min_vote_share,
+                       min_energy=float(np.quantile(energy, 0.01) * 0.5), meta=dict(meta or {}))
+
+
+class ActionRecognizer:
+    """Online recognition for one performer: push frames, read the current label (None = waiting).
+
+    A label is reported once ``stable`` consecutive decisions agree, and dropped
+    after as many rejections, so one odd window neither starts nor stops an action.
+    """
+
+    def __init__(self, model: ActionModel, *, stable: int = 2, step: float | None = None):
+        self.model = model
+        self.stable = stable
+        self.step = model.config.hop if step is None else step
+        self._t: list[float] = []
+        self._p: list[np.ndarray] = []
+        self._last_decision = -np.inf
+        self._streak: tuple[str | None, int] = (None, 0)
+        self.label: str | None = None
+        self.confidence = 0.0
+        self.started_at: float | None = None
+
+    def reset(self) -> None:
+        self.__init__(self.model, stable=self.stable, step=self.step)
+
+    def push(self, t: float, positions: np.ndarray, states: np.ndarray | None = None) -> str | None:
+        """Add one frame (``positions (25, 3)`` world metres); returns the current label."""
+        p = np.asarray(positions, float).copy()
+        if states is not None:
+            p[np.asarray(states) == 0] = np.nan
+        self._t.append(float(t))
+        self._p.append(p)
+        length = self.model.config.length
+        while self._t and self._t[0] < t - length - 0.2:
+            self._t.pop(0)
+            self._p.pop(0)
+        if t - self._last_decision < self.step or self._t[-1] - self._t[0] < length * 0.95:
+            return self.label
+        self._last_decision = t
+        times = np.array(self._t)
+        pos = np.stack(self._p)
+        ok = np.isfinite(pos[:, J["SpineBase"]]).all(-1)
+        if ok.mean() < 0.6:
+            decided = None
+        else:
+            feats = window_features(times[ok], pos[ok], self.model.config.samples)
+            labels, conf, _ = self.model.predict(feats[None])
+            decided, self.confidence = labels[0], float(conf[0])
+        prev, n = self._streak
+        self._streak = (decided, n + 1 if decided == prev else 1)
+        if self._streak[1] >= self.stable and self.label != decided:
+            self.label = decided
+            self.started_at = t if decided is not None else None
+        return self.label
+
+
+def mirror_positions(positions: np.ndarray) -> np.ndarray:
+    """The same motion done with the other side: labels swapped and X negated (data augmentation)."""
+    return positions[..., MIRROR, :] * np.array([-1.0, 1.0, 1.0])
+
+
+def tracked_mask(states: np.ndarray) -> np.ndarray:
+    return np.asarray(states) == TRACKED

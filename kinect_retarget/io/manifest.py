@@ -1,0 +1,163 @@
+"""Labelled-take manifests (SPEC §10) for training and evaluating the action classifier.
+
+A manifest is a JSON list; each entry names a take and a label::
+
+    [{"file": "take.krec", "label": "wave", "start": 1.2, "end": 3.4, "subject": "s01"}, ...]
+
+``file`` is relative to the manifest; ``start``/``end`` in seconds (optional:
+the whole take); ``subject`` optional (subject-disjoint splits). Two optional
+keys of our own: ``body`` (which body of a multi-body take, by order of first
+appearance, default 0) and ``simulate`` — for a BVH file, the options of
+``core.simulator.simulate_bvh`` (camera_yaw_deg, seed, …) plus ``speed`` (a
+time scale: 1.25 plays the motion 25 % faster), so labelled Kinect-like data
+can be made from optical mocap without committing the generated takes.
+
+Windows of one entry share a *group*: the take plus its source stretch. Splits
+never put one group on both sides.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from ..core import actions
+from ..core.coords import estimate_pose_from_feet, pose_from_floor
+from ..core.skeleton import Take
+from ..errors import ConfigError, FormatError
+
+
+@dataclass
+class Entry:
+    """One labelled stretch of a take."""
+
+    file: Path
+    label: str
+    start: float | None = None
+    end: float | None = None
+    subject: str | None = None
+    body: int = 0
+    simulate: dict | None = None
+    index: int = 0
+
+    @property
+    def group(self) -> str:
+        """The source stretch: the same mocap stretch seen from two cameras is one group."""
+        return f"{self.file.name}[{self.start}:{self.end}]"
+
+    @property
+    def take_key(self) -> str:
+        return str(self.file) + (json.dumps(self.simulate, sort_keys=True) if self.simulate else "")
+
+
+def read_manifest(path: str | Path) -> list[Entry]:
+    """Validated entries of a manifest; ``FormatError`` naming the entry for anything malformed."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise FormatError(f"not a JSON manifest ({e})", path=path) from None
+    if not isinstance(data, list) or not data:
+        raise FormatError("a manifest is a non-empty JSON list of {\"file\", \"label\", …} entries", path=path)
+    entries = []
+    for i, e in enumerate(data):
+        where = f"entry {i}"
+        if not isinstance(e, dict) or not isinstance(e.get("file"), str) or not isinstance(e.get("label"), str):
+            raise FormatError(f"{where}: needs a 'file' and a 'label' string", path=path)
+        start, end = e.get("start"), e.get("end")
+        for name, v in (("start", start), ("end", end)):
+            if v is not None and (not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0):
+                raise FormatError(f"{where}: '{name}' must be seconds >= 0", path=path)
+        if start is not None and end is not None and end <= start:
+            raise FormatError(f"{where}: 'end' must come after 'start'", path=path)
+        sim = e.get("simulate")
+        if sim is not None and not isinstance(sim, dict):
+            raise FormatError(f"{where}: 'simulate' must be an object of simulator options", path=path)
+        body = e.get("body", 0)
+        if not isinstance(body, int) or body < 0:
+            raise FormatError(f"{where}: 'body' must be a body number >= 0", path=path)
+        f = (path.parent / e["file"]).resolve()
+        if not f.is_file():
+            raise FormatError(f"{where}: take {e['file']} not found (paths are relative to the manifest)", path=path)
+        entries.append(Entry(f, e["label"], start, end, e.get("subject"), body, sim, i))
+    return entries
+
+
+def world_arrays(take: Take, body: int = 0):
+    """``(times (F,), positions (F, 25, 3) Blender world, states (F, 25))`` of one body of a take."""
+    ids = take.body_ids
+    if body >= len(ids):
+        raise ConfigError(f"the take has {len(ids)} bodies; body {body} asked for")
+    t, p, s = take.arrays(ids[body])
+    if take.header.space == "blender_world":
+        return t, p, s
+    ok = np.isfinite(p[:, 0]).all(-1)
+    if take.header.floor is not None:
+        pose = pose_from_floor(take.header.floor)
+    else:
+        pose = estimate_pose_from_feet(p[ok], s[ok])
+    return t, pose.apply(p), s
+
+
+@lru_cache(maxsize=32)
+def _load(take_key: str, file: str, simulate_json: str | None, body: int):
+    if simulate_json:
+        from ..core.simulator import simulate_bvh
+
+        opts = json.loads(simulate_json)
+        speed = float(opts.pop("speed", 1.0))
+        take, _ = simulate_bvh(file, **opts)
+        t, p, s = world_arrays(take, body)
+        return t / speed, p, s
+    from . import read_take
+
+    return world_arrays(read_take(file), body)
+
+
+def entry_arrays(e: Entry):
+    """World-space arrays of an entry's whole take (cached across entries of one take)."""
+    sim = None
+    speed = 1.0
+    if e.simulate:
+        sim = json.dumps(e.simulate, sort_keys=True)
+        speed = float(e.simulate.get("speed", 1.0))
+    t, p, s = _load(e.take_key, str(e.file), sim, e.body)
+    return t, p, s, speed
+
+
+@dataclass
+class Dataset:
+    """Window features with their labels, groups (source stretches) and subjects."""
+
+    features: np.ndarray
+    labels: np.ndarray
+    groups: np.ndarray
+    subjects: np.ndarray
+    starts: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+
+def build_dataset(entries: list[Entry], config: actions.WindowConfig = actions.WindowConfig()) -> Dataset:
+    feats, labels, groups, subjects, starts = [], [], [], [], []
+    for e in entries:
+        t, p, _s, speed = entry_arrays(e)
+        # A stretch given in source seconds is scaled with the playback speed.
+        start = None if e.start is None else e.start / speed
+        end = None if e.end is None else e.end / speed
+        for t0, _t1, f in actions.windows(t, p, config, start, end):
+            feats.append(f)
+            labels.append(e.label)
+            groups.append(e.group)
+            subjects.append(e.subject or e.group)
+            starts.append(t0)
+    if not feats:
+        raise ConfigError("the manifest gives no full window; stretches must be longer than "
+                          f"{config.length} s")
+    return Dataset(np.array(feats), np.array(labels, dtype=str), np.array(groups, dtype=str),
+                   np.array(subjects, dtype=str), np.array(starts))

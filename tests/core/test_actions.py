@@ -1,0 +1,201 @@
+"""The action classifier: features, the numpy SVM, model files, splits and online recognition."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from kinect_retarget.cli.classify import cross_validate, fold_of
+from kinect_retarget.core import actions
+from kinect_retarget.core.skeleton import J, canonical_from_joint_set
+from kinect_retarget.errors import ModelError
+from kinect_retarget.io.manifest import build_dataset, read_manifest, world_arrays
+from tests.conftest import REPO, SAMPLES
+
+MANIFEST = SAMPLES / "actions" / "manifest.json"
+BUNDLED = REPO / "kinect_retarget" / "models" / "actions_default.npz"
+
+
+@pytest.fixture(scope="module")
+def dataset():
+    return build_dataset(read_manifest(MANIFEST))
+
+
+@pytest.fixture(scope="module")
+def model(dataset):
+    return actions.train(dataset.features, dataset.labels)
+
+
+def _rot_z(deg):
+    a = np.radians(deg)
+    return np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+
+
+def test_numpy_svm_matches_scikit_learn(rng):
+    from sklearn.svm import SVC
+
+    x = rng.normal(size=(120, 6))
+    y = np.array(["a", "b", "c", "d"])[rng.integers(0, 4, 120)]
+    x[y == "b"] += 1.5
+    x[y == "c", 0] -= 2.0
+    svc = SVC(kernel="rbf", C=3.0, gamma="scale", decision_function_shape="ovo").fit(x, y)
+    m = actions.ActionModel(classes=svc.classes_, mean=np.zeros(6), scale=np.ones(6),
+                            support_vectors=svc.support_vectors_, dual_coef=svc.dual_coef_,
+                            intercept=svc.intercept_, n_support=svc.n_support_, gamma=svc._gamma,
+                            train_features=x, train_labels=np.searchsorted(svc.classes_, y),
+                            novelty_radius=np.ones(4))
+    probe = rng.normal(size=(40, 6)) * 1.5
+    assert np.allclose(m.decision_ovo(probe), svc.decision_function(probe), atol=1e-8)
+    labels, _, _ = m.predict(probe, reject=False)
+    assert labels == list(svc.predict(probe))
+
+
+def test_features_ignore_position_facing_and_size(dataset):
+    t, p, _s = world_arrays(_cmu_take(), 0)
+    sel = slice(300, 346)  # 1.5 s of jumping jacks at 30 fps
+    base = actions.window_features(t[sel], p[sel])
+    moved = (p[sel] * 1.3) @ _rot_z(70).T + np.array([2.0, -1.0, 0.0])
+    other = actions.window_features(t[sel], moved)
+    scale = np.abs(dataset.features).max(0) + 1e-6
+    assert np.max(np.abs(base - other) / scale) < 0.05
+
+
+def test_kinect_v1_body_gives_nearly_the_same_features():
+    t, p, _s = world_arrays(_cmu_take(), 0)
+    sel = slice(960, 1006)  # squatting
+    v2 = actions.window_features(t[sel], p[sel])
+    # The same joints as a Kinect v1 reports them: no Neck, HandTip, Thumb.
+    v1_names = ("SpineBase", "SpineMid", "SpineShoulder", "Head", "ShoulderLeft", "ElbowLeft", "WristLeft",
+                "HandLeft", "ShoulderRight", "ElbowRight", "WristRight", "HandRight", "HipLeft", "KneeLeft",
+                "AnkleLeft", "FootLeft", "HipRight", "KneeRight", "AnkleRight", "FootRight")
+    v1 = p[sel][:, [J[n] for n in v1_names]]
+    canon, _ = canonical_from_joint_set(v1, None, "kinect_v1")
+    assert np.allclose(actions.window_features(t[sel], canon), v2)
+
+
+def test_splits_never_share_a_source_stretch(dataset):
+    fold = fold_of(dataset.labels, dataset.groups, 2)
+    for g in np.unique(dataset.groups):
+        assert len(set(fold[dataset.groups == g])) == 1
+    # The same mocap stretch seen from three cameras is one group.
+    assert len(np.unique(dataset.groups)) < len(read_manifest(MANIFEST))
+
+
+def test_cross_validation_on_held_out_stretches(dataset):
+    rep = cross_validate(dataset, by="group", folds=2)
+    conf = np.array(rep["confusion"])
+    wrong = conf[:, :-1].sum() - np.trace(conf[:, :-1])
+    assert rep["windows"] > 200
+    # Mistakes between actions are rare; doubtful windows are rejected instead.
+    assert wrong / rep["windows"] < 0.05
+    assert rep["accuracy"] > 0.7
+    assert "wave_hand" in rep["train_only"]
+
+
+def test_model_file_round_trip(tmp_path, model, dataset):
+    path = model.save(tmp_path / "m.npz")
+    loaded = actions.ActionModel.load(path)
+    a, ca, _ = model.predict(dataset.features[:50])
+    b, cb, _ = loaded.predict(dataset.features[:50])
+    assert a == b
+    assert np.allclose(ca, cb, atol=1e-4)
+
+
+@pytest.mark.parametrize("case", ["garbage", "empty", "version", "format", "missing", "pickle", "shape"])
+def test_bad_model_files_are_refused(tmp_path, model, case):
+    path = tmp_path / "bad.npz"
+    good = tmp_path / "good.npz"
+    model.save(good)
+    arrays = dict(np.load(good, allow_pickle=False))
+    if case == "garbage":
+        path.write_bytes(b"\x00\x01not a zip at all" * 10)
+    elif case == "empty":
+        path.write_bytes(b"")
+    elif case == "version":
+        arrays["version"] = np.array(99)
+        np.savez(path, **arrays)
+    elif case == "format":
+        arrays["format"] = np.array("something.else")
+        np.savez(path, **arrays)
+    elif case == "missing":
+        del arrays["dual_coef"]
+        np.savez(path, **arrays)
+    elif case == "pickle":
+        arrays["classes"] = np.array([{"evil": 1}, "b"], dtype=object)
+        np.savez(path, **arrays)
+    elif case == "shape":
+        arrays["intercept"] = arrays["intercept"][:-1]
+        np.savez(path, **arrays)
+    with pytest.raises(ModelError):
+        actions.ActionModel.load(path)
+
+
+def _cmu_take():
+    from kinect_retarget.core.simulator import simulate_bvh
+
+    take, _ = simulate_bvh(SAMPLES / "bvh" / "CMU_13_29.bvh", camera_yaw_deg=20.0, seed=11)
+    return take
+
+
+def test_recognizer_follows_a_squat_and_waits_when_still(model):
+    t, p, s = world_arrays(_cmu_take(), 0)
+    rec = actions.ActionRecognizer(model)
+    labels = [rec.push(ti, pi, si) for ti, pi, si in zip(t, p, s)]
+    squat = [lab for ti, lab in zip(t, labels) if 34.0 <= ti <= 38.0]
+    assert squat.count("squat") > 0.8 * len(squat)
+    # A performer standing still: nothing is recognised, the rig waits.
+    still = actions.ActionRecognizer(model)
+    rng = np.random.default_rng(3)
+    pose = p[np.argmin(np.abs(t - 34.6))]
+    out = [still.push(i / 30, pose + rng.normal(0, 0.004, pose.shape)) for i in range(120)]
+    assert set(out) == {None}
+
+
+def test_unknown_motion_is_rejected(model):
+    t, p, _s = world_arrays(_cmu_take(), 0)
+    pose = p[np.argmin(np.abs(t - 34.6))].copy()
+    rec = actions.ActionRecognizer(model)
+    out = []
+    for i in range(150):  # the right hand circles far out to the side, the rest of the body still
+        ang = i / 30 * 2 * np.pi
+        q = pose.copy()
+        q[J["HandRight"]] = q[J["ShoulderRight"]] + np.array([-0.6, 0.3 * np.cos(ang), 0.3 * np.sin(ang)])
+        q[J["WristRight"]] = q[J["HandRight"]]
+        out.append(rec.push(i / 30, q))
+    assert out.count(None) > 0.8 * len(out)
+
+
+def test_bundled_model_loads_and_knows_the_committed_actions():
+    m = actions.ActionModel.load(BUNDLED)
+    assert {"squat", "wave_hand", "keraal_rtk", "jumping_jacks"} <= set(map(str, m.classes))
+
+
+def test_classify_cli_train_eval_predict(tmp_path):
+    entries = json.loads(MANIFEST.read_text())
+    small = [e for e in entries if e["label"] in ("squat", "kick", "twist")]
+    for e in small:
+        e["file"] = str((MANIFEST.parent / e["file"]).resolve())
+    man = tmp_path / "m.json"
+    man.write_text(json.dumps(small))
+    model = tmp_path / "model.npz"
+    run = lambda *a: subprocess.run([sys.executable, "-m", "kinect_retarget", "classify", *a], cwd=REPO,
+                                    capture_output=True, text=True, timeout=300)
+    r = run("train", "--data", str(man), "--out", str(model))
+    assert r.returncode == 0, r.stderr
+    out = tmp_path / "eval.json"
+    r = run("eval", "--model", str(model), "--data", str(man), "--json", str(out))
+    assert r.returncode == 0, r.stderr
+    rep = json.loads(out.read_text())
+    assert set(rep) >= {"accuracy", "labels", "confusion"}
+    assert rep["labels"] == ["kick", "squat", "twist"]
+    assert rep["accuracy"] > 0.8
+    r = run("predict", "--model", str(tmp_path / "nope.npz"), str(SAMPLES / "labanotation" / "Ges01_wavehand.csv"))
+    assert r.returncode == 2 and r.stderr.count("\n") == 1
+    bad = tmp_path / "bad.json"
+    bad.write_text("[{\"file\": \"missing.krec\", \"label\": \"x\"}]")
+    r = run("train", "--data", str(bad), "--out", str(model))
+    assert r.returncode == 2 and "not found" in r.stderr

@@ -1,0 +1,45 @@
+"""``score``: coach mode offline — score a recorded take against a reference exercise (SPEC §14)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from .. import coach_report
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("take", type=Path, help="the performance: any take the io layer reads")
+    p.add_argument("--reference", required=True,
+                   help="a bundled exercise (" + ", ".join(coach_report.bundled_references()) + "), a reference "
+                        ".npz, or a take/BVH whose --ref-start..--ref-end is one repetition")
+    p.add_argument("--ref-start", type=float, help="start of the reference repetition, s")
+    p.add_argument("--ref-end", type=float, help="end of the reference repetition, s")
+    p.add_argument("--body", type=int, default=0, help="which body of the take (order of appearance)")
+    p.add_argument("--seated", action="store_true", help="a seated exercise: the legs are not scored")
+    p.add_argument("--json", type=Path, help="write the score JSON here")
+    p.add_argument("--report", type=Path, metavar="DIR",
+                   help="also write a session folder (summary.json, repetitions.csv, report.html) under DIR")
+    p.add_argument("--save-reference", type=Path, metavar="REF.npz", help="save the reference for reuse")
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..io import read_take
+    from ..io.manifest import world_arrays
+
+    ref = coach_report.load_reference(args.reference, start=args.ref_start, end=args.ref_end, seated=args.seated)
+    if args.save_reference:
+        ref.save(args.save_reference)
+    t, p, _s = world_arrays(read_take(args.take), args.body)
+    summary, ts, angles = coach_report.score_arrays(ref, t, p)
+    print(f"{ref.name}: overall {summary['overall']:.0f}/100 over {len(summary['repetitions'])} repetitions")
+    for i, r in enumerate(summary["repetitions"], 1):
+        print(f"  {i:2d}  {r['start']:6.1f}–{r['end']:6.1f} s  score {r['score']:5.1f}  {r['hint']}")
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(summary, indent=2))
+    if args.report:
+        out = coach_report.save_session(args.report, ref, summary, ts, angles, take=args.take)
+        print(f"report: {out / 'report.html'}")
+    return 0

@@ -1,0 +1,1 @@
+"""Evaluation suites (bpy-free): what the numbers in docs/EVALUATION.md are computed by."""

@@ -219,11 +219,14 @@ def iter_krec(path: str | os.PathLike) -> tuple[TakeHeader, Iterator[Frame]]:
     """The header and a lazy iterator over the frames of a take file."""
     path = Path(path)
     fh = open(path, "rb")
-    first = fh.readline(MAX_LINE_BYTES + 1)
-    if not first.strip():
+    try:
+        first = fh.readline(MAX_LINE_BYTES + 1)
+        if not first.strip():
+            raise FormatError("empty file: no krec header", path=path, line=1)
+        header = header_from_dict(_json_line(first, path, 1), path=path)
+    except BaseException:
         fh.close()
-        raise FormatError("empty file: no krec header", path=path, line=1)
-    header = header_from_dict(_json_line(first, path, 1), path=path)
+        raise
     n = len(joint_set(header.joint_set))
 
     def frames() -> Iterator[Frame]:
@@ -269,7 +272,8 @@ class KrecWriter:
     """Append-only take writer: one line per frame, flushed each frame, fsynced each ``sync_every`` s.
 
     Use as a context manager; ``close()`` fsyncs. Writing to an existing file
-    appends frames after checking its header matches, so a recovered take can go on.
+    (``append=True``) appends frames after checking its joint set and space
+    match, so a recovered take can go on.
     """
 
     def __init__(self, path: str | os.PathLike, header: TakeHeader, *, sync_every: float = 1.0,
@@ -288,15 +292,49 @@ class KrecWriter:
             self._fh.flush()
             os.fsync(self._fh.fileno())
         else:
+            self._check_existing_header()
             self._repair_tail()
         self._last_sync = time.monotonic()
 
-    def _repair_tail(self):
-        """Continue after a crash: a truncated last line gets its newline so new frames start clean."""
+    def _check_existing_header(self):
+        """Appending to a take of another joint set or space would mix two takes in one file."""
         with open(self.path, "rb") as fh:
-            fh.seek(-1, os.SEEK_END)
-            if fh.read(1) != b"\n":
-                self._fh.write(b"\n")
+            first = fh.readline(MAX_LINE_BYTES + 1)
+        if not first.endswith(b"\n"):
+            return  # the header itself was cut off: _repair_tail writes it again
+        try:
+            existing = header_from_dict(_json_line(first, self.path, 1), path=self.path)
+        except FormatError:
+            self._fh.close()
+            raise
+        for field in ("joint_set", "space"):
+            if getattr(existing, field) != getattr(self.header, field):
+                self._fh.close()
+                raise FormatError(f"cannot append: the take's {field} is {getattr(existing, field)!r}, "
+                                  f"the new frames' is {getattr(self.header, field)!r}", path=self.path, line=1)
+
+    def _repair_tail(self):
+        """Continue after a crash: a truncated last line is cut off so new frames start clean.
+
+        (Giving it a newline instead would leave a complete but malformed line
+        in the middle of the take, which the reader rightly rejects.)
+        """
+        with open(self.path, "rb") as fh:
+            size = fh.seek(0, os.SEEK_END)
+            keep, end = 0, size
+            while end > 0:
+                start = max(0, end - 65536)
+                fh.seek(start)
+                newline = fh.read(end - start).rfind(b"\n")
+                if newline >= 0:
+                    keep = start + newline + 1
+                    break
+                end = start
+        if keep < size:
+            os.truncate(self.path, keep)
+        if keep == 0:  # even the header was cut off: start the take again
+            self._fh.write(_dumps(header_to_dict(self.header)))
+            self._fh.flush()
 
     def write(self, frame: Frame) -> None:
         self.write_dict(frame_to_dict(frame))

@@ -1,0 +1,160 @@
+"""Array-level evaluation of the turning filter and the smoothers (SPEC §13); the eval CLI feeds it files.
+
+Everything here takes canonical bodies already in Blender world (``(F, 25, 3)``
+metres, states ``(F, 25)``) and yaw truths in degrees (SPEC §3 convention) and
+returns JSON-ready dicts. File reading, simulation and printing live in
+``kinect_retarget.cli.eval``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import ConfigError
+from . import metrics
+from .skeleton import J
+from .smoothing import make_smoother, smooth_track
+from .turning import TurningSettings, run_filter
+
+TURNING_ROWS = ("raw_hips", "raw_shoulders", "paper", "paper_calibrated", "robust")
+"""Rows of the turning table: the hip and shoulder lines' own angle on the sensor's labels, then the filters."""
+
+_RAW_FIELD = {"raw_hips": "raw_yaw_deg", "raw_shoulders": "raw_chest_yaw_deg"}
+
+
+def score_yaw(times, estimate_deg, truth_deg, *, offset_deg: float | None) -> dict:
+    """``{"median", "p95", "max", "offset", "flips", "flip_times", "turns", "turns_met", "responsive",
+    "worst_fraction"}`` for one yaw estimate against its truth (both ``(F,)`` degrees, unwrapped or not)."""
+    err = metrics.yaw_error(estimate_deg, truth_deg, offset_deg=offset_deg)
+    shifted = np.asarray(estimate_deg, dtype=np.float64) - err["offset"]
+    fl = metrics.flips(times, shifted, truth_deg)
+    rs = metrics.responsiveness(times, shifted, truth_deg)
+    return {"median": err["median"], "p95": err["p95"], "max": err["max"], "offset": err["offset"],
+            "flips": fl["count"], "flip_times": fl["times"], "turns": rs["turns"], "turns_met": rs["met"],
+            "responsive": rs["passed"], "worst_fraction": rs["worst_fraction"]}
+
+
+def filter_outputs(times, positions, states, *, swaps: bool, variants=("paper", "paper_calibrated", "robust"),
+                   **overrides) -> dict[str, dict]:
+    """``{variant: run_filter output}`` for each variant on one performer's take."""
+    return {v: run_filter(times, positions, states, TurningSettings(variant=v, swaps=swaps, **overrides))
+            for v in variants}
+
+
+def turning_table(times, positions, states, truth_deg, *, offset_deg: float | None, swaps: bool = True,
+                  rows=TURNING_ROWS, estimate_field: str = "yaw_deg", keep_errors: bool = False,
+                  **overrides) -> dict[str, dict]:
+    """Score each row of ``TURNING_ROWS`` against ``truth_deg (F,)`` (the truth sampled at ``times``).
+
+    ``offset_deg``: the known offset (simulation) or None (real pairs: the
+    median difference). ``estimate_field``: ``"yaw_deg"`` (root) or
+    ``"chest_yaw_deg"`` (compare with a chest truth; the raw rows then use the
+    shoulder line for both). ``keep_errors`` adds each row's per-frame
+    absolute errors ``(F,)`` under ``"_errors"`` (for pooling; not JSON).
+    """
+    t = np.asarray(times, dtype=np.float64)
+    truth = np.asarray(truth_deg, dtype=np.float64)
+    if truth.shape != t.shape:
+        raise ConfigError(f"turning_table: truth {truth.shape} does not match times {t.shape}")
+    variants = [r for r in rows if r not in _RAW_FIELD]
+    outs = filter_outputs(t, positions, states, swaps=swaps, variants=variants or ("paper",), **overrides)
+    any_out = next(iter(outs.values()))
+    table = {}
+    for row in rows:
+        if row in _RAW_FIELD:
+            field = _RAW_FIELD[row] if estimate_field == "yaw_deg" else "raw_chest_yaw_deg"
+            est = any_out[field]
+        else:
+            est = outs[row][estimate_field]
+        table[row] = score_yaw(t, est, truth, offset_deg=offset_deg)
+        if keep_errors:
+            table[row]["_errors"] = np.abs(metrics.wrap_deg(np.asarray(est) - truth - table[row]["offset"]))
+    return table
+
+
+def still_compensation(times, positions, states, *, swaps: bool = True, variants=("paper", "paper_calibrated",
+                                                                                   "robust"),
+                       window: tuple[int, int] | None = None) -> dict[str, dict]:
+    """Standard deviation (degrees) of the filtered root yaw with and without ``L_loss``, per variant.
+
+    The filter runs over the whole take; the spread is measured over frames
+    ``window = (start, stop)`` (default: all), meant to be a stretch where the
+    performer stands still. ``ratio`` is without / with (the issue asks for ≥ 3).
+    """
+    sl = slice(None) if window is None else slice(*window)
+    out = {}
+    for v in variants:
+        on = run_filter(times, positions, states, TurningSettings(variant=v, swaps=swaps))
+        off = run_filter(times, positions, states, TurningSettings(variant=v, swaps=swaps, vibration_compensation=False))
+        s_on, s_off = metrics.angle_std_deg(on["yaw_deg"][sl]), metrics.angle_std_deg(off["yaw_deg"][sl])
+        out[v] = {"std_with": s_on, "std_without": s_off, "ratio": (s_off / s_on) if s_on > 1e-3 else float("inf")}
+    return out
+
+
+TORSO = (J["SpineBase"], J["SpineMid"], J["SpineShoulder"], J["ShoulderLeft"], J["ShoulderRight"], J["HipLeft"],
+         J["HipRight"])
+
+
+def stillest_window(times, positions, *, seconds: float = 2.0) -> tuple[int, int, float]:
+    """``(start, stop, range_m)``: the ``seconds``-long stretch where the torso joints move least.
+
+    ``range_m`` is the largest peak-to-peak excursion of any torso joint
+    coordinate over the stretch (metres).
+    """
+    t = np.asarray(times, dtype=np.float64)
+    torso = np.asarray(positions, dtype=np.float64)[:, TORSO, :]
+    n = int(np.searchsorted(t, t[0] + seconds))
+    if n < 2 or n > len(t):
+        raise ConfigError(f"stillest_window: the take is shorter than {seconds} s")
+    best = (0, n, np.inf)
+    for start in range(0, len(t) - n + 1):
+        seg = torso[start:start + n]
+        if not np.isfinite(seg).all():
+            continue
+        r = float(np.max(np.ptp(seg, axis=0)))
+        if r < best[2]:
+            best = (start, start + n, r)
+    return best
+
+
+SMOOTHER_ROWS = {
+    "holt_default": ("holt", {"preset": "default"}),
+    "holt_smooth": ("holt", {"preset": "smooth"}),
+    "holt_sample_v2": ("holt", {"preset": "sample_v2"}),
+    "one_euro": ("one_euro", {}),
+}
+
+
+def smoothing_table(times, positions, states=None, rows=SMOOTHER_ROWS) -> dict[str, dict]:
+    """Jitter ratio (smoothed / raw, SPEC §13 jitter) and lag (frames, best cross-correlation shift) per smoother."""
+    raw = metrics.jitter(positions, states)
+    table = {}
+    for name, (kind, params) in rows.items():
+        smoothed = smooth_track(make_smoother(kind, **params), times, positions, states)
+        valid = np.isfinite(smoothed) & np.isfinite(np.asarray(positions))
+        ref = np.where(valid, positions, np.nan)
+        j = metrics.jitter(smoothed, states)
+        table[name] = {"jitter_raw": raw, "jitter": j, "ratio": j / raw,
+                       "lag_frames": metrics.lag_frames(ref, np.where(valid, smoothed, np.nan))}
+    return table
+
+
+def format_table(title: str, table: dict[str, dict], columns: list[tuple[str, str, str]]) -> str:
+    """A plain-text table: ``columns`` are ``(key, header, format)`` tuples, rows are ``table``'s items."""
+    heads = ["row"] + [h for _, h, _ in columns]
+    lines = [[name] + [_cell(r.get(k), f) for k, _, f in columns] for name, r in table.items()]
+    widths = [max(len(x) for x in col) for col in zip(heads, *lines)]
+    fmt = "  ".join("{:<%d}" % w if i == 0 else "{:>%d}" % w for i, w in enumerate(widths))
+    out = [title, fmt.format(*heads)] + [fmt.format(*line) for line in lines]
+    return "\n".join(out)
+
+
+def _cell(v, f: str) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, bool):
+        return "yes" if v else "NO"
+    try:
+        return format(v, f)
+    except (TypeError, ValueError):
+        return str(v)

@@ -1,0 +1,791 @@
+"""The turning filter (SPEC §5, paper §3 corrected): body yaw through side-on and back-facing, and the label un-swap.
+
+Input convention: canonical bodies in Blender world (``CameraPose.apply``
+output). The camera looks along +Y, so depth is world Y and the image plane is
+the world X–Z plane. Yaw follows SPEC §3: degrees about +Z, 0 = facing the
+sensor (the character faces −Y), positive = turning to the performer's left.
+For a body at yaw ψ the anatomical vector ``ShoulderLeft − ShoulderRight`` is
+``w·(cos ψ, sin ψ, 0)``: its image-plane length ``w·|cos ψ|`` is the width the
+paper measures and its depth component ``w·sin ψ`` gives the turning direction.
+
+Per performer one :class:`TurningFilter`; each frame call
+:meth:`TurningFilter.relabel` first (on the sensor's labels, before any
+smoothing), then :meth:`TurningFilter.update` on the relabelled (optionally
+smoothed) body. :func:`run_filter` does both over a whole take.
+
+Variants (``TurningSettings.variant``):
+
+* ``"paper"``: Eq. 1, corrected Eq. 4 with the published thresholds, the
+  weights 0.6/0.3/0.1 (0.6/0.4/0 past the 60° face cut-off or without face
+  data), causal ``L_loss``, Algorithm 1 with the region flip. Never calibrated.
+* ``"paper_calibrated"``: the same, with ``d_max`` taken from the performer's
+  frontal widths (first facing second) and ``d_min`` scaled by the published
+  ratio, or both from a recorded turn by two-threshold Otsu
+  (:meth:`TurningFilter.calibrate_from`).
+* ``"robust"`` (ours, the default): the relabelled shoulder and hip lines'
+  own angle ``atan2(depth, across)``, blended with ``arccos(L / L_front)``
+  where the width is the better witness (near side-on, inferred joints);
+  label swaps detected as all left/right joint pairs trading places between
+  frames; the feet (ankle→foot points forward whatever the labels) settle
+  the depth-mirror ambiguity near side-on and out-vote a wrong region; the
+  still-performer compensation acts on the angle; the root follows the
+  pelvis, the chest is reported for the spine twist. docs/EVALUATION.md
+  compares the three.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field, fields, replace
+
+import numpy as np
+
+from ..errors import ConfigError
+from .skeleton import INFERRED, J, MIRROR, NUM_JOINTS, TRACKED
+
+VARIANTS = ("paper", "paper_calibrated", "robust")
+"""Known variants; ``"paper"`` is the baseline, ``"robust"`` our best."""
+
+SHOULDERS = (J["ShoulderLeft"], J["ShoulderRight"])
+HIPS = (J["HipLeft"], J["HipRight"])
+_LEFT = np.array([i for i, n in enumerate(J) if "Left" in n])
+_RIGHT = MIRROR[_LEFT]
+
+# Published thresholds (paper §3.1, found by the authors on 50 people), metres.
+PAPER_SHOULDER_THRESHOLDS = (0.35, 0.25)
+PAPER_HIP_THRESHOLDS = (0.17, 0.05)
+
+
+@dataclass(frozen=True)
+class TurningSettings:
+    """Settings of one performer's turning filter. Lengths in metres, angles in degrees.
+
+    ``shoulder_thresholds`` / ``hip_thresholds``: ``(d_max, d_min)`` of Eq. 4,
+    the published values until calibrated. ``weights``: ``(λ_s, λ_h, λ_f)``
+    while the face is usable, ``weights_without_face`` past ``face_cutoff_deg``
+    (tested on the previous frame's Φ) or without face data.
+
+    Vibration compensation (``L_loss``): a segment is *still* once the signal
+    stayed within ``still_band`` (peak to peak) for ``still_window`` frames; it
+    ends when the signal leaves the segment's start value by more than
+    ``move_threshold``. While still, the compensation moves linearly toward
+    ``L_start − L_now`` over ``d_s`` frames (default 10 ≈ 0.33 s at 30 fps);
+    while moving it fades out over ``d_s`` frames. The bands are metres for
+    widths (paper variants) and degrees for the robust variant's angle.
+
+    Region (Algorithm 1): the front/back region flips only when the sensor's
+    shoulder depth order flips (``|Δdepth| > depth_hysteresis`` of the other
+    sign than the last confident one) while the shoulder line itself is
+    at least ``side_on_deg`` from facing (35°: with the sensor's depth
+    collapse near side-on, a swap can show as a line only ~40° from facing),
+    so a torso that twists through facing never flips it (its depth order
+    becomes confident ~10° from facing). The robust variant instead flips
+    when, between frames at most ``swap_gap_s`` apart, the left/right pairs
+    (at least ``swap_min_pairs``) are explained by trading places with a
+    squared-distance cost below ``swap_cost_ratio`` of keeping them and at
+    least ``swap_min_evidence_m2`` lower; the feet outvote a region they
+    disagree with (decisive frames only, ``|score| >= feet_decisive``, lines
+    whose unit vector is at least ``feet_min_across`` across the image; an
+    exponential vote over ``feet_vote_frames`` frames past 0.8). A line's
+    depth sign is trusted only when its depth span exceeds
+    ``depth_trust_m``; otherwise the sign nearer the previous estimate is
+    kept, and a pelvis more than ``max_twist_deg`` from the chest takes its
+    depth-mirrored reading when that is nearer. ``swaps``: whether the source reports left/right swapped
+    with its back to the sensor (Kinect: yes; BVH, Vicon, simulator truth: no).
+
+    Calibration: frontal widths from the first ``calibration_seconds`` in which
+    the raw shoulder line is within ``facing_tolerance_deg`` of facing (or of
+    back-facing: both show the full width).
+
+    Direction: Algorithm 1's ε keeps its previous value while the shoulders'
+    depth difference is within ``direction_deadband_m`` (sensor noise while
+    facing must not flip the sign of Φ).
+
+    Robust variant only: ``inferred_weight`` is the say of a line with an
+    inferred joint; ``depth_trust_m`` the depth span below which a line's
+    depth sign is doubted (the feet, with ``feet_margin_deg`` of preference
+    held ``mirror_persist_frames`` frames for a big jump, or continuity then
+    decide); ``max_twist_deg`` the largest chest−pelvis twist believed;
+    ``chest_share`` the shoulders' say in the root (0: the root is the pelvis,
+    best on the benchmark) while the twist stays within ``twist_band_deg`` of
+    its slow estimate (updated at ``twist_rate`` per frame);
+    ``feet_initial_decisive`` how clear the feet must be to set the region
+    on the first frames; a jump of more than ``max_step_deg`` in one frame
+    (no body turns that fast) is held back unless it lasts
+    ``jump_persist_frames`` frames.
+    """
+
+    variant: str = "robust"
+    shoulder_thresholds: tuple[float, float] = PAPER_SHOULDER_THRESHOLDS
+    hip_thresholds: tuple[float, float] = PAPER_HIP_THRESHOLDS
+    weights: tuple[float, float, float] = (0.6, 0.3, 0.1)
+    weights_without_face: tuple[float, float, float] = (0.6, 0.4, 0.0)
+    face_cutoff_deg: float = 60.0
+    vibration_compensation: bool = True
+    d_s: int = 10
+    still_window: int = 8
+    still_band_m: float = 0.02
+    move_threshold_m: float = 0.03
+    still_band_deg: float = 4.0
+    move_threshold_deg: float = 6.0
+    side_on_deg: float = 35.0
+    depth_hysteresis_m: float = 0.05
+    direction_deadband_m: float = 0.02
+    swaps: bool = True
+    calibrate: bool = True
+    calibration_seconds: float = 1.0
+    facing_tolerance_deg: float = 20.0
+    inferred_weight: float = 0.25
+    twist_band_deg: tuple[float, float] = (10.0, 25.0)
+    twist_rate: float = 0.05
+    chest_share: float = 0.0
+    swap_cost_ratio: float = 0.35
+    swap_min_evidence_m2: float = 0.02
+    swap_min_pairs: int = 4
+    swap_gap_s: float = 0.25
+    depth_trust_m: float = 0.08
+    max_twist_deg: float = 60.0
+    feet_margin_deg: float = 40.0
+    min_line_m: float = 0.03
+    feet_decisive: float = 0.5
+    feet_vote_frames: int = 6
+    feet_min_across: float = 0.5
+    feet_initial_decisive: float = 0.85
+    mirror_persist_frames: int = 3
+    max_step_deg: float = 90.0
+    jump_persist_frames: int = 3
+
+    def __post_init__(self):
+        if self.variant not in VARIANTS:
+            raise ConfigError(f"turning filter variant {self.variant!r} unknown; use one of {', '.join(VARIANTS)}")
+        for name in ("shoulder_thresholds", "hip_thresholds"):
+            d_max, d_min = getattr(self, name)
+            if not (np.isfinite(d_max) and np.isfinite(d_min) and d_max > d_min >= 0.0):
+                raise ConfigError(f"turning filter {name} = {(d_max, d_min)}: need d_max > d_min >= 0 (metres)")
+        for name in ("weights", "weights_without_face"):
+            w = getattr(self, name)
+            if len(w) != 3 or min(w) < 0 or not math.isclose(sum(w), 1.0, abs_tol=1e-6):
+                raise ConfigError(f"turning filter {name} = {w}: need three weights >= 0 summing to 1")
+        if self.d_s < 1 or self.still_window < 2:
+            raise ConfigError(f"turning filter d_s = {self.d_s}, still_window = {self.still_window}: need d_s >= 1, window >= 2")
+
+
+@dataclass
+class TurnResult:
+    """One frame's turning estimate (degrees, unwrapped, SPEC §3 yaw convention).
+
+    ``yaw_deg``: filtered root (pelvis) yaw; ``chest_yaw_deg``: chest yaw (the
+    spine twists by ``chest − yaw``); ``raw_yaw_deg``: the hip line's own
+    angle on the sensor's labels (what "only retarget" sees);
+    ``region``: +1 front, −1 back; ``phi_deg``: unsigned turning angle Φ
+    (0 facing, 90 side-on); ``calibrated``: frontal widths are the performer's.
+    """
+
+    yaw_deg: float
+    chest_yaw_deg: float
+    raw_yaw_deg: float
+    region: int
+    phi_deg: float
+    calibrated: bool
+    pelvis_yaw_deg: float = 0.0
+    raw_chest_yaw_deg: float = 0.0
+    held: bool = False
+
+
+class StillCompensator:
+    """Causal form of the paper's vibration compensation ``L_loss`` (Eq. 3) on one scalar signal.
+
+    ``update(value) -> value + L_loss``. See :class:`TurningSettings` for the
+    still/moving rule; ``circular=True`` treats the signal as degrees.
+    """
+
+    def __init__(self, d_s: int, window: int, band: float, move_threshold: float, *, circular: bool = False):
+        self.d_s, self.band, self.move_threshold, self.circular = d_s, band, move_threshold, circular
+        self.recent: deque[float] = deque(maxlen=window)
+        self.reset()
+
+    def reset(self) -> None:
+        self.recent.clear()
+        self.still = False
+        self.start = 0.0
+        self.frames = 0
+        self.loss = 0.0
+        self.loss_at_move = 0.0
+
+    def _diff(self, a: float, b: float) -> float:
+        d = a - b
+        return (d + 180.0) % 360.0 - 180.0 if self.circular else d
+
+    def update(self, value: float) -> float:
+        if self.recent and self.circular:  # keep the window unwrapped around its newest value
+            value = self.recent[-1] + self._diff(value, self.recent[-1])
+        self.recent.append(value)
+        if self.still and abs(self._diff(value, self.start)) > self.move_threshold:
+            self.still, self.frames, self.loss_at_move = False, 0, self.loss
+        elif not self.still and len(self.recent) == self.recent.maxlen and np.ptp(self.recent) <= self.band:
+            self.still, self.frames = True, 0
+            self.start = float(np.mean(self.recent))
+        self.frames += 1
+        if self.still:
+            target = self._diff(self.start, value)
+            # Move from the loss we had toward the full compensation, reaching it after d_s frames.
+            remaining = max(self.d_s - self.frames + 1, 1)
+            self.loss += (target - self.loss) / remaining
+        else:
+            self.loss = self.loss_at_move * max(0.0, 1.0 - self.frames / self.d_s)
+        return value + self.loss
+
+
+def width_angle(width: float, d_max: float, d_min: float) -> float:
+    """Corrected Eq. 4: ``(π/2)·clip((d_max − L)/(d_max − d_min), 0, 1)`` in radians (0 facing, π/2 side-on)."""
+    return 0.5 * math.pi * min(max((d_max - width) / (d_max - d_min), 0.0), 1.0)
+
+
+def arccos_angle(width: float, frontal: float) -> float:
+    """``arccos(L / L_front)`` in radians: the geometric angle of a segment of frontal length ``L_front``."""
+    return math.acos(min(max(width / frontal, 0.0), 1.0))
+
+
+def image_width(positions: np.ndarray, pair: tuple[int, int]) -> float:
+    """Distance (m) between two joints projected on the image plane (world X–Z)."""
+    d = positions[pair[0]] - positions[pair[1]]
+    return math.hypot(d[0], d[2])
+
+
+def line_yaw(positions: np.ndarray, pair: tuple[int, int]) -> float:
+    """Yaw (degrees) of the body whose left−right vector is this pair's: ``atan2(Δy, Δx)``."""
+    d = positions[pair[0]] - positions[pair[1]]
+    return math.degrees(math.atan2(d[1], d[0]))
+
+
+def otsu_two_thresholds(values: np.ndarray, *, bins: int = 64) -> tuple[float, float]:
+    """Two thresholds ``(t_low, t_high)`` splitting ``values`` into three classes (Eq. 2, multi-level Otsu).
+
+    The pair maximising the between-class variance ``Σ w_k (μ_k − μ)²`` over a
+    ``bins``-bin histogram; thresholds sit at bin edges.
+    """
+    v = np.asarray(values, dtype=np.float64)
+    v = v[np.isfinite(v)]
+    if v.size < 3 or np.ptp(v) <= 0:
+        raise ConfigError("threshold calibration needs a recorded turn: the width curve is empty or flat")
+    hist, edges = np.histogram(v, bins=bins)
+    p = hist / hist.sum()
+    centres = 0.5 * (edges[:-1] + edges[1:])
+    cw = np.concatenate([[0.0], np.cumsum(p)])  # cw[i] = weight of bins < i
+    cm = np.concatenate([[0.0], np.cumsum(p * centres)])
+    mu = cm[-1]
+    best, best_pair = -1.0, (1, 2)
+    for a in range(1, bins - 1):
+        for b in range(a + 1, bins):
+            w = (cw[a], cw[b] - cw[a], 1.0 - cw[b])
+            m = (cm[a], cm[b] - cm[a], mu - cm[b])
+            if min(w) <= 0:
+                continue
+            score = sum(m[k] ** 2 / w[k] for k in range(3)) - mu * mu
+            if score > best:
+                best, best_pair = score, (a, b)
+    return float(edges[best_pair[0]]), float(edges[best_pair[1]])
+
+
+def _wrap(deg: float) -> float:
+    return (deg + 180.0) % 360.0 - 180.0
+
+
+def _fold(deg: float) -> float:
+    """Unsigned angle from facing, folded onto [0, 90]: 0 facing or back, 90 side-on."""
+    a = abs(_wrap(deg))
+    return 180.0 - a if a > 90.0 else a
+
+
+def _confidence(states: np.ndarray, pair: tuple[int, int], inferred_weight: float) -> float:
+    s = min(int(states[pair[0]]), int(states[pair[1]]))
+    return 1.0 if s >= TRACKED else (inferred_weight if s == INFERRED else 0.0)
+
+
+def _usable(positions: np.ndarray, states: np.ndarray, pair: tuple[int, int]) -> bool:
+    return bool(np.isfinite(positions[list(pair)]).all() and min(states[pair[0]], states[pair[1]]) > 0)
+
+
+def _feet_forward(p: np.ndarray, st: np.ndarray) -> np.ndarray | None:
+    """Unit facing direction (XY) from the ankle→foot vectors, or None when the feet are not usable."""
+    total = np.zeros(2)
+    for ankle, foot in ((J["AnkleLeft"], J["FootLeft"]), (J["AnkleRight"], J["FootRight"])):
+        if _usable(p, st, (ankle, foot)):
+            total += p[foot, :2] - p[ankle, :2]
+    n = math.hypot(total[0], total[1])
+    return None if n < 0.04 else total / n
+
+
+def check_body(positions, states) -> tuple[np.ndarray, np.ndarray]:
+    """Validate one canonical body: ``positions (25, 3)`` float, ``states (25,)`` int8."""
+    p = np.asarray(positions, dtype=np.float64)
+    if p.shape != (NUM_JOINTS, 3):
+        raise ConfigError(f"turning filter: expected positions (25, 3) on the canonical body, got {p.shape}")
+    if states is None:
+        s = np.where(np.isfinite(p).all(axis=1), TRACKED, 0).astype(np.int8)
+    else:
+        s = np.asarray(states, dtype=np.int8)
+        if s.shape != (NUM_JOINTS,):
+            raise ConfigError(f"turning filter: expected states (25,), got {s.shape}")
+    return p, s
+
+
+@dataclass
+class _Calibration:
+    frontal_shoulders: float | None = None
+    frontal_hips: float | None = None
+    shoulder_thresholds: tuple[float, float] | None = None
+    hip_thresholds: tuple[float, float] | None = None
+    samples: list = field(default_factory=list)
+    first_t: float | None = None
+
+
+class TurningFilter:
+    """One performer's turning filter; see the module docstring for the order of calls.
+
+    >>> f = TurningFilter(TurningSettings(variant="paper"))
+    """
+
+    def __init__(self, settings: TurningSettings | None = None):
+        self.settings = settings or TurningSettings()
+        self.reset()
+
+    # ----------------------------------------------------------------- state
+    def reset(self) -> None:
+        """Forget everything (region, calibration gathered online, compensation, last output)."""
+        s = self.settings
+        self.region = 1
+        self._depth_sign = 0  # last confident sign of the sensor-labelled shoulder depth order
+        self._last_body = None  # robust: (positions, valid) of the last frame with a body, sensor labels
+        self._last_body_t = None
+        self._feet_disagree = 0.0
+        self._feet_seen = False
+        self._mirror_votes: dict = {}
+        self._jumps: dict = {}
+        self._lengths = {SHOULDERS: deque(maxlen=90), HIPS: deque(maxlen=90)}
+        self._twist = None  # robust: slow estimate of chest − pelvis yaw (degrees)
+        self._phi_prev = 0.0
+        self._eps = 1
+        self._relabelled_since_update = False
+        self._last: TurnResult | None = None
+        self._cal = _Calibration()
+        self._calibrated_fixed = False
+        self._comp_s = StillCompensator(s.d_s, s.still_window, s.still_band_m, s.move_threshold_m)
+        self._comp_h = StillCompensator(s.d_s, s.still_window, s.still_band_m, s.move_threshold_m)
+        self._comp_chest = StillCompensator(s.d_s, s.still_window, s.still_band_deg, s.move_threshold_deg, circular=True)
+        self._comp_pelvis = StillCompensator(s.d_s, s.still_window, s.still_band_deg, s.move_threshold_deg, circular=True)
+
+    @property
+    def calibrated(self) -> bool:
+        return self._cal.frontal_shoulders is not None or self._cal.shoulder_thresholds is not None
+
+    def thresholds(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """``((d_max, d_min) shoulders, (d_max, d_min) hips)`` in use now (metres)."""
+        s, c = self.settings, self._cal
+        if s.variant == "paper" or not s.calibrate:
+            return s.shoulder_thresholds, s.hip_thresholds
+        out = []
+        for thr, frontal, published in ((c.shoulder_thresholds, c.frontal_shoulders, s.shoulder_thresholds),
+                                        (c.hip_thresholds, c.frontal_hips, s.hip_thresholds)):
+            if thr is not None:
+                out.append(thr)
+            elif frontal is not None:
+                out.append((frontal, frontal * published[1] / published[0]))
+            else:
+                out.append(published)
+        return out[0], out[1]
+
+    def frontal_widths(self) -> tuple[float, float]:
+        """``(shoulders, hips)`` frontal widths (m): calibrated; else, for the robust variant, the median
+        horizontal length of the line over recent frames where it was tracked and within 30° of
+        facing or back-facing (a length does not depend on yaw); else the published ``d_max``."""
+        s, c = self.settings, self._cal
+        out = []
+        for cal, pair, published in ((c.frontal_shoulders, SHOULDERS, s.shoulder_thresholds[0]),
+                                     (c.frontal_hips, HIPS, s.hip_thresholds[0])):
+            seen = self._lengths[pair]
+            if cal is not None:
+                out.append(cal)
+            elif s.variant == "robust" and len(seen) >= 5:
+                out.append(float(np.median(seen)))
+            else:
+                out.append(published)
+        return out[0], out[1]
+
+    def _observe_lengths(self, p: np.ndarray, st: np.ndarray) -> None:
+        for pair in (SHOULDERS, HIPS):
+            if _confidence(st, pair, 0.0) >= 1.0 and np.isfinite(p[list(pair)]).all():
+                d = p[pair[0]] - p[pair[1]]
+                if _fold(math.degrees(math.atan2(d[1], d[0]))) < 30.0:
+                    self._lengths[pair].append(math.hypot(d[0], d[1]))
+
+    # ----------------------------------------------------------- calibration
+    def calibrate_from(self, times, positions, states=None, *, turn: bool | None = None) -> dict:
+        """Calibrate from recorded frames of this performer (relabelled or not: widths do not care).
+
+        ``times (F,)`` s, ``positions (F, 25, 3)``, ``states (F, 25)``. The
+        frontal widths come from the frames facing the sensor; when the frames
+        hold a turn (``turn=None``: the shoulder width spans more than half its
+        frontal value) the thresholds ``(d_max, d_min)`` come from the
+        two-threshold Otsu of each width curve. Returns what was calibrated.
+        """
+        t = np.asarray(times, dtype=np.float64)
+        p = np.asarray(positions, dtype=np.float64)
+        if p.ndim != 3 or p.shape[1:] != (NUM_JOINTS, 3) or len(t) != len(p):
+            raise ConfigError(f"calibrate_from: expected times (F,) and positions (F, 25, 3); got {t.shape}, {p.shape}")
+        st = np.full(p.shape[:2], TRACKED, np.int8) if states is None else np.asarray(states, np.int8)
+        ws, wh, facing = [], [], []
+        for i in range(len(p)):
+            if not (_usable(p[i], st[i], SHOULDERS) and _usable(p[i], st[i], HIPS)):
+                continue
+            ws.append(image_width(p[i], SHOULDERS))
+            wh.append(image_width(p[i], HIPS))
+            facing.append(abs(_wrap(line_yaw(p[i], SHOULDERS))) <= self.settings.facing_tolerance_deg)
+        if not ws:
+            raise ConfigError("calibrate_from: no frame has both shoulders and both hips tracked")
+        ws, wh, facing = np.array(ws), np.array(wh), np.array(facing)
+        out: dict = {}
+        if facing.sum() >= 3:
+            self._cal.frontal_shoulders = float(np.median(ws[facing]))
+            self._cal.frontal_hips = float(np.median(wh[facing]))
+            out.update(frontal_shoulders=self._cal.frontal_shoulders, frontal_hips=self._cal.frontal_hips)
+        if turn is None:
+            turn = np.ptp(ws) > 0.5 * np.percentile(ws, 95)
+        if turn:
+            lo, hi = otsu_two_thresholds(ws)
+            self._cal.shoulder_thresholds = (hi, lo)
+            lo, hi = otsu_two_thresholds(wh)
+            self._cal.hip_thresholds = (hi, lo)
+            out.update(shoulder_thresholds=self._cal.shoulder_thresholds, hip_thresholds=self._cal.hip_thresholds)
+        if not out:
+            raise ConfigError("calibrate_from: no facing frames and no turn in the frames given; record a facing second or a turn")
+        self._calibrated_fixed = True
+        return out
+
+    def _calibrate_online(self, t: float, p: np.ndarray, st: np.ndarray) -> None:
+        s, c = self.settings, self._cal
+        if self._calibrated_fixed or not s.calibrate or s.variant == "paper" or c.frontal_shoulders is not None:
+            return
+        if not (_usable(p, st, SHOULDERS) and _usable(p, st, HIPS)) or min(st[list(SHOULDERS + HIPS)]) < TRACKED:
+            return
+        if _fold(line_yaw(p, SHOULDERS)) > s.facing_tolerance_deg:  # facing or back-facing: both show the full width
+            return
+        if c.first_t is None:
+            c.first_t = t
+        c.samples.append((image_width(p, SHOULDERS), image_width(p, HIPS)))
+        if t - c.first_t >= s.calibration_seconds and len(c.samples) >= 5:
+            arr = np.array(c.samples)
+            c.frontal_shoulders, c.frontal_hips = (float(v) for v in np.median(arr, axis=0))
+
+    # --------------------------------------------------------------- relabel
+    def relabel(self, t: float, positions, states=None) -> tuple[np.ndarray, np.ndarray]:
+        """Update the front/back region from the sensor's labels and return the body with true labels.
+
+        ``positions (25, 3)`` world metres as the sensor labelled them,
+        ``states (25,)``. While in the back region of a source that swaps,
+        left and right labels are exchanged (positions are kept, only names
+        change). Call before any smoothing.
+        """
+        p, st = check_body(positions, states)
+        if self.settings.variant == "robust" and self.settings.swaps:
+            self._region_robust(t, p, st)
+        else:
+            self._region_algorithm1(p, st)
+        self._relabelled_since_update = True
+        if self.settings.swaps and self.region < 0:
+            return p[MIRROR].copy(), st[MIRROR].copy()
+        return p.copy(), st.copy()
+
+    def _region_algorithm1(self, p: np.ndarray, st: np.ndarray) -> None:
+        """Algorithm 1's region: flip on a confident change of the sensor's shoulder depth order near side-on."""
+        s = self.settings
+        if not _usable(p, st, SHOULDERS):
+            return
+        d = p[SHOULDERS[0]] - p[SHOULDERS[1]]
+        # Near side-on, measured on the line itself: a turn that passes through facing changes the
+        # depth order with the line nearly across the image, a sensor's label swap with it nearly in depth.
+        side_on = _fold(math.degrees(math.atan2(d[1], d[0]))) >= s.side_on_deg
+        # Swapping sensors flip the depth order when they swap labels; true labels flip the across order.
+        signal = d[1] if s.swaps else d[0] * self.region
+        if abs(signal) <= s.depth_hysteresis_m:
+            return
+        sign = 1 if signal > 0 else -1
+        if s.swaps:
+            if self._depth_sign and sign != self._depth_sign and side_on:
+                self.region = -self.region
+            self._depth_sign = sign
+        elif sign < 0 and side_on:
+            self.region = -self.region
+
+    def _region_robust(self, t: float, p: np.ndarray, st: np.ndarray) -> None:
+        """Our region rule: a sensor's label swap shows as every left/right pair of joints trading
+        places between consecutive frames, so the swapped assignment explains the new frame much
+        better than the kept one; the feet, which point forward whatever their labels, vote slowly
+        against a region that disagrees with them (and set it on the first frame they are clear)."""
+        s = self.settings
+        ok = np.isfinite(p).all(axis=1) & (st > 0)
+        prev = self._last_body
+        if prev is not None and t - self._last_body_t <= s.swap_gap_s:
+            p0, ok0 = prev
+            both = ok[_LEFT] & ok[_RIGHT] & ok0[_LEFT] & ok0[_RIGHT]
+            if both.sum() >= s.swap_min_pairs:
+                L, R = p[_LEFT][both], p[_RIGHT][both]
+                L0, R0 = p0[_LEFT][both], p0[_RIGHT][both]
+                kept = float(np.sum((L - L0) ** 2) + np.sum((R - R0) ** 2))
+                traded = float(np.sum((L - R0) ** 2) + np.sum((R - L0) ** 2))
+                if traded < s.swap_cost_ratio * kept and kept - traded > s.swap_min_evidence_m2:
+                    self.region = -self.region
+                    self._feet_disagree = 0.0
+        if ok.any():
+            self._last_body = (p.copy(), ok.copy())
+            self._last_body_t = t
+        lines = []
+        for pair in (SHOULDERS, HIPS):
+            if _usable(p, st, pair):
+                d = p[pair[0], :2] - p[pair[1], :2]
+                n = math.hypot(d[0], d[1])
+                lines.append(d / n if n >= s.min_line_m else None)
+            else:
+                lines.append(None)
+        # Feet vote: facing from the ankle->foot vectors; do the sensor's lines point to that facing's left?
+        forward = _feet_forward(p, st)
+        # Only lines well across the image count: near side-on the hidden joint's depth is a guess,
+        # so the depth component (all that is left of the line there) says nothing about the labels.
+        valid = [v for v in lines if v is not None and abs(v[0]) >= s.feet_min_across]
+        if forward is None or not valid:
+            return
+        left = np.array([-forward[1], forward[0]])  # forward rotated +90° about Z
+        score = float(np.mean([np.dot(v, left) for v in valid]))
+        if abs(score) < s.feet_decisive:
+            return
+        says_swapped = score < 0
+        if not self._feet_seen:  # the first clear frame sets the region: a performer may start side-on, swapped
+            if abs(score) < s.feet_initial_decisive:
+                return
+            self._feet_seen = True
+            self.region = -1 if says_swapped else 1
+            return
+        disagree = says_swapped != (self.region < 0)
+        rate = 1.0 / max(s.feet_vote_frames, 1)
+        self._feet_disagree += rate * ((1.0 if disagree else 0.0) - self._feet_disagree)
+        if self._feet_disagree > 0.8:
+            self.region = -self.region
+            self._feet_disagree = 0.0
+
+    # ---------------------------------------------------------------- update
+    def update(self, t: float, positions, states=None, face_yaw_deg: float | None = None) -> TurnResult:
+        """This frame's yaw from the relabelled body (``relabel`` output, smoothed or not).
+
+        ``positions (25, 3)`` world metres with true labels, ``states (25,)``,
+        ``face_yaw_deg`` the face tracker's yaw (degrees) or None. When
+        ``relabel`` was not called since the last update, it is called here
+        (the body is then taken as the sensor labelled it). Frames without
+        usable shoulders hold the previous result (``held=True``).
+        """
+        if not self._relabelled_since_update:
+            positions, states = self.relabel(t, positions, states)
+        self._relabelled_since_update = False
+        p, st = check_body(positions, states)
+        if not (_usable(p, st, SHOULDERS) and _usable(p, st, HIPS)):
+            if self._last is None:
+                return TurnResult(0.0, 0.0, 0.0, self.region, 0.0, self.calibrated, 0.0, 0.0, held=True)
+            return replace(self._last, held=True, region=self.region)
+        self._calibrate_online(t, p, st)
+        if self.settings.variant == "robust":
+            res = self._update_robust(p, st)
+        else:
+            res = self._update_paper(p, st, face_yaw_deg)
+        res.raw_yaw_deg = self._unwrap_raw("raw_yaw_deg", line_yaw(p[MIRROR] if self._swapped() else p, HIPS))
+        res.raw_chest_yaw_deg = self._unwrap_raw("raw_chest_yaw_deg", line_yaw(p[MIRROR] if self._swapped() else p, SHOULDERS))
+        self._last = res
+        return res
+
+    def _swapped(self) -> bool:
+        return self.settings.swaps and self.region < 0
+
+    def _unwrap_raw(self, name: str, deg: float) -> float:
+        prev = None if self._last is None else getattr(self._last, name)
+        return deg if prev is None else prev + _wrap(deg - prev)
+
+    def _unwrap(self, name: str, deg: float) -> float:
+        prev = None if self._last is None else getattr(self._last, name)
+        return deg if prev is None else prev + _wrap(deg - prev)
+
+    def _direction(self, p: np.ndarray) -> int:
+        """Algorithm 1's ε on true labels: +1 when the left shoulder is deeper (turning left)."""
+        dy = p[SHOULDERS[0], 1] - p[SHOULDERS[1], 1]
+        band = self.settings.direction_deadband_m  # sensor noise must not flip ε while facing
+        if dy > band:
+            self._eps = 1
+        elif dy < -band:
+            self._eps = -1
+        return self._eps
+
+    def _signed(self, phi_deg: float, eps: int) -> float:
+        return eps * phi_deg if self.region > 0 else eps * (180.0 - phi_deg)
+
+    def _update_paper(self, p: np.ndarray, st: np.ndarray, face_yaw_deg: float | None) -> TurnResult:
+        s = self.settings
+        (s_max, s_min), (h_max, h_min) = self.thresholds()
+        ls, lh = image_width(p, SHOULDERS), image_width(p, HIPS)
+        if s.vibration_compensation:
+            ls, lh = self._comp_s.update(ls), self._comp_h.update(lh)
+        e_s = math.degrees(width_angle(ls, s_max, s_min))
+        e_h = math.degrees(width_angle(lh, h_max, h_min))
+        use_face = face_yaw_deg is not None and np.isfinite(face_yaw_deg) and self._phi_prev <= s.face_cutoff_deg
+        lam_s, lam_h, lam_f = s.weights if use_face else s.weights_without_face
+        e_f = abs(float(face_yaw_deg)) if use_face else 0.0
+        phi = lam_s * e_s + lam_h * e_h + lam_f * e_f
+        self._phi_prev = phi
+        eps = self._direction(p)
+        return TurnResult(
+            yaw_deg=self._unwrap("yaw_deg", self._signed(phi, eps)),
+            chest_yaw_deg=self._unwrap("chest_yaw_deg", self._signed(e_s, eps)),
+            raw_yaw_deg=0.0, region=self.region, phi_deg=phi, calibrated=self.calibrated,
+            pelvis_yaw_deg=self._unwrap("pelvis_yaw_deg", self._signed(e_h, eps)),
+        )
+
+    def _line_estimate(self, p: np.ndarray, st: np.ndarray, pair, frontal: float, ref: float | None,
+                       feet: float | None):
+        """``(yaw degrees, weight)`` of one relabelled line, near ``ref`` (the previous estimate) when ambiguous.
+
+        The unsigned angle blends the line's own angle with ``arccos(width / frontal)``: near side-on
+        a hidden joint's depth is pulled toward its visible twin (the line reads too frontal) while
+        the width keeps shrinking and is at its most precise (arccos is steepest near 0), so the
+        width's say grows from none at a width angle of 40° to all of it at 70°, and takes at least
+        the say an inferred joint loses. Near facing the line's angle is far less noisy than the width's.
+        """
+        s = self.settings
+        d = p[pair[0]] - p[pair[1]]
+        line = math.degrees(math.atan2(d[1], d[0]))
+        conf = _confidence(st, pair, s.inferred_weight)
+        phi_l = _fold(line)
+        phi_w = math.degrees(arccos_angle(image_width(p, pair), frontal))
+        b = max(min(max((phi_w - 40.0) / 30.0, 0.0), 1.0), 1.0 - conf)
+        phi = (1.0 - b) * phi_l + b * phi_w
+        front = abs(_wrap(line)) <= 90.0
+        yaw = (1.0 if _wrap(line) >= 0 else -1.0) * (phi if front else 180.0 - phi)
+        # A hidden joint's depth is a guess, so when the depth span is weak (below depth_trust_m, or
+        # below half of what the angle implies) the depth-mirrored reading (−yaw) may be the true one:
+        # the feet (pointing forward whatever their labels) decide when they clearly prefer it; without
+        # feet, continuity decides near side-on.
+        weak = abs(d[1]) < max(s.depth_trust_m, 0.8 * frontal * math.sin(math.radians(phi)))
+        if weak and feet is not None:
+            wants = abs(_wrap(-yaw - feet)) < abs(_wrap(yaw - feet)) - s.feet_margin_deg
+            # A mirror that jumps far from the previous estimate must be wanted a few frames running:
+            # a fast spin (a hop) can leave the feet behind for a frame or two.
+            jump = ref is not None and abs(_wrap(-yaw - ref)) > abs(_wrap(yaw - ref)) + 90.0
+            self._mirror_votes[pair] = self._mirror_votes.get(pair, 0) + 1 if wants and jump else 0
+            if wants and (not jump or self._mirror_votes[pair] >= s.mirror_persist_frames):
+                yaw = -yaw
+        elif weak and ref is not None and max(phi_w, phi_l) >= 60.0 and abs(d[1]) < s.depth_trust_m:
+            if abs(_wrap(-yaw - ref)) < abs(_wrap(yaw - ref)):
+                yaw = -yaw
+        return yaw, max(conf, s.inferred_weight)
+
+    def _rate_guard(self, name: str, value: float) -> float:
+        """Hold the previous estimate through a jump no body can make (over ``max_step_deg`` in one
+        frame) unless it persists for ``jump_persist_frames`` frames: then it was a correction."""
+        s = self.settings
+        prev = None if self._last is None else getattr(self._last, name)
+        if prev is not None and abs(value - prev) > s.max_step_deg:
+            self._jumps[name] = self._jumps.get(name, 0) + 1
+            if self._jumps[name] < s.jump_persist_frames:
+                return prev
+        self._jumps[name] = 0
+        return value
+
+    def _update_robust(self, p: np.ndarray, st: np.ndarray) -> TurnResult:
+        s = self.settings
+        self._observe_lengths(p, st)
+        fs, fh = self.frontal_widths()
+        last = self._last
+        forward = _feet_forward(p, st)
+        feet = None if forward is None else math.degrees(math.atan2(forward[0], -forward[1]))
+        chest, w_c = self._line_estimate(p, st, SHOULDERS, fs, None if last is None else last.chest_yaw_deg, feet)
+        pelvis, w_p = self._line_estimate(p, st, HIPS, fh, None if last is None else last.pelvis_yaw_deg, feet)
+        # Anatomy: the pelvis cannot face far from the chest; a hip line past that is read depth-mirrored.
+        if abs(_wrap(pelvis - chest)) > s.max_twist_deg and abs(_wrap(-pelvis - chest)) < abs(_wrap(pelvis - chest)):
+            pelvis = -pelvis
+        if s.vibration_compensation:
+            prev_c = chest if self._last is None else self._last.chest_yaw_deg
+            prev_p = pelvis if self._last is None else self._last.pelvis_yaw_deg
+            chest = self._comp_chest.update(prev_c + _wrap(chest - prev_c))
+            pelvis = self._comp_pelvis.update(prev_p + _wrap(pelvis - prev_p))
+        chest = self._rate_guard("chest_yaw_deg", self._unwrap("chest_yaw_deg", chest))
+        pelvis = self._rate_guard("pelvis_yaw_deg", self._unwrap("pelvis_yaw_deg", pelvis))
+        # Root: the pelvis (SPEC §5: the root follows the pelvis, the spine twists by chest − root).
+        # The shoulder line is wider and steadier, so its frame-to-frame change helps the pelvis as
+        # long as the twist stays what it has been lately: fuse the chest minus a slow twist estimate.
+        twist_now = _wrap(chest - pelvis)
+        if self._twist is None or abs(_wrap(twist_now - self._twist)) > s.twist_band_deg[1]:
+            self._twist = twist_now
+        else:
+            self._twist += s.twist_rate * _wrap(twist_now - self._twist)
+        lo, hi = s.twist_band_deg
+        agreement = min(max((hi - abs(_wrap(twist_now - self._twist))) / (hi - lo), 0.0), 1.0)
+        share = s.chest_share * w_c / (s.chest_share * w_c + (1.0 - s.chest_share) * w_p) * agreement
+        root = pelvis + share * _wrap(chest - self._twist - pelvis)
+        root = self._unwrap("yaw_deg", root)
+        phi = _fold(root)
+        self._phi_prev = phi
+        return TurnResult(yaw_deg=root, chest_yaw_deg=chest, raw_yaw_deg=0.0, region=self.region, phi_deg=phi,
+                          calibrated=self.calibrated, pelvis_yaw_deg=pelvis)
+
+
+RUN_FIELDS = ("yaw_deg", "chest_yaw_deg", "pelvis_yaw_deg", "raw_yaw_deg", "raw_chest_yaw_deg", "region", "phi_deg",
+              "calibrated", "held")
+
+
+def run_filter(times, positions, states=None, settings: TurningSettings | None = None, *,
+               face_yaw_deg=None, calibration_frames=None, smoother=None) -> dict[str, np.ndarray]:
+    """Run relabel + update over a whole take of one performer.
+
+    ``times (F,)`` s, ``positions (F, 25, 3)`` world metres as the sensor
+    labelled them, ``states (F, 25)``, ``face_yaw_deg (F,)`` or None.
+    ``calibration_frames``: optional ``(times, positions, states)`` of a
+    recorded turn given to :meth:`TurningFilter.calibrate_from` first.
+    ``smoother``: optional object with ``update(t, positions, states)``
+    (core.smoothing) applied between relabel and update.
+    Returns arrays ``(F,)`` for each of ``RUN_FIELDS`` plus ``positions``
+    ``(F, 25, 3)`` and ``states`` with the labels un-swapped.
+    """
+    t = np.asarray(times, dtype=np.float64)
+    p = np.asarray(positions, dtype=np.float64)
+    if p.ndim != 3 or p.shape[1:] != (NUM_JOINTS, 3) or t.shape != (len(p),):
+        raise ConfigError(f"run_filter: expected times (F,) and positions (F, 25, 3); got {t.shape}, {p.shape}")
+    st = np.where(np.isfinite(p).all(axis=2), TRACKED, 0).astype(np.int8) if states is None else np.asarray(states, np.int8)
+    filt = TurningFilter(settings)
+    if calibration_frames is not None:
+        filt.calibrate_from(*calibration_frames)
+    out = {k: np.zeros(len(t)) for k in RUN_FIELDS}
+    relabelled = np.full_like(p, np.nan)
+    rel_states = np.zeros_like(st)
+    for i in range(len(t)):
+        q, s_i = filt.relabel(t[i], p[i], st[i])
+        relabelled[i], rel_states[i] = q, s_i
+        if smoother is not None:
+            q = smoother.update(t[i], q, s_i)
+        face = None if face_yaw_deg is None else face_yaw_deg[i]
+        res = filt.update(t[i], q, s_i, face)
+        for k in RUN_FIELDS:
+            out[k][i] = getattr(res, k)
+    out["positions"], out["states"] = relabelled, rel_states
+    return out
+
+
+def settings_for(variant: str, **overrides) -> TurningSettings:
+    """Settings of a named variant with any field overridden (unknown fields are a ConfigError)."""
+    known = {f.name for f in fields(TurningSettings)}
+    bad = sorted(set(overrides) - known)
+    if bad:
+        raise ConfigError(f"unknown turning setting(s) {', '.join(bad)}; known: {', '.join(sorted(known))}")
+    return TurningSettings(variant=variant, **overrides)
+
+
+__all__ = [
+    "VARIANTS", "TurningSettings", "TurnResult", "TurningFilter", "StillCompensator", "run_filter", "settings_for",
+    "width_angle", "arccos_angle", "image_width", "line_yaw", "otsu_two_thresholds", "check_body",
+    "PAPER_SHOULDER_THRESHOLDS", "PAPER_HIP_THRESHOLDS",
+]

@@ -1,0 +1,120 @@
+"""``python -m kinect_retarget eval``: real subprocesses on real take files, tables and JSON."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from kinect_retarget.core.skeleton import Body, Frame, Take, TakeHeader
+from kinect_retarget.io.krec import write_krec
+from tests.conftest import REPO, SAMPLES
+from tests.core.turning_bodies import sensed, turn_profile, turned
+
+ROWS = {"raw_hips", "raw_shoulders", "paper", "paper_calibrated", "robust"}
+
+
+def _cli(*args, timeout=300):
+    return subprocess.run([sys.executable, "-m", "kinect_retarget", "eval", *map(str, args)], cwd=REPO,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def _toy_take(tmp_path, rng):
+    t, yaw = turn_profile()
+    p, st = sensed(turned(yaw), yaw, swap_deg=95.0, noise=0.004, rng=rng)
+    header = TakeHeader(joint_set="kinect_v2", fps=30.0, source="test", space="blender_world",
+                        swaps_when_back_facing=True)
+    frames = [Frame(t=float(t[i]), seq=i, bodies=[Body(id="1", positions=p[i], states=st[i])]) for i in range(len(t))]
+    take = tmp_path / "toy.krec"
+    write_krec(take, Take(header, frames))
+    truth = tmp_path / "toy_truth.npz"
+    np.savez(truth, time=t, yaw_deg=yaw)
+    return take, truth
+
+
+def test_eval_turning_scores_a_take_against_its_truth(tmp_path, rng):
+    take, truth = _toy_take(tmp_path, rng)
+    out = tmp_path / "result.json"
+    r = _cli("turning", take, "--truth", truth, "--json", out)
+    assert r.returncode == 0, r.stderr
+    assert "robust" in r.stdout and "median" in r.stdout
+    data = json.loads(out.read_text())
+    assert set(data["rows"]) == ROWS and data["offset_known"] is False
+    robust = data["rows"]["robust"]
+    assert robust["median"] < 5.0 and robust["flips"] == 0 and robust["responsive"]
+    assert data["rows"]["raw_hips"]["p95"] > 90.0  # the sensor's labels, back-facing: wrong by 180°
+
+
+def test_eval_turning_finds_the_simulator_truth_beside_the_take(tmp_path):
+    from kinect_retarget.core import simulator
+    from kinect_retarget.core.skeleton import Take as TakeType
+    from kinect_retarget.io.bvh import bvh_to_take
+
+    source = bvh_to_take(SAMPLES / "bvh" / "scaled_131_03.bvh")
+    short = TakeType(source.header, source.frames[: len(source.frames) // 2])
+    take, truth = simulator.simulate_take(short, camera_yaw_deg=45.0, seed=3, noise=False)
+    path = tmp_path / "sim.krec"
+    write_krec(path, take)
+    simulator.write_truth(simulator.truth_path_for(path), truth)
+    out = tmp_path / "sim.json"
+    r = _cli("turning", path, "--json", out)
+    assert r.returncode == 0, r.stderr
+    data = json.loads(out.read_text())
+    assert data["offset_known"] is True
+    assert data["rows"]["robust"]["median"] < 10.0
+
+
+def test_eval_without_truth_prints_a_summary(tmp_path, rng):
+    take, _ = _toy_take(tmp_path, rng)
+    r = _cli("turning", take)
+    assert r.returncode == 0, r.stderr
+    assert "no truth" in r.stdout and "region_changes" in r.stdout
+
+
+def test_eval_all_writes_json_per_section(tmp_path):
+    out = tmp_path / "eval"
+    r = _cli("all", "--out", out, "--sections", "smoothing,still")
+    assert r.returncode == 0, r.stderr
+    assert "== smoothing" in r.stdout and "holt_default" in r.stdout
+    summary = json.loads((out / "eval.json").read_text())
+    assert set(summary) == {"smoothing", "still"}
+    smoothing = json.loads((out / "smoothing.json").read_text())
+    one = smoothing["Ges01_wavehand.csv"]
+    assert one["one_euro"]["ratio"] < 0.5 and one["one_euro"]["lag_frames"] <= 1
+
+
+def test_eval_list_and_bad_input_exit_2(tmp_path):
+    r = _cli("list")
+    assert r.returncode == 0
+    for name in ("turning_sim", "turning_keraal", "still", "smoothing"):
+        assert name in r.stdout
+    missing = _cli("turning", tmp_path / "nope.krec")
+    assert missing.returncode == 2 and missing.stderr.strip().count("\n") == 0 and "nope.krec" in missing.stderr
+    bad_section = _cli("all", "--out", tmp_path / "x", "--sections", "magic")
+    assert bad_section.returncode == 2 and "magic" in bad_section.stderr
+    take = tmp_path / "t.krec"
+    take.write_text('{"format":"krec","version":1,"joint_set":"kinect_v2","units":"m","space":"blender_world",'
+                    '"fps":30,"source":"x"}\n', encoding="utf-8")
+    bad_truth = tmp_path / "bad.npz"
+    np.savez(bad_truth, nothing=np.zeros(3))
+    r = _cli("turning", take, "--truth", bad_truth)
+    assert r.returncode == 2, r.stderr
+
+
+def test_sections_are_a_registry(tmp_path):
+    from kinect_retarget.cli import eval as ev
+
+    @ev.register_section("dummy_for_test", "a section another engineer might add")
+    def dummy(ctx):
+        return ev.SectionResult("dummy table", {"answer": 42})
+
+    try:
+        parser = __import__("kinect_retarget.cli", fromlist=["build_parser"]).build_parser()
+        args = parser.parse_args(["eval", "all", "--out", str(tmp_path), "--sections", "dummy_for_test"])
+        assert ev.run(args) == 0
+        assert json.loads((tmp_path / "dummy_for_test.json").read_text())["answer"] == 42
+    finally:
+        ev.SECTIONS.pop("dummy_for_test", None)

@@ -1,0 +1,215 @@
+"""IK on the five chains in real Blender: set-up and removal, foot locking on squats, jumps, reach, limits."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import numpy as np
+import pytest
+
+from tests.conftest import REPO, SAMPLES
+
+bpy = pytest.importorskip("bpy")
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+from kinect_retarget.blender import ik as IK  # noqa: E402
+from kinect_retarget.blender.pose import PoseWriter  # noqa: E402
+from kinect_retarget.blender.rest import rest_data  # noqa: E402
+from kinect_retarget.core import metrics, presets  # noqa: E402
+from kinect_retarget.core.coords import pose_from_floor  # noqa: E402
+from kinect_retarget.core.limits import violations  # noqa: E402
+from kinect_retarget.core.pipeline import PerformerPipeline, PipelineSettings  # noqa: E402
+from kinect_retarget.core.retarget import bind, forward_kinematics  # noqa: E402
+from kinect_retarget.core.simulator import simulate_bvh  # noqa: E402
+from kinect_retarget.core.skeleton import HAND_CLOSED, J  # noqa: E402
+
+make_fixtures = pytest.importorskip("test_blend.make_fixtures")
+
+
+def _rig(name="mixamo"):
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    obj = make_fixtures.make_fixture(name, with_mesh=False)
+    rest = rest_data(obj)
+    preset, bone_map, _ = presets.auto_detect(rest.bone_names)
+    return obj, rest, bind(rest, preset, bone_map), bone_map
+
+
+def _world_points(rest, local, root, bone_map, names, *, tails=False):
+    ri = rest.bone_names.index(bone_map["Hips"])
+    pose = forward_kinematics(rest, local, root, ri)
+    om = rest.object_matrix
+    out = {}
+    ylen = np.linalg.norm(rest.tails - rest.heads, axis=-1)
+    for n in names:
+        b = rest.bone_names.index(bone_map.get(n, n))
+        p = pose[:, b, :3, 3] + (pose[:, b, :3, 1] * ylen[b] if tails else 0.0)
+        out[n] = p @ om[:3, :3].T + om[:3, 3]
+    return out
+
+
+@pytest.fixture(scope="module")
+def cmu_run():
+    """The CMU squats/jumps clip seen by the simulated Kinect, retargeted with and without IK (numbers only)."""
+    obj, rest, rig, bone_map = _rig()
+    take, truth = simulate_bvh(SAMPLES / "bvh" / "CMU_13_29.bvh", camera_yaw_deg=20.0, seed=4)
+    t, p, s = take.arrays()
+    pipe = PerformerPipeline(rig, PipelineSettings(swaps_when_back_facing=True), camera=pose_from_floor(take.header.floor))
+    res = pipe.run(t, p, s)
+    writer = PoseWriter(obj, rest.bone_names, driven=rig.mapped_names, root_bone=bone_map["Hips"])
+    ikr = IK.IKRig(obj, rig)
+    ikr.setup()
+    local, roots, contacts = IK.run_take(ikr, writer, res)
+    feet = ("LeftFoot", "RightFoot")
+    toes = ("LeftToeBase", "RightToeBase")
+    fk = _world_points(rest, res.quats, res.root_location, bone_map, feet)
+    ikp = _world_points(rest, local, roots, bone_map, feet)
+    low = _world_points(rest, local, roots, bone_map, feet + toes, tails=True)
+    lowest = np.min([v[:, 2] for v in low.values()], axis=0)
+    return {"t": t, "truth": truth, "fk": fk, "ik": ikp, "lowest": lowest, "contacts": contacts,
+            "floor": float(min(rest.world_heads()[:, 2].min(), ikr.floor_z)), "local": local,
+            "bones": rest.bone_names, "limits": ikr.limits, "standing": ikr.floor_z + ikr.ankle_height}
+
+
+def test_setup_and_removal_leave_the_rig_as_it_was():
+    obj, rest, rig, _ = _rig()
+    def snapshot():
+        pb = obj.pose.bones
+        return (len(bpy.data.objects), len(bpy.data.collections), sorted(obj.keys()),
+                [(b.name, len(b.constraints), b.use_ik_limit_x, b.use_ik_limit_z, round(b.ik_min_x, 6),
+                  round(b.ik_max_z, 6)) for b in pb])
+    before = snapshot()
+    ikr = IK.IKRig(obj, rig)
+    assert set(ikr.setup()) == {"spine", "arm.L", "arm.R", "leg.L", "leg.R"}
+    assert IK.has_ik(obj)
+    assert snapshot() != before
+    assert bpy.data.collections.get(IK.collection_name(obj)) is not None
+    assert IK.remove_ik(obj) is True
+    assert snapshot() == before
+    assert IK.remove_ik(obj) is False  # nothing left to remove
+    # A fresh set-up changes nothing visible at rest.
+    IK.IKRig(obj, rig).setup()
+    bpy.context.view_layer.update()
+    heads = np.array([obj.evaluated_get(bpy.context.evaluated_depsgraph_get()).pose.bones[n].head for n in
+                      ("mixamorig:LeftHand", "mixamorig:LeftFoot")])
+    assert np.allclose(heads, [rest.heads[rest.bone_names.index(n)] for n in ("mixamorig:LeftHand", "mixamorig:LeftFoot")],
+                       atol=0.5)  # centimetres: the armature's own units
+
+
+def test_squats_feet_stay_planted(cmu_run):
+    r = cmu_run
+    sq = (r["t"] >= 31.5) & (r["t"] <= 38.2)
+    contacts_truth = r["truth"]["contacts"]
+    for k, side in enumerate(("LeftFoot", "RightFoot")):
+        fk = metrics.foot_skate(r["t"][sq], r["fk"][side][sq], contacts_truth[sq, k])
+        ik = metrics.foot_skate(r["t"][sq], r["ik"][side][sq], contacts_truth[sq, k])
+        assert ik <= 0.3 * fk, (side, fk, ik)
+        scores = metrics.contact_scores(r["contacts"][sq, k], contacts_truth[sq, k])
+        assert scores["precision"] >= 0.9 and scores["recall"] >= 0.9, scores
+    assert r["lowest"][sq].min() >= r["floor"] - 0.01, (r["lowest"][sq].min(), np.nonzero(r["lowest"] < r["floor"] - 0.01)[0][:20])
+
+
+def test_jumps_leave_the_floor(cmu_run):
+    r = cmu_run
+    truth = r["truth"]
+    airborne = ~truth["contacts"].any(axis=1) & (r["t"] < 4.3)
+    airborne &= truth["joints"][:, J["SpineBase"], 2] > np.percentile(truth["joints"][:, J["SpineBase"], 2], 90)
+    assert airborne.sum() >= 3
+    both = np.minimum(r["ik"]["LeftFoot"][:, 2], r["ik"]["RightFoot"][:, 2])
+    assert np.median(both[airborne]) > r["standing"] + 0.02
+
+
+def test_knees_and_elbows_stay_within_their_limits(cmu_run):
+    r = cmu_run
+    hinge = {k: v for k, v in r["limits"].items() if k.endswith(("Leg", "ForeArm")) and "Up" not in k}
+    assert len(hinge) == 4
+    assert violations(r["local"], r["bones"], hinge, tolerance_deg=2.0) == {}
+
+
+def test_reachable_hand_is_reached_and_the_elbow_follows_the_pole():
+    obj, rest, rig, bone_map = _rig()
+    ikr = IK.IKRig(obj, rig)
+    ikr.setup()
+    quats = np.tile([1.0, 0, 0, 0], (len(rest.bone_names), 1))
+    # Blender's solver starts from the current pose, which at run time is the retargeted FK pose: a bent arm.
+    fore_name = bone_map["LeftForeArm"]
+    lo, hi = ikr.limits[fore_name]
+    axis = int(np.argmax(np.abs(np.r_[hi[0] - lo[0], 0.0, hi[2] - lo[2]])))
+    half = np.radians(30.0) / 2 * (1.0 if hi[axis] > -lo[axis] else -1.0)
+    q = np.array([np.cos(half), 0.0, 0.0, 0.0])
+    q[1 + axis] = np.sin(half)
+    quats[rest.bone_names.index(fore_name)] = q
+    obj.pose.bones[fore_name].rotation_quaternion = q
+    bases = ikr.character_bases(quats, None)
+    body = np.zeros((25, 3))
+    sh = bases["arm.L"]
+    body[J["ShoulderLeft"]] = sh
+    body[J["ElbowLeft"]] = sh + (0.15, -0.2, -0.05)
+    body[J["WristLeft"]] = sh + (0.35, -0.25, 0.1)
+    body[J["SpineBase"]], body[J["SpineShoulder"]] = bases["pelvis"], bases["spine"]
+    states = np.full(25, 2, np.int8)
+    tg = ikr.compute(0.0, body, states, 0.0, bases)
+    ikr.apply(tg)
+    bpy.context.view_layer.update()
+    ev = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    mw = np.array(ev.matrix_world)
+    w = lambda v: (mw @ np.r_[np.array(v), 1.0])[:3]
+    fore = ev.pose.bones[bone_map["LeftForeArm"]]
+    wrist, elbow = w(fore.tail), w(fore.head)
+    assert np.linalg.norm(wrist - tg["arm.L"].target) < 0.02
+    # The elbow's bend plane within 15° of the captured one.
+    def normal(a, b, c):
+        n = np.cross(b - a, c - a)
+        return n / np.linalg.norm(n)
+    n_char = normal(sh, elbow, wrist)
+    n_capt = normal(body[J["ShoulderLeft"]], body[J["ElbowLeft"]], body[J["WristLeft"]])
+    assert np.degrees(np.arccos(np.clip(abs(np.dot(n_char, n_capt)), -1, 1))) < 15.0
+    # Out of reach: the arm goes straight toward the target.
+    far = body.copy()
+    far[J["ElbowLeft"]] = sh + (0.3, 0, 0.02)
+    far[J["WristLeft"]] = sh + (0.61, 0, 0.0)
+    ikr.targets.reset()
+    tg = ikr.compute(0.0, far, states, 0.0, bases)
+    tg["arm.L"].target = sh + np.array([2.0, 0.0, 0.0])
+    ikr.apply(tg)
+    bpy.context.view_layer.update()
+    ev = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    up = ev.pose.bones[bone_map["LeftArm"]]
+    fore = ev.pose.bones[bone_map["LeftForeArm"]]
+    d1 = w(up.tail) - w(up.head)
+    d2 = w(fore.tail) - w(fore.head)
+    bend = np.degrees(np.arccos(np.dot(d1, d2) / np.linalg.norm(d1) / np.linalg.norm(d2)))
+    assert bend < 8.0
+    toward = (sh + np.array([2.0, 0, 0])) - w(up.head)
+    assert np.degrees(np.arccos(np.dot(d1 + d2, toward) / np.linalg.norm(d1 + d2) / np.linalg.norm(toward))) < 8.0
+
+
+def test_closed_hand_curls_the_fingers():
+    obj, rest, rig, _ = _rig()
+    ikr = IK.IKRig(obj, rig)
+    ikr.setup()
+    assert set(ikr.fingers["left"]) == {"thumb", "index", "middle", "ring", "pinky"}
+    quats = np.tile([1.0, 0, 0, 0], (len(rest.bone_names), 1))
+    bases = ikr.character_bases(quats, None)
+    body = np.zeros((25, 3))
+    states = np.zeros(25, np.int8)
+    for k in range(10):
+        ikr.apply(ikr.compute(k / 30, body, states, 0.0, bases, hands=(HAND_CLOSED, 2)))
+    index = obj.pose.bones[ikr.fingers["left"]["index"][0]]
+    assert 2 * np.degrees(np.arccos(min(1.0, index.rotation_quaternion[0]))) > 60.0
+    right = obj.pose.bones[ikr.fingers["right"]["index"][0]]
+    assert 2 * np.degrees(np.arccos(min(1.0, right.rotation_quaternion[0]))) < 1.0  # open hand: straight
+
+
+def test_state_survives_a_save_and_reload(tmp_path):
+    obj, rest, rig, _ = _rig()
+    IK.IKRig(obj, rig).setup()
+    name = obj.name
+    path = tmp_path / "ik.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    obj = bpy.data.objects[name]
+    assert json.loads(obj[IK.STATE_KEY])["constraints"]
+    assert IK.remove_ik(obj)
+    assert not any(c.name.startswith(IK.CONSTRAINT_NAME) for pb in obj.pose.bones for c in pb.constraints)

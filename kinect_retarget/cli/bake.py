@@ -1,0 +1,52 @@
+"""``bake``: retarget a take onto a rig headless and save .blend (and optionally .bvh, .fbx, a .npz dump).
+
+``python -m kinect_retarget bake INPUT --rig RIG.(blend|fbx|glb) [--armature NAME]
+[--preset auto|NAME] [--no-filter] [--no-ik] [--no-root] [--body N] --out OUT.blend
+[--bvh OUT.bvh] [--fbx OUT.fbx] [--dump OUT.npz]`` (SPEC §14). Needs the bpy module.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from ..errors import ConfigError, NotImplementedYet
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("input", metavar="INPUT", help="take: .krec, NTU .skeleton, Kinect CSV, KERAAL .txt, BVH ...")
+    parser.add_argument("--rig", required=True, help="character: .blend, .fbx, .glb or .gltf")
+    parser.add_argument("--armature", help="armature object to drive (default: the only one in the file)")
+    parser.add_argument("--preset", default="auto", help="bone-mapping preset name or .json path (default: auto)")
+    parser.add_argument("--no-filter", action="store_true", help="no turning filter / back-facing relabel")
+    parser.add_argument("--no-ik", action="store_true", help="FK only (IK refinement is not built yet)")
+    parser.add_argument("--no-root", action="store_true", help="no root motion: the root bone stays in place")
+    parser.add_argument("--body", help="only this body (its id, or its index in order of appearance)")
+    parser.add_argument("--out", required=True, help="output .blend")
+    parser.add_argument("--bvh", help="also export BVH (one file per performer)")
+    parser.add_argument("--fbx", help="also export FBX")
+    parser.add_argument("--dump", help="also write the evaluated pose arrays (.npz, SPEC §14)")
+
+
+def run(args) -> int:
+    if args.no_ik:
+        raise NotImplementedYet("--no-ik is not available yet: IK refinement is a later issue and bake is FK only; "
+                                "leave the flag out")
+    if not str(args.out).lower().endswith(".blend"):
+        raise ConfigError(f"--out {args.out}: give a .blend path")
+    try:
+        from ..blender import bake_cli
+    except ImportError as e:
+        if e.name not in ("bpy", "mathutils"):
+            raise
+        raise ConfigError(f"bake needs Blender's bpy module ({e}); run it with a bpy Python, e.g. "
+                          ".venv/bpy45/bin/python -m kinect_retarget bake ...") from None
+    summary = bake_cli.bake(args.input, args.rig, out=args.out, armature=args.armature, preset=args.preset,
+                            use_filter=not args.no_filter, use_root=not args.no_root, body=args.body,
+                            bvh=args.bvh, fbx=args.fbx, dump=args.dump,
+                            report=lambda line: print(line, file=sys.stderr))
+    print(f"baked {len(summary.bodies)} performer(s) × {summary.frames} frames onto "
+          f"{', '.join(summary.armatures)} with preset {summary.preset!r}"
+          + (f" (prefix {summary.prefix!r})" if summary.prefix else ""))
+    for path in summary.outputs:
+        print(f"wrote {path}")
+    return 0

@@ -1,0 +1,349 @@
+"""One performer's chain from sensor body to character pose: the single place the order of the stages lives.
+
+camera → world (``core.coords.CameraPose``) → back-facing relabel and turning
+filter (``core.turning``) → jitter smoothing (``core.smoothing``) → retarget
+(``core.retarget``) → root motion (``core.rootmotion``). Used by the bake
+command (``run`` over a whole take, retarget batched over every frame) and by
+the live capture session (``step`` a frame at a time); ``process_many``
+batches several performers on the same rig into one retarget call.
+
+SPEC §2: the relabel comes before any temporal filter, so smoothing never
+blends a swapped frame with an unswapped one; the turning filter then sees
+the relabelled, smoothed body. SPEC §3: captured directions are turned by
+``filtered − raw`` pelvis yaw into character space.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Sequence
+
+import numpy as np
+
+from ..errors import ConfigError
+from .coords import CameraPose
+from .retarget import RetargetRig, retarget_frames
+from .rootmotion import RootMotion, RootMotionSettings, root_rig_for
+from .skeleton import J, NUM_JOINTS, TRACKED
+from .smoothing import make_smoother
+from .turning import TurningFilter, TurningSettings
+
+HIPS = (J["HipLeft"], J["HipRight"])
+
+
+def hip_line_yaw_deg(positions: np.ndarray, pair: tuple[int, int] = HIPS) -> np.ndarray:
+    """Yaw (degrees, SPEC §3) of the hip line ``HipLeft − HipRight`` of ``positions (..., 25, 3)`` world.
+
+    0 when the line points along +X (the body faces −Y); NaN where a hip is missing.
+    ``pair`` picks other (left, right) rows.
+    """
+    d = positions[..., pair[0], :] - positions[..., pair[1], :]
+    return np.degrees(np.arctan2(d[..., 1], d[..., 0]))
+
+
+def _wrap_deg(a):
+    return (np.asarray(a) + 180.0) % 360.0 - 180.0
+
+
+@dataclass
+class PipelineSettings:
+    """Settings of one performer's chain.
+
+    ``use_filter``: turning filter and back-facing relabel (else the raw hip-line yaw);
+    ``turning``: ``core.turning.TurningSettings`` or None for its defaults (``swaps`` is
+    set from the source); ``smoothing``: ``"none"``, ``"holt"`` or ``"one_euro"`` with
+    ``smoothing_params``; ``use_root``: write root motion; ``missing``: ``"hold"`` or
+    ``"rest"`` for bones whose joints are lost; ``min_state``: the lowest joint state used.
+    """
+
+    use_filter: bool = True
+    turning: TurningSettings | None = None
+    smoothing: str = "none"
+    smoothing_params: dict = field(default_factory=dict)
+    use_root: bool = True
+    root: RootMotionSettings = field(default_factory=RootMotionSettings)
+    missing: str = "hold"
+    min_state: int = 1
+    swaps_when_back_facing: bool = True
+    calibration_frames: int = 30
+
+
+@dataclass
+class FrameResult:
+    """One frame of one performer: ``quats (B, 4)`` local rotations, ``root_location (3,)`` (None
+    without root motion), ``yaw_deg`` the facing given to the root, ``joints (25, 3)`` and
+    ``states (25,)`` the canonical body in Blender world before smoothing/filtering."""
+
+    quats: np.ndarray
+    root_location: np.ndarray | None
+    yaw_deg: float
+    joints: np.ndarray
+    states: np.ndarray
+
+
+@dataclass
+class TakeResult:
+    """A whole take of one performer: ``quats (F, B, 4)``, ``root_location (F, 3)`` or None,
+    ``yaw_deg (F,)``, ``input_joints (F, 25, 3)`` / ``input_states (F, 25)`` (world, before
+    smoothing/filtering), ``valid (F, M)`` mapped bones driven per frame, ``yaw_correction_deg (F,)``
+    the filtered − raw yaw that turned captured directions into character space."""
+
+    time: np.ndarray
+    quats: np.ndarray
+    root_location: np.ndarray | None
+    yaw_deg: np.ndarray
+    input_joints: np.ndarray
+    input_states: np.ndarray
+    valid: np.ndarray
+    yaw_correction_deg: np.ndarray | None = None
+
+
+class PerformerPipeline:
+    """One performer on one rig. ``camera``: camera → world (None: input already in Blender world)."""
+
+    def __init__(self, rig: RetargetRig, settings: PipelineSettings | None = None, *,
+                 camera: CameraPose | None = None):
+        self.rig = rig
+        self.settings = settings or PipelineSettings()
+        if self.settings.missing not in ("hold", "rest"):
+            raise ConfigError(f"missing-joint policy must be 'hold' or 'rest', got {self.settings.missing!r}")
+        self.camera = camera
+        root_rig = root_rig_for(rig) if self.settings.use_root else None
+        self.root = None if root_rig is None else RootMotion(root_rig, self.settings.root)
+        self.reset()
+
+    # ------------------------------------------------------------ stages
+    def reset(self) -> None:
+        """Forget all per-performer state (filter, smoother, held bones, root calibration)."""
+        s = self.settings
+        self.turning = None
+        if s.use_filter:
+            base = s.turning or TurningSettings()
+            self.turning = TurningFilter(replace(base, swaps=bool(s.swaps_when_back_facing)))
+        self.smoother = make_smoother(s.smoothing, **dict(s.smoothing_params))
+        self._last_basis: np.ndarray | None = None
+        self._calib: list[tuple[np.ndarray, np.ndarray]] = []
+        self._raw_unwrapped: float | None = None
+        if self.root is not None:
+            self.root.origin = None
+            self.root._last = None
+
+    def to_world(self, positions: np.ndarray, states: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """Canonical camera-space body ``(..., 25, 3)`` to Blender world (identity without a camera)."""
+        p = np.asarray(positions, dtype=np.float64)
+        st = (np.where(np.isfinite(p).all(-1), TRACKED, 0).astype(np.int8) if states is None
+              else np.asarray(states, dtype=np.int8))
+        if p.shape[-2:] != (NUM_JOINTS, 3):
+            raise ConfigError(f"pipeline: expected canonical positions (..., {NUM_JOINTS}, 3), got {p.shape}")
+        if self.camera is None:
+            return p.copy(), st.copy()
+        return self.camera.apply(p, st)
+
+    def _filter_one(self, t: float, p: np.ndarray, st: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float]:
+        """Relabel → smooth → turning filter for one world frame.
+
+        Returns ``(positions, states, yaw_deg, correction_deg)``.
+        """
+        if self.turning is not None:
+            p, st = self.turning.relabel(t, p, st)
+        p = np.asarray(self.smoother.update(t, p, st), dtype=np.float64)
+        raw = float(hip_line_yaw_deg(p))
+        if np.isfinite(raw):
+            ref = self._raw_unwrapped
+            self._raw_unwrapped = raw if ref is None else ref + float(_wrap_deg(raw - ref))
+        raw_u = self._raw_unwrapped if self._raw_unwrapped is not None else 0.0
+        if self.turning is None:
+            return p, st, raw_u, 0.0
+        res = self.turning.update(t, p, st)
+        yaw = float(res.yaw_deg)
+        return p, st, yaw, float(_wrap_deg(yaw - raw_u))
+
+    # ------------------------------------------------------------ live
+    def step(self, t: float, positions: np.ndarray, states: np.ndarray | None = None) -> FrameResult:
+        """One frame ``positions (25, 3)`` (the take's space), ``states (25,)`` → the pose."""
+        world, wst = self.to_world(positions, states)
+        p, st, yaw, corr = self._filter_one(float(t), world, wst)
+        res = retarget_frames(self.rig, p[None, None], st[None, None], yaw_correction=np.radians([[corr]]),
+                              missing=self.settings.missing, min_state=self.settings.min_state,
+                              initial=self._last_basis)
+        self._last_basis = res.local[:, 0][:, self.rig.mapped]
+        loc = None
+        if self.root is not None:
+            loc = self._root_live(p, st)
+        return FrameResult(res.local[0, 0], loc, yaw, world, wst)
+
+    def _root_live(self, p: np.ndarray, st: np.ndarray) -> np.ndarray:
+        s = self.settings
+        if len(self._calib) < s.calibration_frames:
+            self._calib.append((p, st))
+            try:
+                joints = np.stack([c[0] for c in self._calib])
+                states = np.stack([c[1] for c in self._calib])
+                origin = self.root.origin if len(self._calib) > 1 else None
+                self.root.calibrate(joints, states, origin=origin)
+            except ConfigError:
+                pass  # no pelvis and ankle seen yet: keep the defaults
+        if self.root.origin is None:
+            self.root.origin = p[J["SpineBase"]].copy() if np.isfinite(p[J["SpineBase"]]).all() else np.zeros(3)
+        if self.root.performer_hip_height is None and self.root.settings.scale is None:
+            return np.zeros(3) if self.root._last is None else self.root._last
+        return self.root.locations(p[None], st[None])[0]
+
+    # ------------------------------------------------------------ offline
+    def run(self, times: np.ndarray, positions: np.ndarray, states: np.ndarray | None = None, *,
+            origin: np.ndarray | None = None) -> TakeResult:
+        """A whole take: ``times (F,)``, ``positions (F, 25, 3)`` (the take's space), ``states (F, 25)``.
+
+        Filters run frame by frame (they are causal); retargeting and root
+        motion run batched over all frames. ``origin (3,)`` world point for
+        root displacement (default: this performer's first pelvis).
+        Frames where the body is absent (NaN) hold the last pose.
+        """
+        self.reset()
+        t = np.asarray(times, dtype=np.float64)
+        world, wst = self.to_world(positions, states)
+        F = len(t)
+        if world.shape != (F, NUM_JOINTS, 3):
+            raise ConfigError(f"pipeline.run: times {t.shape} and positions {world.shape} disagree")
+        filt = np.empty_like(world)
+        fst = np.empty_like(wst)
+        yaw = np.zeros(F)
+        corr = np.zeros(F)
+        for i in range(F):
+            filt[i], fst[i], yaw[i], corr[i] = self._filter_one(t[i], world[i], wst[i])
+        res = retarget_frames(self.rig, filt[None], fst[None], yaw_correction=np.radians(corr)[None],
+                              missing=self.settings.missing, min_state=self.settings.min_state)
+        loc = None
+        if self.root is not None:
+            self.root.calibrate(filt, fst, origin=origin)
+            loc = self.root.locations(filt, fst)
+        return TakeResult(t, res.local[0], loc, yaw, world, wst, res.valid[0], corr)
+
+
+def process_many(pipelines: Sequence[PerformerPipeline], t: float, positions: np.ndarray,
+                 states: np.ndarray | None = None) -> list[FrameResult]:
+    """One frame for several performers ``positions (P, 25, 3)``, ``states (P, 25)``.
+
+    Pipelines that share a rig are retargeted in one batched call (the
+    benchmark's multi-performer path); each keeps its own filter state.
+    """
+    positions = np.asarray(positions, dtype=np.float64)
+    if len(pipelines) != len(positions):
+        raise ConfigError(f"process_many: {len(pipelines)} pipelines for {len(positions)} bodies")
+    prepared = []
+    for k, pl in enumerate(pipelines):
+        world, wst = pl.to_world(positions[k], None if states is None else states[k])
+        p, st, yaw, corr = pl._filter_one(float(t), world, wst)
+        prepared.append((world, wst, p, st, yaw, corr))
+    results: list[FrameResult | None] = [None] * len(pipelines)
+    groups: dict[int, list[int]] = {}
+    for k, pl in enumerate(pipelines):
+        groups.setdefault(id(pl.rig), []).append(k)
+    for members in groups.values():
+        rig = pipelines[members[0]].rig
+        joints = np.stack([prepared[k][2] for k in members])[:, None]
+        sts = np.stack([prepared[k][3] for k in members])[:, None]
+        corr = np.radians([[prepared[k][5]] for k in members])
+        lasts = [pipelines[k]._last_basis for k in members]
+        initial = None if any(x is None for x in lasts) else np.concatenate(lasts)
+        first = pipelines[members[0]].settings
+        res = retarget_frames(rig, joints, sts, yaw_correction=corr, missing=first.missing,
+                              min_state=first.min_state, initial=initial)
+        for row, k in enumerate(members):
+            pl = pipelines[k]
+            pl._last_basis = res.local[row:row + 1, 0][:, rig.mapped]
+            world, wst, p, st, yaw, _ = prepared[k]
+            loc = pl._root_live(p, st) if pl.root is not None else None
+            results[k] = FrameResult(res.local[row, 0], loc, yaw, world, wst)
+    return results  # type: ignore[return-value]
+
+
+
+
+# ---------------------------------------------------------------- benchmark (make bench)
+
+
+def synthetic_bodies(n_performers: int, n_frames: int, *, fps: float = 30.0, seed: int = 0) -> np.ndarray:
+    """Deterministic moving bodies ``(P, F, 25, 3)`` in Blender world for benchmarks: arm waves, knee bends, turns."""
+    from .skeleton import CANONICAL
+
+    rest = {
+        "SpineBase": (0, 0, 0.95), "SpineMid": (0, 0.01, 1.20), "SpineShoulder": (0, 0.02, 1.45),
+        "Neck": (0, 0.02, 1.53), "Head": (0, 0.0, 1.65),
+        "ShoulderLeft": (0.18, 0.02, 1.42), "ElbowLeft": (0.42, 0.02, 1.40), "WristLeft": (0.64, 0.0, 1.40),
+        "HandLeft": (0.70, 0.0, 1.40), "HandTipLeft": (0.78, 0.0, 1.40), "ThumbLeft": (0.70, -0.05, 1.38),
+        "HipLeft": (0.09, 0.0, 0.92), "KneeLeft": (0.10, -0.01, 0.52), "AnkleLeft": (0.10, 0.02, 0.10),
+        "FootLeft": (0.10, -0.10, 0.04),
+    }
+    base = np.zeros((NUM_JOINTS, 3))
+    for name, p in rest.items():
+        base[J[name]] = p
+        twin = name.replace("Left", "Right")
+        if twin != name:
+            base[J[twin]] = (-p[0], p[1], p[2])
+    rng = np.random.default_rng(seed)
+    t = np.arange(n_frames) / fps
+    out = np.empty((n_performers, n_frames, NUM_JOINTS, 3))
+    for k in range(n_performers):
+        phase = rng.uniform(0, 2 * np.pi)
+        body = np.broadcast_to(base, (n_frames, NUM_JOINTS, 3)).copy()
+        wave = 0.5 * np.sin(2 * np.pi * 0.7 * t + phase)
+        for side, sign in (("Left", 1.0), ("Right", -1.0)):
+            sh = body[:, J["Shoulder" + side]]
+            for j in ("Elbow", "Wrist", "Hand", "HandTip", "Thumb"):
+                v = body[:, J[j + side]] - sh
+                c, s = np.cos(sign * wave), np.sin(sign * wave)
+                body[:, J[j + side], 0] = sh[:, 0] + c * v[:, 0] - s * v[:, 2] * sign
+                body[:, J[j + side], 2] = sh[:, 2] + s * v[:, 0] * sign + c * v[:, 2]
+        yaw = 0.6 * np.sin(2 * np.pi * 0.2 * t + phase)
+        c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+        x, y = body[..., 0].copy(), body[..., 1].copy()
+        body[..., 0], body[..., 1] = c * x - s * y, s * x + c * y
+        body[..., 0] += 1.2 * (k - (n_performers - 1) / 2)
+        body += rng.normal(0, 0.003, size=body.shape)
+        out[k] = body
+    assert out.shape[2] == len(CANONICAL)
+    return out
+
+
+def default_benchmark_rig() -> RetargetRig:
+    """The Mixamo preset on YBot's measured rest skeleton (``test_blend/data/ybot_rest.json``)."""
+    import json
+    from pathlib import Path
+
+    from .presets import load_preset
+    from .retarget import bind
+    from .rig import RestData
+
+    path = Path(__file__).resolve().parents[2] / "test_blend" / "data" / "ybot_rest.json"
+    if not path.is_file():
+        raise ConfigError(f"benchmark rig data {path} is missing (it ships with the repository, not the extension)")
+    d = json.loads(path.read_text(encoding="utf-8"))
+    names = [b["name"] for b in d["bones"]]
+    parents = [names.index(b["parent"]) if b["parent"] else -1 for b in d["bones"]]
+    rest = RestData(names, parents, np.array([b["matrix_local"] for b in d["bones"]]),
+                    np.array([b["tail"] for b in d["bones"]]), np.array(d["object"]["matrix_world"]), name="YBot")
+    return bind(rest, load_preset("mixamo"))
+
+
+def bench_core(n_performers: int = 1, n_frames: int = 300, *, rig: RetargetRig | None = None,
+               settings: PipelineSettings | None = None) -> float:
+    """Frames per second of the live numpy chain (filter → retarget → root) for ``n_performers`` at once.
+
+    One frame = every performer updated through ``process_many``. No bpy.
+    """
+    import time
+
+    rig = rig or default_benchmark_rig()
+    bodies = synthetic_bodies(n_performers, n_frames)
+    pipes = [PerformerPipeline(rig, settings or PipelineSettings(swaps_when_back_facing=False))
+             for _ in range(n_performers)]
+    process_many(pipes, 0.0, bodies[:, 0])  # warm-up (imports, calibration start)
+    start = time.perf_counter()
+    for f in range(1, n_frames):
+        process_many(pipes, f / 30.0, bodies[:, f])
+    return (n_frames - 1) / (time.perf_counter() - start)
+
+
+__all__ = ["PipelineSettings", "PerformerPipeline", "FrameResult", "TakeResult", "process_many",
+           "hip_line_yaw_deg", "synthetic_bodies", "default_benchmark_rig", "bench_core"]

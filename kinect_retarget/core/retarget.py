@@ -1,0 +1,774 @@
+"""Quaternion retargeting (SPEC §7): captured segment directions → each mapped bone's local rotation.
+
+numpy only. ``bind(rest, preset)`` resolves a preset onto one rig's rest data
+once; ``retarget_frames`` then turns canonical bodies in Blender world
+``(P, F, 25, 3)`` into ``rotation_quaternion`` values ``(P, F, B, 4)`` for
+every bone of the rig (identity for bones the preset does not drive),
+batched over performers, frames and bones; ``Retargeter`` is the same for a
+live stream, one frame at a time, holding lost bones.
+
+Method, per mapped bone in hierarchy order (all in armature space):
+
+* rest direction ``d``: bone head → head of the bone carrying the lead joint;
+* swing: the minimal arc (Eq. 5–8 corrected: ``c = d×t/|d×t|``, ``θ = atan2(|d×t|, d·t)``,
+  parallel and antiparallel handled) from ``d`` as the parent's current
+  rotation carries it to the captured direction ``t`` — recomputed from rest
+  every frame, never accumulated;
+* twist about ``t`` from the secondary direction (a line such as the hip
+  line, or the hinge plane of a limb), faded out where it is undefined;
+* local: ``pose.matrix = parent.matrix · parent_rest⁻¹ · rest · basis``
+  gives ``basis = r⁻¹ · Q_parent⁻¹ · Q · r`` with ``Q`` the bone's rotation
+  from rest (armature space) and ``r`` its rest orientation.
+
+All bones of one level of the mapped hierarchy are solved in one set of
+array operations (``RetargetRig.levels``); unmapped bones keep their rest
+rotation and follow their parents.
+
+Quaternions are w-x-y-z.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Mapping
+
+import numpy as np
+
+from ..errors import ConfigError, RigError
+from .presets import Preset, resolve
+from .rig import RestData
+from .skeleton import J, NUM_JOINTS
+
+MIN_SEGMENT = 1e-4
+"""Segments shorter than this (metres) carry no direction: the bone is treated as missing."""
+HINGE_FADE_DEG = (10.0, 20.0)
+"""A hinge limb bent less than the first angle has no usable bend plane; full twist from the second."""
+LINE_FADE = (0.2, 0.4)
+"""A twist line whose part perpendicular to the bone is below the first fraction of its length is ignored."""
+
+# ---------------------------------------------------------------- quaternions (w, x, y, z), arrays (..., 4)
+
+
+def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product ``a ⊗ b`` (apply ``b`` first), broadcasting over ``(..., 4)``."""
+    aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = aw * bw - ax * bx - ay * by - az * bz
+    out[..., 1] = aw * bx + ax * bw + ay * bz - az * by
+    out[..., 2] = aw * by - ax * bz + ay * bw + az * bx
+    out[..., 3] = aw * bz + ax * by - ay * bx + az * bw
+    return out
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross`` for ``(..., 3)`` without its axis shuffling (it dominates small batches)."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
+    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
+    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    return out
+
+
+def quat_conjugate(q: np.ndarray) -> np.ndarray:
+    return q * np.array([1.0, -1.0, -1.0, -1.0])
+
+
+def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotate vectors ``v (..., 3)`` by unit quaternions ``q (..., 4)``."""
+    w = q[..., :1]
+    u = q[..., 1:]
+    uv = _cross(u, v)
+    return v + 2.0 * (w * uv + _cross(u, uv))
+
+
+def quat_from_axis_angle(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """Unit ``axis (..., 3)`` and ``angle (...)`` radians to ``(..., 4)``."""
+    half = 0.5 * np.asarray(angle)[..., None]
+    return np.concatenate([np.cos(half), axis * np.sin(half)], axis=-1)
+
+
+def _unit(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(v / |v|, |v|)``; a zero vector stays zero (NaN stays NaN)."""
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v / np.where(n > 0, n, 1.0), n[..., 0]
+
+
+def any_perpendicular(v: np.ndarray) -> np.ndarray:
+    """A unit vector perpendicular to unit ``v (..., 3)``, taken against the axis ``v`` is least along."""
+    pick = np.argmin(np.abs(v), axis=-1)
+    e = np.eye(3)[pick]
+    p, _ = _unit(_cross(v, e))
+    return p
+
+
+def quat_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The minimal rotation taking unit ``a`` onto unit ``b`` (both ``(..., 3)``), as ``(..., 4)``.
+
+    Axis ``c = a×b/|a×b|``, angle ``θ = atan2(|a×b|, a·b)`` (exact near 0 and π,
+    where ``arccos`` loses digits). Parallel vectors give the identity;
+    antiparallel ones a half turn about an axis perpendicular to ``a``.
+    """
+    a, b = np.broadcast_arrays(a, b)
+    cross = _cross(a, b)
+    s = np.linalg.norm(cross, axis=-1)
+    c = (a * b).sum(axis=-1)
+    theta = np.arctan2(s, c)
+    axis = cross / np.where(s > 0, s, 1.0)[..., None]
+    degenerate = s < 1e-9
+    if np.any(degenerate):
+        axis = np.where(degenerate[..., None], any_perpendicular(a), axis)
+    return quat_from_axis_angle(axis, theta)
+
+
+def quat_from_matrix(m: np.ndarray) -> np.ndarray:
+    """Rotation matrices ``(..., 3, 3)`` to unit quaternions ``(..., 4)`` with w ≥ 0."""
+    m = np.asarray(m, dtype=np.float64)
+    t = np.trace(m, axis1=-2, axis2=-1)
+    cands = np.stack([
+        np.stack([1 + t, m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]], -1),
+        np.stack([m[..., 2, 1] - m[..., 1, 2], 1 + m[..., 0, 0] - m[..., 1, 1] - m[..., 2, 2],
+                  m[..., 0, 1] + m[..., 1, 0], m[..., 0, 2] + m[..., 2, 0]], -1),
+        np.stack([m[..., 0, 2] - m[..., 2, 0], m[..., 0, 1] + m[..., 1, 0],
+                  1 - m[..., 0, 0] + m[..., 1, 1] - m[..., 2, 2], m[..., 1, 2] + m[..., 2, 1]], -1),
+        np.stack([m[..., 1, 0] - m[..., 0, 1], m[..., 0, 2] + m[..., 2, 0], m[..., 1, 2] + m[..., 2, 1],
+                  1 - m[..., 0, 0] - m[..., 1, 1] + m[..., 2, 2]], -1),
+    ], axis=-2)  # (..., 4, 4): row k is 4·q·q_k, best conditioned where |q_k| is largest
+    diag = np.stack([1 + t, 1 + m[..., 0, 0] - m[..., 1, 1] - m[..., 2, 2],
+                     1 - m[..., 0, 0] + m[..., 1, 1] - m[..., 2, 2],
+                     1 - m[..., 0, 0] - m[..., 1, 1] + m[..., 2, 2]], -1)
+    k = np.argmax(diag, axis=-1)
+    q = np.take_along_axis(cands, k[..., None, None], axis=-2)[..., 0, :]
+    q, _ = _unit(q)
+    return np.where(q[..., :1] < 0, -q, q)
+
+
+def matrix_from_quat(q: np.ndarray) -> np.ndarray:
+    """Unit quaternions ``(..., 4)`` to rotation matrices ``(..., 3, 3)``."""
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+    ], axis=-2)
+
+
+def left_matrix(q: np.ndarray) -> np.ndarray:
+    """``(..., 4, 4)`` matrix ``L`` with ``L(q) @ p == q ⊗ p``."""
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    return np.stack([np.stack([w, -x, -y, -z], -1), np.stack([x, w, -z, y], -1),
+                     np.stack([y, z, w, -x], -1), np.stack([z, -y, x, w], -1)], -2)
+
+
+def right_matrix(q: np.ndarray) -> np.ndarray:
+    """``(..., 4, 4)`` matrix ``R`` with ``R(q) @ p == p ⊗ q``."""
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    return np.stack([np.stack([w, -x, -y, -z], -1), np.stack([x, w, z, -y], -1),
+                     np.stack([y, -z, w, x], -1), np.stack([z, y, -x, w], -1)], -2)
+
+
+def hemisphere_continuous(q: np.ndarray, previous: np.ndarray | None = None, *, axis: int = -3) -> np.ndarray:
+    """Flip signs so consecutive quaternions along ``axis`` (time) never jump between q and −q.
+
+    ``q (..., F, M, 4)`` with time at ``axis``; ``previous (..., M, 4)`` the
+    frame before the first one (live use), or None.
+    """
+    q = np.moveaxis(q, axis, 0).copy()
+    if previous is not None:
+        s0 = np.sign((q[0] * previous).sum(-1, keepdims=True))
+        q[0] *= np.where(s0 == 0, 1.0, s0)
+    if len(q) > 1:
+        s = np.sign((q[1:] * q[:-1]).sum(-1, keepdims=True))
+        s = np.where(s == 0, 1.0, s)
+        q[1:] *= np.cumprod(s, axis=0)
+    return np.moveaxis(q, 0, axis)
+
+
+def rotate_about_z(v: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """Rotate vectors ``v (..., 3)`` about world +Z by ``angle`` radians (broadcast against ``v[..., 0]``)."""
+    c = np.cos(angle)
+    s = np.sin(angle)
+    x, y = v[..., 0], v[..., 1]
+    return np.stack([c * x - s * y, s * x + c * y, v[..., 2]], axis=-1)
+
+
+# ---------------------------------------------------------------- binding a preset to a rig
+
+
+@dataclass
+class RetargetRig:
+    """A preset resolved onto one rig: everything the solver needs, as arrays.
+
+    ``mapped (M,)`` rig bone indices in hierarchy order; ``rest_dir (M, 3)``
+    and ``rest_secondary (M, 3)`` unit vectors in armature space;
+    ``rest_quat (B, 4)`` every bone's rest orientation (armature space);
+    ``facing (3, 3)`` the rig's facing frame in world (columns: its left,
+    its back, up); ``world_to_armature (3, 3)`` for directions.
+    """
+
+    rest: RestData
+    preset: Preset
+    bone_map: dict[str, str]
+    mapped: np.ndarray
+    entries: list
+    base_joints: list[tuple[int, ...]]
+    lead_joints: list[tuple[int, ...]]
+    lead_bones: list[int]
+    mapped_parent: np.ndarray
+    rest_quat: np.ndarray
+    rest_dir: np.ndarray
+    twist_kind: np.ndarray
+    twist_joints: list[tuple[int, ...]]
+    rest_secondary: np.ndarray
+    transform: list
+    facing: np.ndarray
+    world_to_armature: np.ndarray
+    warnings: list[str] = field(default_factory=list)
+    sandwich: np.ndarray | None = None
+
+    levels: list = field(default_factory=list)
+
+    def __post_init__(self):
+        r = self.rest_quat[self.mapped]
+        self.sandwich = left_matrix(quat_conjugate(r)) @ right_matrix(r)  # (M, 4, 4): x ↦ r⁻¹ ⊗ x ⊗ r
+        self.levels = _levels(self)
+
+    @property
+    def bone_names(self) -> list[str]:
+        return self.rest.bone_names
+
+    @property
+    def mapped_names(self) -> list[str]:
+        return [self.rest.bone_names[i] for i in self.mapped]
+
+    def lead_bone_name(self, rig_bone: str) -> str | None:
+        """The bone whose head stands for ``rig_bone``'s lead joint (None: its own tail)."""
+        m = self.mapped_names.index(rig_bone)
+        lb = self.lead_bones[m]
+        return None if lb < 0 else self.rest.bone_names[lb]
+
+
+@dataclass
+class _Level:
+    """Mapped bones whose mapped parents are all solved earlier, as arrays over the level's K bones."""
+
+    index: np.ndarray          # (K,) positions in the mapped list
+    parent_slot: np.ndarray    # (K,) mapped parent, or M (the identity slot) for roots
+    base: np.ndarray           # (K, C) candidate joints, padded with the dummy joint 25
+    lead: np.ndarray
+    rest_dir: np.ndarray       # (K, 3)
+    rest_secondary: np.ndarray
+    twist_kind: np.ndarray     # (K,) 0 none, 1 line, 2 hinge
+    twist_joints: np.ndarray   # (K, 3)
+    sandwich: np.ndarray       # (K, 4, 4)
+    transforms: list           # [(k, transform)] for non-humanoid entries
+    twisted: bool
+
+
+def _levels(rig: "RetargetRig") -> list[_Level]:
+    M = len(rig.mapped)
+    depth = np.zeros(M, dtype=np.intp)
+    for m in range(M):
+        p = rig.mapped_parent[m]
+        depth[m] = 0 if p < 0 else depth[p] + 1
+
+    def padded(lists):
+        width = max(len(c) for c in lists)
+        return np.array([list(c) + [NUM_JOINTS] * (width - len(c)) for c in lists], dtype=np.intp)
+
+    out = []
+    for d in range(int(depth.max()) + 1 if M else 0):
+        idx = np.flatnonzero(depth == d)
+        tj = np.array([list(rig.twist_joints[m]) + [rig.twist_joints[m][-1]] * (3 - len(rig.twist_joints[m]))
+                       if rig.twist_joints[m] else [NUM_JOINTS] * 3 for m in idx], dtype=np.intp)
+        out.append(_Level(
+            index=idx, parent_slot=np.where(rig.mapped_parent[idx] < 0, M, rig.mapped_parent[idx]),
+            base=padded([rig.base_joints[m] for m in idx]), lead=padded([rig.lead_joints[m] for m in idx]),
+            rest_dir=rig.rest_dir[idx], rest_secondary=rig.rest_secondary[idx], twist_kind=rig.twist_kind[idx],
+            twist_joints=tj, sandwich=rig.sandwich[idx],
+            transforms=[(k, rig.transform[m]) for k, m in enumerate(idx) if rig.transform[m] is not None],
+            twisted=bool(rig.twist_kind[idx].any()),
+        ))
+    return out
+
+
+def _facing_frame(rest: RestData, preset: Preset, bone_map: Mapping[str, str]) -> np.ndarray:
+    """Columns (left, back, up) of the rig in world, from its hip (else shoulder) line at rest."""
+    heads = rest.world_heads()
+    index = {n: i for i, n in enumerate(rest.bone_names)}
+    for b in preset.bones:
+        tw = b.twist
+        lines = (("HipRight", "HipLeft"), ("ShoulderRight", "ShoulderLeft"))
+        if tw is None or tw.kind != "line" or tw.joints not in lines:
+            continue
+        names = [bone_map.get(n) for n in tw.bones]
+        if all(n in index for n in names):
+            x = heads[index[names[1]]] - heads[index[names[0]]]
+            x[2] = 0.0
+            if np.linalg.norm(x) > 1e-9:
+                x /= np.linalg.norm(x)
+                z = np.array([0.0, 0.0, 1.0])
+                return np.stack([x, np.cross(z, x), z], axis=1)
+    return np.eye(3)
+
+
+def _is_descendant(parents: np.ndarray, child: int, ancestor: int) -> bool:
+    p = parents[child]
+    while p >= 0:
+        if p == ancestor:
+            return True
+        p = parents[p]
+    return False
+
+
+def _rest_direction(rest: RestData, e, b: int, bone_map, index, mapped_set, warnings) -> tuple[int, np.ndarray]:
+    """``(lead bone index or −1, unit rest direction (3,))`` of mapped bone ``b`` in armature space."""
+    name = rest.bone_names[b]
+    heads = rest.heads
+    lb = next((index[bone_map.get(n, n)] for n in e.lead_bone if bone_map.get(n, n) in index), -1)
+    d = heads[lb] - heads[b] if lb >= 0 else rest.tails[b] - heads[b]
+    if lb >= 0:
+        if not _is_descendant(rest.parents, lb, b):
+            warnings.append(f"{name}: lead bone {rest.bone_names[lb]!r} is not its descendant")
+        else:
+            p = rest.parents[lb]
+            while p != b:
+                if p in mapped_set:
+                    warnings.append(f"{name}: mapped bone {rest.bone_names[p]!r} sits between it and its "
+                                    f"lead bone {rest.bone_names[lb]!r}; its direction will drift")
+                    break
+                p = rest.parents[p]
+    if np.linalg.norm(d) < 1e-9:
+        lb = -1
+        d = rest.tails[b] - heads[b]
+    if np.linalg.norm(d) < 1e-9:
+        raise RigError(f"bone {name!r} of {rest.name!r} has zero length and no lead bone; it cannot be aimed")
+    return lb, d / np.linalg.norm(d)
+
+
+def _rest_twist(rest: RestData, e, b: int, d: np.ndarray, bone_map, index, facing_to_arm, warnings):
+    """``(kind 0/1/2, rest secondary (3,) ⊥ d, twist joint indices)`` of mapped bone ``b``."""
+    name = rest.bone_names[b]
+    tw = e.twist
+    if tw is None:
+        return 0, np.zeros(3), ()
+    if tw.kind == "line":
+        names = [bone_map.get(n, n) for n in tw.bones]
+        if not all(n in index for n in names):
+            warnings.append(f"{name}: twist bones {', '.join(tw.bones)} not all in the rig; swing only")
+            return 0, np.zeros(3), ()
+        sec, kind = rest.heads[index[names[1]]] - rest.heads[index[names[0]]], 1
+    else:
+        sec, kind = facing_to_arm @ np.asarray(tw.rest_bend, dtype=np.float64), 2
+    sec = sec - np.dot(sec, d) * d
+    if np.linalg.norm(sec) < 1e-6:
+        warnings.append(f"{name}: twist reference is parallel to the bone; swing only")
+        return 0, np.zeros(3), ()
+    return kind, sec / np.linalg.norm(sec), tuple(J[j] for j in tw.joints)
+
+
+def bind(rest: RestData, preset: Preset, bone_map: Mapping[str, str] | None = None) -> RetargetRig:
+    """Resolve ``preset`` onto ``rest`` (``bone_map`` preset name → rig name; detected when None).
+
+    Raises ``RigError`` when a required bone is missing or a mapped bone has
+    no usable rest direction.
+    """
+    if bone_map is None:
+        bone_map, _ = resolve(preset, rest.bone_names)
+    bone_map = dict(bone_map)
+    index = {n: i for i, n in enumerate(rest.bone_names)}
+    missing = [b.bone for b in preset.bones if b.required and bone_map.get(b.bone) not in index]
+    if missing:
+        raise RigError(f"armature {rest.name!r} lacks bone(s) {', '.join(missing)} that preset {preset.name!r} "
+                       "needs; pick another preset or map them by hand")
+    entries = sorted((b for b in preset.bones if bone_map.get(b.bone) in index), key=lambda b: index[bone_map[b.bone]])
+    mapped = np.array([index[bone_map[b.bone]] for b in entries], dtype=np.intp)
+    if len(mapped) == 0:
+        raise RigError(f"preset {preset.name!r} maps none of armature {rest.name!r}'s bones")
+    if len(set(mapped.tolist())) != len(mapped):
+        raise RigError(f"preset {preset.name!r}: two entries map onto the same bone of {rest.name!r}")
+    warnings: list[str] = []
+    rot = rest.rest_matrices[:, :3, :3]
+    rest_quat = quat_from_matrix(rot)
+    facing = _facing_frame(rest, preset, bone_map)
+    obj3 = rest.object_matrix[:3, :3]
+    if abs(np.linalg.det(obj3)) < 1e-12:
+        raise RigError(f"armature {rest.name!r} has a degenerate object transform (zero scale); apply a scale")
+    world_to_arm = np.linalg.inv(obj3)
+    facing_to_arm = world_to_arm @ facing
+    mapped_set = set(mapped.tolist())
+    driver = np.full(len(rest.bone_names), -1, dtype=np.intp)
+    pos_in_mapped = {b: m for m, b in enumerate(mapped.tolist())}
+    for b in range(len(rest.bone_names)):
+        if b in pos_in_mapped:
+            driver[b] = pos_in_mapped[b]
+        elif rest.parents[b] >= 0:
+            driver[b] = driver[rest.parents[b]]
+    mapped_parent = np.array([driver[rest.parents[b]] if rest.parents[b] >= 0 else -1 for b in mapped],
+                             dtype=np.intp)
+
+    rest_dir, lead_bones, rest_sec, twist_kind, twist_joints, transform = [], [], [], [], [], []
+    for e, b in zip(entries, mapped):
+        lb, d = _rest_direction(rest, e, b, bone_map, index, mapped_set, warnings)
+        kind, sec, tj = _rest_twist(rest, e, b, d, bone_map, index, facing_to_arm, warnings)
+        # Non-humanoid: captured direction → remap (facing frame) → angle away from neutral × gain, applied to d.
+        tr = None
+        if e.remap is not None or e.neutral is not None or e.gain != 1.0:
+            d_face = np.linalg.solve(facing_to_arm, d)
+            d_face /= np.linalg.norm(d_face)
+            neutral = d_face if e.neutral is None else np.asarray(e.neutral, float) / np.linalg.norm(e.neutral)
+            tr = (facing, None if e.remap is None else np.asarray(e.remap, float), neutral, float(e.gain), d_face)
+        rest_dir.append(d)
+        lead_bones.append(lb)
+        rest_sec.append(sec)
+        twist_kind.append(kind)
+        twist_joints.append(tj)
+        transform.append(tr)
+    return RetargetRig(
+        rest=rest, preset=preset, bone_map=bone_map, mapped=mapped, entries=entries,
+        base_joints=[tuple(J[j] for j in e.base) for e in entries],
+        lead_joints=[tuple(J[j] for j in e.lead) for e in entries],
+        lead_bones=lead_bones, mapped_parent=mapped_parent, rest_quat=rest_quat,
+        rest_dir=np.array(rest_dir), twist_kind=np.array(twist_kind, dtype=np.int8), twist_joints=twist_joints,
+        rest_secondary=np.array(rest_sec), transform=transform, facing=facing, world_to_armature=world_to_arm,
+        warnings=warnings,
+    )
+
+
+# ---------------------------------------------------------------- solving
+
+
+def _pick(joints: np.ndarray, usable: np.ndarray, candidates: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """The first usable joint of ``candidates`` per frame: ``(positions (N, 3), ok (N,))``."""
+    pos = joints[:, candidates[0]]
+    ok = usable[:, candidates[0]]
+    if len(candidates) == 1:
+        return pos, ok
+    ok = ok.copy()
+    for j in candidates[1:]:
+        take = ~ok & usable[:, j]
+        if take.any():
+            pos = np.where(take[:, None], joints[:, j], pos)
+            ok |= take
+    return pos, ok
+
+
+def _fade(x: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    return np.clip((x - lo) / (hi - lo), 0.0, 1.0)
+
+
+def _apply_transform(tr, t_world: np.ndarray) -> np.ndarray:
+    facing, remap, neutral, gain, d_face = tr
+    t = t_world @ facing  # world → facing frame (facing is orthonormal)
+    if remap is not None:
+        t = t @ remap.T
+    t, _ = _unit(t)
+    q = quat_between(np.broadcast_to(neutral, t.shape), t)
+    if gain != 1.0:
+        angle = 2.0 * np.arctan2(np.linalg.norm(q[:, 1:], axis=-1), q[:, 0])
+        axis, _ = _unit(q[:, 1:])
+        axis = np.where(np.isfinite(axis), axis, 0.0)
+        q = quat_from_axis_angle(axis, gain * angle)
+    return quat_rotate(q, np.broadcast_to(d_face, t.shape)) @ facing.T
+
+
+def _apply_twist(rig: RetargetRig, m: int, joints: np.ndarray, usable: np.ndarray, t: np.ndarray, ok: np.ndarray,
+                 q: np.ndarray) -> np.ndarray:
+    """Turn ``q (N, 4)`` about the target direction ``t (N, 3)`` (armature space) so the rest secondary
+    direction of mapped bone ``m`` meets the captured one; faded where the secondary is undefined."""
+    tj = rig.twist_joints[m]
+    if rig.twist_kind[m] == 1:  # a line between two joints
+        u = joints[:, tj[1]] - joints[:, tj[0]]
+        okt = usable[:, tj[0]] & usable[:, tj[1]]
+    else:  # the bend of a hinge: the part of middle → end perpendicular to base → middle
+        a = joints[:, tj[1]] - joints[:, tj[0]]
+        c = joints[:, tj[2]] - joints[:, tj[1]]
+        an, _ = _unit(a)
+        u = c - (c * an).sum(-1, keepdims=True) * an
+        bend = np.arctan2(np.linalg.norm(_cross(a, c), axis=-1), (a * c).sum(-1))
+        okt = usable[:, tj[0]] & usable[:, tj[1]] & usable[:, tj[2]]
+    tr = rig.transform[m]
+    if tr is not None and tr[1] is not None:
+        facing, remap = tr[0], tr[1]
+        u = ((u @ facing) @ remap.T) @ facing.T
+    u = u @ rig.world_to_armature.T
+    u_perp = u - (u * t).sum(-1, keepdims=True) * t
+    upn = np.linalg.norm(u_perp, axis=-1)
+    if rig.twist_kind[m] == 1:
+        un = np.linalg.norm(u, axis=-1)
+        w = _fade(upn / np.where(un > 0, un, 1.0), *LINE_FADE)
+    else:
+        w = _fade(np.degrees(bend), *HINGE_FADE_DEG)
+    w = np.where(okt & ok & np.isfinite(w) & (upn > 1e-9), w, 0.0)
+    s0 = quat_rotate(q, rig.rest_secondary[m])
+    s0 = s0 - (s0 * t).sum(-1, keepdims=True) * t
+    phi = np.arctan2((_cross(s0, u_perp) * t).sum(-1), (s0 * u_perp).sum(-1))  # atan2: exact near 0 and π
+    phi = np.where(np.isfinite(phi), phi, 0.0)
+    return quat_multiply(quat_from_axis_angle(t, w * phi), q)
+
+
+def _hold_or_rest(basis: np.ndarray, ok: np.ndarray, pf: tuple[int, int], missing: str,
+                  start: np.ndarray | None) -> np.ndarray:
+    """Local rotations ``(N, K, 4)`` where ``ok (N, K)`` is False replaced by the last valid one along the
+    frames (``missing="hold"``; before any, ``start (P, K, 4)`` or rest) or by rest (``missing="rest"``)."""
+    P, F = pf
+    K = basis.shape[1]
+    bas = basis.reshape(P, F, K, 4)
+    okpf = ok.reshape(P, F, K)
+    identity = np.array([1.0, 0.0, 0.0, 0.0])
+    if missing == "hold":
+        idx = np.maximum.accumulate(np.where(okpf, np.arange(F)[None, :, None], -1), axis=1)
+        held = np.take_along_axis(bas, np.maximum(idx, 0)[..., None], axis=1)
+        first = np.broadcast_to(identity, (P, K, 4)) if start is None else start
+        bas = np.where((idx >= 0)[..., None], held, first[:, None])
+    else:
+        bas = np.where(okpf[..., None], bas, identity)
+    return bas.reshape(P * F, K, 4)
+
+
+@dataclass
+class RetargetResult:
+    """``local (P, F, B, 4)`` rotation_quaternion per rig bone; ``world (P, F, M, 4)`` each mapped bone's
+    rotation from rest in armature space; ``valid (P, F, M)`` whether the bone was driven this frame."""
+
+    local: np.ndarray
+    world: np.ndarray
+    valid: np.ndarray
+
+
+def _prepare(rig: RetargetRig, joints, states, yaw_correction, missing: str, min_state: int):
+    """Validate and flatten the inputs: ``(joints (N, 25, 3) in character space, usable (N, 25), (P, F), lead)``."""
+    joints = np.asarray(joints, dtype=np.float64)
+    if joints.shape[-2:] != (NUM_JOINTS, 3):
+        raise ConfigError(f"retarget: joints must be (..., {NUM_JOINTS}, 3), got {joints.shape}")
+    if missing not in ("hold", "rest"):
+        raise ConfigError(f"retarget: missing must be 'hold' or 'rest', got {missing!r}")
+    lead_shape = joints.shape[:-2]
+    if len(lead_shape) > 2:
+        raise ConfigError(f"retarget: joints must be (P, F, 25, 3) at most, got {joints.shape}")
+    P, F = (1,) * (2 - len(lead_shape)) + lead_shape
+    joints = joints.reshape(P * F, NUM_JOINTS, 3)
+    usable = np.isfinite(joints).all(-1)
+    if states is not None:
+        st = np.asarray(states)
+        if st.shape != lead_shape + (NUM_JOINTS,):
+            raise ConfigError(f"retarget: states must be {lead_shape + (NUM_JOINTS,)}, got {st.shape}")
+        usable &= st.reshape(P * F, NUM_JOINTS) >= min_state
+    if yaw_correction is not None:
+        yc = np.broadcast_to(np.asarray(yaw_correction, dtype=np.float64), lead_shape).reshape(P * F)
+        if np.any(yc != 0):
+            joints = rotate_about_z(joints, yc[:, None])
+    return joints, usable, (P, F), lead_shape
+
+
+def _result(rig: RetargetRig, Qw, basis, valid, pf, lead_shape, initial) -> RetargetResult:
+    P, F = pf
+    M, B = len(rig.mapped), len(rig.rest.bone_names)
+    basis = hemisphere_continuous(basis.reshape(P, F, M, 4), initial, axis=1)
+    local = np.zeros((P, F, B, 4))
+    local[..., 0] = 1.0
+    local[:, :, rig.mapped] = basis
+    return RetargetResult(local.reshape(*lead_shape, B, 4), Qw.reshape(*lead_shape, M, 4),
+                          valid.reshape(*lead_shape, M))
+
+
+def retarget_frames(rig: RetargetRig, joints: np.ndarray, states: np.ndarray | None = None, *,
+                    yaw_correction: np.ndarray | None = None, missing: str = "hold", min_state: int = 1,
+                    initial: np.ndarray | None = None) -> RetargetResult:
+    """Retarget canonical bodies ``joints (P, F, 25, 3)`` (Blender world, metres) onto ``rig``.
+
+    ``states (P, F, 25)`` (None: all tracked); joints below ``min_state`` or
+    non-finite are unusable. ``yaw_correction (P, F)`` radians =
+    filtered − raw yaw: captured directions are turned by it about +Z into
+    character space (SPEC §3). A bone whose segment is unusable holds its
+    last local rotation along the frames (``missing="hold"``; ``initial
+    (P, M, 4)`` is the rotation before the first frame) or returns to rest
+    (``missing="rest"``). Leading shapes ``(F, 25, 3)`` and ``(25, 3)`` are
+    accepted too and come back without the missing axes.
+
+    Bones are solved level by level of the mapped hierarchy (every bone of
+    a level at once); ``_retarget_frames_per_bone`` is the same bone by bone,
+    kept as the reference the tests compare against.
+    """
+    joints, usable, pf, lead_shape = _prepare(rig, joints, states, yaw_correction, missing, min_state)
+    P, F = pf
+    N, M = P * F, len(rig.mapped)
+    if initial is not None:
+        initial = np.asarray(initial, dtype=np.float64).reshape(P, M, 4)
+    # A dummy joint (index 25, never usable) pads candidate lists of different lengths.
+    joints = np.concatenate([joints, np.full((N, 1, 3), np.nan)], axis=1)
+    usable = np.concatenate([usable, np.zeros((N, 1), dtype=bool)], axis=1)
+    A = rig.world_to_armature
+    Qw = np.zeros((N, M + 1, 4))
+    Qw[:, M, 0] = 1.0  # slot M: the identity, "parent" of root bones
+    basis = np.zeros((N, M, 4))
+    valid = np.zeros((N, M), dtype=bool)
+    for lv in rig.levels:
+        qp = Qw[:, lv.parent_slot]                       # (N, K, 4)
+        base, ok_b = _pick_level(joints, usable, lv.base)
+        lead, ok_l = _pick_level(joints, usable, lv.lead)
+        seg = lead - base
+        for k, tr in lv.transforms:
+            seg[:, k] = _apply_transform(tr, seg[:, k])
+        t, _ = _unit(seg @ A.T)
+        ok = ok_b & ok_l & (np.linalg.norm(lead - base, axis=-1) > MIN_SEGMENT)
+        t = np.where(ok[..., None], t, lv.rest_dir)
+        q = quat_multiply(quat_between(quat_rotate(qp, lv.rest_dir), t), qp)
+        if lv.twisted:
+            q = _apply_twist_level(rig, lv, joints, usable, t, ok, q)
+        # basis = r⁻¹ ⊗ Qp⁻¹ ⊗ Q ⊗ r, the outer sandwich as one orthogonal 4×4 matrix per bone.
+        bas = np.einsum("nkj,kij->nki", quat_multiply(quat_conjugate(qp), q), lv.sandwich)
+        if not ok.all():
+            start = None if initial is None else initial[:, lv.index]
+            bas = _hold_or_rest(bas, ok, pf, missing, start)
+            q = np.where(ok[..., None], q, quat_multiply(qp, np.einsum("nkj,kji->nki", bas, lv.sandwich)))
+        Qw[:, lv.index] = q
+        basis[:, lv.index] = bas
+        valid[:, lv.index] = ok
+    return _result(rig, Qw[:, :M], basis, valid, pf, lead_shape, initial)
+
+
+def _pick_level(joints: np.ndarray, usable: np.ndarray, candidates: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """First usable candidate per bone: ``candidates (K, C)`` → ``(positions (N, K, 3), ok (N, K))``."""
+    if candidates.shape[1] == 1:
+        c = candidates[:, 0]
+        return joints[:, c], usable[:, c]
+    cand_ok = usable[:, candidates]                      # (N, K, C)
+    first = np.argmax(cand_ok, axis=-1)                  # (N, K)
+    chosen = np.take_along_axis(candidates[None], first[..., None], axis=-1)[..., 0]  # (N, K)
+    pos = np.take_along_axis(joints, chosen[..., None], axis=1)
+    return pos, cand_ok.any(axis=-1)
+
+
+def _apply_twist_level(rig: RetargetRig, lv, joints, usable, t, ok, q) -> np.ndarray:
+    """``_apply_twist`` for every bone of a level at once (bones without a twist get weight 0)."""
+    j0, j1, j2 = (joints[:, lv.twist_joints[:, i]] for i in range(3))
+    line = lv.twist_kind == 1
+    a = j1 - j0
+    c = j2 - j1
+    an, _ = _unit(a)
+    u = np.where(line[:, None], a, c - (c * an).sum(-1, keepdims=True) * an)
+    okt = usable[:, lv.twist_joints[:, 0]] & usable[:, lv.twist_joints[:, 1]] & (
+        usable[:, lv.twist_joints[:, 2]] | line)
+    for k, tr in lv.transforms:
+        if tr[1] is not None:
+            facing, remap = tr[0], tr[1]
+            u[:, k] = ((u[:, k] @ facing) @ remap.T) @ facing.T
+    u = u @ rig.world_to_armature.T
+    u_perp = u - (u * t).sum(-1, keepdims=True) * t
+    upn = np.linalg.norm(u_perp, axis=-1)
+    un = np.linalg.norm(u, axis=-1)
+    w_line = _fade(upn / np.where(un > 0, un, 1.0), *LINE_FADE)
+    bend = np.arctan2(np.linalg.norm(_cross(a, c), axis=-1), (a * c).sum(-1))
+    w_hinge = _fade(np.degrees(bend), *HINGE_FADE_DEG)
+    w = np.where(line, w_line, np.where(lv.twist_kind == 2, w_hinge, 0.0))
+    w = np.where(okt & ok & np.isfinite(w) & (upn > 1e-9), w, 0.0)
+    s0 = quat_rotate(q, lv.rest_secondary)
+    s0 = s0 - (s0 * t).sum(-1, keepdims=True) * t
+    phi = np.arctan2((_cross(s0, u_perp) * t).sum(-1), (s0 * u_perp).sum(-1))  # atan2: exact near 0 and π
+    phi = np.where(np.isfinite(phi), phi, 0.0)
+    return quat_multiply(quat_from_axis_angle(t, w * phi), q)
+
+
+def _retarget_frames_per_bone(rig: RetargetRig, joints: np.ndarray, states: np.ndarray | None = None, *,
+                              yaw_correction: np.ndarray | None = None, missing: str = "hold", min_state: int = 1,
+                              initial: np.ndarray | None = None) -> RetargetResult:
+    """``retarget_frames`` solved one bone at a time: the plain reference implementation."""
+    joints, usable, pf, lead_shape = _prepare(rig, joints, states, yaw_correction, missing, min_state)
+    P, F = pf
+    N, M = P * F, len(rig.mapped)
+    A = rig.world_to_armature
+    Qw = np.zeros((N, M, 4))
+    basis = np.zeros((N, M, 4))
+    valid = np.zeros((N, M), dtype=bool)
+    identity = np.array([1.0, 0.0, 0.0, 0.0])
+    if initial is not None:
+        initial = np.asarray(initial, dtype=np.float64).reshape(P, M, 4)
+    for m in range(M):
+        mp = rig.mapped_parent[m]
+        qp = np.broadcast_to(identity, (N, 4)) if mp < 0 else Qw[:, mp]
+        base, ok_b = _pick(joints, usable, rig.base_joints[m])
+        lead, ok_l = _pick(joints, usable, rig.lead_joints[m])
+        seg = lead - base
+        if rig.transform[m] is not None:
+            seg = _apply_transform(rig.transform[m], seg)
+        t, _ = _unit(seg @ A.T)
+        ok = ok_b & ok_l & (np.linalg.norm(lead - base, axis=-1) > MIN_SEGMENT)
+        t = np.where(ok[:, None], t, rig.rest_dir[m])
+        q = quat_multiply(quat_between(quat_rotate(qp, rig.rest_dir[m]), t), qp)
+        if rig.twist_kind[m]:
+            q = _apply_twist(rig, m, joints, usable, t, ok, q)
+        sandwich = rig.sandwich[m]
+        bas = quat_multiply(quat_conjugate(qp), q) @ sandwich.T
+        if not ok.all():
+            bas = _hold_or_rest(bas[:, None], ok[:, None], pf, missing,
+                                None if initial is None else initial[:, m:m + 1])[:, 0]
+            q = quat_multiply(qp, bas @ sandwich)
+        Qw[:, m] = q
+        basis[:, m] = bas
+        valid[:, m] = ok
+    return _result(rig, Qw, basis, valid, pf, lead_shape, initial)
+
+
+class Retargeter:
+    """Live retargeting of several performers onto one rig, a frame at a time; holds lost bones.
+
+    >>> # r = Retargeter(bind(rest, load_preset("mixamo"))); quats = r.solve(joints (P, 25, 3), states (P, 25))
+    """
+
+    def __init__(self, rig: RetargetRig, *, missing: str = "hold", min_state: int = 1):
+        self.rig = rig
+        self.missing = missing
+        self.min_state = min_state
+        self._last: np.ndarray | None = None
+
+    def reset(self) -> None:
+        self._last = None
+
+    def solve(self, joints: np.ndarray, states: np.ndarray | None = None,
+              yaw_correction: np.ndarray | None = None) -> np.ndarray:
+        """``joints (P, 25, 3)`` world → local quaternions ``(P, B, 4)``."""
+        joints = np.asarray(joints, dtype=np.float64)
+        single = joints.ndim == 2
+        j = joints.reshape(-1, 1, NUM_JOINTS, 3)
+        P = j.shape[0]
+        s = None if states is None else np.asarray(states).reshape(P, 1, NUM_JOINTS)
+        yc = None if yaw_correction is None else np.asarray(yaw_correction, dtype=np.float64).reshape(P, 1)
+        init = self._last if self._last is not None and self._last.shape[0] == P else None
+        res = retarget_frames(self.rig, j, s, yaw_correction=yc, missing=self.missing, min_state=self.min_state,
+                              initial=init)
+        self._last = res.local[:, 0][:, self.rig.mapped]
+        return res.local[0, 0] if single else res.local[:, 0]
+
+
+def forward_kinematics(rest: RestData, local: np.ndarray, root_location: np.ndarray | None = None,
+                       root_index: int | None = None) -> np.ndarray:
+    """Pose matrices in armature space ``(..., B, 4, 4)`` from local quaternions ``(..., B, 4)`` (numpy FK).
+
+    ``pose[b] = pose[parent] · rest[parent]⁻¹ · rest[b] · basis[b]``; ``root_location (..., 3)``
+    is the basis translation of bone ``root_index`` (armature units, its rest frame).
+    """
+    local = np.asarray(local, dtype=np.float64)
+    shape = local.shape[:-2]
+    B = len(rest.bone_names)
+    basis = np.zeros((*shape, B, 4, 4))
+    basis[..., :3, :3] = matrix_from_quat(local)
+    basis[..., 3, 3] = 1.0
+    if root_location is not None and root_index is not None:
+        basis[..., root_index, :3, 3] = root_location
+    pose = np.zeros_like(basis)
+    inv_rest = np.linalg.inv(rest.rest_matrices)
+    for b in range(B):
+        p = rest.parents[b]
+        rel = rest.rest_matrices[b] if p < 0 else inv_rest[p] @ rest.rest_matrices[b]
+        parent = np.eye(4) if p < 0 else pose[..., p, :, :]
+        pose[..., b, :, :] = parent @ rel @ basis[..., b, :, :]
+    return pose
+
+
+__all__ = [
+    "quat_multiply", "quat_conjugate", "quat_rotate", "quat_from_axis_angle", "quat_between", "quat_from_matrix",
+    "matrix_from_quat", "left_matrix", "right_matrix", "hemisphere_continuous", "rotate_about_z",
+    "any_perpendicular", "RetargetRig", "bind",
+    "RetargetResult", "retarget_frames", "Retargeter", "forward_kinematics", "MIN_SEGMENT",
+]

@@ -1,0 +1,148 @@
+"""Root motion: σ scaling, foot contact (squat vs jump), locks, armature units, a real squat from CMU 13_29."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from kinect_retarget.core import presets as P
+from kinect_retarget.core import retarget as R
+from kinect_retarget.core.rootmotion import RootMotion, RootMotionSettings, measure_performer, root_rig_for
+from kinect_retarget.core.skeleton import J
+from kinect_retarget.errors import ConfigError
+from tests.conftest import SAMPLES
+from tests.core._retarget_rigs import world_heads, ybot_rest
+
+
+@pytest.fixture(scope="module")
+def rig():
+    return R.bind(ybot_rest(), P.load_preset("mixamo"))
+
+
+def _standing(n, *, hip=0.92, ankle=0.08, x=0.0, y=2.5):
+    """A crude standing performer: pelvis ``hip`` m up, ankles ``ankle`` m up."""
+    body = np.zeros((n, 25, 3))
+    body[:, :, 0], body[:, :, 1] = x, y
+    body[:, :, 2] = hip
+    for name, dx, z in (("AnkleLeft", 0.1, ankle), ("AnkleRight", -0.1, ankle), ("FootLeft", 0.1, 0.03),
+                        ("FootRight", -0.1, 0.03), ("HipLeft", 0.1, hip), ("HipRight", -0.1, hip)):
+        body[:, J[name], 0] += dx
+        body[:, J[name], 2] = z
+    return body
+
+
+def _hips_world_z(rig, motion, loc):
+    local = np.zeros((len(loc), len(rig.rest.bone_names), 4))
+    local[..., 0] = 1
+    return world_heads(rig.rest, local, loc)[:, 0, 2]
+
+
+def test_sigma_is_character_over_performer_hip_height(rig):
+    root = root_rig_for(rig)
+    assert root.name == "mixamorig:Hips"
+    assert root.hip_height == pytest.approx(0.998 - 0.105, abs=0.01)  # YBot hips above its ankles, metres
+    motion = RootMotion(root)
+    motion.calibrate(_standing(30))
+    assert motion.sigma == pytest.approx(root.hip_height / 0.84)
+    assert RootMotion(root, RootMotionSettings(scale=2.0)).sigma == 2.0
+
+
+def test_standing_still_keeps_the_rest_position_in_centimetres(rig):
+    motion = RootMotion(root_rig_for(rig))
+    body = _standing(10)
+    motion.calibrate(body)
+    loc = motion.locations(body)
+    assert np.allclose(loc, 0.0, atol=1e-9)
+    moved = body.copy()
+    moved[:, :, 0] += 0.5  # the performer steps 0.5 m to their right (world +X)
+    world = motion.world_targets(moved)
+    assert np.allclose(world[:, 0], root_rig_for(rig).head_world[0] + 0.5 * motion.sigma)
+    loc = motion.locations(moved)
+    # FBX import at scale 0.01: the bone's location is in centimetres; the Hips' local X is world X.
+    assert np.allclose(np.abs(loc[:, 0]), 50.0 * motion.sigma, atol=1e-6)
+    rest_z = world_heads(rig.rest, np.tile([1.0, 0, 0, 0], (1, 65, 1)))[0, 0, 2]
+    assert np.allclose(_hips_world_z(rig, motion, loc), rest_z)
+
+
+def test_squat_lowers_the_hips_and_a_jump_lifts_the_whole_body(rig):
+    motion = RootMotion(root_rig_for(rig))
+    standing = _standing(60)
+    motion.calibrate(standing)
+    rest_z = root_rig_for(rig).head_world[2]
+    squat = _standing(5, hip=0.62)           # pelvis 0.30 m lower, feet planted
+    jump = _standing(5, hip=1.12, ankle=0.28)  # everything 0.20 m higher: both feet off the floor
+    z_squat = motion.world_targets(squat)[:, 2]
+    z_jump = motion.world_targets(jump)[:, 2]
+    assert np.allclose(z_squat, rest_z - 0.30 * motion.sigma)
+    margin = motion.settings.contact_margin
+    assert np.allclose(z_jump, rest_z + (0.20 - margin) * motion.sigma)
+    # One foot still down (a hop on one leg starting): the body does not rise beyond the leg.
+    hop = _standing(5, hip=0.92)
+    hop[:, J["AnkleLeft"], 2] = 0.30
+    assert np.allclose(motion.world_targets(hop)[:, 2], rest_z)
+
+
+def test_axis_locks_and_lost_pelvis(rig):
+    root = root_rig_for(rig)
+    motion = RootMotion(root, RootMotionSettings(lock_x=True, lock_y=True))
+    body = _standing(8)
+    motion.calibrate(body)
+    body[:, :, :2] += [0.7, -0.4]
+    body[:, :, 2] -= 0.1
+    body[:, J["AnkleLeft"], 2] += 0.1
+    body[:, J["AnkleRight"], 2] += 0.1
+    w = motion.world_targets(body)
+    assert np.allclose(w[:, :2], root.head_world[:2])
+    assert np.allclose(w[:, 2], root.head_world[2] - 0.1 * motion.sigma)
+    states = np.full(body.shape[:-1], 2, dtype=np.int8)
+    states[4:, J["SpineBase"]] = 0
+    loc = motion.locations(body, states)
+    assert np.isfinite(loc).all() and np.allclose(loc[4:], loc[3])
+
+
+def test_uncalibrated_or_footless_takes_are_clear_errors(rig):
+    body = _standing(5)
+    body[:, [J["AnkleLeft"], J["AnkleRight"]]] = np.nan
+    with pytest.raises(ConfigError, match="hip height"):
+        measure_performer(body)
+    with pytest.raises(ConfigError, match="positive"):
+        RootMotionSettings(scale=0)
+
+
+def test_real_squat_in_cmu_13_29_hips_follow_pelvis_times_sigma(rig):
+    bvh_mod = pytest.importorskip("kinect_retarget.io.bvh")
+    path = SAMPLES / "bvh" / "CMU_13_29.bvh"
+    if not path.exists():
+        pytest.skip("samples/bvh/CMU_13_29.bvh not committed yet")
+    take = bvh_mod.bvh_to_take(path)
+    _, joints, states = take.arrays()
+    motion = RootMotion(root_rig_for(rig))
+    motion.calibrate(joints, states)
+    world = motion.world_targets(joints, states)
+    pelvis = joints[:, J["SpineBase"], 2]
+    ankles = joints[:, [J["AnkleLeft"], J["AnkleRight"]], 2].min(axis=1)
+    planted = ankles - motion.standing_ankle_z < motion.settings.contact_margin
+    # The squats: the pelvis at least 25 cm below its standing height with the feet on the floor.
+    squat = planted & (pelvis - ankles < motion.performer_hip_height - 0.25)
+    assert squat.sum() > 20, "expected squat frames in CMU 13_29"
+    want = motion.root.ankle_z + motion.sigma * (pelvis - ankles)
+    assert np.abs(world[squat, 2] - want[squat]).max() < 1e-9
+    drop = motion.root.head_world[2] - world[squat, 2]
+    assert drop.max() > 0.25 * motion.sigma  # the character really squats
+    # Jumping jacks: frames with both feet up lift the root above its rest height.
+    airborne = ankles - motion.standing_ankle_z > motion.settings.contact_margin + 0.03
+    if airborne.any():
+        assert np.median(world[airborne, 2]) > motion.root.head_world[2]
+
+
+def test_root_location_puts_the_posed_hips_where_asked(rig, rng):
+    """World target → bone location → numpy FK puts the Hips head back on the target (any rest frame)."""
+    motion = RootMotion(root_rig_for(rig))
+    body = _standing(20)
+    body[:, :, 0] += rng.normal(0, 0.3, size=(20, 1))
+    body[:, :, 2] += rng.normal(0, 0.05, size=(20, 1))
+    motion.calibrate(_standing(10))
+    world = motion.world_targets(body)
+    loc = motion.locations_from_world(world)
+    local = np.tile([1.0, 0, 0, 0], (20, 65, 1))
+    assert np.allclose(world_heads(rig.rest, local, loc)[:, 0], world, atol=1e-9)

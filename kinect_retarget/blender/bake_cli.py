@@ -26,7 +26,7 @@ from ..core.pipeline import PerformerPipeline, PipelineSettings, TakeResult
 from ..core.retarget import bind
 from ..core.skeleton import CANONICAL, Take
 from ..errors import ConfigError, RigError
-from .pose import bake_fk, evaluated_heads_tails, reset_to_rest
+from .pose import PoseWriter, bake_fk, evaluated_heads_tails, reset_to_rest
 from .rest import find_armatures, rest_data
 
 RIG_EXTENSIONS = (".blend", ".fbx", ".glb", ".gltf")
@@ -160,8 +160,8 @@ class BakeSummary:
 
 
 def bake(input_path, rig_path, *, out, armature: str | None = None, preset: str = "auto", use_filter: bool = True,
-         use_root: bool = True, body: str | None = None, bvh=None, fbx=None, dump=None,
-         report: Callable[[str], None] = print) -> BakeSummary:
+         use_root: bool = True, use_ik: bool = True, smoothing: str = "one_euro", body: str | None = None,
+         bvh=None, fbx=None, dump=None, report: Callable[[str], None] = print) -> BakeSummary:
     """Retarget ``input_path`` (anything ``kinect_retarget.io.read_take`` reads) onto ``rig_path``; see module doc."""
     from ..io import read_take
 
@@ -181,7 +181,7 @@ def bake(input_path, rig_path, *, out, armature: str | None = None, preset: str 
     for w in rig.warnings:
         report(f"warning: {w}")
     camera = camera_pose_for(take)
-    settings = PipelineSettings(use_filter=use_filter, use_root=use_root,
+    settings = PipelineSettings(use_filter=use_filter, use_root=use_root, smoothing=smoothing,
                                 swaps_when_back_facing=take.header.swaps)
     times = np.array([f.t for f in take.frames], dtype=np.float64)
     results: list[TakeResult] = []
@@ -196,6 +196,9 @@ def bake(input_path, rig_path, *, out, armature: str | None = None, preset: str 
     root_name = None
     if use_root and chosen.root_bone:
         root_name = bone_map.get(chosen.root_bone, chosen.root_bone)
+    keyed = list(rig.mapped_names)
+    if use_ik and chosen.ik_chains:
+        keyed += _apply_ik(obj, rig, take, bodies, results, root_name)
 
     scene = bpy.context.scene
     fps = float(take.header.fps) if take.header.fps and take.header.fps > 0 else 30.0
@@ -207,7 +210,7 @@ def bake(input_path, rig_path, *, out, armature: str | None = None, preset: str 
     rigs = [obj] + [copy_rig(obj, f".{k:03d}") for k in range(1, len(bodies))]
     for k, (target, res) in enumerate(zip(rigs, results)):
         reset_to_rest(target)
-        bake_fk(target, frames, res.quats, res.root_location, rest.bone_names, bones=rig.mapped_names,
+        bake_fk(target, frames, res.quats, res.root_location, rest.bone_names, bones=keyed,
                 root_bone=root_name, action_name=f"{target.name}_{bodies[k]}_kinect")
     summary = BakeSummary(chosen.name, match.prefix, [r.name for r in rigs], bodies, len(times),
                           warnings=list(rig.warnings))
@@ -223,6 +226,38 @@ def bake(input_path, rig_path, *, out, armature: str | None = None, preset: str 
     if fbx is not None:
         summary.outputs.append(_export_fbx(fbx))
     return summary
+
+
+def _apply_ik(obj, rig, take: Take, bodies: list[str], results: list[TakeResult], root_name) -> list[str]:
+    """Run every performer through the IK constraints and keep the visual result as FK (``results`` edited).
+
+    The constraints are removed again, so the saved rig carries plain keys that
+    reproduce the IK pose (what exporters need). Returns the finger bones the
+    hand states curled, to be keyed as well.
+    """
+    from dataclasses import replace
+
+    from . import ik as IK
+
+    writer = PoseWriter(obj, rig.rest.bone_names, driven=rig.mapped_names, root_bone=root_name)
+    fingers: list[str] = []
+    for k, body_id in enumerate(bodies):
+        ikr = IK.IKRig(obj, rig)
+        ikr.setup()
+        hands = np.zeros((len(take.frames), 2), dtype=int)
+        for i, f in enumerate(take.frames):
+            for b in f.bodies:
+                if b.id == body_id and b.hands is not None:
+                    hands[i] = b.hands
+        local, roots, _ = IK.run_take(ikr, writer, results[k], hands=hands if hands.any() else None)
+        results[k].quats = local
+        if roots is not None:
+            results[k].root_location = roots
+        if hands.any():
+            fingers = sorted({n for side in ikr.fingers.values() for bones in side.values() for n in bones})
+        IK.remove_ik(obj)
+    writer.restore_modes()
+    return fingers
 
 
 def _write_dump(path, times, frames, rigs, results: list[TakeResult]) -> None:

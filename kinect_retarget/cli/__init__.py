@@ -34,6 +34,13 @@ class UsageExit(Exception):
     """Raised by the parser instead of exiting, so the code is ours to set."""
 
 
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose usage errors become one line on stderr and exit code 2."""
+
+    def error(self, message):
+        raise UsageExit(f"{self.prog}: {message} (see --help)")
+
+
 def _module(name: str):
     try:
         return importlib.import_module(f"{__name__}.{name}")
@@ -44,7 +51,7 @@ def _module(name: str):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m kinect_retarget", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="python -m kinect_retarget", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, help_text in COMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
@@ -57,7 +64,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except UsageExit as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     if args.command is None:
         parser.print_help()
         return 2

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import sys
 
-from ..errors import ConfigError, NotImplementedYet
+from ..errors import ConfigError
 
 
 def add_arguments(parser) -> None:
@@ -18,7 +18,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--armature", help="armature object to drive (default: the only one in the file)")
     parser.add_argument("--preset", default="auto", help="bone-mapping preset name or .json path (default: auto)")
     parser.add_argument("--no-filter", action="store_true", help="no turning filter / back-facing relabel")
-    parser.add_argument("--no-ik", action="store_true", help="FK only (IK refinement is not built yet)")
+    parser.add_argument("--no-ik", action="store_true", help="FK only: no IK refinement (foot locking, reach, limits)")
+    parser.add_argument("--smoothing", choices=("one_euro", "holt", "none"), default="one_euro",
+                        help="jitter smoothing before the turning filter (default: one_euro)")
     parser.add_argument("--no-root", action="store_true", help="no root motion: the root bone stays in place")
     parser.add_argument("--body", help="only this body (its id, or its index in order of appearance)")
     parser.add_argument("--out", required=True, help="output .blend")
@@ -28,9 +30,6 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    if args.no_ik:
-        raise NotImplementedYet("--no-ik is not available yet: IK refinement is a later issue and bake is FK only; "
-                                "leave the flag out")
     if not str(args.out).lower().endswith(".blend"):
         raise ConfigError(f"--out {args.out}: give a .blend path")
     try:
@@ -41,7 +40,8 @@ def run(args) -> int:
         raise ConfigError(f"bake needs Blender's bpy module ({e}); run it with a bpy Python, e.g. "
                           ".venv/bpy45/bin/python -m kinect_retarget bake ...") from None
     summary = bake_cli.bake(args.input, args.rig, out=args.out, armature=args.armature, preset=args.preset,
-                            use_filter=not args.no_filter, use_root=not args.no_root, body=args.body,
+                            use_filter=not args.no_filter, use_root=not args.no_root, use_ik=not args.no_ik,
+                            smoothing=args.smoothing, body=args.body,
                             bvh=args.bvh, fbx=args.fbx, dump=args.dump,
                             report=lambda line: print(line, file=sys.stderr))
     print(f"baked {len(summary.bodies)} performer(s) × {summary.frames} frames onto "

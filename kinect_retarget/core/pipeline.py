@@ -86,7 +86,9 @@ class TakeResult:
     """A whole take of one performer: ``quats (F, B, 4)``, ``root_location (F, 3)`` or None,
     ``yaw_deg (F,)``, ``input_joints (F, 25, 3)`` / ``input_states (F, 25)`` (world, before
     smoothing/filtering), ``valid (F, M)`` mapped bones driven per frame, ``yaw_correction_deg (F,)``
-    the filtered − raw yaw that turned captured directions into character space."""
+    the filtered − raw yaw that turned captured directions into character space,
+    ``filtered_joints (F, 25, 3)`` / ``filtered_states (F, 25)`` the body after relabel and
+    smoothing (world, before the turn into character space: what IK targets are made from)."""
 
     time: np.ndarray
     quats: np.ndarray
@@ -96,6 +98,8 @@ class TakeResult:
     input_states: np.ndarray
     valid: np.ndarray
     yaw_correction_deg: np.ndarray | None = None
+    filtered_joints: np.ndarray | None = None
+    filtered_states: np.ndarray | None = None
 
 
 class PerformerPipeline:
@@ -217,7 +221,7 @@ class PerformerPipeline:
         if self.root is not None:
             self.root.calibrate(filt, fst, origin=origin)
             loc = self.root.locations(filt, fst)
-        return TakeResult(t, res.local[0], loc, yaw, world, wst, res.valid[0], corr)
+        return TakeResult(t, res.local[0], loc, yaw, world, wst, res.valid[0], corr, filt, fst)
 
 
 def process_many(pipelines: Sequence[PerformerPipeline], t: float, positions: np.ndarray,

@@ -82,7 +82,8 @@ def test_bake_command_writes_blend_and_dump(tmp_path, rig_files):
     if not TAKE.exists():
         pytest.skip("samples/labanotation not committed yet")
     out, dump = tmp_path / "out.blend", tmp_path / "out.npz"
-    proc = _bake(TAKE, "--rig", rig_files["mixamo"], "--out", out, "--dump", dump, "--no-filter")
+    proc = _bake(TAKE, "--rig", rig_files["mixamo"], "--out", out, "--dump", dump, "--no-filter", "--no-ik",
+                 "--smoothing", "none")  # pure retargeting: what direction fidelity measures
     assert proc.returncode == 0, proc.stderr
     assert "preset 'mixamo'" in proc.stdout and out.exists()
     d = np.load(dump)
@@ -133,8 +134,22 @@ def test_every_performer_gets_a_rig_copy_or_one_body_alone(tmp_path, rig_files, 
     assert np.allclose(one["input_joints"][0][present], d["input_joints"][1][present], equal_nan=True)
 
 
+def test_ik_is_on_by_default_and_no_ik_bakes_fk_only(tmp_path, rig_files):
+    runs = {}
+    for label, extra in (("ik", []), ("fk", ["--no-ik", "--smoothing", "none"])):
+        dump = tmp_path / f"{label}.npz"
+        proc = _bake(TAKE, "--rig", rig_files["mixamo"], "--out", tmp_path / f"{label}.blend", "--dump", dump, *extra)
+        assert proc.returncode == 0, proc.stderr
+        runs[label] = np.load(dump)
+    names = list(runs["ik"]["bone_names"])
+    feet = [names.index("mixamorig:LeftFoot"), names.index("mixamorig:RightFoot")]
+    # Same take, same rig: IK moves the feet (planted, grounded) where FK alone leaves them elsewhere.
+    assert np.nanmax(np.abs(runs["ik"]["heads"][0][:, feet] - runs["fk"]["heads"][0][:, feet])) > 0.01
+    assert runs["ik"]["heads"].shape == runs["fk"]["heads"].shape
+
+
 @pytest.mark.parametrize("extra, message", [
-    (["--no-ik"], "--no-ik is not available yet"),
+    (["--smoothing", "wobbly"], "invalid choice"),
     (["--preset", "mixamo", "--rig-is-plant"], None),
 ])
 def test_refused_flags_and_bad_usage_exit_2(tmp_path, rig_files, extra, message):

@@ -72,13 +72,18 @@ class PipelineSettings:
 class FrameResult:
     """One frame of one performer: ``quats (B, 4)`` local rotations, ``root_location (3,)`` (None
     without root motion), ``yaw_deg`` the facing given to the root, ``joints (25, 3)`` and
-    ``states (25,)`` the canonical body in Blender world before smoothing/filtering."""
+    ``states (25,)`` the canonical body in Blender world before smoothing/filtering;
+    ``filtered_joints``/``filtered_states`` after relabel and smoothing, and
+    ``yaw_correction_deg`` the turn into character space (what IK targets use)."""
 
     quats: np.ndarray
     root_location: np.ndarray | None
     yaw_deg: float
     joints: np.ndarray
     states: np.ndarray
+    filtered_joints: np.ndarray | None = None
+    filtered_states: np.ndarray | None = None
+    yaw_correction_deg: float = 0.0
 
 
 @dataclass
@@ -174,7 +179,7 @@ class PerformerPipeline:
         loc = None
         if self.root is not None:
             loc = self._root_live(p, st)
-        return FrameResult(res.local[0, 0], loc, yaw, world, wst)
+        return FrameResult(res.local[0, 0], loc, yaw, world, wst, p, st, corr)
 
     def _root_live(self, p: np.ndarray, st: np.ndarray) -> np.ndarray:
         s = self.settings
@@ -256,9 +261,9 @@ def process_many(pipelines: Sequence[PerformerPipeline], t: float, positions: np
         for row, k in enumerate(members):
             pl = pipelines[k]
             pl._last_basis = res.local[row:row + 1, 0][:, rig.mapped]
-            world, wst, p, st, yaw, _ = prepared[k]
+            world, wst, p, st, yaw, corr_k = prepared[k]
             loc = pl._root_live(p, st) if pl.root is not None else None
-            results[k] = FrameResult(res.local[row, 0], loc, yaw, world, wst)
+            results[k] = FrameResult(res.local[row, 0], loc, yaw, world, wst, p, st, corr_k)
     return results  # type: ignore[return-value]
 
 

@@ -1,0 +1,343 @@
+"""The thin seam between live capture and the modules it drives: reader client, pipeline, pose writing, IK, devices.
+
+``session`` and ``takebake`` call only these functions, so a change in
+another engineer's interface is absorbed here, in one place. Nothing in this
+module holds state of its own.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Sequence
+
+import bpy
+import numpy as np
+
+from ..core.skeleton import TakeHeader
+from ..errors import ReaderError, RigError
+
+HELLO_TIMEOUT_S = 15.0
+
+
+def _optional(module: str):
+    """``kinect_retarget.<module>`` or None when this build does not have it yet."""
+    name = f"{__package__.rsplit('.', 1)[0]}.{module}"
+    try:
+        return importlib.import_module(name)
+    except ModuleNotFoundError as e:
+        if e.name == name:
+            return None
+        raise
+
+
+# ---------------------------------------------------------------- reader
+
+
+def start_client(reader_args: Sequence[str], *, python: str | None = None):
+    """A started ``reader.client.ReaderClient`` running ``python -m kinect_retarget.reader ARGS``."""
+    from ..reader.client import ReaderClient
+
+    return ReaderClient(list(reader_args), interpreter=python).start()
+
+
+def client_header(client, timeout: float = HELLO_TIMEOUT_S) -> TakeHeader:
+    """The take header from the reader's hello; ``ReaderError`` with the reader's own words otherwise."""
+    from ..reader import client as client_mod
+
+    done = (client_mod.FAILED, client_mod.ENDED, client_mod.STOPPED, client_mod.CLOSED)
+    client.wait_for(lambda c: c.header is not None or c.status in done, timeout)
+    if client.header is None:
+        tail = "; ".join(client.stderr_tail[-3:])
+        why = client.last_error or tail or f"no hello within {timeout:.0f} s"
+        raise ReaderError(f"the reader did not start: {why}")
+    return client.header
+
+
+def client_info(client) -> dict:
+    """``status``, ``last_error``, ``dropped``, ``restarts`` and the receive latency, from the client."""
+    stats = client.stats()
+    stats["dropped"] = stats.get("dropped", 0) + stats.get("overflow", 0)
+    return stats
+
+
+def client_failed(client) -> bool:
+    """Whether the reader is gone for good (incompatible, refused to run) rather than restarting."""
+    from ..reader import client as client_mod
+
+    return client.status == client_mod.FAILED
+
+
+# ---------------------------------------------------------------- pipeline and poses
+
+
+class Driver:
+    """One armature's retargeting: rest data, the resolved preset, the pipeline and the pose writer.
+
+    ``bone_names (B,)`` every bone of the rig in hierarchy order (the pipeline's
+    quaternion order), ``mapped_names`` the bones the preset drives,
+    ``root_bone`` the bone taking root motion (None with root motion off),
+    ``unit_scale`` metres per armature unit.
+    """
+
+    def __init__(self, obj, config, header: TakeHeader, camera):
+        from dataclasses import replace
+
+        from ..core.pipeline import PerformerPipeline
+        from ..core.presets import auto_detect, load_preset
+        from ..core.retarget import bind
+        from ..core.rootmotion import root_rig_for
+        from .pose import PoseWriter
+        from .rest import rest_data
+
+        self.object_name = obj.name
+        self.rest = rest_data(obj)
+        if config.preset in ("", "auto"):
+            preset, bone_map, _report = auto_detect(self.rest.bone_names)
+            self.rig = bind(self.rest, preset, bone_map)
+        else:
+            self.rig = bind(self.rest, load_preset(config.preset))
+        self.preset_name = self.rig.preset.name
+        self.pipeline = PerformerPipeline(self.rig, pipeline_settings(config, header),
+                                          camera=replace(camera, mirror=bool(config.mirror)))
+        self.bone_names = list(self.rig.bone_names)
+        self.mapped_names = list(self.rig.mapped_names)
+        root = root_rig_for(self.rig) if config.use_root else None
+        self.root_bone = None if root is None else self.rest.bone_names[root.index]
+        self.unit_scale = self.rest.unit_scale()
+        self.writer = PoseWriter(obj, self.bone_names, driven=self.mapped_names, root_bone=self.root_bone)
+
+
+def pipeline_settings(config, header: TakeHeader):
+    """``core.pipeline.PipelineSettings`` for one performer slot (``session.SlotConfig``) and source."""
+    from ..core.pipeline import PipelineSettings
+    from ..core.rootmotion import RootMotionSettings
+    from ..core.turning import TurningSettings
+
+    calib = config.calibration or {}
+    base = TurningSettings()
+    d_max, d_min = base.shoulder_thresholds
+    d_max = calib.get("turn_high") or calib.get("shoulder_width") or d_max
+    d_min = calib.get("turn_low") or d_min
+    hip_max, hip_min = base.hip_thresholds
+    turning = TurningSettings(shoulder_thresholds=(d_max, min(d_min, d_max * 0.95)),
+                              hip_thresholds=(calib.get("hip_width") or hip_max, hip_min))
+    smoothing, params = "none", {}
+    if config.use_smoothing and config.smoothing != "none":
+        smoothing = config.smoothing
+        if smoothing == "holt":
+            strength = float(config.smoothing_strength)
+            params = {"preset": "sample_v2" if strength < 0.34 else "default" if strength < 0.67 else "smooth"}
+    hip = calib.get("performer_hip_height")
+    root = RootMotionSettings(scale=config.root_scale if config.root_scale > 0 else None,
+                              lock_x=config.lock_horizontal, lock_y=config.lock_horizontal,
+                              hip_height=hip if hip and hip > 0.2 else None)
+    return PipelineSettings(use_filter=config.use_turning, turning=turning, smoothing=smoothing,
+                            smoothing_params=params, use_root=config.use_root, root=root,
+                            swaps_when_back_facing=header.swaps)
+
+
+def make_driver(obj, config, header: TakeHeader, camera) -> Driver:
+    return Driver(obj, config, header, camera)
+
+
+def run_drivers(drivers: Sequence[Driver], times: np.ndarray, positions: np.ndarray, states: np.ndarray) -> list:
+    """One live step for several performers: ``positions (P, 25, 3)`` canonical camera space at ``times (P,)``.
+
+    Performers whose newest frame is the same are batched in one ``process_many`` call.
+    """
+    from ..core.pipeline import process_many
+
+    results: list = [None] * len(drivers)
+    for t in np.unique(times):
+        members = np.flatnonzero(times == t)
+        out = process_many([drivers[k].pipeline for k in members], float(t), positions[members], states[members])
+        for k, r in zip(members, out):
+            results[k] = r
+    return results
+
+
+def run_take(driver: Driver, times: np.ndarray, positions: np.ndarray, states: np.ndarray):
+    """A whole take for one performer: ``(quats (N, B, 4), root (N, 3) armature units or None)``."""
+    result = driver.pipeline.run(times, positions, states)
+    root = result.root_location if driver.root_bone is not None else None
+    return np.asarray(result.quats), None if root is None else np.asarray(root)
+
+
+def write_pose(obj, driver: Driver, result) -> None:
+    """Write one ``core.pipeline.FrameResult`` onto ``obj``'s pose bones, in bulk."""
+    root = result.root_location if driver.root_bone is not None else None
+    write_pose_arrays(obj, driver, result.quats, root)
+
+
+def write_pose_arrays(obj, driver: Driver, quats: np.ndarray, root_location: np.ndarray | None) -> None:
+    """``quats (B, 4)`` in ``driver.bone_names`` order; ``root_location (3,)`` armature units onto the root bone."""
+    if driver.writer.obj.name != obj.name:
+        raise RigError(f"pose for {driver.object_name!r} cannot be written onto {obj.name!r}")
+    driver.writer.write(quats, root_location)
+
+
+def driver_bones(driver: Driver) -> list[str]:
+    return driver.bone_names
+
+
+def driver_root_bone(driver: Driver) -> str | None:
+    return driver.root_bone
+
+
+def unit_scale(driver: Driver) -> float:
+    return driver.unit_scale
+
+
+def reset_to_rest(obj) -> None:
+    """Every pose bone of ``obj`` back to rest (identity rotation, zero location, unit scale)."""
+    pose = _optional("blender.pose")
+    if pose is not None and hasattr(pose, "reset_to_rest"):
+        pose.reset_to_rest(obj)
+        return
+    bones = obj.pose.bones
+    n = len(bones)
+    bones.foreach_set("rotation_quaternion", np.tile([1.0, 0.0, 0.0, 0.0], n))
+    bones.foreach_set("location", np.zeros(3 * n))
+    bones.foreach_set("scale", np.ones(3 * n))
+    bones.foreach_set("rotation_euler", np.zeros(3 * n))
+    obj.update_tag()
+
+
+def preset_names() -> list[str]:
+    presets = _optional("core.presets")
+    return [] if presets is None else list(presets.bundled_names())
+
+
+# ---------------------------------------------------------------- IK (issue 6) and devices
+
+
+def has_ik() -> bool:
+    return _optional("blender.ik") is not None
+
+
+class LiveIK:
+    """A slot's IK during live capture (issue 6's ``blender.ik.IKRig``): set up once, targets moved each tick.
+
+    The set-up stays on the rig after capture (the user removes it with Remove IK Set-up).
+    """
+
+    def __init__(self, obj, driver: Driver, config):
+        from ..core.ik import CHAINS, IKSettings
+        from .ik import IKRig
+
+        def chain_on(name: str) -> bool:
+            return config.ik_spine if name == "spine" else config.ik_arms if name.startswith("arm") else config.ik_legs
+
+        settings = IKSettings(enabled={c: chain_on(c) for c in CHAINS},
+                              influence={c: float(config.ik_influence) for c in CHAINS})
+        self.rig = IKRig(obj, driver.rig, settings)
+        self.chains = self.rig.setup()
+
+    def update(self, t: float, result, hands=None) -> None:
+        """Place the targets for one ``core.pipeline.FrameResult`` (captured joints in world, before filtering)."""
+        bases = self.rig.character_bases(np.asarray(result.quats), result.root_location)
+        targets = self.rig.compute(t, result.joints, result.states, 0.0, bases, hands=hands)
+        self.rig.apply(targets)
+
+
+def make_live_ik(obj, driver: Driver, config) -> LiveIK | None:
+    """``LiveIK`` for a slot with IK on, None when this build has no IK module."""
+    if not has_ik():
+        return None
+    return LiveIK(obj, driver, config)
+
+
+def remove_ik(objects) -> int | None:
+    """Remove the add-on's IK set-up from ``objects``; None when this build has no IK module."""
+    ik = _optional("blender.ik")
+    if ik is None:
+        return None
+    return sum(1 for obj in objects if ik.remove_ik(obj))
+
+
+def list_devices() -> list[dict]:
+    """Plugged-in sensors as dicts ``{name, source, missing: [what the user must install or fix]}``.
+
+    When USB cannot be scanned at all, one entry named "USB scan" says why.
+    """
+    devices = _optional("reader.devices")
+    if devices is None:
+        return []
+    scan = devices.scan_devices()
+    out = [{"name": d.name, "source": d.source, "missing": [str(m) for m in d.missing]} for d in scan.devices]
+    if scan.usb_problem:
+        out.append({"name": "USB scan", "source": None, "missing": [scan.usb_problem]})
+    return out
+
+
+def run_take_visual(obj, driver: Driver, config, times: np.ndarray, positions: np.ndarray, states: np.ndarray,
+                    progress=None):
+    """A whole take through the IK constraints, returned as plain FK: ``(quats (N, B, 4), root (N, 3) or None)``.
+
+    Sets IK up on ``obj`` for the bake when it has none and removes it again
+    afterwards, so the rig is left as it was.
+    """
+    from . import ik
+
+    result = driver.pipeline.run(times, positions, states)
+    had_ik = ik.has_ik(obj)
+    live = LiveIK(obj, driver, config)
+    try:
+        quats, roots, _contacts = ik.run_take(live.rig, driver.writer, result, progress=progress)
+    finally:
+        if not had_ik:
+            ik.remove_ik(obj)
+    if driver.root_bone is None:
+        roots = None
+    return np.asarray(quats), None if roots is None else np.asarray(roots)
+
+
+def run_take_targets(obj, driver: Driver, config, times: np.ndarray, positions: np.ndarray, states: np.ndarray):
+    """FK plus the IK targets for keeping IK live on the baked rig.
+
+    Sets IK up on ``obj`` (it stays). Returns ``(quats (N, B, 4), root (N, 3)
+    or None, tracks)`` where ``tracks`` maps each target/pole empty's name to its
+    world locations ``(N, 3)``; a chain without a target in a frame holds its last one.
+    """
+    result = driver.pipeline.run(times, positions, states)
+    live = LiveIK(obj, driver, config)
+    ik_rig = live.rig
+    bases = ik_rig.character_bases_many(np.asarray(result.quats), result.root_location)
+    corr = result.yaw_correction_deg if result.yaw_correction_deg is not None else np.zeros(len(result.time))
+    ik_rig.targets.reset()
+    n = len(result.time)
+    tracks: dict[str, np.ndarray] = {}
+    for f in range(n):
+        targets = ik_rig.compute(float(result.time[f]), result.input_joints[f], result.input_states[f],
+                                 float(corr[f]), bases[f])
+        for cname in ik_rig.chains:
+            tgt = targets.get(cname)
+            for kind, value in (("target", None if tgt is None else tgt.target),
+                                ("pole", None if tgt is None else tgt.pole)):
+                name = f"KR {obj.name} {cname} {kind}"
+                if name not in bpy.data.objects:
+                    continue
+                track = tracks.setdefault(name, np.full((n, 3), np.nan))
+                if value is not None:
+                    track[f] = value
+    for name, track in tracks.items():
+        tracks[name] = _hold_gaps(track, np.asarray(bpy.data.objects[name].location))
+    root = None if driver.root_bone is None else result.root_location
+    return np.asarray(result.quats), None if root is None else np.asarray(root), tracks
+
+
+def _hold_gaps(track: np.ndarray, fallback: np.ndarray) -> np.ndarray:
+    """Rows that are NaN take the last finite row before them (``fallback`` before the first)."""
+    out = track.copy()
+    last = np.asarray(fallback, dtype=np.float64)
+    for f in range(len(out)):
+        if np.isfinite(out[f]).all():
+            last = out[f]
+        else:
+            out[f] = last
+    return out
+
+
+__all__ = ["start_client", "client_header", "client_info", "client_failed", "Driver", "make_driver",
+           "run_drivers", "run_take", "write_pose", "write_pose_arrays", "reset_to_rest", "preset_names",
+           "has_ik", "remove_ik", "list_devices", "LiveIK", "make_live_ik", "run_take_visual"]

@@ -1,0 +1,97 @@
+"""Add-on preferences: the reader's interpreter, the take folder, network ports and default presets.
+
+``get()`` returns the registered preferences when the add-on is enabled and a
+plain object with the same defaults otherwise (the bpy module in tests imports
+the package without enabling it as an add-on).
+"""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+from pathlib import Path
+from types import SimpleNamespace
+
+import bpy
+from bpy.props import EnumProperty, IntProperty, StringProperty
+
+from .props import SMOOTHING
+
+ADDON_PACKAGE = __package__.rsplit(".", 1)[0]
+"""``kinect_retarget`` from a checkout, ``bl_ext.user_default.kinect_retarget`` installed as an extension."""
+
+DEFAULTS = dict(reader_python="", take_folder="", osc_port=7000, tcp_port=7300, default_preset="auto",
+                default_smoothing="holt")
+
+
+class KinectRetargetPreferences(bpy.types.AddonPreferences):
+    """Where the add-on keeps takes, how it starts its reader and what new performers start with."""
+
+    bl_idname = ADDON_PACKAGE
+
+    reader_python: StringProperty(
+        name="Reader Interpreter", subtype="FILE_PATH", options={"PATH_SUPPORTS_BLEND_RELATIVE"}, default=DEFAULTS["reader_python"],
+        description="Python that runs the reader process; empty = the one Blender runs (recommended)")
+    take_folder: StringProperty(
+        name="Take Folder", subtype="DIR_PATH", options={"PATH_SUPPORTS_BLEND_RELATIVE"}, default=DEFAULTS["take_folder"],
+        description="Where recorded takes go; empty = the extension's own user folder")
+    osc_port: IntProperty(name="OSC Port", default=DEFAULTS["osc_port"], min=1, max=65535,
+                          description="UDP port the OSC source listens on (NI mate sends to 7000, OSCeleton 7110)")
+    tcp_port: IntProperty(name="Bridge Port", default=DEFAULTS["tcp_port"], min=1, max=65535,
+                          description="Default TCP port of the network bridge")
+    default_preset: StringProperty(name="Default Preset", default=DEFAULTS["default_preset"],
+                                   description="Preset new performer slots start with ('auto' = detect)")
+    default_smoothing: EnumProperty(name="Default Smoothing", items=SMOOTHING, default=DEFAULTS["default_smoothing"],
+                                    description="Jitter filter new performer slots start with")
+
+    def draw(self, context):
+        layout = self.layout
+        layout.prop(self, "reader_python")
+        layout.prop(self, "take_folder")
+        layout.label(text=f"Takes now go to: {take_folder()}")
+        row = layout.row()
+        row.prop(self, "osc_port")
+        row.prop(self, "tcp_port")
+        row = layout.row()
+        row.prop(self, "default_preset")
+        row.prop(self, "default_smoothing")
+
+
+classes = (KinectRetargetPreferences,)
+
+
+def register():
+    for cls in classes:
+        bpy.utils.register_class(cls)
+
+
+def unregister():
+    for cls in reversed(classes):
+        bpy.utils.unregister_class(cls)
+
+
+def get(context=None):
+    """The add-on's preferences, or an object with the defaults when it is not enabled as an add-on."""
+    context = context or bpy.context
+    addon = context.preferences.addons.get(ADDON_PACKAGE)
+    if addon is not None and addon.preferences is not None:
+        return addon.preferences
+    return SimpleNamespace(**DEFAULTS)
+
+
+def reader_python(context=None) -> str:
+    """The interpreter for the reader subprocess (the user's override, else Blender's own Python)."""
+    override = bpy.path.abspath(get(context).reader_python) if get(context).reader_python else ""
+    return override or sys.executable
+
+
+def take_folder(context=None) -> Path:
+    """Folder for new takes: the preference, else the extension's user path, else a temporary folder."""
+    chosen = get(context).take_folder
+    if chosen:
+        return Path(bpy.path.abspath(chosen))
+    if ADDON_PACKAGE.startswith("bl_ext."):
+        return Path(bpy.utils.extension_path_user(ADDON_PACKAGE, path="takes", create=True))
+    folder = Path(tempfile.gettempdir()) / "kinect_retarget_takes"
+    folder.mkdir(parents=True, exist_ok=True)
+    return folder

@@ -1,0 +1,57 @@
+"""Registers the add-on's classes, properties and handlers, and removes every one of them again.
+
+Each module lists its ``classes``; they are registered in order and
+unregistered in reverse. Unregistering also stops a running capture (its
+reader process and thread), removes the overlay's draw handler and the file
+load handler, so enabling and disabling twice leaves nothing behind.
+"""
+
+from __future__ import annotations
+
+import bpy
+from bpy.app.handlers import persistent
+
+from . import operators, overlay, panels, prefs, props
+from . import session as live
+
+MODULES = (props, prefs, operators, panels)
+
+
+@persistent
+def on_load_pre(*_args):
+    """A file is about to load: end the capture cleanly (its take is kept) before its rigs go away."""
+    take = live.stop_active("a file was loaded")
+    overlay.remove()
+    if take is not None:
+        print(f"Kinect Retarget: capture stopped because a file was loaded; take kept at {take}")
+
+
+@persistent
+def on_load_post(*_args):
+    overlay.sync(bpy.context.scene)
+
+
+HANDLERS = ((bpy.app.handlers.load_pre, on_load_pre), (bpy.app.handlers.load_post, on_load_post))
+
+
+def registered_classes() -> list[type]:
+    """Every class the add-on registers, in registration order."""
+    return [cls for module in MODULES for cls in module.classes]
+
+
+def register():
+    for module in MODULES:
+        module.register()
+    for handler_list, fn in HANDLERS:
+        if fn not in handler_list:
+            handler_list.append(fn)
+
+
+def unregister():
+    live.stop_active("the add-on was disabled")
+    overlay.remove()
+    for handler_list, fn in HANDLERS:
+        while fn in handler_list:
+            handler_list.remove(fn)
+    for module in reversed(MODULES):
+        module.unregister()

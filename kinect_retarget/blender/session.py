@@ -1,0 +1,645 @@
+"""The live capture session: reader → slots → pipeline → pose bones, and the take on disk (SPEC §2, §11, §12).
+
+``CaptureSession`` has no operator in it. The modal Start Capture operator
+owns a window timer and calls ``tick()``; in background mode (tests, the
+CLI) nothing ticks by itself, so callers tick the same session directly —
+both paths run exactly the same code.
+
+One ``tick()``:
+
+1. drains every frame the reader client received since the last tick,
+   without waiting;
+2. writes each of them, raw, to the take when recording (slot bindings in
+   the frame's ``meta`` whenever they change);
+3. updates the body → slot binding for each frame in order;
+4. takes the newest body of each live slot, runs the per-performer pipeline
+   for all of them (camera → world, relabel, smoothing, turning filter,
+   retarget, root motion), writes the poses, then the IK hook;
+5. updates the statistics and the send-stamp → pose-written latency samples.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Sequence
+
+import bpy
+import numpy as np
+
+from ..core.coords import CameraPose, default_pose, pose_from_floor
+from ..core.skeleton import Frame, TakeHeader, canonical_from_joint_set
+from ..core.slots import DEFAULT_RELEASE_AFTER, MAX_SLOTS, SlotBinder
+from ..errors import ConfigError, ReaderError, RigError
+from ..io.krec import KrecWriter, frame_to_dict
+from . import capture_backends as backends
+
+LATENCY_SAMPLES = 4096
+FPS_WINDOW = 2.0  # seconds over which the status line's rates are averaged
+HISTORY_FRAMES = 45  # newest canonical frames kept per slot for calibration (1.5 s at 30 fps)
+
+
+@dataclass
+class SlotConfig:
+    """How one performer slot is driven: a copy of the sidebar's ``KinectSlot`` taken when capture starts."""
+
+    armature: str
+    preset: str = "auto"
+    mirror: bool = False
+    use_smoothing: bool = True
+    smoothing: str = "holt"
+    smoothing_strength: float = 0.5
+    use_turning: bool = True
+    use_root: bool = True
+    root_scale: float = 0.0
+    lock_horizontal: bool = False
+    use_ik: bool = False
+    ik_arms: bool = True
+    ik_legs: bool = True
+    ik_spine: bool = False
+    ik_influence: float = 1.0
+    show_overlay: bool = False
+    calibration: dict = field(default_factory=dict)
+
+    @classmethod
+    def from_props(cls, slot) -> "SlotConfig":
+        """From a ``props.KinectSlot``; ``ConfigError`` naming the slot when it has no armature."""
+        if slot.armature is None:
+            raise ConfigError("a performer slot has no armature; pick one in the Kinect sidebar or remove the slot")
+        calib = {k: getattr(slot, k) for k in ("shoulder_width", "hip_width", "performer_hip_height",
+                                               "turn_low", "turn_high") if getattr(slot, k) > 0}
+        kw = {k: getattr(slot, k) for k in cls.__dataclass_fields__ if k not in ("armature", "calibration")}
+        return cls(armature=slot.armature.name, calibration=calib, **kw)
+
+
+@dataclass
+class SessionStats:
+    """What the status line shows. Rates in frames/s over the last two seconds, latency in ms."""
+
+    status: str = "stopped"
+    fps_in: float = 0.0
+    fps_applied: float = 0.0
+    latency_ms: float = math.nan
+    bodies: int = 0
+    frames_received: int = 0
+    frames_recorded: int = 0
+    dropped: int = 0
+    restarts: int = 0
+    last_error: str = ""
+
+    def line(self) -> str:
+        lat = "–" if not math.isfinite(self.latency_ms) else f"{self.latency_ms:.0f} ms"
+        text = (f"{self.status}: {self.fps_in:.0f} fps in, {self.fps_applied:.0f} applied, {lat}, "
+                f"{self.bodies} bod{'y' if self.bodies == 1 else 'ies'}, {self.dropped} dropped")
+        return text + (f" — {self.last_error}" if self.last_error else "")
+
+
+class _Rate:
+    """Events per second over a sliding window of ``FPS_WINDOW`` seconds."""
+
+    def __init__(self):
+        self._stamps: deque[float] = deque()
+
+    def add(self, now: float, count: int = 1) -> None:
+        for _ in range(count):
+            self._stamps.append(now)
+
+    def value(self, now: float) -> float:
+        while self._stamps and now - self._stamps[0] > FPS_WINDOW:
+            self._stamps.popleft()
+        if len(self._stamps) < 2:
+            return 0.0
+        return len(self._stamps) / FPS_WINDOW
+
+
+class _Performer:
+    """One slot's live state: its armature, its pipeline and what it last showed."""
+
+    def __init__(self, index: int, config: SlotConfig, header: TakeHeader, camera: CameraPose):
+        self.index = index
+        self.config = config
+        obj = bpy.data.objects.get(config.armature)
+        if obj is None or obj.type != "ARMATURE":
+            raise RigError(f"performer {index + 1}: armature {config.armature!r} is not in this file; "
+                           "pick it again in the Kinect sidebar")
+        self.object_name = obj.name
+        self.driver = backends.make_driver(obj, config, header, camera)
+        self.raw_world: np.ndarray | None = None  # (25, 3) Blender world metres, for the overlay
+        self.raw_states: np.ndarray | None = None
+        self.muted: tuple | None = None
+        self.history: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=HISTORY_FRAMES)
+        self.ik = backends.make_live_ik(obj, self.driver, config) if config.use_ik else None
+
+    def history_arrays(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The newest canonical camera-space frames of this slot's body: ``(positions (N, 25, 3), states (N, 25))``."""
+        if not self.history:
+            return None
+        return np.stack([p for p, _ in self.history]), np.stack([s for _, s in self.history])
+
+    @property
+    def obj(self) -> bpy.types.Object | None:
+        return bpy.data.objects.get(self.object_name)
+
+
+class CaptureSession:
+    """A live capture: one reader, up to six performer slots, an optional take being recorded.
+
+    ``reader_args`` are the reader's command-line arguments after
+    ``python -m kinect_retarget.reader`` (for example ``["--source", "replay",
+    "--input", "take.krec", "--loop"]``); ``client`` may be given instead
+    (an unstarted or started ``ReaderClient``). ``take_dir`` is where
+    ``start_recording()`` puts new takes. ``hands_free`` lets a performer
+    start and stop recording by holding a lasso hand for a second.
+    """
+
+    def __init__(self, slots: Sequence[SlotConfig], *, reader_args: Sequence[str] | None = None,
+                 client=None, python: str | None = None, take_dir: str | Path | None = None,
+                 release_after: float = DEFAULT_RELEASE_AFTER, hands_free: bool = False,
+                 clock: Callable[[], float] = time.monotonic):
+        if len(slots) > MAX_SLOTS:
+            raise ConfigError(f"at most {MAX_SLOTS} performers, got {len(slots)}")
+        if client is None and reader_args is None:
+            raise ConfigError("a capture session needs reader arguments or a reader client")
+        self.slot_configs = list(slots)
+        self.reader_args = list(reader_args or [])
+        self.python = python or sys.executable
+        self.take_dir = Path(take_dir) if take_dir else None
+        self.clock = clock
+        self.binder = SlotBinder(len(self.slot_configs), release_after=release_after)
+        self.client = client
+        self.header: TakeHeader | None = None
+        self.camera: CameraPose = default_pose()
+        self.performers: list[_Performer] = []
+        self.stats = SessionStats()
+        self.feedback: dict[int, str] = {}  # slot → framing hint for the performer (too near, clipped…)
+        self.latency_ms: deque[float] = deque(maxlen=LATENCY_SAMPLES)
+        self.ik_hook: Callable[[_Performer, object], None] | None = None
+        """Called per slot after its pose is written and its IK targets moved (``perf.ik``), with the result."""
+        self.writer: KrecWriter | None = None
+        self.take_path: Path | None = None
+        self.paused = False
+        self.hands_free = hands_free
+        self._gestures = [None] * len(self.slot_configs)
+        self._events: list[str] = []
+        self._record_at: float | None = None
+        self._rate_in, self._rate_applied = _Rate(), _Rate()
+        self._last_meta: dict | None = None
+        self._known_restarts = 0
+        self._started = False
+
+    # ------------------------------------------------------------ lifecycle
+
+    @property
+    def running(self) -> bool:
+        return self._started
+
+    @property
+    def reader_failed(self) -> bool:
+        """The reader is gone for good (refused to run, incompatible): capture should end."""
+        return self.client is not None and backends.client_failed(self.client)
+
+    def reader_error(self) -> str:
+        """The reader's last error as the client knows it now (empty when there is none)."""
+        if self.client is None:
+            return self.stats.last_error
+        return backends.client_info(self.client).get("last_error") or self.stats.last_error
+
+    def start(self, *, wait: bool = True) -> None:
+        """Start the reader, bind the armatures and mute their Actions once it has said hello.
+
+        ``wait=True`` blocks until the reader's hello (tests, the CLI);
+        ``wait=False`` returns at once and the first ticks finish the set-up, so
+        a sensor SDK that takes seconds to open never freezes Blender's UI.
+        """
+        if self._started:
+            return
+        if self.client is None:
+            self.client = backends.start_client(self.reader_args, python=self.python)
+        elif self.client.status == "idle":  # handed in but not started yet
+            self.client.start()
+        self._started = True
+        self.stats.status = "starting the reader"
+        if wait:
+            try:
+                self._finish_start(backends.client_header(self.client))
+            except BaseException:
+                self._abort_start()
+                raise
+
+    @property
+    def ready(self) -> bool:
+        """The reader said hello and the performers are bound (ticks pose them)."""
+        return self.header is not None and self._started
+
+    def _finish_start(self, header: TakeHeader) -> None:
+        self.header = header
+        self.camera = camera_pose_for(header)
+        self.performers = [_Performer(i, c, header, self.camera) for i, c in enumerate(self.slot_configs)]
+        for p in self.performers:
+            p.muted = mute_action(p.obj)
+        self.stats.status = "capturing"
+
+    def _abort_start(self) -> None:
+        if self.client is not None:
+            self.client.close()
+            self.client = None
+        self.header = None
+        self._started = False
+
+    def _poll_start(self) -> bool:
+        """During a non-blocking start: finish it when the hello is in; ``ReaderError`` when the reader gave up."""
+        header = self.client.header
+        if header is None:
+            if backends.client_failed(self.client) or self.client.status in ("ended", "stopped"):
+                error = self.reader_error() or "it stopped before saying hello"
+                self._abort_start()
+                raise ReaderError(f"the reader did not start: {error}")
+            return False
+        try:
+            self._finish_start(header)
+        except BaseException:
+            self._abort_start()
+            raise
+        return True
+
+    def stop(self, reason: str = "") -> Path | None:
+        """End the capture: close the take and the reader, give the rigs their Actions back.
+
+        Returns the take's path when one was being recorded. Safe to call twice.
+        """
+        take = self.stop_recording()
+        if self.client is not None:
+            try:
+                self.client.close()
+            finally:
+                self.client = None
+        for p in self.performers:
+            if p.obj is not None and p.muted is not None:
+                restore_action(p.obj, p.muted)
+            p.muted = None
+        self._started = False
+        self.stats.status = "stopped" + (f" ({reason})" if reason else "")
+        return take
+
+    def take_events(self) -> list[str]:
+        """Messages for the user since the last call (reader restarts, recording started by gesture…)."""
+        out, self._events = self._events, []
+        return out
+
+    # ------------------------------------------------------------ recording
+
+    def schedule_recording(self, delay_s: float = 0.0) -> None:
+        """Start recording after a countdown of ``delay_s`` seconds (0 = now)."""
+        if self.header is None:
+            raise ConfigError("start the capture before recording")
+        if delay_s <= 0:
+            self.start_recording()
+        else:
+            self._record_at = self.clock() + delay_s
+
+    @property
+    def countdown_active(self) -> bool:
+        return self._record_at is not None
+
+    def countdown_left(self) -> float:
+        return 0.0 if self._record_at is None else max(0.0, self._record_at - self.clock())
+
+    def start_recording(self, path: str | Path | None = None) -> Path:
+        """Begin writing every received frame to a new take; returns its path."""
+        self._record_at = None
+        if self.writer is not None:
+            return self.take_path
+        if self.header is None:
+            raise ConfigError("start the capture before recording")
+        if path is None:
+            if self.take_dir is None:
+                raise ConfigError("no take folder set; choose one in the add-on preferences")
+            path = new_take_path(self.take_dir)
+        header = TakeHeader(**{**self.header.__dict__})
+        header.meta = {**(header.meta or {}), "slots": self._slot_meta(), "recorded_by": "kinect_retarget"}
+        self.take_path = Path(path)
+        self.writer = KrecWriter(self.take_path, header)
+        _marker(self.take_path).touch()
+        self._last_meta = None
+        return self.take_path
+
+    def stop_recording(self) -> Path | None:
+        """Close the take (fsynced); returns its path, None when nothing was recording."""
+        self._record_at = None
+        if self.writer is None:
+            return None
+        self.writer.close()
+        self.writer = None
+        marker = _marker(self.take_path)
+        if marker.exists():
+            marker.unlink()
+        return self.take_path
+
+    @property
+    def recording(self) -> bool:
+        return self.writer is not None
+
+    def _slot_meta(self) -> list[dict]:
+        return [{"slot": i, "armature": c.armature, "preset": c.preset, "mirror": c.mirror}
+                for i, c in enumerate(self.slot_configs)]
+
+    # ------------------------------------------------------------ the tick
+
+    def tick(self) -> int:
+        """Drain, record, bind, retarget and pose; returns how many performers were posed this tick."""
+        if not self._started:
+            return 0
+        if self.header is None and not self._poll_start():
+            return 0
+        now = self.clock()
+        if self._record_at is not None and now >= self._record_at:
+            self.start_recording()
+            self._events.append(f"recording to {self.take_path.name}")
+        frames = self.client.drain()
+        self._watch_reader()
+        if frames:
+            self._rate_in.add(now, len(frames))
+            self.stats.frames_received += len(frames)
+        newest: dict[int, tuple[Frame, object]] = {}
+        for frame in frames:
+            update = self.binder.update(frame.t, [(b.id, lateral_position(b, self.header)) for b in frame.bodies])
+            if self.writer is not None:
+                self._record(frame)
+            by_id = {b.id: b for b in frame.bodies}
+            for slot, body_id in update.live.items():
+                newest[slot] = (frame, by_id[body_id])
+            if self.hands_free:
+                self._gesture(frame, update.live, by_id)
+        if frames:
+            self.stats.bodies = len(frames[-1].bodies)
+        posed = 0 if self.paused else self._apply(newest)
+        if posed:
+            self._rate_applied.add(now)
+        self.stats.fps_in = self._rate_in.value(now)
+        self.stats.fps_applied = self._rate_applied.value(now)
+        return posed
+
+    def _record(self, frame: Frame) -> None:
+        d = frame_to_dict(frame)
+        meta = self.binder.to_meta()
+        if meta != self._last_meta:
+            d["meta"] = {**(d.get("meta") or {}), "slots": meta}
+            self._last_meta = meta
+        self.writer.write_dict(d)
+        self.stats.frames_recorded += 1
+
+    def _gesture(self, frame: Frame, live: dict[int, str], by_id: dict) -> None:
+        from .takebake import GestureTrigger
+
+        for slot, body_id in live.items():
+            trigger = self._gestures[slot] = self._gestures[slot] or GestureTrigger()
+            if trigger.update(frame.t, by_id[body_id].hands):
+                if self.recording or self.countdown_active:
+                    take = self.stop_recording()
+                    self._events.append(f"recording stopped by performer {slot + 1}'s gesture: {take}")
+                else:
+                    self.start_recording()
+                    self._events.append(f"recording started by performer {slot + 1}'s gesture")
+
+    def _apply(self, newest: dict[int, tuple[Frame, object]]) -> int:
+        from .takebake import framing_feedback
+
+        if not newest:
+            return 0
+        slots = sorted(newest)
+        js = self.header.joint_set
+        positions = np.empty((len(slots), 25, 3))
+        states = np.empty((len(slots), 25), dtype=np.int8)
+        times = np.empty(len(slots))
+        for k, slot in enumerate(slots):
+            frame, body = newest[slot]
+            positions[k], states[k] = canonical_from_joint_set(body.positions, body.states, js)
+            times[k] = frame.t
+        results = backends.run_drivers([self.performers[s].driver for s in slots], times, positions, states)
+        written = time.time()
+        for k, slot in enumerate(slots):
+            perf = self.performers[slot]
+            obj = perf.obj
+            if obj is None:
+                continue
+            backends.write_pose(obj, perf.driver, results[k])
+            if perf.ik is not None:
+                perf.ik.update(times[k], results[k], newest[slot][1].hands)
+            if self.ik_hook is not None:
+                self.ik_hook(perf, results[k])  # anything else that follows the pose (extra IK, props)
+            sent = newest[slot][0].sent
+            if sent is not None:
+                self.latency_ms.append((written - sent) * 1000.0)
+            perf.history.append((positions[k], states[k]))
+            perf.raw_world, perf.raw_states = self.camera.apply(positions[k], states[k])
+            hint = framing_feedback(positions[k], states[k], clipped=newest[slot][1].clipped,
+                                    space=self.header.space)
+            if hint:
+                self.feedback[slot] = f"performer {slot + 1}: {hint}"
+            else:
+                self.feedback.pop(slot, None)
+        if self.latency_ms:
+            self.stats.latency_ms = self.latency_ms[-1]
+        return len(slots)
+
+    def _watch_reader(self) -> None:
+        info = backends.client_info(self.client)
+        self.stats.dropped = info.get("dropped", 0)
+        restarts = info.get("restarts", 0)
+        error = info.get("last_error") or ""
+        if restarts > self._known_restarts:
+            self._known_restarts = restarts
+            self.stats.restarts = restarts
+            self._events.append(f"the reader stopped and is being restarted: {error or 'no reason given'}")
+        self.stats.last_error = error
+        state = info.get("status")
+        if state in ("restarting", "failed", "ended", "stopped"):
+            self.stats.status = "reader " + state
+        else:
+            self.stats.status = "capturing" + (" (paused)" if self.paused else "") + (
+                ", recording" if self.writer is not None else "")
+
+    # ------------------------------------------------------------ measurements
+
+    def latency_percentiles(self) -> dict[str, float]:
+        """``{"latency_ms_p50": …, "latency_ms_p95": …}`` from the reader's send stamp to the pose written."""
+        if not self.latency_ms:
+            return {"latency_ms_p50": math.nan, "latency_ms_p95": math.nan}
+        a = np.asarray(self.latency_ms)
+        return {"latency_ms_p50": float(np.percentile(a, 50)), "latency_ms_p95": float(np.percentile(a, 95))}
+
+
+def _marker(take: Path) -> Path:
+    from .takebake import RECORDING_MARKER
+
+    return Path(str(take) + RECORDING_MARKER)
+
+
+def reader_args_for(settings, *, osc_port: int = 7000) -> list[str]:
+    """The reader's arguments for the sidebar's source settings (``props.KinectSettings``)."""
+    source = settings.source
+    if source == "replay":
+        path = bpy.path.abspath(settings.replay_path) if settings.replay_path else ""
+        if not path:
+            raise ConfigError("choose a take to replay (Kinect sidebar → Source → Take)")
+        args = ["--source", "replay", "--input", path, "--speed", f"{settings.replay_speed:g}"]
+        return args + (["--loop"] if settings.replay_loop else [])
+    if source == "tcp":
+        if not settings.network_address:
+            raise ConfigError("give the remote reader's HOST:PORT (Kinect sidebar → Source → Address)")
+        args = ["--source", "tcp", "--connect", settings.network_address]
+        return args + (["--token", settings.network_token] if settings.network_token else [])
+    if source == "osc":
+        return ["--source", "osc", "--port", str(osc_port)]
+    return ["--source", source]
+
+
+def session_from_scene(scene, *, python: str | None = None, take_dir: str | Path | None = None,
+                       osc_port: int = 7000) -> CaptureSession:
+    """A (not yet started) session for the scene's Kinect settings; ``ConfigError`` says what is missing."""
+    settings = scene.kinect
+    slots = [SlotConfig.from_props(s) for s in settings.slots]
+    if not slots:
+        raise ConfigError("no performers: add a performer slot and pick its armature first")
+    return CaptureSession(slots, reader_args=reader_args_for(settings, osc_port=osc_port), python=python,
+                          take_dir=take_dir, release_after=settings.release_after, hands_free=settings.use_gesture)
+
+
+# ---------------------------------------------------------------- helpers
+
+
+def lateral_position(body, header: TakeHeader) -> float:
+    """The body's left-to-right position (world +X, metres): the mean of its joints."""
+    p = np.asarray(body.positions)
+    ok = np.isfinite(p).all(axis=1)
+    if not ok.any():
+        return 0.0
+    x = float(p[ok, 0].mean())
+    return x if header.space == "blender_world" else -x  # camera +x is the viewer's left
+
+
+def camera_pose_for(header: TakeHeader, *, mirror: bool = False) -> CameraPose:
+    """Camera → world for a take: from its floor plane, its sensor height/tilt, or a level sensor at 0.8 m."""
+    if header.space == "blender_world":
+        return CameraPose(np.eye(3), np.zeros(3), mirror)
+    if header.floor is not None:
+        return pose_from_floor(header.floor, mirror=mirror)
+    sensor = header.sensor or {}
+    height = sensor.get("height")
+    return default_pose(sensor_height=float(height) if isinstance(height, (int, float)) else 0.8,
+                        tilt_deg=float(sensor.get("tilt_deg", 0.0) or 0.0), mirror=mirror)
+
+
+def new_take_path(folder: str | Path, stem: str = "take") -> Path:
+    """A new, unused ``take_YYYYmmdd_HHMMSS[_n].krec`` in ``folder`` (created when missing)."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    base = f"{stem}_{time.strftime('%Y%m%d_%H%M%S')}"
+    path = folder / f"{base}.krec"
+    n = 1
+    while path.exists():
+        path = folder / f"{base}_{n}.krec"
+        n += 1
+    return path
+
+
+def mute_action(obj) -> tuple | None:
+    """Take ``obj``'s Action off while live capture drives it; returns what ``restore_action`` needs."""
+    if obj is None or obj.animation_data is None:
+        return None
+    from . import anim
+
+    action, slot = anim.active(obj)
+    ad = obj.animation_data
+    saved = (action, slot, ad.use_nla)
+    ad.action = None
+    ad.use_nla = False
+    return saved
+
+
+def restore_action(obj, saved: tuple) -> None:
+    """Give ``obj`` back the Action ``mute_action`` took off."""
+    action, slot, use_nla = saved
+    ad = obj.animation_data or obj.animation_data_create()
+    ad.use_nla = use_nla
+    if action is not None:
+        from . import anim
+
+        anim.assign(obj, action, slot)
+
+
+def preset_names() -> list[str]:
+    """Names of the presets the add-on ships and the user saved (empty until retargeting lands)."""
+    return backends.preset_names()
+
+
+# ---------------------------------------------------------------- benchmark (make bench)
+
+
+def bench_latency(n_performers: int, make_rig: Callable[[], bpy.types.Object], folder: str | Path, *,
+                  seconds: float = 3.0, tick_s: float = 1.0 / 60.0) -> dict:
+    """Send stamp → pose written, through the real reader replaying ``n_performers`` synthetic bodies.
+
+    Ticks like the Start Capture operator's timer (every ``tick_s`` seconds) for
+    ``seconds``. Returns ``latency_ms_p50``/``_p95`` (ms), ``fps_in``,
+    ``fps_applied`` and ``frames`` (received). ``make_rig()`` returns a new
+    armature each call (for example ``test_blend.make_fixtures.make_fixture``).
+    """
+    from ..core.pipeline import synthetic_bodies
+    from ..core.skeleton import Body, Take
+    from ..io.krec import write_krec
+
+    bodies = synthetic_bodies(n_performers, 300)
+    tracked = np.full(25, 2, dtype=np.int8)
+    frames = [Frame(t=f / 30.0, seq=f, bodies=[Body(str(k + 1), bodies[k, f], tracked) for k in range(n_performers)])
+              for f in range(bodies.shape[1])]
+    take = Path(folder) / f"bench_{n_performers}.krec"
+    write_krec(take, Take(TakeHeader(space="blender_world", fps=30.0, source="bench"), frames))
+    rigs = [make_rig() for _ in range(n_performers)]
+    session = CaptureSession([SlotConfig(r.name) for r in rigs],
+                             reader_args=["--source", "replay", "--input", str(take), "--loop"])
+    session.start()
+    try:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            session.tick()
+            time.sleep(tick_s)
+        out = session.latency_percentiles()
+        out.update(fps_in=session.stats.fps_in, fps_applied=session.stats.fps_applied,
+                   frames=session.stats.frames_received)
+    finally:
+        session.stop()
+    return out
+
+
+# ---------------------------------------------------------------- the one live session
+
+_active: CaptureSession | None = None
+
+
+def active_session() -> CaptureSession | None:
+    """The running capture, if any (there is at most one)."""
+    return _active
+
+
+def set_active(session: CaptureSession | None) -> None:
+    global _active
+    _active = session
+
+
+def stop_active(reason: str = "") -> Path | None:
+    """Stop the running capture (file load, add-on disable); returns the take it was recording."""
+    global _active
+    session, _active = _active, None
+    if session is None:
+        return None
+    return session.stop(reason)
+
+
+__all__ = ["SlotConfig", "SessionStats", "CaptureSession", "camera_pose_for", "new_take_path", "reader_args_for",
+           "session_from_scene",
+           "mute_action", "restore_action", "bench_latency", "active_session", "set_active", "stop_active", "preset_names"]

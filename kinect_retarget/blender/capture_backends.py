@@ -231,12 +231,21 @@ class LiveIK:
         settings = IKSettings(enabled={c: chain_on(c) for c in CHAINS},
                               influence={c: float(config.ik_influence) for c in CHAINS})
         self.rig = IKRig(obj, driver.rig, settings)
+        self.driver = driver
         self.chains = self.rig.setup()
 
     def update(self, t: float, result, hands=None) -> None:
-        """Place the targets for one ``core.pipeline.FrameResult`` (captured joints in world, before filtering)."""
-        bases = self.rig.character_bases(np.asarray(result.quats), result.root_location)
-        targets = self.rig.compute(t, result.joints, result.states, 0.0, bases, hands=hands)
+        """Place the targets for one ``core.pipeline.FrameResult``: the relabelled, smoothed body turned into
+        character space; planted feet may move the root up or down (written again when they do)."""
+        from ..core.limits import clamp_rotations
+
+        quats = clamp_rotations(np.asarray(result.quats)[None], self.rig.rest.bone_names, self.rig.limits)[0]
+        bases = self.rig.character_bases(quats, result.root_location)
+        joints = result.joints if result.filtered_joints is None else result.filtered_joints
+        states = result.states if result.filtered_states is None else result.filtered_states
+        targets = self.rig.compute(t, joints, states, float(result.yaw_correction_deg), bases, hands=hands)
+        # The FK pose within the range-of-motion table, root moved where planted feet want it.
+        self.driver.writer.write(quats, self.rig.lifted_root(result.root_location))
         self.rig.apply(targets)
 
 

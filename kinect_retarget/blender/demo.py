@@ -131,7 +131,7 @@ def bake_recorded(scene, take_path: Path, armature: str, action_name: str) -> tu
     from .takebake import BakeOptions, bake_take
 
     scene.frame_start = 1
-    actions = bake_take(scene, take_path, [SlotConfig(armature=armature)], BakeOptions())
+    actions = bake_take(scene, take_path, [SlotConfig(armature=armature)], BakeOptions(mode="visual"))
     if armature not in actions:
         raise RigError(f"baking {take_path} gave no Action for {armature!r}: no body was bound to it")
     action = actions[armature]

@@ -439,6 +439,7 @@ def remove_ik(obj: bpy.types.Object) -> bool:
     if coll is not None:
         bpy.data.collections.remove(coll)
     del obj[STATE_KEY]
+    bpy.context.view_layer.update()  # drop the removed empties from the view layer's object list now
     return True
 
 

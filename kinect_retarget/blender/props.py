@@ -74,7 +74,7 @@ class KinectSlot(bpy.types.PropertyGroup):
                               description="Character hip height / performer hip height; 0 = calibrate automatically")
     lock_horizontal: BoolProperty(name="In Place", default=False,
                                   description="Keep the root in place horizontally (height still follows)")
-    use_ik: BoolProperty(name="IK", default=False,
+    use_ik: BoolProperty(name="IK", default=True,
                          description="Refine the pose with IK on the five chains (feet stay on the floor)")
     ik_arms: BoolProperty(name="Arms", default=True, description="IK on both arms")
     ik_legs: BoolProperty(name="Legs", default=True, description="IK on both legs, with foot locking")

@@ -57,7 +57,7 @@ class SlotConfig:
     use_root: bool = True
     root_scale: float = 0.0
     lock_horizontal: bool = False
-    use_ik: bool = False
+    use_ik: bool = True
     ik_arms: bool = True
     ik_legs: bool = True
     ik_spine: bool = False

@@ -1,7 +1,7 @@
 """``eval all`` sections beyond the turning filter: the paper's Fig. 8 ablation, coach mode, the classifier.
 
-* ``ablation`` — only retarget / + turning filter / + filter + IK on the
-  Mixamo fixture (needs bpy): yaw error, direction fidelity against the true
+* ``ablation`` — only retarget / + turning filter and smoothing / + filter + IK
+  on the Mixamo fixture (needs bpy): yaw error, direction fidelity against the true
   segments, foot skate against the true contacts, contact precision/recall and
   jitter, on simulated takes (turning: 131_03; squats and jumps: 13_29) and on
   the real KERAAL takes (no ground truth for the body there: fidelity against
@@ -18,7 +18,9 @@ import numpy as np
 
 from .eval import EvalContext, SectionResult, register_section
 
-CONFIGS = (("only retarget", False, False), ("+ filter", True, False), ("+ filter + IK", True, True))
+# (label, turning filter, IK, jitter smoothing): the filter stage includes the jitter smoother (SPEC §2).
+CONFIGS = (("only retarget", False, False, "none"), ("+ filter", True, False, "one_euro"),
+           ("+ filter + IK", True, True, "one_euro"))
 SIM_TAKES = (("turning (131_03)", "bvh/131_03.bvh", None), ("squats and jumps (13_29)", "bvh/CMU_13_29.bvh", None))
 
 
@@ -76,9 +78,9 @@ def _run_configs(obj, rig, take, truth):
     feet_names = [rig.bone_map.get(n, n) for n in rig.preset.foot_bones.values()]
     feet = [rig.rest.bone_names.index(n) for n in feet_names if n in rig.rest.bone_names]
     rows = {}
-    for label, use_filter, use_ik in CONFIGS:
-        pipe = PerformerPipeline(rig, PipelineSettings(use_filter=use_filter, swaps_when_back_facing=take.header.swaps),
-                                 camera=camera)
+    for label, use_filter, use_ik, smoothing in CONFIGS:
+        pipe = PerformerPipeline(rig, PipelineSettings(use_filter=use_filter, smoothing=smoothing,
+                                                       swaps_when_back_facing=take.header.swaps), camera=camera)
         res = pipe.run(t, p, s)
         local, root, contacts = res.quats, res.root_location, None
         if use_ik:
@@ -107,7 +109,8 @@ def _run_configs(obj, rig, take, truth):
                 row["contact_recall"] = float(np.mean([c["recall"] for c in sc]))
         seg_in = _segment_directions(rig, res.input_joints)
         row["fidelity_vs_input_deg"] = float(np.nanmedian(_angle_deg(dirs, seg_in)[present]))
-        row["jitter_m"] = float(metrics.jitter(heads[present]))
+        # Jitter of the driven bones' heads (fingers, which only follow the hand, left out).
+        row["jitter_m"] = float(metrics.jitter(heads[present][:, rig.mapped]))
         rows[label] = row
     return rows
 

@@ -213,3 +213,23 @@ def test_state_survives_a_save_and_reload(tmp_path):
     assert json.loads(obj[IK.STATE_KEY])["constraints"]
     assert IK.remove_ik(obj)
     assert not any(c.name.startswith(IK.CONSTRAINT_NAME) for pb in obj.pose.bones for c in pb.constraints)
+
+
+REAL_TAKES = sorted((SAMPLES / "labanotation").glob("Ges0*.csv")) + sorted((SAMPLES / "keraal").glob("*Kinect*.txt"))
+
+
+@pytest.mark.parametrize("path", REAL_TAKES, ids=lambda p: p.stem)
+def test_real_takes_never_bend_knees_or_elbows_past_their_limits(path):
+    from kinect_retarget.blender.bake_cli import camera_pose_for
+    from kinect_retarget.io import read_take
+
+    obj, rest, rig, bone_map = _rig()
+    take = read_take(path)
+    t, p, s = take.arrays()
+    res = PerformerPipeline(rig, PipelineSettings(smoothing="one_euro"), camera=camera_pose_for(take)).run(t, p, s)
+    ikr = IK.IKRig(obj, rig)
+    ikr.setup()
+    writer = PoseWriter(obj, rest.bone_names, driven=rig.mapped_names, root_bone=bone_map["Hips"])
+    local, _roots, _ = IK.run_take(ikr, writer, res)
+    hinge = {k: v for k, v in ikr.limits.items() if k.endswith(("Leg", "ForeArm")) and "Up" not in k}
+    assert violations(local, rest.bone_names, hinge, tolerance_deg=2.0) == {}

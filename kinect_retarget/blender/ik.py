@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
-from ..core.ik import CHAINS, FINGERS, IKSettings, IKTargets
+from ..core.ik import CHAINS, FINGERS, IKSettings, IKTargets, flat_on_floor
 from ..core.limits import clamp_rotations, limit_table
 from ..core.retarget import forward_kinematics, quat_from_matrix, rotate_about_z
 from ..core.skeleton import J
@@ -85,10 +85,12 @@ class IKRig:
         self.ankle_height = self._ankle_height()
         lengths = {c.name: (c.upper, c.lower) for c in self.chains.values() if c.name != "spine"}
         self.targets = IKTargets(lengths, self.settings, scale=self._body_scale())
+        self._curls_applied: dict = {}
         self.fingers = {s: finger_bones(self.rest.bone_names, s) for s in ("left", "right")}
         self.limits = limit_table(rig)
         self._unit = scale
         self.root_bone, self.lift_per_metre = self._root_lift_axis()
+        self.feet = self._resolve_feet()
 
     # ------------------------------------------------------------ rig facts
 
@@ -131,6 +133,24 @@ class IKRig:
         heads = self.rest.world_heads()
         return float(max(np.ptp(heads[:, 2]), 0.2) / 1.6)
 
+    def _resolve_feet(self) -> dict[str, tuple[int, np.ndarray]]:
+        """Per leg chain: the foot bone's index and its extremities relative to its head (foot frame, metres).
+
+        The extremities are the tails of the foot and of every bone below it at rest (toes).
+        """
+        index = {n: i for i, n in enumerate(self.rest.bone_names)}
+        out = {}
+        for side, foot_name in self.rig.preset.foot_bones.items():
+            chain = "leg.L" if side.lower().startswith("l") else "leg.R"
+            foot = index.get(self.rig.bone_map.get(foot_name, foot_name))
+            if foot is None or chain not in self.chains:
+                continue
+            rest = self.rest.rest_matrices[foot]
+            below = [b for b in range(len(self.rest.parents)) if _descends(self.rest.parents, b, foot)]
+            tails = self.rest.tails[below] - rest[:3, 3]
+            out[chain] = (foot, tails @ rest[:3, :3] * self._unit)  # rest rotation is orthonormal: inverse = T
+        return out
+
     def _root_lift_axis(self) -> tuple[str | None, np.ndarray]:
         """The root bone and the change of its ``location`` (armature units) that lifts it 1 m in world Z."""
         preset = self.rig.preset
@@ -146,48 +166,6 @@ class IKRig:
     @property
     def root_index(self) -> int | None:
         return None if self.root_bone is None else self.rest.bone_names.index(self.root_bone)
-
-    def keep_feet(self, pose: np.ndarray, fk_pose: np.ndarray) -> None:
-        """Feet keep their captured (FK) orientation in the world after the legs' IK, toes above the floor.
-
-        ``pose (F, B, 4, 4)`` armature-space matrices after IK (edited in place);
-        ``fk_pose`` the same before IK. IK re-bends the knee, which would swing
-        a foot parented to the shin; the foot's own direction is the performer's.
-        Where the toe would then dip under the floor, the foot pitches up about
-        the ankle until it rests on it. Children of the feet are carried along.
-        """
-        index = {n: i for i, n in enumerate(self.rest.bone_names)}
-        om = self.rest.object_matrix
-        inv_om = np.linalg.inv(om)
-        ylen = np.linalg.norm(self.rest.tails - self.rest.heads, axis=-1)
-        floor_arm = self.floor_z
-        for foot_name in self.rig.preset.foot_bones.values():
-            foot = index.get(self.rig.bone_map.get(foot_name, foot_name))
-            if foot is None:
-                continue
-            subtree = [b for b in range(len(self.rest.parents)) if _descends(self.rest.parents, b, foot)]
-            new = pose[:, foot].copy()
-            new[:, :3, :3] = fk_pose[:, foot, :3, :3]
-            # The lowest point of the foot and its children (their tails) must not go under the floor.
-            for f in range(len(pose)):
-                for _ in range(4):  # a few pitch steps: each lifts the lowest point most of the way
-                    delta = new[f] @ np.linalg.inv(pose[f, foot])
-                    tips = [(delta @ pose[f, b])[:3, 3] + (delta @ pose[f, b])[:3, 1] * ylen[b] for b in subtree]
-                    tips = np.array(tips) @ om[:3, :3].T + om[:3, 3]
-                    dip = floor_arm - tips[:, 2].min()
-                    ankle = (om @ new[f][:, 3])[:3]
-                    toe = tips[np.argmin(tips[:, 2])]
-                    reach = np.linalg.norm((toe - ankle)[:2])
-                    if dip <= 1e-4 or reach < 1e-3:
-                        break
-                    axis = np.cross([0.0, 0.0, 1.0], toe - ankle)
-                    axis /= max(np.linalg.norm(axis), 1e-12)
-                    r_world = _axis_angle_matrix(axis, -np.arcsin(min(dip / reach, 1.0)))
-                    r_arm = inv_om[:3, :3] @ r_world @ om[:3, :3]
-                    new[f, :3, :3] = r_arm @ new[f, :3, :3]
-                delta = new[f] @ np.linalg.inv(pose[f, foot])
-                for b in subtree:
-                    pose[f, b] = delta @ pose[f, b]
 
     def lifted_root(self, root_location: np.ndarray | None) -> np.ndarray | None:
         """``root_location`` moved up or down as the last ``compute`` asked: planted feet decide the root height."""
@@ -224,6 +202,16 @@ class IKRig:
             state["constraints"].append([tip.name, con.name])
             for bone in chain.bones[-1:]:
                 self._set_limits(pose[bone], state)
+        for chain_name, (foot, _points) in self.feet.items():
+            pb = pose[self.rest.bone_names[foot]]
+            empty = self._empty(coll, f"KR {self.obj.name} {chain_name} foot", "ARROWS", state)
+            empty.rotation_mode = "QUATERNION"
+            con = pb.constraints.new("COPY_ROTATION")
+            con.name = f"{CONSTRAINT_NAME} {chain_name} foot"
+            con.target = empty
+            con.target_space = con.owner_space = "WORLD"
+            con.influence = 0.0
+            state["constraints"].append([pb.name, con.name])
         self.obj[STATE_KEY] = json.dumps(state)
         for cname, chain in self.chains.items():
             con = pose[chain.bones[-1]].constraints[f"{CONSTRAINT_NAME} {cname}"]
@@ -340,6 +328,7 @@ class IKRig:
         ylen = np.linalg.norm(self.rest.tails - self.rest.heads, axis=-1)
         tails_arm = pose[..., :3, 3] + pose[..., :3, 1] * ylen[:, None]
         tails = tails_arm @ om[:3, :3].T + om[:3, 3]
+        world_rot = om[:3, :3] / self._unit  # the object's rotation without its (uniform) scale
         out = []
         for f in range(len(quats)):
             d = {}
@@ -349,6 +338,8 @@ class IKRig:
                     d["spine"] = tails[f, index[chain.bones[-1]]]
                 else:
                     d[cname] = heads[f, index[chain.bones[0]]]
+            for chain_name, (foot, _points) in self.feet.items():
+                d[f"{chain_name} foot"] = world_rot @ pose[f, foot, :3, :3]
             out.append(d)
         return out
 
@@ -360,8 +351,16 @@ class IKRig:
         if np.isfinite(pel).all() and yaw_correction_deg:
             char = rotate_about_z(joints - pel, np.radians(yaw_correction_deg)) + pel
         spine = (bases["pelvis"], bases["spine"]) if "pelvis" in bases else None
-        return self.targets.update(t, char, states, bases, floor_z=self.floor_z, ankle_height=self.ankle_height,
-                                   hands=hands, char_spine=spine)
+        targets = self.targets.update(t, char, states, bases, floor_z=self.floor_z, ankle_height=self.ankle_height,
+                                      hands=hands, char_spine=spine)
+        # Feet keep the performer's (FK) orientation in the world whatever IK does to the knee, and
+        # never put a toe through the floor.
+        for chain_name, (_foot, points) in self.feet.items():
+            tgt = targets.get(chain_name)
+            rot = bases.get(f"{chain_name} foot")
+            if tgt is not None and rot is not None:
+                tgt.rotation = flat_on_floor(rot, tgt.target, points, self.floor_z)
+        return targets
 
     def apply(self, targets: dict) -> None:
         """Move the empties and set each constraint's influence; chains without a target fade out."""
@@ -378,13 +377,27 @@ class IKRig:
             con.target.location = tuple(float(v) for v in tgt.target)
             if tgt.pole is not None and con.pole_target is not None:
                 con.pole_target.location = tuple(float(v) for v in tgt.pole)
+        for chain_name, (foot, _points) in self.feet.items():
+            con = pose[self.rest.bone_names[foot]].constraints.get(f"{CONSTRAINT_NAME} {chain_name} foot")
+            tgt = targets.get(chain_name)
+            if con is None:
+                continue
+            if tgt is None or tgt.rotation is None:
+                con.influence = 0.0
+                continue
+            con.influence = float(np.clip(tgt.influence, 0.0, 1.0))
+            con.target.rotation_quaternion = _quat_of(tgt.rotation)
         self.apply_fingers()
 
     def apply_fingers(self, max_angle_deg: float = 80.0) -> None:
-        """Curl each finger's bones about their local X axis by the eased curl of its hand."""
+        """Curl each finger's bones about their local X axis by the eased curl of its hand (when it changed)."""
         pose = self.obj.pose.bones
+        applied = self._curls_applied
         for side, fingers in self.fingers.items():
             curl = self.targets.curl[side].value
+            if side in applied and np.abs(applied[side] - curl).max() < 1e-4:
+                continue
+            applied[side] = curl.copy()
             for k, finger in enumerate(FINGERS):
                 for name in fingers.get(finger, ()):
                     pb = pose.get(name)
@@ -393,6 +406,24 @@ class IKRig:
                     a = np.radians(max_angle_deg * float(curl[k]) * (0.6 if finger == "thumb" else 1.0))
                     pb.rotation_mode = "QUATERNION"
                     pb.rotation_quaternion = (float(np.cos(a / 2)), float(np.sin(a / 2)), 0.0, 0.0)
+        self._curls_applied = applied
+
+
+def _quat_of(m: np.ndarray) -> tuple[float, float, float, float]:
+    """w-x-y-z of one rotation matrix (3, 3), for the per-frame path (no array set-up)."""
+    (a, b, c), (d, e, f), (g, h, i) = m.tolist()
+    tr = a + e + i
+    if tr > 0.0:
+        s = 2.0 * (tr + 1.0) ** 0.5
+        return 0.25 * s, (h - f) / s, (c - g) / s, (d - b) / s
+    if a > e and a > i:
+        s = 2.0 * (1.0 + a - e - i) ** 0.5
+        return (h - f) / s, 0.25 * s, (b + d) / s, (c + g) / s
+    if e > i:
+        s = 2.0 * (1.0 + e - a - i) ** 0.5
+        return (c - g) / s, (b + d) / s, 0.25 * s, (f + h) / s
+    s = 2.0 * (1.0 + i - a - e) ** 0.5
+    return (d - b) / s, (c + g) / s, (f + h) / s, 0.25 * s
 
 
 def _descends(parents: np.ndarray, b: int, ancestor: int) -> bool:
@@ -401,14 +432,6 @@ def _descends(parents: np.ndarray, b: int, ancestor: int) -> bool:
             return True
         b = int(parents[b])
     return False
-
-
-def _axis_angle_matrix(axis: np.ndarray, angle: float) -> np.ndarray:
-    x, y, z = axis
-    c, s, C = np.cos(angle), np.sin(angle), 1 - np.cos(angle)
-    return np.array([[c + x * x * C, x * y * C - z * s, x * z * C + y * s],
-                     [y * x * C + z * s, c + y * y * C, y * z * C - x * s],
-                     [z * x * C - y * s, z * y * C + x * s, c + z * z * C]])
 
 
 def remove_ik(obj: bpy.types.Object) -> bool:
@@ -497,25 +520,44 @@ def run_take(ik: IKRig, writer, result, *, hands=None, clamp: bool = True, progr
     roots = None if result.root_location is None else np.array(result.root_location, dtype=np.float64, copy=True)
     ik.targets.reset()
     quats = clamp_rotations(result.quats, ik.rest.bone_names, ik.limits) if clamp else result.quats
-    for f in range(F):
-        root = None if result.root_location is None else result.root_location[f]
-        writer.write(quats[f], root)
-        tg = ik.compute(float(result.time[f]), joints[f], states[f], float(corr[f]), bases[f],
-                        hands=None if hands is None else hands[f])
-        if ik.targets.root_lift != 0.0 and roots is not None:
-            roots[f] = ik.lifted_root(root)
-            writer.write(quats[f], roots[f])
-        ik.apply(tg)
-        contacts[f] = [bool(tg.get("leg.L") and tg["leg.L"].locked), bool(tg.get("leg.R") and tg["leg.R"].locked)]
-        view_layer.update()
-        pose_all[f] = evaluated_pose(obj, bpy.context.evaluated_depsgraph_get())
-        if progress is not None:
-            progress(f, F)
-    pose_all = pose_all[:, inverse]
-    fk_pose = forward_kinematics(ik.rest, quats, roots, ik.root_index)
-    ik.keep_feet(pose_all, fk_pose)
-    local = local_from_pose(ik.rest, pose_all)
+    with _meshes_off(obj):
+        for f in range(F):
+            # The targets come from numpy FK (``bases``), not from the Blender pose: compute them first,
+            # then write the pose once, with the root where the planted feet want it.
+            tg = ik.compute(float(result.time[f]), joints[f], states[f], float(corr[f]), bases[f],
+                            hands=None if hands is None else hands[f])
+            if roots is not None:
+                roots[f] = ik.lifted_root(roots[f])
+            writer.write(quats[f], None if roots is None else roots[f])
+            ik.apply(tg)
+            contacts[f] = [bool(tg.get(c) and tg[c].locked) for c in ("leg.L", "leg.R")]
+            view_layer.update()
+            pose_all[f] = evaluated_pose(obj, bpy.context.evaluated_depsgraph_get())
+            if progress is not None:
+                progress(f, F)
+    local = local_from_pose(ik.rest, pose_all[:, inverse])
     return local, roots, contacts
+
+
+class _meshes_off:
+    """Context manager: the armature's deformed meshes are not evaluated while a take is baked.
+
+    Their Armature modifiers are switched off in the viewport (the pose does not
+    depend on them) and switched back afterwards, even on error.
+    """
+
+    def __init__(self, obj):
+        self.mods = [m for o in bpy.data.objects if o.type == "MESH" for m in o.modifiers
+                     if m.type == "ARMATURE" and m.object == obj and m.show_viewport]
+
+    def __enter__(self):
+        for m in self.mods:
+            m.show_viewport = False
+        return self
+
+    def __exit__(self, *exc):
+        for m in self.mods:
+            m.show_viewport = True
 
 
 __all__ = ["IKRig", "remove_ik", "has_ik", "run_take", "local_from_pose", "finger_bones", "CHAINS"]

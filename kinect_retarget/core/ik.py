@@ -26,6 +26,7 @@ Positions are Blender world metres; times seconds.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
@@ -48,8 +49,13 @@ CURL = {
 }
 
 
+def _norm(v: np.ndarray) -> float:
+    """Length of a 3-vector (``np.linalg.norm`` costs several times more on tiny arrays; this runs per frame)."""
+    return float(np.dot(v, v)) ** 0.5
+
+
 def _unit(v: np.ndarray) -> np.ndarray:
-    n = np.linalg.norm(v)
+    n = _norm(v)
     return v / n if n > 1e-9 else np.zeros_like(v)
 
 
@@ -80,6 +86,7 @@ class ChainTarget:
     influence: float
     held: bool = False
     locked: bool = False
+    rotation: np.ndarray | None = None  # legs: the foot's world orientation (3, 3), set by the Blender layer
 
 
 class FootContact:
@@ -93,7 +100,7 @@ class FootContact:
 
     def update(self, t: float, ankle: np.ndarray, standing_height: float) -> bool:
         if self._last is not None and t > self._last[0]:
-            v = np.linalg.norm((ankle[:2] - self._last[1][:2])) / (t - self._last[0])
+            v = _norm((ankle[:2] - self._last[1][:2])) / (t - self._last[0])
             vz = abs(ankle[2] - self._last[1][2]) / (t - self._last[0])
             self.speed = 0.6 * self.speed + 0.4 * float(np.hypot(v, vz))
         self._last = (t, ankle.copy())
@@ -118,6 +125,7 @@ class _Blend:
         return self.value
 
 
+@lru_cache(maxsize=64)
 def min_reach(lengths: tuple[float, float], max_flexion_deg: float = 140.0) -> float:
     """Closest a two-bone limb's tip may come to its base: the distance at ``max_flexion_deg`` of bend.
 
@@ -136,9 +144,9 @@ def reach_target(char_base: np.ndarray, char_lengths: tuple[float, float], base:
     The pole sits beyond the character's middle joint along the captured bend
     direction (perpendicular to base→tip), one upper-limb length away.
     """
-    performer_len = np.linalg.norm(mid - base) + np.linalg.norm(tip - mid)
+    performer_len = _norm(mid - base) + _norm(tip - mid)
     d = tip - base
-    reach = min(np.linalg.norm(d) / max(performer_len, 1e-6), 1.0)
+    reach = min(_norm(d) / max(performer_len, 1e-6), 1.0)
     direction = _unit(d)
     total = char_lengths[0] + char_lengths[1]
     target = char_base + direction * max(reach * total, min_reach(char_lengths))
@@ -146,7 +154,7 @@ def reach_target(char_base: np.ndarray, char_lengths: tuple[float, float], base:
     bend = _unit(bend)
     if not bend.any():
         bend = np.array([0.0, -1.0, 0.0])  # straight limb: any pole in front keeps the plane stable
-    along = np.dot(mid - base, direction) / max(np.linalg.norm(mid - base), 1e-6)
+    along = np.dot(mid - base, direction) / max(_norm(mid - base), 1e-6)
     pole = char_base + direction * along * char_lengths[0] + bend * char_lengths[0]
     return target, pole
 
@@ -158,7 +166,7 @@ def _lift_needed(hip: np.ndarray, foot: np.ndarray, lengths: tuple[float, float]
     shorter legs) is lifted instead of having its feet pushed through the floor.
     """
     low = min_reach(lengths)
-    h = np.linalg.norm((hip - foot)[:2])
+    h = _norm((hip - foot)[:2])
     if h >= low:
         return 0.0
     need = foot[2] + np.sqrt(low * low - h * h) - hip[2]
@@ -168,8 +176,8 @@ def _lift_needed(hip: np.ndarray, foot: np.ndarray, lengths: tuple[float, float]
 def _drop_needed(hip: np.ndarray, foot: np.ndarray, lengths: tuple[float, float], reach: float = 0.995) -> float:
     """How far (m, ≤ 0) the hip must come down for a planted ``foot`` target to be within the leg's reach."""
     full = reach * (lengths[0] + lengths[1])
-    h = np.linalg.norm((hip - foot)[:2])
-    if np.linalg.norm(hip - foot) <= full or h >= full:
+    h = _norm((hip - foot)[:2])
+    if _norm(hip - foot) <= full or h >= full:
         return 0.0
     return float(min(foot[2] + np.sqrt(full * full - h * h) - hip[2], 0.0))
 
@@ -182,7 +190,7 @@ def _keep_reachable(base: np.ndarray, target: np.ndarray, lengths: tuple[float, 
     only — their height is the floor's business — forward when directly below.
     """
     d = target - base
-    n = np.linalg.norm(d)
+    n = _norm(d)
     low = min_reach(lengths)
     if n >= low:
         return target
@@ -192,11 +200,39 @@ def _keep_reachable(base: np.ndarray, target: np.ndarray, lengths: tuple[float, 
     if abs(dz) >= low:
         return target
     h = d[:2]
-    hn = np.linalg.norm(h)
+    hn = _norm(h)
     direction = h / hn if hn > 1e-6 else np.array([0.0, -1.0])
     out = target.copy()
     out[:2] = base[:2] + direction * np.sqrt(low * low - dz * dz)
     return out
+
+
+def flat_on_floor(rotation: np.ndarray, ankle: np.ndarray, points: np.ndarray, floor_z: float) -> np.ndarray:
+    """A foot orientation like ``rotation (3, 3)`` but pitched up about the ankle until no point is under the floor.
+
+    ``points (K, 3)``: the foot's extremities (toe tips…) relative to the ankle in the foot's own
+    frame, metres. A few pitch steps about the horizontal axis across the lowest point's direction.
+    """
+    r = np.array(rotation, dtype=np.float64)
+    for _ in range(4):
+        tips = ankle + points @ r.T
+        low = int(np.argmin(tips[:, 2]))
+        dip = floor_z - tips[low, 2]
+        d = tips[low] - ankle
+        reach = _norm(d[:2])
+        if dip <= 1e-4 or reach < 1e-3:
+            break
+        axis = np.array([-d[1], d[0], 0.0]) / reach  # z × d, horizontal
+        r = _axis_angle(axis, -np.arcsin(min(dip / reach, 1.0))) @ r
+    return r
+
+
+def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
+    x, y, z = axis
+    c, s, C = np.cos(angle), np.sin(angle), 1.0 - np.cos(angle)
+    return np.array([[c + x * x * C, x * y * C - z * s, x * z * C + y * s],
+                     [y * x * C + z * s, c + y * y * C, y * z * C - x * s],
+                     [z * x * C - y * s, z * y * C + x * s, c + z * z * C]])
 
 
 def push_out_of_capsule(point: np.ndarray, a: np.ndarray, b: np.ndarray, radius: float) -> np.ndarray:
@@ -205,7 +241,7 @@ def push_out_of_capsule(point: np.ndarray, a: np.ndarray, b: np.ndarray, radius:
     s = np.clip(np.dot(point - a, ab) / max(np.dot(ab, ab), 1e-12), 0.0, 1.0)
     closest = a + s * ab
     off = point - closest
-    d = np.linalg.norm(off)
+    d = _norm(off)
     if d >= radius:
         return point
     if d < 1e-9:  # dead centre: push forward (−Y is the character's front at rest)
@@ -318,7 +354,7 @@ class IKTargets:
             low = self._ankle_floor[chain]
             low = tip[2] if low is None else min(low + 0.001, tip[2])
             self._ankle_floor[chain] = low
-            performer_leg = np.linalg.norm(m - b) + np.linalg.norm(tip - m)
+            performer_leg = _norm(m - b) + _norm(tip - m)
             gain = sum(self.lengths[chain]) / max(performer_leg, 1e-6)
             target[2] = floor_z + ankle_height + gain * max(0.0, tip[2] - low)
         return ChainTarget(target, pole, 1.0)
@@ -329,7 +365,7 @@ class IKTargets:
         pel, chest = joints[J["SpineBase"]], joints[J["SpineShoulder"]]
         if not (np.isfinite(pel).all() and np.isfinite(chest).all()):
             return None
-        length = np.linalg.norm(bases["spine"] - bases["pelvis"])
+        length = _norm(bases["spine"] - bases["pelvis"])
         return ChainTarget(bases["pelvis"] + _unit(chest - pel) * length, None, 1.0)
 
     def _seated_leg(self, chain, bases) -> ChainTarget | None:
@@ -354,7 +390,7 @@ class IKTargets:
             g = self._glide[chain] = _Blend(held.target)
         if g is not None:
             tgt.target = g.toward(tgt.target, dt, self.s.reacquire_s)
-            if np.linalg.norm(g.value - tgt.target) < 1e-4:
+            if _norm(g.value - tgt.target) < 1e-4:
                 self._glide[chain] = None
         self._held[chain] = ChainTarget(tgt.target.copy(), None if tgt.pole is None else tgt.pole.copy(),
                                         tgt.influence, held=not self._tracked(states, names))
@@ -378,7 +414,7 @@ class IKTargets:
             r = self._release[chain]
             if r is not None:
                 tgt.target = r.toward(tgt.target, dt, self.s.release_s)
-                if np.linalg.norm(r.value - tgt.target) < 1e-4:
+                if _norm(r.value - tgt.target) < 1e-4:
                     self._release[chain] = None
         tgt.target[2] = max(tgt.target[2], standing)  # never below the floor
         return tgt

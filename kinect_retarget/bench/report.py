@@ -1,0 +1,193 @@
+"""``docs/BENCHMARKS.md`` from ``runner.run_all``'s figures: every number, how it was measured, the paper beside it."""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+COMMAND = ".venv/bpy45/bin/python -m kinect_retarget bench --out out/bench.json --table docs/BENCHMARKS.md"
+
+# Kang et al. 2019, Table 1: Unity/C# on an Intel i7-6700 with a Kinect v2 (another machine and another engine).
+PAPER = {"single": "60 fps", "multi": "50 fps"}
+
+
+def _fmt(v, unit: str = "", digits: int = 1) -> str:
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, (int, float)):
+        if not math.isfinite(v):
+            return "n/a"
+        if isinstance(v, int):
+            return f"{v:,}{unit}"
+        if abs(v) < 0.1 and v != 0:
+            return f"{v:.2g}{unit}"
+        return f"{v:,.{digits}f}{unit}"
+    return "n/a" if v is None else str(v)
+
+
+def _bones(over: dict | None) -> str:
+    if not over:
+        return "none"
+    return ", ".join(f"{name.split(':')[-1]} {deg:.2f}°" for name, deg in sorted(over.items()))
+
+
+def rows(f: dict) -> list[tuple[str, str, str, str]]:
+    """``(what, key, ours, paper)`` for the table."""
+    ms, x, fps = " ms", "×", " fps"
+    n = f.get("bake_frames")
+    return [
+        ("Core pipeline, 1 performer (numpy: filter → retarget → root)", "core_fps_1",
+         _fmt(f["core_fps_1"], fps), "—"),
+        ("Core pipeline, 6 performers", "core_fps_6", _fmt(f["core_fps_6"], fps), "—"),
+        ("Blender live step, 1 rig, FK (pipeline + pose writing + depsgraph)", "blender_fps_1",
+         _fmt(f["blender_fps_1"], fps), f"{PAPER['single']} (single user)"),
+        ("Blender live step, 6 rigs, FK", "blender_fps_6", _fmt(f["blender_fps_6"], fps),
+         f"{PAPER['multi']} (multi-user)"),
+        ("Blender live step, 1 rig, IK", "blender_fps_1_ik", _fmt(f["blender_fps_1_ik"], fps),
+         f"{PAPER['single']} (single user, with IK)"),
+        ("Blender live step, 6 rigs, IK", "blender_fps_6_ik", _fmt(f["blender_fps_6_ik"], fps),
+         f"{PAPER['multi']} (multi-user, with IK)"),
+        ("IK cost, 1 rig (FK frames/s ÷ IK frames/s)", "ik_cost_ratio_1", _fmt(f["ik_cost_ratio_1"], x, 2), "—"),
+        ("IK cost, 6 rigs", "ik_cost_ratio_6", _fmt(f["ik_cost_ratio_6"], x, 2), "—"),
+        ("Action classifier, per frame (mean, decisions included)", "classifier_ms_per_frame",
+         _fmt(f["classifier_ms_per_frame"], ms, 2), "—"),
+        ("Action classifier, a frame that decides", "classifier_ms_per_decision",
+         _fmt(f["classifier_ms_per_decision"], ms, 2), "—"),
+        ("Live frame with IK + classifier, 1 performer (budget 33.3 ms)", "live_frame_ms_1",
+         _fmt(f["live_frame_ms_1"], ms, 2), "—"),
+        ("Live frame with IK + classifier, 6 performers", "live_frame_ms_6", _fmt(f["live_frame_ms_6"], ms, 2), "—"),
+        ("Receive latency p50 / p95 (reader send stamp → client)", "latency_recv_ms_p50/_p95",
+         f"{_fmt(f['latency_recv_ms_p50'], ms, 2)} / {_fmt(f['latency_recv_ms_p95'], ms, 2)}", "—"),
+        ("Reader → pose written p50 / p95, 1 performer", "latency_ms_p50/_p95",
+         f"{_fmt(f['latency_ms_p50'], ms, 2)} / {_fmt(f['latency_ms_p95'], ms, 2)}", "—"),
+        ("Reader → pose written p50 / p95, 6 performers", "latency6_ms_p50/_p95",
+         f"{_fmt(f['latency6_ms_p50'], ms, 2)} / {_fmt(f['latency6_ms_p95'], ms, 2)}", "—"),
+        (f"FK bake vs `bpy.ops.nla.bake`, {_fmt(n)} frames (speed-up)", "bake_fk_speedup_vs_nla",
+         _fmt(f["bake_fk_speedup_vs_nla"], x), "—"),
+        ("  seconds: ours / `nla.bake` (CPU-time speed-up)", "bake_fk_seconds / bake_fk_nla_seconds",
+         f"{_fmt(f.get('bake_fk_seconds'), ' s', 2)} / {_fmt(f.get('bake_fk_nla_seconds'), ' s', 2)} "
+         f"({_fmt(f.get('bake_fk_speedup_vs_nla_cpu'), x)})", "—"),
+        ("  largest key difference between the two (frames over 0.01°)", "bake_fk_max_diff_deg",
+         f"{_fmt(f['bake_fk_max_diff_deg'], '°')} ({_fmt(f.get('bake_fk_frames_over_0_01_deg'))})", "—"),
+        (f"Visual (IK) bake vs `nla.bake(visual_keying=True)`, {_fmt(n)} frames", "bake_visual_speedup_vs_nla",
+         _fmt(f["bake_visual_speedup_vs_nla"], x, 2), "—"),
+        ("  seconds: ours / `nla.bake` (CPU-time speed-up)", "bake_visual_seconds / bake_visual_nla_seconds",
+         f"{_fmt(f.get('bake_visual_seconds'), ' s', 2)} / {_fmt(f.get('bake_visual_nla_seconds'), ' s', 2)} "
+         f"({_fmt(f.get('bake_visual_speedup_vs_nla_cpu'), x, 2)})", "—"),
+        ("  largest key difference between the two (frames over 0.01°)", "bake_visual_max_diff_deg",
+         f"{_fmt(f['bake_visual_max_diff_deg'], '°')} ({_fmt(f.get('bake_visual_frames_over_0_01_deg'))})", "—"),
+        ("  bones over 0.01° (largest) / every other bone", "bake_visual_bones_over_0_01_deg",
+         f"{_bones(f.get('bake_visual_bones_over_0_01_deg'))} / "
+         f"{_fmt(f.get('bake_visual_max_diff_deg_other_bones'), '°')}", "—"),
+        ("  IK target step alone (`IKRig.compute`), per frame", "ik_targets_ms_per_frame",
+         _fmt(f.get("ik_targets_ms_per_frame"), ms, 2), "—"),
+        (f"Batch, {_fmt(f.get('batch_takes'))} simulated takes, `--jobs 2` vs `--jobs 1`", "batch_speedup_2_jobs",
+         _fmt(f["batch_speedup_2_jobs"], x, 2), "—"),
+        ("  outputs identical (both runs and one-by-one `bake`)", "batch_outputs_identical",
+         _fmt(f.get("batch_outputs_identical")), "—"),
+        ("Peak memory (largest process)", "peak_memory_mb", _fmt(f["peak_memory_mb"], " MB", 0), "—"),
+    ]
+
+
+def render(f: dict) -> str:
+    m = f.get("machine", {})
+    lines = [
+        "# Benchmarks",
+        "",
+        "Measured by `make bench`, which runs:",
+        "",
+        "```sh",
+        COMMAND,
+        "```",
+        "",
+        f"Date: {f.get('date_utc', 'n/a')}. Machine: {m.get('cores')} cores, {m.get('cpu')}, "
+        f"{m.get('memory_gb')} GB, Python {m.get('python')}, bpy {m.get('bpy')}, {m.get('platform')}. "
+        f"The run took {_fmt(f.get('bench_seconds'), ' s', 0)}; 1-minute load average "
+        f"{_fmt(f.get('load_average_1min', {}).get('before'), '', 2)} before, "
+        f"{_fmt(f.get('load_average_1min', {}).get('after'), '', 2)} after (other processes share this machine)."
+        + (" **Quick run (`--quick`): small sizes, figures not to be quoted.**" if f.get("quick") else ""),
+        "",
+        "The paper's column is Kang et al. 2019, Table 1: their Unity/C# system on an Intel i7-6700 "
+        "with one Kinect v2. It is another machine, another engine and another workload, so it stands "
+        "beside our figures for context only; no ratio between the two columns means anything.",
+        "",
+        "| what | key in `out/bench.json` | this machine | paper (i7-6700, Unity) |",
+        "|---|---|---|---|",
+    ]
+    lines += [f"| {a} | `{b}` | {c} | {d} |" for a, b, c, d in rows(f)]
+    lines += [
+        "",
+        "## How each figure is measured",
+        "",
+        "* **Core frames/s** (`core_fps_*`): `core.pipeline.bench_core` — deterministic moving bodies "
+        "(`synthetic_bodies`) through `process_many` (camera → world, relabel and turning filter, retarget, "
+        "root motion) on the Mixamo preset bound to the measured Y Bot skeleton; one frame = every performer "
+        "updated. No bpy.",
+        "* **Blender frames/s** (`blender_fps_*`): the bundled test character `test_blend/mixamo.blend` "
+        "(Y Bot skeleton, 65 bones, skinned body mesh), copied to 6 rigs for the multi-performer figure; per "
+        "frame the numpy pipeline for every performer, `PoseWriter.write` (bulk `foreach_set`) per rig and one "
+        "`view_layer.update()` (depsgraph, armature and mesh deformation). With IK (`*_ik`), `IKRig.setup()` "
+        "on every rig and, per frame, the IK targets computed (`IKRig.compute`) and placed (`IKRig.apply`) "
+        "before the update. Frames measured: "
+        f"{f.get('live_frames_measured', {}).get('1', 'n/a')} (1 rig), "
+        f"{f.get('live_frames_measured', {}).get('6', 'n/a')} (6 rigs), after 10 warm-up frames.",
+        "* **IK cost** (`ik_cost_ratio_*`): `blender_fps_N / blender_fps_N_ik`.",
+        "* **Classifier** (`classifier_ms_*`): `core.actions.ActionRecognizer.push` with the bundled model "
+        f"(`models/actions_default.npz`) on {_fmt(f.get('classifier_decisions'))} decisions; `live_frame_ms_N` "
+        "adds it (per performer) to the IK live step, against the 33.3 ms a 30 fps sensor allows; "
+        f"with all six deciding on the same frame: {_fmt(f.get('live_frame_ms_6_all_deciding'), ' ms', 2)}.",
+        "* **Receive latency** (`latency_recv_ms_*`): `reader.bench.receive_latency` — the real reader "
+        "subprocess replaying a 1-performer take at 30 fps (its own clock pacing) into a `ReaderClient`; "
+        "from the reader's `sent` stamp to the client's I/O thread having parsed the line "
+        f"({_fmt(f.get('latency_recv_frames'))} frames).",
+        "* **Reader → pose latency** (`latency_ms_*`, `latency6_ms_*`): the real reader replaying a "
+        f"{_fmt(f.get('latency_seconds'), ' s', 0)} take of 1 or 6 bodies at 30 fps, ticked every 1/60 s like "
+        f"the modal operator's timer; path: {f.get('latency_method', 'n/a')} (FK; the session stamps each "
+        "sample when the pipeline has produced the poses it then writes). The first second (imports, "
+        "calibration) is dropped. It includes the wait for the next tick (up to 16.7 ms) and, with 6 performers, "
+        "the other performers' work in the same tick."
+        + (f" `CaptureSession` could not be used: {f['latency_session_error']}; the same steps ran without it."
+           if f.get("latency_session_error") else ""),
+        "* **Bakes** (`bake_*`): the same poses (the pipeline run over a "
+        f"{_fmt(f.get('bake_frames'))}-frame take) on the same rig. FK: `blender.pose.bake_fk` (arrays → "
+        "F-curves in bulk) against `bpy.ops.nla.bake` of that FK action (selected mapped bones, frame by frame). "
+        "Visual: `blender.ik.run_take` (pose written, IK targets computed and placed, constraints evaluated, "
+        "result read back as plain FK) + `bake_fk`, against `nla.bake(visual_keying=True)` of the FK action "
+        "with the IK constraints active and their targets, poles, influences and finger curls keyed. Those keys "
+        "are recorded from a second `run_take` pass (what it wrote and placed each frame), which is not timed "
+        f"({_fmt(f.get('bake_visual_nla_target_seconds'), ' s', 1)}): `nla.bake` is given its input for free. "
+        "The two methods' keys are compared on every keyed bone and frame (rotation angle between the "
+        "quaternions). Speed-ups are wall-clock; the CPU-time ratio (`*_cpu`) is beside it because other "
+        "processes share this machine."
+        + (f" The visual keys differ beyond 0.01° only on {_bones(f['bake_visual_bones_over_0_01_deg'])}: "
+           "`run_take` turns bones after the constraints are evaluated (the feet: `IKRig.keep_feet` keeps their "
+           "captured orientation), a step `nla.bake` does not have; every other bone agrees within "
+           f"{_fmt(f.get('bake_visual_max_diff_deg_other_bones'), '°')}."
+           if f.get("bake_visual_bones_over_0_01_deg") else ""),
+        "* **Batch** (`batch_speedup_2_jobs`): `batch.run_batch` over "
+        f"{_fmt(f.get('batch_takes'))} simulated Kinect v2 takes of `samples/bvh/CMU_13_29.bvh` "
+        f"({_fmt(f.get('batch_take_frames'))} frames each, different camera angles and seeds), every take baked "
+        "by its own headless `bake` process; wall time with `--jobs 1` ÷ with `--jobs 2` "
+        f"({_fmt(f.get('batch_seconds_jobs_1'), ' s')} vs {_fmt(f.get('batch_seconds_jobs_2'), ' s')}). "
+        f"The bake processes of `--jobs 1` kept {_fmt(f.get('batch_cores_busy_jobs_1'), '', 2)} cores busy on "
+        "average (their CPU seconds ÷ wall seconds; Blender runs threads of its own while it starts and loads): "
+        "whatever is above 1 is parallelism `--jobs 2` cannot add on 2 cores, and other load on the machine "
+        "comes straight off the `--jobs 2` figure. "
+        "The dumps of both runs are compared array by array, and "
+        f"{_fmt(f.get('batch_checked_one_by_one'))} takes are also baked alone with `bake` and compared.",
+        "* **Peak memory**: the largest resident set of any benchmark process (`ru_maxrss`: this process, "
+        "the Blender parts, the bake and reader subprocesses).",
+        "",
+        "Speed is never asserted in the tests; `tests/blender/test_bench.py` runs `bench --quick` and checks "
+        "that every key is present and finite.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def write_table(path: str | os.PathLike, figures: dict) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(render(figures), encoding="utf-8")
+    return path

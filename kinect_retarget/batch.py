@@ -26,7 +26,7 @@ import sys
 import threading
 import time
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Callable, Iterable
 
@@ -100,8 +100,6 @@ class BatchJob:
     out_root: str
     options: dict
     fingerprint: str
-    python: str = field(default_factory=lambda: sys.executable)
-    pythonpath: str = field(default_factory=lambda: str(Path(__file__).resolve().parents[1]))
     timeout: float = 3600.0
 
 
@@ -206,10 +204,12 @@ def bake_one(job: BatchJob | dict, *, register: Callable[[subprocess.Popen], Non
         shutil.rmtree(tmp)
     tmp.mkdir(parents=True)
     opts = BakeOptions(**job.options)
+    # The interpreter and the package of *this* process: on a Dask worker, the worker's own installation.
     env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join(p for p in (job.pythonpath, env.get("PYTHONPATH")) if p)
+    package_parent = str(Path(__file__).resolve().parents[1])
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (package_parent, env.get("PYTHONPATH")) if p)
     started = time.perf_counter()
-    cmd = [job.python, "-m", "kinect_retarget", *opts.bake_args(Path(job.take), tmp, job.name)]
+    cmd = [sys.executable, "-m", "kinect_retarget", *opts.bake_args(Path(job.take), tmp, job.name)]
     preexec = _child_setup if sys.platform.startswith("linux") else None
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
                             preexec_fn=preexec)

@@ -199,13 +199,15 @@ class KINECT_OT_bake(bpy.types.Operator):
             self.report({"ERROR"}, "no take to bake: record one or pick one in the take browser")
             return {"CANCELLED"}
         try:
-            actions = takebake.bake_from_settings(context, Path(bpy.path.abspath(path)))
+            strips: dict = {}  # performers driven by actions get NLA strips, not keys
+            actions = takebake.bake_from_settings(context, Path(bpy.path.abspath(path)), strips_out=strips)
         except KinectRetargetError as e:
             return _report_error(self, e)
         rigs = [s.armature.name for s in settings.slots if s.armature is not None and s.armature.name in actions]
         extra = len(actions) - len(rigs)
         self.report({"INFO"}, f"baked {', '.join(actions[r].name for r in rigs)}"
-                              + (f" and {extra} IK target Action(s)" if extra else ""))
+                              + (f" and {extra} IK target Action(s)" if extra else "")
+                              + "".join(f"; {len(v)} action strip(s) on {k}" for k, v in strips.items()))
         return {"FINISHED"}
 
 

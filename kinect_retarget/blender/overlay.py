@@ -25,13 +25,15 @@ _handle = None
 _shader = None
 
 
-def overlay_geometry(positions: np.ndarray, states: np.ndarray):
+def overlay_geometry(positions: np.ndarray, states: np.ndarray, joint_colours: np.ndarray | None = None):
     """Line and point buffers for one skeleton.
 
     ``positions (25, 3)`` Blender world metres, ``states (25,)``. Returns
     ``(line_pos (2N, 3), line_col (2N, 4), point_pos (M, 3), point_col (M, 4))``
     float32; joints with non-finite positions are left out, and so are bones
-    touching them. A bone takes the colour of its less reliable end.
+    touching them. A bone takes the colour of its less reliable end, or,
+    with ``joint_colours (25, 4)`` (coach mode: deviation green→red), the
+    colour of the joint it ends at.
     """
     p = np.asarray(positions, dtype=np.float32)
     s = np.asarray(states)
@@ -40,6 +42,9 @@ def overlay_geometry(positions: np.ndarray, states: np.ndarray):
     bones = _BONES[ok[_BONES[:, 0]] & ok[_BONES[:, 1]]]
     worse = np.where(s[bones[:, 0]] <= s[bones[:, 1]], bones[:, 0], bones[:, 1])
     line_pos = p[bones.reshape(-1)]
+    if joint_colours is not None:
+        colour = np.asarray(joint_colours, dtype=np.float32)
+        worse = bones[:, 0]  # the child joint: the bone ending there
     line_col = np.repeat(colour[worse], 2, axis=0)
     return line_pos, line_col, p[ok], colour[ok]
 
@@ -99,7 +104,9 @@ def _draw() -> None:
     for perf in session.performers:
         if perf.index >= len(slots) or not slots[perf.index].show_overlay or perf.raw_world is None:
             continue
-        line_pos, line_col, point_pos, point_col = overlay_geometry(perf.raw_world, perf.raw_states)
+        coached = session.coach is not None and session.coach_config.slot == perf.index
+        line_pos, line_col, point_pos, point_col = overlay_geometry(
+            perf.raw_world, perf.raw_states, session.coach.colours() if coached else None)
         if len(line_pos):
             batch_for_shader(shader, "LINES", {"pos": line_pos, "color": line_col}).draw(shader)
         if len(point_pos):

@@ -97,6 +97,12 @@ class VIEW3D_PT_kinect_capture(_KinectPanel, bpy.types.Panel):
             col.label(text=stats.last_error, icon="ERROR")
         for feedback in session.feedback.values():
             col.label(text=feedback, icon="INFO")
+        from .panels_live import action_status_lines
+
+        for line in action_status_lines(session):
+            col.label(text=line, icon="ARMATURE_DATA")
+        if session.coach is not None:
+            col.label(text=session.coach.status_lines()[0] + f" — {session.coach.hint}", icon="USER")
 
 
 class VIEW3D_PT_kinect_performers(_KinectPanel, bpy.types.Panel):

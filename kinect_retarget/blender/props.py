@@ -46,10 +46,44 @@ def _preset_search(_self, _context, edit_text):
     return [n for n in ["auto", *preset_names()] if edit_text.lower() in n.lower()]
 
 
+SLOT_MODES = (
+    ("pose", "Pose", "Map the performer's joints onto the rig's bones (humanoids, and non-humanoids through a preset)"),
+    ("actions", "Actions", "Recognise the performer's action and play the rig's Action mapped to it (NLA cross-fade)"),
+)
+
+
+def _label_search(self, context, edit_text):
+    """Labels of the bundled action model for the search field (a retrained model may know more)."""
+    from .actions_live import bundled_labels
+
+    return [n for n in bundled_labels() if edit_text.lower() in n.lower()]
+
+
+def _reference_search(_self, _context, edit_text):
+    """The bundled coach exercises for the search field (a reference .npz or take path is accepted too)."""
+    from .. import coach_report
+
+    return [n for n in coach_report.bundled_references() if edit_text.lower() in n.lower()]
+
+
 def _overlay_changed(_self, context):
     from . import overlay
 
     overlay.sync(context.scene)
+
+
+class KinectActionMap(bpy.types.PropertyGroup):
+    """One recognised action label and the Action of this rig it plays"""
+
+    label: StringProperty(name="Label", default="", search=_label_search,
+                          description="Action label the classifier reports (for example wave_hand or squat)")
+    action: PointerProperty(name="Action", type=bpy.types.Action,
+                            description="The rig's Action played while this label is recognised")
+    loop: BoolProperty(name="Loop", default=True, description="Loop the Action for as long as the label lasts")
+    blend_in: FloatProperty(name="Blend In", default=0.3, min=0.0, soft_max=2.0, unit="TIME_ABSOLUTE",
+                            description="Seconds the Action takes to fade in when its label is recognised")
+    blend_out: FloatProperty(name="Blend Out", default=0.3, min=0.0, soft_max=2.0, unit="TIME_ABSOLUTE",
+                             description="Seconds the Action takes to fade out when its label ends")
 
 
 class KinectSlot(bpy.types.PropertyGroup):
@@ -84,6 +118,16 @@ class KinectSlot(bpy.types.PropertyGroup):
     show_overlay: BoolProperty(name="Overlay", default=False, update=_overlay_changed,
                                description="Draw this performer's raw skeleton in the viewport, "
                                            "joints coloured by tracking state")
+    mode: EnumProperty(name="Drive", items=SLOT_MODES, default="pose",
+                       description="Pose the rig joint by joint, or play its Actions for recognised actions")
+    action_model: StringProperty(name="Action Model", subtype="FILE_PATH",
+                                 options={"PATH_SUPPORTS_BLEND_RELATIVE"},
+                                 description="Action classifier (.npz from 'classify train' or Retrain); "
+                                             "empty = the bundled model")
+    idle_action: PointerProperty(name="Idle Action", type=bpy.types.Action,
+                                 description="Action played while no action is recognised; empty = rest pose")
+    action_map: CollectionProperty(type=KinectActionMap, name="Action Map")
+    active_action_map: IntProperty(name="Active Mapping", default=0, min=0)
     # Calibration results (T-pose), 0 = not calibrated yet.
     shoulder_width: FloatProperty(name="Shoulder Width", default=0.0, min=0.0, unit="LENGTH",
                                   description="Calibrated frontal shoulder width of this performer")
@@ -157,13 +201,33 @@ class KinectSettings(bpy.types.PropertyGroup):
     countdown: IntProperty(name="Countdown", default=3, min=0, max=30,
                            description="Seconds between pressing Record and the take starting")
 
+    use_coach: BoolProperty(name="Coach Mode", default=False,
+                            description="Score one performer against a reference exercise while capturing")
+    coach_reference: StringProperty(name="Exercise", default="squat", search=_reference_search,
+                                    description="A bundled exercise, a reference .npz, or a take whose whole "
+                                                "length is one repetition")
+    coach_slot: IntProperty(name="Coached Performer", default=0, min=0, max=MAX_SLOTS - 1,
+                            description="Performer slot (0 = the first) that coach mode follows")
+    coach_trainer: PointerProperty(name="Trainer", type=bpy.types.Object, poll=_is_armature,
+                                   description="Armature that demonstrates the exercise beside the performer")
+    coach_seated: BoolProperty(name="Seated", default=False, description="A seated exercise: the legs are not scored")
+    coach_last_session: StringProperty(name="Last Session", subtype="DIR_PATH",
+                                       description="Folder of the coach report saved last")
+    teach_label: StringProperty(name="Label", default="", search=_label_search,
+                                description="Name of the action to teach (letters, digits, '_' or '-')")
+    teach_seconds: FloatProperty(name="Seconds", default=6.0, min=2.0, max=60.0, unit="TIME_ABSOLUTE",
+                                 description="How long to record the performer doing the action")
+    teach_include_bundled: BoolProperty(name="With Bundled Samples", default=True,
+                                        description="Retrain with the bundled labelled samples as well as "
+                                                    "your own recordings")
+
     takes: CollectionProperty(type=KinectTake, name="Takes")
     active_take: IntProperty(name="Active Take", default=0, min=0)
     scrub_time: FloatProperty(name="Scrub", default=0.0, min=0.0, unit="TIME_ABSOLUTE", update=_scrub_changed,
                               description="Pose the rigs from the active take at this time, without baking")
 
 
-classes = (KinectSlot, KinectTake, KinectSettings)
+classes = (KinectActionMap, KinectSlot, KinectTake, KinectSettings)
 
 
 def register():

@@ -11,10 +11,10 @@ from __future__ import annotations
 import bpy
 from bpy.app.handlers import persistent
 
-from . import operators, overlay, panels, prefs, props
+from . import operators, operators_live, overlay, panels, panels_live, prefs, props
 from . import session as live
 
-MODULES = (props, prefs, operators, panels)
+MODULES = (props, prefs, operators, operators_live, panels, panels_live)
 
 
 @persistent

@@ -64,6 +64,10 @@ class SlotConfig:
     ik_influence: float = 1.0
     show_overlay: bool = False
     calibration: dict = field(default_factory=dict)
+    mode: str = "pose"  # "pose": joint-by-joint mapping; "actions": recognised actions play the rig's Actions
+    action_model: str = ""  # .npz of `classify train`; empty = the bundled model
+    idle_action: str = ""  # Action played while no action is recognised; empty = rest
+    actions: tuple = ()  # actions_live.ActionBinding per mapped label
 
     @classmethod
     def from_props(cls, slot) -> "SlotConfig":
@@ -72,8 +76,12 @@ class SlotConfig:
             raise ConfigError("a performer slot has no armature; pick one in the Kinect sidebar or remove the slot")
         calib = {k: getattr(slot, k) for k in ("shoulder_width", "hip_width", "performer_hip_height",
                                                "turn_low", "turn_high") if getattr(slot, k) > 0}
-        kw = {k: getattr(slot, k) for k in cls.__dataclass_fields__ if k not in ("armature", "calibration")}
-        return cls(armature=slot.armature.name, calibration=calib, **kw)
+        kw = {k: getattr(slot, k) for k in cls.__dataclass_fields__
+              if k not in ("armature", "calibration", "actions", "idle_action")}
+        from .actions_live import bindings_from_props
+
+        return cls(armature=slot.armature.name, calibration=calib, actions=bindings_from_props(slot.action_map),
+                   idle_action=slot.idle_action.name if slot.idle_action is not None else "", **kw)
 
 
 @dataclass
@@ -159,7 +167,7 @@ class CaptureSession:
     def __init__(self, slots: Sequence[SlotConfig], *, reader_args: Sequence[str] | None = None,
                  client=None, python: str | None = None, take_dir: str | Path | None = None,
                  release_after: float = DEFAULT_RELEASE_AFTER, hands_free: bool = False,
-                 clock: Callable[[], float] = time.monotonic):
+                 clock: Callable[[], float] = time.monotonic, coach=None):
         if len(slots) > MAX_SLOTS:
             raise ConfigError(f"at most {MAX_SLOTS} performers, got {len(slots)}")
         if client is None and reader_args is None:
@@ -190,6 +198,14 @@ class CaptureSession:
         self._last_meta: dict | None = None
         self._known_restarts = 0
         self._started = False
+        self.coach_config = coach
+        """``coach_live.CoachConfig`` when coach mode is on."""
+        self.action_players: dict = {}
+        """slot → ``actions_live.ActionRigPlayer`` for slots in mode "actions"."""
+        self.coach = None
+        """``coach_live.CoachLive`` while coach mode runs."""
+        self.teach = None
+        """``live_extras.TeachRecording`` while a labelled take is being recorded."""
 
     # ------------------------------------------------------------ lifecycle
 
@@ -241,6 +257,9 @@ class CaptureSession:
         self.performers = [_Performer(i, c, header, self.camera) for i, c in enumerate(self.slot_configs)]
         for p in self.performers:
             p.muted = mute_action(p.obj)
+        from . import live_extras
+
+        live_extras.start(self)
         self.stats.status = "capturing"
 
     def _abort_start(self) -> None:
@@ -271,6 +290,9 @@ class CaptureSession:
 
         Returns the take's path when one was being recorded. Safe to call twice.
         """
+        from . import live_extras
+
+        live_extras.stop(self)  # first: a labelled take being taught is closed and listed in its manifest
         take = self.stop_recording()
         if self.client is not None:
             try:
@@ -374,9 +396,15 @@ class CaptureSession:
                 newest[slot] = (frame, by_id[body_id])
             if self.hands_free:
                 self._gesture(frame, update.live, by_id)
+            if self.action_players or self.coach is not None:
+                self._feed_listeners(frame, update.live, by_id)
         if frames:
             self.stats.bodies = len(frames[-1].bodies)
         posed = 0 if self.paused else self._apply(newest)
+        if self.teach is not None:
+            from . import live_extras
+
+            live_extras.teach_tick(self)
         if posed:
             self._rate_applied.add(now)
         self.stats.fps_in = self._rate_in.value(now)
@@ -391,6 +419,21 @@ class CaptureSession:
             self._last_meta = meta
         self.writer.write_dict(d)
         self.stats.frames_recorded += 1
+
+    def _feed_listeners(self, frame: Frame, live: dict[int, str], by_id: dict) -> None:
+        """Every received frame of an action slot or the coached slot, as a world body, to its listener."""
+        js = self.header.joint_set
+        coached = self.coach_config.slot if self.coach is not None else -1
+        for slot, body_id in live.items():
+            player = self.action_players.get(slot)
+            if player is None and slot != coached:
+                continue
+            body = by_id[body_id]
+            world, states = self.camera.apply(*canonical_from_joint_set(body.positions, body.states, js))
+            if player is not None:
+                player.feed(frame.t, world, states)
+            if slot == coached:
+                self.coach.feed(frame.t, world, states)
 
     def _gesture(self, frame: Frame, live: dict[int, str], by_id: dict) -> None:
         from .takebake import GestureTrigger
@@ -419,18 +462,29 @@ class CaptureSession:
             frame, body = newest[slot]
             positions[k], states[k] = canonical_from_joint_set(body.positions, body.states, js)
             times[k] = frame.t
-        results = backends.run_drivers([self.performers[s].driver for s in slots], times, positions, states)
-        written = time.time()
+        posed = [k for k, s in enumerate(slots) if s not in self.action_players]  # action slots play Actions
+        results = [None] * len(slots)
+        if posed:
+            out = backends.run_drivers([self.performers[slots[k]].driver for k in posed], times[posed],
+                                       positions[posed], states[posed])
+            for k, r in zip(posed, out):
+                results[k] = r
+        for player in self.action_players.values():
+            player.update()
+        if self.coach is not None:
+            self.coach.update()
         for k, slot in enumerate(slots):
             perf = self.performers[slot]
             obj = perf.obj
             if obj is None:
                 continue
-            backends.write_pose(obj, perf.driver, results[k])
-            if perf.ik is not None:
-                perf.ik.update(times[k], results[k], newest[slot][1].hands)
-            if self.ik_hook is not None:
-                self.ik_hook(perf, results[k])  # anything else that follows the pose (extra IK, props)
+            if results[k] is not None:
+                backends.write_pose(obj, perf.driver, results[k])
+                if perf.ik is not None:
+                    perf.ik.update(times[k], results[k], newest[slot][1].hands)
+                if self.ik_hook is not None:
+                    self.ik_hook(perf, results[k])  # anything else that follows the pose (extra IK, props)
+            written = time.time()  # this slot's pose and IK targets are written: its latency ends here
             sent = newest[slot][0].sent
             if sent is not None:
                 self.latency_ms.append((written - sent) * 1000.0)
@@ -505,8 +559,11 @@ def session_from_scene(scene, *, python: str | None = None, take_dir: str | Path
     slots = [SlotConfig.from_props(s) for s in settings.slots]
     if not slots:
         raise ConfigError("no performers: add a performer slot and pick its armature first")
+    from .live_extras import coach_config_from_settings
+
     return CaptureSession(slots, reader_args=reader_args_for(settings, osc_port=osc_port), python=python,
-                          take_dir=take_dir, release_after=settings.release_after, hands_free=settings.use_gesture)
+                          take_dir=take_dir, release_after=settings.release_after, hands_free=settings.use_gesture,
+                          coach=coach_config_from_settings(settings))
 
 
 # ---------------------------------------------------------------- helpers

@@ -201,7 +201,7 @@ def compute_take(take: Take, slots, *, release_after: float = DEFAULT_RELEASE_AF
     times = np.array([f.t for f in take.frames])
     out = []
     for config, (present, positions, states) in zip(slots, tracks):
-        if not present.any():
+        if not present.any() or getattr(config, "mode", "pose") == "actions":  # action slots: bake_take places strips
             out.append(None)
             continue
         obj = bpy.data.objects.get(config.armature)
@@ -221,12 +221,15 @@ def compute_take(take: Take, slots, *, release_after: float = DEFAULT_RELEASE_AF
 
 
 def bake_take(scene, take: Take | str | os.PathLike, slots, options: BakeOptions | None = None,
-              *, window_manager=None) -> dict[str, bpy.types.Action]:
+              *, window_manager=None, strips_out: dict | None = None) -> dict[str, bpy.types.Action]:
     """Bake ``take`` onto each slot's armature: ``{armature name: Action}``.
 
     Every mapped bone gets ``rotation_quaternion`` keys (and the root bone
     ``location`` keys when root motion is on) on every scene frame the body
     was seen, in bulk. ``window_manager`` shows a progress bar when given.
+    A slot in mode "actions" gets NLA strips of its mapped Actions at the
+    times its actions were recognised instead (``actions_live.bake_action_slot``);
+    they are listed in ``strips_out[armature name]`` when a dict is given.
     """
     options = options or BakeOptions()
     if options.mode not in ("fk", "visual", "keep_ik"):
@@ -240,6 +243,8 @@ def bake_take(scene, take: Take | str | os.PathLike, slots, options: BakeOptions
         take_name = "take"
     take = trimmed(take, options.trim_start, options.trim_end)
     results = compute_take(take, slots, mode=options.mode)
+    if any(getattr(c, "mode", "pose") == "actions" for c in slots):
+        _bake_action_slots(scene, take, slots, options, strips_out if strips_out is not None else {})
     fps = scene_fps(scene)
     wm = window_manager
     if wm is not None:
@@ -272,6 +277,22 @@ def bake_take(scene, take: Take | str | os.PathLike, slots, options: BakeOptions
         if wm is not None:
             wm.progress_end()
     return actions
+
+
+def _bake_action_slots(scene, take: Take, slots, options: BakeOptions, strips_out: dict) -> None:
+    from .actions_live import bake_action_slot
+    from .session import camera_pose_for
+
+    camera = camera_pose_for(take.header)
+    times = np.array([f.t for f in take.frames])
+    for config, (present, positions, states) in zip(slots, slot_tracks(take, len(slots))):
+        if getattr(config, "mode", "pose") != "actions" or not present.any():
+            continue
+        obj = bpy.data.objects.get(config.armature)
+        if obj is None or obj.type != "ARMATURE":
+            raise RigError(f"armature {config.armature!r} is not in this file; pick it again in the Kinect sidebar")
+        strips_out[obj.name] = bake_action_slot(scene, obj, config, camera, times, present, positions, states,
+                                                offset_s=options.latency_offset_s)
 
 
 def write_action(obj, name: str, frames: np.ndarray, bone_names: Sequence[str], quats: np.ndarray,
@@ -317,7 +338,7 @@ def write_locations(obj, name: str, frames: np.ndarray, locations: np.ndarray) -
     return action
 
 
-def bake_from_settings(context, path: Path) -> dict[str, bpy.types.Action]:
+def bake_from_settings(context, path: Path, *, strips_out: dict | None = None) -> dict[str, bpy.types.Action]:
     """The Bake operator's work: the sidebar's slots and bake options applied to the take at ``path``."""
     from .session import SlotConfig
 
@@ -330,7 +351,8 @@ def bake_from_settings(context, path: Path) -> dict[str, bpy.types.Action]:
                           tolerance_deg=settings.bake_tolerance_deg if settings.bake_reduce else None,
                           mode=settings.bake_mode,
                           trim_start=entry.trim_start if entry else 0.0, trim_end=entry.trim_end if entry else 0.0)
-    return bake_take(context.scene, path, slots, options, window_manager=context.window_manager)
+    return bake_take(context.scene, path, slots, options, window_manager=context.window_manager,
+                     strips_out=strips_out)
 
 
 # ---------------------------------------------------------------- take browser, scrub, recovery

@@ -489,3 +489,9 @@ class OnlineCoach:
     @property
     def hint(self) -> str:
         return self.last.hint if self.last else "follow the trainer"
+
+    def series(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(times (N,), angles (N, 15))`` of every sample pushed so far (for reports)."""
+        if not self._t:
+            return np.zeros(0), np.zeros((0, len(ANGLES)))
+        return np.array(self._t), np.stack(self._a)

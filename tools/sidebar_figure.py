@@ -17,7 +17,7 @@ sys.path.insert(0, str(REPO))
 import bpy  # noqa: E402
 
 import kinect_retarget  # noqa: E402
-from kinect_retarget.blender import panels  # noqa: E402
+from kinect_retarget.blender import panels, panels_live  # noqa: E402
 from tests.blender.layout_recorder import RecordingLayout, outline_text  # noqa: E402
 
 
@@ -30,7 +30,7 @@ def outline() -> list[tuple[str, str]]:
         bpy.ops.kinect.slot_add()
         bpy.context.scene.kinect.slots[0].armature = arm
         out = []
-        for cls in panels.classes:
+        for cls in (*panels.classes, *panels_live.classes):
             if issubclass(cls, bpy.types.Panel):
                 rec: list = []
                 cls.draw(SimpleNamespace(layout=RecordingLayout(outline=rec)), bpy.context)

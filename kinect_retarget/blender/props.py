@@ -96,7 +96,7 @@ class KinectSlot(bpy.types.PropertyGroup):
     mirror: BoolProperty(name="Mirror", default=False,
                          description="Swap left and right so the character moves like a mirror image")
     use_smoothing: BoolProperty(name="Smoothing", default=True, description="Smooth the joints' jitter")
-    smoothing: EnumProperty(name="Filter", items=SMOOTHING, default="holt", description="Jitter filter")
+    smoothing: EnumProperty(name="Filter", items=SMOOTHING, default="one_euro", description="Jitter filter")
     smoothing_strength: FloatProperty(name="Strength", default=0.5, min=0.0, max=1.0, subtype="FACTOR",
                                       description="0 = raw joints, 1 = heaviest smoothing")
     use_turning: BoolProperty(name="Turning Filter", default=True,

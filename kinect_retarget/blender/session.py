@@ -51,7 +51,7 @@ class SlotConfig:
     preset: str = "auto"
     mirror: bool = False
     use_smoothing: bool = True
-    smoothing: str = "holt"
+    smoothing: str = "one_euro"
     smoothing_strength: float = 0.5
     use_turning: bool = True
     use_root: bool = True

@@ -209,11 +209,5 @@ classes = (KINECT_OT_action_map_add, KINECT_OT_action_map_remove, KINECT_OT_teac
            KINECT_OT_coach_make_trainer, KINECT_OT_coach_report, KINECT_OT_coach_delete_session)
 
 
-def register():
-    for cls in classes:
-        bpy.utils.register_class(cls)
-
-
-def unregister():
-    for cls in reversed(classes):
-        bpy.utils.unregister_class(cls)
+# Register in order, unregister in reverse (Blender's own helper).
+register, unregister = bpy.utils.register_classes_factory(classes)

@@ -242,11 +242,5 @@ classes = (KINECT_UL_slots, KINECT_UL_takes, VIEW3D_PT_kinect_capture, VIEW3D_PT
            VIEW3D_PT_kinect_record, VIEW3D_PT_kinect_takes)
 
 
-def register():
-    for cls in classes:
-        bpy.utils.register_class(cls)
-
-
-def unregister():
-    for cls in reversed(classes):
-        bpy.utils.unregister_class(cls)
+# Register in order, unregister in reverse (Blender's own helper).
+register, unregister = bpy.utils.register_classes_factory(classes)

@@ -113,11 +113,5 @@ class VIEW3D_PT_kinect_coach(_KinectPanel, bpy.types.Panel):
 classes = (KINECT_UL_action_map, VIEW3D_PT_kinect_actions, VIEW3D_PT_kinect_coach)
 
 
-def register():
-    for cls in classes:
-        bpy.utils.register_class(cls)
-
-
-def unregister():
-    for cls in reversed(classes):
-        bpy.utils.unregister_class(cls)
+# Register in order, unregister in reverse (Blender's own helper).
+register, unregister = bpy.utils.register_classes_factory(classes)

@@ -60,14 +60,8 @@ class KinectRetargetPreferences(bpy.types.AddonPreferences):
 classes = (KinectRetargetPreferences,)
 
 
-def register():
-    for cls in classes:
-        bpy.utils.register_class(cls)
-
-
-def unregister():
-    for cls in reversed(classes):
-        bpy.utils.unregister_class(cls)
+# Register in order, unregister in reverse (Blender's own helper).
+register, unregister = bpy.utils.register_classes_factory(classes)
 
 
 def get(context=None):

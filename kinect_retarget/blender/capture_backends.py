@@ -283,19 +283,18 @@ def run_take_visual(obj, driver: Driver, config, times: np.ndarray, positions: n
                     progress=None):
     """A whole take through the IK constraints, returned as plain FK: ``(quats (N, B, 4), root (N, 3) or None)``.
 
-    Sets IK up on ``obj`` for the bake when it has none and removes it again
-    afterwards, so the rig is left as it was.
+    Sets IK up on ``obj`` for the bake and removes it afterwards — also a set-up
+    left by live capture: the baked keys already hold the IK result, and
+    constraints left on the rig would apply it a second time on top of them.
     """
     from . import ik
 
     result = driver.pipeline.run(times, positions, states)
-    had_ik = ik.has_ik(obj)
     live = LiveIK(obj, driver, config)
     try:
         quats, roots, _contacts = ik.run_take(live.rig, driver.writer, result, progress=progress)
     finally:
-        if not had_ik:
-            ik.remove_ik(obj)
+        ik.remove_ik(obj)
     if driver.root_bone is None:
         roots = None
     return np.asarray(quats), None if roots is None else np.asarray(roots)
@@ -308,17 +307,29 @@ def run_take_targets(obj, driver: Driver, config, times: np.ndarray, positions: 
     or None, tracks)`` where ``tracks`` maps each target/pole empty's name to its
     world locations ``(N, 3)``; a chain without a target in a frame holds its last one.
     """
+    from ..core.limits import clamp_rotations
+
     result = driver.pipeline.run(times, positions, states)
     live = LiveIK(obj, driver, config)
     ik_rig = live.rig
-    bases = ik_rig.character_bases_many(np.asarray(result.quats), result.root_location)
+    quats = clamp_rotations(np.asarray(result.quats), ik_rig.rest.bone_names, ik_rig.limits)
+    bases = ik_rig.character_bases_many(quats, result.root_location)
     corr = result.yaw_correction_deg if result.yaw_correction_deg is not None else np.zeros(len(result.time))
+    roots = None if result.root_location is None else np.array(result.root_location, dtype=np.float64, copy=True)
     ik_rig.targets.reset()
     n = len(result.time)
     tracks: dict[str, np.ndarray] = {}
+    # Keyed targets drive the chains; the feet's orientation constraints have no keys and are switched
+    # off (the feet then follow their shins), the root keeps the height planted feet asked for.
+    for pb in obj.pose.bones:
+        for con in pb.constraints:
+            if con.type == "COPY_ROTATION" and con.name.startswith("KR IK "):
+                con.influence = 0.0
     for f in range(n):
-        targets = ik_rig.compute(float(result.time[f]), result.input_joints[f], result.input_states[f],
+        targets = ik_rig.compute(float(result.time[f]), result.filtered_joints[f], result.filtered_states[f],
                                  float(corr[f]), bases[f])
+        if roots is not None:
+            roots[f] = ik_rig.lifted_root(roots[f])
         for cname in ik_rig.chains:
             tgt = targets.get(cname)
             for kind, value in (("target", None if tgt is None else tgt.target),
@@ -331,8 +342,8 @@ def run_take_targets(obj, driver: Driver, config, times: np.ndarray, positions: 
                     track[f] = value
     for name, track in tracks.items():
         tracks[name] = _hold_gaps(track, np.asarray(bpy.data.objects[name].location))
-    root = None if driver.root_bone is None else result.root_location
-    return np.asarray(result.quats), None if root is None else np.asarray(root), tracks
+    root = None if driver.root_bone is None else roots
+    return quats, None if root is None else np.asarray(root), tracks
 
 
 def _hold_gaps(track: np.ndarray, fallback: np.ndarray) -> np.ndarray:

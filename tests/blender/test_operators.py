@@ -148,6 +148,25 @@ def test_record_stop_bake_through_the_operators(scene):
     assert bpy.ops.kinect.remove_ik() == {"FINISHED"}
 
 
+def test_visual_bake_after_live_ik_leaves_no_constraints_to_apply_twice(scene):
+    from kinect_retarget.blender import ik
+
+    bpy.ops.kinect.start_capture()
+    session = live.active_session()
+    deadline = time.monotonic() + 20
+    while session.stats.frames_received < 20 and time.monotonic() < deadline:
+        session.tick()
+        time.sleep(1 / 30)
+    rig = scene.kinect.slots[0].armature
+    assert ik.has_ik(rig)  # IK is on by default during live capture
+    bpy.ops.kinect.stop_capture()
+    scene.kinect.bake_mode = "visual"
+    assert bpy.ops.kinect.bake(filepath=scene.kinect.replay_path) == {"FINISHED"}
+    # The keys hold the IK result: constraints left behind would pull the limbs a second time.
+    assert not ik.has_ik(rig)
+    assert not any(c.name.startswith(ik.CONSTRAINT_NAME) for pb in rig.pose.bones for c in pb.constraints)
+
+
 def test_visual_bake_leaves_the_rig_as_it_was_and_keep_ik_bakes_the_targets(scene):
     from kinect_retarget.blender import ik
 

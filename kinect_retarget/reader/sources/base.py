@@ -21,6 +21,12 @@ class Source:
     raises ``ConfigError`` for commands it does not know. Positions leave the source
     in the joint set and space its header declares (k4abt converts to Kinect camera
     space at the source).
+
+    Threads: ``frames()`` runs on the reader's source thread while ``command()``
+    runs on its command thread, so a source's ``command()`` must be safe against
+    a running ``frames()``. Raise ``DeviceError`` from ``open()`` for a missing
+    SDK or device (the reader exits with code 2 and is not restarted); an error
+    inside ``frames()`` exits with code 1 and the client restarts the reader.
     """
 
     name = "base"

@@ -22,6 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .retarget import quat_conjugate, quat_multiply
+
 
 @dataclass(frozen=True)
 class Role:
@@ -122,22 +124,11 @@ def swing_twist(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     tw[:, 2] = np.where(safe, y / np.where(safe, norm, 1.0), 0.0)
     twist = np.degrees(2.0 * np.arctan2(tw[:, 2], tw[:, 0]))
     twist = (twist + 180.0) % 360.0 - 180.0
-    swing = _qmul(q, _qconj(tw))
+    swing = quat_multiply(q, quat_conjugate(tw))
     swing *= np.where(swing[:, :1] < 0, -1.0, 1.0)
     angle = 2.0 * np.arctan2(np.linalg.norm(swing[:, 1:], axis=1), swing[:, 0])
     axis = swing[:, 1:] / np.maximum(np.linalg.norm(swing[:, 1:], axis=1, keepdims=True), 1e-12)
     return np.degrees(axis * angle[:, None]), twist
-
-
-def _qmul(a, b):
-    aw, ax, ay, az = a.T
-    bw, bx, by, bz = b.T
-    return np.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], axis=1)
-
-
-def _qconj(q):
-    return q * np.array([1.0, -1.0, -1.0, -1.0])
 
 
 def _from_swing_twist(swing_deg: np.ndarray, twist_deg: np.ndarray) -> np.ndarray:
@@ -146,7 +137,7 @@ def _from_swing_twist(swing_deg: np.ndarray, twist_deg: np.ndarray) -> np.ndarra
     sw = np.c_[np.cos(angle / 2), axis * np.sin(angle / 2)[:, None]]
     t = np.radians(twist_deg) / 2
     tw = np.stack([np.cos(t), np.zeros_like(t), np.sin(t), np.zeros_like(t)], axis=1)
-    return _qmul(sw, tw)
+    return quat_multiply(sw, tw)
 
 
 def clamp_rotations(quats: np.ndarray, bone_names, table) -> np.ndarray:

@@ -12,7 +12,8 @@ from scipy.spatial.transform import Rotation
 from kinect_retarget.core.skeleton import canonical_from_joint_set
 from kinect_retarget.errors import ConfigError, DeviceError
 from kinect_retarget.reader.sources import azure
-from tests.standins.build import azure_scene, compile_standin, write_k4a_frames
+from tests.standins.build import azure_scene, compile_standin, standin_calls as _calls, write_k4a_frames
+from tests.standins.build import collect_frames as _collect
 
 
 @pytest.fixture(scope="module")
@@ -39,19 +40,6 @@ def _args(lib, **kw):
     for k, v in kw.items():
         setattr(ns, k, v)
     return ns
-
-
-def _calls(lib):
-    return lib.log_path.read_text().splitlines() if lib.log_path.exists() else []
-
-
-def _collect(source, n):
-    out = []
-    for frame in source.frames():
-        out.append(frame)
-        if len(out) == n:
-            source.close()
-    return out
 
 
 def test_struct_layouts_match_the_standin(lib):

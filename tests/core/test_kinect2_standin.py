@@ -11,6 +11,7 @@ import pytest
 from kinect_retarget.errors import DeviceError
 from kinect_retarget.reader.sources import kinect2
 from tests.standins.build import BODY_IDS, compile_standin, kinect20_scene, write_kinect20_frames
+from tests.standins.build import collect_frames as _collect, standin_calls as _calls
 
 
 @pytest.fixture(scope="module")
@@ -34,19 +35,6 @@ def lib(standin, tmp_path, monkeypatch):
 
 def _args(lib, **kw):
     return argparse.Namespace(lib=str(lib.so_path), first_frame_timeout=kw.get("timeout", 2.0), poll_ms=1.0)
-
-
-def _calls(lib) -> list[str]:
-    return lib.log_path.read_text().splitlines() if lib.log_path.exists() else []
-
-
-def _collect(source, n):
-    out = []
-    for frame in source.frames():
-        out.append(frame)
-        if len(out) == n:
-            source.close()
-    return out
 
 
 def test_vtable_slots_and_struct_offsets_match_the_standin(lib):

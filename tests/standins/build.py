@@ -157,6 +157,21 @@ def write_kinect10_frames(path: Path, frames) -> Path:
     return path
 
 
+def standin_calls(lib) -> list[str]:
+    """The SDK calls a stand-in library logged, in order (empty before the first)."""
+    return lib.log_path.read_text().splitlines() if lib.log_path.exists() else []
+
+
+def collect_frames(source, n: int) -> list:
+    """The first ``n`` frames of a started source, which is closed once it has given them."""
+    out = []
+    for frame in source.frames():
+        out.append(frame)
+        if len(out) == n:
+            source.close()
+    return out
+
+
 def run_reader(argv, env_extra, *, until_frames: int, timeout: float = 30.0):
     """Start the real reader subprocess, read protocol lines until ``until_frames`` frames (or its exit),
     then close its stdin. Returns ``(messages, returncode, stderr)``; messages are decoded JSON objects."""

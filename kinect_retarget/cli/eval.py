@@ -281,7 +281,8 @@ def section_smoothing(ctx: EvalContext) -> SectionResult:
     if not paths:
         return SectionResult("", skipped=f"no Labanotation CSVs under {ctx.samples / 'labanotation'}")
     lines, data = [], {}
-    columns = [("ratio", "jitter / raw", ".2f"), ("lag_frames", "lag (frames)", "d")]
+    columns = [("ratio", "jitter / raw", ".3f"), ("lag_frames", "lag (frames)", "d"),
+               ("ratio_tracked", "tracked, no gaps", ".3f"), ("ratio_still", "still 2 s", ".3f")]
     for path in paths:
         t, p, s, _ = world_bodies(read_labanotation_csv(path))
         table = smoothing_table(t, p, s)
@@ -306,7 +307,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a.add_argument("--sections", metavar="A,B", help=f"only these sections (default: all)")
     a.add_argument("--seeds", type=int, metavar="N", help=f"simulated seeds per camera (default {len(SIM_SEEDS)})")
     a.add_argument("--first-seed", type=int, metavar="S", default=SIM_SEEDS[0],
-                   help="first simulator seed (default 1; the filter was tuned on seeds 1-3, use 11 for held-out)")
+                   help="first simulator seed (default 1; the filter was tuned on seeds 1-10, 21-25 are held out)")
+    a.add_argument("--cameras", metavar="DEG,DEG", help="simulated camera yaws in degrees (default 0,45,90; "
+                   "135 and 180 start the performer back-facing)")
     a.add_argument("--no-noise", action="store_true", help="simulate without jitter, noise or dropouts")
     sub.add_parser("list", help="list the sections of 'eval all'")
 
@@ -384,6 +387,13 @@ def run_all(args: argparse.Namespace) -> int:
         if n < 1:
             raise ConfigError(f"--seeds {n}: need at least 1")
         ctx.seeds = tuple(range(args.first_seed, args.first_seed + n))
+    if args.cameras:
+        try:
+            ctx.camera_yaws = tuple(float(c) for c in args.cameras.split(",") if c.strip())
+        except ValueError:
+            raise ConfigError(f"--cameras {args.cameras!r}: give degrees separated by commas, e.g. 0,45,90") from None
+        if not ctx.camera_yaws:
+            raise ConfigError("--cameras: give at least one camera yaw")
     summary = {}
     for name in names:
         section = SECTIONS[name]

@@ -16,8 +16,13 @@ from .skeleton import J
 from .smoothing import make_smoother, smooth_track
 from .turning import TurningSettings, run_filter
 
-TURNING_ROWS = ("raw_hips", "raw_shoulders", "paper", "paper_calibrated", "robust")
+TURNING_ROWS = ("raw_hips", "raw_shoulders", "paper", "paper_calibrated", "robust", "robust_no_still")
 """Rows of the turning table: the hip and shoulder lines' own angle on the sensor's labels, then the filters."""
+
+ROW_SETTINGS = {"robust_no_still": ("robust", {"vibration_compensation": False})}
+"""Rows that are a variant with settings changed: ``row -> (variant, overrides)``. ``robust_no_still``
+is the robust variant without the still-performer compensation (``L_loss``), shown beside it
+because the compensation the issue asks for costs yaw accuracy while the performer sways."""
 
 _RAW_FIELD = {"raw_hips": "raw_yaw_deg", "raw_shoulders": "raw_chest_yaw_deg"}
 
@@ -36,9 +41,13 @@ def score_yaw(times, estimate_deg, truth_deg, *, offset_deg: float | None) -> di
 
 def filter_outputs(times, positions, states, *, swaps: bool, variants=("paper", "paper_calibrated", "robust"),
                    **overrides) -> dict[str, dict]:
-    """``{variant: run_filter output}`` for each variant on one performer's take."""
-    return {v: run_filter(times, positions, states, TurningSettings(variant=v, swaps=swaps, **overrides))
-            for v in variants}
+    """``{row: run_filter output}`` for each variant (or ``ROW_SETTINGS`` row) on one performer's take."""
+    out = {}
+    for row in variants:
+        variant, extra = ROW_SETTINGS.get(row, (row, {}))
+        out[row] = run_filter(times, positions, states,
+                              TurningSettings(variant=variant, swaps=swaps, **{**overrides, **extra}))
+    return out
 
 
 def turning_table(times, positions, states, truth_deg, *, offset_deg: float | None, swaps: bool = True,
@@ -59,17 +68,36 @@ def turning_table(times, positions, states, truth_deg, *, offset_deg: float | No
     variants = [r for r in rows if r not in _RAW_FIELD]
     outs = filter_outputs(t, positions, states, swaps=swaps, variants=variants or ("paper",), **overrides)
     any_out = next(iter(outs.values()))
+    start = first_estimate(outs.values())
+    t, truth = t[start:], truth[start:]
     table = {}
     for row in rows:
         if row in _RAW_FIELD:
             field = _RAW_FIELD[row] if estimate_field == "yaw_deg" else "raw_chest_yaw_deg"
-            est = any_out[field]
+            est = any_out[field][start:]
         else:
-            est = outs[row][estimate_field]
+            est = outs[row][estimate_field][start:]
         table[row] = score_yaw(t, est, truth, offset_deg=offset_deg)
+        table[row]["unscored_start_frames"] = start
         if keep_errors:
             table[row]["_errors"] = np.abs(metrics.wrap_deg(np.asarray(est) - truth - table[row]["offset"]))
     return table
+
+
+def first_estimate(outputs) -> int:
+    """Index of the first frame every ``run_filter`` output in ``outputs`` has an estimate for.
+
+    Before the sensor has shown a usable body (shoulders and hips) a filter
+    has nothing to estimate from and reports placeholders (``estimated`` 0);
+    those leading frames are left out of the score for every row alike.
+    """
+    start = 0
+    for out in outputs:
+        est = np.asarray(out["estimated"], dtype=bool)
+        if not est.any():
+            raise ConfigError("turning_table: the take never shows a usable body (shoulders and hips)")
+        start = max(start, int(np.argmax(est)))
+    return start
 
 
 def still_compensation(times, positions, states, *, swaps: bool = True, variants=("paper", "paper_calibrated",
@@ -126,15 +154,35 @@ SMOOTHER_ROWS = {
 
 
 def smoothing_table(times, positions, states=None, rows=SMOOTHER_ROWS) -> dict[str, dict]:
-    """Jitter ratio (smoothed / raw, SPEC §13 jitter) and lag (frames, best cross-correlation shift) per smoother."""
-    raw = metrics.jitter(positions, states)
+    """Jitter ratios (smoothed / raw) and lag (frames, best cross-correlation shift) per smoother.
+
+    ``ratio``: SPEC §13 jitter over the whole take (every valid joint, as the
+    issue's target is stated). Beside it, ``ratio_tracked``: only joints
+    tracked on all three frames of a second difference and no second
+    difference across a dropped frame (a measurement check: Kinect's inferred
+    joints and the takes' few dropped frames are not the sensor's jitter);
+    ``ratio_still``: the same on the take's stillest 2 s (pure sensor noise).
+    """
+    t = np.asarray(times, dtype=np.float64)
+    p = np.asarray(positions, dtype=np.float64)
+    raw = metrics.jitter(p, states)
+    raw_tracked = metrics.jitter(p, states, times=t, min_state=2)
+    start, stop, _ = stillest_window(t, p)
+    still = slice(start, stop)
+    st_still = None if states is None else np.asarray(states)[still]
+    raw_still = metrics.jitter(p[still], st_still, times=t[still], min_state=2)
     table = {}
     for name, (kind, params) in rows.items():
-        smoothed = smooth_track(make_smoother(kind, **params), times, positions, states)
-        valid = np.isfinite(smoothed) & np.isfinite(np.asarray(positions))
-        ref = np.where(valid, positions, np.nan)
+        smoothed = smooth_track(make_smoother(kind, **params), t, p, states)
+        valid = np.isfinite(smoothed) & np.isfinite(p)
+        ref = np.where(valid, p, np.nan)
         j = metrics.jitter(smoothed, states)
+        j_tracked = metrics.jitter(smoothed, states, times=t, min_state=2)
+        j_still = metrics.jitter(smoothed[still], st_still, times=t[still], min_state=2)
         table[name] = {"jitter_raw": raw, "jitter": j, "ratio": j / raw,
+                       "jitter_raw_tracked": raw_tracked, "ratio_tracked": j_tracked / raw_tracked,
+                       "jitter_raw_still": raw_still, "ratio_still": j_still / raw_still,
+                       "still_window_s": [float(t[start]), float(t[stop - 1])],
                        "lag_frames": metrics.lag_frames(ref, np.where(valid, smoothed, np.nan))}
     return table
 

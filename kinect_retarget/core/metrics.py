@@ -153,10 +153,15 @@ def responsiveness(times, estimate_deg, truth_deg, *, turn_deg: float = 90.0, wi
             "worst_fraction": float(min(shown)) if shown else None, "fractions": shown}
 
 
-def jitter(positions, states=None) -> float:
+def jitter(positions, states=None, *, times=None, min_state: int = 1, gap_tolerance: float = 0.25) -> float:
     """RMS of the second difference of joint positions, metres per frame²: ``(F, J, 3)`` or ``(F, 3)``.
 
-    Frames where a joint (or its neighbours) is NaN or untracked are left out.
+    A second difference uses a joint on three consecutive frames; it is left
+    out where the joint is NaN or its state is below ``min_state`` on any of
+    them (1: inferred counts, 2: tracked only). With ``times (F,)`` seconds,
+    second differences across a dropped or repeated frame (an interval more
+    than ``gap_tolerance`` away from the take's median interval) are left out
+    too: unequal steps would turn plain motion into "jitter".
     """
     p = np.asarray(positions, dtype=np.float64)
     if p.ndim == 2:
@@ -165,8 +170,15 @@ def jitter(positions, states=None) -> float:
         raise ConfigError(f"jitter: expected positions (F >= 3, J, 3), got {p.shape}")
     if states is not None:
         st = np.asarray(states).reshape(p.shape[:2])
-        p = np.where((st > 0)[..., None], p, np.nan)
+        p = np.where((st >= min_state)[..., None], p, np.nan)
     d2 = p[2:] - 2.0 * p[1:-1] + p[:-2]
+    if times is not None:
+        t = np.asarray(times, dtype=np.float64)
+        if t.shape != (len(p),):
+            raise ConfigError(f"jitter: times {t.shape} do not match {len(p)} frames")
+        dt = np.diff(t)
+        regular = np.abs(dt - np.median(dt)) <= gap_tolerance * np.median(dt)
+        d2 = np.where((regular[1:] & regular[:-1])[:, None, None], d2, np.nan)
     sq = np.sum(d2 * d2, axis=-1)
     sq = sq[np.isfinite(sq)]
     if sq.size == 0:

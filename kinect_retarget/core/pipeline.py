@@ -1,16 +1,21 @@
 """One performer's chain from sensor body to character pose: the single place the order of the stages lives.
 
 camera → world (``core.coords.CameraPose``) → back-facing relabel and turning
-filter (``core.turning``) → jitter smoothing (``core.smoothing``) → retarget
+jitter smoothing (``core.smoothing``) of the relabelled body → turning filter
+(``core.turning``) → retarget
 (``core.retarget``) → root motion (``core.rootmotion``). Used by the bake
 command (``run`` over a whole take, retarget batched over every frame) and by
 the live capture session (``step`` a frame at a time); ``process_many``
 batches several performers on the same rig into one retarget call.
 
-SPEC §2: the relabel comes before any temporal filter, so smoothing never
-blends a swapped frame with an unswapped one; the turning filter then sees
-the relabelled, smoothed body. SPEC §3: captured directions are turned by
-``filtered − raw`` pelvis yaw into character space.
+SPEC §2/§5: the relabel comes before any temporal filter, so smoothing never
+blends a swapped frame with an unswapped one; the relabel decides on the
+unsmoothed body. The turning filter then reads the smoothed body (SPEC §2's
+order); ``PipelineSettings.turning_on_smoothed = False`` feeds it the
+unsmoothed relabelled body instead (trade-off measured in docs/EVALUATION.md
+"Order of the chain"). SPEC §3: captured
+directions are turned by ``filtered − raw`` pelvis yaw (raw = the smoothed
+body's hip line) into character space.
 """
 
 from __future__ import annotations
@@ -54,6 +59,10 @@ class PipelineSettings:
     set from the source); ``smoothing``: ``"none"``, ``"holt"`` or ``"one_euro"`` with
     ``smoothing_params``; ``use_root``: write root motion; ``missing``: ``"hold"`` or
     ``"rest"`` for bones whose joints are lost; ``min_state``: the lowest joint state used.
+    ``turning_on_smoothed``: feed the turning filter the smoothed body (default, SPEC §2's
+    order: the root carries less yaw noise) or, when False, the unsmoothed relabelled one (the
+    smoother's lag then cannot delay a very fast spin's yaw, at the price of a noisier root;
+    both measured in docs/EVALUATION.md "Order of the chain").
     """
 
     use_filter: bool = True
@@ -66,6 +75,7 @@ class PipelineSettings:
     min_state: int = 1
     swaps_when_back_facing: bool = True
     calibration_frames: int = 30
+    turning_on_smoothed: bool = True
 
 
 @dataclass
@@ -151,19 +161,27 @@ class PerformerPipeline:
     def _filter_one(self, t: float, p: np.ndarray, st: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float]:
         """Relabel → smooth → turning filter for one world frame.
 
-        Returns ``(positions, states, yaw_deg, correction_deg)``.
+        The relabel decides on the unsmoothed body; the jitter smoother runs on the relabelled
+        positions (per anatomical joint, SPEC §2); the turning filter reads the smoothed body, or
+        the unsmoothed relabelled one with ``turning_on_smoothed=False``. The correction into
+        character space is measured on the smoothed body it is applied to.
+        Returns ``(smoothed positions, states, yaw_deg, correction_deg)``.
         """
+        res = None
         if self.turning is not None:
             p, st = self.turning.relabel(t, p, st)
+            if not self.settings.turning_on_smoothed:
+                res = self.turning.update(t, p, st)
         p = np.asarray(self.smoother.update(t, p, st), dtype=np.float64)
+        if self.turning is not None and res is None:
+            res = self.turning.update(t, p, st)
         raw = float(hip_line_yaw_deg(p))
         if np.isfinite(raw):
             ref = self._raw_unwrapped
             self._raw_unwrapped = raw if ref is None else ref + float(_wrap_deg(raw - ref))
         raw_u = self._raw_unwrapped if self._raw_unwrapped is not None else 0.0
-        if self.turning is None:
+        if res is None:
             return p, st, raw_u, 0.0
-        res = self.turning.update(t, p, st)
         yaw = float(res.yaw_deg)
         return p, st, yaw, float(_wrap_deg(yaw - raw_u))
 

@@ -27,7 +27,10 @@ Variants (``TurningSettings.variant``):
   where the width is the better witness (near side-on, inferred joints);
   label swaps detected as all left/right joint pairs trading places between
   frames; the feet (ankle→foot points forward whatever the labels) settle
-  the depth-mirror ambiguity near side-on and out-vote a wrong region; the
+  the depth-mirror ambiguity near side-on and out-vote a wrong region, a
+  constant-angular-velocity prediction refuses a reading no body could turn
+  to within a frame, and a start-up state takes the region from the feet and
+  the tracked/inferred pattern until the evidence is clear; the
   still-performer compensation acts on the angle; the root follows the
   pelvis, the chest is reported for the spine twist. docs/EVALUATION.md
   compares the three.
@@ -87,16 +90,30 @@ class TurningSettings:
     least ``swap_min_evidence_m2`` lower; the feet outvote a region they
     disagree with (decisive frames only, ``|score| >= feet_decisive``, lines
     whose unit vector is at least ``feet_min_across`` across the image; an
-    exponential vote over ``feet_vote_frames`` frames past 0.8). A line's
+    exponential vote over ``feet_vote_frames`` frames past 0.8). Start-up:
+    until a frame where such a line agrees with the feet by at least
+    ``feet_initial_decisive`` (which commits the region), the region
+    provisionally follows each frame's cues: those lines and the
+    tracked/inferred pattern (at least ``occlusion_min_pairs`` left/right
+    pairs with one joint inferred: the inferred side is the far side). A line's
     depth sign is trusted only when its depth span exceeds
     ``depth_trust_m``; otherwise the sign nearer the previous estimate is
     kept, and a pelvis more than ``max_twist_deg`` from the chest takes its
     depth-mirrored reading when that is nearer. ``swaps``: whether the source reports left/right swapped
     with its back to the sensor (Kinect: yes; BVH, Vicon, simulator truth: no).
 
+    Until calibrated, the robust variant's frontal widths are the
+    ``frontal_length_percentile`` percentile of the lines' horizontal lengths
+    over recent tracked, near-facing frames (a high percentile: a hidden
+    joint's depth collapse only ever shortens a line), but never below
+    ``frontal_floor`` times the published ``d_max`` (0.75: the low end of the
+    facing widths measured on real takes, SPEC §5, 0.27/0.35 and 0.14/0.17).
+
     Calibration: frontal widths from the first ``calibration_seconds`` in which
     the raw shoulder line is within ``facing_tolerance_deg`` of facing (or of
-    back-facing: both show the full width).
+    back-facing: both show the full width). ``frontal_widths``: ``(shoulders,
+    hips)`` metres measured beforehand (a T-pose calibration); when given, the
+    filter starts calibrated with them and does not re-measure online.
 
     Direction: Algorithm 1's ε keeps its previous value while the shoulders'
     depth difference is within ``direction_deadband_m`` (sensor noise while
@@ -106,7 +123,12 @@ class TurningSettings:
     inferred joint; ``depth_trust_m`` the depth span below which a line's
     depth sign is doubted (the feet, with ``feet_margin_deg`` of preference
     held ``mirror_persist_frames`` frames for a big jump, or continuity then
-    decide); ``max_twist_deg`` the largest chest−pelvis twist believed;
+    decide); a reading the feet choose that is more than ``mirror_jump_deg``
+    farther from the constant-angular-velocity prediction (the last step,
+    clipped to ``max_predict_step_deg`` per frame) than the other reading must
+    be chosen ``mirror_persist_frames`` frames running; without a decisive
+    foot vote the reading nearer the prediction wins (with feet in view, only
+    when nearer by ``continuity_margin_deg``); ``max_twist_deg`` the largest chest−pelvis twist believed;
     ``chest_share`` the shoulders' say in the root (0: the root is the pelvis,
     best on the benchmark) while the twist stays within ``twist_band_deg`` of
     its slow estimate (updated at ``twist_rate`` per frame);
@@ -135,12 +157,15 @@ class TurningSettings:
     swaps: bool = True
     calibrate: bool = True
     calibration_seconds: float = 1.0
+    frontal_widths: tuple[float, float] | None = None
     facing_tolerance_deg: float = 20.0
     inferred_weight: float = 0.25
     twist_band_deg: tuple[float, float] = (10.0, 25.0)
     twist_rate: float = 0.05
     chest_share: float = 0.0
-    swap_cost_ratio: float = 0.35
+    # 0.6: about the geometric middle of the gap between the largest traded/kept ratio at a simulated
+    # label swap (0.37) and the smallest without one (1.13), tuning seeds 1-10, cameras 0-180°.
+    swap_cost_ratio: float = 0.6
     swap_min_evidence_m2: float = 0.02
     swap_min_pairs: int = 4
     swap_gap_s: float = 0.25
@@ -152,7 +177,13 @@ class TurningSettings:
     feet_vote_frames: int = 6
     feet_min_across: float = 0.5
     feet_initial_decisive: float = 0.85
-    mirror_persist_frames: int = 3
+    mirror_persist_frames: int = 6
+    mirror_jump_deg: float = 30.0
+    occlusion_min_pairs: int = 3
+    continuity_margin_deg: float = 120.0
+    frontal_length_percentile: float = 90.0
+    frontal_floor: float = 0.75
+    max_predict_step_deg: float = 30.0
     max_step_deg: float = 90.0
     jump_persist_frames: int = 3
 
@@ -167,6 +198,10 @@ class TurningSettings:
             w = getattr(self, name)
             if len(w) != 3 or min(w) < 0 or not math.isclose(sum(w), 1.0, abs_tol=1e-6):
                 raise ConfigError(f"turning filter {name} = {w}: need three weights >= 0 summing to 1")
+        if self.frontal_widths is not None and not (
+                len(self.frontal_widths) == 2 and all(np.isfinite(w) and w > 0.0 for w in self.frontal_widths)):
+            raise ConfigError(f"turning filter frontal_widths = {self.frontal_widths}: need (shoulders, hips) > 0 "
+                              "metres; calibrate again in a T-pose facing the sensor")
         if self.d_s < 1 or self.still_window < 2:
             raise ConfigError(f"turning filter d_s = {self.d_s}, still_window = {self.still_window}: need d_s >= 1, window >= 2")
 
@@ -179,7 +214,10 @@ class TurnResult:
     spine twists by ``chest − yaw``); ``raw_yaw_deg``: the hip line's own
     angle on the sensor's labels (what "only retarget" sees);
     ``region``: +1 front, −1 back; ``phi_deg``: unsigned turning angle Φ
-    (0 facing, 90 side-on); ``calibrated``: frontal widths are the performer's.
+    (0 facing, 90 side-on); ``calibrated``: frontal widths are the performer's;
+    ``held``: this frame had no usable shoulders and hips, so the last estimate is repeated;
+    ``estimated``: False until the filter has seen its first usable body (the angles are then
+    0 placeholders, not estimates: scoring starts at the first estimated frame).
     """
 
     yaw_deg: float
@@ -191,6 +229,7 @@ class TurnResult:
     pelvis_yaw_deg: float = 0.0
     raw_chest_yaw_deg: float = 0.0
     held: bool = False
+    estimated: bool = True
 
 
 class StillCompensator:
@@ -317,6 +356,22 @@ def _feet_forward(p: np.ndarray, st: np.ndarray) -> np.ndarray | None:
     return None if n < 0.04 else total / n
 
 
+def _occlusion_score(states: np.ndarray, left: np.ndarray, min_pairs: int) -> float | None:
+    """The tracked/inferred pattern as a label cue: ``+1`` labels as expected, ``−1`` swapped, None without evidence.
+
+    A sensor infers the joints it cannot see, which are on the far side of a body turned away from
+    facing. ``left (2,)`` is the body's left (from the feet) in world XY; its Y component (depth,
+    the camera looks along +Y) says how far the true left side is. Every left/right pair with one
+    joint tracked and its twin inferred votes: its sensor-labelled inferred side should be the far
+    side. The vote is weighted by ``left[1]`` (0 while facing: then both sides are seen). Fewer
+    than ``min_pairs`` such pairs are no evidence (a sensor also infers the odd joint at random).
+    """
+    asym = [(l, r) for l, r in zip(_LEFT, _RIGHT) if {int(states[l]), int(states[r])} == {INFERRED, TRACKED}]
+    if len(asym) < min_pairs or abs(left[1]) < 0.5:
+        return None
+    return float(np.mean([(1.0 if states[l] == INFERRED else -1.0) * left[1] for l, _ in asym]))
+
+
 def check_body(positions, states) -> tuple[np.ndarray, np.ndarray]:
     """Validate one canonical body: ``positions (25, 3)`` float, ``states (25,)`` int8."""
     p = np.asarray(positions, dtype=np.float64)
@@ -369,8 +424,12 @@ class TurningFilter:
         self._eps = 1
         self._relabelled_since_update = False
         self._last: TurnResult | None = None
+        self._before_last: TurnResult | None = None
         self._cal = _Calibration()
         self._calibrated_fixed = False
+        if s.frontal_widths is not None:  # measured beforehand (T-pose): calibrated from the first frame
+            self._cal.frontal_shoulders, self._cal.frontal_hips = (float(w) for w in s.frontal_widths)
+            self._calibrated_fixed = True
         self._comp_s = StillCompensator(s.d_s, s.still_window, s.still_band_m, s.move_threshold_m)
         self._comp_h = StillCompensator(s.d_s, s.still_window, s.still_band_m, s.move_threshold_m)
         self._comp_chest = StillCompensator(s.d_s, s.still_window, s.still_band_deg, s.move_threshold_deg, circular=True)
@@ -397,9 +456,11 @@ class TurningFilter:
         return out[0], out[1]
 
     def frontal_widths(self) -> tuple[float, float]:
-        """``(shoulders, hips)`` frontal widths (m): calibrated; else, for the robust variant, the median
-        horizontal length of the line over recent frames where it was tracked and within 30° of
-        facing or back-facing (a length does not depend on yaw); else the published ``d_max``."""
+        """``(shoulders, hips)`` frontal widths (m): calibrated; else, for the robust variant, the
+        ``frontal_length_percentile`` percentile of the line's horizontal length over recent frames
+        where it was tracked and within 30° of facing or back-facing (a length does not depend on
+        yaw, and depth collapse only shortens it), at least ``frontal_floor`` × the published
+        ``d_max``; else the published ``d_max``."""
         s, c = self.settings, self._cal
         out = []
         for cal, pair, published in ((c.frontal_shoulders, SHOULDERS, s.shoulder_thresholds[0]),
@@ -408,7 +469,8 @@ class TurningFilter:
             if cal is not None:
                 out.append(cal)
             elif s.variant == "robust" and len(seen) >= 5:
-                out.append(float(np.median(seen)))
+                out.append(max(float(np.percentile(seen, s.frontal_length_percentile)),
+                               s.frontal_floor * published))
             else:
                 out.append(published)
         return out[0], out[1]
@@ -540,38 +602,49 @@ class TurningFilter:
         if ok.any():
             self._last_body = (p.copy(), ok.copy())
             self._last_body_t = t
-        lines = []
-        for pair in (SHOULDERS, HIPS):
-            if _usable(p, st, pair):
-                d = p[pair[0], :2] - p[pair[1], :2]
-                n = math.hypot(d[0], d[1])
-                lines.append(d / n if n >= s.min_line_m else None)
-            else:
-                lines.append(None)
-        # Feet vote: facing from the ankle->foot vectors; do the sensor's lines point to that facing's left?
         forward = _feet_forward(p, st)
-        # Only lines well across the image count: near side-on the hidden joint's depth is a guess,
-        # so the depth component (all that is left of the line there) says nothing about the labels.
-        valid = [v for v in lines if v is not None and abs(v[0]) >= s.feet_min_across]
-        if forward is None or not valid:
+        if forward is None:
             return
-        left = np.array([-forward[1], forward[0]])  # forward rotated +90° about Z
-        score = float(np.mean([np.dot(v, left) for v in valid]))
-        if abs(score) < s.feet_decisive:
+        left = np.array([-forward[1], forward[0]])  # the feet's forward rotated +90° about Z: the body's left
+        line_score = self._feet_line_score(p, st, left)
+        if not self._feet_seen:
+            # Start-up: a performer may start side-on or back-facing, labels already swapped, and no
+            # swap has been seen to flip the region from. Until the lines are clearly across the image
+            # and agree with the feet (feet_initial_decisive), the region provisionally follows each
+            # frame's cues (lines across the image and the tracked/inferred pattern, averaged); the
+            # first clear frame commits it, and only then do the slow vote and the pair trades rule.
+            cues = [c for c in (line_score, _occlusion_score(st, left, s.occlusion_min_pairs)) if c is not None]
+            score = float(np.mean(cues)) if cues else 0.0
+            if abs(score) >= s.feet_decisive:
+                self.region = -1 if score < 0 else 1
+            self._feet_seen = line_score is not None and abs(line_score) >= s.feet_initial_decisive and \
+                (line_score < 0) == (self.region < 0)
             return
-        says_swapped = score < 0
-        if not self._feet_seen:  # the first clear frame sets the region: a performer may start side-on, swapped
-            if abs(score) < s.feet_initial_decisive:
-                return
-            self._feet_seen = True
-            self.region = -1 if says_swapped else 1
+        if line_score is None or abs(line_score) < s.feet_decisive:
             return
+        says_swapped = line_score < 0
         disagree = says_swapped != (self.region < 0)
         rate = 1.0 / max(s.feet_vote_frames, 1)
         self._feet_disagree += rate * ((1.0 if disagree else 0.0) - self._feet_disagree)
         if self._feet_disagree > 0.8:
             self.region = -self.region
             self._feet_disagree = 0.0
+
+    def _feet_line_score(self, p: np.ndarray, st: np.ndarray, left: np.ndarray) -> float | None:
+        """Mean ``cos`` between the sensor-labelled shoulder/hip lines and the feet's left (+1: labels
+        as the feet expect, −1: swapped), over lines well across the image; None without one.
+
+        Near side-on the hidden joint's depth is a guess, so the depth component (all that is left of
+        the line there) says nothing about the labels: such lines do not vote."""
+        s = self.settings
+        votes = []
+        for pair in (SHOULDERS, HIPS):
+            if _usable(p, st, pair):
+                d = p[pair[0], :2] - p[pair[1], :2]
+                n = math.hypot(d[0], d[1])
+                if n >= s.min_line_m and abs(d[0]) / n >= s.feet_min_across:
+                    votes.append(float(np.dot(d / n, left)))
+        return float(np.mean(votes)) if votes else None
 
     # ---------------------------------------------------------------- update
     def update(self, t: float, positions, states=None, face_yaw_deg: float | None = None) -> TurnResult:
@@ -589,7 +662,8 @@ class TurningFilter:
         p, st = check_body(positions, states)
         if not (_usable(p, st, SHOULDERS) and _usable(p, st, HIPS)):
             if self._last is None:
-                return TurnResult(0.0, 0.0, 0.0, self.region, 0.0, self.calibrated, 0.0, 0.0, held=True)
+                return TurnResult(0.0, 0.0, 0.0, self.region, 0.0, self.calibrated, 0.0, 0.0, held=True,
+                                  estimated=False)
             return replace(self._last, held=True, region=self.region)
         self._calibrate_online(t, p, st)
         if self.settings.variant == "robust":
@@ -598,7 +672,7 @@ class TurningFilter:
             res = self._update_paper(p, st, face_yaw_deg)
         res.raw_yaw_deg = self._unwrap_raw("raw_yaw_deg", line_yaw(p[MIRROR] if self._swapped() else p, HIPS))
         res.raw_chest_yaw_deg = self._unwrap_raw("raw_chest_yaw_deg", line_yaw(p[MIRROR] if self._swapped() else p, SHOULDERS))
-        self._last = res
+        self._before_last, self._last = self._last, res
         return res
 
     def _swapped(self) -> bool:
@@ -671,18 +745,43 @@ class TurningFilter:
         # the feet (pointing forward whatever their labels) decide when they clearly prefer it; without
         # feet, continuity decides near side-on.
         weak = abs(d[1]) < max(s.depth_trust_m, 0.8 * frontal * math.sin(math.radians(phi)))
-        if weak and feet is not None:
-            wants = abs(_wrap(-yaw - feet)) < abs(_wrap(yaw - feet)) - s.feet_margin_deg
-            # A mirror that jumps far from the previous estimate must be wanted a few frames running:
-            # a fast spin (a hop) can leave the feet behind for a frame or two.
-            jump = ref is not None and abs(_wrap(-yaw - ref)) > abs(_wrap(yaw - ref)) + 90.0
-            self._mirror_votes[pair] = self._mirror_votes.get(pair, 0) + 1 if wants and jump else 0
-            if wants and (not jump or self._mirror_votes[pair] >= s.mirror_persist_frames):
-                yaw = -yaw
-        elif weak and ref is not None and max(phi_w, phi_l) >= 60.0 and abs(d[1]) < s.depth_trust_m:
-            if abs(_wrap(-yaw - ref)) < abs(_wrap(yaw - ref)):
+        if not weak:
+            self._mirror_votes[pair] = 0
+            return yaw, max(conf, s.inferred_weight)
+        # ``ref`` is the constant-angular-velocity prediction of this line's yaw for this frame.
+        feet_pref = None if feet is None else abs(_wrap(yaw - feet)) - abs(_wrap(-yaw - feet))
+        if feet_pref is not None and abs(feet_pref) >= s.feet_margin_deg:
+            chosen, other = (-yaw, yaw) if feet_pref > 0 else (yaw, -yaw)
+            # A reading the feet choose far from the motion's prediction must be chosen a few frames
+            # running: a fast spin (a hop) can leave the feet behind for a frame or two, and no body
+            # reverses a 400°/s spin within one frame.
+            jump = ref is not None and abs(_wrap(chosen - ref)) > abs(_wrap(other - ref)) + s.mirror_jump_deg
+            self._mirror_votes[pair] = self._mirror_votes.get(pair, 0) + 1 if jump else 0
+            yaw = chosen if not jump or self._mirror_votes[pair] >= s.mirror_persist_frames else other
+        elif ref is not None and max(phi_w, phi_l) >= 60.0 and (abs(d[1]) < s.depth_trust_m or conf < 1.0):
+            # The feet cannot tell (absent, or about as far from both readings: a twisting torso
+            # over forward-pointing feet): when the depth span is small or rests on an inferred joint
+            # (whose depth is a guess), the reading nearer the predicted motion wins; with feet in
+            # view only by continuity_margin_deg, i.e. when the line's own depth sign would mean a
+            # near-reversal within a frame (on real frontal exercises the sign is the better witness).
+            self._mirror_votes[pair] = 0
+            margin = s.continuity_margin_deg if feet is not None else 0.0
+            if abs(_wrap(-yaw - ref)) < abs(_wrap(yaw - ref)) - margin:
                 yaw = -yaw
         return yaw, max(conf, s.inferred_weight)
+
+    def _predicted(self, name: str) -> float | None:
+        """This frame's yaw (degrees) of ``name`` by constant angular velocity from the last two
+        estimates (the step clipped to ``max_predict_step_deg``); None before the first estimate."""
+        if self._last is None:
+            return None
+        last = getattr(self._last, name)
+        before = self._before_last
+        if before is None or self.settings.max_predict_step_deg <= 0:
+            return last
+        step = last - getattr(before, name)
+        cap = self.settings.max_predict_step_deg
+        return last + min(max(step, -cap), cap)
 
     def _rate_guard(self, name: str, value: float) -> float:
         """Hold the previous estimate through a jump no body can make (over ``max_step_deg`` in one
@@ -700,11 +799,10 @@ class TurningFilter:
         s = self.settings
         self._observe_lengths(p, st)
         fs, fh = self.frontal_widths()
-        last = self._last
         forward = _feet_forward(p, st)
         feet = None if forward is None else math.degrees(math.atan2(forward[0], -forward[1]))
-        chest, w_c = self._line_estimate(p, st, SHOULDERS, fs, None if last is None else last.chest_yaw_deg, feet)
-        pelvis, w_p = self._line_estimate(p, st, HIPS, fh, None if last is None else last.pelvis_yaw_deg, feet)
+        chest, w_c = self._line_estimate(p, st, SHOULDERS, fs, self._predicted("chest_yaw_deg"), feet)
+        pelvis, w_p = self._line_estimate(p, st, HIPS, fh, self._predicted("pelvis_yaw_deg"), feet)
         # Anatomy: the pelvis cannot face far from the chest; a hip line past that is read depth-mirrored.
         if abs(_wrap(pelvis - chest)) > s.max_twist_deg and abs(_wrap(-pelvis - chest)) < abs(_wrap(pelvis - chest)):
             pelvis = -pelvis
@@ -735,7 +833,7 @@ class TurningFilter:
 
 
 RUN_FIELDS = ("yaw_deg", "chest_yaw_deg", "pelvis_yaw_deg", "raw_yaw_deg", "raw_chest_yaw_deg", "region", "phi_deg",
-              "calibrated", "held")
+              "calibrated", "held", "estimated")
 
 
 def run_filter(times, positions, states=None, settings: TurningSettings | None = None, *,

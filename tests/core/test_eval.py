@@ -14,7 +14,7 @@ from kinect_retarget.io.krec import write_krec
 from tests.conftest import REPO, SAMPLES
 from tests.core.turning_bodies import sensed, turn_profile, turned
 
-ROWS = {"raw_hips", "raw_shoulders", "paper", "paper_calibrated", "robust"}
+ROWS = {"raw_hips", "raw_shoulders", "paper", "paper_calibrated", "robust", "robust_no_still"}
 
 
 def _cli(*args, timeout=300):
@@ -118,3 +118,20 @@ def test_sections_are_a_registry(tmp_path):
         assert json.loads((tmp_path / "dummy_for_test.json").read_text())["answer"] == 42
     finally:
         ev.SECTIONS.pop("dummy_for_test", None)
+
+
+def test_frames_before_the_first_body_are_not_scored(rng):
+    """A take whose first frames hold no body: every row is scored from the first body on, alike."""
+    from kinect_retarget.core.evaluation import turning_table
+    from kinect_retarget.errors import ConfigError
+
+    t, yaw = turn_profile()
+    yaw = yaw - 90.0  # starts side-on: a placeholder 0° before the first body would be a 90° "flip"
+    p, st = sensed(turned(yaw), yaw, swap_deg=95.0)
+    p[:3], st[:3] = np.nan, 0
+    table = turning_table(t, p, st, yaw, offset_deg=0.0, rows=("raw_hips", "robust"))
+    assert all(r["unscored_start_frames"] == 3 for r in table.values())
+    assert table["robust"]["flips"] == 0 and table["robust"]["median"] < 5.0
+    p[:], st[:] = np.nan, 0
+    with pytest.raises(ConfigError, match="never shows a usable body"):
+        turning_table(t, p, st, yaw, offset_deg=0.0, rows=("robust",))

@@ -139,3 +139,18 @@ def test_foot_skate_and_contacts_a_locked_foot_cannot_pass():
 
 def test_angle_std_is_unwrapped():
     assert angle_std_deg(np.array([179.0, -179.0, 179.0, -179.0])) == pytest.approx(1.0)
+
+
+def test_jitter_leaves_out_dropped_frames_and_inferred_joints_when_asked(rng):
+    """Constant velocity sampled with a dropped frame: the second difference across the gap is motion,
+    not jitter; with ``times`` it is left out. ``min_state=2`` leaves out inferred joints."""
+    t = np.arange(40) / 30.0
+    t = np.delete(t, 20)  # one frame dropped
+    track = np.stack([t * 1.5, np.zeros_like(t), np.ones_like(t)], axis=-1)[:, None, :]  # 1.5 m/s
+    assert jitter(track) > 0.01  # the gap shows as a 5 cm "jitter" spike
+    assert jitter(track, times=t) == pytest.approx(0.0, abs=1e-12)
+    noisy = np.concatenate([track, track + rng.normal(0.0, 0.05, track.shape)], axis=1)  # joint 1: noisy
+    states = np.full(noisy.shape[:2], 2, np.int8)
+    states[:, 1] = 1  # the noisy joint is only inferred
+    assert jitter(noisy, states, times=t) > 0.05
+    assert jitter(noisy, states, times=t, min_state=2) == pytest.approx(0.0, abs=1e-12)

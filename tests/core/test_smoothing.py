@@ -136,3 +136,47 @@ def test_real_labanotation_takes_jitter_down_and_lag_at_most_a_frame():
             out = smooth_track(make_smoother(kind, **params), t, p, s)
             assert jitter(out, s) <= most * jitter(p, s), (path.name, kind)
             assert lag_frames(p, out) <= 1, (path.name, kind)
+
+
+def _holt_reference(track, states, smoothing, correction, prediction, jitter_radius, max_deviation):
+    """The SDK joint filter's documented steps for one joint, one frame at a time, written plainly."""
+    out, level, trend, raw_prev, count, last = [], None, None, None, 0, np.full(3, np.nan)
+    for x, state in zip(track, states):
+        if state == 0:  # not tracked: hold the output, restart the history
+            count = 0
+            out.append(last.copy())
+            continue
+        j, m = (2 * jitter_radius, 2 * max_deviation) if state == 1 else (jitter_radius, max_deviation)
+        if count == 0:
+            new_level, new_trend = x.copy(), np.zeros(3)
+        elif count == 1:
+            new_level = 0.5 * (x + raw_prev)
+            new_trend = (new_level - level) * correction + trend * (1 - correction)
+        else:
+            dist = np.linalg.norm(x - level)
+            blended = x * (dist / j) + level * (1 - dist / j) if dist <= j else x
+            new_level = blended * (1 - smoothing) + (level + trend) * smoothing
+            new_trend = (new_level - level) * correction + trend * (1 - correction)
+        predicted = new_level + new_trend * prediction  # prediction goes to the output only
+        dev = np.linalg.norm(predicted - x)
+        if dev > m:
+            predicted = predicted * (m / dev) + x * (1 - m / dev)
+        level, trend, raw_prev, count, last = new_level, new_trend, x, count + 1, predicted
+        out.append(predicted)
+    return np.array(out)
+
+
+@pytest.mark.parametrize("preset", ["default", "smooth", "sample_v2"])
+def test_holt_matches_the_sdk_filter_step_by_step(preset, rng):
+    """Against a plain one-joint rewrite of the SDK sample's steps: first frame as is, second the mean
+    with the previous raw, jitter-radius blend, Holt level and trend, prediction on the output only,
+    max-deviation clamp toward the raw, radii doubled when inferred, restart when not tracked."""
+    n = 120
+    track = np.cumsum(rng.normal(0.0, 0.02, (n, 2, 3)), axis=0)  # two joints wandering, 2 cm steps
+    states = np.full((n, 2), 2, np.int8)
+    states[30:45, 0] = 1  # inferred stretch
+    states[60:63, 1] = 0  # lost for three frames
+    out = smooth_track(make_smoother("holt", preset=preset), np.arange(n) / 30.0, track, states)
+    for joint in range(2):
+        ref = _holt_reference(track[:, joint], states[:, joint], *HOLT_PRESETS[preset])
+        assert np.allclose(out[:, joint], ref, atol=1e-12, equal_nan=True), (preset, joint)

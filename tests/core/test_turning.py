@@ -13,6 +13,7 @@ from kinect_retarget.core.turning import (
     settings_for, width_angle,
 )
 from kinect_retarget.errors import ConfigError
+from tests.conftest import SAMPLES
 from tests.core.turning_bodies import sensed, template, turn_profile, turned
 
 
@@ -169,6 +170,24 @@ def test_frontal_calibration_from_the_first_facing_second(rng):
     assert TurningFilter(TurningSettings(variant="paper")).thresholds() == ((0.35, 0.25), (0.17, 0.05))
 
 
+def test_widths_from_a_t_pose_calibrate_the_filter_from_the_first_frame(rng):
+    """A T-pose's measured widths (``frontal_widths``) are the filter's from frame 0 and are not re-measured."""
+    t, yaw = turn_profile()
+    p, st = sensed(turned(yaw), yaw, noise=0.003, rng=rng)
+    for variant in ("paper_calibrated", "robust"):
+        f = TurningFilter(TurningSettings(variant=variant, frontal_widths=(0.30, 0.14)))
+        for i in range(len(t)):
+            q, s = f.relabel(t[i], p[i], st[i])
+            assert f.update(t[i], q, s).calibrated
+        assert f.frontal_widths() == (0.30, 0.14)  # the facing second at ~0.34 m did not replace them
+        (s_max, s_min), (h_max, _h_min) = f.thresholds()
+        assert (s_max, h_max) == (0.30, 0.14) and s_min == pytest.approx(0.30 * 0.25 / 0.35)
+        f.reset()
+        assert f.frontal_widths() == (0.30, 0.14)
+    with pytest.raises(ConfigError, match="frontal_widths"):
+        TurningSettings(frontal_widths=(0.3, float("nan")))
+
+
 def test_calibrate_from_a_recorded_turn_uses_two_threshold_otsu():
     t, yaw = turn_profile()
     truth = turned(yaw)
@@ -264,3 +283,86 @@ def test_run_filter_smooths_between_relabel_and_update(rng):
     smoothed = run_filter(t, p, st, TurningSettings(variant="robust"), smoother=make_smoother("one_euro"))
     assert np.array_equal(plain["positions"], smoothed["positions"])  # relabelled, not smoothed
     assert np.median(_err(smoothed["yaw_deg"], yaw)) < 6.0
+
+
+def _far_side_inferred(p: np.ndarray, st: np.ndarray) -> np.ndarray:
+    """States as a Kinect marks them side-on: every joint of the side farther from the camera inferred."""
+    from kinect_retarget.core.skeleton import INFERRED
+
+    st = st.copy()
+    left = np.array([i for i, n in enumerate(J) if "Left" in n])
+    right = MIRROR[left]
+    for i in range(len(p)):
+        far_is_left = p[i, J["HipLeft"], 1] > p[i, J["HipRight"], 1]
+        if abs(p[i, J["HipLeft"], 1] - p[i, J["HipRight"], 1]) > 0.08:  # well turned: one side hidden
+            st[i, left if far_is_left else right] = INFERRED
+    return st
+
+
+@pytest.mark.parametrize("start_deg,swap_deg", [(-95.0, 90.0), (95.0, 90.0), (-100.0, 75.0)])
+def test_starting_side_on_swapped_then_turning_to_face_makes_no_flip(start_deg, swap_deg):
+    """Tracking starts exactly side-on with the labels already swapped (no line across the image for
+    the feet to check); the performer then turns to face the sensor, which un-swaps its labels. The
+    start-up state reads the region from the tracked/inferred pattern, so the un-swap lands the
+    region right and the yaw never flips."""
+    from kinect_retarget.core.metrics import flips
+
+    fps = 30.0
+    yaw = np.concatenate([np.full(30, start_deg), np.linspace(start_deg, 0.0, 45), np.zeros(30)])
+    t = np.arange(len(yaw)) / fps
+    p, st = sensed(turned(yaw), yaw, swap_deg=swap_deg)
+    st = _far_side_inferred(p, st)
+    out = run_filter(t, p, st, TurningSettings(variant="robust"))
+    assert flips(t, out["yaw_deg"], yaw)["count"] == 0
+    assert _err(out["yaw_deg"], yaw).max() < 15.0
+    assert out["region"][-1] == 1 and abs(out["yaw_deg"][-1]) < 10.0  # unwrapped: not 360° away
+
+
+@pytest.mark.skipif(not (SAMPLES / "bvh" / "scaled_131_03.bvh").is_file(), reason="samples/bvh missing")
+@pytest.mark.parametrize("seed", [4, 6])
+def test_the_hop_spin_is_never_followed_the_wrong_way_round(seed):
+    """CMU 131_03's 430°/s hop-spin through the frozen simulator, camera 45° (tuning seeds): near
+    side-on a line's depth is a guess and the feet lag the spin, so a reading may come depth-mirrored
+    for a few frames. No body reverses such a spin within a frame: over every 0.1 s in which the truth
+    turns more than 15° the estimate turns the same way, and the spin is met (no flip, no wrong-way
+    unwrapping)."""
+    from kinect_retarget.cli.eval import _sampled, world_bodies
+    from kinect_retarget.core import simulator
+    from kinect_retarget.core.evaluation import score_yaw
+
+    take, truth = simulator.simulate_bvh(SAMPLES / "bvh" / "scaled_131_03.bvh", camera_yaw_deg=45.0, seed=seed)
+    t, p, s, swaps = world_bodies(take)
+    g = _sampled(truth["time"], truth["yaw_deg"], t) + simulator.truth_yaw_offset(truth)
+    out = run_filter(t, p, s, TurningSettings(variant="robust", swaps=swaps))
+    true_step, step = g[3:] - g[:-3], out["yaw_deg"][3:] - out["yaw_deg"][:-3]  # over 0.1 s
+    fast = np.abs(true_step) > 15.0
+    wrong_way = np.sign(step)[fast] != np.sign(true_step)[fast]
+    assert not wrong_way.any(), np.flatnonzero(fast)[wrong_way]
+    score = score_yaw(t, out["yaw_deg"], g, offset_deg=0.0)
+    assert score["flips"] == 0 and score["turns_met"] == score["turns"]
+
+
+def test_occlusion_pattern_says_which_labels_are_true():
+    from kinect_retarget.core.skeleton import INFERRED
+    from kinect_retarget.core.turning import _occlusion_score
+
+    yaw = np.array([-90.0])
+    p, st = sensed(turned(yaw), yaw, swap_deg=180.0)  # labels true
+    st = _far_side_inferred(p, st)[0]
+    left = np.array([math.cos(math.radians(-90.0)), math.sin(math.radians(-90.0))])  # the body's left
+    assert _occlusion_score(st, left, 3) > 0.9  # the inferred side is the far (right) side: labels as seen
+    assert _occlusion_score(st[MIRROR], left, 3) < -0.9  # the same body with swapped labels
+    one = np.full(NUM_JOINTS, TRACKED, np.int8)
+    one[J["HandLeft"]] = INFERRED
+    assert _occlusion_score(one, left, 3) is None  # a lone inferred joint is no evidence
+    assert _occlusion_score(st, np.array([1.0, 0.0]), 3) is None  # facing: both sides seen, no say
+
+
+def test_result_before_the_first_body_is_not_an_estimate():
+    t, yaw = _left_turn(degrees=90.0, seconds=1.0)
+    p, st = sensed(turned(yaw), yaw)
+    p[:5] = np.nan
+    st[:5] = 0
+    out = run_filter(t, p, st, TurningSettings(variant="robust"))
+    assert not out["estimated"][:5].any() and out["estimated"][5:].all()
+    assert out["held"][:5].all()

@@ -31,6 +31,17 @@ def bundled_references() -> dict[str, Path]:
     return {p.stem: p for p in sorted(REFERENCES.glob("*.npz"))}
 
 
+def sensor_flags(take) -> dict:
+    """``{"swaps": …, "single_camera": …}`` of a take for ``coach.angle_series``: a Kinect's or mocap's.
+
+    A take recorded in camera space was seen by one depth camera; one in
+    Blender world (BVH, converted mocap) was not. Whether the sensor swaps
+    left and right with its back to it is in the take's header.
+    """
+    return {"swaps": bool(take.header.swaps_when_back_facing),
+            "single_camera": take.header.space != "blender_world"}
+
+
 def load_reference(spec: str, *, start: float | None = None, end: float | None = None,
                    seated: bool = False, body: int = 0) -> coach.Reference:
     """A reference from a bundled name, a reference ``.npz``, or any take / BVH (one repetition: start–end s)."""
@@ -48,18 +59,29 @@ def load_reference(spec: str, *, start: float | None = None, end: float | None =
             from .io import read_take
             from .io.manifest import world_arrays
 
-            t, p, _s = world_arrays(read_take(path), body)
-            ref = coach.make_reference(path.stem, t, p, start, end, seated=seated)
+            take = read_take(path)
+            t, p, s = world_arrays(take, body)
+            ref = coach.make_reference(path.stem, t, p, start, end, states=s, seated=seated,
+                                       swaps=sensor_flags(take)["swaps"])
     if seated and not ref.seated:
         ref = coach.Reference(ref.name, ref.times, ref.angles, ref.fps, ref.tolerance_deg, seated=True)
     return ref
 
 
-def score_arrays(ref: coach.Reference, times: np.ndarray, positions: np.ndarray) -> tuple[dict, np.ndarray, np.ndarray]:
-    """``(summary JSON, times, angles)`` of a performance given as world ``positions (F, 25, 3)``."""
-    ts, a = coach.angle_series(times, positions, ref.fps)
-    reps = coach.score_repetitions(ref, ts, a)
+def score_arrays(ref: coach.Reference, times: np.ndarray, positions: np.ndarray, states: np.ndarray | None = None,
+                 *, swaps: bool = True, single_camera: bool = True) -> tuple[dict, np.ndarray, np.ndarray]:
+    """``(summary JSON, times (N,), angles (N, 15))`` of a performance: world ``positions (F, 25, 3)``, ``states``.
+
+    ``swaps`` / ``single_camera`` as ``sensor_flags`` gives them for the take.
+    """
+    ts, a, c = coach.angle_series(times, positions, states, ref.fps, swaps=swaps, single_camera=single_camera)
+    reps = coach.score_repetitions(ref, ts, a, c)
     return coach.session_summary(ref, reps), ts, a
+
+
+def _number(value, digits: int) -> str:
+    """A score or angle for the CSV / HTML; empty for a part or readout that could not be measured."""
+    return "" if value is None else f"{value:.{digits}f}"
 
 
 def write_csv(path: Path, summary: dict) -> Path:
@@ -71,9 +93,9 @@ def write_csv(path: Path, summary: dict) -> Path:
                    + [f"{a} min" for a in coach.ANGLES] + [f"{a} max" for a in coach.ANGLES] + ["hint"])
         for i, r in enumerate(summary["repetitions"], 1):
             w.writerow([i, f"{r['start']:.2f}", f"{r['end']:.2f}", f"{r['score']:.1f}"]
-                       + [f"{r['parts'][p]:.1f}" for p in parts]
-                       + [f"{r['rom'][a][0]:.1f}" for a in coach.ANGLES]
-                       + [f"{r['rom'][a][1]:.1f}" for a in coach.ANGLES] + [r["hint"]])
+                       + [_number(r["parts"][p], 1) for p in parts]
+                       + [_number(r["rom"][a] and r["rom"][a][0], 1) for a in coach.ANGLES]
+                       + [_number(r["rom"][a] and r["rom"][a][1], 1) for a in coach.ANGLES] + [r["hint"]])
     os.replace(tmp, path)
     return path
 
@@ -111,7 +133,8 @@ def write_html(path: Path, summary: dict, ref: coach.Reference, ts: np.ndarray, 
     reps = summary["repetitions"]
     rows = "".join(
         f"<tr><td>{i}</td><td>{r['start']:.1f}–{r['end']:.1f} s</td><td><b>{r['score']:.0f}</b></td>"
-        + "".join(f"<td>{r['parts'][p]:.0f}</td>" for p in coach.PARTS) + f"<td>{html.escape(r['hint'])}</td></tr>"
+        + "".join(f"<td>{_number(r['parts'][p], 0) or '—'}</td>" for p in coach.PARTS)
+        + f"<td>{html.escape(r['hint'])}</td></tr>"
         for i, r in enumerate(reps, 1))
     head = "".join(f"<th>{html.escape(p)}</th>" for p in coach.PARTS)
     # The reference replayed along the alignment, for the plots.
@@ -121,7 +144,8 @@ def write_html(path: Path, summary: dict, ref: coach.Reference, ts: np.ndarray, 
     body = f"""<!doctype html><html><head><meta charset="utf-8"><title>Coach report: {html.escape(ref.name)}</title>
 <style>body{{font-family:sans-serif;max-width:900px;margin:2em auto}}td,th{{padding:2px 6px;border-bottom:1px solid #ddd;font-size:12px}}</style>
 </head><body><h1>{html.escape(ref.name)}: {summary['overall']:.0f} / 100</h1>
-<p>{len(reps)} repetitions, score spread {summary.get('spread', 0):.1f}. Advice: <b>{html.escape(summary['hint'])}</b></p>
+<p>{len(reps)} repetitions, score spread {summary.get('spread', 0):.1f}. Advice: <b>{html.escape(summary['hint'])}</b>
+A dash marks a part the camera did not see well enough to score.</p>
 <table><tr><th>#</th><th>when</th><th>score</th>{head}<th>hint</th></tr>{rows}</table>
 <h2>Key joint angles</h2>{plots}
 <p style="font-size:11px;color:#666">Angles are measured in the body's own frame from a single depth camera:

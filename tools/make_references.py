@@ -26,11 +26,13 @@ def main() -> int:
     OUT.mkdir(parents=True, exist_ok=True)
     t, p, _ = world_arrays(read_take(SAMPLES / "bvh" / "CMU_13_29.bvh"))
     for name, ex in EXERCISES.items():
-        ref = coach.make_reference(name, t, p, *ex["reference"])
+        ref = coach.make_reference(name, t, p, *ex["reference"], swaps=False)  # mocap: true labels
         print(ref.save(OUT / f"{name}.npz"), ref.length, "samples")
     for code, name in (("CTK", "keraal_ctk"), ("ELK", "keraal_elk"), ("RTK", "keraal_rtk")):
-        tk, pk, _ = world_arrays(read_take(SAMPLES / "keraal" / f"G3-Kinect-{code}-P1T1-Unknown-C-0.txt"))
-        ref = coach.make_reference(name, tk, pk, 0.3, float(tk[-1]) - 0.3)
+        take = read_take(SAMPLES / "keraal" / f"G3-Kinect-{code}-P1T1-Unknown-C-0.txt")
+        tk, pk, sk = world_arrays(take)
+        ref = coach.make_reference(name, tk, pk, 0.3, float(tk[-1]) - 0.3, states=sk,
+                                   swaps=take.header.swaps_when_back_facing)
         print(ref.save(OUT / f"{name}.npz"), ref.length, "samples")
     return 0
 

@@ -155,11 +155,13 @@ class CoachLive:
     # ------------------------------------------------------------ the live loop
 
     def feed(self, t: float, positions: np.ndarray, states: np.ndarray | None = None) -> int:
-        """One frame of the coached body (``positions (25, 3)`` world metres); returns repetitions so far."""
+        """One frame of the coached body (``positions (25, 3)`` world metres as the sensor labelled them,
+        ``states (25,)``); returns repetitions so far. The coach restores the labels and weighs the
+        joints by how well the sensor tracked them."""
         if self._t0 is None:
             self._t0 = t
         self.now = t
-        return self.coach.push(t, positions)
+        return self.coach.push(t, positions, states)
 
     def update(self) -> None:
         self._update_trainer()
@@ -201,10 +203,10 @@ class CoachLive:
 
     def summary(self) -> tuple[dict, np.ndarray, np.ndarray]:
         """``(score JSON, times (N,), angles (N, 15))`` of the whole live session, scored like ``score``."""
-        ts, angles = self.coach.series()
+        ts, angles, confidence = self.coach.series()
         if len(ts) < 4:
             raise ConfigError("coach mode has not seen enough of the performer yet to report; exercise first")
-        reps = coach.score_repetitions(self.reference, ts, angles)
+        reps = coach.score_repetitions(self.reference, ts, angles, confidence)
         return coach.session_summary(self.reference, reps), ts, angles
 
     def save_report(self, folder: Path, *, take: Path | None = None) -> Path:

@@ -31,8 +31,9 @@ def run(args: argparse.Namespace) -> int:
     ref = coach_report.load_reference(args.reference, start=args.ref_start, end=args.ref_end, seated=args.seated)
     if args.save_reference:
         ref.save(args.save_reference)
-    t, p, _s = world_arrays(read_take(args.take), args.body)
-    summary, ts, angles = coach_report.score_arrays(ref, t, p)
+    take = read_take(args.take)
+    t, p, s = world_arrays(take, args.body)
+    summary, ts, angles = coach_report.score_arrays(ref, t, p, s, **coach_report.sensor_flags(take))
     print(f"{ref.name}: overall {summary['overall']:.0f}/100 over {len(summary['repetitions'])} repetitions")
     for i, r in enumerate(summary["repetitions"], 1):
         print(f"  {i:2d}  {r['start']:6.1f}–{r['end']:6.1f} s  score {r['score']:5.1f}  {r['hint']}")

@@ -1,29 +1,54 @@
 """Coach mode (paper §6.4, "Personal Trainer"): follow a reference exercise, count and score repetitions.
 
 Everything is computed on joint angles in the body's own frame (knee, hip and
-elbow flexion, shoulder abduction and flexion, trunk rotation, flexion and
+elbow flexion, shoulder elevation and direction, trunk rotation, flexion and
 lateral bend), so standing at an angle to the camera costs no points. The
-performer's motion is aligned to one repetition of the reference with a
+body's frames come from the view-robust yaws of the turning filter
+(``core.turning``, which also restores a Kinect's swapped labels): the
+pelvis frame from the pelvis yaw, the chest frame (for the arms) from the
+chest yaw, and trunk rotation is chest yaw − pelvis yaw. A single depth
+camera loses the far shoulder and hip when a body turns side-on (they
+collapse toward their near twins); the filter carries both yaws through
+side-on from the lines' widths and continuity, where the sensor's own
+shoulder line would read a trunk rotated by 150°. Mocap needs no filter:
+its lines' yaws are exact.
+
+Every angle has a per-frame *confidence* (``frame_angles``): the least of
+its joints' tracking (tracked 1, inferred ``INFERRED_WEIGHT``, lost 0) times
+how well one camera sees them (``camera_visibility``: the far-side arm and
+leg of a body turned by φ, and the arm directions measured against the
+chest's yaw, get ``|cos φ|``). A frame counts in a mean by its confidence
+squared; an angle that is *reliable* (confidence ≥ ``RELIABLE_CONFIDENCE``)
+in less than ``MIN_RELIABLE`` of a repetition is not scored at all rather
+than scored wrong.
+
+The performer's motion is aligned to one repetition of the reference with a
 *cyclic* dynamic time warping: every user frame advances the alignment by 0–3
 reference frames (so a user up to three times faster, or as slow as they like,
 still aligns), and the alignment may wrap from the reference's last frame to
 its first — each wrap is one repetition. The same recursion runs online
-(``OnlineCoach.push``, one column per frame) and offline (``score_take``, with
-backtracking to find each repetition's stretch).
+(``OnlineCoach.push``, one column per frame) and offline
+(``score_repetitions``, with backtracking to find each repetition's stretch).
 
-Scores: per body part ``100·exp(−deviation / tolerance)`` with the mean
-absolute angle deviation over the aligned repetition; the overall score
-weights each part by how much it moves in the reference, so an exercise is
-judged on the joints it exercises. Angles in degrees, times in seconds.
+Scores: per angle two deviations, the *shape* deviation (confidence-weighted
+mean |Δ| over the aligned repetition) and the *range-of-motion* deviation
+(half the difference between the user's and the reference's 5–95 % range
+over the reliable frames, so a repetition that stops short loses points even
+where the warping hides it); the angle's deviation is the larger of the two,
+a part's the largest of its scored angles', and the part scores
+``100·exp(−deviation / tolerance)``. The overall score weights each scored
+part by how much it moves in the reference, so an exercise is judged on the
+joints it exercises. Angles in degrees, times in seconds.
 """
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from .skeleton import J
+from .skeleton import INFERRED, J, TRACKED
 
 ANGLES = ("knee_flexion_left", "knee_flexion_right", "hip_flexion_left", "hip_flexion_right",
           "elbow_flexion_left", "elbow_flexion_right", "shoulder_elevation_left", "shoulder_elevation_right",
@@ -37,6 +62,18 @@ PARTS = {
     "right shoulder": ("shoulder_elevation_right", "shoulder_forward_right", "shoulder_outward_right"),
     "trunk": ("trunk_rotation", "trunk_flexion", "trunk_lateral"),
 }
+_TRUNK = ("SpineBase", "SpineShoulder")
+# The joints each angle is measured from (their tracking states give the angle's confidence). The
+# body frames' yaws come from the turning filter, which carries them through inferred shoulders and
+# hips (widths, continuity), so the frames themselves depend only on the trunk's central joints.
+ANGLE_JOINTS = {
+    **{f"knee_flexion_{s.lower()}": (f"Hip{s}", f"Knee{s}", f"Ankle{s}") for s in ("Left", "Right")},
+    **{f"hip_flexion_{s.lower()}": _TRUNK + (f"Hip{s}", f"Knee{s}") for s in ("Left", "Right")},
+    **{f"elbow_flexion_{s.lower()}": (f"Shoulder{s}", f"Elbow{s}", f"Wrist{s}") for s in ("Left", "Right")},
+    **{f"shoulder_{k}_{s.lower()}": _TRUNK + (f"Shoulder{s}", f"Elbow{s}")
+       for s in ("Left", "Right") for k in ("elevation", "forward", "outward")},
+    "trunk_rotation": _TRUNK, "trunk_flexion": _TRUNK, "trunk_lateral": _TRUNK,
+}
 # What to say when an angle falls short of the reference (first) or overshoots it (second).
 _HINTS = {
     "knee_flexion": ("bend more", "bend less"), "hip_flexion": ("bend more at the hip", "bend less at the hip"),
@@ -49,7 +86,16 @@ _HINTS = {
 }
 _IDX = {a: i for i, a in enumerate(ANGLES)}
 REFERENCE_FORMAT = "kinect_retarget.coach_reference"
-REFERENCE_VERSION = 1
+REFERENCE_VERSION = 2  # 2: arms in the chest frame, frames and trunk rotation from the turning filter's yaws
+
+INFERRED_WEIGHT = 0.25
+"""Confidence of an inferred joint: the turning filter's ``TurningSettings.inferred_weight`` (weighs its square)."""
+RELIABLE_CONFIDENCE = 0.5
+"""A frame of an angle is *reliable* from this confidence: not with an inferred joint, nor a far-side limb past 60°."""
+MIN_RELIABLE = 0.5
+"""An angle is scored in a repetition only when it is reliable in at least this share of its frames."""
+RANGE_PERCENTILES = (5.0, 95.0)
+"""Range of motion compared between user and reference: this percentile range (robust to single-frame spikes)."""
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -63,22 +109,53 @@ def _angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.degrees(np.arctan2(cross, (a * b).sum(-1)))
 
 
-def joint_angles(positions: np.ndarray) -> np.ndarray:
+def _wrap(deg: np.ndarray) -> np.ndarray:
+    return (np.asarray(deg, float) + 180.0) % 360.0 - 180.0
+
+
+def line_yaws(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(pelvis yaw, chest yaw)`` ``(...)`` degrees of the hip and shoulder lines of true-labelled ``(..., 25, 3)``.
+
+    SPEC §3 yaw: 0 facing −Y, positive turning to the performer's left; exact
+    on mocap, unreliable on a single camera's side-on body (use ``body_yaws``).
+    """
+    p = np.asarray(positions, float)
+    hips = p[..., J["HipLeft"], :] - p[..., J["HipRight"], :]
+    shoulders = p[..., J["ShoulderLeft"], :] - p[..., J["ShoulderRight"], :]
+    return (np.degrees(np.arctan2(hips[..., 1], hips[..., 0])),
+            np.degrees(np.arctan2(shoulders[..., 1], shoulders[..., 0])))
+
+
+def _frame(yaw_deg: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(x, forward)`` of a body frame whose left axis has horizontal direction ``yaw_deg``, made ⟂ to ``z``."""
+    r = np.radians(yaw_deg)
+    x = np.stack([np.cos(r), np.sin(r), np.zeros_like(r)], axis=-1)
+    x = _unit(x - (x * z).sum(-1, keepdims=True) * z)
+    return x, np.cross(x, z)
+
+
+def joint_angles(positions: np.ndarray, pelvis_yaw_deg=None, chest_yaw_deg=None) -> np.ndarray:
     """Body-frame joint angles ``(..., 15)`` in degrees (order ``ANGLES``) of canonical ``positions (..., 25, 3)``.
 
-    Blender world positions (Z up); the body frame is x = right hip → left hip,
-    z = the trunk (pelvis → shoulders) made orthogonal to x, forward = x × z.
-    Flexions are 0 for a straight limb. The upper arm is described without
-    a wrap-around anywhere in its range: elevation (0 hanging, 180 overhead)
-    and how far it points forward and outward (−90…90). Trunk rotation is
-    the shoulder line's yaw against the hip line about the trunk axis.
+    Blender world positions (Z up), true labels. The trunk axis z is pelvis
+    (SpineBase) → SpineShoulder; the pelvis frame's x points to the body's
+    left at ``pelvis_yaw_deg`` and the chest frame's at ``chest_yaw_deg``
+    (both ``(...)``, SPEC §3 yaw; ``None``: the hip / shoulder line's own yaw,
+    exact on mocap), forward = x × z. Flexions are 0 for a straight limb. The
+    upper arm, in the chest frame, is described without a wrap-around
+    anywhere in its range: elevation (0 hanging, 180 overhead) and how far it
+    points forward and outward (−90…90). Trunk rotation is chest yaw − pelvis
+    yaw; trunk flexion and lateral bend are the trunk axis's lean in the
+    pelvis frame.
     """
     p = np.asarray(positions, float)
     g = lambda n: p[..., J[n], :]
-    x = _unit(g("HipLeft") - g("HipRight"))
+    lines = line_yaws(p)
+    pelvis = lines[0] if pelvis_yaw_deg is None else np.asarray(pelvis_yaw_deg, float)
+    chest = lines[1] if chest_yaw_deg is None else np.asarray(chest_yaw_deg, float)
     trunk = g("SpineShoulder") - g("SpineBase")
-    z = _unit(trunk - (trunk * x).sum(-1, keepdims=True) * x)
-    fwd = np.cross(x, z)
+    z = _unit(trunk)
+    x_chest, fwd_chest = _frame(chest, z)
     out = np.empty(p.shape[:-2] + (len(ANGLES),))
     for side, s in (("Left", 1.0), ("Right", -1.0)):
         suffix = side.lower()
@@ -91,18 +168,125 @@ def joint_angles(positions: np.ndarray) -> np.ndarray:
         out[..., _IDX[f"elbow_flexion_{suffix}"]] = _angle(upper, fore)
         u = _unit(upper)
         out[..., _IDX[f"shoulder_elevation_{suffix}"]] = _angle(-z, upper)
-        out[..., _IDX[f"shoulder_forward_{suffix}"]] = np.degrees(np.arcsin(np.clip((u * fwd).sum(-1), -1, 1)))
-        out[..., _IDX[f"shoulder_outward_{suffix}"]] = np.degrees(np.arcsin(np.clip((u * x).sum(-1) * s, -1, 1)))
-    sh = g("ShoulderLeft") - g("ShoulderRight")
-    sx, sf = (sh * x).sum(-1), (sh * fwd).sum(-1)
-    out[..., _IDX["trunk_rotation"]] = np.degrees(np.arctan2(-sf, sx))
-    up = np.zeros_like(trunk)
-    up[..., 2] = 1.0
-    t = _unit(trunk)
-    hip_fwd = _unit(np.cross(x, up))
-    out[..., _IDX["trunk_flexion"]] = np.degrees(np.arctan2((t * hip_fwd).sum(-1), t[..., 2]))
-    out[..., _IDX["trunk_lateral"]] = np.degrees(np.arctan2(-(t * x).sum(-1), t[..., 2]))
+        out[..., _IDX[f"shoulder_forward_{suffix}"]] = np.degrees(np.arcsin(np.clip((u * fwd_chest).sum(-1), -1, 1)))
+        out[..., _IDX[f"shoulder_outward_{suffix}"]] = np.degrees(np.arcsin(np.clip((u * x_chest).sum(-1) * s, -1, 1)))
+    out[..., _IDX["trunk_rotation"]] = _wrap(chest - pelvis)
+    # The trunk's lean against the vertical, measured in the pelvis's horizontal directions.
+    r = np.radians(pelvis)
+    left = np.stack([np.cos(r), np.sin(r), np.zeros_like(r)], axis=-1)
+    forward = np.stack([np.sin(r), -np.cos(r), np.zeros_like(r)], axis=-1)  # left × up
+    out[..., _IDX["trunk_flexion"]] = np.degrees(np.arctan2((z * forward).sum(-1), z[..., 2]))
+    out[..., _IDX["trunk_lateral"]] = np.degrees(np.arctan2(-(z * left).sum(-1), z[..., 2]))
     return out
+
+
+_CHEST_FRAME = tuple(f"shoulder_{k}_{s}" for k in ("forward", "outward") for s in ("left", "right"))
+_ARM = ("Shoulder", "Elbow", "Wrist", "Hand", "HandTip", "Thumb")
+_LEG = ("Hip", "Knee", "Ankle", "Foot")
+
+
+FRONTAL_PERCENTILE = 90.0
+"""A line's frontal across-image separation: this percentile of it over the performance (it faces the sensor
+at some point of most exercises; a performer who never does reads as seen better than they are)."""
+
+
+def across_image(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(shoulders, hips)`` ``(...)`` metres: how far apart the camera sees each line's joints across its image.
+
+    ``positions (..., 25, 3)`` Blender world; the image's across axis is
+    world X (the camera looks along +Y).
+    """
+    p = np.asarray(positions, float)
+    return (np.abs(p[..., J["ShoulderLeft"], 0] - p[..., J["ShoulderRight"], 0]),
+            np.abs(p[..., J["HipLeft"], 0] - p[..., J["HipRight"], 0]))
+
+
+def frontal_across_image(positions: np.ndarray) -> tuple[float, float]:
+    """``(shoulders, hips)`` frontal separations (m) of a performance ``(F, 25, 3)``: ``FRONTAL_PERCENTILE``."""
+    out = []
+    for d in across_image(positions):
+        d = d[np.isfinite(d)]
+        out.append(float(np.percentile(d, FRONTAL_PERCENTILE)) if len(d) else float("nan"))
+    return out[0], out[1]
+
+
+def camera_visibility(positions: np.ndarray, pelvis_yaw_deg, chest_yaw_deg, frontal=None
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """How well one depth camera at the world origin sees a turned body: ``(joints (..., 25), chest (...))``.
+
+    A body turned by φ from facing the camera shows its shoulder and hip
+    lines shortened to ``|cos φ|`` of their frontal width (the geometry the
+    turning filter's width estimate rests on). The far-side arm and leg (the
+    side whose shoulder / hip is further from the camera) hide behind the
+    trunk in the same proportion, so their joints get the seen share (arms
+    from the chest, legs from the pelvis), every other joint 1. The chest's
+    own share is returned too: the arm directions are measured against the
+    chest's yaw, which the camera sees as badly. The share is ``|cos φ|`` of
+    the estimated yaw and, with ``frontal`` (``frontal_across_image``), at
+    most the line's measured across-image separation over its frontal one:
+    the yaw estimate itself reads too frontal where the far side collapses.
+    ``positions (..., 25, 3)`` Blender world (the camera at the XY origin).
+    """
+    p = np.asarray(positions, float)
+    to_camera = _unit(-p[..., J["SpineBase"], :2])
+    measured = across_image(p)
+    joints = np.ones(p.shape[:-1])
+    chest_seen = None
+    for line, (yaw, chain) in enumerate(((chest_yaw_deg, _ARM), (pelvis_yaw_deg, _LEG))):
+        r = np.radians(np.asarray(yaw, float))
+        left = np.stack([np.cos(r), np.sin(r)], axis=-1)
+        forward = np.stack([np.sin(r), -np.cos(r)], axis=-1)
+        seen = np.abs((forward * to_camera).sum(-1))
+        if frontal is not None and np.isfinite(frontal[line]) and frontal[line] > 0:
+            seen = np.minimum(seen, np.clip(measured[line] / frontal[line], 0.0, 1.0))
+        chest_seen = seen if chest_seen is None else chest_seen
+        left_far = (left * to_camera).sum(-1) < 0.0  # the left side points away from the camera
+        for side, far in (("Left", left_far), ("Right", ~left_far)):
+            for name in chain:
+                joints[..., J[name + side]] = np.where(far, seen, 1.0)
+    return np.where(np.isfinite(joints), joints, 0.0), np.where(np.isfinite(chest_seen), chest_seen, 0.0)
+
+
+def joint_confidence(states: np.ndarray, visibility: np.ndarray | None = None) -> np.ndarray:
+    """``(..., 25)`` say of each joint: tracked 1, inferred ``INFERRED_WEIGHT``, lost 0, times ``visibility``."""
+    st = np.asarray(states)
+    w = np.where(st >= TRACKED, 1.0, np.where(st == INFERRED, INFERRED_WEIGHT, 0.0))
+    return w if visibility is None else w * visibility
+
+
+def angle_confidence(joint_conf: np.ndarray, chest_conf: np.ndarray | None = None) -> np.ndarray:
+    """Per-angle confidence ``(..., 15)`` in [0, 1]: the least confident of its joints (``ANGLE_JOINTS``).
+
+    ``joint_conf (..., 25)`` from ``joint_confidence``; ``chest_conf (...)``
+    how well the chest's yaw is seen (``camera_visibility``), which also
+    bounds the arm directions measured against it (shoulder forward and
+    outward). Trunk rotation keeps the trunk joints' confidence: it is the
+    turning filter's chest − pelvis yaw, carried through side-on by design.
+    """
+    w = np.asarray(joint_conf, float)
+    out = np.empty(w.shape[:-1] + (len(ANGLES),))
+    for a, names in ANGLE_JOINTS.items():
+        out[..., _IDX[a]] = w[..., [J[n] for n in names]].min(-1)
+    if chest_conf is not None:
+        for a in _CHEST_FRAME:
+            out[..., _IDX[a]] = np.minimum(out[..., _IDX[a]], chest_conf)
+    return out
+
+
+def body_yaws(times: np.ndarray, positions: np.ndarray, states: np.ndarray | None = None, *,
+              swaps: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The turning filter over a whole performance: ``(positions, states, pelvis yaw, chest yaw)``.
+
+    ``times (F,)`` s, ``positions (F, 25, 3)`` world metres as the source
+    labelled them, ``states (F, 25)`` (None: tracked where finite);
+    ``swaps``: the source swaps left and right with its back to the sensor
+    (a Kinect; not mocap). Returns the positions and states with true labels
+    and the unwrapped yaws ``(F,)`` in degrees.
+    """
+    from .turning import TurningSettings, run_filter
+
+    out = run_filter(times, positions, states, TurningSettings(swaps=swaps))
+    return out["positions"], out["states"], out["pelvis_yaw_deg"], out["chest_yaw_deg"]
 
 
 def _fill_gaps(a: np.ndarray) -> np.ndarray:
@@ -130,18 +314,75 @@ def smooth(a: np.ndarray, width: int) -> np.ndarray:
     return num / den
 
 
-def angle_series(times: np.ndarray, positions: np.ndarray, fps: float = 15.0) -> tuple[np.ndarray, np.ndarray]:
-    """``(times (N,), angles (N, 15))`` resampled to ``fps`` and lightly smoothed (≈0.2 s)."""
+def frame_angles(positions: np.ndarray, states: np.ndarray, pelvis_yaw_deg, chest_yaw_deg, *,
+                 single_camera: bool = True, frontal=None) -> tuple[np.ndarray, np.ndarray]:
+    """``(angles (..., 15), confidence (..., 15))`` of true-labelled bodies and their yaws (``body_yaws``).
+
+    ``single_camera``: seen by one depth camera at the world origin, so the
+    far side of a turned body counts less (``camera_visibility``, with the
+    performance's ``frontal`` separations); False for mocap. Angles of lost
+    joints are NaN with confidence 0.
+    """
+    angles = joint_angles(positions, pelvis_yaw_deg, chest_yaw_deg)
+    if single_camera:
+        seen, chest_seen = camera_visibility(positions, pelvis_yaw_deg, chest_yaw_deg, frontal)
+        conf = angle_confidence(joint_confidence(states, seen), chest_seen)
+    else:
+        conf = angle_confidence(joint_confidence(states))
+    return angles, np.where(np.isfinite(angles), conf, 0.0)
+
+
+def angle_series(times: np.ndarray, positions: np.ndarray, states: np.ndarray | None = None,
+                 fps: float = 15.0, *, swaps: bool = True, single_camera: bool = True
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(times (N,), angles (N, 15), confidence (N, 15))`` resampled to ``fps``; angles lightly smoothed (≈0.2 s).
+
+    ``positions (F, 25, 3)`` world metres as the source labelled them and
+    ``states (F, 25)``: the turning filter (``body_yaws``) restores the labels
+    and gives the body frames' yaws; ``swaps`` and ``single_camera`` say
+    whether the source is a Kinect (both True) or mocap (both False: the
+    labels are true and the lines' own yaws exact, so the filter is not
+    needed). Lost frames have confidence 0 and their angles are interpolated.
+    """
     times = np.asarray(times, float)
-    ang = _fill_gaps(joint_angles(positions))
+    if swaps or single_camera:
+        p, st, pelvis, chest = body_yaws(times, positions, states, swaps=swaps)
+    else:
+        p = np.asarray(positions, float)
+        st = np.where(np.isfinite(p).all(-1), TRACKED, 0) if states is None else np.asarray(states)
+        pelvis, chest = line_yaws(p)
+    frontal = frontal_across_image(p) if single_camera else None
+    raw, conf = frame_angles(p, st, pelvis, chest, single_camera=single_camera, frontal=frontal)
+    ang = _fill_gaps(raw)
     grid = np.arange(times[0], times[-1] + 1e-9, 1.0 / fps)
-    out = np.stack([np.interp(grid, times, ang[:, k]) for k in range(ang.shape[1])], axis=1)
-    return grid, smooth(out, max(1, int(round(0.2 * fps))))
+    resample = lambda a: np.stack([np.interp(grid, times, a[:, k]) for k in range(a.shape[1])], axis=1)
+    return grid, smooth(resample(ang), max(1, int(round(0.2 * fps)))), resample(conf)
+
+
+def _percentile_range(a: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+    """``(K,)`` range of motion of ``a (M, K)``: its ``RANGE_PERCENTILES`` spread.
+
+    ``weights (M, K)`` ≥ 0 make it a weighted percentile (rows of weight 0
+    are left out; NaN where a column has no weight at all).
+    """
+    lo, hi = RANGE_PERCENTILES
+    if weights is None:
+        return np.percentile(a, hi, axis=0) - np.percentile(a, lo, axis=0)
+    out = np.full(a.shape[1], np.nan)
+    for k in range(a.shape[1]):
+        keep = weights[:, k] > 0
+        if not keep.any():
+            continue
+        order = np.argsort(a[keep, k])
+        v, w = a[keep, k][order], weights[keep, k][order]
+        at = (np.cumsum(w) - 0.5 * w) / w.sum()  # each sample's position in the weighted distribution
+        out[k] = np.interp(hi / 100.0, at, v) - np.interp(lo / 100.0, at, v)
+    return out
 
 
 @dataclass
 class Reference:
-    """One repetition of an exercise as angle curves; ``weights (15,)`` how much each angle matters."""
+    """One repetition of an exercise as angle curves ``angles (L, 15)``; ``weights (15,)`` how much each matters."""
 
     name: str
     times: np.ndarray
@@ -159,6 +400,8 @@ class Reference:
             for a in ("knee_flexion_left", "knee_flexion_right", "hip_flexion_left", "hip_flexion_right"):
                 self.weights[_IDX[a]] = 0.0
             self.weights = self.weights / max(self.weights.sum(), 1e-9)
+        # (15,) the reference's range of motion per angle, degrees (RANGE_PERCENTILES).
+        self.ranges = _percentile_range(self.angles)
 
     @property
     def length(self) -> int:
@@ -212,10 +455,15 @@ class Reference:
 
 
 def make_reference(name: str, times: np.ndarray, positions: np.ndarray, start: float | None = None,
-                   end: float | None = None, *, fps: float = 15.0, seated: bool = False,
-                   tolerance_deg: float = 20.0) -> Reference:
-    """A reference repetition from canonical world ``positions (F, 25, 3)`` between ``start`` and ``end`` s."""
-    t, a = angle_series(times, positions, fps)
+                   end: float | None = None, *, states: np.ndarray | None = None, swaps: bool = True,
+                   fps: float = 15.0, seated: bool = False, tolerance_deg: float = 20.0) -> Reference:
+    """A reference repetition from world ``positions (F, 25, 3)`` (and ``states``) between ``start`` and ``end`` s.
+
+    ``swaps``: as in ``angle_series`` (False for mocap, True for a Kinect take; also
+    ``single_camera``). The reference is taken as reliable throughout.
+    The whole take goes through the turning filter, then the stretch is cut.
+    """
+    t, a, _conf = angle_series(times, positions, states, fps, swaps=swaps, single_camera=swaps)
     sel = np.ones(len(t), bool)
     if start is not None:
         sel &= t >= start
@@ -228,6 +476,16 @@ def make_reference(name: str, times: np.ndarray, positions: np.ndarray, start: f
     return Reference(name, t[sel] - t[sel][0], a[sel], fps, tolerance_deg, seated=seated)
 
 
+def confidence_weight(confidence: np.ndarray) -> np.ndarray:
+    """The say of a frame of an angle in a mean: its confidence squared.
+
+    Confidence is read as inverse measurement error (a far-side limb seen at
+    ``|cos φ|`` of its width is measured that much less precisely), so the
+    inverse-variance weight of the estimate is its square.
+    """
+    return np.asarray(confidence, float) ** 2
+
+
 # ---------------------------------------------------------------- cyclic DTW
 
 _STEPS = np.array([0, 1, 2, 3])
@@ -235,11 +493,20 @@ _STEP_COST = np.array([1.3, 1.0, 1.1, 1.3])  # staying or skipping costs a littl
 _START_SPAN = 0.15  # a performance may start within the first 15 % of the repetition
 
 
-def frame_cost(ref: Reference, angles: np.ndarray) -> np.ndarray:
-    """Cost of matching user angles ``(..., 15)`` to every reference frame: ``(..., L)``, weighted mean |Δ|°."""
-    w = ref.weights + 0.02  # every joint counts a little, the exercised ones most
-    d = np.abs(np.asarray(angles)[..., None, :] - ref.angles)  # (..., L, 15)
-    return (d * w).sum(-1) / w.sum()
+def frame_cost(ref: Reference, angles: np.ndarray, confidence: np.ndarray | None = None) -> np.ndarray:
+    """Cost of matching user angles ``(..., 15)`` to every reference frame: ``(..., L)``, weighted mean |Δ|°.
+
+    Each angle counts by the reference's weight (a little for every angle, the
+    exercised ones most) times its ``confidence (..., 15)`` this frame,
+    squared (``confidence_weight``); a frame with nothing confident costs
+    nothing anywhere.
+    """
+    a = np.asarray(angles, float)
+    w = ref.weights + 0.02
+    w = w if confidence is None else w * confidence_weight(confidence)
+    w = np.broadcast_to(w, a.shape)
+    d = np.abs(a[..., None, :] - ref.angles)  # (..., L, 15)
+    return (d * w[..., None, :]).sum(-1) / np.maximum(w.sum(-1), 1e-9)[..., None]
 
 
 class CyclicAligner:
@@ -257,9 +524,9 @@ class CyclicAligner:
         self.rep_start = None
         self.n = 0
 
-    def step(self, angles: np.ndarray) -> tuple[int, int]:
-        """Feed one user frame; returns ``(reference index, repetitions completed)`` of the best path."""
-        c = frame_cost(self.ref, angles)
+    def step(self, angles: np.ndarray, confidence: np.ndarray | None = None) -> tuple[int, int]:
+        """Feed one user frame (``angles (15,)``, ``confidence (15,)``); returns ``(reference index, repetitions)``."""
+        c = frame_cost(self.ref, angles, confidence)
         L = self.ref.length
         if self.cost is None:
             start_ok = np.arange(L) < max(1, int(_START_SPAN * L))
@@ -292,14 +559,15 @@ class CyclicAligner:
         return int(self.wraps[jstar]) + int(jstar >= 0.8 * (self.ref.length - 1))
 
 
-def align_offline(ref: Reference, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Best cyclic alignment of a whole performance ``angles (N, 15)``.
+def align_offline(ref: Reference, angles: np.ndarray, confidence: np.ndarray | None = None
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Best cyclic alignment of a whole performance ``angles (N, 15)`` (``confidence (N, 15)``).
 
     Returns ``(ref_index (N,), repetition (N,))``: the reference frame each user
     frame matches and which repetition (0-based) it belongs to.
     """
     n, L = len(angles), ref.length
-    cost_all = frame_cost(ref, angles)  # (N, L)
+    cost_all = frame_cost(ref, angles, confidence)  # (N, L)
     back = np.zeros((n, L), dtype=np.int8)
     start_ok = np.arange(L) < max(1, int(_START_SPAN * L))
     cost = np.where(start_ok, cost_all[0], np.inf)
@@ -330,65 +598,181 @@ def align_offline(ref: Reference, angles: np.ndarray) -> tuple[np.ndarray, np.nd
 
 @dataclass
 class RepScore:
-    """One repetition: when, its score, each part's score and deviation, and the range of motion."""
+    """One repetition: when, its score, each part's score and deviation, and the range of motion.
+
+    ``parts`` and ``deviation_deg`` hold None for a part that was not scored
+    (its joints tracked in too few frames); ``rom`` per angle ``(min, max)``
+    degrees over the tracked frames, or None when too few were tracked.
+    """
 
     start: float
     end: float
     score: float
-    parts: dict[str, float]
-    deviation_deg: dict[str, float]
-    rom: dict[str, tuple[float, float]]
+    parts: dict[str, float | None]
+    deviation_deg: dict[str, float | None]
+    rom: dict[str, tuple[float, float] | None]
     hint: str
 
 
-def part_scores(ref: Reference, user: np.ndarray, ref_idx: np.ndarray) -> tuple[dict, dict, float]:
-    """``(part score 0–100, part deviation °, overall)`` of user angles ``(M, 15)`` aligned to ``ref_idx (M,)``."""
-    diff = np.abs(user - ref.angles[ref_idx])  # (M, 15)
-    dev = diff.mean(0)
+@dataclass
+class AngleDeviation:
+    """Per-angle comparison of one aligned repetition with the reference; arrays ``(15,)``, degrees.
+
+    ``shape``: mean |user − reference| along the alignment, each frame weighted by
+    ``confidence_weight``; ``range``: half the difference of the two ranges of
+    motion over the reliable frames (user − reference, so negative = stopped
+    short); ``scored``: reliable in at least ``MIN_RELIABLE`` of the frames;
+    ``user_range``: the user's range.
+    """
+
+    shape: np.ndarray
+    range: np.ndarray
+    scored: np.ndarray
+    user_range: np.ndarray
+
+    @property
+    def deviation(self) -> np.ndarray:
+        """The larger of the shape and the range-of-motion deviation, per angle."""
+        return np.maximum(self.shape, np.abs(self.range))
+
+
+def _reliable(confidence: np.ndarray | None, shape: tuple) -> np.ndarray:
+    return np.ones(shape, bool) if confidence is None else np.asarray(confidence) >= RELIABLE_CONFIDENCE
+
+
+def angle_deviations(ref: Reference, user: np.ndarray, ref_idx: np.ndarray,
+                     confidence: np.ndarray | None = None) -> AngleDeviation:
+    """Compare user angles ``(M, 15)`` aligned to ``ref_idx (M,)`` with the reference (see ``AngleDeviation``)."""
+    conf = np.ones_like(user) if confidence is None else confidence_weight(confidence)
+    diff = np.abs(user - ref.angles[ref_idx])
+    shape = (diff * conf).sum(0) / np.maximum(conf.sum(0), 1e-9)
+    reliable = _reliable(confidence, user.shape)
+    scored = reliable.mean(0) >= MIN_RELIABLE
+    if confidence is None:
+        user_range, ref_range = _percentile_range(user), ref.ranges
+    else:
+        seen = np.where(reliable, conf, 0.0)  # reliable frames, each by its weight
+        user_range, ref_range = _percentile_range(user, seen), _reference_range(ref, ref_idx, seen)
+    half = 0.5 * np.where(scored, user_range - ref_range, 0.0)
+    return AngleDeviation(shape, half, scored, user_range)
+
+
+def _reference_range(ref: Reference, ref_idx: np.ndarray, seen: np.ndarray) -> np.ndarray:
+    """``(15,)`` the reference's range weighted by how well the user was seen at each of its frames.
+
+    ``seen (M, 15)``: the weight of each aligned user frame (0 = unreliable).
+    Every reference frame counts (the warping may skip the frames a short
+    repetition never reached: they must still count) with the largest
+    weight of its nearest aligned user frames, so a stretch the camera could
+    not see is compared like with like.
+    """
+    dist = np.abs(ref_idx[:, None] - np.arange(ref.length)[None, :])  # (M, L)
+    nearest = dist == dist.min(0, keepdims=True)
+    weights = np.where(nearest[:, :, None], seen[:, None, :], 0.0).max(0)  # (L, 15)
+    return _percentile_range(ref.angles, weights)
+
+
+def part_scores(ref: Reference, user: np.ndarray, ref_idx: np.ndarray, confidence: np.ndarray | None = None
+                ) -> tuple[dict, dict, float]:
+    """``(part score 0–100 or None, part deviation ° or None, overall)`` of an aligned repetition.
+
+    ``user (M, 15)`` angles, ``ref_idx (M,)`` the reference frames they match,
+    ``confidence (M, 15)``. A part's deviation is the largest over its scored
+    angles; a part with none scored is left out of the overall score.
+    """
+    dev = angle_deviations(ref, user, ref_idx, confidence)
     parts, devs = {}, {}
     weights = ref.part_weights()
     total, wsum = 0.0, 0.0
     for part, names in PARTS.items():
-        d = float(max(dev[_IDX[a]] for a in names))
+        scored = [dev.deviation[_IDX[a]] for a in names if dev.scored[_IDX[a]]]
+        if not scored:
+            parts[part] = devs[part] = None
+            continue
+        d = float(max(scored))
         devs[part] = d
         parts[part] = float(100.0 * np.exp(-d / ref.tolerance_deg))
         w = weights[part] + 0.02
         total += w * parts[part]
         wsum += w
-    return parts, devs, total / wsum
+    return parts, devs, total / wsum if wsum else 0.0
 
 
-def hint_for(ref: Reference, user: np.ndarray, ref_idx: np.ndarray, parts: dict[str, float]) -> str:
+def hint_for(ref: Reference, user: np.ndarray, ref_idx: np.ndarray, parts: dict[str, float | None],
+             confidence: np.ndarray | None = None) -> str:
     """Plain words for the worst-scoring part, e.g. ``"left knee: bend more"``."""
     weights = ref.part_weights()
+    scored = [p for p in PARTS if parts.get(p) is not None]
+    if not scored:
+        return "the sensor cannot see the exercised joints: face it and step into view"
     # The part whose shortfall costs the most: its lost points weighted by how much the exercise uses it.
-    worst = max(PARTS, key=lambda p: (100.0 - parts[p]) * (weights[p] + 0.05))
+    worst = max(scored, key=lambda p: (100.0 - parts[p]) * (weights[p] + 0.05))
     if parts[worst] >= 85.0:
         return "well done: keep going"
-    names = PARTS[worst]
-    diff = user - ref.angles[ref_idx]
-    angle = max(names, key=lambda a: np.abs(diff[:, _IDX[a]]).mean())
+    dev = angle_deviations(ref, user, ref_idx, confidence)
+    names = [a for a in PARTS[worst] if dev.scored[_IDX[a]]]
+    angle = max(names, key=lambda a: dev.deviation[_IDX[a]])
     k = _IDX[angle]
-    rest = np.median(ref.angles[:, k])
-    peak = int(np.argmax(np.abs(ref.angles[:, k] - rest)))
-    near = np.abs(ref_idx - peak) <= max(1, ref.length // 10)
-    sel = near if near.any() else slice(None)
-    ref_ext = ref.angles[peak, k] - rest
-    user_ext = float(np.mean(user[sel, k])) - rest
-    short = abs(user_ext) < abs(ref_ext) or np.sign(user_ext) != np.sign(ref_ext)
+    if abs(dev.range[k]) >= dev.shape[k]:
+        short = dev.range[k] < 0  # the range of motion is what differs most
+    else:
+        # The shape: does the user reach the reference's extreme (on the side it goes furthest)?
+        rest = np.median(ref.angles[:, k])
+        ref_ext = ref.angles[np.argmax(np.abs(ref.angles[:, k] - rest)), k] - rest
+        reliable = _reliable(confidence, user.shape)[:, k]
+        u = user[reliable, k] if reliable.any() else user[:, k]
+        user_ext = (u.max() if ref_ext >= 0 else u.min()) - rest
+        short = abs(user_ext) < abs(ref_ext) or np.sign(user_ext) != np.sign(ref_ext)
     base = angle.rsplit("_", 1)[0] if angle.endswith(("_left", "_right")) else angle
-    words = _HINTS[base][0 if short else 1]
-    return f"{worst}: {words}"
+    return f"{worst}: {_HINTS[base][0 if short else 1]}"
 
 
-def score_repetitions(ref: Reference, times: np.ndarray, angles: np.ndarray) -> list[RepScore]:
-    """Score every repetition of a performance (angles at the reference's rate, ``times (N,)``)."""
-    idx, rep = align_offline(ref, angles)
+def range_of_motion(user: np.ndarray, confidence: np.ndarray | None = None) -> dict[str, tuple[float, float] | None]:
+    """Per angle ``(min, max)`` degrees of ``user (M, 15)`` over its reliable frames (None: fewer than 3)."""
+    reliable = _reliable(confidence, user.shape)
+    out = {}
+    for a, i in _IDX.items():
+        v = user[reliable[:, i], i]
+        out[a] = (float(v.min()), float(v.max())) if len(v) >= 3 else None
+    return out
+
+
+def _rep_score(ref: Reference, times: np.ndarray, user: np.ndarray, idx: np.ndarray,
+               conf: np.ndarray | None) -> RepScore:
+    parts, devs, overall = part_scores(ref, user, idx, conf)
+    return RepScore(float(times[0]), float(times[-1]), overall, parts, devs, range_of_motion(user, conf),
+                    hint_for(ref, user, idx, parts, conf))
+
+
+def _without_end_holds(idx: np.ndarray, sel: np.ndarray) -> np.ndarray:
+    """``sel (N,)`` minus the frames held at the repetition's first or last reference frame before or after it.
+
+    Waiting at the start pose before a repetition, or moving on to something
+    else after it while the alignment stays on the reference's last frame, is
+    not part of the repetition (it would count toward its range of motion).
+    """
+    rows = np.flatnonzero(sel)
+    if len(rows) < 3:
+        return sel
+    first, last = 0, len(rows) - 1
+    while first < last and idx[rows[first + 1]] == idx[rows[first]]:
+        first += 1
+    while last > first and idx[rows[last - 1]] == idx[rows[last]]:
+        last -= 1
+    out = np.zeros_like(sel)
+    out[rows[first:last + 1]] = True
+    return out
+
+
+def score_repetitions(ref: Reference, times: np.ndarray, angles: np.ndarray,
+                      confidence: np.ndarray | None = None) -> list[RepScore]:
+    """Score every repetition of a performance (``angle_series`` output at the reference's rate)."""
+    idx, rep = align_offline(ref, angles, confidence)
     out = []
     key = ref.weights > 0.5 * ref.weights.max()
     ref_range = np.ptp(ref.angles[:, key], axis=0)
     for r in np.unique(rep):
-        sel = rep == r
+        sel = _without_end_holds(idx, rep == r)
         covered = idx[sel]
         user = angles[sel]
         # A repetition counts when it went through most of the reference, took a plausible time
@@ -398,49 +782,60 @@ def score_repetitions(ref: Reference, times: np.ndarray, angles: np.ndarray) -> 
         if np.ptp(covered) < 0.6 * (ref.length - 1) or sel.sum() < 3 or not 0.4 <= duration <= 2.5 \
                 or not moved.all():
             continue
-        parts, devs, overall = part_scores(ref, user, covered)
-        rom = {a: (float(user[:, i].min()), float(user[:, i].max())) for a, i in _IDX.items()}
-        out.append(RepScore(float(times[sel][0]), float(times[sel][-1]), overall, parts, devs, rom,
-                            hint_for(ref, user, covered, parts)))
+        out.append(_rep_score(ref, times[sel], user, covered, None if confidence is None else confidence[sel]))
     return out
 
 
+def _mean_or_none(values) -> float | None:
+    values = [v for v in values if v is not None]
+    return float(np.mean(values)) if values else None
+
+
 def session_summary(ref: Reference, reps: list[RepScore]) -> dict:
-    """The JSON of ``score`` (SPEC §14): overall, repetitions, parts with hints."""
+    """The JSON of ``score`` (SPEC §14): overall, repetitions, parts with hints (None: not scored)."""
     if not reps:
         return {"reference": ref.name, "overall": 0.0, "repetitions": [], "parts": {},
                 "hint": "no repetition of the exercise was found"}
-    part_names = list(PARTS)
     parts = {}
-    for p in part_names:
-        scores = [r.parts[p] for r in reps]
-        parts[p] = {"score": float(np.mean(scores)), "deviation_deg": float(np.mean([r.deviation_deg[p] for r in reps])),
-                    "weight": ref.part_weights()[p]}
     worst_rep = min(reps, key=lambda r: r.score)
-    for p in part_names:
-        parts[p]["hint"] = worst_rep.hint if worst_rep.hint.startswith(p + ":") else ""
-    overall = float(np.mean([r.score for r in reps]))
+    for p in PARTS:
+        parts[p] = {"score": _mean_or_none(r.parts[p] for r in reps),
+                    "deviation_deg": _mean_or_none(r.deviation_deg[p] for r in reps),
+                    "weight": ref.part_weights()[p],
+                    "hint": worst_rep.hint if worst_rep.hint.startswith(p + ":") else ""}
     return {
-        "reference": ref.name, "overall": overall,
+        "reference": ref.name, "overall": float(np.mean([r.score for r in reps])),
         "spread": float(np.std([r.score for r in reps])),
         "hint": worst_rep.hint,
         "repetitions": [{"score": r.score, "start": r.start, "end": r.end, "parts": r.parts,
                          "deviation_deg": r.deviation_deg, "hint": r.hint,
-                         "rom": {k: list(v) for k, v in r.rom.items()}} for r in reps],
+                         "rom": {k: None if v is None else list(v) for k, v in r.rom.items()}} for r in reps],
         "parts": parts,
     }
 
 
 class OnlineCoach:
-    """Live coaching of one performer: push frames, read the repetition count, last score and hint."""
+    """Live coaching of one performer: push frames, read the repetition count, last score and hint.
 
-    def __init__(self, ref: Reference):
+    Every pushed frame goes through the coach's own turning filter (labels
+    restored, body yaws), so feed it every frame the sensor gives; the
+    alignment samples at the reference's rate.
+    """
+
+    def __init__(self, ref: Reference, *, swaps: bool = True, single_camera: bool = True):
+        from .turning import TurningFilter, TurningSettings
+
         self.ref = ref
+        self.single_camera = single_camera
+        # Across-image separations (m) of the shoulder and hip lines over the last minute of samples.
+        self._across = (deque(maxlen=int(60 * ref.fps)), deque(maxlen=int(60 * ref.fps)))
         self.aligner = CyclicAligner(ref)
+        self.turning = TurningFilter(TurningSettings(swaps=swaps))
         self._wraps = 0
         self._next_t: float | None = None
         self._t: list[float] = []
         self._a: list[np.ndarray] = []
+        self._c: list[np.ndarray] = []
         self._idx: list[int] = []
         self._rep: list[int] = []
         self.last: RepScore | None = None
@@ -452,17 +847,25 @@ class OnlineCoach:
         """Repetitions completed so far (the current one counts once it is 80 % through)."""
         return 0 if self.aligner.cost is None else self.aligner.completed()
 
-    def push(self, t: float, positions: np.ndarray) -> int:
-        """Add one frame (``positions (25, 3)`` world); returns the repetitions completed so far."""
+    def push(self, t: float, positions: np.ndarray, states: np.ndarray | None = None) -> int:
+        """Add one frame (``positions (25, 3)`` world, sensor labels; ``states (25,)``); returns repetitions so far."""
+        p, st = self.turning.relabel(t, positions, states)
+        yaw = self.turning.update(t, p, st)
         if self._next_t is not None and t < self._next_t:
             return self.repetitions
         self._next_t = t + 1.0 / self.ref.fps
-        ang = joint_angles(np.asarray(positions, float))
+        for seen, d in zip(self._across, across_image(p)):
+            if np.isfinite(d):
+                seen.append(float(d))
+        frontal = tuple(float(np.percentile(d, FRONTAL_PERCENTILE)) if d else float("nan") for d in self._across)
+        ang, conf = frame_angles(p, st, yaw.pelvis_yaw_deg, yaw.chest_yaw_deg, single_camera=self.single_camera,
+                                 frontal=frontal)
         if not np.isfinite(ang).all():
             ang = np.where(np.isfinite(ang), ang, self._a[-1] if self._a else 0.0)
         self._t.append(t)
         self._a.append(ang)
-        j, wraps = self.aligner.step(ang)
+        self._c.append(conf)
+        j, wraps = self.aligner.step(ang, conf)
         self._idx.append(j)
         self._rep.append(wraps)
         self.phase = j / max(self.ref.length - 1, 1)
@@ -474,24 +877,20 @@ class OnlineCoach:
         return self.repetitions
 
     def _close_repetition(self, rep: int) -> None:
-        rep_arr = np.array(self._rep)
         # The online path's repetition labels are provisional; score the stretch between wraps.
-        sel = np.nonzero(rep_arr == rep)[0]
+        idx = np.array(self._idx)
+        sel = np.flatnonzero(_without_end_holds(idx, np.array(self._rep) == rep))
         if len(sel) < 3:
             return
-        user = np.stack(self._a)[sel]
-        idx = np.array(self._idx)[sel]
-        parts, devs, overall = part_scores(self.ref, user, idx)
-        rom = {a: (float(user[:, i].min()), float(user[:, i].max())) for a, i in _IDX.items()}
-        self.last = RepScore(self._t[sel[0]], self._t[sel[-1]], overall, parts, devs, rom,
-                             hint_for(self.ref, user, idx, parts))
+        self.last = _rep_score(self.ref, np.array(self._t)[sel], np.stack(self._a)[sel], idx[sel],
+                               np.stack(self._c)[sel])
 
     @property
     def hint(self) -> str:
         return self.last.hint if self.last else "follow the trainer"
 
-    def series(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(times (N,), angles (N, 15))`` of every sample pushed so far (for reports)."""
+    def series(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(times (N,), angles (N, 15), confidence (N, 15))`` of every sample so far (for reports)."""
         if not self._t:
-            return np.zeros(0), np.zeros((0, len(ANGLES)))
-        return np.array(self._t), np.stack(self._a)
+            return np.zeros(0), np.zeros((0, len(ANGLES))), np.zeros((0, len(ANGLES)))
+        return np.array(self._t), np.stack(self._a), np.stack(self._c)

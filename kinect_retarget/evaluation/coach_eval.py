@@ -14,7 +14,11 @@ executions are derived from the same mocap *before* the simulator:
   touch becomes a left-hand one.
 
 Nothing here was tuned on these derived executions: the score's tolerance
-(20°) and part weighting were fixed before they were made.
+(20°) and part weighting were fixed before they were made, and the
+view-robust measures added for issue 10 (the turning filter's yaws, the
+tracking and visibility confidence, the range-of-motion term) were judged on
+the correct executions' view ranges only; the wrong ones were then measured.
+``angle_accuracy`` gives the single-camera accuracy of every angle.
 """
 
 from __future__ import annotations
@@ -104,38 +108,31 @@ def mirrored(take: Take) -> Take:
     return Take(take.header, frames)
 
 
-def seen_by_kinect(truth: Take, yaw: float, seed: int):
-    """World-space ``(times, positions)`` of ``truth`` as the simulated Kinect reports it, labels restored.
+def seen_by_kinect(truth: Take, yaw: float, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(times (F,), positions (F, 25, 3), states (F, 25))`` of ``truth`` as the simulated Kinect reports it.
 
-    The back-facing relabel of the turning filter runs first, as it does live:
-    coach mode scores the body the pipeline sees.
+    World space, with the sensor's labels (swapped when back-facing) and
+    tracking states: coach mode restores the labels itself (its turning
+    filter), as it does live.
     """
     from ..core.simulator import simulate_take
     from ..io.manifest import world_arrays
 
     take, _ = simulate_take(truth, camera_yaw_deg=yaw, seed=seed)
-    t, p, s = world_arrays(take)
-    return t, relabelled(t, p, s)
+    return world_arrays(take)
 
 
-def relabelled(t: np.ndarray, p: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """Positions ``(F, 25, 3)`` with the sensor's back-facing left/right swap undone (NaN frames kept)."""
-    from ..core.turning import TurningFilter, TurningSettings
-
-    filt = TurningFilter(TurningSettings(swaps=True))
-    out = p.copy()
-    for i in range(len(t)):
-        if not np.isfinite(p[i, 0]).all():
-            continue
-        out[i], st = filt.relabel(t[i], p[i], s[i])
-        filt.update(t[i], out[i], st)
-    return out
+def _score(ref: coach.Reference, t: np.ndarray, p: np.ndarray, s: np.ndarray | None, stretch, *,
+           swaps: bool = True) -> list[coach.RepScore]:
+    """Score the ``stretch`` (s) of a whole take; the turning filter runs over the whole take first, as live."""
+    return _score_series(ref, coach.angle_series(t, p, s, ref.fps, swaps=swaps), stretch)
 
 
-def _score(ref: coach.Reference, t: np.ndarray, p: np.ndarray, stretch) -> list[coach.RepScore]:
-    sel = (t >= stretch[0]) & (t <= stretch[1])
-    ts, a = coach.angle_series(t[sel], p[sel], ref.fps)
-    return coach.score_repetitions(ref, ts, a)
+def _score_series(ref: coach.Reference, series, stretch) -> list[coach.RepScore]:
+    """Score the ``stretch`` (s) of an ``angle_series`` output ``(times, angles, confidence)``."""
+    ts, a, c = series
+    sel = (ts >= stretch[0]) & (ts <= stretch[1])
+    return coach.score_repetitions(ref, ts[sel], a[sel], c[sel])
 
 
 def auc(positive: list[float], negative: list[float]) -> float:
@@ -146,67 +143,153 @@ def auc(positive: list[float], negative: list[float]) -> float:
     return float((pos > neg).mean() + 0.5 * (pos == neg).mean())
 
 
-def run(samples: Path, seeds=(1, 2)) -> dict:
-    """Every figure of the coach section of docs/EVALUATION.md."""
+VIEW_SEEDS = (3, 4, 5, 6)
+"""Seeds of the second camera-angle check and of ``angle_accuracy`` (the main table uses the evaluation's)."""
+
+
+def _wrong_truth(bvh, truth: Take, ex: dict) -> Take:
+    _label, kind, opts = ex["wrong"]
+    if kind == "mirror":
+        return mirrored(truth)
+    return truth_take(scaled_motion(bvh, opts["joints"], opts["factor"], *ex["performance"],
+                                    root_height=opts.get("root_height", False),
+                                    root_rotation=opts.get("root_rotation", False)))
+
+
+def _view_range(by_view: dict) -> float | None:
+    vals = [float(np.mean(v)) for v in by_view.values() if v]
+    return float(max(vals) - min(vals)) if vals else None
+
+
+def run(samples: Path, seeds=(1, 2), view_seeds=VIEW_SEEDS) -> dict:
+    """Every figure of the coach section of docs/EVALUATION.md.
+
+    One simulated take per camera yaw and seed holds every exercise; the
+    wrong executions are simulated with their own seeds (``seed + 100``).
+    ``view_seeds`` repeat the camera-angle check on more seeds.
+    """
     from ..io.bvh import read_bvh
 
     bvh = read_bvh(samples / "bvh" / CMU_13_29)
     truth = truth_take(bvh)
     t0, p0, _ = truth.arrays()
-    out: dict = {"exercises": {}, "views_deg": list(VIEWS)}
+    refs = {name: coach.make_reference(name, t0, p0, *ex["reference"], swaps=False) for name, ex in EXERCISES.items()}
+    series = {(yaw, seed): coach.angle_series(*seen_by_kinect(truth, yaw, seed))
+              for yaw in VIEWS for seed in tuple(seeds) + tuple(view_seeds)}
+    out: dict = {"exercises": {}, "views_deg": list(VIEWS), "seeds": list(seeds), "view_seeds": list(view_seeds)}
     all_good, all_bad = [], []
     for name, ex in EXERCISES.items():
-        ref = coach.make_reference(name, t0, p0, *ex["reference"])
-        good, counts, by_view, hints = [], [], {}, []
+        ref = refs[name]
+        good, counts, by_view, held_out = [], [], {}, {}
         for yaw in VIEWS:
             for seed in seeds:
-                t, p = seen_by_kinect(truth, yaw, seed)
-                reps = _score(ref, t, p, ex["performance"])
+                reps = _score_series(ref, series[yaw, seed], ex["performance"])
                 counts.append(len(reps))
                 good += [r.score for r in reps]
                 by_view.setdefault(yaw, []).extend(r.score for r in reps)
+            for seed in view_seeds:
+                held_out.setdefault(yaw, []).extend(r.score for r in
+                                                    _score_series(ref, series[yaw, seed], ex["performance"]))
         row = {"reference_s": list(ex["reference"]), "expected_repetitions": ex["repetitions"],
                "counted": counts, "counts_exact": all(c == ex["repetitions"] for c in counts),
                "correct_scores": good, "correct_mean": float(np.mean(good)) if good else None,
                "correct_spread": float(np.std(good)) if good else None,
-               "by_view": {str(k): float(np.mean(v)) for k, v in by_view.items() if v}}
-        vals = list(row["by_view"].values())
-        row["view_range"] = float(max(vals) - min(vals)) if vals else None
+               "by_view": {str(k): float(np.mean(v)) for k, v in by_view.items() if v},
+               "view_range": _view_range(by_view),
+               "by_view_held_out": {str(k): float(np.mean(v)) for k, v in held_out.items() if v},
+               "view_range_held_out": _view_range(held_out)}
         if ex["wrong"]:
-            label, kind, opts = ex["wrong"]
-            if kind == "scale":
-                wrong_truth = truth_take(scaled_motion(bvh, opts["joints"], opts["factor"], *ex["performance"],
-                                                       root_height=opts.get("root_height", False),
-                                                       root_rotation=opts.get("root_rotation", False)))
-            else:
-                wrong_truth = mirrored(truth)
-            bad = []
+            wrong_truth = _wrong_truth(bvh, truth, ex)
+            bad, hints = [], []
             for yaw in VIEWS:
                 for seed in seeds:
-                    t, p = seen_by_kinect(wrong_truth, yaw, seed + 100)
-                    reps = _score(ref, t, p, ex["performance"])
+                    reps = _score(ref, *seen_by_kinect(wrong_truth, yaw, seed + 100), ex["performance"])
                     bad += [r.score for r in reps]
                     hints += [r.hint for r in reps]
-            row.update({"wrong_execution": label, "wrong_scores": bad,
+            row.update({"wrong_execution": ex["wrong"][0], "wrong_scores": bad,
                         "wrong_mean": float(np.mean(bad)) if bad else None, "auc": auc(good, bad),
                         "wrong_hints": sorted(set(hints))})
             all_good += good
             all_bad += bad
         out["exercises"][name] = row
     out["auc_all"] = auc(all_good, all_bad)
+    out["angles"] = angle_accuracy(t0, p0, {k: v for k, v in series.items() if k[1] in view_seeds})
+    return out
+
+
+def angle_accuracy(t0: np.ndarray, p0: np.ndarray, series: dict) -> dict:
+    """Single-camera accuracy of every coach angle over the exercises' stretches, degrees.
+
+    ``series``: ``{(camera yaw, seed): angle_series output}`` of the mocap
+    ``(t0, p0)`` seen by the simulator. Per angle: ``error`` the mean
+    |estimate − truth| over the reliable frames at each camera yaw and
+    ``reliable`` their share; ``across_views`` the mean spread (max − min)
+    of the three views' estimates at the same instant (frames reliable in
+    all three); ``rom_across_views`` the mean spread across views of the
+    range-of-motion readout (max − min over the reliable frames of each
+    exercise's stretch), the figure a therapist comparing sessions needs.
+    """
+    t_true, a_true, _ = coach.angle_series(t0, p0, None, swaps=False, single_camera=False)
+    seeds = sorted({seed for _yaw, seed in series})
+    stretches = [ex["performance"] for ex in EXERCISES.values()]
+    out = {}
+    for k, angle in enumerate(coach.ANGLES):
+        err = {yaw: [] for yaw in VIEWS}
+        rel = {yaw: [] for yaw in VIEWS}
+        spread, rom_spread = [], []
+        for seed in seeds:
+            for lo, hi in stretches:
+                est, ok = [], []
+                for yaw in VIEWS:
+                    ts, a, c = series[yaw, seed]
+                    sel = (ts >= lo) & (ts <= hi)
+                    truth = np.interp(ts[sel], t_true, a_true[:, k])
+                    good = c[sel, k] >= coach.RELIABLE_CONFIDENCE
+                    err[yaw].append(np.abs(a[sel, k] - truth)[good])
+                    rel[yaw].append(good)
+                    est.append(a[sel, k])
+                    ok.append(good)
+                n = min(len(e) for e in est)
+                est = np.stack([e[:n] for e in est])
+                ok = np.stack([o[:n] for o in ok])
+                both = ok.all(0)
+                if both.any():
+                    spread.append(np.ptp(est[:, both], axis=0))
+                roms = [np.ptp(e[o]) for e, o in zip(est, ok) if o.sum() >= 3]
+                if len(roms) == len(VIEWS):
+                    rom_spread.append(np.ptp(roms))
+        out[angle] = {"error": {str(y): float(np.mean(np.concatenate(err[y]))) for y in VIEWS},
+                      "reliable": {str(y): float(np.mean(np.concatenate(rel[y]))) for y in VIEWS},
+                      "across_views": float(np.mean(np.concatenate(spread))) if spread else None,
+                      "rom_across_views": float(np.mean(rom_spread)) if rom_spread else None}
     return out
 
 
 def table(result: dict) -> str:
-    """A Markdown table of ``run``'s result."""
+    """Markdown tables of ``run``'s result: the exercises, then the single-camera accuracy of each angle."""
+    seeds = ", ".join(str(s) for s in result.get("view_seeds", []))
     lines = ["| exercise | reps expected | counted (6 runs) | correct: mean ± spread | score range over 0/30/60° "
-             "| wrong execution | wrong: mean | ROC AUC |", "|---|---|---|---|---|---|---|---|"]
+             f"| same, seeds {seeds} | wrong execution | wrong: mean | ROC AUC |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    fmt = lambda v, f=".1f": "—" if v is None or not np.isfinite(v) else format(v, f)
     for name, r in result["exercises"].items():
-        wrong = r.get("wrong_execution", "—")
-        wm = f"{r['wrong_mean']:.1f}" if r.get("wrong_mean") is not None else "—"
-        a = f"{r['auc']:.2f}" if r.get("auc") is not None and np.isfinite(r.get("auc", np.nan)) else "—"
         cm = f"{r['correct_mean']:.1f} ± {r['correct_spread']:.1f}" if r["correct_mean"] is not None else "—"
-        vr = f"{r['view_range']:.1f}" if r["view_range"] is not None else "—"
-        lines.append(f"| {name} | {r['expected_repetitions']} | {r['counted']} | {cm} | {vr} | {wrong} | {wm} | {a} |")
+        lines.append(f"| {name} | {r['expected_repetitions']} | {r['counted']} | {cm} | {fmt(r['view_range'])} "
+                     f"| {fmt(r.get('view_range_held_out'))} | {r.get('wrong_execution', '—')} "
+                     f"| {fmt(r.get('wrong_mean'))} | {fmt(r.get('auc'), '.2f')} |")
     lines.append(f"\nAll wrong executions against all correct ones: ROC AUC {result['auc_all']:.2f}.")
+    hints = [f"{r['wrong_execution']}: " + " / ".join(f"“{h}”" for h in r["wrong_hints"])
+             for r in result["exercises"].values() if r.get("wrong_hints")]
+    if hints:
+        lines.append("Hints given for the wrong executions — " + "; ".join(hints) + ".")
+    if result.get("angles"):
+        lines += ["", f"Single-camera accuracy per angle (seeds {seeds}, the four stretches): mean error against "
+                      "the mocap on reliable frames at camera yaw 0/30/60° (share of frames reliable), spread of "
+                      "the three views at the same instant, spread across views of the range-of-motion readout.",
+                  "", "| angle | error 0° | error 30° | error 60° | across views | ROM readout across views |",
+                  "|---|---|---|---|---|---|"]
+        for angle, r in result["angles"].items():
+            cells = [f"{r['error'][str(y)]:.1f} ({r['reliable'][str(y)] * 100:.0f} %)" for y in VIEWS]
+            lines.append(f"| {angle} | " + " | ".join(cells) + f" | {fmt(r['across_views'])} "
+                         f"| {fmt(r['rom_across_views'])} |")
     return "\n".join(lines)

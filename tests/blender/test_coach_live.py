@@ -50,8 +50,8 @@ def _offline(path, ref):
     oc = coach.OnlineCoach(ref)
     for f in take.frames:
         b = f.bodies[0]
-        world, _ = camera.apply(*canonical_from_joint_set(b.positions, b.states, take.header.joint_set))
-        oc.push(f.t, world)
+        world, states = camera.apply(*canonical_from_joint_set(b.positions, b.states, take.header.joint_set))
+        oc.push(f.t, world, states)
     return oc
 
 

@@ -29,7 +29,7 @@ def mocap():
 @pytest.fixture(scope="module")
 def squat_ref(mocap):
     _, _, t, p = mocap
-    return coach.make_reference("squat", t, p, *coach_eval.EXERCISES["squat"]["reference"])
+    return coach.make_reference("squat", t, p, *coach_eval.EXERCISES["squat"]["reference"], swaps=False)
 
 
 def _standing():
@@ -76,24 +76,23 @@ def test_angles_do_not_depend_on_where_the_body_stands_or_faces(mocap, rng):
 def test_repetitions_counted_exactly_on_the_committed_takes(mocap, name):
     _, truth, t0, p0 = mocap
     ex = coach_eval.EXERCISES[name]
-    ref = coach.make_reference(name, t0, p0, *ex["reference"])
-    t, p = coach_eval.seen_by_kinect(truth, 30.0, 7)
+    ref = coach.make_reference(name, t0, p0, *ex["reference"], swaps=False)
+    t, p, s = coach_eval.seen_by_kinect(truth, 30.0, 7)
+    assert len(coach_eval._score(ref, t, p, s, ex["performance"])) == ex["repetitions"]
     sel = (t >= ex["performance"][0]) & (t <= ex["performance"][1])
-    ts, a = coach.angle_series(t[sel], p[sel], ref.fps)
-    assert len(coach.score_repetitions(ref, ts, a)) == ex["repetitions"]
     online = coach.OnlineCoach(ref)
-    for ti, pi in zip(t[sel], p[sel]):
-        online.push(ti, pi)
+    for ti, pi, si in zip(t[sel], p[sel], s[sel]):
+        online.push(ti, pi, si)
     assert online.repetitions == ex["repetitions"]
 
 
 @pytest.mark.parametrize("speed", [0.7, 1.5])
 def test_slower_or_faster_performer_still_aligns(mocap, squat_ref, speed):
     _, truth, _, _ = mocap
-    t, p = coach_eval.seen_by_kinect(truth, 0.0, 3)
+    t, p, s = coach_eval.seen_by_kinect(truth, 0.0, 3)
     sel = (t >= 31.5) & (t <= 38.2)
-    ts, a = coach.angle_series(t[sel] / speed, p[sel], squat_ref.fps)
-    reps = coach.score_repetitions(squat_ref, ts, a)
+    ts, a, c = coach.angle_series(t[sel] / speed, p[sel], s[sel], squat_ref.fps)
+    reps = coach.score_repetitions(squat_ref, ts, a, c)
     assert len(reps) == 2
     assert min(r.score for r in reps) > 60
 
@@ -104,8 +103,7 @@ def test_shallow_squat_scores_worse_and_says_bend_more(mocap, squat_ref):
                                                              0.5, 31.5, 38.2, root_height=True))
     good, bad = [], []
     for take, out in ((truth, good), (shallow, bad)):
-        t, p = coach_eval.seen_by_kinect(take, 30.0, 5)
-        out += coach_eval._score(squat_ref, t, p, (31.5, 38.2))
+        out += coach_eval._score(squat_ref, *coach_eval.seen_by_kinect(take, 30.0, 5), (31.5, 38.2))
     assert len(bad) == 2
     assert max(r.score for r in bad) + 10 < min(r.score for r in good)
     assert all(("knee" in r.hint or "hip" in r.hint) and "bend more" in r.hint for r in bad)
@@ -115,8 +113,8 @@ def test_squat_scores_the_same_from_any_camera_angle(mocap, squat_ref):
     _, truth, _, _ = mocap
     means = []
     for yaw in (0.0, 30.0, 60.0):
-        t, p = coach_eval.seen_by_kinect(truth, yaw, 9)
-        means.append(np.mean([r.score for r in coach_eval._score(squat_ref, t, p, (31.5, 38.2))]))
+        reps = coach_eval._score(squat_ref, *coach_eval.seen_by_kinect(truth, yaw, 9), (31.5, 38.2))
+        means.append(np.mean([r.score for r in reps]))
     assert max(means) - min(means) <= 5.0
 
 
@@ -168,3 +166,119 @@ def test_score_cli_json_and_session_report(tmp_path):
     r = subprocess.run([sys.executable, "-m", "kinect_retarget", "score", str(take), "--reference", "nope"],
                        cwd=REPO, capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "bundled exercise" in r.stderr
+
+
+# ---------------------------------------------------------------- view-robust angles, confidence, range of motion
+
+
+@pytest.fixture(scope="module")
+def twist(mocap):
+    bvh, truth, t0, p0 = mocap
+    ex = coach_eval.EXERCISES["twist"]
+    ref = coach.make_reference("twist", t0, p0, *ex["reference"], swaps=False)
+    _label, _kind, opts = ex["wrong"]
+    short = coach_eval.truth_take(coach_eval.scaled_motion(bvh, opts["joints"], opts["factor"], *ex["performance"],
+                                                           root_rotation=True))
+    return ref, ex["performance"], short
+
+
+def test_trunk_rotation_follows_the_truth_through_side_on(mocap, twist):
+    """Seen from in front, the twist's chest turns past side-on: the shoulder line itself is lost there,
+    the turning filter's chest − pelvis yaw is not."""
+    _, truth, t0, p0 = mocap
+    _ref, (lo, hi), _ = twist
+    t, p, s = coach_eval.seen_by_kinect(truth, 0.0, 4)
+    rel, st, pelvis, chest = coach.body_yaws(t, p, s)
+    sel = (t >= lo) & (t <= hi) & np.isfinite(p[:, 0, 0])
+    k = coach.ANGLES.index("trunk_rotation")
+    true = coach.joint_angles(np.stack([p0[np.argmin(np.abs(t0 - ti))] for ti in t[sel]]))[:, k]
+    robust = coach.joint_angles(rel[sel], pelvis[sel], chest[sel])[:, k]
+    lines = coach.joint_angles(rel[sel])[:, k]  # the sensor's own shoulder and hip lines
+    # Most frames follow the truth; a depth-mirror slip of the filter for a few frames near side-on remains.
+    assert np.median(np.abs(robust - true)) < 5.0 and np.mean(np.abs(robust - true) < 20.0) > 0.9
+    assert np.abs(lines - true).max() > 60.0
+
+
+def test_twist_cut_short_scores_worse_and_says_rotate_further(twist, mocap):
+    _, truth, _, _ = mocap
+    ref, stretch, short = twist
+    good = coach_eval._score(ref, *coach_eval.seen_by_kinect(truth, 0.0, 6), stretch)
+    bad = coach_eval._score(ref, *coach_eval.seen_by_kinect(short, 0.0, 6), stretch)
+    assert len(good) == len(bad) == 1
+    assert bad[0].parts["trunk"] + 30 < good[0].parts["trunk"]
+    assert bad[0].score + 5 < good[0].score
+    assert bad[0].hint == "trunk: rotate further"
+    # The therapist's readout: the rotation reached, by the same view-robust measure.
+    lo, hi = good[0].rom["trunk_rotation"]
+    assert hi - lo > 70 and np.ptp(bad[0].rom["trunk_rotation"]) < 0.7 * (hi - lo)
+
+
+def test_twist_scores_the_same_from_any_camera_angle(twist, mocap):
+    _, truth, _, _ = mocap
+    ref, stretch, _ = twist
+    means = [np.mean([r.score for seed in (3, 4, 5)
+                      for r in coach_eval._score(ref, *coach_eval.seen_by_kinect(truth, yaw, seed), stretch)])
+             for yaw in (0.0, 30.0, 60.0)]
+    assert max(means) - min(means) <= 5.0
+
+
+def test_camera_visibility_of_a_body_turned_away():
+    p = _standing() + (0.0, 3.0, 0.0)  # 3 m in front of the camera, facing it
+    joints, chest = coach.camera_visibility(p, 0.0, 0.0)
+    assert np.allclose(joints, 1.0) and chest == pytest.approx(1.0)
+    # Turned 60° to its left: the left side is the far one, seen at cos 60°.
+    joints, chest = coach.camera_visibility(p, 60.0, 60.0)
+    assert chest == pytest.approx(0.5)
+    for name in ("ShoulderLeft", "WristLeft", "KneeLeft", "FootLeft"):
+        assert joints[J[name]] == pytest.approx(0.5), name
+    for name in ("ShoulderRight", "WristRight", "KneeRight", "SpineBase", "Head"):
+        assert joints[J[name]] == pytest.approx(1.0), name
+    joints, _ = coach.camera_visibility(p, -60.0, 60.0)  # pelvis turned the other way: the right leg is far
+    assert joints[J["KneeRight"]] == pytest.approx(0.5) and joints[J["KneeLeft"]] == pytest.approx(1.0)
+    # A yaw that reads facing while the lines show half their frontal separation: the separation wins.
+    assert coach.frontal_across_image(np.stack([p, p])) == pytest.approx((0.4, 0.2))
+    joints, chest = coach.camera_visibility(p, 5.0, 5.0, frontal=(0.8, 0.4))  # turned a little left
+    assert chest == pytest.approx(0.5) and joints[J["ElbowLeft"]] == pytest.approx(0.5)
+    assert joints[J["ElbowRight"]] == pytest.approx(1.0) and joints[J["AnkleLeft"]] == pytest.approx(0.5)
+
+
+def test_a_part_the_camera_did_not_see_is_not_scored(squat_ref, tmp_path):
+    user = np.concatenate([squat_ref.angles, squat_ref.angles])
+    conf = np.ones_like(user)
+    conf[:, coach.ANGLES.index("knee_flexion_left")] = coach.INFERRED_WEIGHT  # inferred throughout
+    times = np.arange(len(user)) / squat_ref.fps
+    reps = coach.score_repetitions(squat_ref, times, user, conf)
+    assert len(reps) == 2
+    assert all(r.parts["left knee"] is None and r.rom["knee_flexion_left"] is None for r in reps)
+    assert all(r.parts["right knee"] > 95 and not r.hint.startswith("left knee") for r in reps)
+    summary = coach.session_summary(squat_ref, reps)
+    assert summary["parts"]["left knee"]["score"] is None
+    path = coach_report.write_csv(tmp_path / "reps.csv", summary)
+    header, first = path.read_text().splitlines()[:2]
+    assert first.split(",")[header.split(",").index("left knee score")] == ""
+
+
+def test_a_repetition_that_stops_short_loses_its_range_of_motion(squat_ref):
+    rest = np.median(squat_ref.angles, axis=0)
+    half = rest + 0.5 * (squat_ref.angles - rest)  # the same shape, half as far
+    dev = coach.angle_deviations(squat_ref, half, np.arange(squat_ref.length))
+    assert np.allclose(dev.range, -0.25 * squat_ref.ranges)
+    knee = coach.ANGLES.index("knee_flexion_left")
+    assert dev.deviation[knee] == pytest.approx(0.25 * squat_ref.ranges[knee])
+    assert dev.deviation[knee] > dev.shape[knee]  # the range says more than the shape
+    idx = np.arange(squat_ref.length)
+    parts, _devs, _overall = coach.part_scores(squat_ref, half, idx)
+    assert coach.hint_for(squat_ref, half, idx, parts).endswith(("bend more", "bend more at the hip"))
+
+
+def test_bundled_references_are_what_tools_make_references_makes(mocap):
+    """The bundled CMU references follow the current angle definitions (else: python tools/make_references.py)."""
+    _, _, t, p = mocap
+    bundled = coach_report.bundled_references()
+    assert {"squat", "twist", "toe_touch", "kick", "keraal_ctk", "keraal_elk", "keraal_rtk"} <= set(bundled)
+    for name, ex in coach_eval.EXERCISES.items():
+        made = coach.make_reference(name, t, p, *ex["reference"], swaps=False)
+        loaded = coach.Reference.load(bundled[name])
+        assert loaded.angles.shape == made.angles.shape and np.allclose(loaded.angles, made.angles, atol=1e-9), name
+    for name in ("keraal_ctk", "keraal_elk", "keraal_rtk"):
+        assert coach.Reference.load(bundled[name]).length > 40

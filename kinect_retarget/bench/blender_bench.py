@@ -25,7 +25,7 @@ import numpy as np
 
 from ..blender import anim
 from ..blender.bake_cli import copy_rig, load_rig_file, pick_armature
-from ..blender.ik import IKRig, run_take
+from ..blender.ik import BATCH_FRAMES, IKRig, run_take, run_take_frames, take_inputs
 from ..blender.pose import PoseWriter, bake_fk, reset_to_rest
 from ..blender.rest import rest_data
 from ..core import presets
@@ -355,7 +355,8 @@ class _RecordingWriter:
 def record_ik_inputs(ik: IKRig, writer: PoseWriter, result) -> tuple[dict, dict, np.ndarray | None]:
     """The keys ``nla.bake(visual_keying=True)`` needs to see the same poses as ``ik.run_take``.
 
-    Runs ``run_take`` once more (not timed) and records, for every frame, what
+    Runs the frame-by-frame ``run_take_frames`` (not timed; ``run_take``'s batched
+    path gives the same poses, which the key comparison checks) and records, for every frame, what
     it wrote and placed: the FK rotations and root (after whatever clamping
     or root lift ``run_take`` does), each IK and foot constraint's influence, its
     target and pole locations (and the foot targets' rotations) and the finger
@@ -388,7 +389,7 @@ def record_ik_inputs(ik: IKRig, writer: PoseWriter, result) -> tuple[dict, dict,
 
     ik.apply = apply_and_record  # instance attribute: shadows the method for this run only
     try:
-        run_take(ik, recorder, result)
+        run_take_frames(ik, recorder, result)
     finally:
         del ik.apply
     if len(frames) != len(result.time):
@@ -420,6 +421,32 @@ def ik_targets_ms_per_frame(ik: IKRig, result, max_frames: int = 1000) -> float:
     return (time.perf_counter() - start) * 1000.0 / n
 
 
+def _first_frames(result, n: int):
+    """The take result ``result`` (``core.pipeline.TakeResult``) cut to its first ``n`` frames."""
+    cut = {k: (v[:n] if isinstance(v, np.ndarray) else v) for k, v in vars(result).items()}
+    return type(result)(**cut)
+
+
+def visual_parts(ik: IKRig, writer: PoseWriter, result, frame_by_frame_frames: int = 2000) -> dict:
+    """What the visual bake's time is made of, measured apart (not in the headline figure):
+
+    the whole-take IK target step (inputs, numpy FK of the chain bases, ``IKRig.compute_take``) in ms
+    per frame, and the frame-by-frame path (``run_take_frames``, one depsgraph update per frame, the
+    targets computed frame by frame) in ms per frame over the take's first frames.
+    """
+    ik.targets.reset()
+    with Stopwatch() as targets:
+        joints, states, corr, _quats, _roots = take_inputs(ik, result, True)
+        bases = ik.character_bases_arrays(result.quats, result.root_location)
+        ik.compute_take(result.time, joints, states, corr, bases)
+    first = _first_frames(result, min(frame_by_frame_frames, len(result.time)))
+    with Stopwatch() as frames:
+        run_take_frames(ik, writer, first)
+    return {"ik_targets_take_ms_per_frame": targets.wall * 1000.0 / len(result.time),
+            "bake_visual_frame_by_frame_ms_per_frame": frames.wall * 1000.0 / len(first.time),
+            "bake_visual_frame_by_frame_frames": len(first.time)}
+
+
 def _fk_channels(names, quats: np.ndarray, bones, root_bone, root_loc) -> dict:
     index = {n: i for i, n in enumerate(names)}
     channels = {}
@@ -436,7 +463,8 @@ def bake_comparison(n_frames: int) -> dict:
     """The project's bulk bakes against ``bpy.ops.nla.bake`` on the same rig and the same ``n_frames`` poses.
 
     FK: ``pose.bake_fk`` (arrays → Action) vs ``nla.bake`` of that FK action.
-    Visual: ``ik.run_take`` + ``bake_fk`` of its visual rotations vs
+    Visual: ``ik.run_take`` (targets for the whole take, then ``BATCH_FRAMES`` frames per depsgraph
+    update on temporary rig copies) + ``bake_fk`` of its visual rotations vs
     ``nla.bake(visual_keying=True)`` of the FK action (IK targets, influences
     and finger curls keyed too) with the IK constraints active. Speed-ups are
     ``nla seconds / ours``; ``*_max_diff_deg`` the largest key disagreement.
@@ -486,6 +514,7 @@ def bake_comparison(n_frames: int) -> dict:
         for c in range(3):
             channels[(f'pose.bones["{bench.root_bone}"].location', c)] = source_roots[:, c]
     target_ms = ik_targets_ms_per_frame(ik, result)
+    parts = visual_parts(ik, writer, result)
     source, slot = anim.new_action("bench_fk_ik_source", obj)
     anim.write_channels(source, slot, frames, channels)
     anim.assign(obj, source, slot)
@@ -509,7 +538,11 @@ def bake_comparison(n_frames: int) -> dict:
             "bake_visual_speedup_vs_nla": nla_visual_time.wall / visual_time.wall,
             "bake_visual_speedup_vs_nla_cpu": nla_visual_time.cpu / max(visual_time.cpu, 1e-9),
             "bake_visual_nla_target_seconds": prep_seconds, "ik_targets_ms_per_frame": target_ms,
-            **visual_agreement}
+            "bake_visual_ms_per_frame": visual_time.wall * 1000.0 / n_frames,
+            "bake_visual_nla_ms_per_frame": nla_visual_time.wall * 1000.0 / n_frames,
+            "bake_visual_blender_ms_per_frame": visual_time.wall * 1000.0 / n_frames
+            - parts["ik_targets_take_ms_per_frame"],
+            "bake_visual_batch_frames": BATCH_FRAMES, **parts, **visual_agreement}
 
 
 def part_bake(quick: bool) -> dict:

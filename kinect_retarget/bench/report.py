@@ -80,8 +80,16 @@ def rows(f: dict) -> list[tuple[str, str, str, str]]:
         ("  bones over 0.01° (largest) / every other bone", "bake_visual_bones_over_0_01_deg",
          f"{_bones(f.get('bake_visual_bones_over_0_01_deg'))} / "
          f"{_fmt(f.get('bake_visual_max_diff_deg_other_bones'), '°')}", "—"),
-        ("  IK target step alone (`IKRig.compute`), per frame", "ik_targets_ms_per_frame",
-         _fmt(f.get("ik_targets_ms_per_frame"), ms, 2), "—"),
+        ("  per frame: ours / `nla.bake` (ours without the IK target step)", "bake_visual_ms_per_frame",
+         f"{_fmt(f.get('bake_visual_ms_per_frame'), ms, 3)} / {_fmt(f.get('bake_visual_nla_ms_per_frame'), ms, 3)} "
+         f"({_fmt(f.get('bake_visual_blender_ms_per_frame'), ms, 3)})", "—"),
+        ("  frame by frame instead (one depsgraph update per frame), per frame",
+         "bake_visual_frame_by_frame_ms_per_frame", _fmt(f.get("bake_visual_frame_by_frame_ms_per_frame"), ms, 3),
+         "—"),
+        ("  IK target step, whole take at once (`IKRig.compute_take`) / per frame (`IKRig.compute`)",
+         "ik_targets_take_ms_per_frame / ik_targets_ms_per_frame",
+         f"{_fmt(f.get('ik_targets_take_ms_per_frame'), ms, 3)} / {_fmt(f.get('ik_targets_ms_per_frame'), ms, 2)}",
+         "—"),
         (f"Batch, {_fmt(f.get('batch_takes'))} simulated takes, `--jobs 2` vs `--jobs 1`", "batch_speedup_2_jobs",
          _fmt(f["batch_speedup_2_jobs"], x, 2), "—"),
         ("  outputs identical (both runs and one-by-one `bake`)", "batch_outputs_identical",
@@ -152,10 +160,19 @@ def render(f: dict) -> str:
         "* **Bakes** (`bake_*`): the same poses (the pipeline run over a "
         f"{_fmt(f.get('bake_frames'))}-frame take) on the same rig. FK: `blender.pose.bake_fk` (arrays → "
         "F-curves in bulk) against `bpy.ops.nla.bake` of that FK action (selected mapped bones, frame by frame). "
-        "Visual: `blender.ik.run_take` (pose written, IK targets computed and placed, constraints evaluated, "
-        "result read back as plain FK) + `bake_fk`, against `nla.bake(visual_keying=True)` of the FK action "
-        "with the IK constraints active and their targets, poles, influences and finger curls keyed. Those keys "
-        "are recorded from a second `run_take` pass (what it wrote and placed each frame), which is not timed "
+        "Visual: `blender.ik.run_take` + `bake_fk`, against `nla.bake(visual_keying=True)` of the FK action "
+        "with the IK constraints active and their targets, poles, influences and finger curls keyed. `run_take` "
+        "computes the IK targets for the whole take first (stateless steps vectorised, the contact and hold "
+        f"state machine in a lean loop), then evaluates {_fmt(f.get('bake_visual_batch_frames'))} frames per "
+        "depsgraph update: as many temporary copies of the rig (each with its own pose and target empties, "
+        "all sharing one trimmed copy of the Armature data that holds only the bones a constraint reaches and "
+        "their parents) are posed with `foreach_set`, one `view_layer.update()` evaluates them all (on both "
+        "cores), and their poses are read back; bones no constraint reaches key their basis. The "
+        "target step is inside our time (that is what baking a take costs); measured alone, over the whole "
+        "take, it is the figure in brackets subtracted. The frame-by-frame row is `run_take_frames` (the "
+        f"reference the tests compare the batched path with) over the first "
+        f"{_fmt(f.get('bake_visual_frame_by_frame_frames'))} frames. `nla.bake`'s keys "
+        "are recorded from a frame-by-frame pass (what it wrote and placed each frame), which is not timed "
         f"({_fmt(f.get('bake_visual_nla_target_seconds'), ' s', 1)}): `nla.bake` is given its input for free. "
         "The two methods' keys are compared on every keyed bone and frame (rotation angle between the "
         "quaternions). Speed-ups are wall-clock; the CPU-time ratio (`*_cpu`) is beside it because other "

@@ -119,8 +119,10 @@ def pipeline_settings(config, header: TakeHeader):
     d_max = calib.get("turn_high") or calib.get("shoulder_width") or d_max
     d_min = calib.get("turn_low") or d_min
     hip_max, hip_min = base.hip_thresholds
+    widths = (calib.get("shoulder_width") or 0.0, calib.get("hip_width") or 0.0)
     turning = TurningSettings(shoulder_thresholds=(d_max, min(d_min, d_max * 0.95)),
-                              hip_thresholds=(calib.get("hip_width") or hip_max, hip_min))
+                              hip_thresholds=(calib.get("hip_width") or hip_max, hip_min),
+                              frontal_widths=widths if min(widths) > 0.0 else None)
     smoothing, params = "none", {}
     if config.use_smoothing and config.smoothing != "none":
         smoothing = config.smoothing
@@ -229,8 +231,9 @@ class LiveIK:
             return config.ik_spine if name == "spine" else config.ik_arms if name.startswith("arm") else config.ik_legs
 
         settings = IKSettings(enabled={c: chain_on(c) for c in CHAINS},
-                              influence={c: float(config.ik_influence) for c in CHAINS})
-        self.rig = IKRig(obj, driver.rig, settings)
+                              influence={c: float(config.ik_influence) for c in CHAINS},
+                              reach_from_calibration=bool(getattr(config, "ik_calibrated_reach", False)))
+        self.rig = IKRig(obj, driver.rig, settings, calibration=config.calibration)
         self.driver = driver
         self.chains = self.rig.setup()
 

@@ -298,6 +298,30 @@ class KINECT_OT_recover_take(bpy.types.Operator):
         return {"FINISHED"}
 
 
+class KINECT_OT_rename_take(bpy.types.Operator):
+    """Rename the active take's file on disk to the name typed in the take browser (never overwrites a take)"""
+
+    bl_idname = "kinect.rename_take"
+    bl_label = "Rename Take File"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return context.scene is not None and len(context.scene.kinect.takes) > 0
+
+    def execute(self, context):
+        from . import takebake
+
+        settings = context.scene.kinect
+        entry = settings.takes[min(settings.active_take, len(settings.takes) - 1)]
+        try:
+            path = takebake.rename_take(entry, entry.name)
+        except KinectRetargetError as e:
+            return _report_error(self, e)
+        self.report({"INFO"}, f"take file is now {path.name}")
+        return {"FINISHED"}
+
+
 # ---------------------------------------------------------------- lists
 
 
@@ -378,8 +402,8 @@ class KINECT_OT_refresh_takes(bpy.types.Operator):
 
 classes = (
     KINECT_OT_start_capture, KINECT_OT_stop_capture, KINECT_OT_record, KINECT_OT_bake, KINECT_OT_calibrate,
-    KINECT_OT_reset_rest, KINECT_OT_remove_ik, KINECT_OT_recover_take, KINECT_OT_slot_add, KINECT_OT_slot_remove,
-    KINECT_OT_refresh_devices, KINECT_OT_refresh_takes,
+    KINECT_OT_reset_rest, KINECT_OT_remove_ik, KINECT_OT_recover_take, KINECT_OT_rename_take, KINECT_OT_slot_add,
+    KINECT_OT_slot_remove, KINECT_OT_refresh_devices, KINECT_OT_refresh_takes,
 )
 
 

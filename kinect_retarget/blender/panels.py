@@ -7,6 +7,8 @@ stand-in for ``layout`` and checks every property and operator it names exists.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import bpy
 
 from . import session as live
@@ -176,6 +178,13 @@ class VIEW3D_PT_kinect_calibration(_KinectPanel, bpy.types.Panel):
         col.prop(slot, "performer_hip_height")
         col.prop(slot, "turn_low")
         col.prop(slot, "turn_high")
+        layout.label(text="Limb lengths (T-pose)")
+        grid = layout.grid_flow(row_major=True, columns=2, align=True)
+        for side in ("l", "r"):
+            for segment in ("upper_arm", "forearm", "thigh", "shin"):
+                grid.prop(slot, f"{segment}_{side}")
+        layout.prop(slot, "spine_length")
+        layout.prop(slot, "ik_calibrated_reach")
 
 
 class VIEW3D_PT_kinect_record(_KinectPanel, bpy.types.Panel):
@@ -229,7 +238,11 @@ class VIEW3D_PT_kinect_takes(_KinectPanel, bpy.types.Panel):
             layout.label(text="No takes yet: record one or refresh")
             return
         take = settings.takes[min(settings.active_take, len(settings.takes) - 1)]
-        layout.prop(take, "name")
+        row = layout.row(align=True)
+        row.prop(take, "name")
+        row.operator("kinect.rename_take", text="", icon="FILE_TICK")
+        if Path(bpy.path.abspath(take.filepath)).stem != take.name:
+            layout.label(text="Display name only until Rename Take File", icon="INFO")
         layout.prop(take, "filepath")
         row = layout.row(align=True)
         row.prop(take, "trim_start")

@@ -77,6 +77,12 @@ class PoseWriter:
         if root_bone is not None and self.root is None:
             raise RigError(f"armature {obj.name!r} has no root bone {root_bone!r}")
 
+    @property
+    def driven_names(self) -> list[str]:
+        """The pose bones ``write`` sets, in ``obj.pose.bones`` order."""
+        bones = self.obj.pose.bones
+        return [bones[int(r)].name for r in self._rows]
+
     def write(self, quats: np.ndarray, root_location: np.ndarray | None = None) -> None:
         """Pose the rig: ``quats (B, 4)`` local rotation_quaternion; ``root_location (3,)`` armature units."""
         bones = self.obj.pose.bones

@@ -86,6 +86,12 @@ class KinectActionMap(bpy.types.PropertyGroup):
                              description="Seconds the Action takes to fade out when its label ends")
 
 
+def _calibrated_length(name: str, what: str) -> dict:
+    """Keyword arguments of one T-pose limb-length property."""
+    return {"name": name, "default": 0.0, "min": 0.0, "unit": "LENGTH",
+            "description": f"Calibrated length of this performer's {what} (T-pose); 0 = not calibrated"}
+
+
 class KinectSlot(bpy.types.PropertyGroup):
     """One performer slot: which armature a tracked body drives, and how."""
 
@@ -139,6 +145,21 @@ class KinectSlot(bpy.types.PropertyGroup):
                             description="Shoulder width below which the performer counts as side-on")
     turn_high: FloatProperty(name="Turn High", default=0.0, min=0.0, unit="LENGTH",
                              description="Shoulder width above which the performer counts as facing")
+    # Limb lengths from the T-pose (median over its tracked frames), metres; 0 = not calibrated.
+    upper_arm_l: FloatProperty(**_calibrated_length("Upper Arm L", "shoulder to elbow, left"))
+    forearm_l: FloatProperty(**_calibrated_length("Forearm L", "elbow to wrist, left"))
+    upper_arm_r: FloatProperty(**_calibrated_length("Upper Arm R", "shoulder to elbow, right"))
+    forearm_r: FloatProperty(**_calibrated_length("Forearm R", "elbow to wrist, right"))
+    thigh_l: FloatProperty(**_calibrated_length("Thigh L", "hip to knee, left"))
+    shin_l: FloatProperty(**_calibrated_length("Shin L", "knee to ankle, left"))
+    thigh_r: FloatProperty(**_calibrated_length("Thigh R", "hip to knee, right"))
+    shin_r: FloatProperty(**_calibrated_length("Shin R", "knee to ankle, right"))
+    spine_length: FloatProperty(**_calibrated_length("Spine", "pelvis to the base of the neck"))
+    ik_calibrated_reach: BoolProperty(
+        name="Reach from Calibration", default=False,
+        description="Measure the IK reach against the T-pose limb lengths instead of each frame's measured "
+                    "segments (off by default: on simulated Kinect data the measured segments follow the "
+                    "true reach better, since they shrink with a foreshortened limb)")
 
 
 class KinectTake(bpy.types.PropertyGroup):

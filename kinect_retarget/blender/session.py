@@ -32,6 +32,7 @@ import bpy
 import numpy as np
 
 from ..core.coords import CameraPose, default_pose, pose_from_floor
+from ..core.ik import SEGMENTS
 from ..core.skeleton import Frame, TakeHeader, canonical_from_joint_set
 from ..core.slots import DEFAULT_RELEASE_AFTER, MAX_SLOTS, SlotBinder
 from ..errors import ConfigError, ReaderError, RigError
@@ -41,6 +42,10 @@ from . import capture_backends as backends
 LATENCY_SAMPLES = 4096
 FPS_WINDOW = 2.0  # seconds over which the status line's rates are averaged
 HISTORY_FRAMES = 45  # newest canonical frames kept per slot for calibration (1.5 s at 30 fps)
+
+
+CALIBRATION_KEYS = ("shoulder_width", "hip_width", "performer_hip_height", "turn_low", "turn_high") + tuple(SEGMENTS)
+"""What Calibrate stores on a slot (``props.KinectSlot``), metres; 0 there = not calibrated."""
 
 
 @dataclass
@@ -62,6 +67,7 @@ class SlotConfig:
     ik_legs: bool = True
     ik_spine: bool = False
     ik_influence: float = 1.0
+    ik_calibrated_reach: bool = False
     show_overlay: bool = False
     calibration: dict = field(default_factory=dict)
     mode: str = "pose"  # "pose": joint-by-joint mapping; "actions": recognised actions play the rig's Actions
@@ -74,8 +80,7 @@ class SlotConfig:
         """From a ``props.KinectSlot``; ``ConfigError`` naming the slot when it has no armature."""
         if slot.armature is None:
             raise ConfigError("a performer slot has no armature; pick one in the Kinect sidebar or remove the slot")
-        calib = {k: getattr(slot, k) for k in ("shoulder_width", "hip_width", "performer_hip_height",
-                                               "turn_low", "turn_high") if getattr(slot, k) > 0}
+        calib = {k: getattr(slot, k) for k in CALIBRATION_KEYS if getattr(slot, k) > 0}
         kw = {k: getattr(slot, k) for k in cls.__dataclass_fields__
               if k not in ("armature", "calibration", "actions", "idle_action")}
         from .actions_live import bindings_from_props

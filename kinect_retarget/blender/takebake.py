@@ -19,6 +19,7 @@ from typing import Sequence
 import bpy
 import numpy as np
 
+from ..core.ik import SEGMENTS, calibrate_lengths
 from ..core.skeleton import HAND_LASSO, J, NOT_TRACKED, Take, canonical_from_joint_set
 from ..core.slots import DEFAULT_RELEASE_AFTER, SlotBinder
 from ..errors import ConfigError, FormatError, KinectRetargetError, NotImplementedYet, RigError
@@ -376,6 +377,66 @@ def add_take_to_browser(settings, path: str | os.PathLike) -> None:
     settings.active_take = list(settings.takes).index(entry)
 
 
+def rename_take(entry, new_name: str) -> Path:
+    """Rename the take file of browser ``entry`` (a ``props.KinectTake``) to ``new_name`` + ``.krec``.
+
+    The take stays in its folder and keeps the ``.krec`` extension (a ``.krec``
+    typed in the name is not doubled); its ``NAME.truth.npz`` sidecar (SPEC §12)
+    moves with it. Refused, with nothing changed, when the name is empty or holds a
+    path separator, when a file of the new name exists, or while the take is being
+    recorded. The entry's file path (blend-relative if it was) and name follow.
+    Returns the new path.
+    """
+    stem = new_name.strip()
+    if stem.lower().endswith(".krec"):
+        stem = stem[: -len(".krec")].rstrip()
+    if not stem or any(c in stem for c in "/\\:") or stem in (".", ".."):
+        raise ConfigError(f"{new_name!r} cannot name a take file; use a plain name without / \\ or :")
+    old = Path(bpy.path.abspath(entry.filepath))
+    new = old.with_name(stem + ".krec")
+    if new == old:
+        return old
+    if not old.is_file():
+        raise FormatError("the take file is not there any more; refresh the take list", path=old)
+    if Path(str(old) + RECORDING_MARKER).exists():
+        raise ConfigError(f"{old.name} is being recorded (or was cut off by a crash: recover it first); "
+                          "rename it afterwards")
+    moves = [(old, new)]
+    truth_old, truth_new = old.with_name(old.stem + ".truth.npz"), new.with_name(stem + ".truth.npz")
+    if truth_old.is_file():
+        moves.append((truth_old, truth_new))
+    for _src, dst in moves:
+        if dst.exists():
+            raise ConfigError(f"{dst} already exists; pick another name (takes are never overwritten)")
+    done = []
+    try:
+        for src, dst in moves:
+            _move_without_overwriting(src, dst)
+            done.append((src, dst))
+    except OSError as e:
+        for src, dst in reversed(done):
+            os.replace(dst, src)
+        raise ConfigError(f"cannot rename {old.name} to {new.name}: {e}") from None
+    relative = entry.filepath.startswith("//")
+    entry.filepath = bpy.path.relpath(str(new)) if relative else str(new)
+    entry.name = stem
+    return new
+
+
+def _move_without_overwriting(src: Path, dst: Path) -> None:
+    """``src`` → ``dst`` on the same volume; ``FileExistsError`` if ``dst`` appeared meanwhile."""
+    try:
+        os.link(src, dst)  # fails if dst exists: no window for an overwrite
+    except FileExistsError:
+        raise
+    except OSError:  # no hard links here (FAT, some network shares): check, then rename
+        if dst.exists():
+            raise FileExistsError(f"{dst} exists") from None
+        os.rename(src, dst)
+        return
+    os.unlink(src)
+
+
 def active_take_path(settings) -> str | None:
     if not settings.takes:
         return None
@@ -452,7 +513,13 @@ def scrub_active_take(scene, time_s: float) -> None:
 
 
 def calibrate(scene, mode: str, session) -> int:
-    """Calibrate every slot with a live body (``tpose``) or from the active take (``turn``); returns the count."""
+    """Calibrate every slot with a live body (``tpose``) or from the active take (``turn``); returns the count.
+
+    T-pose: from the slot's recent history (``session.HISTORY_FRAMES``), the frontal shoulder and
+    hip widths (they become the turning filter's ``d_max``), the pelvis height (σ) and the limb
+    lengths of ``core.ik.SEGMENTS`` (median over the frames where both joints are tracked).
+    Turn: the turning thresholds from the active take's width curve (two-threshold Otsu).
+    """
     from ..core.turning import image_width, otsu_two_thresholds
 
     settings = scene.kinect
@@ -472,6 +539,9 @@ def calibrate(scene, mode: str, session) -> int:
             slot.hip_width = float(np.nanmedian([image_width(p, hips) for p in positions]))
             world = session.camera.apply(positions)
             slot.performer_hip_height = float(np.nanmedian(world[:, J["SpineBase"], 2]))
+            lengths = calibrate_lengths(world, states)
+            for name in SEGMENTS:  # a segment never tracked in the T-pose is left uncalibrated (0)
+                setattr(slot, name, lengths.get(name, 0.0))
             done += 1
         if not done:
             raise ConfigError("nobody is in view: stand facing the sensor in a T-pose and calibrate again")

@@ -20,11 +20,18 @@ two legs), where the character's IK target and pole should be:
 * **hands**: Kinect v2 hand states become finger curls (open, fist, lasso),
   eased over ``curl_time_s``.
 
+``IKTargets.update`` advances one frame (live); ``IKTargets.update_take`` a
+whole take, with the stateless steps (reach, poles, torso push, reach limits)
+vectorised over its frames and only the state machine (holds, glides, foot
+contact, root lift, curls) frame by frame — the same targets either way.
+``calibrate_lengths`` measures the performer's limb lengths from a T-pose.
+
 Positions are Blender world metres; times seconds.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from functools import lru_cache
 
@@ -41,6 +48,49 @@ LIMBS = {
     "leg.R": ("HipRight", "KneeRight", "AnkleRight"),
 }
 FINGERS = ("thumb", "index", "middle", "ring", "pinky")
+# Segments a T-pose calibrates (performer limb lengths), joint pairs from base to tip.
+SEGMENTS = {
+    "upper_arm_l": ("ShoulderLeft", "ElbowLeft"), "forearm_l": ("ElbowLeft", "WristLeft"),
+    "upper_arm_r": ("ShoulderRight", "ElbowRight"), "forearm_r": ("ElbowRight", "WristRight"),
+    "thigh_l": ("HipLeft", "KneeLeft"), "shin_l": ("KneeLeft", "AnkleLeft"),
+    "thigh_r": ("HipRight", "KneeRight"), "shin_r": ("KneeRight", "AnkleRight"),
+    "spine_length": ("SpineBase", "SpineShoulder"),
+}
+# Which calibrated segments are each limb chain's (upper, lower).
+CHAIN_SEGMENTS = {"arm.L": ("upper_arm_l", "forearm_l"), "arm.R": ("upper_arm_r", "forearm_r"),
+                  "leg.L": ("thigh_l", "shin_l"), "leg.R": ("thigh_r", "shin_r")}
+MIN_CALIBRATION_FRAMES = 5  # a segment needs both joints tracked in at least this many frames
+
+
+def calibrate_lengths(positions: np.ndarray, states: np.ndarray, *, min_frames: int = MIN_CALIBRATION_FRAMES
+                      ) -> dict[str, float]:
+    """The performer's segment lengths (``SEGMENTS`` keys, metres) from a T-pose history.
+
+    ``positions (F, 25, 3)`` metres in any rigid frame (camera or world), ``states (F, 25)``.
+    Each length is the median over the frames where both of its joints are tracked and
+    finite; a segment with fewer than ``min_frames`` such frames is left out.
+    """
+    p = np.asarray(positions, dtype=np.float64)
+    st = np.asarray(states)
+    out = {}
+    for name, (a, b) in SEGMENTS.items():
+        ok = (st[:, J[a]] >= TRACKED) & (st[:, J[b]] >= TRACKED)
+        ok &= np.isfinite(p[:, J[a]]).all(-1) & np.isfinite(p[:, J[b]]).all(-1)
+        if ok.sum() >= min_frames:
+            out[name] = float(np.median(_vnorm(p[ok, J[b]] - p[ok, J[a]])))
+    return out
+
+
+def performer_lengths(calibration: dict) -> dict[str, tuple[float, float]]:
+    """Per limb chain the performer's ``(upper, lower)`` lengths from calibrated segments (``SEGMENTS``
+    keys; 0 or missing = not calibrated, and the chain is left out)."""
+    out = {}
+    for chain, (upper, lower) in CHAIN_SEGMENTS.items():
+        u, l = float(calibration.get(upper) or 0.0), float(calibration.get(lower) or 0.0)
+        if u > 0.0 and l > 0.0:
+            out[chain] = (u, l)
+    return out
+
 # Finger curl (0 straight … 1 fist) per hand state; lasso is Kinect's two-finger pointing pose.
 CURL = {
     HAND_OPEN: np.zeros(5),
@@ -75,6 +125,11 @@ class IKSettings:
     seated: bool = False
     curl_time_s: float = 0.12
     min_state: int = TRACKED         # joints below this state hold their chain
+    # Reach = captured base→tip distance over the performer's limb length: this frame's measured
+    # segments (False, the default) or the T-pose's calibrated lengths where there are some (True).
+    # On the simulated Kinect (docs/USER_GUIDE.md, calibration) the measured segments follow the true
+    # reach better: they shrink with the limb when the sensor foreshortens it side-on.
+    reach_from_calibration: bool = False
 
 
 @dataclass
@@ -102,7 +157,7 @@ class FootContact:
         if self._last is not None and t > self._last[0]:
             v = _norm((ankle[:2] - self._last[1][:2])) / (t - self._last[0])
             vz = abs(ankle[2] - self._last[1][2]) / (t - self._last[0])
-            self.speed = 0.6 * self.speed + 0.4 * float(np.hypot(v, vz))
+            self.speed = 0.6 * self.speed + 0.4 * math.hypot(v, vz)
         self._last = (t, ankle.copy())
         h = float(ankle[2] - standing_height)
         if self.in_contact:
@@ -137,26 +192,78 @@ def min_reach(lengths: tuple[float, float], max_flexion_deg: float = 140.0) -> f
     return float(np.sqrt(max(u * u + l * l - 2 * u * l * np.cos(inner), 0.0)))
 
 
+def _vnorm(v: np.ndarray) -> np.ndarray:
+    """Lengths of vectors ``v (..., 3)``: ``(...)``."""
+    return np.sqrt((v * v).sum(-1))
+
+
+def _vunit(v: np.ndarray) -> np.ndarray:
+    """``v (..., 3)`` scaled to unit length; vectors shorter than 1e-9 become zero."""
+    n = _vnorm(v)
+    ok = n > 1e-9
+    return np.where(ok[..., None], v / np.where(ok, n, 1.0)[..., None], 0.0)
+
+
+def _min_reaches(lengths: np.ndarray) -> np.ndarray:
+    """``min_reach`` of every row of ``lengths (..., 2)``: ``(...)`` (cached per distinct table)."""
+    key = (lengths.shape, lengths.tobytes())
+    low = _MIN_REACH_TABLES.get(key)
+    if low is None:
+        if len(_MIN_REACH_TABLES) > 64:
+            _MIN_REACH_TABLES.clear()
+        flat = [min_reach((float(u), float(l))) for u, l in lengths.reshape(-1, 2)]
+        low = _MIN_REACH_TABLES[key] = np.array(flat).reshape(lengths.shape[:-1])
+    return low
+
+
+_MIN_REACH_TABLES: dict = {}
+
+
+def reach_targets(char_base: np.ndarray, char_lengths, base: np.ndarray, mid: np.ndarray, tip: np.ndarray,
+                  performer_length=None) -> tuple[np.ndarray, np.ndarray]:
+    """``reach_target`` for many frames (and limbs) at once: positions ``(..., 3)`` world metres.
+
+    ``char_lengths``: ``(upper, lower)`` or an array ``(..., 2)`` broadcasting against
+    the positions' leading axes (one row per limb); ``performer_length``: the
+    performer's calibrated limb length (upper + lower, metres, from a T-pose), a
+    number or an array like the leading axes, NaN or None where not calibrated —
+    there each frame's own segment lengths are summed, which shrink when a joint is
+    inferred or noisy and make the reach jump.
+    """
+    lengths = np.asarray(char_lengths, dtype=np.float64)
+    upper_len, lower_len = lengths[..., 0], lengths[..., 1]
+    upper = mid - base
+    performer_len = _vnorm(upper) + _vnorm(tip - mid)
+    if performer_length is not None:
+        calibrated = np.asarray(performer_length, dtype=np.float64)
+        performer_len = np.where(np.isfinite(calibrated), calibrated, performer_len)
+    d = tip - base
+    reach = np.minimum(_vnorm(d) / np.maximum(performer_len, 1e-6), 1.0)
+    direction = _vunit(d)
+    low = _min_reaches(lengths)
+    target = char_base + direction * np.maximum(reach * (upper_len + lower_len), low)[..., None]
+    along_len = (upper * direction).sum(-1)
+    bend = _vunit(upper - along_len[..., None] * direction)
+    straight = ~bend.any(-1)
+    bend[straight] = (0.0, -1.0, 0.0)  # straight limb: any pole in front keeps the plane stable
+    along = along_len / np.maximum(_vnorm(upper), 1e-6)
+    pole = char_base + direction * (along * upper_len)[..., None] + bend * upper_len[..., None]
+    return target, pole
+
+
 def reach_target(char_base: np.ndarray, char_lengths: tuple[float, float], base: np.ndarray, mid: np.ndarray,
-                 tip: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                 tip: np.ndarray, performer_length: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """``(target, pole)`` for a two-bone limb: the captured direction and reach on the character's lengths.
 
-    The pole sits beyond the character's middle joint along the captured bend
+    The reach is the captured base→tip distance over the performer's limb
+    length (``performer_length`` when calibrated, else this frame's upper +
+    lower segment), applied to the character's limb from ``char_base``. The
+    pole sits beyond the character's middle joint along the captured bend
     direction (perpendicular to base→tip), one upper-limb length away.
     """
-    performer_len = _norm(mid - base) + _norm(tip - mid)
-    d = tip - base
-    reach = min(_norm(d) / max(performer_len, 1e-6), 1.0)
-    direction = _unit(d)
-    total = char_lengths[0] + char_lengths[1]
-    target = char_base + direction * max(reach * total, min_reach(char_lengths))
-    bend = (mid - base) - np.dot(mid - base, direction) * direction
-    bend = _unit(bend)
-    if not bend.any():
-        bend = np.array([0.0, -1.0, 0.0])  # straight limb: any pole in front keeps the plane stable
-    along = np.dot(mid - base, direction) / max(_norm(mid - base), 1e-6)
-    pole = char_base + direction * along * char_lengths[0] + bend * char_lengths[0]
-    return target, pole
+    rows = [np.asarray(v, dtype=np.float64)[None] for v in (char_base, base, mid, tip)]
+    target, pole = reach_targets(rows[0], char_lengths, *rows[1:], performer_length=performer_length)
+    return target[0], pole[0]
 
 
 def _lift_needed(hip: np.ndarray, foot: np.ndarray, lengths: tuple[float, float]) -> float:
@@ -169,7 +276,7 @@ def _lift_needed(hip: np.ndarray, foot: np.ndarray, lengths: tuple[float, float]
     h = _norm((hip - foot)[:2])
     if h >= low:
         return 0.0
-    need = foot[2] + np.sqrt(low * low - h * h) - hip[2]
+    need = foot[2] + math.sqrt(low * low - h * h) - hip[2]
     return float(max(need, 0.0))
 
 
@@ -179,7 +286,7 @@ def _drop_needed(hip: np.ndarray, foot: np.ndarray, lengths: tuple[float, float]
     h = _norm((hip - foot)[:2])
     if _norm(hip - foot) <= full or h >= full:
         return 0.0
-    return float(min(foot[2] + np.sqrt(full * full - h * h) - hip[2], 0.0))
+    return float(min(foot[2] + math.sqrt(full * full - h * h) - hip[2], 0.0))
 
 
 def _keep_reachable(base: np.ndarray, target: np.ndarray, lengths: tuple[float, float], *,
@@ -203,7 +310,7 @@ def _keep_reachable(base: np.ndarray, target: np.ndarray, lengths: tuple[float, 
     hn = _norm(h)
     direction = h / hn if hn > 1e-6 else np.array([0.0, -1.0])
     out = target.copy()
-    out[:2] = base[:2] + direction * np.sqrt(low * low - dz * dz)
+    out[:2] = base[:2] + direction * math.sqrt(low * low - dz * dz)
     return out
 
 
@@ -227,6 +334,41 @@ def flat_on_floor(rotation: np.ndarray, ankle: np.ndarray, points: np.ndarray, f
     return r
 
 
+def flat_on_floor_many(rotations: np.ndarray, ankles: np.ndarray, points: np.ndarray, floor_z: float) -> np.ndarray:
+    """``flat_on_floor`` for ``rotations (F, 3, 3)`` at ``ankles (F, 3)`` at once: ``(F, 3, 3)``.
+
+    The same pitch steps; a frame whose foot is clear (or nearly vertical) stops changing, as in the scalar loop.
+    """
+    r = np.array(rotations, dtype=np.float64)
+    ankles = np.asarray(ankles, dtype=np.float64)
+    points = np.asarray(points, dtype=np.float64)
+    active = np.ones(len(r), dtype=bool)
+    rows = np.arange(len(r))
+    for _ in range(4):
+        tips = ankles[:, None, :] + np.einsum("kj,fij->fki", points, r)  # (F, K, 3)
+        low = tips[rows, np.argmin(tips[..., 2], axis=1)]
+        dip = floor_z - low[:, 2]
+        d = low - ankles
+        reach = _vnorm(d[:, :2])
+        active &= (dip > 1e-4) & (reach >= 1e-3)
+        if not active.any():
+            break
+        k = np.flatnonzero(active)
+        axis = np.stack([-d[k, 1], d[k, 0], np.zeros(len(k))], axis=-1) / reach[k, None]
+        r[k] = _axis_angles(axis, -np.arcsin(np.minimum(dip[k] / reach[k], 1.0))) @ r[k]
+    return r
+
+
+def _axis_angles(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """Rotation matrices ``(N, 3, 3)`` about unit ``axis (N, 3)`` by ``angle (N,)`` radians."""
+    x, y, z = axis[:, 0], axis[:, 1], axis[:, 2]
+    c, s = np.cos(angle), np.sin(angle)
+    C = 1.0 - c
+    return np.stack([np.stack([c + x * x * C, x * y * C - z * s, x * z * C + y * s], -1),
+                     np.stack([y * x * C + z * s, c + y * y * C, y * z * C - x * s], -1),
+                     np.stack([z * x * C - y * s, z * y * C + x * s, c + z * z * C], -1)], axis=1)
+
+
 def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
     x, y, z = axis
     c, s, C = np.cos(angle), np.sin(angle), 1.0 - np.cos(angle)
@@ -238,7 +380,7 @@ def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
 def push_out_of_capsule(point: np.ndarray, a: np.ndarray, b: np.ndarray, radius: float) -> np.ndarray:
     """``point`` moved to the surface of the capsule a–b of ``radius`` when it is inside it."""
     ab = b - a
-    s = np.clip(np.dot(point - a, ab) / max(np.dot(ab, ab), 1e-12), 0.0, 1.0)
+    s = min(max(float(np.dot(point - a, ab)) / max(float(np.dot(ab, ab)), 1e-12), 0.0), 1.0)
     closest = a + s * ab
     off = point - closest
     d = _norm(off)
@@ -249,23 +391,104 @@ def push_out_of_capsule(point: np.ndarray, a: np.ndarray, b: np.ndarray, radius:
     return closest + off / d * radius
 
 
+def push_out_of_capsules(points: np.ndarray, a: np.ndarray, b: np.ndarray, radius: float) -> np.ndarray:
+    """``push_out_of_capsule`` for many frames: ``points``, ``a``, ``b`` ``(N, 3)``."""
+    ab = b - a
+    s = np.minimum(np.maximum(((points - a) * ab).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-12), 0.0), 1.0)
+    closest = a + s[:, None] * ab
+    off = points - closest
+    d = _vnorm(off)
+    inside = d < radius
+    centre = inside & (d < 1e-9)
+    off[centre] = (0.0, -1.0, 0.0)
+    d[centre] = 1.0
+    out = points.copy()
+    out[inside] = closest[inside] + off[inside] / d[inside, None] * radius
+    return out
+
+
+def keep_reachable_many(base: np.ndarray, target: np.ndarray, lengths: tuple[float, float], *,
+                        keep_height: bool = False) -> np.ndarray:
+    """``_keep_reachable`` for many frames: ``base``, ``target`` ``(N, 3)``."""
+    d = target - base
+    n = _vnorm(d)
+    low = min_reach(tuple(lengths))
+    out = target.copy()
+    short = n < low
+    if not short.any():
+        return out
+    if not keep_height:
+        safe = np.where(n > 1e-9, n, 1.0)[:, None]
+        direction = np.where((n > 1e-9)[:, None], d / safe, np.array([0.0, -1.0, 0.0]))
+        out[short] = base[short] + direction[short] * low
+        return out
+    dz = d[:, 2]
+    move = short & (np.abs(dz) < low)
+    h = d[:, :2]
+    hn = _vnorm(h)
+    direction = np.where((hn > 1e-6)[:, None], h / np.where(hn > 1e-6, hn, 1.0)[:, None], np.array([0.0, -1.0]))
+    out[move, :2] = base[move, :2] + direction[move] * np.sqrt(np.maximum(low * low - dz[move] ** 2, 0.0))[:, None]
+    return out
+
+
+SPINE_JOINTS = ("SpineBase", "SpineShoulder")
+_UP = np.array([0.0, 0.0, 1.0])
+
+
+@dataclass
+class RawTargets:
+    """The stateless part of every chain's target over ``F`` frames, computed in numpy at once.
+
+    ``limbs[chain] = (target (F, 3), pole (F, 3), valid (F,), tip_z (F,), gain (F,))``: the
+    reach-normalised target and pole from the character's (unlifted) base, where the captured
+    joints are finite; legs also carry the captured ankle height and the character/performer
+    leg-length ratio for grounding. ``seated[leg] = (target (F, 3), pole (F, 3))``.
+    ``spine = (direction (F, 3) unit pelvis→chest, valid (F,))``. ``tracked[chain] (F,)``:
+    every joint of the chain at least ``min_state``.
+    """
+
+    limbs: dict
+    seated: dict
+    spine: tuple | None
+    tracked: dict
+
+    def frame(self, f: int) -> dict:
+        """Frame ``f``'s raw targets per chain (rows, to be copied before they are changed), None where absent."""
+        out: dict = {}
+        for chain, (target, pole, valid, tip_z, gain) in self.limbs.items():
+            out[chain] = (target[f], pole[f], float(tip_z[f]), float(gain[f])) if valid[f] else None
+        for chain, (target, pole) in self.seated.items():
+            out[f"{chain} seated"] = (target[f], pole[f])
+        if self.spine is not None and self.spine[1][f]:
+            out["spine"] = self.spine[0][f]
+        return out
+
+
 class IKTargets:
     """One performer's IK targets, frame after frame (state: holds, foot locks, curls).
 
     ``char_lengths``: per limb chain ``(upper, lower)`` lengths of the character in metres;
-    ``scale``: character height / performer height (σ), for spine and torso sizes.
+    ``scale``: character height / performer height (σ), for spine and torso sizes;
+    ``performer_lengths``: per limb chain the performer's calibrated ``(upper, lower)``
+    lengths in metres (a T-pose), used for the reach instead of each frame's measured segments.
+
+    ``update`` advances one frame (live); ``update_take`` a whole take, its stateless
+    part vectorised over the frames — both run the same state machine on the same raw
+    targets, so a take gives the targets of ``update`` called frame after frame.
     """
 
     def __init__(self, char_lengths: dict[str, tuple[float, float]], settings: IKSettings | None = None,
-                 *, scale: float = 1.0):
+                 *, scale: float = 1.0, performer_lengths: dict[str, tuple[float, float]] | None = None):
         self.lengths = char_lengths
         self.s = settings or IKSettings()
         self.scale = scale
+        self.performer_lengths = dict(performer_lengths or {})
         self.reset()
 
     def reset(self) -> None:
         self._t: float | None = None
         self.root_lift = 0.0
+        self.leg_lift = {"leg.L": 0.0, "leg.R": 0.0}
         self.contacts = {c: FootContact(self.s) for c in ("leg.L", "leg.R")}
         self._locks: dict[str, np.ndarray | None] = {"leg.L": None, "leg.R": None}
         self._release: dict[str, _Blend | None] = {"leg.L": None, "leg.R": None}
@@ -274,8 +497,53 @@ class IKTargets:
         self._ankle_floor: dict[str, float | None] = {"leg.L": None, "leg.R": None}
         self.curl = {"left": _Blend(np.zeros(5)), "right": _Blend(np.zeros(5))}
 
-    def _tracked(self, states: np.ndarray, names) -> bool:
-        return bool(all(states[J[n]] >= self.s.min_state for n in names))
+    def _performer_length(self, chain: str) -> float | None:
+        """The calibrated limb length the reach divides by, None: each frame's measured segments."""
+        if not self.s.reach_from_calibration:
+            return None
+        lengths = self.performer_lengths.get(chain)
+        if lengths is None or not all(np.isfinite(lengths)) or sum(lengths) <= 0.05:
+            return None
+        return float(sum(lengths))
+
+    # ------------------------------------------------------------ stateless part, vectorised
+
+    def raw_targets(self, joints: np.ndarray, states: np.ndarray, char_bases: dict[str, np.ndarray]) -> RawTargets:
+        """``RawTargets`` for ``joints (F, 25, 3)`` character space, ``states (F, 25)`` and the
+        character's FK ``char_bases`` (each ``(F, 3)``, keys as in ``update``). All limbs of all
+        frames go through one ``reach_targets`` call."""
+        tracked = {}
+        for chain in CHAINS:
+            idx = [J[n] for n in LIMBS.get(chain, SPINE_JOINTS)]
+            tracked[chain] = (states[:, idx] >= self.s.min_state).all(-1)
+        chains = [c for c in LIMBS if c in char_bases]
+        limbs, seated = {}, {}
+        if chains:
+            ids = np.array([[J[n] for n in LIMBS[c]] for c in chains])  # (L, 3) base, mid, tip
+            base_j, mid_j, tip_j = joints[:, ids[:, 0]], joints[:, ids[:, 1]], joints[:, ids[:, 2]]  # (F, L, 3)
+            valid = (np.isfinite(base_j).all(-1) & np.isfinite(mid_j).all(-1) & np.isfinite(tip_j).all(-1))
+            lengths = np.array([self.lengths[c] for c in chains], dtype=np.float64)  # (L, 2)
+            calibrated = np.array([self._performer_length(c) or np.nan for c in chains])
+            char_base = np.stack([char_bases[c] for c in chains], axis=1)
+            target, pole = reach_targets(char_base, lengths, base_j, mid_j, tip_j, performer_length=calibrated)
+            measured = _vnorm(mid_j - base_j) + _vnorm(tip_j - mid_j)
+            performer_leg = np.where(np.isfinite(calibrated), calibrated, measured)
+            gain = lengths.sum(-1) / np.maximum(performer_leg, 1e-6)
+            fwd = np.array([0.0, -1.0, 0.0])
+            for k, chain in enumerate(chains):
+                limbs[chain] = (target[:, k], pole[:, k], valid[:, k], tip_j[:, k, 2], gain[:, k])
+                if chain.startswith("leg"):
+                    upper, lower = self.lengths[chain]
+                    knee = char_bases[chain] + fwd * upper
+                    seated[chain] = (knee + np.array([0.0, 0.0, -lower]), knee + fwd * upper)
+        spine = None
+        if "spine" in char_bases and "pelvis" in char_bases:
+            pel, chest = joints[:, J["SpineBase"]], joints[:, J["SpineShoulder"]]
+            valid = np.isfinite(pel).all(-1) & np.isfinite(chest).all(-1)
+            spine = (_vunit(chest - pel), valid)
+        return RawTargets(limbs, seated, spine, tracked)
+
+    # ------------------------------------------------------------ per frame
 
     def update(self, t: float, joints: np.ndarray, states: np.ndarray, char_bases: dict[str, np.ndarray],
                *, floor_z: float = 0.0, ankle_height: float = 0.08, hands: tuple[int, int] | None = None,
@@ -288,27 +556,84 @@ class IKTargets:
         ``"spine"`` → the character's chest position; ``char_spine``: the
         character's pelvis and chest (for the torso capsule).
         """
+        bases1 = {k: np.asarray(v, dtype=np.float64)[None] for k, v in char_bases.items() if np.ndim(v) == 1}
+        raw = self.raw_targets(np.asarray(joints, dtype=np.float64)[None], np.asarray(states)[None], bases1)
+        tracked = {c: bool(raw.tracked[c][0]) for c in CHAINS}
+        return self._advance(t, raw.frame(0), tracked, char_bases, floor_z, ankle_height, hands, char_spine)
+
+    def update_take(self, times: np.ndarray, joints: np.ndarray, states: np.ndarray, char_bases: dict[str, np.ndarray],
+                    *, floor_z: float = 0.0, ankle_height: float = 0.08, hands: np.ndarray | None = None,
+                    char_spine: tuple[np.ndarray, np.ndarray] | None = None):
+        """``update`` for every frame of a take: ``times (F,)`` s, ``joints (F, 25, 3)``, ``states (F, 25)``,
+        ``char_bases`` ``{key: (F, 3)}``, ``hands (F, 2)`` or None, ``char_spine`` ``((F, 3), (F, 3))`` or None.
+
+        Returns ``(targets: list of F dicts as update gives, root_lift (F,) m, curls (F, 2, 5))``.
+        """
+        raw = self.raw_targets(joints, states, char_bases)
+        F = len(times)
+        tracked_rows = np.stack([raw.tracked[c] for c in CHAINS], axis=1).tolist()
+        keys = [k for k, v in char_bases.items() if np.ndim(v) == 2]
+        out, lifts, curls = [], np.zeros(F), np.zeros((F, 2, 5))
+        leg_lifts = {"leg.L": np.zeros(F), "leg.R": np.zeros(F)}
+        for f in range(F):
+            bases = {k: char_bases[k][f] for k in keys}
+            spine = None if char_spine is None else (char_spine[0][f], char_spine[1][f])
+            out.append(self._advance(float(times[f]), raw.frame(f), dict(zip(CHAINS, tracked_rows[f])), bases,
+                                     floor_z, ankle_height, None if hands is None else tuple(hands[f]), spine,
+                                     finish=False))
+            lifts[f] = self.root_lift
+            for leg in leg_lifts:
+                leg_lifts[leg][f] = self.leg_lift[leg]
+            curls[f] = (self.curl["left"].value, self.curl["right"].value)
+        self._finish_take(out, {"arm.L": lifts, "arm.R": lifts, **leg_lifts}, char_bases, char_spine)
+        return out, lifts, curls
+
+    def _finish_take(self, targets: list[dict], lifts: dict[str, np.ndarray], char_bases: dict, char_spine) -> None:
+        """The torso push (arms) and the reach limits (limbs) over a whole take, vectorised (``_advance``).
+
+        ``lifts[chain] (F,)``: the root lift each chain's frame saw (a left leg's, before the right leg's).
+        """
+        for chain in LIMBS:
+            frames = [f for f, tg in enumerate(targets) if chain in tg]
+            if not frames or chain not in char_bases:
+                continue
+            points = np.array([targets[f][chain].target for f in frames])
+            lift = np.zeros((len(frames), 3))
+            lift[:, 2] = lifts[chain][frames]
+            if chain.startswith("arm") and char_spine is not None:
+                pelvis, chest = char_spine[0][frames] + lift, char_spine[1][frames] + lift
+                points = push_out_of_capsules(points, pelvis, chest, self.s.torso_radius * self.scale)
+            points = keep_reachable_many(char_bases[chain][frames] + lift, points, self.lengths[chain],
+                                         keep_height=chain.startswith("leg"))
+            for k, f in enumerate(frames):
+                targets[f][chain].target = points[k]
+
+    def _advance(self, t: float, raw: dict, tracked: dict, char_bases: dict, floor_z: float, ankle_height: float,
+                 hands, char_spine, *, finish: bool = True) -> dict[str, ChainTarget]:
+        """The state machine over one frame: holds and glides, foot locks, root lift, torso, reach limits, curls.
+
+        ``finish=False`` leaves out the torso push and the reach limits, which change this frame's
+        targets only (no state): ``update_take`` applies them to all frames at once (``_finish_take``).
+        """
         dt = 0.0 if self._t is None else max(t - self._t, 0.0)
         self._t = t
         out: dict[str, ChainTarget] = {}
         bases = dict(char_bases)
         self.root_lift = 0.0
+        self.leg_lift = {"leg.L": 0.0, "leg.R": 0.0}
+        lift = None
         raises: list[float] = []
         lowers: list[float] = []
         # Legs first: where the planted feet are decides how low the hips may go.
         for chain in ("leg.L", "leg.R", "spine", "arm.L", "arm.R"):
             if chain == "spine" and self.root_lift != 0.0:
-                bases = {k: v + np.array([0.0, 0.0, self.root_lift]) for k, v in bases.items()}
+                lift = np.array([0.0, 0.0, self.root_lift])
+                bases = {k: v + lift for k, v in bases.items()}
                 if char_spine is not None:
-                    char_spine = tuple(v + np.array([0.0, 0.0, self.root_lift]) for v in char_spine)
+                    char_spine = tuple(v + lift for v in char_spine)
             if not self.s.enabled.get(chain, True):
                 continue
-            if chain == "spine":
-                tgt = self._spine(joints, states, bases)
-            elif self.s.seated and chain.startswith("leg"):
-                tgt = self._seated_leg(chain, bases)
-            else:
-                tgt = self._limb(chain, joints, states, bases, floor_z, ankle_height)
+            tgt = self._from_raw(chain, raw, bases, lift, floor_z, ankle_height)
             if tgt is None:  # the body is lost this frame: hold where the chain was
                 held = self._held[chain]
                 if held is None:
@@ -316,7 +641,7 @@ class IKTargets:
                 tgt = ChainTarget(held.target.copy(), None if held.pole is None else held.pole.copy(),
                                   held.influence, held=True)
             else:
-                tgt = self._hold_or_follow(chain, tgt, joints, states, dt)
+                tgt = self._hold_or_follow(chain, tgt, tracked[chain], dt)
             if chain.startswith("leg") and not self.s.seated:
                 tgt = self._foot_lock(chain, t, tgt, dt, floor_z, ankle_height)
                 raises.append(_lift_needed(bases[chain], tgt.target, self.lengths[chain]))
@@ -324,11 +649,13 @@ class IKTargets:
                     lowers.append(_drop_needed(bases[chain], tgt.target, self.lengths[chain]))
                 # Hips too low for a planted foot: lift; too high to reach it: lower (root height from contact).
                 self.root_lift = max(raises) if max(raises) > 0.0 else min(lowers, default=0.0)
-            if chain.startswith("arm") and char_spine is not None:
+            if finish and chain.startswith("arm") and char_spine is not None:
                 radius = self.s.torso_radius * self.scale
                 tgt.target = push_out_of_capsule(tgt.target, char_spine[0], char_spine[1], radius)
-            if chain in LIMBS and chain in bases:
-                base = bases[chain] + (np.array([0.0, 0.0, self.root_lift]) if chain.startswith("leg") else 0.0)
+            if chain.startswith("leg"):
+                self.leg_lift[chain] = self.root_lift  # the hip height this leg's reach limit uses
+            if finish and chain in LIMBS and chain in bases:
+                base = bases[chain] + (_UP * self.root_lift if chain.startswith("leg") else 0.0)
                 tgt.target = _keep_reachable(base, tgt.target, self.lengths[chain], keep_height=chain.startswith("leg"))
             tgt.influence *= float(self.s.influence.get(chain, 1.0))
             out[chain] = tgt
@@ -340,47 +667,38 @@ class IKTargets:
 
     # ------------------------------------------------------------ pieces
 
-    def _limb(self, chain, joints, states, bases, floor_z: float = 0.0, ankle_height: float = 0.08
-              ) -> ChainTarget | None:
-        if chain not in bases:
+    def _from_raw(self, chain: str, raw: dict, bases: dict, lift, floor_z: float, ankle_height: float
+                  ) -> ChainTarget | None:
+        """This frame's live target of ``chain`` from its raw one (None: lost), in the (lifted) ``bases``."""
+        if chain == "spine":
+            direction = raw.get("spine")
+            if direction is None or "spine" not in bases or "pelvis" not in bases:
+                return None
+            length = _norm(bases["spine"] - bases["pelvis"])
+            return ChainTarget(bases["pelvis"] + direction * length, None, 1.0)
+        if self.s.seated and chain.startswith("leg"):
+            seated = raw.get(f"{chain} seated")
+            return None if seated is None else ChainTarget(seated[0].copy(), seated[1].copy(), 1.0)
+        limb = raw.get(chain)
+        if limb is None:
             return None
-        b, m, tip = (joints[J[n]] for n in LIMBS[chain])
-        if not (np.isfinite(b).all() and np.isfinite(m).all() and np.isfinite(tip).all()):
-            return None
-        target, pole = reach_target(bases[chain], self.lengths[chain], b, m, tip)
+        target, pole, tip_z, gain = limb
+        if lift is not None and chain.startswith("arm"):  # the arms hang from the lifted chest
+            target, pole = target + lift, pole + lift
+        else:
+            target, pole = target.copy(), pole.copy()
         if chain.startswith("leg"):
             # Feet are grounded: their height above the floor is the performer's ankle height above
             # its lowest recent value, scaled to the character's legs, whatever the root does.
             low = self._ankle_floor[chain]
-            low = tip[2] if low is None else min(low + 0.001, tip[2])
+            low = tip_z if low is None else min(low + 0.001, tip_z)
             self._ankle_floor[chain] = low
-            performer_leg = _norm(m - b) + _norm(tip - m)
-            gain = sum(self.lengths[chain]) / max(performer_leg, 1e-6)
-            target[2] = floor_z + ankle_height + gain * max(0.0, tip[2] - low)
+            target[2] = floor_z + ankle_height + gain * max(0.0, tip_z - low)
         return ChainTarget(target, pole, 1.0)
 
-    def _spine(self, joints, states, bases) -> ChainTarget | None:
-        if "spine" not in bases or "pelvis" not in bases:
-            return None
-        pel, chest = joints[J["SpineBase"]], joints[J["SpineShoulder"]]
-        if not (np.isfinite(pel).all() and np.isfinite(chest).all()):
-            return None
-        length = _norm(bases["spine"] - bases["pelvis"])
-        return ChainTarget(bases["pelvis"] + _unit(chest - pel) * length, None, 1.0)
-
-    def _seated_leg(self, chain, bases) -> ChainTarget | None:
-        if chain not in bases:
-            return None
-        upper, lower = self.lengths[chain]
-        hip = bases[chain]
-        fwd = np.array([0.0, -1.0, 0.0])
-        knee = hip + fwd * upper
-        return ChainTarget(knee + np.array([0.0, 0.0, -lower]), knee + fwd * upper, 1.0)
-
-    def _hold_or_follow(self, chain, tgt: ChainTarget, joints, states, dt) -> ChainTarget:
-        names = LIMBS.get(chain, ("SpineBase", "SpineShoulder"))
+    def _hold_or_follow(self, chain, tgt: ChainTarget, tracked: bool, dt) -> ChainTarget:
         held = self._held[chain]
-        if not self._tracked(states, names) and held is not None:
+        if not tracked and held is not None:
             self._glide[chain] = None
             return ChainTarget(held.target.copy(), None if held.pole is None else held.pole.copy(),
                                held.influence, held=True)
@@ -393,7 +711,7 @@ class IKTargets:
             if _norm(g.value - tgt.target) < 1e-4:
                 self._glide[chain] = None
         self._held[chain] = ChainTarget(tgt.target.copy(), None if tgt.pole is None else tgt.pole.copy(),
-                                        tgt.influence, held=not self._tracked(states, names))
+                                        tgt.influence, held=not tracked)
         return tgt
 
     def _foot_lock(self, chain, t, tgt: ChainTarget, dt, floor_z, ankle_height) -> ChainTarget:

@@ -13,6 +13,8 @@ bpy = pytest.importorskip("bpy")
 import kinect_retarget  # noqa: E402
 from kinect_retarget.blender import anim, operators, takebake  # noqa: E402
 from kinect_retarget.blender import session as live  # noqa: E402
+from kinect_retarget.blender.session import SlotConfig  # noqa: E402
+from kinect_retarget.core.ik import SEGMENTS  # noqa: E402
 from kinect_retarget.io import read_take  # noqa: E402
 from kinect_retarget.io.krec import read_krec, write_krec  # noqa: E402
 from tests.conftest import SAMPLES  # noqa: E402
@@ -132,6 +134,15 @@ def test_record_stop_bake_through_the_operators(scene):
     assert len(settings.takes) == 1 and settings.takes[0].frames == session.stats.frames_recorded
     bpy.ops.kinect.calibrate(mode="tpose")
     assert settings.slots[0].shoulder_width > 0.1 and settings.slots[0].performer_hip_height > 0.3
+    lengths = {name: getattr(settings.slots[0], name) for name in SEGMENTS}
+    assert all(0.1 < v < 0.7 for v in lengths.values()), lengths  # limb lengths of a person, metres
+    assert abs(lengths["thigh_l"] - lengths["thigh_r"]) < 0.08
+    config = SlotConfig.from_props(settings.slots[0])
+    assert config.calibration["forearm_r"] == lengths["forearm_r"]
+    from kinect_retarget.blender.capture_backends import pipeline_settings
+
+    turning = pipeline_settings(config, session.header).turning  # the T-pose widths seed the turning filter
+    assert turning.frontal_widths == pytest.approx((settings.slots[0].shoulder_width, settings.slots[0].hip_width))
     bpy.ops.kinect.stop_capture()
     settings.bake_push_nla = True
     assert bpy.ops.kinect.bake() == {"FINISHED"}

@@ -189,3 +189,43 @@ def test_hands_free_gesture_and_countdown_start_recording(rig, tmp_path):
     finally:
         session.stop()
     assert read_krec(session.take_path).header.meta["recorded_by"] == "kinect_retarget"
+
+
+def test_rename_take_renames_the_file_safely(rig, tmp_path):
+    kinect_retarget.register()
+    try:
+        settings = bpy.context.scene.kinect
+        first, second = tmp_path / "first.krec", tmp_path / "second.krec"
+        write_krec(first, read_take(NTU))
+        write_krec(second, read_take(NTU))
+        (tmp_path / "first.truth.npz").write_bytes(b"sidecar")
+        takebake.add_take_to_browser(settings, first)
+        takebake.add_take_to_browser(settings, second)
+        settings.active_take = 0
+        entry = settings.takes[0]
+        entry.name = "jump take.krec"  # typed with the extension: not doubled
+        assert bpy.ops.kinect.rename_take() == {"FINISHED"}
+        renamed = tmp_path / "jump take.krec"
+        assert renamed.is_file() and not first.exists()
+        assert (tmp_path / "jump take.truth.npz").read_bytes() == b"sidecar"
+        assert entry.filepath == str(renamed) and entry.name == "jump take"
+        assert len(read_krec(renamed).frames) == entry.frames
+        # Never over another take; nothing changes on a refusal.
+        before = sorted(p.name for p in tmp_path.iterdir())
+        entry.name = "second"
+        with pytest.raises(RuntimeError, match="already exists"):
+            bpy.ops.kinect.rename_take()
+        for bad in ("", "../up", "a/b"):
+            with pytest.raises(kinect_retarget.errors.ConfigError):
+                takebake.rename_take(entry, bad)
+        assert sorted(p.name for p in tmp_path.iterdir()) == before
+        assert read_krec(second).frames and entry.filepath == str(renamed)
+        # A take still being recorded keeps its name.
+        marker = tmp_path / "jump take.krec.recording"
+        marker.write_text("")
+        with pytest.raises(kinect_retarget.errors.ConfigError, match="being recorded"):
+            takebake.rename_take(entry, "later")
+        marker.unlink()
+        assert takebake.rename_take(entry, "later") == tmp_path / "later.krec"
+    finally:
+        kinect_retarget.unregister()

@@ -13,7 +13,7 @@ One ``tick()``:
    the frame's ``meta`` whenever they change);
 3. updates the body → slot binding for each frame in order;
 4. takes the newest body of each live slot, runs the per-performer pipeline
-   for all of them (camera → world, relabel, smoothing, turning filter,
+   for all of them (camera → world, relabel, turning filter, smoothing,
    retarget, root motion), writes the poses, then the IK hook;
 5. updates the statistics and the send-stamp → pose-written latency samples.
 """

@@ -1,8 +1,8 @@
 """One performer's chain from sensor body to character pose: the single place the order of the stages lives.
 
 camera → world (``core.coords.CameraPose``) → back-facing relabel and turning
-jitter smoothing (``core.smoothing``) of the relabelled body → turning filter
-(``core.turning``) → retarget
+turning filter (``core.turning``) on the unsmoothed relabelled body, jitter
+smoothing (``core.smoothing``) of the relabelled body → retarget
 (``core.retarget``) → root motion (``core.rootmotion``). Used by the bake
 command (``run`` over a whole take, retarget batched over every frame) and by
 the live capture session (``step`` a frame at a time); ``process_many``
@@ -10,10 +10,11 @@ batches several performers on the same rig into one retarget call.
 
 SPEC §2/§5: the relabel comes before any temporal filter, so smoothing never
 blends a swapped frame with an unswapped one; the relabel decides on the
-unsmoothed body. The turning filter then reads the smoothed body (SPEC §2's
-order); ``PipelineSettings.turning_on_smoothed = False`` feeds it the
-unsmoothed relabelled body instead (trade-off measured in docs/EVALUATION.md
-"Order of the chain"). SPEC §3: captured
+unsmoothed body. The turning filter reads the unsmoothed relabelled body too
+(it has its own still-performer compensation, and a position smoother's lag
+in front of it costs yaw accuracy); ``PipelineSettings.turning_on_smoothed``
+feeds it the smoothed body as SPEC §2 draws it (trade-off measured in
+docs/EVALUATION.md "Order of the chain"). SPEC §3: captured
 directions are turned by ``filtered − raw`` pelvis yaw (raw = the smoothed
 body's hip line) into character space.
 """
@@ -59,10 +60,10 @@ class PipelineSettings:
     set from the source); ``smoothing``: ``"none"``, ``"holt"`` or ``"one_euro"`` with
     ``smoothing_params``; ``use_root``: write root motion; ``missing``: ``"hold"`` or
     ``"rest"`` for bones whose joints are lost; ``min_state``: the lowest joint state used.
-    ``turning_on_smoothed``: feed the turning filter the smoothed body (default, SPEC §2's
-    order: the root carries less yaw noise) or, when False, the unsmoothed relabelled one (the
-    smoother's lag then cannot delay a very fast spin's yaw, at the price of a noisier root;
-    both measured in docs/EVALUATION.md "Order of the chain").
+    ``turning_on_smoothed``: feed the turning filter the smoothed body (SPEC §2's drawing) instead
+    of the unsmoothed relabelled one (the default: the smoother's lag cannot delay the yaw, which
+    is 2-4x more accurate on the simulated turning takes; the price is a slightly noisier root on
+    one real take; both measured in docs/EVALUATION.md "Order of the chain").
     """
 
     use_filter: bool = True
@@ -75,7 +76,7 @@ class PipelineSettings:
     min_state: int = 1
     swaps_when_back_facing: bool = True
     calibration_frames: int = 30
-    turning_on_smoothed: bool = True
+    turning_on_smoothed: bool = False
 
 
 @dataclass
@@ -159,11 +160,11 @@ class PerformerPipeline:
         return self.camera.apply(p, st)
 
     def _filter_one(self, t: float, p: np.ndarray, st: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float]:
-        """Relabel → smooth → turning filter for one world frame.
+        """Relabel → turning filter, and relabel → smooth, for one world frame.
 
         The relabel decides on the unsmoothed body; the jitter smoother runs on the relabelled
-        positions (per anatomical joint, SPEC §2); the turning filter reads the smoothed body, or
-        the unsmoothed relabelled one with ``turning_on_smoothed=False``. The correction into
+        positions (per anatomical joint, SPEC §2); the turning filter reads the unsmoothed
+        relabelled body, or the smoothed one with ``turning_on_smoothed=True``. The correction into
         character space is measured on the smoothed body it is applied to.
         Returns ``(smoothed positions, states, yaw_deg, correction_deg)``.
         """

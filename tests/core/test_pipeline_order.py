@@ -1,4 +1,4 @@
-"""Order of the performer chain (SPEC §2, §5): relabel on the raw body, smoothing after it, then the turning filter."""
+"""Order of the performer chain (SPEC §2, §5): relabel and turning filter on the raw body, smoothing after the relabel."""
 
 from __future__ import annotations
 
@@ -28,12 +28,12 @@ def turning_take():
 
 
 @pytest.mark.parametrize("smoothing,params", [("one_euro", {}), ("holt", {"preset": "smooth"})])
-def test_unsmoothed_turning_option_keeps_the_smoother_out_of_the_turn(rig, turning_take, smoothing, params):
-    """``turning_on_smoothed=False``: the filter's yaw is the same with any smoother (no lag reaches the turn)."""
+def test_the_smoother_does_not_change_the_turning_decision(rig, turning_take, smoothing, params):
+    """By default the filter's yaw is the same with any smoother: the smoother's lag never reaches the turn."""
     t, yaw, truth, p, st = turning_take
-    plain = PerformerPipeline(rig, PipelineSettings(use_root=False, turning_on_smoothed=False)).run(t, p, st)
-    smooth = PerformerPipeline(rig, PipelineSettings(use_root=False, smoothing=smoothing, smoothing_params=params,
-                                                     turning_on_smoothed=False)).run(t, p, st)
+    plain = PerformerPipeline(rig, PipelineSettings(use_root=False)).run(t, p, st)
+    smooth = PerformerPipeline(rig, PipelineSettings(use_root=False, smoothing=smoothing,
+                                                     smoothing_params=params)).run(t, p, st)
     alone = run_filter(t, p, st, TurningSettings())
     assert np.array_equal(plain.yaw_deg, smooth.yaw_deg)
     assert np.allclose(smooth.yaw_deg, alone["yaw_deg"])
@@ -55,10 +55,10 @@ def test_smoothing_runs_on_relabelled_joints(rig, turning_take):
     assert np.median(err_kept) < 0.05 < np.median(err_swapped)
 
 
-def test_by_default_the_filter_reads_the_smoothed_body(rig, turning_take):
-    """SPEC §2's order (the default): the filter sees the smoothed body, so its yaw differs from the filter alone."""
+def test_the_drawn_order_is_kept_as_an_option(rig, turning_take):
+    """``turning_on_smoothed``: the filter sees the smoothed body, so its yaw differs from the filter alone."""
     t, yaw, truth, p, st = turning_take
-    settings = PipelineSettings(use_root=False, smoothing="one_euro")
+    settings = PipelineSettings(use_root=False, smoothing="one_euro", turning_on_smoothed=True)
     res = PerformerPipeline(rig, settings).run(t, p, st)
     alone = run_filter(t, p, st, TurningSettings())
     assert not np.allclose(res.yaw_deg, alone["yaw_deg"])

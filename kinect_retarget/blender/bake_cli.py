@@ -199,6 +199,8 @@ def bake(input_path, rig_path, *, out, armature: str | None = None, preset: str 
     keyed = list(rig.mapped_names)
     if use_ik and chosen.ik_chains:
         keyed += _apply_ik(obj, rig, take, bodies, results, root_name)
+    else:
+        keyed += _evaluated_keys(obj, rig, results, root_name, report)
 
     scene = bpy.context.scene
     fps = float(take.header.fps) if take.header.fps and take.header.fps > 0 else 30.0
@@ -226,6 +228,27 @@ def bake(input_path, rig_path, *, out, armature: str | None = None, preset: str 
     if fbx is not None:
         summary.outputs.append(_export_fbx(fbx))
     return summary
+
+
+def _evaluated_keys(obj, rig, results: list[TakeResult], root_name, report) -> list[str]:
+    """Rigs whose mapped bones hang off constraint-driven bones (a generated Rigify rig): switch a Rigify
+    rig's limbs to FK (``blender.rigify``), then turn each performer's locals into the ones that, played
+    back WITH the rig's constraints, give the retargeted pose (``results`` edited). Returns the extra
+    bones to key (the correction's followers); none for other rigs."""
+    from . import rigify
+    from .capture_backends import evaluated_take
+    from .pose import writer_for
+
+    changes = rigify.apply_capture_setup(obj)
+    if changes:
+        report(rigify.setup_summary(changes))
+    writer = writer_for(obj, rig, root_bone=root_name)
+    if writer.correction is None:
+        return []
+    for res in results:
+        res.quats = evaluated_take(writer, res.quats, res.root_location if root_name else None)
+    writer.restore_modes()
+    return list(writer.correction.followers)
 
 
 def _apply_ik(obj, rig, take: Take, bodies: list[str], results: list[TakeResult], root_name) -> list[str]:

@@ -76,7 +76,11 @@ class Driver:
     ``bone_names (B,)`` every bone of the rig in hierarchy order (the pipeline's
     quaternion order), ``mapped_names`` the bones the preset drives,
     ``root_bone`` the bone taking root motion (None with root motion off),
-    ``unit_scale`` metres per armature unit.
+    ``unit_scale`` metres per armature unit. A Rigify rig gets its capture
+    set-up when bound (``blender.rigify``; ``setup_note`` says what was
+    switched) and, like any rig whose mapped bones hang off constraint-driven
+    bones, a writer that corrects from the evaluated rig
+    (``pose.EvaluatedCorrection``); its followers are in ``mapped_names``.
     """
 
     def __init__(self, obj, config, header: TakeHeader, camera):
@@ -86,10 +90,13 @@ class Driver:
         from ..core.presets import auto_detect, load_preset
         from ..core.retarget import bind
         from ..core.rootmotion import root_rig_for
-        from .pose import PoseWriter
+        from . import rigify
+        from .pose import writer_for
         from .rest import rest_data
 
         self.object_name = obj.name
+        self.setup_changes = rigify.apply_capture_setup(obj)  # Rigify: limbs to FK, neck/head follow
+        self.setup_note = rigify.setup_summary(self.setup_changes)
         self.rest = rest_data(obj)
         if config.preset in ("", "auto"):
             preset, bone_map, _report = auto_detect(self.rest.bone_names)
@@ -104,7 +111,9 @@ class Driver:
         root = root_rig_for(self.rig) if config.use_root else None
         self.root_bone = None if root is None else self.rest.bone_names[root.index]
         self.unit_scale = self.rest.unit_scale()
-        self.writer = PoseWriter(obj, self.bone_names, driven=self.mapped_names, root_bone=self.root_bone)
+        self.writer = writer_for(obj, self.rig, root_bone=self.root_bone)
+        if self.writer.correction is not None:  # bones turned to follow their mapped bone are keyed too
+            self.mapped_names += self.writer.correction.followers
 
 
 def pipeline_settings(config, header: TakeHeader):
@@ -162,7 +171,23 @@ def run_take(driver: Driver, times: np.ndarray, positions: np.ndarray, states: n
     """A whole take for one performer: ``(quats (N, B, 4), root (N, 3) armature units or None)``."""
     result = driver.pipeline.run(times, positions, states)
     root = result.root_location if driver.root_bone is not None else None
-    return np.asarray(result.quats), None if root is None else np.asarray(root)
+    quats = np.asarray(result.quats)
+    if driver.writer.correction is not None:
+        quats = evaluated_take(driver.writer, quats, None if root is None else np.asarray(root))
+    return quats, None if root is None else np.asarray(root)
+
+
+def evaluated_take(writer, quats: np.ndarray, root: np.ndarray | None, progress=None) -> np.ndarray:
+    """Locals ``(N, B, 4)`` that, played back with the rig's constraints, give the pose ``quats (N, B, 4)``
+    means: each frame is written through ``writer``'s ``EvaluatedCorrection`` and what it wrote is kept."""
+    out = np.empty_like(np.asarray(quats, dtype=np.float64))
+    writer.last_quats = None
+    for f in range(len(quats)):
+        writer.write(quats[f], None if root is None else root[f])
+        out[f] = writer.last_quats
+        if progress is not None:
+            progress(f + 1, len(quats))
+    return out
 
 
 def write_pose(obj, driver: Driver, result) -> None:
@@ -261,7 +286,12 @@ def make_live_ik(obj, driver: Driver, config) -> LiveIK | None:
 
 def remove_ik(objects) -> int | None:
     """Remove the add-on's IK set-up from ``objects``; None when this build has no IK module."""
+    from . import rigify
+
     ik = _optional("blender.ik")
+    objects = list(objects)
+    for obj in objects:  # the Rigify capture switches go back with the rest of the add-on's set-up
+        rigify.remove_capture_setup(obj)
     if ik is None:
         return None
     return sum(1 for obj in objects if ik.remove_ik(obj))
@@ -363,4 +393,4 @@ def _hold_gaps(track: np.ndarray, fallback: np.ndarray) -> np.ndarray:
 
 __all__ = ["start_client", "client_header", "client_info", "client_failed", "Driver", "make_driver",
            "run_drivers", "run_take", "write_pose", "write_pose_arrays", "reset_to_rest", "preset_names",
-           "has_ik", "remove_ik", "list_devices", "LiveIK", "make_live_ik", "run_take_visual"]
+           "has_ik", "remove_ik", "evaluated_take", "list_devices", "LiveIK", "make_live_ik", "run_take_visual"]

@@ -262,6 +262,8 @@ class CaptureSession:
         self.performers = [_Performer(i, c, header, self.camera) for i, c in enumerate(self.slot_configs)]
         for p in self.performers:
             p.muted = mute_action(p.obj)
+            if getattr(p.driver, "setup_note", ""):  # e.g. a Rigify rig's limbs switched to FK for capture
+                self._events.append(f"performer {p.index + 1} ({p.object_name}): {p.driver.setup_note}")
         from . import live_extras
 
         live_extras.start(self)

@@ -197,10 +197,12 @@ def bake(input_path, rig_path, *, out, armature: str | None = None, preset: str 
     if use_root and chosen.root_bone:
         root_name = bone_map.get(chosen.root_bone, chosen.root_bone)
     keyed = list(rig.mapped_names)
-    if use_ik and chosen.ik_chains:
+    wants_ik = bool(use_ik and chosen.ik_chains)
+    followers = _evaluated_keys(obj, rig, results, root_name, report, skipping_ik=wants_ik)
+    if followers is not None:  # the rig needed the evaluated correction: FK keys only
+        keyed += followers
+    elif wants_ik:
         keyed += _apply_ik(obj, rig, take, bodies, results, root_name)
-    else:
-        keyed += _evaluated_keys(obj, rig, results, root_name, report)
 
     scene = bpy.context.scene
     fps = float(take.header.fps) if take.header.fps and take.header.fps > 0 else 30.0
@@ -230,13 +232,15 @@ def bake(input_path, rig_path, *, out, armature: str | None = None, preset: str 
     return summary
 
 
-def _evaluated_keys(obj, rig, results: list[TakeResult], root_name, report) -> list[str]:
+def _evaluated_keys(obj, rig, results: list[TakeResult], root_name, report, *, skipping_ik: bool = False
+                    ) -> list[str] | None:
     """Rigs whose mapped bones hang off constraint-driven bones (a generated Rigify rig): switch a Rigify
     rig's limbs to FK (``blender.rigify``), then turn each performer's locals into the ones that, played
     back WITH the rig's constraints, give the retargeted pose (``results`` edited). Returns the extra
-    bones to key (the correction's followers); none for other rigs."""
+    bones to key (the correction's followers), or None for a rig that needs no correction. Such a rig
+    is baked without IK (``capture_backends.IK_UNSUPPORTED``; said when ``skipping_ik``)."""
     from . import rigify
-    from .capture_backends import evaluated_take
+    from .capture_backends import IK_UNSUPPORTED, evaluated_take
     from .pose import writer_for
 
     changes = rigify.apply_capture_setup(obj)
@@ -244,7 +248,9 @@ def _evaluated_keys(obj, rig, results: list[TakeResult], root_name, report) -> l
         report(rigify.setup_summary(changes))
     writer = writer_for(obj, rig, root_bone=root_name)
     if writer.correction is None:
-        return []
+        return None
+    if skipping_ik:
+        report(f"warning: {IK_UNSUPPORTED}; baking FK keys (they play back with the rig's own constraints)")
     for res in results:
         res.quats = evaluated_take(writer, res.quats, res.root_location if root_name else None)
     writer.restore_modes()

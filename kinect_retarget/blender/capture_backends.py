@@ -14,7 +14,7 @@ import bpy
 import numpy as np
 
 from ..core.skeleton import TakeHeader
-from ..errors import ReaderError, RigError
+from ..errors import ConfigError, ReaderError, RigError
 
 HELLO_TIMEOUT_S = 15.0
 
@@ -277,11 +277,37 @@ class LiveIK:
         self.rig.apply(targets)
 
 
+IK_UNSUPPORTED = ("IK is not supported yet on this rig: its controls hang off constraint-driven bones "
+                  "(a generated Rigify rig), so the pose is written FK only")
+
+
+def ik_unsupported(driver: Driver) -> str | None:
+    """Why the add-on's IK cannot run on ``driver``'s rig, or None when it can.
+
+    ``blender.ik`` converts the constrained pose back to keys through the rest chain,
+    which a rig needing ``pose.EvaluatedCorrection`` does not follow (the keys would
+    play back wrong), so such rigs are driven and baked FK only until IK learns it.
+    """
+    return IK_UNSUPPORTED if getattr(driver.writer, "correction", None) is not None else None
+
+
 def make_live_ik(obj, driver: Driver, config) -> LiveIK | None:
-    """``LiveIK`` for a slot with IK on, None when this build has no IK module."""
+    """``LiveIK`` for a slot with IK on; None when this build has no IK module or the rig cannot take
+    IK (``ik_unsupported``: then ``driver.setup_note`` says so, and the session shows it)."""
     if not has_ik():
         return None
+    reason = ik_unsupported(driver)
+    if reason is not None:
+        driver.setup_note = f"{driver.setup_note}; {reason}" if driver.setup_note else reason
+        return None
     return LiveIK(obj, driver, config)
+
+
+def _refuse_ik_bake(obj, driver: Driver, what: str) -> None:
+    reason = ik_unsupported(driver)
+    if reason is not None:
+        raise ConfigError(f"{obj.name}: cannot bake {what}: {reason}. Bake it in FK mode instead "
+                          "(the FK bake plays back with the rig's own constraints)")
 
 
 def remove_ik(objects) -> int | None:
@@ -322,6 +348,7 @@ def run_take_visual(obj, driver: Driver, config, times: np.ndarray, positions: n
     """
     from . import ik
 
+    _refuse_ik_bake(obj, driver, "the IK result (visual bake)")
     result = driver.pipeline.run(times, positions, states)
     live = LiveIK(obj, driver, config)
     try:
@@ -342,6 +369,7 @@ def run_take_targets(obj, driver: Driver, config, times: np.ndarray, positions: 
     """
     from ..core.limits import clamp_rotations
 
+    _refuse_ik_bake(obj, driver, "with IK kept live")
     result = driver.pipeline.run(times, positions, states)
     live = LiveIK(obj, driver, config)
     ik_rig = live.rig
@@ -393,4 +421,4 @@ def _hold_gaps(track: np.ndarray, fallback: np.ndarray) -> np.ndarray:
 
 __all__ = ["start_client", "client_header", "client_info", "client_failed", "Driver", "make_driver",
            "run_drivers", "run_take", "write_pose", "write_pose_arrays", "reset_to_rest", "preset_names",
-           "has_ik", "remove_ik", "evaluated_take", "list_devices", "LiveIK", "make_live_ik", "run_take_visual"]
+           "has_ik", "ik_unsupported", "remove_ik", "evaluated_take", "list_devices", "LiveIK", "make_live_ik", "run_take_visual"]

@@ -377,6 +377,32 @@ def test_the_sidebar_bake_keys_the_followers_and_plays_back_rigid(rig_obj, tmp_p
     assert worst < 0.1, worst
 
 
+
+def test_ik_is_refused_with_a_clear_message_rather_than_baked_wrong(rig_obj, tmp_path):
+    """The add-on's IK converts poses through the rest chain, which this rig does not follow: live capture
+    drives it FK only and says so, and the IK bakes refuse with what to do instead (no wrong keys)."""
+    from kinect_retarget.blender import capture_backends as backends
+    from kinect_retarget.blender import takebake
+    from kinect_retarget.blender.session import SlotConfig, camera_pose_for
+    from kinect_retarget.errors import ConfigError
+    from kinect_retarget.io import read_take
+    from kinect_retarget.io.krec import write_krec
+
+    obj = rig_obj
+    take = read_take(TAKE)
+    config = SlotConfig(obj.name)  # IK on, as the sidebar's default
+    driver = backends.make_driver(obj, config, take.header, camera_pose_for(take.header))
+    assert backends.make_live_ik(obj, driver, config) is None
+    assert "IK is not supported" in driver.setup_note and "FK" in driver.setup_note
+    assert not any(c.name.startswith("KR") for pb in obj.pose.bones for c in pb.constraints)
+    path = tmp_path / "wave.krec"
+    write_krec(path, take)
+    for mode in ("visual", "keep_ik"):
+        with pytest.raises(ConfigError, match="FK mode"):
+            takebake.bake_take(bpy.context.scene, path, [config], takebake.BakeOptions(mode=mode))
+    assert not any(c.name.startswith("KR") for pb in obj.pose.bones for c in pb.constraints)
+
+
 def main() -> None:
     """Print the before/after table and the costs: ``.venv/bpy45/bin/python tests/blender/test_rigify_generated.py``."""
     import tempfile

@@ -1,4 +1,4 @@
-"""bpy tests: each starts from an empty factory file."""
+"""bpy tests: each starts from an empty factory file; ``addon`` registers the add-on for one test."""
 
 from __future__ import annotations
 
@@ -12,3 +12,17 @@ def clean_blend():
     bpy.ops.wm.read_factory_settings(use_empty=True)
     yield
     bpy.ops.wm.read_factory_settings(use_empty=True)
+
+
+@pytest.fixture
+def addon():
+    """The add-on registered for the test, unregistered afterwards with no session or device list left."""
+    import kinect_retarget
+    from kinect_retarget.blender import operators
+    from kinect_retarget.blender import session as live
+
+    kinect_retarget.register()
+    yield
+    live.set_active(None)
+    operators.DEVICE_CACHE.clear()
+    kinect_retarget.unregister()

@@ -13,7 +13,7 @@ bpy = pytest.importorskip("bpy")
 
 import kinect_retarget  # noqa: E402
 from kinect_retarget import coach_report  # noqa: E402
-from kinect_retarget.blender import coach_live, operators, overlay, panels, panels_live  # noqa: E402
+from kinect_retarget.blender import coach_live, overlay, panels, panels_live  # noqa: E402
 from kinect_retarget.blender import session as live  # noqa: E402
 from kinect_retarget.blender.coach_live import CoachConfig  # noqa: E402
 from kinect_retarget.blender.session import CaptureSession, SlotConfig, camera_pose_for  # noqa: E402
@@ -137,15 +137,6 @@ def test_bone_colours_go_green_to_red():
 
 
 # ---------------------------------------------------------------- panels, operators, registration
-
-
-@pytest.fixture
-def addon():
-    kinect_retarget.register()
-    yield
-    live.set_active(None)
-    operators.DEVICE_CACHE.clear()
-    kinect_retarget.unregister()
 
 
 def _draw_all(context) -> list:

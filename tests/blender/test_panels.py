@@ -14,15 +14,6 @@ from kinect_retarget.blender import session as live  # noqa: E402
 from tests.blender.layout_recorder import OperatorCall, RecordingLayout, check_log  # noqa: E402
 
 
-@pytest.fixture
-def addon():
-    kinect_retarget.register()
-    yield
-    live.set_active(None)
-    operators.DEVICE_CACHE.clear()
-    kinect_retarget.unregister()
-
-
 def _armature(name):
     arm = bpy.data.armatures.new(name)
     obj = bpy.data.objects.new(name, arm)

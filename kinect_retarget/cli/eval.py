@@ -195,6 +195,74 @@ def section_turning_sim(ctx: EvalContext) -> SectionResult:
                                               "noise": ctx.noise})
 
 
+BOUND_GRID = {"accel_psd": (1e3, 1e4, 1e5), "noise_deg": (0.5, 1.0, 2.0)}
+"""Kalman parameters searched by ``turning_bound`` (deg²/s³ and degrees); the best pooled median is kept."""
+
+
+@register_section("turning_bound", "how far any filter of the raw hip line alone can get: an oracle-tuned "
+                                   "Kalman filter and smoother on the simulated takes")
+def section_turning_bound(ctx: EvalContext) -> SectionResult:
+    """The issue's "median at most half of the raw hip line's", bounded from the other side.
+
+    Every simulated take of ``turning_sim``; the hip line's yaw on the
+    sensor's labels (``raw_hips``) and on the truth's labels (an oracle
+    relabel); then ``core.evaluation.track_yaw_ar1`` on the oracle-labelled
+    line, causal and non-causal, with the simulator's own noise correlation
+    and the grid point whose pooled median is best on these very takes (tuned
+    on the test, so optimistic). Pooled over every frame.
+    """
+    from itertools import product
+
+    from ..core import simulator
+    from ..core.evaluation import track_yaw_ar1
+    from ..core.skeleton import MIRROR, J
+
+    missing = [c for c in SIM_CLIPS if not (ctx.samples / c).is_file()]
+    if missing:
+        return SectionResult("", skipped=f"missing {', '.join(missing)} under {ctx.samples}")
+    takes = []
+    for clip in SIM_CLIPS:
+        for cam in ctx.camera_yaws:
+            for seed in ctx.seeds:
+                take, truth = simulator.simulate_bvh(ctx.samples / clip, camera_yaw_deg=cam, seed=seed,
+                                                     noise=ctx.noise)
+                t, p, _, _ = world_bodies(take)
+                swapped = np.asarray(truth["swapped"], dtype=bool)[:len(t)]
+                relabelled = np.where(swapped[:, None, None], p[:, MIRROR], p)
+                takes.append({"t": t,
+                              "truth": _sampled(truth["time"], truth["yaw_deg"], t)
+                              + simulator.truth_yaw_offset(truth),
+                              "raw": simulator.line_yaw_deg(p[:, J["HipLeft"]], p[:, J["HipRight"]]),
+                              "oracle": simulator.line_yaw_deg(relabelled[:, J["HipLeft"]],
+                                                               relabelled[:, J["HipRight"]])})
+
+    def pooled(field=None, **kalman):
+        errs = []
+        for tk in takes:
+            est = tk[field] if field else track_yaw_ar1(tk["t"], tk["oracle"], **kalman)
+            errs.append(np.abs(simulator.wrap_deg(est - tk["truth"])))
+        e = np.concatenate(errs)
+        e = e[np.isfinite(e)]
+        return {"frames_median": float(np.median(e)), "frames_p95": float(np.percentile(e, 95))}
+
+    rows = {"raw_hips": pooled("raw"), "raw_hips_true_labels": pooled("oracle")}
+    grid = [dict(zip(BOUND_GRID, v)) for v in product(*BOUND_GRID.values())]
+    for name, smooth in (("kalman_causal", False), ("kalman_rts_noncausal", True)):
+        scored = [(pooled(smooth=smooth, **g), g) for g in grid]
+        best, params = min(scored, key=lambda sp: sp[0]["frames_median"])
+        rows[name] = {**best, **params}
+    raw_median = rows["raw_hips"]["frames_median"]
+    for r in rows.values():
+        r["of_raw"] = r["frames_median"] / raw_median
+    columns = [("frames_median", "frames median°", ".2f"), ("of_raw", "of raw_hips", ".2f"),
+               ("frames_p95", "frames p95°", ".1f"), ("accel_psd", "accel psd", "g"),
+               ("noise_deg", "noise°", "g")]
+    text = _table(f"bound on filtering the hip line alone: {len(takes)} simulated takes, every frame pooled; "
+                  f"Kalman tuned on these takes", rows, columns)
+    return SectionResult(text, {"rows": rows, "takes": len(takes), "grid": BOUND_GRID,
+                                "simulator_version": simulator.SIMULATOR_VERSION})
+
+
 @register_section("turning_keraal", "turning filter on KERAAL Kinect v2 against Vicon (real pairs)")
 def section_turning_keraal(ctx: EvalContext) -> SectionResult:
     from ..core import metrics
@@ -248,7 +316,7 @@ def section_still(ctx: EvalContext) -> SectionResult:
 
     lines, data = [], {}
     columns = [("std_without", "std without L_loss°", ".2f"), ("std_with", "std with°", ".2f"),
-               ("ratio", "ratio", ".1f")]
+               ("ratio", "ratio", ".2f")]
     if (ctx.samples / SIM_CLIPS[0]).is_file():
         try:
             take, _ = _still_take(ctx)
@@ -282,12 +350,15 @@ def section_smoothing(ctx: EvalContext) -> SectionResult:
         return SectionResult("", skipped=f"no Labanotation CSVs under {ctx.samples / 'labanotation'}")
     lines, data = [], {}
     columns = [("ratio", "jitter / raw", ".3f"), ("lag_frames", "lag (frames)", "d"),
-               ("ratio_tracked", "tracked, no gaps", ".3f"), ("ratio_still", "still 2 s", ".3f")]
+               ("ratio_tracked", "tracked, no gaps", ".3f"), ("ratio_still", "still 2 s", ".3f"),
+               ("ratio_bulk", "bulk 95 %", ".3f")]
     for path in paths:
         t, p, s, _ = world_bodies(read_labanotation_csv(path))
         table = smoothing_table(t, p, s)
         data[path.name] = table
-        lines.append(_table(f"{path.name} (raw jitter {next(iter(table.values()))['jitter_raw'] * 1000:.1f} mm/frame²)",
+        first = next(iter(table.values()))
+        lines.append(_table(f"{path.name} (raw jitter {first['jitter_raw'] * 1000:.1f} mm/frame², "
+                            f"{first['raw_top5_share']:.0%} of it from the largest 5 % of second differences)",
                             table, columns))
     return SectionResult("\n\n".join(lines), data)
 

@@ -162,10 +162,21 @@ def smoothing_table(times, positions, states=None, rows=SMOOTHER_ROWS) -> dict[s
     difference across a dropped frame (a measurement check: Kinect's inferred
     joints and the takes' few dropped frames are not the sensor's jitter);
     ``ratio_still``: the same on the take's stillest 2 s (pure sensor noise).
+
+    Where the RMS comes from: ``raw_top5_share`` is the share of the raw
+    take's squared second differences carried by its largest 5 % (Kinect v2
+    thumb and hand-tip flicker, foot glitches and fast hand motion), and
+    ``ratio_bulk`` the jitter ratio over the other 95 % (the same samples in
+    the raw and the smoothed take). A diagnostic beside the headline ratio,
+    not a replacement for it.
     """
     t = np.asarray(times, dtype=np.float64)
     p = np.asarray(positions, dtype=np.float64)
     raw = metrics.jitter(p, states)
+    raw_sq = metrics.second_differences(p, states)
+    cut = np.nanpercentile(raw_sq, 95)
+    bulk = np.isfinite(raw_sq) & (raw_sq <= cut)
+    top5_share = float(raw_sq[np.isfinite(raw_sq) & (raw_sq > cut)].sum() / np.nansum(raw_sq))
     raw_tracked = metrics.jitter(p, states, times=t, min_state=2)
     start, stop, _ = stillest_window(t, p)
     still = slice(start, stop)
@@ -179,12 +190,71 @@ def smoothing_table(times, positions, states=None, rows=SMOOTHER_ROWS) -> dict[s
         j = metrics.jitter(smoothed, states)
         j_tracked = metrics.jitter(smoothed, states, times=t, min_state=2)
         j_still = metrics.jitter(smoothed[still], st_still, times=t[still], min_state=2)
+        sm_sq = metrics.second_differences(smoothed, states)
+        both = bulk & np.isfinite(sm_sq)
         table[name] = {"jitter_raw": raw, "jitter": j, "ratio": j / raw,
+                       "raw_top5_share": top5_share,
+                       "ratio_bulk": float(np.sqrt(sm_sq[both].mean() / raw_sq[both].mean())),
                        "jitter_raw_tracked": raw_tracked, "ratio_tracked": j_tracked / raw_tracked,
                        "jitter_raw_still": raw_still, "ratio_still": j_still / raw_still,
                        "still_window_s": [float(t[start]), float(t[stop - 1])],
                        "lag_frames": metrics.lag_frames(ref, np.where(valid, smoothed, np.nan))}
     return table
+
+
+def track_yaw_ar1(times, yaw_deg, *, accel_psd: float, noise_deg: float, rho: float = 0.95,
+                  smooth: bool = False) -> np.ndarray:
+    """Yaw ``(F,)`` degrees, unwrapped, from a Kalman filter that knows its reading's error is AR(1).
+
+    State: yaw, yaw rate and the reading's error. The truth moves as a
+    constant-velocity model driven by white angular acceleration of spectral
+    density ``accel_psd`` (deg²/s³); the reading is yaw + error, the error an
+    AR(1) process with correlation ``rho`` per median frame interval and
+    standard deviation ``noise_deg`` (the simulator's hip noise is AR(1),
+    docs/SIMULATOR.md). NaN readings only predict; innovations are wrapped.
+    ``smooth``: the Rauch–Tung–Striebel smoother, which also uses the future
+    (an evaluation bound, not a live filter). Used to bound what any filter
+    of one line's yaw can gain (``eval all --sections turning_bound``).
+    """
+    t = np.asarray(times, dtype=np.float64)
+    z = np.asarray(yaw_deg, dtype=np.float64)
+    if t.shape != z.shape or t.ndim != 1 or len(t) < 2:
+        raise ConfigError(f"track_yaw_ar1: times {t.shape} and yaw {z.shape} must be the same 1-D length >= 2")
+    if accel_psd <= 0 or noise_deg <= 0 or not 0.0 <= rho < 1.0:
+        raise ConfigError(f"track_yaw_ar1: need accel_psd > 0, noise_deg > 0, 0 <= rho < 1 "
+                          f"(got {accel_psd}, {noise_deg}, {rho})")
+    dt0 = float(np.median(np.diff(t)))
+    h = np.array([1.0, 0.0, 1.0])
+    x = np.zeros(3)
+    cov = np.diag([1e6, 1e6, noise_deg ** 2])
+    n = len(z)
+    xs, covs, xp, covp, fs = (np.zeros((n, 3)), np.zeros((n, 3, 3)), np.zeros((n, 3)), np.zeros((n, 3, 3)),
+                              np.zeros((n, 3, 3)))
+    started = False
+    for i in range(n):
+        if i:
+            dt = max(t[i] - t[i - 1], 1e-6)
+            r = rho ** (dt / dt0)
+            f = np.array([[1.0, dt, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, r]])
+            q = np.array([[dt ** 3 / 3, dt ** 2 / 2, 0.0], [dt ** 2 / 2, dt, 0.0], [0.0, 0.0, 0.0]]) * accel_psd
+            q[2, 2] = noise_deg ** 2 * (1.0 - r * r)
+            x, cov = f @ x, f @ cov @ f.T + q
+            fs[i] = f
+        xp[i], covp[i] = x, cov
+        if np.isfinite(z[i]):
+            if not started:
+                x = np.array([z[i], 0.0, 0.0])
+                started = True
+            innovation = metrics.wrap_deg(z[i] - h @ x)
+            gain = cov @ h / (h @ cov @ h + 1e-6)
+            x = x + gain * innovation
+            cov = cov - np.outer(gain, h @ cov)
+        xs[i], covs[i] = x, cov
+    if smooth:
+        for i in range(n - 2, -1, -1):
+            c = covs[i] @ fs[i + 1].T @ np.linalg.pinv(covp[i + 1])
+            xs[i] = xs[i] + c @ (xs[i + 1] - xp[i + 1])
+    return xs[:, 0]
 
 
 def format_table(title: str, table: dict[str, dict], columns: list[tuple[str, str, str]]) -> str:

@@ -153,8 +153,9 @@ def responsiveness(times, estimate_deg, truth_deg, *, turn_deg: float = 90.0, wi
             "worst_fraction": float(min(shown)) if shown else None, "fractions": shown}
 
 
-def jitter(positions, states=None, *, times=None, min_state: int = 1, gap_tolerance: float = 0.25) -> float:
-    """RMS of the second difference of joint positions, metres per frame²: ``(F, J, 3)`` or ``(F, 3)``.
+def second_differences(positions, states=None, *, times=None, min_state: int = 1,
+                       gap_tolerance: float = 0.25) -> np.ndarray:
+    """Squared length of each joint's second difference, ``(F − 2, J)`` metres² per frame⁴; NaN where left out.
 
     A second difference uses a joint on three consecutive frames; it is left
     out where the joint is NaN or its state is below ``min_state`` on any of
@@ -179,7 +180,15 @@ def jitter(positions, states=None, *, times=None, min_state: int = 1, gap_tolera
         dt = np.diff(t)
         regular = np.abs(dt - np.median(dt)) <= gap_tolerance * np.median(dt)
         d2 = np.where((regular[1:] & regular[:-1])[:, None, None], d2, np.nan)
-    sq = np.sum(d2 * d2, axis=-1)
+    return np.sum(d2 * d2, axis=-1)
+
+
+def jitter(positions, states=None, *, times=None, min_state: int = 1, gap_tolerance: float = 0.25) -> float:
+    """RMS of the second difference of joint positions (SPEC §13), metres per frame²: ``(F, J, 3)`` or ``(F, 3)``.
+
+    Which second differences count: ``second_differences``.
+    """
+    sq = second_differences(positions, states, times=times, min_state=min_state, gap_tolerance=gap_tolerance)
     sq = sq[np.isfinite(sq)]
     if sq.size == 0:
         raise ConfigError("jitter: no joint is valid on three consecutive frames")
@@ -309,6 +318,7 @@ def angle_std_deg(yaw_deg) -> float:
 
 
 __all__ = [
-    "wrap_deg", "yaw_offset", "yaw_error", "flips", "true_turns", "responsiveness", "jitter", "lag_frames",
-    "time_lag", "direction_angles", "direction_fidelity", "foot_skate", "contact_scores", "angle_std_deg",
+    "wrap_deg", "yaw_offset", "yaw_error", "flips", "true_turns", "responsiveness", "second_differences", "jitter",
+    "lag_frames", "time_lag", "direction_angles", "direction_fidelity", "foot_skate", "contact_scores",
+    "angle_std_deg",
 ]

@@ -135,3 +135,60 @@ def test_frames_before_the_first_body_are_not_scored(rng):
     p[:], st[:] = np.nan, 0
     with pytest.raises(ConfigError, match="never shows a usable body"):
         turning_table(t, p, st, yaw, offset_deg=0.0, rows=("robust",))
+
+
+def _ar1(rng, n, sigma, rho):
+    e = np.zeros(n)
+    for i in range(1, n):
+        e[i] = rho * e[i - 1] + rng.normal(0.0, sigma * np.sqrt(1.0 - rho * rho))
+    return e
+
+
+def test_a_kalman_filter_averages_white_noise_away_but_not_slow_correlated_noise(rng):
+    from kinect_retarget.core.evaluation import track_yaw_ar1
+
+    n = 600
+    t = np.arange(n) / 30.0
+    truth = 20.0 * np.sin(2 * np.pi * 0.2 * t)
+    for rho, bound in ((0.0, 0.65), (0.95, None)):
+        reading = truth + _ar1(rng, n, 2.0, rho)
+        raw = np.median(np.abs(reading - truth))
+        best = min(np.median(np.abs(track_yaw_ar1(t, reading, accel_psd=a, noise_deg=2.0, rho=rho) - truth))
+                   for a in (1e1, 1e2, 1e3, 1e4))
+        if bound is not None:
+            assert best < bound * raw, (rho, best, raw)
+        else:
+            assert best > 0.85 * raw, (rho, best, raw)
+        smoothed = track_yaw_ar1(t, reading, accel_psd=1e2, noise_deg=2.0, rho=rho, smooth=True)
+        assert np.median(np.abs(smoothed - truth)) <= np.median(
+            np.abs(track_yaw_ar1(t, reading, accel_psd=1e2, noise_deg=2.0, rho=rho) - truth)) + 1e-9
+
+
+def test_the_yaw_tracker_predicts_through_gaps_and_unwraps():
+    from kinect_retarget.core.evaluation import track_yaw_ar1
+    from kinect_retarget.errors import ConfigError
+
+    t = np.arange(200) / 30.0
+    truth = 90.0 * t  # a steady turn through +180
+    reading = (truth + 180.0) % 360.0 - 180.0
+    reading[100:110] = np.nan
+    out = track_yaw_ar1(t, reading, accel_psd=1e3, noise_deg=0.5, rho=0.0)
+    assert np.isfinite(out).all()
+    assert np.max(np.abs(np.diff(out))) < 10.0
+    assert np.max(np.abs(out[20:] - truth[20:])) < 3.0
+    with pytest.raises(ConfigError):
+        track_yaw_ar1(t, reading, accel_psd=-1.0, noise_deg=1.0)
+
+
+def test_the_hip_line_bound_section_runs_and_no_filter_of_the_line_beats_it_by_much(tmp_path):
+    from kinect_retarget.cli.eval import EvalContext, SECTIONS
+
+    res = SECTIONS["turning_bound"].run(EvalContext(out=tmp_path, seeds=(1,), camera_yaws=(0.0,)))
+    assert res.skipped is None
+    rows = res.data["rows"]
+    assert set(rows) == {"raw_hips", "raw_hips_true_labels", "kalman_causal", "kalman_rts_noncausal"}
+    assert rows["raw_hips"]["of_raw"] == pytest.approx(1.0)
+    # the grid holds a near-identity filter, so the best filter is never much worse than the line it reads
+    assert rows["kalman_causal"]["frames_median"] <= 1.05 * rows["raw_hips_true_labels"]["frames_median"]
+    for name, r in rows.items():
+        assert np.isfinite(r["frames_median"]) and name in res.text

@@ -180,3 +180,22 @@ def test_holt_matches_the_sdk_filter_step_by_step(preset, rng):
     for joint in range(2):
         ref = _holt_reference(track[:, joint], states[:, joint], *HOLT_PRESETS[preset])
         assert np.allclose(out[:, joint], ref, atol=1e-12, equal_nan=True), (preset, joint)
+
+
+def test_single_frame_spikes_pass_holt_and_dominate_the_rms(rng):
+    """The SDK filter keeps its output within the max-deviation radius of the raw: a 10 cm spike leaks through."""
+    from kinect_retarget.core.evaluation import smoothing_table
+    from kinect_retarget.core.skeleton import J
+    from tests.core.turning_bodies import turned
+
+    n = 150
+    t = np.arange(n) / 30.0
+    states = np.full((n, 25), 2)
+    clean = turned(np.zeros(n)) + rng.normal(0.0, 0.002, (n, 25, 3))
+    spiked = clean.copy()
+    spiked[10:140:10, J["ThumbLeft"]] += (0.10, 0.0, 0.0)
+    holt = smoothing_table(t, spiked, states)["holt_default"]
+    assert holt["raw_top5_share"] > 0.7
+    assert holt["ratio_bulk"] < 0.15
+    assert holt["ratio"] > 3 * holt["ratio_bulk"]
+    assert smoothing_table(t, clean, states)["holt_default"]["ratio"] < holt["ratio"] / 3

@@ -236,19 +236,17 @@ def section_turning_bound(ctx: EvalContext) -> SectionResult:
                               "oracle": simulator.line_yaw_deg(relabelled[:, J["HipLeft"]],
                                                                relabelled[:, J["HipRight"]])})
 
-    def pooled(field=None, **kalman):
-        errs = []
-        for tk in takes:
-            est = tk[field] if field else track_yaw_ar1(tk["t"], tk["oracle"], **kalman)
-            errs.append(np.abs(simulator.wrap_deg(est - tk["truth"])))
-        e = np.concatenate(errs)
+    def pooled(estimates) -> dict:
+        e = np.concatenate([np.abs(simulator.wrap_deg(est - tk["truth"])) for est, tk in zip(estimates, takes)])
         e = e[np.isfinite(e)]
         return {"frames_median": float(np.median(e)), "frames_p95": float(np.percentile(e, 95))}
 
-    rows = {"raw_hips": pooled("raw"), "raw_hips_true_labels": pooled("oracle")}
+    rows = {"raw_hips": pooled(tk["raw"] for tk in takes),
+            "raw_hips_true_labels": pooled(tk["oracle"] for tk in takes)}
     grid = [dict(zip(BOUND_GRID, v)) for v in product(*BOUND_GRID.values())]
     for name, smooth in (("kalman_causal", False), ("kalman_rts_noncausal", True)):
-        scored = [(pooled(smooth=smooth, **g), g) for g in grid]
+        scored = [(pooled(track_yaw_ar1(tk["t"], tk["oracle"], smooth=smooth, **g) for tk in takes), g)
+                  for g in grid]
         best, params = min(scored, key=lambda sp: sp[0]["frames_median"])
         rows[name] = {**best, **params}
     raw_median = rows["raw_hips"]["frames_median"]

@@ -197,6 +197,8 @@ def section_turning_sim(ctx: EvalContext) -> SectionResult:
 
 BOUND_GRID = {"accel_psd": (1e3, 1e4, 1e5), "noise_deg": (0.5, 1.0, 2.0)}
 """Kalman parameters searched by ``turning_bound`` (deg²/s³ and degrees); the best pooled median is kept."""
+BOUND_LINES = ("Hip", "Knee", "Ankle", "Shoulder")
+"""Left/right joint pairs whose line ``turning_bound`` scores as a witness of the pelvis yaw."""
 
 
 @register_section("turning_bound", "how far any filter of the raw hip line alone can get: an oracle-tuned "
@@ -205,8 +207,9 @@ def section_turning_bound(ctx: EvalContext) -> SectionResult:
     """The issue's "median at most half of the raw hip line's", bounded from the other side.
 
     Every simulated take of ``turning_sim``; the hip line's yaw on the
-    sensor's labels (``raw_hips``) and on the truth's labels (an oracle
-    relabel); then ``core.evaluation.track_yaw_ar1`` on the oracle-labelled
+    sensor's labels (``raw_hips``); the hip, knee, ankle and shoulder lines on
+    the truth's labels (an oracle relabel), each as a witness of the pelvis;
+    then ``core.evaluation.track_yaw_ar1`` on the oracle-labelled hip
     line, causal and non-causal, with the simulator's own noise correlation
     and the grid point whose pooled median is best on these very takes (tuned
     on the test, so optimistic). Pooled over every frame.
@@ -229,20 +232,22 @@ def section_turning_bound(ctx: EvalContext) -> SectionResult:
                 t, p, _, _ = world_bodies(take)
                 swapped = np.asarray(truth["swapped"], dtype=bool)[:len(t)]
                 relabelled = np.where(swapped[:, None, None], p[:, MIRROR], p)
+                lines = {part: simulator.line_yaw_deg(relabelled[:, J[part + "Left"]],
+                                                      relabelled[:, J[part + "Right"]]) for part in BOUND_LINES}
                 takes.append({"t": t,
                               "truth": _sampled(truth["time"], truth["yaw_deg"], t)
                               + simulator.truth_yaw_offset(truth),
                               "raw": simulator.line_yaw_deg(p[:, J["HipLeft"]], p[:, J["HipRight"]]),
-                              "oracle": simulator.line_yaw_deg(relabelled[:, J["HipLeft"]],
-                                                               relabelled[:, J["HipRight"]])})
+                              "oracle": lines["Hip"], "lines": lines})
 
     def pooled(estimates) -> dict:
         e = np.concatenate([np.abs(simulator.wrap_deg(est - tk["truth"])) for est, tk in zip(estimates, takes)])
         e = e[np.isfinite(e)]
         return {"frames_median": float(np.median(e)), "frames_p95": float(np.percentile(e, 95))}
 
-    rows = {"raw_hips": pooled(tk["raw"] for tk in takes),
-            "raw_hips_true_labels": pooled(tk["oracle"] for tk in takes)}
+    rows = {"raw_hips": pooled(tk["raw"] for tk in takes)}
+    for part in BOUND_LINES:  # each left/right line as a witness of the pelvis, on the truth's labels
+        rows[f"{part.lower()}_line_true_labels"] = pooled(tk["lines"][part] for tk in takes)
     grid = [dict(zip(BOUND_GRID, v)) for v in product(*BOUND_GRID.values())]
     for name, smooth in (("kalman_causal", False), ("kalman_rts_noncausal", True)):
         scored = [(pooled(track_yaw_ar1(tk["t"], tk["oracle"], smooth=smooth, **g) for tk in takes), g)
@@ -255,8 +260,8 @@ def section_turning_bound(ctx: EvalContext) -> SectionResult:
     columns = [("frames_median", "frames median°", ".2f"), ("of_raw", "of raw_hips", ".2f"),
                ("frames_p95", "frames p95°", ".1f"), ("accel_psd", "accel psd", "g"),
                ("noise_deg", "noise°", "g")]
-    text = _table(f"bound on filtering the hip line alone: {len(takes)} simulated takes, every frame pooled; "
-                  f"Kalman tuned on these takes", rows, columns)
+    text = _table(f"the pelvis's witnesses and the best filter of the hip line: {len(takes)} simulated takes, "
+                  f"every frame pooled; Kalman tuned on these takes", rows, columns)
     return SectionResult(text, {"rows": rows, "takes": len(takes), "grid": BOUND_GRID,
                                 "simulator_version": simulator.SIMULATOR_VERSION})
 

@@ -186,9 +186,13 @@ def test_the_hip_line_bound_section_runs_and_no_filter_of_the_line_beats_it_by_m
     res = SECTIONS["turning_bound"].run(EvalContext(out=tmp_path, seeds=(1,), camera_yaws=(0.0,)))
     assert res.skipped is None
     rows = res.data["rows"]
-    assert set(rows) == {"raw_hips", "raw_hips_true_labels", "kalman_causal", "kalman_rts_noncausal"}
+    assert set(rows) == {"raw_hips", "hip_line_true_labels", "knee_line_true_labels", "ankle_line_true_labels",
+                         "shoulder_line_true_labels", "kalman_causal", "kalman_rts_noncausal"}
     assert rows["raw_hips"]["of_raw"] == pytest.approx(1.0)
     # the grid holds a near-identity filter, so the best filter is never much worse than the line it reads
-    assert rows["kalman_causal"]["frames_median"] <= 1.05 * rows["raw_hips_true_labels"]["frames_median"]
+    assert rows["kalman_causal"]["frames_median"] <= 1.05 * rows["hip_line_true_labels"]["frames_median"]
+    # the truth is the pelvis: the hip line is its best witness, the legs and the chest turn on their own
+    assert all(rows[f"{part}_line_true_labels"]["frames_median"] > 2 * rows["hip_line_true_labels"]["frames_median"]
+               for part in ("knee", "ankle", "shoulder"))
     for name, r in rows.items():
         assert np.isfinite(r["frames_median"]) and name in res.text

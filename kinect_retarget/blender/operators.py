@@ -16,6 +16,7 @@ from bpy.props import EnumProperty, StringProperty
 from ..errors import KinectRetargetError
 from . import prefs
 from . import session as live
+from .props import active_take
 
 TICK_SECONDS = 1.0 / 60.0
 _TIMERS: list = []
@@ -313,7 +314,7 @@ class KINECT_OT_rename_take(bpy.types.Operator):
         from . import takebake
 
         settings = context.scene.kinect
-        entry = settings.takes[min(settings.active_take, len(settings.takes) - 1)]
+        entry = active_take(settings)
         try:
             path = takebake.rename_take(entry, entry.name)
         except KinectRetargetError as e:

@@ -15,15 +15,13 @@ from ..errors import KinectRetargetError
 from . import prefs
 from . import session as live
 from .operators import _report_error
+from .props import active_index, active_slot
 
 COACH_FOLDER = "coach"
 
 
 def _active_slot(context):
-    settings = context.scene.kinect
-    if not settings.slots:
-        return None
-    return settings.slots[min(settings.active_slot, len(settings.slots) - 1)]
+    return active_slot(context.scene.kinect)
 
 
 # ---------------------------------------------------------------- action map
@@ -115,7 +113,7 @@ class KINECT_OT_teach_train(bpy.types.Operator):
                 slot.action_model = str(out)
                 session = live.active_session()
                 if session is not None:
-                    live_extras.reload_model(session, min(settings.active_slot, len(settings.slots) - 1), str(out))
+                    live_extras.reload_model(session, active_index(settings.slots, settings.active_slot), str(out))
         except KinectRetargetError as e:
             return _report_error(self, e)
         self.report({"INFO"}, f"model with {len(model.classes)} actions saved to {out}")

@@ -12,6 +12,7 @@ from pathlib import Path
 import bpy
 
 from . import session as live
+from .props import active_slot, active_take
 
 CATEGORY = "Kinect"
 
@@ -124,7 +125,7 @@ class VIEW3D_PT_kinect_performers(_KinectPanel, bpy.types.Panel):
         if not settings.slots:
             layout.label(text="Add a performer, then pick its armature")
             return
-        slot = settings.slots[min(settings.active_slot, len(settings.slots) - 1)]
+        slot = active_slot(settings)
         layout.prop(slot, "armature")
         layout.prop(slot, "preset")
         layout.prop(slot, "mirror")
@@ -171,7 +172,7 @@ class VIEW3D_PT_kinect_calibration(_KinectPanel, bpy.types.Panel):
         row.operator("kinect.calibrate", text="From Turn").mode = "turn"
         if not settings.slots:
             return
-        slot = settings.slots[min(settings.active_slot, len(settings.slots) - 1)]
+        slot = active_slot(settings)
         col = layout.column(align=True)
         col.prop(slot, "shoulder_width")
         col.prop(slot, "hip_width")
@@ -237,7 +238,7 @@ class VIEW3D_PT_kinect_takes(_KinectPanel, bpy.types.Panel):
         if not settings.takes:
             layout.label(text="No takes yet: record one or refresh")
             return
-        take = settings.takes[min(settings.active_take, len(settings.takes) - 1)]
+        take = active_take(settings)
         row = layout.row(align=True)
         row.prop(take, "name")
         row.operator("kinect.rename_take", text="", icon="FILE_TICK")

@@ -10,6 +10,7 @@ import bpy
 
 from . import session as live
 from .panels import _KinectPanel
+from .props import active_slot
 
 
 class KINECT_UL_action_map(bpy.types.UIList):
@@ -42,7 +43,7 @@ class VIEW3D_PT_kinect_actions(_KinectPanel, bpy.types.Panel):
         if not settings.slots:
             layout.label(text="Add a performer first")
             return
-        slot = settings.slots[min(settings.active_slot, len(settings.slots) - 1)]
+        slot = active_slot(settings)
         layout.prop(slot, "mode", expand=True)
         session = live.active_session()
         if slot.mode == "actions":

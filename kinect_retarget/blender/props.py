@@ -264,6 +264,23 @@ def unregister():
         bpy.utils.unregister_class(cls)
 
 
+def active_index(collection, index: int) -> int | None:
+    """A UI list's active ``index`` clamped to the collection (a removal can leave it past the end); None if empty."""
+    return min(index, len(collection) - 1) if len(collection) else None
+
+
+def active_slot(settings):
+    """The performer slot selected in the sidebar's list, or None when there is none."""
+    i = active_index(settings.slots, settings.active_slot)
+    return None if i is None else settings.slots[i]
+
+
+def active_take(settings):
+    """The take selected in the take browser, or None when there is none."""
+    i = active_index(settings.takes, settings.active_take)
+    return None if i is None else settings.takes[i]
+
+
 def ensure_slots(settings, count: int = 1) -> None:
     """At least ``count`` performer slots (at most six)."""
     while len(settings.slots) < min(count, MAX_SLOTS):

@@ -26,6 +26,7 @@ from ..errors import ConfigError, FormatError, KinectRetargetError, NotImplement
 from ..io.krec import read_krec, write_krec
 from . import anim
 from . import capture_backends as backends
+from .props import active_take
 
 RECORDING_MARKER = ".recording"
 """Beside a take being recorded sits ``NAME.krec.recording``; one left behind marks a take a crash cut off."""
@@ -438,9 +439,8 @@ def _move_without_overwriting(src: Path, dst: Path) -> None:
 
 
 def active_take_path(settings) -> str | None:
-    if not settings.takes:
-        return None
-    return settings.takes[min(settings.active_take, len(settings.takes) - 1)].filepath
+    entry = active_take(settings)
+    return None if entry is None else entry.filepath
 
 
 def scan_take_folder(settings, folder: Path) -> int:
@@ -491,7 +491,7 @@ def scrub_active_take(scene, time_s: float) -> None:
     path = Path(bpy.path.abspath(path))
     if not path.is_file():
         return
-    entry = settings.takes[min(settings.active_take, len(settings.takes) - 1)]
+    entry = active_take(settings)
     slots = [SlotConfig.from_props(s) for s in settings.slots if s.armature is not None]
     key = (str(path), path.stat().st_mtime, entry.trim_start, entry.trim_end,
            tuple((c.armature, c.preset, c.mirror, c.use_root) for c in slots))

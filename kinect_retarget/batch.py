@@ -30,7 +30,10 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Callable, Iterable
 
+import numpy as np
+
 from .errors import ConfigError
+from .io import read_take
 
 STAMP = ".batch.json"
 TMP_PREFIX = ".tmp-"
@@ -39,7 +42,7 @@ BAKE_FLAGS = ("no_filter", "no_ik", "no_root")
 
 @dataclass
 class BakeOptions:
-    """The ``bake`` options every take of a batch shares (SPEC §14)."""
+    """The ``bake`` options every take of a batch shares (docs/DESIGN.md#command-line)."""
 
     rig: str
     armature: str | None = None
@@ -107,7 +110,7 @@ class BatchJob:
 
 
 def collect_takes(spec: str) -> list[Path]:
-    """Takes named by a manifest JSON (SPEC §10 layout: a list of ``{"file": …}``), a text list or a glob."""
+    """Takes named by a manifest JSON (docs/DESIGN.md#action-classifier layout: a list of ``{"file": …}``), a text list or a glob."""
     p = Path(spec)
     if p.is_file() and p.suffix.lower() == ".json":
         try:
@@ -246,13 +249,9 @@ def bake_one(job: BatchJob | dict, *, register: Callable[[subprocess.Popen], Non
 def _frames_from_outputs(folder: Path, name: str, take: Path) -> int | None:
     dump = folder / f"{name}.npz"
     if dump.is_file():
-        import numpy as np
-
         with np.load(dump, allow_pickle=False) as d:
             return int(len(d["time"]))
     try:
-        from .io import read_take
-
         return len(read_take(take).frames)
     except Exception:  # a count is nice to have; the bake itself succeeded
         return None

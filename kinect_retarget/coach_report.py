@@ -22,8 +22,14 @@ import numpy as np
 
 from .core import coach
 from .errors import ConfigError
+from .io import read_take
+from .io.manifest import world_arrays
 
 REFERENCES = Path(__file__).resolve().parent / "models" / "references"
+CMU_SOURCE = "CMU_13_29.bvh"
+REFERENCE_SOURCES = {"squat": (32.0, 34.6), "twist": (4.4, 7.8), "toe_touch": (16.0, 18.2), "kick": (23.4, 26.2)}
+"""Bundled exercise → the stretch (start s, end s) of ``samples/bvh/CMU_13_29.bvh`` its reference was made from
+(tools/make_references.py); the coach's trainer is baked from the same stretch."""
 
 
 def bundled_references() -> dict[str, Path]:
@@ -56,9 +62,6 @@ def load_reference(spec: str, *, start: float | None = None, end: float | None =
         if path.suffix.lower() == ".npz":
             ref = coach.Reference.load(path)
         else:
-            from .io import read_take
-            from .io.manifest import world_arrays
-
             take = read_take(path)
             t, p, s = world_arrays(take, body)
             ref = coach.make_reference(path.stem, t, p, start, end, states=s, seated=seated,

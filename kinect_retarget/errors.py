@@ -48,6 +48,3 @@ class DeviceError(ReaderError):
 class ModelError(KinectRetargetError):
     """A classifier or reference model file that cannot be loaded."""
 
-
-class NotImplementedYet(ConfigError):
-    """An option that is documented but not built yet; the CLI exits with code 2."""

@@ -141,7 +141,7 @@ def object_matrix(spec: RigSpec) -> np.ndarray:
 def rest_from_spec(spec: RigSpec):
     """``core.rig.RestData`` of a spec computed in numpy, without Blender (for plain-pytest tests).
 
-    Matches ``kinect_retarget.blender.rest.rest_data(build_rig(spec))`` to
+    Matches ``kinect_retarget.blender.rig.rest.rest_data(build_rig(spec))`` to
     float32 precision (a bpy test checks every fixture).
     """
     from kinect_retarget.core.rig import RestData

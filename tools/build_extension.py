@@ -2,7 +2,7 @@
 
 Run with the bpy 5.0.1 venv's Python (``make build``); it uses that bpy's copy
 of Blender's own extension tool (``addons_core/bl_pkg/cli/blender_ext.py``),
-which knows per-Python-version wheels. Steps (SPEC §14):
+which knows per-Python-version wheels. Steps (docs/DESIGN.md#command-line):
 
 1. download every requirement of ``tools/extension_wheels.txt`` for every
    platform and Python version with ``pip download --only-binary :all:``;

@@ -11,8 +11,8 @@ from __future__ import annotations
 import bpy
 from bpy.app.handlers import persistent
 
-from . import operators, operators_live, overlay, panels, panels_live, prefs, props
-from . import session as live
+from .capture import session as live
+from .ui import operators, operators_live, overlay, panels, panels_live, prefs, props
 
 MODULES = (props, prefs, operators, operators_live, panels, panels_live)
 

@@ -1,4 +1,4 @@
-"""``python -m kinect_retarget <command>``: the headless command line (SPEC §14).
+"""``python -m kinect_retarget <command>``: the headless command line (docs/DESIGN.md#command-line).
 
 Each command lives in its own module ``kinect_retarget.cli.<name>`` with
 ``add_arguments(parser)`` and ``run(args) -> int``; they are imported only when
@@ -13,8 +13,23 @@ import argparse
 import importlib
 import sys
 import traceback
+from pathlib import Path
 
 from ..errors import ConfigError, FormatError, KinectRetargetError
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def from_checkout(module: str):
+    """Import ``module`` of a top-level folder of the repository (``demo``, ``bench``): they are not part of
+    the extension; ``ConfigError`` saying so when this package does not sit in a checkout."""
+    top = module.split(".")[0]
+    if not (REPO / top / "__init__.py").is_file():
+        raise ConfigError(f"this command runs from a checkout of the repository ({top}/ is not beside the package)")
+    if str(REPO) not in sys.path:
+        sys.path.insert(0, str(REPO))
+    return importlib.import_module(module)
+
 
 COMMANDS = {
     "devices": "list plugged-in sensors and what each needs",

@@ -2,7 +2,7 @@
 
 ``python -m kinect_retarget bake INPUT --rig RIG.(blend|fbx|glb) [--armature NAME]
 [--preset auto|NAME] [--no-filter] [--no-ik] [--no-root] [--body N] --out OUT.blend
-[--bvh OUT.bvh] [--fbx OUT.fbx] [--dump OUT.npz]`` (SPEC §14). Needs the bpy module.
+[--bvh OUT.bvh] [--fbx OUT.fbx] [--dump OUT.npz]`` (docs/DESIGN.md#command-line). Needs the bpy module.
 """
 
 from __future__ import annotations
@@ -26,14 +26,14 @@ def add_arguments(parser) -> None:
     parser.add_argument("--out", required=True, help="output .blend")
     parser.add_argument("--bvh", help="also export BVH (one file per performer)")
     parser.add_argument("--fbx", help="also export FBX")
-    parser.add_argument("--dump", help="also write the evaluated pose arrays (.npz, SPEC §14)")
+    parser.add_argument("--dump", help="also write the evaluated pose arrays (.npz, docs/DESIGN.md#command-line)")
 
 
 def run(args) -> int:
     if not str(args.out).lower().endswith(".blend"):
         raise ConfigError(f"--out {args.out}: give a .blend path")
     try:
-        from ..blender import bake_cli
+        from ..blender.takes import headless as bake_cli
     except ImportError as e:
         if e.name not in ("bpy", "mathutils"):
             raise

@@ -1,7 +1,7 @@
 """``bench``: run the benchmarks and write ``out/bench.json`` (and the ``docs/BENCHMARKS.md`` table).
 
 ``python -m kinect_retarget bench --out out/bench.json [--table docs/BENCHMARKS.md] [--quick]``
-(SPEC §14). Needs the bpy module for the Blender parts (they run in subprocesses
+(docs/DESIGN.md#command-line). Needs the bpy module for the Blender parts (they run in subprocesses
 of the same interpreter).
 """
 
@@ -12,6 +12,7 @@ import os
 from pathlib import Path
 
 from ..errors import ConfigError
+from . import from_checkout
 
 
 def add_arguments(parser) -> None:
@@ -28,7 +29,7 @@ def run(args) -> int:
     for flag, path in (("--out", args.out), ("--table", args.table)):
         if path is not None:
             _check_writable(flag, Path(path))
-    from ..bench.runner import run_all
+    run_all = from_checkout("bench.runner").run_all
 
     figures = run_all(args.out, args.table, quick=args.quick)
     print(f"core {figures['core_fps_1']:.0f}/{figures['core_fps_6']:.0f} fps, Blender FK "

@@ -1,4 +1,4 @@
-"""``classify train|eval|cv|predict``: the action classifier from labelled takes (SPEC §10)."""
+"""``classify train|eval|cv|predict``: the action classifier from labelled takes (docs/DESIGN.md#action-classifier)."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ from ..errors import ConfigError
 def add_arguments(p: argparse.ArgumentParser) -> None:
     sub = p.add_subparsers(dest="action", metavar="ACTION", required=True)
     t = sub.add_parser("train", help="train a model on a manifest of labelled takes")
-    t.add_argument("--data", required=True, type=Path, help="manifest JSON (SPEC §10)")
+    t.add_argument("--data", required=True, type=Path, help="manifest JSON (docs/DESIGN.md#action-classifier)")
     t.add_argument("--out", required=True, type=Path, help="model file (.npz)")
     t.add_argument("--window", type=float, default=actions.WindowConfig.length, help="window length, s")
     t.add_argument("--hop", type=float, default=actions.WindowConfig.hop, help="window step, s")

@@ -11,15 +11,16 @@ options) and the ground truth is written beside the take as
 from __future__ import annotations
 
 import argparse
-import importlib
 import sys
 import time
 from dataclasses import replace
 from pathlib import Path
 from typing import Iterator
 
+from ..core import simulator
 from ..core.skeleton import Frame, Take
-from ..errors import ConfigError, NotImplementedYet
+from ..io import bvh
+from ..errors import ConfigError
 
 PROGRESS_EVERY_S = 1.0
 SIMULATE_ONLY = ("camera_yaw", "camera_distance", "camera_height", "seed", "no_noise")
@@ -68,16 +69,10 @@ def _check(args: argparse.Namespace) -> tuple[Path, Path]:
 
 
 def _simulate(src: Path, args: argparse.Namespace) -> tuple[Take, dict, object]:
-    try:
-        simulator = importlib.import_module("..core.simulator", __package__)
-    except ModuleNotFoundError as e:
-        if e.name and e.name.endswith("core.simulator"):
-            raise NotImplementedYet("--simulate needs kinect_retarget.core.simulator, not in this build") from None
-        raise
     options = {"camera_yaw_deg": args.camera_yaw, "camera_distance": args.camera_distance,
                "camera_height": args.camera_height, "seed": args.seed}
     options = {k: v for k, v in options.items() if v is not None}
-    take, truth = simulator.simulate_bvh(src, noise=not args.no_noise, **options)
+    take, truth = bvh.simulate_bvh(src, noise=not args.no_noise, **options)
     return take, truth, simulator.write_truth
 
 
@@ -120,7 +115,7 @@ def _write(take: Take, out: Path) -> None:
 
 
 def truth_path(out: Path) -> Path:
-    """Where the ground truth of ``out`` goes: ``NAME.truth.npz`` beside it (SPEC §12)."""
+    """Where the ground truth of ``out`` goes: ``NAME.truth.npz`` beside it (docs/FORMATS.md)."""
     return out.with_name(out.stem + ".truth.npz")
 
 

@@ -7,6 +7,7 @@ import time
 from pathlib import Path
 
 from ..errors import ConfigError
+from . import from_checkout
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -27,7 +28,7 @@ def run(args: argparse.Namespace) -> int:
         import bpy  # noqa: F401  (the demo needs Blender's Python module)
     except ImportError:
         raise ConfigError("the demo needs the bpy module: run it with .venv/bpy45/bin/python (make setup)") from None
-    from ..blender.demo import run_demo
+    run_demo = from_checkout("demo.run").run_demo
 
     start = time.perf_counter()
     summary = run_demo(args.out, quick=args.quick, speed=args.speed, render=not args.no_render,

@@ -1,4 +1,4 @@
-"""``eval``: score the turning filter and the smoothers against ground truth and print tables (SPEC §13, issue 5).
+"""``eval``: score the turning filter and the smoothers against ground truth and print tables (docs/EVALUATION.md).
 
 ``python -m kinect_retarget eval turning TAKE [--truth TRUTH.npz] [--json OUT]``
 scores one take (a simulated take's ``NAME.truth.npz`` is found beside it when
@@ -24,6 +24,8 @@ from typing import Callable
 
 import numpy as np
 
+from ..core import coords
+from ..io import bvh
 from ..errors import ConfigError, FormatError
 
 REPO = Path(__file__).resolve().parents[2]
@@ -89,12 +91,9 @@ def world_bodies(take, body_id: str | None = None):
     Camera-space takes are mapped with the header's floor plane when it has
     one, else with the pose estimated from the feet (core.coords).
     """
-    from ..core.coords import estimate_pose_from_feet, pose_from_floor
-
     t, p, s = take.arrays(body_id)
     if take.header.space == "kinect_camera":
-        pose = pose_from_floor(take.header.floor) if take.header.floor is not None else estimate_pose_from_feet(p, s)
-        p, s = pose.apply(p, s)
+        p, s = coords.camera_pose_for(take.header, p, s).apply(p, s)
     elif take.header.space != "blender_world":
         raise ConfigError(f"take space {take.header.space!r} is neither kinect_camera nor blender_world")
     return t, p, np.asarray(s, dtype=np.int8), take.header.swaps
@@ -168,7 +167,7 @@ def section_turning_sim(ctx: EvalContext) -> SectionResult:
         clip_tables = []
         for cam in ctx.camera_yaws:
             for seed in ctx.seeds:
-                take, truth = simulator.simulate_bvh(ctx.samples / clip, camera_yaw_deg=cam, seed=seed,
+                take, truth = bvh.simulate_bvh(ctx.samples / clip, camera_yaw_deg=cam, seed=seed,
                                                      noise=ctx.noise)
                 t, p, s, swaps = world_bodies(take)
                 table = turning_table(t, p, s, _sampled(truth["time"], truth["yaw_deg"], t),
@@ -227,21 +226,21 @@ def section_turning_bound(ctx: EvalContext) -> SectionResult:
     for clip in SIM_CLIPS:
         for cam in ctx.camera_yaws:
             for seed in ctx.seeds:
-                take, truth = simulator.simulate_bvh(ctx.samples / clip, camera_yaw_deg=cam, seed=seed,
+                take, truth = bvh.simulate_bvh(ctx.samples / clip, camera_yaw_deg=cam, seed=seed,
                                                      noise=ctx.noise)
                 t, p, _, _ = world_bodies(take)
                 swapped = np.asarray(truth["swapped"], dtype=bool)[:len(t)]
                 relabelled = np.where(swapped[:, None, None], p[:, MIRROR], p)
-                lines = {part: simulator.line_yaw_deg(relabelled[:, J[part + "Left"]],
+                lines = {part: coords.line_yaw_deg(relabelled[:, J[part + "Left"]],
                                                       relabelled[:, J[part + "Right"]]) for part in BOUND_LINES}
                 takes.append({"t": t,
                               "truth": _sampled(truth["time"], truth["yaw_deg"], t)
                               + simulator.truth_yaw_offset(truth),
-                              "raw": simulator.line_yaw_deg(p[:, J["HipLeft"]], p[:, J["HipRight"]]),
+                              "raw": coords.line_yaw_deg(p[:, J["HipLeft"]], p[:, J["HipRight"]]),
                               "oracle": lines["Hip"], "lines": lines})
 
     def pooled(estimates) -> dict:
-        e = np.concatenate([np.abs(simulator.wrap_deg(est - tk["truth"])) for est, tk in zip(estimates, takes)])
+        e = np.concatenate([np.abs(coords.wrap_deg(est - tk["truth"])) for est, tk in zip(estimates, takes)])
         e = e[np.isfinite(e)]
         return {"frames_median": float(np.median(e)), "frames_p95": float(np.percentile(e, 95))}
 

@@ -16,9 +16,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..core.coords import camera_pose_for
 from .eval import EvalContext, SectionResult, register_section
 
-# (label, turning filter, IK, jitter smoothing): the filter stage includes the jitter smoother (SPEC §2).
+# (label, turning filter, IK, jitter smoothing): the filter stage includes the jitter smoother (docs/DESIGN.md#the-chain).
 CONFIGS = (("only retarget", False, False, "none"), ("+ filter", True, False, "one_euro"),
            ("+ filter + IK", True, True, "one_euro"))
 SIM_TAKES = (("turning (131_03)", "bvh/131_03.bvh", None), ("squats and jumps (13_29)", "bvh/CMU_13_29.bvh", None))
@@ -62,19 +63,14 @@ def _angle_deg(a, b):
 
 def _run_configs(obj, rig, take, truth):
     """Every configuration on one take: a row of figures each."""
-    from ..blender import ik as IK
-    from ..blender.pose import PoseWriter
+    from ..blender.rig import ik as IK
+    from ..blender.rig.pose import PoseWriter
     from ..core import metrics
-    from ..core.coords import estimate_pose_from_feet, pose_from_floor
     from ..core.pipeline import PerformerPipeline, PipelineSettings
     from ..core.skeleton import J
 
     t, p, s = take.arrays()
-    if take.header.floor is not None:
-        camera = pose_from_floor(take.header.floor)
-    else:
-        ok = np.isfinite(p[:, 0]).all(-1)
-        camera = estimate_pose_from_feet(p[ok], s[ok])
+    camera = camera_pose_for(take.header, p, s)
     feet_names = [rig.bone_map.get(n, n) for n in rig.preset.foot_bones.values()]
     feet = [rig.rest.bone_names.index(n) for n in feet_names if n in rig.rest.bone_names]
     rows = {}
@@ -127,10 +123,9 @@ def section_ablation(ctx: EvalContext) -> SectionResult:
         return SectionResult("", skipped="needs the bpy module (run with a bpy venv: make eval)")
     import sys
 
-    from ..blender.rest import rest_data
-    from ..core import presets
-    from ..core.retarget import bind
-    from ..core.simulator import simulate_bvh
+    from ..blender.rig.rest import rest_data
+    from ..core.retarget import bind_preset
+    from ..io.bvh import simulate_bvh
     from ..io import read_take
 
     repo = ctx.samples.parent
@@ -143,8 +138,7 @@ def section_ablation(ctx: EvalContext) -> SectionResult:
     bpy.ops.wm.read_factory_settings(use_empty=True)
     obj = make_fixture("mixamo", with_mesh=False)
     rest = rest_data(obj)
-    preset, bone_map, _ = presets.auto_detect(rest.bone_names)
-    rig = bind(rest, preset, bone_map)
+    rig, _ = bind_preset(rest)
     data, lines = {}, []
     header = ("| take | configuration | yaw median° | yaw p95° | fidelity vs truth° | fidelity vs input° "
               "| foot skate m/s | contact P / R | jitter mm |")

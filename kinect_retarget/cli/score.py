@@ -1,4 +1,4 @@
-"""``score``: coach mode offline — score a recorded take against a reference exercise (SPEC §14)."""
+"""``score``: coach mode offline — score a recorded take against a reference exercise (docs/DESIGN.md#command-line)."""
 
 from __future__ import annotations
 

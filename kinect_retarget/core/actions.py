@@ -1,4 +1,4 @@
-"""Action recognition for non-humanoid rigs (paper §4.3, SPEC §10): window features and an SVM.
+"""Action recognition for non-humanoid rigs (paper §4.3, docs/DESIGN.md#action-classifier): window features and an SVM.
 
 A window of the canonical body (Blender world, metres) becomes one feature
 vector, normalised for position (pelvis), facing (the window's median hip and
@@ -25,6 +25,8 @@ windows are from each other).
 
 from __future__ import annotations
 
+import json
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
@@ -259,8 +261,6 @@ class ActionModel:
 
     def save(self, path: str | Path) -> Path:
         """Write the model as ``.npz`` (arrays only; no pickle)."""
-        import json
-
         path = Path(path)
         tmp = path.with_name(path.name + ".part.npz")
         np.savez(tmp, format=np.array(MODEL_FORMAT), version=np.array(MODEL_VERSION),
@@ -278,9 +278,6 @@ class ActionModel:
     @classmethod
     def load(cls, path: str | Path) -> "ActionModel":
         """Read a model written by ``save``; ``ModelError`` for anything else. Never unpickles."""
-        import json
-        import zipfile
-
         path = Path(path)
         try:
             data = np.load(path, allow_pickle=False)
@@ -315,8 +312,6 @@ class ActionModel:
 
     @classmethod
     def _from_arrays(cls, a: dict, path) -> "ActionModel":
-        import json
-
         def check(cond, what):
             if not cond:
                 raise ModelError(f"{path}: malformed action model ({what})")

@@ -43,12 +43,17 @@ joints it exercises. Angles in degrees, times in seconds.
 
 from __future__ import annotations
 
+import zipfile
 from collections import deque
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
+from ..errors import ConfigError, ModelError
+from .coords import line_yaw_deg, wrap_deg
 from .skeleton import INFERRED, J, TRACKED
+from .turning import TurningFilter, TurningSettings, run_filter
 
 ANGLES = ("knee_flexion_left", "knee_flexion_right", "hip_flexion_left", "hip_flexion_right",
           "elbow_flexion_left", "elbow_flexion_right", "shoulder_elevation_left", "shoulder_elevation_right",
@@ -109,21 +114,15 @@ def _angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.degrees(np.arctan2(cross, (a * b).sum(-1)))
 
 
-def _wrap(deg: np.ndarray) -> np.ndarray:
-    return (np.asarray(deg, float) + 180.0) % 360.0 - 180.0
-
-
 def line_yaws(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``(pelvis yaw, chest yaw)`` ``(...)`` degrees of the hip and shoulder lines of true-labelled ``(..., 25, 3)``.
 
-    SPEC §3 yaw: 0 facing −Y, positive turning to the performer's left; exact
+    docs/DESIGN.md#yaw: 0 facing −Y, positive turning to the performer's left; exact
     on mocap, unreliable on a single camera's side-on body (use ``body_yaws``).
     """
     p = np.asarray(positions, float)
-    hips = p[..., J["HipLeft"], :] - p[..., J["HipRight"], :]
-    shoulders = p[..., J["ShoulderLeft"], :] - p[..., J["ShoulderRight"], :]
-    return (np.degrees(np.arctan2(hips[..., 1], hips[..., 0])),
-            np.degrees(np.arctan2(shoulders[..., 1], shoulders[..., 0])))
+    return (line_yaw_deg(p[..., J["HipLeft"], :], p[..., J["HipRight"], :]),
+            line_yaw_deg(p[..., J["ShoulderLeft"], :], p[..., J["ShoulderRight"], :]))
 
 
 def _frame(yaw_deg: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -140,7 +139,7 @@ def joint_angles(positions: np.ndarray, pelvis_yaw_deg=None, chest_yaw_deg=None)
     Blender world positions (Z up), true labels. The trunk axis z is pelvis
     (SpineBase) → SpineShoulder; the pelvis frame's x points to the body's
     left at ``pelvis_yaw_deg`` and the chest frame's at ``chest_yaw_deg``
-    (both ``(...)``, SPEC §3 yaw; ``None``: the hip / shoulder line's own yaw,
+    (both ``(...)``, docs/DESIGN.md#yaw; ``None``: the hip / shoulder line's own yaw,
     exact on mocap), forward = x × z. Flexions are 0 for a straight limb. The
     upper arm, in the chest frame, is described without a wrap-around
     anywhere in its range: elevation (0 hanging, 180 overhead) and how far it
@@ -170,7 +169,7 @@ def joint_angles(positions: np.ndarray, pelvis_yaw_deg=None, chest_yaw_deg=None)
         out[..., _IDX[f"shoulder_elevation_{suffix}"]] = _angle(-z, upper)
         out[..., _IDX[f"shoulder_forward_{suffix}"]] = np.degrees(np.arcsin(np.clip((u * fwd_chest).sum(-1), -1, 1)))
         out[..., _IDX[f"shoulder_outward_{suffix}"]] = np.degrees(np.arcsin(np.clip((u * x_chest).sum(-1) * s, -1, 1)))
-    out[..., _IDX["trunk_rotation"]] = _wrap(chest - pelvis)
+    out[..., _IDX["trunk_rotation"]] = wrap_deg(chest - pelvis)
     # The trunk's lean against the vertical, measured in the pelvis's horizontal directions.
     r = np.radians(pelvis)
     left = np.stack([np.cos(r), np.sin(r), np.zeros_like(r)], axis=-1)
@@ -283,8 +282,6 @@ def body_yaws(times: np.ndarray, positions: np.ndarray, states: np.ndarray | Non
     (a Kinect; not mocap). Returns the positions and states with true labels
     and the unwrapped yaws ``(F,)`` in degrees.
     """
-    from .turning import TurningSettings, run_filter
-
     out = run_filter(times, positions, states, TurningSettings(swaps=swaps))
     return out["positions"], out["states"], out["pelvis_yaw_deg"], out["chest_yaw_deg"]
 
@@ -409,8 +406,6 @@ class Reference:
 
     def save(self, path) -> "Path":
         """Write the reference as ``.npz`` (arrays only, no pickle)."""
-        from pathlib import Path
-
         path = Path(path)
         tmp = path.with_name(path.name + ".part.npz")
         np.savez(tmp, format=np.array(REFERENCE_FORMAT), version=np.array(REFERENCE_VERSION),
@@ -423,9 +418,6 @@ class Reference:
     @classmethod
     def load(cls, path) -> "Reference":
         """Read a reference written by ``save``; ``ModelError`` for anything else. Never unpickles."""
-        import zipfile
-
-        from ..errors import ModelError
 
         try:
             with np.load(path, allow_pickle=False) as z:
@@ -470,8 +462,6 @@ def make_reference(name: str, times: np.ndarray, positions: np.ndarray, start: f
     if end is not None:
         sel &= t <= end
     if sel.sum() < 4:
-        from ..errors import ConfigError
-
         raise ConfigError(f"reference {name!r}: the repetition {start}–{end} s holds fewer than 4 samples")
     return Reference(name, t[sel] - t[sel][0], a[sel], fps, tolerance_deg, seated=seated)
 
@@ -792,7 +782,7 @@ def _mean_or_none(values) -> float | None:
 
 
 def session_summary(ref: Reference, reps: list[RepScore]) -> dict:
-    """The JSON of ``score`` (SPEC §14): overall, repetitions, parts with hints (None: not scored)."""
+    """The JSON of ``score`` (docs/DESIGN.md#command-line): overall, repetitions, parts with hints (None: not scored)."""
     if not reps:
         return {"reference": ref.name, "overall": 0.0, "repetitions": [], "parts": {},
                 "hint": "no repetition of the exercise was found"}
@@ -823,8 +813,6 @@ class OnlineCoach:
     """
 
     def __init__(self, ref: Reference, *, swaps: bool = True, single_camera: bool = True):
-        from .turning import TurningFilter, TurningSettings
-
         self.ref = ref
         self.single_camera = single_camera
         # Across-image separations (m) of the shoulder and hip lines over the last minute of samples.

@@ -1,4 +1,4 @@
-"""Sensor camera space to Blender world (SPEC §3): axes, floor and tilt removal, mirror.
+"""Sensor camera space to Blender world (docs/DESIGN.md#coordinates): axes, floor and tilt removal, mirror.
 
 Kinect camera space: metres, right-handed, +Y up, +Z from the sensor into the
 room, +X toward the sensor's own left. Blender world: metres, Z up, a performer
@@ -13,12 +13,35 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ConfigError
-from .skeleton import CANONICAL, J, MIRROR, TRACKED
+from .skeleton import CANONICAL, NUM_JOINTS, J, MIRROR, TRACKED
 
 # Rows map camera (x, y, z) to Blender (x, y, z).
 CAMERA_TO_BLENDER = np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]])
 
 FOOT_JOINTS = (J["FootLeft"], J["FootRight"], J["AnkleLeft"], J["AnkleRight"])
+
+
+def wrap_deg(angle):
+    """Angles (degrees) wrapped onto [−180, 180); a Python float stays a float, arrays stay arrays."""
+    if isinstance(angle, (float, int)):
+        return (angle + 180.0) % 360.0 - 180.0
+    return (np.asarray(angle, dtype=np.float64) + 180.0) % 360.0 - 180.0
+
+
+def unwrap_deg(angle) -> np.ndarray:
+    """Angles (degrees) along the last axis made continuous (no ±360° jumps)."""
+    return np.degrees(np.unwrap(np.radians(angle)))
+
+
+def line_yaw_deg(left: np.ndarray, right: np.ndarray) -> np.ndarray:
+    """Yaw (degrees, Blender world) of a body whose left→right joint line is ``right − left``; shapes ``(..., 3)``.
+
+    docs/DESIGN.md#yaw: 0 when the left joint is at +X of the right one
+    (facing −Y), +90 when it is at +Y (turned to the performer's left), in
+    (−180, 180]; NaN where a joint is missing.
+    """
+    d = np.asarray(left, dtype=np.float64) - np.asarray(right, dtype=np.float64)
+    return np.degrees(np.arctan2(d[..., 1], d[..., 0]))
 
 
 def azure_to_kinect_camera(positions_mm: np.ndarray) -> np.ndarray:
@@ -59,13 +82,21 @@ class CameraPose:
 
         Returns positions, or ``(positions, states)`` when states are given.
         """
-        p = np.asarray(positions, dtype=np.float64) @ self.rotation.T + self.offset
+        p = np.asarray(positions, dtype=np.float64)
+        if self.is_identity:
+            p = p.copy()  # a take already in world: leave every coordinate as it is (NaN stays per axis)
+        else:
+            p = p @ self.rotation.T + self.offset
         if self.mirror:
             p = p * np.array([-1.0, 1.0, 1.0])
             p = p[..., MIRROR, :]
             if states is not None:
                 states = np.asarray(states)[..., MIRROR]
         return p if states is None else (p, states)
+
+    @property
+    def is_identity(self) -> bool:
+        return not np.any(self.offset) and np.array_equal(self.rotation, np.eye(3))
 
     def as_matrix(self) -> np.ndarray:
         """4×4 homogeneous matrix camera → world (without the mirror relabel)."""
@@ -153,7 +184,51 @@ def default_pose(*, sensor_height: float = 0.8, tilt_deg: float = 0.0, mirror: b
     return pose_from_floor(floor, mirror=mirror)
 
 
+def camera_pose_for(header, positions: np.ndarray | None = None, states: np.ndarray | None = None, *,
+                    mirror: bool = False) -> CameraPose:
+    """The one camera → world policy for a take (docs/DESIGN.md#camera-pose), first that applies:
+
+    1. a take already in Blender world: the identity;
+    2. the header's floor plane (``pose_from_floor``);
+    3. the header's sensor height (and tilt, degrees): ``default_pose``;
+    4. the feet of ``positions (..., 25, 3)`` canonical camera-space joints
+       (``estimate_pose_from_feet``; frames without a pelvis are left out);
+    5. nothing to go on (a live take before its first frame): a level sensor at 0.8 m.
+    """
+    if header.space == "blender_world":
+        return CameraPose(np.eye(3), np.zeros(3), mirror)
+    if header.floor is not None:
+        return pose_from_floor(header.floor, mirror=mirror)
+    sensor = header.sensor or {}
+    height = sensor.get("height")
+    tilt = sensor.get("tilt_deg", 0.0)
+    tilt = float(tilt) if isinstance(tilt, (int, float)) else 0.0
+    if isinstance(height, (int, float)):
+        return default_pose(sensor_height=float(height), tilt_deg=tilt, mirror=mirror)
+    if positions is not None:
+        p = np.asarray(positions, dtype=np.float64).reshape(-1, NUM_JOINTS, 3)
+        s = None if states is None else np.asarray(states).reshape(-1, NUM_JOINTS)
+        ok = np.isfinite(p[:, 0]).all(-1)
+        if ok.any():
+            return estimate_pose_from_feet(p[ok], None if s is None else s[ok], mirror=mirror)
+    return default_pose(tilt_deg=tilt, mirror=mirror)
+
+
+def take_camera_pose(take, body_ids=None, *, mirror: bool = False) -> CameraPose:
+    """``camera_pose_for`` a whole take: the feet of the bodies ``body_ids`` (default: all of them)."""
+    h = take.header
+    if h.space == "blender_world" or h.floor is not None or isinstance((h.sensor or {}).get("height"), (int, float)):
+        return camera_pose_for(h, mirror=mirror)
+    ids = take.body_ids if body_ids is None else list(body_ids)
+    if not ids:
+        return camera_pose_for(h, mirror=mirror)
+    arrays = [take.arrays(b)[1:] for b in ids]
+    return camera_pose_for(h, np.concatenate([p for p, _ in arrays]), np.concatenate([s for _, s in arrays]),
+                           mirror=mirror)
+
+
 __all__ = [
     "CAMERA_TO_BLENDER", "CameraPose", "azure_to_kinect_camera", "pose_from_floor",
-    "estimate_pose_from_feet", "default_pose", "CANONICAL",
+    "estimate_pose_from_feet", "default_pose", "CANONICAL", "camera_pose_for", "take_camera_pose",
+    "wrap_deg", "unwrap_deg", "line_yaw_deg",
 ]

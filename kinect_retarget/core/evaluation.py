@@ -1,7 +1,7 @@
-"""Array-level evaluation of the turning filter and the smoothers (SPEC §13); the eval CLI feeds it files.
+"""Array-level evaluation of the turning filter and the smoothers (docs/EVALUATION.md); the eval CLI feeds it files.
 
 Everything here takes canonical bodies already in Blender world (``(F, 25, 3)``
-metres, states ``(F, 25)``) and yaw truths in degrees (SPEC §3 convention) and
+metres, states ``(F, 25)``) and yaw truths in degrees (docs/DESIGN.md#yaw) and
 returns JSON-ready dicts. File reading, simulation and printing live in
 ``kinect_retarget.cli.eval``.
 """
@@ -156,7 +156,7 @@ SMOOTHER_ROWS = {
 def smoothing_table(times, positions, states=None, rows=SMOOTHER_ROWS) -> dict[str, dict]:
     """Jitter ratios (smoothed / raw) and lag (frames, best cross-correlation shift) per smoother.
 
-    ``ratio``: SPEC §13 jitter over the whole take (every valid joint, as the
+    ``ratio``: docs/EVALUATION.md jitter over the whole take (every valid joint, as the
     issue's target is stated). Beside it, ``ratio_tracked``: only joints
     tracked on all three frames of a second difference and no second
     difference across a dropped frame (a measurement check: Kinect's inferred

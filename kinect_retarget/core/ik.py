@@ -1,4 +1,4 @@
-"""IK targets from captured joints (SPEC §9, paper Algorithm 3), bpy-free: the Blender layer only places them.
+"""IK targets from captured joints (docs/DESIGN.md#ik, paper Algorithm 3), bpy-free: the Blender layer only places them.
 
 Per performer and frame this computes, for the five chains (spine, two arms,
 two legs), where the character's IK target and pole should be:

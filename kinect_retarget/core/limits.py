@@ -1,4 +1,4 @@
-"""Human range of motion per bone, measured on the rig, and the FK clamp (SPEC §9).
+"""Human range of motion per bone, measured on the rig, and the FK clamp (docs/DESIGN.md#ik).
 
 Which local axis of a bone is "bending forward", and with which sign, depends
 on how the rig's bones are rolled, so a fixed Euler table cannot say it. The
@@ -22,7 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .retarget import quat_conjugate, quat_multiply
+from .coords import wrap_deg
+from .quat import quat_conjugate, quat_multiply
 
 
 @dataclass(frozen=True)
@@ -123,7 +124,7 @@ def swing_twist(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     tw[:, 0] = np.where(safe, w / np.where(safe, norm, 1.0), 1.0)
     tw[:, 2] = np.where(safe, y / np.where(safe, norm, 1.0), 0.0)
     twist = np.degrees(2.0 * np.arctan2(tw[:, 2], tw[:, 0]))
-    twist = (twist + 180.0) % 360.0 - 180.0
+    twist = wrap_deg(twist)
     swing = quat_multiply(q, quat_conjugate(tw))
     swing *= np.where(swing[:, :1] < 0, -1.0, 1.0)
     angle = 2.0 * np.arctan2(np.linalg.norm(swing[:, 1:], axis=1), swing[:, 0])

@@ -1,4 +1,4 @@
-"""Evaluation metrics of SPEC §13: yaw error, flips, responsiveness, jitter, lag, direction fidelity, foot skate, contacts.
+"""Evaluation metrics of docs/EVALUATION.md: yaw error, flips, responsiveness, jitter, lag, direction fidelity, foot skate, contacts.
 
 Every function takes plain arrays and returns plain floats/ints/dicts (JSON
 ready). Angles are degrees, times seconds, positions metres in Blender world
@@ -10,11 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import ConfigError
-
-
-def wrap_deg(a) -> np.ndarray:
-    """Angles (degrees) wrapped onto [−180, 180)."""
-    return (np.asarray(a, dtype=np.float64) + 180.0) % 360.0 - 180.0
+from .coords import wrap_deg
 
 
 def _paired(a, b, what: str) -> tuple[np.ndarray, np.ndarray]:
@@ -184,7 +180,7 @@ def second_differences(positions, states=None, *, times=None, min_state: int = 1
 
 
 def jitter(positions, states=None, *, times=None, min_state: int = 1, gap_tolerance: float = 0.25) -> float:
-    """RMS of the second difference of joint positions (SPEC §13), metres per frame²: ``(F, J, 3)`` or ``(F, 3)``.
+    """RMS of the second difference of joint positions (docs/EVALUATION.md), metres per frame²: ``(F, J, 3)`` or ``(F, 3)``.
 
     Which second differences count: ``second_differences``.
     """

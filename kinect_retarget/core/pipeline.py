@@ -8,13 +8,13 @@ command (``run`` over a whole take, retarget batched over every frame) and by
 the live capture session (``step`` a frame at a time); ``process_many``
 batches several performers on the same rig into one retarget call.
 
-SPEC §2/§5: the relabel comes before any temporal filter, so smoothing never
+docs/DESIGN.md#the-chain: the relabel comes before any temporal filter, so smoothing never
 blends a swapped frame with an unswapped one; the relabel decides on the
 unsmoothed body. The turning filter reads the unsmoothed relabelled body too
 (it has its own still-performer compensation, and a position smoother's lag
 in front of it costs yaw accuracy); ``PipelineSettings.turning_on_smoothed``
-feeds it the smoothed body as SPEC §2 draws it (trade-off measured in
-docs/EVALUATION.md "Order of the chain"). SPEC §3: captured
+feeds it the smoothed body as docs/DESIGN.md#the-chain draws it (trade-off measured in
+docs/EVALUATION.md "Order of the chain"). docs/DESIGN.md#yaw: captured
 directions are turned by ``filtered − raw`` pelvis yaw (raw = the smoothed
 body's hip line) into character space.
 """
@@ -27,7 +27,7 @@ from typing import Sequence
 import numpy as np
 
 from ..errors import ConfigError
-from .coords import CameraPose
+from .coords import CameraPose, line_yaw_deg, wrap_deg
 from .retarget import RetargetRig, retarget_frames
 from .rootmotion import RootMotion, RootMotionSettings, root_rig_for
 from .skeleton import J, NUM_JOINTS, TRACKED
@@ -38,17 +38,12 @@ HIPS = (J["HipLeft"], J["HipRight"])
 
 
 def hip_line_yaw_deg(positions: np.ndarray, pair: tuple[int, int] = HIPS) -> np.ndarray:
-    """Yaw (degrees, SPEC §3) of the hip line ``HipLeft − HipRight`` of ``positions (..., 25, 3)`` world.
+    """Yaw (degrees, docs/DESIGN.md#yaw) of the hip line ``HipLeft − HipRight`` of ``positions (..., 25, 3)`` world.
 
     0 when the line points along +X (the body faces −Y); NaN where a hip is missing.
     ``pair`` picks other (left, right) rows.
     """
-    d = positions[..., pair[0], :] - positions[..., pair[1], :]
-    return np.degrees(np.arctan2(d[..., 1], d[..., 0]))
-
-
-def _wrap_deg(a):
-    return (np.asarray(a) + 180.0) % 360.0 - 180.0
+    return line_yaw_deg(positions[..., pair[0], :], positions[..., pair[1], :])
 
 
 @dataclass
@@ -60,7 +55,7 @@ class PipelineSettings:
     set from the source); ``smoothing``: ``"none"``, ``"holt"`` or ``"one_euro"`` with
     ``smoothing_params``; ``use_root``: write root motion; ``missing``: ``"hold"`` or
     ``"rest"`` for bones whose joints are lost; ``min_state``: the lowest joint state used.
-    ``turning_on_smoothed``: feed the turning filter the smoothed body (SPEC §2's drawing) instead
+    ``turning_on_smoothed``: feed the turning filter the smoothed body (docs/DESIGN.md#the-chain drawing) instead
     of the unsmoothed relabelled one (the default: the smoother's lag cannot delay the yaw, which
     is 2-4x more accurate on the simulated turning takes; the price is a slightly noisier root on
     one real take; both measured in docs/EVALUATION.md "Order of the chain").
@@ -163,7 +158,7 @@ class PerformerPipeline:
         """Relabel → turning filter, and relabel → smooth, for one world frame.
 
         The relabel decides on the unsmoothed body; the jitter smoother runs on the relabelled
-        positions (per anatomical joint, SPEC §2); the turning filter reads the unsmoothed
+        positions (per anatomical joint, docs/DESIGN.md#the-chain); the turning filter reads the unsmoothed
         relabelled body, or the smoothed one with ``turning_on_smoothed=True``. The correction into
         character space is measured on the smoothed body it is applied to.
         Returns ``(smoothed positions, states, yaw_deg, correction_deg)``.
@@ -179,12 +174,12 @@ class PerformerPipeline:
         raw = float(hip_line_yaw_deg(p))
         if np.isfinite(raw):
             ref = self._raw_unwrapped
-            self._raw_unwrapped = raw if ref is None else ref + float(_wrap_deg(raw - ref))
+            self._raw_unwrapped = raw if ref is None else ref + float(wrap_deg(raw - ref))
         raw_u = self._raw_unwrapped if self._raw_unwrapped is not None else 0.0
         if res is None:
             return p, st, raw_u, 0.0
         yaw = float(res.yaw_deg)
-        return p, st, yaw, float(_wrap_deg(yaw - raw_u))
+        return p, st, yaw, float(wrap_deg(yaw - raw_u))
 
     # ------------------------------------------------------------ live
     def step(self, t: float, positions: np.ndarray, states: np.ndarray | None = None) -> FrameResult:
@@ -288,90 +283,5 @@ def process_many(pipelines: Sequence[PerformerPipeline], t: float, positions: np
 
 
 
-# ---------------------------------------------------------------- benchmark (make bench)
-
-
-def synthetic_bodies(n_performers: int, n_frames: int, *, fps: float = 30.0, seed: int = 0) -> np.ndarray:
-    """Deterministic moving bodies ``(P, F, 25, 3)`` in Blender world for benchmarks: arm waves, knee bends, turns."""
-    from .skeleton import CANONICAL
-
-    rest = {
-        "SpineBase": (0, 0, 0.95), "SpineMid": (0, 0.01, 1.20), "SpineShoulder": (0, 0.02, 1.45),
-        "Neck": (0, 0.02, 1.53), "Head": (0, 0.0, 1.65),
-        "ShoulderLeft": (0.18, 0.02, 1.42), "ElbowLeft": (0.42, 0.02, 1.40), "WristLeft": (0.64, 0.0, 1.40),
-        "HandLeft": (0.70, 0.0, 1.40), "HandTipLeft": (0.78, 0.0, 1.40), "ThumbLeft": (0.70, -0.05, 1.38),
-        "HipLeft": (0.09, 0.0, 0.92), "KneeLeft": (0.10, -0.01, 0.52), "AnkleLeft": (0.10, 0.02, 0.10),
-        "FootLeft": (0.10, -0.10, 0.04),
-    }
-    base = np.zeros((NUM_JOINTS, 3))
-    for name, p in rest.items():
-        base[J[name]] = p
-        twin = name.replace("Left", "Right")
-        if twin != name:
-            base[J[twin]] = (-p[0], p[1], p[2])
-    rng = np.random.default_rng(seed)
-    t = np.arange(n_frames) / fps
-    out = np.empty((n_performers, n_frames, NUM_JOINTS, 3))
-    for k in range(n_performers):
-        phase = rng.uniform(0, 2 * np.pi)
-        body = np.broadcast_to(base, (n_frames, NUM_JOINTS, 3)).copy()
-        wave = 0.5 * np.sin(2 * np.pi * 0.7 * t + phase)
-        for side, sign in (("Left", 1.0), ("Right", -1.0)):
-            sh = body[:, J["Shoulder" + side]]
-            for j in ("Elbow", "Wrist", "Hand", "HandTip", "Thumb"):
-                v = body[:, J[j + side]] - sh
-                c, s = np.cos(sign * wave), np.sin(sign * wave)
-                body[:, J[j + side], 0] = sh[:, 0] + c * v[:, 0] - s * v[:, 2] * sign
-                body[:, J[j + side], 2] = sh[:, 2] + s * v[:, 0] * sign + c * v[:, 2]
-        yaw = 0.6 * np.sin(2 * np.pi * 0.2 * t + phase)
-        c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
-        x, y = body[..., 0].copy(), body[..., 1].copy()
-        body[..., 0], body[..., 1] = c * x - s * y, s * x + c * y
-        body[..., 0] += 1.2 * (k - (n_performers - 1) / 2)
-        body += rng.normal(0, 0.003, size=body.shape)
-        out[k] = body
-    assert out.shape[2] == len(CANONICAL)
-    return out
-
-
-def default_benchmark_rig() -> RetargetRig:
-    """The Mixamo preset on YBot's measured rest skeleton (``test_blend/data/ybot_rest.json``)."""
-    import json
-    from pathlib import Path
-
-    from .presets import load_preset
-    from .retarget import bind
-    from .rig import RestData
-
-    path = Path(__file__).resolve().parents[2] / "test_blend" / "data" / "ybot_rest.json"
-    if not path.is_file():
-        raise ConfigError(f"benchmark rig data {path} is missing (it ships with the repository, not the extension)")
-    d = json.loads(path.read_text(encoding="utf-8"))
-    names = [b["name"] for b in d["bones"]]
-    parents = [names.index(b["parent"]) if b["parent"] else -1 for b in d["bones"]]
-    rest = RestData(names, parents, np.array([b["matrix_local"] for b in d["bones"]]),
-                    np.array([b["tail"] for b in d["bones"]]), np.array(d["object"]["matrix_world"]), name="YBot")
-    return bind(rest, load_preset("mixamo"))
-
-
-def bench_core(n_performers: int = 1, n_frames: int = 300, *, rig: RetargetRig | None = None,
-               settings: PipelineSettings | None = None) -> float:
-    """Frames per second of the live numpy chain (filter → retarget → root) for ``n_performers`` at once.
-
-    One frame = every performer updated through ``process_many``. No bpy.
-    """
-    import time
-
-    rig = rig or default_benchmark_rig()
-    bodies = synthetic_bodies(n_performers, n_frames)
-    pipes = [PerformerPipeline(rig, settings or PipelineSettings(swaps_when_back_facing=False))
-             for _ in range(n_performers)]
-    process_many(pipes, 0.0, bodies[:, 0])  # warm-up (imports, calibration start)
-    start = time.perf_counter()
-    for f in range(1, n_frames):
-        process_many(pipes, f / 30.0, bodies[:, f])
-    return (n_frames - 1) / (time.perf_counter() - start)
-
-
 __all__ = ["PipelineSettings", "PerformerPipeline", "FrameResult", "TakeResult", "process_many",
-           "hip_line_yaw_deg", "synthetic_bodies", "default_benchmark_rig", "bench_core"]
+           "hip_line_yaw_deg"]

@@ -1,7 +1,7 @@
 """Bone-mapping presets: which performer segment drives which bone, loaded from ``presets/*.json``.
 
 A preset maps target bones to performer segments of the canonical body
-(SPEC §7) and carries what later stages need (IK chains, a human range-of-motion
+(docs/DESIGN.md#retargeting) and carries what later stages need (IK chains, a human range-of-motion
 table, the root and foot bones). The schema is documented in docs/PRESETS.md;
 ``load_preset`` validates a file and names the key, bone or joint that is wrong.
 ``auto_detect`` finds the preset (and the name prefix, e.g. ``mixamorig9:``)

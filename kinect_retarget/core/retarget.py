@@ -1,4 +1,4 @@
-"""Quaternion retargeting (SPEC §7): captured segment directions → each mapped bone's local rotation.
+"""Quaternion retargeting (docs/DESIGN.md#retargeting): captured segment directions → each mapped bone's local rotation.
 
 numpy only. ``bind(rest, preset)`` resolves a preset onto one rig's rest data
 once; ``retarget_frames`` then turns canonical bodies in Blender world
@@ -35,7 +35,10 @@ from typing import Mapping
 import numpy as np
 
 from ..errors import ConfigError, RigError
-from .presets import Preset, resolve
+from .presets import MatchReport, Preset, auto_detect, load_preset, resolve
+from .quat import (cross3, hemisphere_continuous, left_matrix, matrix_from_quat, quat_between, quat_conjugate,
+                   quat_from_axis_angle, quat_from_matrix, quat_multiply, quat_rotate, right_matrix, rotate_about_z,
+                   unit_and_norm)
 from .rig import RestData
 from .skeleton import J, NUM_JOINTS
 
@@ -45,152 +48,6 @@ HINGE_FADE_DEG = (10.0, 20.0)
 """A hinge limb bent less than the first angle has no usable bend plane; full twist from the second."""
 LINE_FADE = (0.2, 0.4)
 """A twist line whose part perpendicular to the bone is below the first fraction of its length is ignored."""
-
-# ---------------------------------------------------------------- quaternions (w, x, y, z), arrays (..., 4)
-
-
-def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product ``a ⊗ b`` (apply ``b`` first), broadcasting over ``(..., 4)``."""
-    aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
-    bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    out[..., 0] = aw * bw - ax * bx - ay * by - az * bz
-    out[..., 1] = aw * bx + ax * bw + ay * bz - az * by
-    out[..., 2] = aw * by - ax * bz + ay * bw + az * bx
-    out[..., 3] = aw * bz + ax * by - ay * bx + az * bw
-    return out
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``np.cross`` for ``(..., 3)`` without its axis shuffling (it dominates small batches)."""
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
-    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
-    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
-    return out
-
-
-def quat_conjugate(q: np.ndarray) -> np.ndarray:
-    return q * np.array([1.0, -1.0, -1.0, -1.0])
-
-
-def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Rotate vectors ``v (..., 3)`` by unit quaternions ``q (..., 4)``."""
-    w = q[..., :1]
-    u = q[..., 1:]
-    uv = _cross(u, v)
-    return v + 2.0 * (w * uv + _cross(u, uv))
-
-
-def quat_from_axis_angle(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    """Unit ``axis (..., 3)`` and ``angle (...)`` radians to ``(..., 4)``."""
-    half = 0.5 * np.asarray(angle)[..., None]
-    return np.concatenate([np.cos(half), axis * np.sin(half)], axis=-1)
-
-
-def _unit(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(v / |v|, |v|)``; a zero vector stays zero (NaN stays NaN)."""
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
-    return v / np.where(n > 0, n, 1.0), n[..., 0]
-
-
-def any_perpendicular(v: np.ndarray) -> np.ndarray:
-    """A unit vector perpendicular to unit ``v (..., 3)``, taken against the axis ``v`` is least along."""
-    pick = np.argmin(np.abs(v), axis=-1)
-    e = np.eye(3)[pick]
-    p, _ = _unit(_cross(v, e))
-    return p
-
-
-def quat_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The minimal rotation taking unit ``a`` onto unit ``b`` (both ``(..., 3)``), as ``(..., 4)``.
-
-    Axis ``c = a×b/|a×b|``, angle ``θ = atan2(|a×b|, a·b)`` (exact near 0 and π,
-    where ``arccos`` loses digits). Parallel vectors give the identity;
-    antiparallel ones a half turn about an axis perpendicular to ``a``.
-    """
-    a, b = np.broadcast_arrays(a, b)
-    cross = _cross(a, b)
-    s = np.linalg.norm(cross, axis=-1)
-    c = (a * b).sum(axis=-1)
-    theta = np.arctan2(s, c)
-    axis = cross / np.where(s > 0, s, 1.0)[..., None]
-    degenerate = s < 1e-9
-    if np.any(degenerate):
-        axis = np.where(degenerate[..., None], any_perpendicular(a), axis)
-    return quat_from_axis_angle(axis, theta)
-
-
-def quat_from_matrix(m: np.ndarray) -> np.ndarray:
-    """Rotation matrices ``(..., 3, 3)`` to unit quaternions ``(..., 4)`` with w ≥ 0."""
-    m = np.asarray(m, dtype=np.float64)
-    t = np.trace(m, axis1=-2, axis2=-1)
-    cands = np.stack([
-        np.stack([1 + t, m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]], -1),
-        np.stack([m[..., 2, 1] - m[..., 1, 2], 1 + m[..., 0, 0] - m[..., 1, 1] - m[..., 2, 2],
-                  m[..., 0, 1] + m[..., 1, 0], m[..., 0, 2] + m[..., 2, 0]], -1),
-        np.stack([m[..., 0, 2] - m[..., 2, 0], m[..., 0, 1] + m[..., 1, 0],
-                  1 - m[..., 0, 0] + m[..., 1, 1] - m[..., 2, 2], m[..., 1, 2] + m[..., 2, 1]], -1),
-        np.stack([m[..., 1, 0] - m[..., 0, 1], m[..., 0, 2] + m[..., 2, 0], m[..., 1, 2] + m[..., 2, 1],
-                  1 - m[..., 0, 0] - m[..., 1, 1] + m[..., 2, 2]], -1),
-    ], axis=-2)  # (..., 4, 4): row k is 4·q·q_k, best conditioned where |q_k| is largest
-    diag = np.stack([1 + t, 1 + m[..., 0, 0] - m[..., 1, 1] - m[..., 2, 2],
-                     1 - m[..., 0, 0] + m[..., 1, 1] - m[..., 2, 2],
-                     1 - m[..., 0, 0] - m[..., 1, 1] + m[..., 2, 2]], -1)
-    k = np.argmax(diag, axis=-1)
-    q = np.take_along_axis(cands, k[..., None, None], axis=-2)[..., 0, :]
-    q, _ = _unit(q)
-    return np.where(q[..., :1] < 0, -q, q)
-
-
-def matrix_from_quat(q: np.ndarray) -> np.ndarray:
-    """Unit quaternions ``(..., 4)`` to rotation matrices ``(..., 3, 3)``."""
-    w, x, y, z = np.moveaxis(q, -1, 0)
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-    ], axis=-2)
-
-
-def left_matrix(q: np.ndarray) -> np.ndarray:
-    """``(..., 4, 4)`` matrix ``L`` with ``L(q) @ p == q ⊗ p``."""
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return np.stack([np.stack([w, -x, -y, -z], -1), np.stack([x, w, -z, y], -1),
-                     np.stack([y, z, w, -x], -1), np.stack([z, -y, x, w], -1)], -2)
-
-
-def right_matrix(q: np.ndarray) -> np.ndarray:
-    """``(..., 4, 4)`` matrix ``R`` with ``R(q) @ p == p ⊗ q``."""
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return np.stack([np.stack([w, -x, -y, -z], -1), np.stack([x, w, z, -y], -1),
-                     np.stack([y, -z, w, x], -1), np.stack([z, y, -x, w], -1)], -2)
-
-
-def hemisphere_continuous(q: np.ndarray, previous: np.ndarray | None = None, *, axis: int = -3) -> np.ndarray:
-    """Flip signs so consecutive quaternions along ``axis`` (time) never jump between q and −q.
-
-    ``q (..., F, M, 4)`` with time at ``axis``; ``previous (..., M, 4)`` the
-    frame before the first one (live use), or None.
-    """
-    q = np.moveaxis(q, axis, 0).copy()
-    if previous is not None:
-        s0 = np.sign((q[0] * previous).sum(-1, keepdims=True))
-        q[0] *= np.where(s0 == 0, 1.0, s0)
-    if len(q) > 1:
-        s = np.sign((q[1:] * q[:-1]).sum(-1, keepdims=True))
-        s = np.where(s == 0, 1.0, s)
-        q[1:] *= np.cumprod(s, axis=0)
-    return np.moveaxis(q, 0, axis)
-
-
-def rotate_about_z(v: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    """Rotate vectors ``v (..., 3)`` about world +Z by ``angle`` radians (broadcast against ``v[..., 0]``)."""
-    c = np.cos(angle)
-    s = np.sin(angle)
-    x, y = v[..., 0], v[..., 1]
-    return np.stack([c * x - s * y, s * x + c * y, v[..., 2]], axis=-1)
-
 
 # ---------------------------------------------------------------- binding a preset to a rig
 
@@ -435,6 +292,20 @@ def bind(rest: RestData, preset: Preset, bone_map: Mapping[str, str] | None = No
     )
 
 
+
+
+def bind_preset(rest: RestData, preset: str = "auto") -> tuple[RetargetRig, MatchReport]:
+    """The one way a rig gets its preset: ``"auto"`` (or empty) detects it, else the named preset or file.
+
+    Returns the bound rig (``rig.preset``, ``rig.bone_map``) and how the names matched (``prefix``, score).
+    """
+    if preset in ("", "auto"):
+        chosen, bone_map, match = auto_detect(rest.bone_names)
+    else:
+        chosen = load_preset(preset)
+        bone_map, match = resolve(chosen, rest.bone_names)
+    return bind(rest, chosen, bone_map), match
+
 # ---------------------------------------------------------------- solving
 
 
@@ -462,11 +333,11 @@ def _apply_transform(tr, t_world: np.ndarray) -> np.ndarray:
     t = t_world @ facing  # world → facing frame (facing is orthonormal)
     if remap is not None:
         t = t @ remap.T
-    t, _ = _unit(t)
+    t, _ = unit_and_norm(t)
     q = quat_between(np.broadcast_to(neutral, t.shape), t)
     if gain != 1.0:
         angle = 2.0 * np.arctan2(np.linalg.norm(q[:, 1:], axis=-1), q[:, 0])
-        axis, _ = _unit(q[:, 1:])
+        axis, _ = unit_and_norm(q[:, 1:])
         axis = np.where(np.isfinite(axis), axis, 0.0)
         q = quat_from_axis_angle(axis, gain * angle)
     return quat_rotate(q, np.broadcast_to(d_face, t.shape)) @ facing.T
@@ -483,9 +354,9 @@ def _apply_twist(rig: RetargetRig, m: int, joints: np.ndarray, usable: np.ndarra
     else:  # the bend of a hinge: the part of middle → end perpendicular to base → middle
         a = joints[:, tj[1]] - joints[:, tj[0]]
         c = joints[:, tj[2]] - joints[:, tj[1]]
-        an, _ = _unit(a)
+        an, _ = unit_and_norm(a)
         u = c - (c * an).sum(-1, keepdims=True) * an
-        bend = np.arctan2(np.linalg.norm(_cross(a, c), axis=-1), (a * c).sum(-1))
+        bend = np.arctan2(np.linalg.norm(cross3(a, c), axis=-1), (a * c).sum(-1))
         okt = usable[:, tj[0]] & usable[:, tj[1]] & usable[:, tj[2]]
     tr = rig.transform[m]
     if tr is not None and tr[1] is not None:
@@ -502,7 +373,7 @@ def _apply_twist(rig: RetargetRig, m: int, joints: np.ndarray, usable: np.ndarra
     w = np.where(okt & ok & np.isfinite(w) & (upn > 1e-9), w, 0.0)
     s0 = quat_rotate(q, rig.rest_secondary[m])
     s0 = s0 - (s0 * t).sum(-1, keepdims=True) * t
-    phi = np.arctan2((_cross(s0, u_perp) * t).sum(-1), (s0 * u_perp).sum(-1))  # atan2: exact near 0 and π
+    phi = np.arctan2((cross3(s0, u_perp) * t).sum(-1), (s0 * u_perp).sum(-1))  # atan2: exact near 0 and π
     phi = np.where(np.isfinite(phi), phi, 0.0)
     return quat_multiply(quat_from_axis_angle(t, w * phi), q)
 
@@ -580,7 +451,7 @@ def retarget_frames(rig: RetargetRig, joints: np.ndarray, states: np.ndarray | N
     ``states (P, F, 25)`` (None: all tracked); joints below ``min_state`` or
     non-finite are unusable. ``yaw_correction (P, F)`` radians =
     filtered − raw yaw: captured directions are turned by it about +Z into
-    character space (SPEC §3). A bone whose segment is unusable holds its
+    character space (docs/DESIGN.md#yaw). A bone whose segment is unusable holds its
     last local rotation along the frames (``missing="hold"``; ``initial
     (P, M, 4)`` is the rotation before the first frame) or returns to rest
     (``missing="rest"``). Leading shapes ``(F, 25, 3)`` and ``(25, 3)`` are
@@ -610,7 +481,7 @@ def retarget_frames(rig: RetargetRig, joints: np.ndarray, states: np.ndarray | N
         seg = lead - base
         for k, tr in lv.transforms:
             seg[:, k] = _apply_transform(tr, seg[:, k])
-        t, _ = _unit(seg @ A.T)
+        t, _ = unit_and_norm(seg @ A.T)
         ok = ok_b & ok_l & (np.linalg.norm(lead - base, axis=-1) > MIN_SEGMENT)
         t = np.where(ok[..., None], t, lv.rest_dir)
         q = quat_multiply(quat_between(quat_rotate(qp, lv.rest_dir), t), qp)
@@ -646,7 +517,7 @@ def _apply_twist_level(rig: RetargetRig, lv, joints, usable, t, ok, q) -> np.nda
     line = lv.twist_kind == 1
     a = j1 - j0
     c = j2 - j1
-    an, _ = _unit(a)
+    an, _ = unit_and_norm(a)
     u = np.where(line[:, None], a, c - (c * an).sum(-1, keepdims=True) * an)
     okt = usable[:, lv.twist_joints[:, 0]] & usable[:, lv.twist_joints[:, 1]] & (
         usable[:, lv.twist_joints[:, 2]] | line)
@@ -659,13 +530,13 @@ def _apply_twist_level(rig: RetargetRig, lv, joints, usable, t, ok, q) -> np.nda
     upn = np.linalg.norm(u_perp, axis=-1)
     un = np.linalg.norm(u, axis=-1)
     w_line = _fade(upn / np.where(un > 0, un, 1.0), *LINE_FADE)
-    bend = np.arctan2(np.linalg.norm(_cross(a, c), axis=-1), (a * c).sum(-1))
+    bend = np.arctan2(np.linalg.norm(cross3(a, c), axis=-1), (a * c).sum(-1))
     w_hinge = _fade(np.degrees(bend), *HINGE_FADE_DEG)
     w = np.where(line, w_line, np.where(lv.twist_kind == 2, w_hinge, 0.0))
     w = np.where(okt & ok & np.isfinite(w) & (upn > 1e-9), w, 0.0)
     s0 = quat_rotate(q, lv.rest_secondary)
     s0 = s0 - (s0 * t).sum(-1, keepdims=True) * t
-    phi = np.arctan2((_cross(s0, u_perp) * t).sum(-1), (s0 * u_perp).sum(-1))  # atan2: exact near 0 and π
+    phi = np.arctan2((cross3(s0, u_perp) * t).sum(-1), (s0 * u_perp).sum(-1))  # atan2: exact near 0 and π
     phi = np.where(np.isfinite(phi), phi, 0.0)
     return quat_multiply(quat_from_axis_angle(t, w * phi), q)
 
@@ -692,7 +563,7 @@ def _retarget_frames_per_bone(rig: RetargetRig, joints: np.ndarray, states: np.n
         seg = lead - base
         if rig.transform[m] is not None:
             seg = _apply_transform(rig.transform[m], seg)
-        t, _ = _unit(seg @ A.T)
+        t, _ = unit_and_norm(seg @ A.T)
         ok = ok_b & ok_l & (np.linalg.norm(lead - base, axis=-1) > MIN_SEGMENT)
         t = np.where(ok[:, None], t, rig.rest_dir[m])
         q = quat_multiply(quat_between(quat_rotate(qp, rig.rest_dir[m]), t), qp)
@@ -767,8 +638,5 @@ def forward_kinematics(rest: RestData, local: np.ndarray, root_location: np.ndar
 
 
 __all__ = [
-    "quat_multiply", "quat_conjugate", "quat_rotate", "quat_from_axis_angle", "quat_between", "quat_from_matrix",
-    "matrix_from_quat", "left_matrix", "right_matrix", "hemisphere_continuous", "rotate_about_z",
-    "any_perpendicular", "RetargetRig", "bind",
-    "RetargetResult", "retarget_frames", "Retargeter", "forward_kinematics", "MIN_SEGMENT",
+    "RetargetRig", "bind", "bind_preset", "RetargetResult", "retarget_frames", "Retargeter", "forward_kinematics", "MIN_SEGMENT",
 ]

@@ -1,4 +1,4 @@
-"""Root motion (SPEC §8, paper Eq. 9–10 corrected): where the character's root bone goes each frame.
+"""Root motion (docs/DESIGN.md#root-motion, paper Eq. 9–10 corrected): where the character's root bone goes each frame.
 
 The root (the preset's ``root_bone``, Mixamo ``Hips``) follows the pelvis
 displacement scaled by ``σ = character hip height / performer hip height``.

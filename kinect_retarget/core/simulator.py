@@ -1,13 +1,13 @@
 """Kinect v2 simulator: optical mocap (a ground-truth take) seen as a Kinect would report it, plus its truth.
 
-The evaluation benchmark of SPEC §13. FROZEN as of the commit that adds it
+The evaluation benchmark of docs/EVALUATION.md. FROZEN as of the commit that adds it
 (2026-12-13): the noise, jitter, inferred and lost-frame parameters below were
 fitted to still stretches of real Kinect v2 takes by ``fit_noise_model`` and the
 other constants were chosen before any filter was scored on the output. Changing
 any number here is a change of the benchmark: say so in the commit and in
 docs/SIMULATOR.md.
 
-The model, in the order it is applied to the true joints (SPEC §3 camera space):
+The model, in the order it is applied to the true joints (docs/DESIGN.md#coordinates camera space):
 
 1. **Placement.** The camera stands ``camera_distance`` m (horizontally) from the
    performer's median pelvis position, ``camera_height`` m above the floor,
@@ -37,7 +37,7 @@ The model, in the order it is applied to the true joints (SPEC §3 camera space)
    under its Right name and vice versa, until ``|θ|`` comes back below the swap
    angle minus ``SWAP_HYSTERESIS_DEG``. Positions stay true; only names swap.
 
-The truth (SPEC §12 ``NAME.truth.npz``) is expressed in the world that
+The truth (docs/FORMATS.md ``NAME.truth.npz``) is expressed in the world that
 ``coords.pose_from_floor(take.header.floor)`` gives for the simulated take, so
 an evaluator maps the take with that pose and compares directly;
 ``truth_yaw_offset(truth)`` is the yaw offset between the two worlds (0 by
@@ -54,7 +54,7 @@ from typing import Iterable
 import numpy as np
 
 from ..errors import ConfigError, FormatError
-from .coords import CameraPose, pose_from_floor
+from .coords import CameraPose, line_yaw_deg, pose_from_floor, unwrap_deg, wrap_deg
 from .skeleton import (INFERRED, J, MIRROR, NUM_JOINTS, TRACKED, Body, Frame, KINECT_V2, Take, TakeHeader)
 
 SIMULATOR_VERSION = 1
@@ -186,25 +186,6 @@ _LEG_RIGHT = [J[n] for n in ("HipRight", "KneeRight", "AnkleRight", "FootRight")
 
 
 # ---------------------------------------------------------------- yaw helpers
-
-
-def line_yaw_deg(left: np.ndarray, right: np.ndarray) -> np.ndarray:
-    """Body yaw (degrees, SPEC §3, Blender world) whose left→right line is ``right − left``; shapes ``(..., 3)``.
-
-    0 when the left joint is at +X of the right one (facing −Y), +90 when it is
-    at +Y (turned to the left). Returns values in (−180, 180].
-    """
-    d = np.asarray(left, dtype=np.float64) - np.asarray(right, dtype=np.float64)
-    return np.degrees(np.arctan2(d[..., 1], d[..., 0]))
-
-
-def wrap_deg(angle: np.ndarray) -> np.ndarray:
-    """Angles wrapped into [−180, 180)."""
-    return (np.asarray(angle, dtype=np.float64) + 180.0) % 360.0 - 180.0
-
-
-def _unwrap_deg(angle: np.ndarray) -> np.ndarray:
-    return np.degrees(np.unwrap(np.radians(angle)))
 
 
 def _circular_mean_deg(angle: np.ndarray) -> float:
@@ -401,31 +382,6 @@ def format_noise_model(model: dict) -> str:
 
 
 # ---------------------------------------------------------------- simulation
-
-
-def simulate_bvh(
-    bvh_path: str | os.PathLike,
-    *,
-    camera_yaw_deg: float = 0.0,
-    camera_distance: float = 3.0,
-    camera_height: float = 0.8,
-    camera_tilt_deg: float = 0.0,
-    seed: int = 0,
-    noise: bool = True,
-    swap_angle_deg: float | None = None,
-    fps: float = KINECT_FPS,
-    scale: str | float = "auto",
-) -> tuple[Take, dict]:
-    """Read a BVH file as ground truth (``io.bvh.bvh_to_take``) and simulate a Kinect v2 viewing it.
-
-    Returns ``(take, truth)``; every option is ``simulate_take``'s, ``scale`` is the BVH's units.
-    """
-    from ..io.bvh import bvh_to_take  # io imports core, so core imports io only here
-
-    truth_take = bvh_to_take(bvh_path, scale=scale)
-    return simulate_take(truth_take, camera_yaw_deg=camera_yaw_deg, camera_distance=camera_distance,
-                         camera_height=camera_height, camera_tilt_deg=camera_tilt_deg, seed=seed, noise=noise,
-                         swap_angle_deg=swap_angle_deg, fps=fps)
 
 
 def _check_placement(camera_yaw_deg, camera_distance, camera_height, camera_tilt_deg, fps):
@@ -705,8 +661,8 @@ def simulate_take(
     )
     truth = {
         "time": t,
-        "yaw_deg": _unwrap_deg(pelvis_yaw),
-        "chest_yaw_deg": _unwrap_deg(chest_yaw),
+        "yaw_deg": unwrap_deg(pelvis_yaw),
+        "chest_yaw_deg": unwrap_deg(chest_yaw),
         "view_deg": view,
         "joints": joints,
         "contacts": _contacts(joints, fps),
@@ -736,7 +692,7 @@ _TRUTH_SCALARS = ("camera_yaw_deg", "camera_distance", "camera_height", "camera_
 
 
 def truth_path_for(take_path: str | os.PathLike) -> Path:
-    """``NAME.truth.npz`` beside ``NAME.krec`` (SPEC §12)."""
+    """``NAME.truth.npz`` beside ``NAME.krec`` (docs/FORMATS.md)."""
     p = Path(take_path)
     return p.with_name(p.stem + ".truth.npz")
 
@@ -745,7 +701,7 @@ def write_truth(path: str | os.PathLike, truth: dict) -> Path:
     """Save ``truth`` as ``.npz`` (plain arrays, no pickle), atomically.
 
     Keys: ``time (F,)`` s; ``yaw_deg (F,)`` pelvis (hip-line) yaw, unwrapped,
-    SPEC §3 convention, truth world; ``chest_yaw_deg (F,)`` shoulder-line yaw;
+    docs/DESIGN.md#yaw convention, truth world; ``chest_yaw_deg (F,)`` shoulder-line yaw;
     ``view_deg (F,)`` torso facing against the line of sight (0 facing the
     camera, ±180 back to it); ``joints (F, 25, 3)`` true positions, truth
     world, true labels; ``contacts (F, 2)`` bool left/right foot planted;
@@ -813,7 +769,7 @@ def world_pose(truth: dict) -> CameraPose:
 
 
 __all__ = [
-    "simulate_bvh", "simulate_take", "fit_noise_model", "format_noise_model", "write_truth", "read_truth",
-    "truth_path_for", "truth_yaw_offset", "world_pose", "line_yaw_deg", "wrap_deg", "NOISE_MODEL",
+    "simulate_take", "fit_noise_model", "format_noise_model", "write_truth", "read_truth",
+    "truth_path_for", "truth_yaw_offset", "world_pose", "NOISE_MODEL",
     "SIMULATOR_VERSION", "SWAP_ANGLE_RANGE_DEG", "SWAP_HYSTERESIS_DEG",
 ]

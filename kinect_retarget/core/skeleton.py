@@ -1,6 +1,6 @@
 """Joint sets of the supported sensors and the canonical body every one maps onto.
 
-The canonical body uses the Kinect v2 joint names and order (SPEC §4). Joints a
+The canonical body uses the Kinect v2 joint names and order (docs/DESIGN.md#joint-sets). Joints a
 source lacks are marked not tracked (state 0) with NaN positions; derived
 joints (for example OpenNI's missing pelvis, the hip midpoint) are marked
 inferred (state 1), never passed off as tracked.
@@ -285,7 +285,7 @@ class Frame:
 
 @dataclass
 class TakeHeader:
-    """The first line of a take (SPEC §12)."""
+    """The first line of a take (docs/FORMATS.md)."""
 
     joint_set: str = "kinect_v2"
     fps: float = 30.0
@@ -299,7 +299,7 @@ class TakeHeader:
 
     @property
     def swaps(self) -> bool:
-        """Whether the source reports left/right swapped when the back faces it (SPEC §5)."""
+        """Whether the source reports left/right swapped when the back faces it (docs/DESIGN.md#turning-filter)."""
         if self.swaps_when_back_facing is not None:
             return bool(self.swaps_when_back_facing)
         return self.space == "kinect_camera"

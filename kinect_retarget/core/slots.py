@@ -1,4 +1,4 @@
-"""Which tracked body drives which performer slot (SPEC §11): stable by tracking id, left to right.
+"""Which tracked body drives which performer slot (docs/DESIGN.md#several-performers): stable by tracking id, left to right.
 
 A Kinect v2 tracks up to six bodies and hands each a tracking id that stays
 the same while the body is in view. Each id is bound to one performer slot

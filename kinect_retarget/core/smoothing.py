@@ -1,7 +1,7 @@
-"""Jitter smoothing of joint positions (SPEC §6): Kinect SDK Holt double-exponential and One Euro, plus quaternion sign continuity.
+"""Jitter smoothing of joint positions (docs/DESIGN.md#smoothing): Kinect SDK Holt double-exponential and One Euro, plus quaternion sign continuity.
 
 Both filters run per anatomical joint, vectorised over joints, on one
-performer's relabelled body (SPEC §2: the relabel comes first, so a swapped
+performer's relabelled body (docs/DESIGN.md#the-chain: the relabel comes first, so a swapped
 frame is never blended with an unswapped one). ``update(t, positions (J, 3)
 metres, states (J,)) -> positions (J, 3)``. A joint that is not tracked (state
 0) or NaN holds its last output and restarts its history when it comes back;

@@ -1,8 +1,8 @@
-"""The turning filter (SPEC §5, paper §3 corrected): body yaw through side-on and back-facing, and the label un-swap.
+"""The turning filter (docs/DESIGN.md#turning-filter, paper §3 corrected): body yaw through side-on and back-facing, and the label un-swap.
 
 Input convention: canonical bodies in Blender world (``CameraPose.apply``
 output). The camera looks along +Y, so depth is world Y and the image plane is
-the world X–Z plane. Yaw follows SPEC §3: degrees about +Z, 0 = facing the
+the world X–Z plane. Yaw follows docs/DESIGN.md#yaw: degrees about +Z, 0 = facing the
 sensor (the character faces −Y), positive = turning to the performer's left.
 For a body at yaw ψ the anatomical vector ``ShoulderLeft − ShoulderRight`` is
 ``w·(cos ψ, sin ψ, 0)``: its image-plane length ``w·|cos ψ|`` is the width the
@@ -34,6 +34,11 @@ Variants (``TurningSettings.variant``):
   still-performer compensation acts on the angle; the root follows the
   pelvis, the chest is reported for the spine twist. docs/EVALUATION.md
   compares the three.
+
+Each variant is a strategy object (``PaperVariant``, ``PaperCalibratedVariant``,
+``RobustVariant``; ``STRATEGIES``) with ``region`` (the front/back decision
+before the relabel) and ``estimate`` (the yaws from the relabelled body);
+:class:`TurningFilter` keeps the state they share and calls them.
 """
 
 from __future__ import annotations
@@ -45,6 +50,7 @@ from dataclasses import dataclass, field, fields, replace
 import numpy as np
 
 from ..errors import ConfigError
+from .coords import line_yaw_deg, wrap_deg
 from .skeleton import INFERRED, J, MIRROR, NUM_JOINTS, TRACKED
 
 VARIANTS = ("paper", "paper_calibrated", "robust")
@@ -107,7 +113,7 @@ class TurningSettings:
     over recent tracked, near-facing frames (a high percentile: a hidden
     joint's depth collapse only ever shortens a line), but never below
     ``frontal_floor`` times the published ``d_max`` (0.75: the low end of the
-    facing widths measured on real takes, SPEC §5, 0.27/0.35 and 0.14/0.17).
+    facing widths measured on real takes, docs/DESIGN.md#turning-filter, 0.27/0.35 and 0.14/0.17).
 
     Calibration: frontal widths from the first ``calibration_seconds`` in which
     the raw shoulder line is within ``facing_tolerance_deg`` of facing (or of
@@ -208,7 +214,7 @@ class TurningSettings:
 
 @dataclass
 class TurnResult:
-    """One frame's turning estimate (degrees, unwrapped, SPEC §3 yaw convention).
+    """One frame's turning estimate (degrees, unwrapped, docs/DESIGN.md#yaw convention).
 
     ``yaw_deg``: filtered root (pelvis) yaw; ``chest_yaw_deg``: chest yaw (the
     spine twists by ``chest − yaw``); ``raw_yaw_deg``: the hip line's own
@@ -254,7 +260,7 @@ class StillCompensator:
 
     def _diff(self, a: float, b: float) -> float:
         d = a - b
-        return (d + 180.0) % 360.0 - 180.0 if self.circular else d
+        return wrap_deg(d) if self.circular else d
 
     def update(self, value: float) -> float:
         if self.recent and self.circular:  # keep the window unwrapped around its newest value
@@ -294,8 +300,7 @@ def image_width(positions: np.ndarray, pair: tuple[int, int]) -> float:
 
 def line_yaw(positions: np.ndarray, pair: tuple[int, int]) -> float:
     """Yaw (degrees) of the body whose left−right vector is this pair's: ``atan2(Δy, Δx)``."""
-    d = positions[pair[0]] - positions[pair[1]]
-    return math.degrees(math.atan2(d[1], d[0]))
+    return float(line_yaw_deg(positions[pair[0]], positions[pair[1]]))
 
 
 def otsu_two_thresholds(values: np.ndarray, *, bins: int = 64) -> tuple[float, float]:
@@ -327,13 +332,9 @@ def otsu_two_thresholds(values: np.ndarray, *, bins: int = 64) -> tuple[float, f
     return float(edges[best_pair[0]]), float(edges[best_pair[1]])
 
 
-def _wrap(deg: float) -> float:
-    return (deg + 180.0) % 360.0 - 180.0
-
-
 def _fold(deg: float) -> float:
     """Unsigned angle from facing, folded onto [0, 90]: 0 facing or back, 90 side-on."""
-    a = abs(_wrap(deg))
+    a = abs(wrap_deg(deg))
     return 180.0 - a if a > 90.0 else a
 
 
@@ -410,6 +411,7 @@ class TurningFilter:
     def reset(self) -> None:
         """Forget everything (region, calibration gathered online, compensation, last output)."""
         s = self.settings
+        self.variant = STRATEGIES[s.variant]
         self.region = 1
         self._depth_sign = 0  # last confident sign of the sensor-labelled shoulder depth order
         self._last_body = None  # robust: (positions, valid) of the last frame with a body, sensor labels
@@ -442,7 +444,7 @@ class TurningFilter:
     def thresholds(self) -> tuple[tuple[float, float], tuple[float, float]]:
         """``((d_max, d_min) shoulders, (d_max, d_min) hips)`` in use now (metres)."""
         s, c = self.settings, self._cal
-        if s.variant == "paper" or not s.calibrate:
+        if not self.variant.calibrates or not s.calibrate:
             return s.shoulder_thresholds, s.hip_thresholds
         out = []
         for thr, frontal, published in ((c.shoulder_thresholds, c.frontal_shoulders, s.shoulder_thresholds),
@@ -468,19 +470,12 @@ class TurningFilter:
             seen = self._lengths[pair]
             if cal is not None:
                 out.append(cal)
-            elif s.variant == "robust" and len(seen) >= 5:
+            elif self.variant.provisional_frontal and len(seen) >= 5:
                 out.append(max(float(np.percentile(seen, s.frontal_length_percentile)),
                                s.frontal_floor * published))
             else:
                 out.append(published)
         return out[0], out[1]
-
-    def _observe_lengths(self, p: np.ndarray, st: np.ndarray) -> None:
-        for pair in (SHOULDERS, HIPS):
-            if _confidence(st, pair, 0.0) >= 1.0 and np.isfinite(p[list(pair)]).all():
-                d = p[pair[0]] - p[pair[1]]
-                if _fold(math.degrees(math.atan2(d[1], d[0]))) < 30.0:
-                    self._lengths[pair].append(math.hypot(d[0], d[1]))
 
     # ----------------------------------------------------------- calibration
     def calibrate_from(self, times, positions, states=None, *, turn: bool | None = None) -> dict:
@@ -503,7 +498,7 @@ class TurningFilter:
                 continue
             ws.append(image_width(p[i], SHOULDERS))
             wh.append(image_width(p[i], HIPS))
-            facing.append(abs(_wrap(line_yaw(p[i], SHOULDERS))) <= self.settings.facing_tolerance_deg)
+            facing.append(abs(wrap_deg(line_yaw(p[i], SHOULDERS))) <= self.settings.facing_tolerance_deg)
         if not ws:
             raise ConfigError("calibrate_from: no frame has both shoulders and both hips tracked")
         ws, wh, facing = np.array(ws), np.array(wh), np.array(facing)
@@ -527,7 +522,7 @@ class TurningFilter:
 
     def _calibrate_online(self, t: float, p: np.ndarray, st: np.ndarray) -> None:
         s, c = self.settings, self._cal
-        if self._calibrated_fixed or not s.calibrate or s.variant == "paper" or c.frontal_shoulders is not None:
+        if self._calibrated_fixed or not s.calibrate or not self.variant.calibrates or c.frontal_shoulders is not None:
             return
         if not (_usable(p, st, SHOULDERS) and _usable(p, st, HIPS)) or min(st[list(SHOULDERS + HIPS)]) < TRACKED:
             return
@@ -550,10 +545,7 @@ class TurningFilter:
         change). Call before any smoothing.
         """
         p, st = check_body(positions, states)
-        if self.settings.variant == "robust" and self.settings.swaps:
-            self._region_robust(t, p, st)
-        else:
-            self._region_algorithm1(p, st)
+        self.variant.region(self, t, p, st)
         self._relabelled_since_update = True
         if self.settings.swaps and self.region < 0:
             return p[MIRROR].copy(), st[MIRROR].copy()
@@ -580,72 +572,6 @@ class TurningFilter:
         elif sign < 0 and side_on:
             self.region = -self.region
 
-    def _region_robust(self, t: float, p: np.ndarray, st: np.ndarray) -> None:
-        """Our region rule: a sensor's label swap shows as every left/right pair of joints trading
-        places between consecutive frames, so the swapped assignment explains the new frame much
-        better than the kept one; the feet, which point forward whatever their labels, vote slowly
-        against a region that disagrees with them (and set it on the first frame they are clear)."""
-        s = self.settings
-        ok = np.isfinite(p).all(axis=1) & (st > 0)
-        prev = self._last_body
-        if prev is not None and t - self._last_body_t <= s.swap_gap_s:
-            p0, ok0 = prev
-            both = ok[_LEFT] & ok[_RIGHT] & ok0[_LEFT] & ok0[_RIGHT]
-            if both.sum() >= s.swap_min_pairs:
-                L, R = p[_LEFT][both], p[_RIGHT][both]
-                L0, R0 = p0[_LEFT][both], p0[_RIGHT][both]
-                kept = float(np.sum((L - L0) ** 2) + np.sum((R - R0) ** 2))
-                traded = float(np.sum((L - R0) ** 2) + np.sum((R - L0) ** 2))
-                if traded < s.swap_cost_ratio * kept and kept - traded > s.swap_min_evidence_m2:
-                    self.region = -self.region
-                    self._feet_disagree = 0.0
-        if ok.any():
-            self._last_body = (p.copy(), ok.copy())
-            self._last_body_t = t
-        forward = _feet_forward(p, st)
-        if forward is None:
-            return
-        left = np.array([-forward[1], forward[0]])  # the feet's forward rotated +90° about Z: the body's left
-        line_score = self._feet_line_score(p, st, left)
-        if not self._feet_seen:
-            # Start-up: a performer may start side-on or back-facing, labels already swapped, and no
-            # swap has been seen to flip the region from. Until the lines are clearly across the image
-            # and agree with the feet (feet_initial_decisive), the region provisionally follows each
-            # frame's cues (lines across the image and the tracked/inferred pattern, averaged); the
-            # first clear frame commits it, and only then do the slow vote and the pair trades rule.
-            cues = [c for c in (line_score, _occlusion_score(st, left, s.occlusion_min_pairs)) if c is not None]
-            score = float(np.mean(cues)) if cues else 0.0
-            if abs(score) >= s.feet_decisive:
-                self.region = -1 if score < 0 else 1
-            self._feet_seen = line_score is not None and abs(line_score) >= s.feet_initial_decisive and \
-                (line_score < 0) == (self.region < 0)
-            return
-        if line_score is None or abs(line_score) < s.feet_decisive:
-            return
-        says_swapped = line_score < 0
-        disagree = says_swapped != (self.region < 0)
-        rate = 1.0 / max(s.feet_vote_frames, 1)
-        self._feet_disagree += rate * ((1.0 if disagree else 0.0) - self._feet_disagree)
-        if self._feet_disagree > 0.8:
-            self.region = -self.region
-            self._feet_disagree = 0.0
-
-    def _feet_line_score(self, p: np.ndarray, st: np.ndarray, left: np.ndarray) -> float | None:
-        """Mean ``cos`` between the sensor-labelled shoulder/hip lines and the feet's left (+1: labels
-        as the feet expect, −1: swapped), over lines well across the image; None without one.
-
-        Near side-on the hidden joint's depth is a guess, so the depth component (all that is left of
-        the line there) says nothing about the labels: such lines do not vote."""
-        s = self.settings
-        votes = []
-        for pair in (SHOULDERS, HIPS):
-            if _usable(p, st, pair):
-                d = p[pair[0], :2] - p[pair[1], :2]
-                n = math.hypot(d[0], d[1])
-                if n >= s.min_line_m and abs(d[0]) / n >= s.feet_min_across:
-                    votes.append(float(np.dot(d / n, left)))
-        return float(np.mean(votes)) if votes else None
-
     # ---------------------------------------------------------------- update
     def update(self, t: float, positions, states=None, face_yaw_deg: float | None = None) -> TurnResult:
         """This frame's yaw from the relabelled body (``relabel`` output, smoothed or not).
@@ -666,61 +592,169 @@ class TurningFilter:
                                   estimated=False)
             return replace(self._last, held=True, region=self.region)
         self._calibrate_online(t, p, st)
-        if self.settings.variant == "robust":
-            res = self._update_robust(p, st)
-        else:
-            res = self._update_paper(p, st, face_yaw_deg)
-        res.raw_yaw_deg = self._unwrap_raw("raw_yaw_deg", line_yaw(p[MIRROR] if self._swapped() else p, HIPS))
-        res.raw_chest_yaw_deg = self._unwrap_raw("raw_chest_yaw_deg", line_yaw(p[MIRROR] if self._swapped() else p, SHOULDERS))
+        res = self.variant.estimate(self, p, st, face_yaw_deg)
+        res.raw_yaw_deg = self._unwrap("raw_yaw_deg", line_yaw(p[MIRROR] if self._swapped() else p, HIPS))
+        res.raw_chest_yaw_deg = self._unwrap("raw_chest_yaw_deg", line_yaw(p[MIRROR] if self._swapped() else p, SHOULDERS))
         self._before_last, self._last = self._last, res
         return res
 
     def _swapped(self) -> bool:
         return self.settings.swaps and self.region < 0
 
-    def _unwrap_raw(self, name: str, deg: float) -> float:
-        prev = None if self._last is None else getattr(self._last, name)
-        return deg if prev is None else prev + _wrap(deg - prev)
-
     def _unwrap(self, name: str, deg: float) -> float:
+        """``deg`` moved by whole turns to be nearest this result's previous value (continuous over turns)."""
         prev = None if self._last is None else getattr(self._last, name)
-        return deg if prev is None else prev + _wrap(deg - prev)
+        return deg if prev is None else prev + wrap_deg(deg - prev)
 
-    def _direction(self, p: np.ndarray) -> int:
+
+# ---------------------------------------------------------------- the variants, one strategy each
+
+
+class PaperVariant:
+    """``"paper"``: the paper as printed (corrected Eq. 4, Eq. 1, Algorithm 1), published thresholds.
+
+    A strategy holds no state: the filter ``f`` it is handed keeps the region,
+    the compensators and the last results, so every variant reads the same
+    state and only what it computes differs.
+    """
+
+    name = "paper"
+    calibrates = False  # never calibrated: the published thresholds only
+    provisional_frontal = False  # frontal widths before calibration: the published d_max
+
+    def region(self, f, t: float, p: np.ndarray, st: np.ndarray) -> None:
+        f._region_algorithm1(p, st)
+
+    def _direction(self, f, p: np.ndarray) -> int:
         """Algorithm 1's ε on true labels: +1 when the left shoulder is deeper (turning left)."""
         dy = p[SHOULDERS[0], 1] - p[SHOULDERS[1], 1]
-        band = self.settings.direction_deadband_m  # sensor noise must not flip ε while facing
+        band = f.settings.direction_deadband_m  # sensor noise must not flip ε while facing
         if dy > band:
-            self._eps = 1
+            f._eps = 1
         elif dy < -band:
-            self._eps = -1
-        return self._eps
+            f._eps = -1
+        return f._eps
 
-    def _signed(self, phi_deg: float, eps: int) -> float:
-        return eps * phi_deg if self.region > 0 else eps * (180.0 - phi_deg)
+    def _signed(self, f, phi_deg: float, eps: int) -> float:
+        return eps * phi_deg if f.region > 0 else eps * (180.0 - phi_deg)
 
-    def _update_paper(self, p: np.ndarray, st: np.ndarray, face_yaw_deg: float | None) -> TurnResult:
-        s = self.settings
-        (s_max, s_min), (h_max, h_min) = self.thresholds()
+    def estimate(self, f, p: np.ndarray, st: np.ndarray, face_yaw_deg: float | None = None) -> TurnResult:
+        """Eq. 1 over the widths' angles (corrected Eq. 4), signed by Algorithm 1's direction and region."""
+        s = f.settings
+        (s_max, s_min), (h_max, h_min) = f.thresholds()
         ls, lh = image_width(p, SHOULDERS), image_width(p, HIPS)
         if s.vibration_compensation:
-            ls, lh = self._comp_s.update(ls), self._comp_h.update(lh)
+            ls, lh = f._comp_s.update(ls), f._comp_h.update(lh)
         e_s = math.degrees(width_angle(ls, s_max, s_min))
         e_h = math.degrees(width_angle(lh, h_max, h_min))
-        use_face = face_yaw_deg is not None and np.isfinite(face_yaw_deg) and self._phi_prev <= s.face_cutoff_deg
+        use_face = face_yaw_deg is not None and np.isfinite(face_yaw_deg) and f._phi_prev <= s.face_cutoff_deg
         lam_s, lam_h, lam_f = s.weights if use_face else s.weights_without_face
         e_f = abs(float(face_yaw_deg)) if use_face else 0.0
         phi = lam_s * e_s + lam_h * e_h + lam_f * e_f
-        self._phi_prev = phi
-        eps = self._direction(p)
+        f._phi_prev = phi
+        eps = self._direction(f, p)
         return TurnResult(
-            yaw_deg=self._unwrap("yaw_deg", self._signed(phi, eps)),
-            chest_yaw_deg=self._unwrap("chest_yaw_deg", self._signed(e_s, eps)),
-            raw_yaw_deg=0.0, region=self.region, phi_deg=phi, calibrated=self.calibrated,
-            pelvis_yaw_deg=self._unwrap("pelvis_yaw_deg", self._signed(e_h, eps)),
+            yaw_deg=f._unwrap("yaw_deg", self._signed(f, phi, eps)),
+            chest_yaw_deg=f._unwrap("chest_yaw_deg", self._signed(f, e_s, eps)),
+            raw_yaw_deg=0.0, region=f.region, phi_deg=phi, calibrated=f.calibrated,
+            pelvis_yaw_deg=f._unwrap("pelvis_yaw_deg", self._signed(f, e_h, eps)),
         )
 
-    def _line_estimate(self, p: np.ndarray, st: np.ndarray, pair, frontal: float, ref: float | None,
+
+class PaperCalibratedVariant(PaperVariant):
+    """``"paper_calibrated"``: the paper's estimate with ``d_max``/``d_min`` from this performer."""
+
+    name = "paper_calibrated"
+    calibrates = True
+
+
+class RobustVariant:
+    """``"robust"`` (ours, the default): the lines' own angles, label swaps as pair trades, the feet's vote."""
+
+    name = "robust"
+    calibrates = True
+    provisional_frontal = True  # until calibrated, frontal widths from recent line lengths
+
+    def region(self, f, t: float, p: np.ndarray, st: np.ndarray) -> None:
+        if f.settings.swaps:
+            self._region_swaps(f, t, p, st)
+        else:
+            f._region_algorithm1(p, st)
+
+    def _observe_lengths(self, f, p: np.ndarray, st: np.ndarray) -> None:
+        for pair in (SHOULDERS, HIPS):
+            if _confidence(st, pair, 0.0) >= 1.0 and np.isfinite(p[list(pair)]).all():
+                d = p[pair[0]] - p[pair[1]]
+                if _fold(math.degrees(math.atan2(d[1], d[0]))) < 30.0:
+                    f._lengths[pair].append(math.hypot(d[0], d[1]))
+
+    def _region_swaps(self, f, t: float, p: np.ndarray, st: np.ndarray) -> None:
+        """Our region rule: a sensor's label swap shows as every left/right pair of joints trading
+        places between consecutive frames, so the swapped assignment explains the new frame much
+        better than the kept one; the feet, which point forward whatever their labels, vote slowly
+        against a region that disagrees with them (and set it on the first frame they are clear)."""
+        s = f.settings
+        ok = np.isfinite(p).all(axis=1) & (st > 0)
+        prev = f._last_body
+        if prev is not None and t - f._last_body_t <= s.swap_gap_s:
+            p0, ok0 = prev
+            both = ok[_LEFT] & ok[_RIGHT] & ok0[_LEFT] & ok0[_RIGHT]
+            if both.sum() >= s.swap_min_pairs:
+                L, R = p[_LEFT][both], p[_RIGHT][both]
+                L0, R0 = p0[_LEFT][both], p0[_RIGHT][both]
+                kept = float(np.sum((L - L0) ** 2) + np.sum((R - R0) ** 2))
+                traded = float(np.sum((L - R0) ** 2) + np.sum((R - L0) ** 2))
+                if traded < s.swap_cost_ratio * kept and kept - traded > s.swap_min_evidence_m2:
+                    f.region = -f.region
+                    f._feet_disagree = 0.0
+        if ok.any():
+            f._last_body = (p.copy(), ok.copy())
+            f._last_body_t = t
+        forward = _feet_forward(p, st)
+        if forward is None:
+            return
+        left = np.array([-forward[1], forward[0]])  # the feet's forward rotated +90° about Z: the body's left
+        line_score = self._feet_line_score(f, p, st, left)
+        if not f._feet_seen:
+            # Start-up: a performer may start side-on or back-facing, labels already swapped, and no
+            # swap has been seen to flip the region from. Until the lines are clearly across the image
+            # and agree with the feet (feet_initial_decisive), the region provisionally follows each
+            # frame's cues (lines across the image and the tracked/inferred pattern, averaged); the
+            # first clear frame commits it, and only then do the slow vote and the pair trades rule.
+            cues = [c for c in (line_score, _occlusion_score(st, left, s.occlusion_min_pairs)) if c is not None]
+            score = float(np.mean(cues)) if cues else 0.0
+            if abs(score) >= s.feet_decisive:
+                f.region = -1 if score < 0 else 1
+            f._feet_seen = line_score is not None and abs(line_score) >= s.feet_initial_decisive and \
+                (line_score < 0) == (f.region < 0)
+            return
+        if line_score is None or abs(line_score) < s.feet_decisive:
+            return
+        says_swapped = line_score < 0
+        disagree = says_swapped != (f.region < 0)
+        rate = 1.0 / max(s.feet_vote_frames, 1)
+        f._feet_disagree += rate * ((1.0 if disagree else 0.0) - f._feet_disagree)
+        if f._feet_disagree > 0.8:
+            f.region = -f.region
+            f._feet_disagree = 0.0
+
+    def _feet_line_score(self, f, p: np.ndarray, st: np.ndarray, left: np.ndarray) -> float | None:
+        """Mean ``cos`` between the sensor-labelled shoulder/hip lines and the feet's left (+1: labels
+        as the feet expect, −1: swapped), over lines well across the image; None without one.
+
+        Near side-on the hidden joint's depth is a guess, so the depth component (all that is left of
+        the line there) says nothing about the labels: such lines do not vote."""
+        s = f.settings
+        votes = []
+        for pair in (SHOULDERS, HIPS):
+            if _usable(p, st, pair):
+                d = p[pair[0], :2] - p[pair[1], :2]
+                n = math.hypot(d[0], d[1])
+                if n >= s.min_line_m and abs(d[0]) / n >= s.feet_min_across:
+                    votes.append(float(np.dot(d / n, left)))
+        return float(np.mean(votes)) if votes else None
+
+    def _line_estimate(self, f, p: np.ndarray, st: np.ndarray, pair, frontal: float, ref: float | None,
                        feet: float | None):
         """``(yaw degrees, weight)`` of one relabelled line, near ``ref`` (the previous estimate) when ambiguous.
 
@@ -730,7 +764,7 @@ class TurningFilter:
         width's say grows from none at a width angle of 40° to all of it at 70°, and takes at least
         the say an inferred joint loses. Near facing the line's angle is far less noisy than the width's.
         """
-        s = self.settings
+        s = f.settings
         d = p[pair[0]] - p[pair[1]]
         line = math.degrees(math.atan2(d[1], d[0]))
         conf = _confidence(st, pair, s.inferred_weight)
@@ -738,98 +772,106 @@ class TurningFilter:
         phi_w = math.degrees(arccos_angle(image_width(p, pair), frontal))
         b = max(min(max((phi_w - 40.0) / 30.0, 0.0), 1.0), 1.0 - conf)
         phi = (1.0 - b) * phi_l + b * phi_w
-        front = abs(_wrap(line)) <= 90.0
-        yaw = (1.0 if _wrap(line) >= 0 else -1.0) * (phi if front else 180.0 - phi)
+        front = abs(wrap_deg(line)) <= 90.0
+        yaw = (1.0 if wrap_deg(line) >= 0 else -1.0) * (phi if front else 180.0 - phi)
         # A hidden joint's depth is a guess, so when the depth span is weak (below depth_trust_m, or
         # below half of what the angle implies) the depth-mirrored reading (−yaw) may be the true one:
         # the feet (pointing forward whatever their labels) decide when they clearly prefer it; without
         # feet, continuity decides near side-on.
         weak = abs(d[1]) < max(s.depth_trust_m, 0.8 * frontal * math.sin(math.radians(phi)))
         if not weak:
-            self._mirror_votes[pair] = 0
+            f._mirror_votes[pair] = 0
             return yaw, max(conf, s.inferred_weight)
         # ``ref`` is the constant-angular-velocity prediction of this line's yaw for this frame.
-        feet_pref = None if feet is None else abs(_wrap(yaw - feet)) - abs(_wrap(-yaw - feet))
+        feet_pref = None if feet is None else abs(wrap_deg(yaw - feet)) - abs(wrap_deg(-yaw - feet))
         if feet_pref is not None and abs(feet_pref) >= s.feet_margin_deg:
             chosen, other = (-yaw, yaw) if feet_pref > 0 else (yaw, -yaw)
             # A reading the feet choose far from the motion's prediction must be chosen a few frames
             # running: a fast spin (a hop) can leave the feet behind for a frame or two, and no body
             # reverses a 400°/s spin within one frame.
-            jump = ref is not None and abs(_wrap(chosen - ref)) > abs(_wrap(other - ref)) + s.mirror_jump_deg
-            self._mirror_votes[pair] = self._mirror_votes.get(pair, 0) + 1 if jump else 0
-            yaw = chosen if not jump or self._mirror_votes[pair] >= s.mirror_persist_frames else other
+            jump = ref is not None and abs(wrap_deg(chosen - ref)) > abs(wrap_deg(other - ref)) + s.mirror_jump_deg
+            f._mirror_votes[pair] = f._mirror_votes.get(pair, 0) + 1 if jump else 0
+            yaw = chosen if not jump or f._mirror_votes[pair] >= s.mirror_persist_frames else other
         elif ref is not None and max(phi_w, phi_l) >= 60.0 and (abs(d[1]) < s.depth_trust_m or conf < 1.0):
             # The feet cannot tell (absent, or about as far from both readings: a twisting torso
             # over forward-pointing feet): when the depth span is small or rests on an inferred joint
             # (whose depth is a guess), the reading nearer the predicted motion wins; with feet in
             # view only by continuity_margin_deg, i.e. when the line's own depth sign would mean a
             # near-reversal within a frame (on real frontal exercises the sign is the better witness).
-            self._mirror_votes[pair] = 0
+            f._mirror_votes[pair] = 0
             margin = s.continuity_margin_deg if feet is not None else 0.0
-            if abs(_wrap(-yaw - ref)) < abs(_wrap(yaw - ref)) - margin:
+            if abs(wrap_deg(-yaw - ref)) < abs(wrap_deg(yaw - ref)) - margin:
                 yaw = -yaw
         return yaw, max(conf, s.inferred_weight)
 
-    def _predicted(self, name: str) -> float | None:
+    def _predicted(self, f, name: str) -> float | None:
         """This frame's yaw (degrees) of ``name`` by constant angular velocity from the last two
         estimates (the step clipped to ``max_predict_step_deg``); None before the first estimate."""
-        if self._last is None:
+        if f._last is None:
             return None
-        last = getattr(self._last, name)
-        before = self._before_last
-        if before is None or self.settings.max_predict_step_deg <= 0:
+        last = getattr(f._last, name)
+        before = f._before_last
+        if before is None or f.settings.max_predict_step_deg <= 0:
             return last
         step = last - getattr(before, name)
-        cap = self.settings.max_predict_step_deg
+        cap = f.settings.max_predict_step_deg
         return last + min(max(step, -cap), cap)
 
-    def _rate_guard(self, name: str, value: float) -> float:
+    def _rate_guard(self, f, name: str, value: float) -> float:
         """Hold the previous estimate through a jump no body can make (over ``max_step_deg`` in one
         frame) unless it persists for ``jump_persist_frames`` frames: then it was a correction."""
-        s = self.settings
-        prev = None if self._last is None else getattr(self._last, name)
+        s = f.settings
+        prev = None if f._last is None else getattr(f._last, name)
         if prev is not None and abs(value - prev) > s.max_step_deg:
-            self._jumps[name] = self._jumps.get(name, 0) + 1
-            if self._jumps[name] < s.jump_persist_frames:
+            f._jumps[name] = f._jumps.get(name, 0) + 1
+            if f._jumps[name] < s.jump_persist_frames:
                 return prev
-        self._jumps[name] = 0
+        f._jumps[name] = 0
         return value
 
-    def _update_robust(self, p: np.ndarray, st: np.ndarray) -> TurnResult:
-        s = self.settings
-        self._observe_lengths(p, st)
-        fs, fh = self.frontal_widths()
+    def estimate(self, f, p: np.ndarray, st: np.ndarray, face_yaw_deg: float | None = None) -> TurnResult:
+        """Pelvis and chest from the relabelled lines' own angles, the root fused from both (module doc)."""
+        s = f.settings
+        self._observe_lengths(f, p, st)
+        fs, fh = f.frontal_widths()
         forward = _feet_forward(p, st)
         feet = None if forward is None else math.degrees(math.atan2(forward[0], -forward[1]))
-        chest, w_c = self._line_estimate(p, st, SHOULDERS, fs, self._predicted("chest_yaw_deg"), feet)
-        pelvis, w_p = self._line_estimate(p, st, HIPS, fh, self._predicted("pelvis_yaw_deg"), feet)
+        chest, w_c = self._line_estimate(f, p, st, SHOULDERS, fs, self._predicted(f, "chest_yaw_deg"), feet)
+        pelvis, w_p = self._line_estimate(f, p, st, HIPS, fh, self._predicted(f, "pelvis_yaw_deg"), feet)
         # Anatomy: the pelvis cannot face far from the chest; a hip line past that is read depth-mirrored.
-        if abs(_wrap(pelvis - chest)) > s.max_twist_deg and abs(_wrap(-pelvis - chest)) < abs(_wrap(pelvis - chest)):
+        if abs(wrap_deg(pelvis - chest)) > s.max_twist_deg and abs(wrap_deg(-pelvis - chest)) < abs(wrap_deg(pelvis - chest)):
             pelvis = -pelvis
         if s.vibration_compensation:
-            prev_c = chest if self._last is None else self._last.chest_yaw_deg
-            prev_p = pelvis if self._last is None else self._last.pelvis_yaw_deg
-            chest = self._comp_chest.update(prev_c + _wrap(chest - prev_c))
-            pelvis = self._comp_pelvis.update(prev_p + _wrap(pelvis - prev_p))
-        chest = self._rate_guard("chest_yaw_deg", self._unwrap("chest_yaw_deg", chest))
-        pelvis = self._rate_guard("pelvis_yaw_deg", self._unwrap("pelvis_yaw_deg", pelvis))
-        # Root: the pelvis (SPEC §5: the root follows the pelvis, the spine twists by chest − root).
+            prev_c = chest if f._last is None else f._last.chest_yaw_deg
+            prev_p = pelvis if f._last is None else f._last.pelvis_yaw_deg
+            chest = f._comp_chest.update(prev_c + wrap_deg(chest - prev_c))
+            pelvis = f._comp_pelvis.update(prev_p + wrap_deg(pelvis - prev_p))
+        chest = self._rate_guard(f, "chest_yaw_deg", f._unwrap("chest_yaw_deg", chest))
+        pelvis = self._rate_guard(f, "pelvis_yaw_deg", f._unwrap("pelvis_yaw_deg", pelvis))
+        # Root: the pelvis (docs/DESIGN.md#turning-filter: the root follows the pelvis, the spine twists by chest − root).
         # The shoulder line is wider and steadier, so its frame-to-frame change helps the pelvis as
         # long as the twist stays what it has been lately: fuse the chest minus a slow twist estimate.
-        twist_now = _wrap(chest - pelvis)
-        if self._twist is None or abs(_wrap(twist_now - self._twist)) > s.twist_band_deg[1]:
-            self._twist = twist_now
+        twist_now = wrap_deg(chest - pelvis)
+        if f._twist is None or abs(wrap_deg(twist_now - f._twist)) > s.twist_band_deg[1]:
+            f._twist = twist_now
         else:
-            self._twist += s.twist_rate * _wrap(twist_now - self._twist)
+            f._twist += s.twist_rate * wrap_deg(twist_now - f._twist)
         lo, hi = s.twist_band_deg
-        agreement = min(max((hi - abs(_wrap(twist_now - self._twist))) / (hi - lo), 0.0), 1.0)
+        agreement = min(max((hi - abs(wrap_deg(twist_now - f._twist))) / (hi - lo), 0.0), 1.0)
         share = s.chest_share * w_c / (s.chest_share * w_c + (1.0 - s.chest_share) * w_p) * agreement
-        root = pelvis + share * _wrap(chest - self._twist - pelvis)
-        root = self._unwrap("yaw_deg", root)
+        root = pelvis + share * wrap_deg(chest - f._twist - pelvis)
+        root = f._unwrap("yaw_deg", root)
         phi = _fold(root)
-        self._phi_prev = phi
-        return TurnResult(yaw_deg=root, chest_yaw_deg=chest, raw_yaw_deg=0.0, region=self.region, phi_deg=phi,
-                          calibrated=self.calibrated, pelvis_yaw_deg=pelvis)
+        f._phi_prev = phi
+        return TurnResult(yaw_deg=root, chest_yaw_deg=chest, raw_yaw_deg=0.0, region=f.region, phi_deg=phi,
+                          calibrated=f.calibrated, pelvis_yaw_deg=pelvis)
+
+
+
+
+STRATEGIES = {v.name: v for v in (PaperVariant(), PaperCalibratedVariant(), RobustVariant())}
+"""``TurningSettings.variant`` → its strategy."""
+assert set(STRATEGIES) == set(VARIANTS)
 
 
 RUN_FIELDS = ("yaw_deg", "chest_yaw_deg", "pelvis_yaw_deg", "raw_yaw_deg", "raw_chest_yaw_deg", "region", "phi_deg",

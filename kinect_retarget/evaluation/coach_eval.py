@@ -15,7 +15,7 @@ executions are derived from the same mocap *before* the simulator:
 
 Nothing here was tuned on these derived executions: the score's tolerance
 (20°) and part weighting were fixed before they were made, and the
-view-robust measures added for issue 10 (the turning filter's yaws, the
+view-robust measures added for (the turning filter's yaws, the
 tracking and visibility confidence, the range-of-motion term) were judged on
 the correct executions' view ranges only; the wrong ones were then measured.
 ``angle_accuracy`` gives the single-camera accuracy of every angle.
@@ -28,31 +28,33 @@ from pathlib import Path
 
 import numpy as np
 
+from ..coach_report import CMU_SOURCE, REFERENCE_SOURCES
 from ..core import coach
+from ..core.simulator import simulate_take
 from ..core.skeleton import MIRROR, NUM_JOINTS, TRACKED, Body, Frame, Take, TakeHeader
+from ..io.bvh import kinect_positions, read_bvh
+from ..io.manifest import world_arrays
 
-CMU_13_29 = "CMU_13_29.bvh"
+CMU_13_29 = CMU_SOURCE
 
 # name: reference stretch (s), performance stretch (s), expected repetitions, the derived wrong execution.
 EXERCISES = {
-    "squat": {"reference": (32.0, 34.6), "performance": (31.5, 38.2), "repetitions": 2,
+    "squat": {"reference": REFERENCE_SOURCES["squat"], "performance": (31.5, 38.2), "repetitions": 2,
               "wrong": ("shallow squat", "scale", {"joints": ("LeftUpLeg", "LeftLeg", "LeftFoot", "RightUpLeg",
                                                               "RightLeg", "RightFoot", "LowerBack"),
                                                    "factor": 0.5, "root_height": True})},
-    "twist": {"reference": (4.4, 7.8), "performance": (4.2, 8.0), "repetitions": 1,
+    "twist": {"reference": REFERENCE_SOURCES["twist"], "performance": (4.2, 8.0), "repetitions": 1,
               "wrong": ("rotation cut short", "scale", {"joints": ("LowerBack", "Spine", "Spine1"),
                                                         "factor": 0.4, "root_rotation": True})},
-    "toe_touch": {"reference": (16.0, 18.2), "performance": (15.8, 18.4), "repetitions": 1,
+    "toe_touch": {"reference": REFERENCE_SOURCES["toe_touch"], "performance": (15.8, 18.4), "repetitions": 1,
                   "wrong": ("wrong arm", "mirror", {})},
-    "kick": {"reference": (23.4, 26.2), "performance": (23.2, 31.6), "repetitions": 3, "wrong": None},
+    "kick": {"reference": REFERENCE_SOURCES["kick"], "performance": (23.2, 31.6), "repetitions": 3, "wrong": None},
 }
 VIEWS = (0.0, 30.0, 60.0)
 
 
 def truth_take(bvh) -> Take:
     """A ground-truth take (Blender world, Kinect v2 joints) from a parsed ``io.bvh.Bvh``."""
-    from ..io.bvh import kinect_positions
-
     pos = kinect_positions(bvh)
     states = np.full(NUM_JOINTS, TRACKED, dtype=np.int8)
     header = TakeHeader(joint_set="kinect_v2", fps=bvh.fps, source="bvh:derived", space="blender_world",
@@ -115,9 +117,6 @@ def seen_by_kinect(truth: Take, yaw: float, seed: int) -> tuple[np.ndarray, np.n
     tracking states: coach mode restores the labels itself (its turning
     filter), as it does live.
     """
-    from ..core.simulator import simulate_take
-    from ..io.manifest import world_arrays
-
     take, _ = simulate_take(truth, camera_yaw_deg=yaw, seed=seed)
     return world_arrays(take)
 
@@ -168,8 +167,6 @@ def run(samples: Path, seeds=(1, 2), view_seeds=VIEW_SEEDS) -> dict:
     wrong executions are simulated with their own seeds (``seed + 100``).
     ``view_seeds`` repeat the camera-angle check on more seeds.
     """
-    from ..io.bvh import read_bvh
-
     bvh = read_bvh(samples / "bvh" / CMU_13_29)
     truth = truth_take(bvh)
     t0, p0, _ = truth.arrays()

@@ -28,7 +28,7 @@ class FormatInfo:
 
 
 FORMATS: dict[str, FormatInfo] = {f.key: f for f in (
-    FormatInfo("krec", (".krec",), "Kinect Retarget take (NDJSON, SPEC §12), any joint set", True),
+    FormatInfo("krec", (".krec",), "Kinect Retarget take (NDJSON, docs/FORMATS.md), any joint set", True),
     FormatInfo("ntu", (".skeleton",), "NTU RGB+D skeleton text (Kinect v2, 30 fps, up to 6 bodies)", True),
     FormatInfo("labanotation", (".csv",),
                "Kinect v2 CSV in the Microsoft Labanotation Suite layout (100 ns ticks, 25 x (x, y, z, state))",

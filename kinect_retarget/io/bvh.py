@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core.simulator import KINECT_FPS, simulate_take
 from ..core.skeleton import KINECT_V2, NUM_JOINTS, TRACKED, Body, Frame, Take, TakeHeader
 from ..errors import ConfigError, FormatError
 from ._text import atomic_write_text, read_text
@@ -514,5 +515,29 @@ def bvh_to_take(path: str | os.PathLike, *, scale: str | float = "auto", body_id
     return Take(header, frames)
 
 
+
+def simulate_bvh(
+    bvh_path: str | os.PathLike,
+    *,
+    camera_yaw_deg: float = 0.0,
+    camera_distance: float = 3.0,
+    camera_height: float = 0.8,
+    camera_tilt_deg: float = 0.0,
+    seed: int = 0,
+    noise: bool = True,
+    swap_angle_deg: float | None = None,
+    fps: float = KINECT_FPS,
+    scale: str | float = "auto",
+) -> tuple[Take, dict]:
+    """Read a BVH file as ground truth (``bvh_to_take``) and simulate a Kinect v2 viewing it.
+
+    Returns ``(take, truth)``; every option is ``core.simulator.simulate_take``'s, ``scale`` is the BVH's units.
+    """
+    truth_take = bvh_to_take(bvh_path, scale=scale)
+    return simulate_take(truth_take, camera_yaw_deg=camera_yaw_deg, camera_distance=camera_distance,
+                         camera_height=camera_height, camera_tilt_deg=camera_tilt_deg, seed=seed, noise=noise,
+                         swap_angle_deg=swap_angle_deg, fps=fps)
+
+
 __all__ = ["Bvh", "read_bvh", "write_bvh", "bvh_to_take", "kinect_positions", "kinect_joint_map",
-           "CMU_UNIT_M", "UNITS_M", "BVH_TO_BLENDER"]
+           "CMU_UNIT_M", "UNITS_M", "BVH_TO_BLENDER", "simulate_bvh"]

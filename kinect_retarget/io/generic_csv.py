@@ -17,7 +17,7 @@ Layout (UTF-8, comma-separated, no quoting; full description in docs/FORMATS.md)
 * Header row: ``t`` (seconds, required, non-decreasing), ``body`` (optional
   id, default ``"0"``), then ``<Joint>_x``, ``<Joint>_y``, ``<Joint>_z``
   (metres, all three or none per joint) and optionally ``<Joint>_s``
-  (tracking state 0/1/2; default 2). Joint names are the set's own (SPEC §4),
+  (tracking state 0/1/2; default 2). Joint names are the set's own (docs/DESIGN.md#joint-sets),
   spelled exactly; any joint may be left out (it is then not tracked), any
   other column is an error so typos are caught.
 * One row per body per frame; consecutive rows with the same ``t`` are one

@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core.coords import line_yaw_deg, unwrap_deg
 from ..core.skeleton import KINECT_V2, NOT_TRACKED, NUM_JOINTS, TRACKED, Body, Frame, Take, TakeHeader
 from ..errors import ConfigError, FormatError
 from ._text import check_fps, numbered_lines, parse_floats, quaternions_or_nan, read_text
@@ -170,8 +171,8 @@ class ViconRecording:
 
     def line_yaw_deg(self, left: str, right: str) -> np.ndarray:
         """``(F,)`` degrees: facing from the floor projection of the right→left line (forward = left × up)."""
-        lateral = self.position(left) - self.position(right)
-        return np.degrees(np.unwrap(np.arctan2(-lateral[:, 0], lateral[:, 1])))
+        quarter_turn = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # room (x, y) → (y, −x)
+        return unwrap_deg(line_yaw_deg(self.position(left) @ quarter_turn.T, self.position(right) @ quarter_turn.T))
 
     def pelvis_yaw_deg(self) -> np.ndarray:
         """``(F,)`` degrees, from the Hips target's orientation."""

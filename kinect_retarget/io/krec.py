@@ -1,4 +1,4 @@
-"""The ``.krec`` take file (SPEC §12): UTF-8 NDJSON, a header line then one frame per line.
+"""The ``.krec`` take file (docs/FORMATS.md): UTF-8 NDJSON, a header line then one frame per line.
 
 The writer appends, flushes every frame and fsyncs at least once a second, so a
 crash loses at most the last second and never corrupts what came before. The
@@ -14,7 +14,7 @@ import os
 import time
 import warnings
 from pathlib import Path
-from typing import Iterable, Iterator
+from typing import Iterable, Iterator, Sequence
 
 import numpy as np
 
@@ -385,3 +385,49 @@ def write_krec(path: str | os.PathLike, take: Take | TakeHeader, frames: Iterabl
             w.write(f)
     os.replace(tmp, path)
     return path
+
+
+# ---------------------------------------------------------------- takes being recorded
+
+RECORDING_MARKER = ".recording"
+"""Beside a take being recorded sits ``NAME.krec.recording``; one left behind marks a take a crash cut off."""
+
+
+def recording_marker(take: str | os.PathLike) -> Path:
+    """The marker file that says ``take`` is being recorded (docs/FORMATS.md#recording-and-recovery)."""
+    return Path(str(take) + RECORDING_MARKER)
+
+
+def new_take_path(folder: str | Path, stem: str = "take") -> Path:
+    """A new, unused ``take_YYYYmmdd_HHMMSS[_n].krec`` in ``folder`` (created when missing)."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    base = f"{stem}_{time.strftime('%Y%m%d_%H%M%S')}"
+    path = folder / f"{base}.krec"
+    n = 1
+    while path.exists():
+        path = folder / f"{base}_{n}.krec"
+        n += 1
+    return path
+
+
+def recover_takes(folder: Path, paths: Sequence[Path] | None = None) -> list[tuple[Path, int]]:
+    """Rewrite takes a crash cut off so they end cleanly; returns ``(path, frames kept)`` for each.
+
+    Without ``paths``: every take in ``folder`` whose ``.recording`` marker was
+    left behind. The complete frames are kept, a truncated last line is dropped,
+    and the file is replaced atomically.
+    """
+    if paths is None:
+        paths = [Path(str(m)[: -len(RECORDING_MARKER)]) for m in Path(folder).glob("*.krec" + RECORDING_MARKER)]
+    out = []
+    for path in paths:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            take = read_krec(path)
+        write_krec(path, take)
+        marker = recording_marker(path)
+        if marker.exists():
+            marker.unlink()
+        out.append((path, len(take.frames)))
+    return out

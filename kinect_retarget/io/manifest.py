@@ -1,4 +1,4 @@
-"""Labelled-take manifests (SPEC §10) for training and evaluating the action classifier.
+"""Labelled-take manifests (docs/DESIGN.md#action-classifier) for training and evaluating the action classifier.
 
 A manifest is a JSON list; each entry names a take and a label::
 
@@ -8,7 +8,7 @@ A manifest is a JSON list; each entry names a take and a label::
 the whole take); ``subject`` optional (subject-disjoint splits). Two optional
 keys of our own: ``body`` (which body of a multi-body take, by order of first
 appearance, default 0) and ``simulate`` — for a BVH file, the options of
-``core.simulator.simulate_bvh`` (camera_yaw_deg, seed, …) plus ``speed`` (a
+``io.bvh.simulate_bvh`` (camera_yaw_deg, seed, …) plus ``speed`` (a
 time scale: 1.25 plays the motion 25 % faster), so labelled Kinect-like data
 can be made from optical mocap without committing the generated takes.
 
@@ -27,9 +27,11 @@ from pathlib import Path
 import numpy as np
 
 from ..core import actions
-from ..core.coords import estimate_pose_from_feet, pose_from_floor
+from ..core.coords import camera_pose_for
 from ..core.skeleton import Take
 from ..errors import ConfigError, FormatError
+from . import read_take
+from .bvh import simulate_bvh
 
 
 @dataclass
@@ -98,25 +100,17 @@ def world_arrays(take: Take, body: int = 0):
     t, p, s = take.arrays(ids[body])
     if take.header.space == "blender_world":
         return t, p, s
-    ok = np.isfinite(p[:, 0]).all(-1)
-    if take.header.floor is not None:
-        pose = pose_from_floor(take.header.floor)
-    else:
-        pose = estimate_pose_from_feet(p[ok], s[ok])
-    return t, pose.apply(p), s
+    return t, camera_pose_for(take.header, p, s).apply(p), s
 
 
 @lru_cache(maxsize=32)
 def _load(take_key: str, file: str, simulate_json: str | None, body: int):
     if simulate_json:
-        from ..core.simulator import simulate_bvh
-
         opts = json.loads(simulate_json)
         speed = float(opts.pop("speed", 1.0))
         take, _ = simulate_bvh(file, **opts)
         t, p, s = world_arrays(take, body)
         return t / speed, p, s
-    from . import read_take
 
     return world_arrays(read_take(file), body)
 

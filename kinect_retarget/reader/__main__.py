@@ -1,4 +1,4 @@
-"""Entry point of ``python -m kinect_retarget.reader`` (the reader subprocess, SPEC §12)."""
+"""Entry point of ``python -m kinect_retarget.reader`` (the reader subprocess, docs/FORMATS.md)."""
 
 import os
 

@@ -17,6 +17,7 @@ thread never waits on the child except in ``close()``.
 from __future__ import annotations
 
 import collections
+import importlib.util
 import logging
 import os
 import re
@@ -72,8 +73,6 @@ def default_wheel_paths() -> list[str]:
         mod = sys.modules.get(module)
         if mod is None:
             try:
-                import importlib.util
-
                 spec = importlib.util.find_spec(module)
             except (ImportError, ValueError):
                 spec = None

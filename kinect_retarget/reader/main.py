@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import json
 import logging
 import os
 import signal
@@ -23,6 +24,7 @@ from ..errors import ConfigError, DeviceError, FormatError, KinectRetargetError,
 from ..io.krec import frame_to_dict
 from . import protocol
 from .sources import SOURCES
+from .sources.base import Source
 
 log = logging.getLogger("kinect_retarget.reader")
 
@@ -82,7 +84,6 @@ def load_source_class(name: str):
                           "reinstall the add-on (its wheels carry it)") from None
     cls = getattr(module, "SOURCE", None)
     if cls is None:  # no SOURCE alias: the module's Source subclass of that name
-        from .sources.base import Source
 
         found = [v for v in vars(module).values()
                  if isinstance(v, type) and issubclass(v, Source) and v is not Source and v.name == name]
@@ -96,7 +97,7 @@ def load_source_class(name: str):
 def build_parser(source_cls=None) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="python -m kinect_retarget.reader",
-        description="Kinect Retarget reader: body frames as NDJSON on stdout (SPEC §12).")
+        description="Kinect Retarget reader: body frames as NDJSON on stdout (docs/PROTOCOL.md).")
     parser.add_argument("--source", default=None, help=f"one of: {', '.join(SOURCES)}")
     parser.add_argument("--list-devices", action="store_true", help="print what is plugged in as JSON and exit")
     parser.add_argument("--serve", metavar="[HOST:]PORT", default=None,
@@ -321,8 +322,6 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=args.log_level, stream=sys.stderr,
                         format="%(asctime)s reader[%(process)d] %(levelname)s %(message)s")
     if args.list_devices:
-        import json
-
         out.write((json.dumps(list_devices_json(), indent=2) + "\n").encode("utf-8"))
         out.flush()
         return EXIT_OK

@@ -1,4 +1,4 @@
-"""The reader's wire protocol (SPEC §12): versioned NDJSON, one JSON object per line, each with a ``type``.
+"""The reader's wire protocol (docs/PROTOCOL.md): versioned NDJSON, one JSON object per line, each with a ``type``.
 
 Reader → client (stdout, or a TCP bridge socket):
 

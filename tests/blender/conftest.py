@@ -18,8 +18,8 @@ def clean_blend():
 def addon():
     """The add-on registered for the test, unregistered afterwards with no session or device list left."""
     import kinect_retarget
-    from kinect_retarget.blender import operators
-    from kinect_retarget.blender import session as live
+    from kinect_retarget.blender.ui import operators
+    from kinect_retarget.blender.capture import session as live
 
     kinect_retarget.register()
     yield

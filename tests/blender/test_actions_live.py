@@ -10,13 +10,21 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from kinect_retarget.blender import actions_live, live_extras, takebake  # noqa: E402
-from kinect_retarget.blender.actions_live import ActionBinding, Stretch  # noqa: E402
-from kinect_retarget.blender.session import CaptureSession, SlotConfig  # noqa: E402
+from kinect_retarget.blender.actions import player as actions_live  # noqa: E402
+from kinect_retarget.blender.capture import extensions as live_extras  # noqa: E402
+from kinect_retarget.blender.takes import bake as takebake  # noqa: E402
+from kinect_retarget.blender.actions.player import Stretch  # noqa: E402
+from kinect_retarget.blender.config import ActionBinding  # noqa: E402
+from kinect_retarget.blender.config import SlotConfig  # noqa: E402
 from kinect_retarget.core.skeleton import Body, Frame, Take  # noqa: E402
 from kinect_retarget.errors import ConfigError, RigError  # noqa: E402
 from kinect_retarget.io import read_take  # noqa: E402
 from kinect_retarget.io.krec import write_krec  # noqa: E402
+from kinect_retarget.blender.capture.extensions import teaching  # noqa: E402
+from kinect_retarget.blender.capture.extensions import live_session  # noqa: E402
+from kinect_retarget.blender.capture.extensions import action_players  # noqa: E402
+from kinect_retarget.blender.actions import teach as actions_teach  # noqa: E402
+from kinect_retarget.blender.actions import bake as actions_bake  # noqa: E402
 from tests.conftest import SAMPLES  # noqa: E402
 
 make_fixtures = pytest.importorskip("test_blend.make_fixtures")
@@ -34,7 +42,7 @@ def deer():
 
 def _nod_action(obj, name="deer_nod"):
     """An Action bowing the deer's neck 90° about X over 20 frames and back."""
-    from kinect_retarget.blender import anim
+    from kinect_retarget.blender.rig import anim
 
     action, slot = anim.new_action(name, obj)
     frames = np.array([1.0, 11.0, 21.0])
@@ -66,7 +74,7 @@ def still_take(tmp_path):
 
 def _session(obj, take, tmp_path, **slot_kw):
     config = SlotConfig(obj.name, mode="actions", **slot_kw)
-    return CaptureSession([config], reader_args=["--source", "replay", "--input", str(take), "--loop",
+    return live_session([config], reader_args=["--source", "replay", "--input", str(take), "--loop",
                                                  "--speed", f"{SPEED:g}"], take_dir=tmp_path / "takes")
 
 
@@ -92,7 +100,7 @@ def test_a_wave_replayed_live_plays_the_mapped_action_and_stop_cleans_up(deer, w
     session = _session(deer, wave_take, tmp_path, actions=(ActionBinding("wave_hand", nod.name, blend_in=0.2),))
     session.start()
     try:
-        player = session.action_players[0]
+        player = action_players(session)[0]
         track = deer.animation_data.nla_tracks.get(actions_live.LIVE_TRACK_PREFIX + "wave_hand")
         assert track is not None and track.strips[0].action == nod
         assert np.allclose(_evaluated_neck(deer), [1, 0, 0, 0], atol=1e-4)  # waiting at rest
@@ -101,7 +109,7 @@ def test_a_wave_replayed_live_plays_the_mapped_action_and_stop_cleans_up(deer, w
         # Within the first window plus the two agreeing decisions (1.5 s + 2 × 0.25 s, and the fill margin).
         assert started < 2.5
         assert _tick_until(session, lambda: track.strips[0].influence > 0.99)
-        assert session.action_players[0].status().startswith("wave_hand")
+        assert action_players(session)[0].status().startswith("wave_hand")
         assert np.abs(_evaluated_neck(deer) - [1, 0, 0, 0]).max() > 0.05  # the nod plays
         # The slot is not posed joint by joint: the legs stay where they were.
         assert np.allclose(deer.pose.bones["thigh_front.L"].rotation_quaternion, legs_rest)
@@ -115,7 +123,7 @@ def test_a_wave_replayed_live_plays_the_mapped_action_and_stop_cleans_up(deer, w
     finally:
         session.stop()
     assert deer.animation_data.nla_tracks.get(actions_live.LIVE_TRACK_PREFIX + "wave_hand") is None
-    assert session.action_players == {}
+    assert action_players(session) == {}
 
 
 def test_a_still_performer_leaves_the_rig_waiting(deer, still_take, tmp_path):
@@ -123,7 +131,7 @@ def test_a_still_performer_leaves_the_rig_waiting(deer, still_take, tmp_path):
     session = _session(deer, still_take, tmp_path, actions=(ActionBinding("wave_hand", nod.name),))
     session.start()
     try:
-        player = session.action_players[0]
+        player = action_players(session)[0]
         # Long enough for several full windows of take time (1.5 s each, decided every 0.25 s).
         assert _tick_until(session, lambda: player.now is not None and player.now > 3.0)
         assert player.label is None and player.playing is None
@@ -142,8 +150,8 @@ def test_an_idle_action_plays_while_waiting(deer, still_take, tmp_path):
                        idle_action=idle.name)
     session.start()
     try:
-        assert _tick_until(session, lambda: session.action_players[0].now is not None
-                           and session.action_players[0].now > 0.4)
+        assert _tick_until(session, lambda: action_players(session)[0].now is not None
+                           and action_players(session)[0].now > 0.4)
         strip = deer.animation_data.nla_tracks[actions_live.IDLE_TRACK].strips[0]
         assert strip.influence == 1.0 and strip.strip_time > 1.0
     finally:
@@ -179,7 +187,7 @@ def test_bake_places_strips_at_the_recognised_times(deer, wave_take):
     assert deer.name not in actions  # no FK keys for an action slot
     (strip,) = strips[deer.name]
     assert strip.action == nod and strip.id_data == deer
-    assert deer.animation_data.nla_tracks[actions_live.BAKE_TRACKS[0]].strips[0] == strip
+    assert deer.animation_data.nla_tracks[actions_bake.BAKE_TRACKS[0]].strips[0] == strip
     # Recognised ~1.7 s into the take (see the live test): frame 1 + 1.7 × 30.
     assert 40 <= strip.frame_start <= 70
     assert strip.blend_in == pytest.approx(15.0)
@@ -195,7 +203,7 @@ def test_bake_places_strips_at_the_recognised_times(deer, wave_take):
     takebake.bake_take(scene, wave_take, [config], strips_out=strips)
     idle_strip, strip = strips[deer.name]
     tracks = deer.animation_data.nla_tracks
-    assert len(tracks[actions_live.BAKE_TRACKS[0]].strips) == 1 and tracks[0].name == actions_live.IDLE_TRACK
+    assert len(tracks[actions_bake.BAKE_TRACKS[0]].strips) == 1 and tracks[0].name == actions_live.IDLE_TRACK
     assert idle_strip.action == idle and idle_strip.frame_end >= 150
 
 
@@ -217,7 +225,7 @@ def test_teach_records_a_labelled_take_and_retrains(deer, wave_take, tmp_path):
         with pytest.raises(ConfigError, match="label"):
             live_extras.start_teaching(session, "no spaces!", 3.0)
         take = live_extras.start_teaching(session, "my_wave", 2.5)
-        assert _tick_until(session, lambda: session.teach is None, timeout=15)
+        assert _tick_until(session, lambda: teaching(session) is None, timeout=15)
         assert not session.recording
         manifest = tmp_path / "takes" / "teach" / "manifest.json"
         entries = json.loads(manifest.read_text())
@@ -230,12 +238,12 @@ def test_teach_records_a_labelled_take_and_retrains(deer, wave_take, tmp_path):
         t = read_take(take)
         first = t.frames[0]
         write_krec(still, Take(t.header, [Frame(k / 30.0, k, first.bodies) for k in range(90)]))
-        actions_live.teach_entry(manifest, still, "stand_still")
+        actions_teach.teach_entry(manifest, still, "stand_still")
         model_path = tmp_path / "takes" / "teach" / "model.npz"
-        model = actions_live.train_model(manifest, model_path, include_bundled=False)
+        model = actions_teach.train_model(manifest, model_path, include_bundled=False)
         assert set(model.classes.tolist()) == {"my_wave", "stand_still"}
         live_extras.reload_model(session, 0, str(model_path))
-        assert set(session.action_players[0].model.classes.tolist()) == {"my_wave", "stand_still"}
+        assert set(action_players(session)[0].model.classes.tolist()) == {"my_wave", "stand_still"}
     finally:
         session.stop()
 

@@ -1,4 +1,4 @@
-"""Baking: bulk FK actions, and ``python -m kinect_retarget bake`` as a real subprocess (SPEC §14 dump)."""
+"""Baking: bulk FK actions, and ``python -m kinect_retarget bake`` as a real subprocess (docs/DESIGN.md#command-line dump)."""
 
 from __future__ import annotations
 
@@ -10,9 +10,9 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from kinect_retarget.blender import anim  # noqa: E402
-from kinect_retarget.blender.pose import bake_fk  # noqa: E402
-from kinect_retarget.blender.rest import rest_data  # noqa: E402
+from kinect_retarget.blender.rig import anim  # noqa: E402
+from kinect_retarget.blender.rig.pose import bake_fk  # noqa: E402
+from kinect_retarget.blender.rig.rest import rest_data  # noqa: E402
 from tests.conftest import REPO, SAMPLES, SHARED_DATA, needs_shared  # noqa: E402
 
 make_fixtures = pytest.importorskip("test_blend.make_fixtures")

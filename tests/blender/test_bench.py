@@ -15,7 +15,7 @@ import sys
 import numpy as np
 import pytest
 
-from kinect_retarget.bench import REQUIRED_KEYS
+from bench import REQUIRED_KEYS
 from tests.conftest import REPO
 
 
@@ -47,7 +47,7 @@ def test_every_key_present_and_finite(quick_bench):
 
 def test_bakes_agree_and_batch_outputs_identical(quick_bench):
     figures, _, _ = quick_bench
-    # both bake methods key the same poses: on a short take they agree far inside issue 7's 0.01°
+    # both bake methods key the same poses: on a short take they agree far inside's 0.01°
     assert figures["bake_fk_max_diff_deg"] < 0.01
     assert figures["bake_fk_bones_compared"] >= 10
     assert figures["bake_visual_bones_compared"] >= figures["bake_fk_bones_compared"]
@@ -90,7 +90,7 @@ def test_without_bpy_bench_is_refused_clearly(tmp_path):
 
 
 def test_dump_comparison_sees_one_changed_value(tmp_path):
-    from kinect_retarget.bench.batch_bench import _dumps_equal
+    from bench.batch_bench import _dumps_equal
 
     a = {"time": np.arange(5.0), "heads": np.full((1, 5, 3, 3), np.nan), "bone_names": np.array(["a", "b", "c"])}
     np.savez(tmp_path / "a.npz", **a)
@@ -108,8 +108,8 @@ def test_rotation_difference_of_two_actions_is_the_angle_between_their_keys():
     """Known angles, a sign flip (same rotation) and a tiny angle float32 keys still resolve."""
     import bpy
 
-    from kinect_retarget.bench.blender_bench import agreement, rotation_differences_deg
-    from kinect_retarget.blender import anim
+    from bench.blender_bench import agreement, rotation_differences_deg
+    from kinect_retarget.blender.rig import anim
 
     arm = bpy.data.objects.new("Arm", bpy.data.armatures.new("Arm"))
     bpy.context.scene.collection.objects.link(arm)

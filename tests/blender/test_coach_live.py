@@ -13,15 +13,25 @@ bpy = pytest.importorskip("bpy")
 
 import kinect_retarget  # noqa: E402
 from kinect_retarget import coach_report  # noqa: E402
-from kinect_retarget.blender import coach_live, overlay, panels, panels_live  # noqa: E402
-from kinect_retarget.blender import session as live  # noqa: E402
-from kinect_retarget.blender.coach_live import CoachConfig  # noqa: E402
-from kinect_retarget.blender.session import CaptureSession, SlotConfig, camera_pose_for  # noqa: E402
+from kinect_retarget.blender.coach import live as coach_live  # noqa: E402
+from kinect_retarget.blender.ui import overlay  # noqa: E402
+from kinect_retarget.blender.ui import panels  # noqa: E402
+from kinect_retarget.blender.ui import panels_live  # noqa: E402
+from kinect_retarget.blender.capture import session as live  # noqa: E402
+from kinect_retarget.blender.config import CoachConfig  # noqa: E402
+from kinect_retarget.blender.config import SlotConfig  # noqa: E402
+from kinect_retarget.blender.ui import settings as ui_settings  # noqa: E402
+from kinect_retarget.core.coords import camera_pose_for  # noqa: E402
 from kinect_retarget.core import coach  # noqa: E402
-from kinect_retarget.core.simulator import simulate_bvh  # noqa: E402
+from kinect_retarget.io.bvh import simulate_bvh  # noqa: E402
 from kinect_retarget.core.skeleton import Frame, Take, canonical_from_joint_set  # noqa: E402
 from kinect_retarget.errors import ConfigError  # noqa: E402
 from kinect_retarget.io.krec import read_krec, write_krec  # noqa: E402
+from kinect_retarget.blender.coach import trainer as coach_trainer  # noqa: E402
+from kinect_retarget.blender.capture.extensions import teaching  # noqa: E402
+from kinect_retarget.blender.capture.extensions import live_session  # noqa: E402
+from kinect_retarget.blender.capture.extensions import coach_of  # noqa: E402
+from kinect_retarget.blender.capture.extensions import action_players  # noqa: E402
 from tests.blender.layout_recorder import RecordingLayout, check_log  # noqa: E402
 from tests.conftest import SAMPLES  # noqa: E402
 
@@ -59,7 +69,7 @@ def _tick_through(session, take_end, timeout=30.0):
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         session.tick()
-        if session.coach.now is not None and session.coach.now >= take_end - 1e-6:
+        if coach_of(session).now is not None and coach_of(session).now >= take_end - 1e-6:
             return True
         time.sleep(1 / 60)
     return False
@@ -68,15 +78,15 @@ def _tick_through(session, take_end, timeout=30.0):
 def test_coach_counts_the_squats_and_names_the_worst_part(squat_take, tmp_path):
     user = make_fixtures.make_fixture("mixamo", with_mesh=False)
     trainer = make_fixtures.make_fixture("mixamo_tall", with_mesh=False)
-    action = coach_live.make_trainer(bpy.context.scene, trainer, "squat")
+    action = coach_trainer.make_trainer(bpy.context.scene, trainer, "squat")
     assert action.name == "trainer|squat" and len(action.slots) == 1
-    session = CaptureSession([SlotConfig(user.name)], take_dir=tmp_path / "takes",
+    session = live_session([SlotConfig(user.name)], take_dir=tmp_path / "takes",
                              reader_args=["--source", "replay", "--input", str(squat_take), "--speed", f"{SPEED:g}"],
                              coach=CoachConfig(slot=0, reference="squat", trainer=trainer.name))
     session.start()
     take_end = read_krec(squat_take).frames[-1].t
     try:
-        cl = session.coach
+        cl = coach_of(session)
         strip = trainer.animation_data.nla_tracks[coach_live.TRAINER_TRACK].strips[0]
         assert trainer.animation_data.action is None and strip.action == action
         assert _tick_through(session, take_end)
@@ -168,7 +178,7 @@ def test_new_panels_name_only_real_things_with_a_live_action_slot_and_coach(addo
     slot.action_map[0].label, slot.action_map[0].action = "squat", nod
     settings.use_coach, settings.coach_slot, settings.coach_reference = True, 1, "squat"
     settings.coach_last_session = str(tmp_path / "20260101-000000-squat")
-    config = SlotConfig.from_props(slot)
+    config = ui_settings.slot_config(slot)
     (binding,) = config.actions
     assert config.mode == "actions" and (binding.label, binding.action, binding.loop) == ("squat", "nod", True)
     assert binding.blend_in == pytest.approx(0.3)
@@ -177,7 +187,7 @@ def test_new_panels_name_only_real_things_with_a_live_action_slot_and_coach(addo
     assert bpy.ops.kinect.start_capture() == {"FINISHED"}
     session = live.active_session()
     try:
-        assert session.coach is not None and 0 in session.action_players
+        assert coach_of(session) is not None and 0 in action_players(session)
         session.tick()
         log += _draw_all(bpy.context)
     finally:
@@ -199,7 +209,8 @@ def test_new_panels_name_only_real_things_with_a_live_action_slot_and_coach(addo
 
 
 def test_register_unregister_twice_leaves_nothing(tmp_path):
-    from kinect_retarget.blender import operators_live, registration
+    from kinect_retarget.blender.ui import operators_live
+    from kinect_retarget.blender import registration
 
     for _ in range(2):
         kinect_retarget.register()
@@ -213,7 +224,7 @@ def test_register_unregister_twice_leaves_nothing(tmp_path):
 
 
 def test_operators_report_delete_teach_and_refuse_a_one_label_retrain(addon, squat_take, tmp_path, monkeypatch):
-    from kinect_retarget.blender import prefs
+    from kinect_retarget.blender.ui import prefs
 
     monkeypatch.setattr(prefs, "take_folder", lambda context=None: tmp_path / "takes")
     settings = bpy.context.scene.kinect
@@ -226,12 +237,12 @@ def test_operators_report_delete_teach_and_refuse_a_one_label_retrain(addon, squ
     session = live.active_session()
     try:
         assert bpy.ops.kinect.teach_record() == {"FINISHED"}
-        assert session.teach is not None and session.recording
+        assert teaching(session) is not None and session.recording
         deadline = time.monotonic() + 15
-        while session.teach is not None and time.monotonic() < deadline:
+        while teaching(session) is not None and time.monotonic() < deadline:
             session.tick()
             time.sleep(1 / 60)
-        assert session.teach is None and not session.recording
+        assert teaching(session) is None and not session.recording
         assert bpy.ops.kinect.coach_report() == {"FINISHED"}
         saved = settings.coach_last_session
         assert (tmp_path / "takes" / "coach" / Path(saved).name / "report.html").is_file()

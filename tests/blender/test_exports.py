@@ -9,8 +9,8 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from kinect_retarget.blender import demo  # noqa: E402  (after the bpy skip)
-from kinect_retarget.blender.pose import evaluated_heads_tails  # noqa: E402
+from demo import run as demo  # noqa: E402  (after the bpy skip)
+from kinect_retarget.blender.rig.pose import evaluated_heads_tails  # noqa: E402
 from kinect_retarget.io import read_take  # noqa: E402
 from kinect_retarget.io.krec import write_krec  # noqa: E402
 from kinect_retarget.core.skeleton import Take  # noqa: E402

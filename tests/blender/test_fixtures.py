@@ -351,7 +351,7 @@ def test_committed_blend_files_match_the_generator():
 
 def test_numpy_rest_frames_match_blender():
     """``rigs.fixture_rest`` (numpy, for plain-pytest tests) against rest_data of the built rig, every fixture."""
-    from kinect_retarget.blender.rest import rest_data
+    from kinect_retarget.blender.rig.rest import rest_data
     from test_blend.rigs import fixture_rest
 
     for name in FIXTURES:

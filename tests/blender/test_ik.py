@@ -8,21 +8,21 @@ import sys
 import numpy as np
 import pytest
 
-from tests.conftest import REPO, SAMPLES
+from tests.conftest import REPO, SAMPLES  # noqa: E402
 
 bpy = pytest.importorskip("bpy")
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from kinect_retarget.blender import ik as IK  # noqa: E402
-from kinect_retarget.blender.pose import PoseWriter  # noqa: E402
-from kinect_retarget.blender.rest import rest_data  # noqa: E402
+from kinect_retarget.blender.rig import ik as IK  # noqa: E402
+from kinect_retarget.blender.rig.pose import PoseWriter  # noqa: E402
+from kinect_retarget.blender.rig.rest import rest_data  # noqa: E402
 from kinect_retarget.core import metrics, presets  # noqa: E402
 from kinect_retarget.core.coords import pose_from_floor  # noqa: E402
 from kinect_retarget.core.limits import violations  # noqa: E402
 from kinect_retarget.core.pipeline import PerformerPipeline, PipelineSettings  # noqa: E402
 from kinect_retarget.core.retarget import bind, forward_kinematics  # noqa: E402
-from kinect_retarget.core.simulator import simulate_bvh  # noqa: E402
+from kinect_retarget.io.bvh import simulate_bvh  # noqa: E402
 from kinect_retarget.core.skeleton import HAND_CLOSED, J  # noqa: E402
 
 make_fixtures = pytest.importorskip("test_blend.make_fixtures")
@@ -220,7 +220,7 @@ REAL_TAKES = sorted((SAMPLES / "labanotation").glob("Ges0*.csv")) + sorted((SAMP
 
 @pytest.mark.parametrize("path", REAL_TAKES, ids=lambda p: p.stem)
 def test_real_takes_never_bend_knees_or_elbows_past_their_limits(path):
-    from kinect_retarget.blender.bake_cli import camera_pose_for
+    from kinect_retarget.core.coords import take_camera_pose as camera_pose_for
     from kinect_retarget.io import read_take
 
     obj, rest, rig, bone_map = _rig()

@@ -8,24 +8,24 @@ import sys
 import numpy as np
 import pytest
 
-from tests.conftest import REPO, SAMPLES
+from tests.conftest import REPO, SAMPLES  # noqa: E402
 
 bpy = pytest.importorskip("bpy")
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from kinect_retarget.blender import ik as IK  # noqa: E402
-from kinect_retarget.blender.pose import PoseWriter  # noqa: E402
-from kinect_retarget.blender.rest import rest_data  # noqa: E402
+from kinect_retarget.blender.rig import ik as IK  # noqa: E402
+from kinect_retarget.blender.rig.pose import PoseWriter  # noqa: E402
+from kinect_retarget.blender.rig.rest import rest_data  # noqa: E402
 from kinect_retarget.core import presets  # noqa: E402
 from kinect_retarget.core.coords import pose_from_floor  # noqa: E402
 from kinect_retarget.core.pipeline import PerformerPipeline, PipelineSettings  # noqa: E402
 from kinect_retarget.core.retarget import bind  # noqa: E402
-from kinect_retarget.core.simulator import simulate_bvh  # noqa: E402
+from kinect_retarget.io.bvh import simulate_bvh  # noqa: E402
 from kinect_retarget.core.skeleton import HAND_CLOSED, HAND_LASSO, HAND_OPEN, INFERRED, J  # noqa: E402
 
 make_fixtures = pytest.importorskip("test_blend.make_fixtures")
-AGREE_DEG = 0.01  # issue 7: the fast path's keys agree with the frame-by-frame ones within this
+AGREE_DEG = 0.01  #: the fast path's keys agree with the frame-by-frame ones within this
 
 
 def _angle_deg(qa: np.ndarray, qb: np.ndarray) -> np.ndarray:

@@ -9,10 +9,12 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from kinect_retarget.blender import anim, takebake  # noqa: E402
-from kinect_retarget.blender.session import CaptureSession, SlotConfig  # noqa: E402
+from kinect_retarget.blender.rig import anim  # noqa: E402
+from kinect_retarget.blender.takes import bake as takebake  # noqa: E402
+from kinect_retarget.blender.config import SlotConfig  # noqa: E402
 from kinect_retarget.io import read_take  # noqa: E402
 from kinect_retarget.io.krec import write_krec  # noqa: E402
+from kinect_retarget.blender.capture.extensions import live_session  # noqa: E402
 from tests.conftest import SAMPLES  # noqa: E402
 
 make_fixtures = pytest.importorskip("test_blend.make_fixtures")
@@ -32,7 +34,7 @@ def test_non_humanoid_slot_moves_live_and_bakes(fixture, tmp_path):
     take = tmp_path / "balancing.krec"
     write_krec(take, read_take(BALANCING))
     rest = _quats(rig).copy()
-    session = CaptureSession([SlotConfig(rig.name, preset=fixture)],
+    session = live_session([SlotConfig(rig.name, preset=fixture)],
                              reader_args=["--source", "replay", "--input", str(take), "--speed", "3"])
     session.start()
     try:

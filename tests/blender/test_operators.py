@@ -11,12 +11,14 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 import kinect_retarget  # noqa: E402
-from kinect_retarget.blender import anim, operators, takebake  # noqa: E402
-from kinect_retarget.blender import session as live  # noqa: E402
-from kinect_retarget.blender.session import SlotConfig  # noqa: E402
+from kinect_retarget.blender.rig import anim  # noqa: E402
+from kinect_retarget.blender.ui import operators  # noqa: E402
+from kinect_retarget.blender.capture import session as live  # noqa: E402
+from kinect_retarget.blender.ui import settings as ui_settings  # noqa: E402
 from kinect_retarget.core.ik import SEGMENTS  # noqa: E402
 from kinect_retarget.io import read_take  # noqa: E402
 from kinect_retarget.io.krec import read_krec, write_krec  # noqa: E402
+from kinect_retarget.io import krec  # noqa: E402
 from tests.conftest import SAMPLES  # noqa: E402
 
 make_fixtures = pytest.importorskip("test_blend.make_fixtures")
@@ -137,9 +139,9 @@ def test_record_stop_bake_through_the_operators(scene):
     lengths = {name: getattr(settings.slots[0], name) for name in SEGMENTS}
     assert all(0.1 < v < 0.7 for v in lengths.values()), lengths  # limb lengths of a person, metres
     assert abs(lengths["thigh_l"] - lengths["thigh_r"]) < 0.08
-    config = SlotConfig.from_props(settings.slots[0])
+    config = ui_settings.slot_config(settings.slots[0])
     assert config.calibration["forearm_r"] == lengths["forearm_r"]
-    from kinect_retarget.blender.capture_backends import pipeline_settings
+    from kinect_retarget.blender.rig.driver import pipeline_settings
 
     turning = pipeline_settings(config, session.header).turning  # the T-pose widths seed the turning filter
     assert turning.frontal_widths == pytest.approx((settings.slots[0].shoulder_width, settings.slots[0].hip_width))
@@ -160,7 +162,7 @@ def test_record_stop_bake_through_the_operators(scene):
 
 
 def test_visual_bake_after_live_ik_leaves_no_constraints_to_apply_twice(scene):
-    from kinect_retarget.blender import ik
+    from kinect_retarget.blender.rig import ik
 
     bpy.ops.kinect.start_capture()
     session = live.active_session()
@@ -179,7 +181,7 @@ def test_visual_bake_after_live_ik_leaves_no_constraints_to_apply_twice(scene):
 
 
 def test_visual_bake_leaves_the_rig_as_it_was_and_keep_ik_bakes_the_targets(scene):
-    from kinect_retarget.blender import ik
+    from kinect_retarget.blender.rig import ik
 
     settings = scene.kinect
     rig = settings.slots[0].armature
@@ -229,7 +231,7 @@ def test_recover_take_after_a_crash(scene, tmp_path):
     write_krec(crashed, src)
     with open(crashed, "ab") as fh:
         fh.write(b'{"t": 9.0, "seq": 99, "bod')  # the line being written when Blender died
-    (folder / ("crashed.krec" + takebake.RECORDING_MARKER)).touch()
+    (folder / ("crashed.krec" + krec.RECORDING_MARKER)).touch()
     assert bpy.ops.kinect.recover_take() == {"FINISHED"}
     import warnings
 
@@ -237,7 +239,7 @@ def test_recover_take_after_a_crash(scene, tmp_path):
         warnings.simplefilter("error")
         take = read_krec(crashed)
     assert len(take.frames) == len(src.frames)
-    assert not (folder / ("crashed.krec" + takebake.RECORDING_MARKER)).exists()
+    assert not (folder / ("crashed.krec" + krec.RECORDING_MARKER)).exists()
     assert [t.name for t in scene.kinect.takes] == ["crashed"]
     bpy.ops.kinect.refresh_takes()
     assert len(scene.kinect.takes) == 1

@@ -9,8 +9,12 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 import kinect_retarget  # noqa: E402
-from kinect_retarget.blender import operators, panels, prefs  # noqa: E402
-from kinect_retarget.blender import session as live  # noqa: E402
+from kinect_retarget.blender.ui import operators  # noqa: E402
+from kinect_retarget.blender.ui import panels  # noqa: E402
+from kinect_retarget.blender.ui import prefs  # noqa: E402
+from kinect_retarget.blender.capture import session as live  # noqa: E402
+from kinect_retarget.blender.config import SlotConfig  # noqa: E402
+from kinect_retarget.blender.capture.extensions import live_session  # noqa: E402
 from tests.blender.layout_recorder import OperatorCall, RecordingLayout, check_log  # noqa: E402
 
 
@@ -60,7 +64,7 @@ def test_every_branch_draws_with_slots_takes_devices_and_a_session(addon, tmp_pa
     for source in ("replay", "tcp", "osc", "kinect2"):
         settings.source = source
         logs += _draw_all(bpy.context)
-    session = live.CaptureSession([live.SlotConfig("A"), live.SlotConfig("B")], reader_args=["--source", "replay"])
+    session = live_session([SlotConfig("A"), SlotConfig("B")], reader_args=["--source", "replay"])
     session.stats.last_error = "reader died"
     session.feedback[0] = "performer 1: too near"
     live.set_active(session)

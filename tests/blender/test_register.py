@@ -9,8 +9,11 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 import kinect_retarget  # noqa: E402
-from kinect_retarget.blender import operators, overlay, registration  # noqa: E402
-from kinect_retarget.blender import session as live  # noqa: E402
+from kinect_retarget.blender.ui import operators  # noqa: E402
+from kinect_retarget.blender.ui import overlay  # noqa: E402
+from kinect_retarget.blender import registration  # noqa: E402
+from kinect_retarget.blender.capture import session as live  # noqa: E402
+from kinect_retarget.blender.capture.extensions import live_session  # noqa: E402
 
 
 def _handler_names():
@@ -82,7 +85,7 @@ def test_overlay_costs_nothing_when_off():
 def test_file_load_stops_the_capture_and_clears_the_overlay():
     kinect_retarget.register()
     try:
-        session = live.CaptureSession([], reader_args=["--source", "replay"])
+        session = live_session([], reader_args=["--source", "replay"])
         live.set_active(session)
         bpy.context.scene.kinect.slots.add().show_overlay = True
         assert overlay.is_drawing()

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from mathutils import Matrix, Quaternion
 
-from kinect_retarget.blender.rest import _hierarchy_order, find_armatures, rest_data
+from kinect_retarget.blender.rig.rest import _hierarchy_order, find_armatures, rest_data
 from kinect_retarget.errors import RigError
 from test_blend.make_fixtures import make_fixture
 from test_blend.rigs import YBOT_JSON

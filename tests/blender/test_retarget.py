@@ -1,4 +1,4 @@
-"""Retargeting in real Blender: evaluated bone directions follow real takes on the test rigs (SPEC §13).
+"""Retargeting in real Blender: evaluated bone directions follow real takes on the test rigs (docs/EVALUATION.md).
 
 Direction fidelity: the evaluated world direction of each mapped bone (its head → the head of the bone
 carrying its lead joint) against the captured segment, ≤ 1° on every frame of a whole real take; twist
@@ -13,8 +13,8 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from kinect_retarget.blender.pose import PoseWriter, evaluated_heads_tails, reset_to_rest  # noqa: E402
-from kinect_retarget.blender.rest import rest_data  # noqa: E402
+from kinect_retarget.blender.rig.pose import PoseWriter, evaluated_heads_tails, reset_to_rest  # noqa: E402
+from kinect_retarget.blender.rig.rest import rest_data  # noqa: E402
 from kinect_retarget.core import presets as P  # noqa: E402
 from kinect_retarget.core.coords import estimate_pose_from_feet  # noqa: E402
 from kinect_retarget.core.pipeline import PerformerPipeline, PipelineSettings  # noqa: E402

@@ -17,14 +17,16 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from kinect_retarget.blender import rigify  # noqa: E402
-from kinect_retarget.blender.pose import evaluated_heads_tails, writer_for  # noqa: E402
-from kinect_retarget.blender.rest import rest_data  # noqa: E402
+from kinect_retarget.blender.rig import rigify  # noqa: E402
+from kinect_retarget.blender.rig.pose import evaluated_heads_tails, writer_for  # noqa: E402
+from kinect_retarget.blender.rig.rest import rest_data  # noqa: E402
 from kinect_retarget.core import presets as P  # noqa: E402
 from kinect_retarget.core.coords import estimate_pose_from_feet  # noqa: E402
 from kinect_retarget.core.pipeline import PerformerPipeline, PipelineSettings  # noqa: E402
 from kinect_retarget.core.retarget import bind  # noqa: E402
 from kinect_retarget.core.skeleton import J  # noqa: E402
+from kinect_retarget.blender.capture.extensions import live_session  # noqa: E402
+from kinect_retarget.blender import config as bconfig  # noqa: E402
 from tests.conftest import SAMPLES  # noqa: E402
 
 TAKE = SAMPLES / "labanotation" / "Ges01_wavehand.csv"
@@ -145,8 +147,8 @@ def measure_deform(obj, res, frames, rig=None):
     hinge/line against the body's, and (with ``rig``, the bound ``RetargetRig``) each GOVERNING DEF bone's
     head → tail against its control's rotation from rest (the rest-chain model) applied to its rest direction.
     """
-    from kinect_retarget.blender.pose import EvaluatedCorrection
-    from kinect_retarget.core.retarget import quat_rotate
+    from kinect_retarget.blender.rig.pose import EvaluatedCorrection
+    from kinect_retarget.core.quat import quat_rotate
 
     direction: dict[str, float] = {}
     twist: dict[str, float] = {}
@@ -252,7 +254,7 @@ def test_deform_bones_follow_the_capture_within_a_degree(rig_obj, take):
 
 def test_without_the_correction_the_chest_and_arms_drift(rig_obj, take):
     """The measurement can fail: the plain rest-chain write on the same set-up rig misses by degrees."""
-    from kinect_retarget.blender.pose import PoseWriter
+    from kinect_retarget.blender.rig.pose import PoseWriter
 
     obj = rig_obj
     rigify.apply_capture_setup(obj)
@@ -264,8 +266,8 @@ def test_without_the_correction_the_chest_and_arms_drift(rig_obj, take):
 
 
 def test_a_live_session_tick_moves_the_deform_bones(rig_obj, take, tmp_path):
-    from kinect_retarget.blender import capture_backends as backends
-    from kinect_retarget.blender.session import CaptureSession, SlotConfig
+    from kinect_retarget.blender.rig import driver as backends
+    from kinect_retarget.blender.config import SlotConfig
     from kinect_retarget.io import read_take
     from kinect_retarget.io.krec import write_krec
 
@@ -273,7 +275,7 @@ def test_a_live_session_tick_moves_the_deform_bones(rig_obj, take, tmp_path):
     before = {(b, k): v for b, k, v in rigify.capture_switches(obj)}
     path = tmp_path / "wave.krec"
     write_krec(path, read_take(TAKE))
-    session = CaptureSession([SlotConfig(obj.name, use_ik=False)],
+    session = live_session([SlotConfig(obj.name, use_ik=False)],
                              reader_args=["--source", "replay", "--input", str(path), "--loop"],
                              take_dir=tmp_path / "takes")
     heads0, _, names = evaluated_heads_tails(obj)
@@ -300,8 +302,8 @@ def test_a_live_session_tick_moves_the_deform_bones(rig_obj, take, tmp_path):
 
 
 def test_fk_bake_played_back_with_the_constraints_reproduces_the_directions(rig_obj, take):
-    from kinect_retarget.blender import capture_backends as backends
-    from kinect_retarget.blender.pose import bake_fk
+    from kinect_retarget.blender.rig import driver as backends
+    from kinect_retarget.blender.rig.pose import bake_fk
 
     obj = rig_obj
     rigify.apply_capture_setup(obj)
@@ -347,9 +349,9 @@ def test_the_sidebar_bake_keys_the_followers_and_plays_back_rigid(rig_obj, tmp_p
     """``takebake.bake_take`` (FK) on the real rig keys the corrected locals and the chest follower
     (spine_fk.003, under MCH-spine.003's local-space copy of the chest control), and played back WITH the
     constraints spine_fk.003 turns rigidly with spine_fk.002."""
-    from kinect_retarget.blender import takebake
-    from kinect_retarget.blender.session import SlotConfig
-    from kinect_retarget.core.retarget import quat_conjugate, quat_from_matrix, quat_multiply
+    from kinect_retarget.blender.takes import bake as takebake
+    from kinect_retarget.blender.config import SlotConfig
+    from kinect_retarget.core.quat import quat_conjugate, quat_from_matrix, quat_multiply
     from kinect_retarget.io import read_take
     from kinect_retarget.io.krec import write_krec
 
@@ -358,7 +360,7 @@ def test_the_sidebar_bake_keys_the_followers_and_plays_back_rigid(rig_obj, tmp_p
     write_krec(path, read_take(TAKE))
     actions = takebake.bake_take(bpy.context.scene, path, [SlotConfig(obj.name, use_ik=False)])
     action = actions[obj.name]
-    from kinect_retarget.blender import anim
+    from kinect_retarget.blender.rig import anim
 
     act, slot = anim.active(obj)
     assert act == action
@@ -381,9 +383,10 @@ def test_the_sidebar_bake_keys_the_followers_and_plays_back_rigid(rig_obj, tmp_p
 def test_ik_is_refused_with_a_clear_message_rather_than_baked_wrong(rig_obj, tmp_path):
     """The add-on's IK converts poses through the rest chain, which this rig does not follow: live capture
     drives it FK only and says so, and the IK bakes refuse with what to do instead (no wrong keys)."""
-    from kinect_retarget.blender import capture_backends as backends
-    from kinect_retarget.blender import takebake
-    from kinect_retarget.blender.session import SlotConfig, camera_pose_for
+    from kinect_retarget.blender.rig import driver as backends
+    from kinect_retarget.blender.takes import bake as takebake
+    from kinect_retarget.blender.config import SlotConfig
+    from kinect_retarget.core.coords import camera_pose_for
     from kinect_retarget.errors import ConfigError
     from kinect_retarget.io import read_take
     from kinect_retarget.io.krec import write_krec
@@ -399,7 +402,7 @@ def test_ik_is_refused_with_a_clear_message_rather_than_baked_wrong(rig_obj, tmp
     write_krec(path, take)
     for mode in ("visual", "keep_ik"):
         with pytest.raises(ConfigError, match="FK mode"):
-            takebake.bake_take(bpy.context.scene, path, [config], takebake.BakeOptions(mode=mode))
+            takebake.bake_take(bpy.context.scene, path, [config], bconfig.BakeOptions(mode=mode))
     assert not any(c.name.startswith("KR") for pb in obj.pose.bones for c in pb.constraints)
 
 
@@ -408,8 +411,8 @@ def main() -> None:
     import tempfile
     from pathlib import Path
 
-    from kinect_retarget.blender.capture_backends import evaluated_take
-    from kinect_retarget.blender.pose import PoseWriter, bake_fk
+    from kinect_retarget.blender.rig.driver import evaluated_take
+    from kinect_retarget.blender.rig.pose import PoseWriter, bake_fk
     from kinect_retarget.io import read_take
 
     path = Path(tempfile.mkdtemp()) / "rigify_generated.blend"

@@ -12,10 +12,13 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from kinect_retarget.blender import anim, takebake  # noqa: E402
-from kinect_retarget.blender.session import CaptureSession, SlotConfig  # noqa: E402
+from kinect_retarget.blender.rig import anim  # noqa: E402
+from kinect_retarget.blender.takes import bake as takebake  # noqa: E402
+from kinect_retarget.blender.config import SlotConfig  # noqa: E402
 from kinect_retarget.io import read_take  # noqa: E402
 from kinect_retarget.io.krec import read_krec, write_krec  # noqa: E402
+from kinect_retarget.io import krec  # noqa: E402
+from kinect_retarget.blender.capture.extensions import live_session  # noqa: E402
 from tests.conftest import SAMPLES  # noqa: E402
 
 make_fixtures = pytest.importorskip("test_blend.make_fixtures")
@@ -56,7 +59,7 @@ def _tick_until(session, predicate, timeout=20.0):
 
 
 def _session(rigs, take, tmp_path, **kw):
-    return CaptureSession([SlotConfig(r.name) for r in rigs],
+    return live_session([SlotConfig(r.name) for r in rigs],
                           reader_args=["--source", "replay", "--input", str(take), "--loop"],
                           take_dir=tmp_path / "takes", **kw)
 
@@ -88,7 +91,7 @@ def test_two_performers_move_live_and_bake_keys_every_frame(two_body_take, two_r
     assert len(take.frames) == received
     assert take.header.meta["slots"][0]["armature"] == a.name
     assert take.frames[0].meta["slots"] == {"0": ids[0], "1": ids[1]}
-    assert not os.path.exists(str(take_path) + takebake.RECORDING_MARKER)
+    assert not os.path.exists(str(take_path) + krec.RECORDING_MARKER)
 
     scene = bpy.context.scene
     scene.frame_start = 1
@@ -100,7 +103,7 @@ def test_two_performers_move_live_and_bake_keys_every_frame(two_body_take, two_r
         action, slot = anim.active(obj)
         assert action is actions[obj.name]
         curves = {(fc.data_path, fc.array_index): fc for fc in anim.fcurves(action, slot)}
-        from kinect_retarget.blender.capture_backends import Driver
+        from kinect_retarget.blender.rig.driver import Driver
 
         driver = Driver(obj, SlotConfig(obj.name), take.header, session.camera)
         expected_frames = np.arange(1, 1 + int(np.floor(duration * 30 + 1e-6)) + 1)
@@ -151,7 +154,7 @@ def test_rig_with_an_action_is_muted_during_capture_and_restored(two_body_take, 
     from kinect_retarget.reader.client import ReaderClient
 
     client = ReaderClient(["--source", "replay", "--input", str(two_body_take)])  # handed in unstarted
-    session = CaptureSession([SlotConfig(r.name) for r in two_rigs], client=client)
+    session = live_session([SlotConfig(r.name) for r in two_rigs], client=client)
     session.start()
     assert client.status == "running"
     try:
@@ -162,7 +165,7 @@ def test_rig_with_an_action_is_muted_during_capture_and_restored(two_body_take, 
 
 
 def test_a_reader_that_cannot_start_says_why(two_rigs, tmp_path):
-    session = CaptureSession([SlotConfig(two_rigs[0].name)],
+    session = live_session([SlotConfig(two_rigs[0].name)],
                              reader_args=["--source", "replay", "--input", str(tmp_path / "missing.krec")])
     from kinect_retarget.errors import ReaderError
 
@@ -174,7 +177,7 @@ def test_a_reader_that_cannot_start_says_why(two_rigs, tmp_path):
 def test_slot_with_a_missing_armature_is_refused_by_name(two_body_take, tmp_path):
     from kinect_retarget.errors import RigError
 
-    session = CaptureSession([SlotConfig("NoSuchRig")],
+    session = live_session([SlotConfig("NoSuchRig")],
                              reader_args=["--source", "replay", "--input", str(two_body_take)])
     with pytest.raises(RigError, match="NoSuchRig"):
         session.start()
@@ -182,11 +185,12 @@ def test_slot_with_a_missing_armature_is_refused_by_name(two_body_take, tmp_path
 
 
 def test_ik_slot_moves_its_targets_live_and_remove_ik_cleans_up(two_body_take, tmp_path):
-    from kinect_retarget.blender import capture_backends, ik
+    from kinect_retarget.blender.rig import driver as capture_backends
+    from kinect_retarget.blender.rig import ik
 
     rig = make_fixtures.make_fixture("mixamo", with_mesh=False)
     objects_before = set(bpy.data.objects.keys())
-    session = CaptureSession([SlotConfig(rig.name, use_ik=True, ik_spine=False)],
+    session = live_session([SlotConfig(rig.name, use_ik=True, ik_spine=False)],
                              reader_args=["--source", "replay", "--input", str(two_body_take), "--loop"])
     session.start()
     try:
@@ -220,7 +224,7 @@ def test_non_blocking_start_finishes_in_the_ticks(two_body_take, two_rigs, tmp_p
 def test_non_blocking_start_of_a_reader_that_cannot_start_fails_in_a_tick(two_rigs, tmp_path):
     from kinect_retarget.errors import ReaderError
 
-    session = CaptureSession([SlotConfig(two_rigs[0].name)],
+    session = live_session([SlotConfig(two_rigs[0].name)],
                              reader_args=["--source", "replay", "--input", str(tmp_path / "gone.krec")])
     session.start(wait=False)
     with pytest.raises(ReaderError, match="gone.krec"):

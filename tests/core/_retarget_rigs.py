@@ -10,7 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from kinect_retarget.core.retarget import forward_kinematics, quat_from_axis_angle
+from kinect_retarget.core.quat import quat_from_axis_angle
+from kinect_retarget.core.retarget import forward_kinematics
 from kinect_retarget.core.rig import RestData
 from kinect_retarget.core.skeleton import J, NUM_JOINTS
 

@@ -135,7 +135,7 @@ def test_bad_model_files_are_refused(tmp_path, model, case):
 
 
 def _cmu_take():
-    from kinect_retarget.core.simulator import simulate_bvh
+    from kinect_retarget.io.bvh import simulate_bvh
 
     take, _ = simulate_bvh(SAMPLES / "bvh" / "CMU_13_29.bvh", camera_yaw_deg=20.0, seed=11)
     return take

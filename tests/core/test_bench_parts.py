@@ -10,16 +10,16 @@ import sys
 import numpy as np
 import pytest
 
-from kinect_retarget.bench import REQUIRED_KEYS
-from kinect_retarget.bench.core_bench import classifier_cost, core_fps
-from kinect_retarget.bench.report import render
-from kinect_retarget.bench.takes import machine_info, simulated_takes, synthetic_take
+from bench import REQUIRED_KEYS
+from bench.core_bench import classifier_cost, core_fps
+from bench.report import render
+from bench.takes import machine_info, simulated_takes, synthetic_take
 from kinect_retarget.io.krec import read_krec
 from tests.conftest import REPO
 
 
 def test_bench_modules_do_not_import_bpy():
-    code = ("import sys; import kinect_retarget.bench.runner, kinect_retarget.bench.batch_bench, "
+    code = ("import sys; import bench.runner, bench.batch_bench, "
             "kinect_retarget.cli.bench; print('bpy' in sys.modules, 'mathutils' in sys.modules)")
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=60)

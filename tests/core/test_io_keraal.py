@@ -77,7 +77,7 @@ def test_vicon_samples_parse_in_metres(ex):
     assert rec.positions.shape == (VICON_FRAMES[ex], 17, 3) and rec.orientations.shape == (VICON_FRAMES[ex], 17, 4)
     assert rec.fps == 60.0 and rec.time[1] == pytest.approx(1 / 60)
     np.testing.assert_allclose(np.linalg.norm(rec.orientations, axis=-1), 1.0, atol=1e-5)
-    # Vicon about twice the Kinect's rate (SPEC §13): frame-count ratio of each pair.
+    # Vicon about twice the Kinect's rate (docs/EVALUATION.md): frame-count ratio of each pair.
     assert 1.95 < VICON_FRAMES[ex] / KINECT_FRAMES[ex] < 2.05
 
 

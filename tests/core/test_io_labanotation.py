@@ -53,7 +53,7 @@ def test_last_line_without_newline_is_read_in_full():
 
 
 def test_facing_performer_has_left_shoulder_at_smaller_x():
-    """SPEC §3: a person facing a Kinect has ShoulderLeft.x < ShoulderRight.x."""
+    """docs/DESIGN.md#coordinates: a person facing a Kinect has ShoulderLeft.x < ShoulderRight.x."""
     for name in FRAME_COUNTS:
         _, pos, _ = read_labanotation_csv(LABAN / name).arrays()
         assert np.median(pos[:, J["ShoulderLeft"], 0] - pos[:, J["ShoulderRight"], 0]) < -0.2, name

@@ -1,4 +1,4 @@
-"""SPEC §13 metrics on hand-made signals: a flip is caught, a frozen filter fails, a locked foot fails."""
+"""docs/EVALUATION.md metrics on hand-made signals: a flip is caught, a frozen filter fails, a locked foot fails."""
 
 from __future__ import annotations
 

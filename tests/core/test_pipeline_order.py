@@ -1,4 +1,4 @@
-"""Order of the performer chain (SPEC §2, §5): relabel and turning filter on the raw body, smoothing after the relabel."""
+"""Order of the performer chain (docs/DESIGN.md#the-chain): relabel and turning filter on the raw body, smoothing after the relabel."""
 
 from __future__ import annotations
 

@@ -119,7 +119,7 @@ def test_reader_exits_promptly(tmp_path, how):
     assert code == 0
     assert last["type"] == "status" and last["state"] == "stopped"
     assert {"sigterm": "SIGTERM", "stdin_close": "stdin", "stop_command": "stop"}[how] in last["reason"]
-    # SPEC §12 says within a second; the margin keeps a loaded CI machine from flaking.
+    # docs/FORMATS.md says within a second; the margin keeps a loaded CI machine from flaking.
     assert elapsed < 3.0, elapsed
 
 

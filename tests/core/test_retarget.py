@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 
 from kinect_retarget.core import presets as P
+from kinect_retarget.io.bvh import simulate_bvh
+from kinect_retarget.core import quat as Q
 from kinect_retarget.core import retarget as R
 from kinect_retarget.core.skeleton import J
 from kinect_retarget.errors import ConfigError, RigError
@@ -57,9 +59,9 @@ def test_quat_between_takes_a_onto_b_including_parallel_and_antiparallel(rng):
     b[50:100] = -a[50:100]     # antiparallel
     b[100:150] = -a[100:150] + 1e-9 * rng.normal(size=(50, 3))  # nearly antiparallel
     b[100:150] /= np.linalg.norm(b[100:150], axis=1, keepdims=True)
-    q = R.quat_between(a, b)
+    q = Q.quat_between(a, b)
     assert np.allclose(np.linalg.norm(q, axis=1), 1.0)
-    assert np.allclose(R.quat_rotate(q, a), b, atol=1e-7)
+    assert np.allclose(Q.quat_rotate(q, a), b, atol=1e-7)
     assert np.allclose(q[:50], [1, 0, 0, 0])
     # Antiparallel: a half turn, about an axis perpendicular to a.
     assert np.allclose(q[50:100, 0], 0.0, atol=1e-9)
@@ -69,20 +71,20 @@ def test_quat_between_takes_a_onto_b_including_parallel_and_antiparallel(rng):
 def test_quaternion_matrix_round_trip_and_product(rng):
     q = random_local(rng, (200,), np.pi)
     q *= np.where(q[:, :1] < 0, -1, 1)
-    m = R.matrix_from_quat(q)
+    m = Q.matrix_from_quat(q)
     assert np.allclose(m @ np.swapaxes(m, 1, 2), np.eye(3), atol=1e-12)
     assert np.allclose(np.linalg.det(m), 1.0)
-    assert np.allclose(R.quat_from_matrix(m), q, atol=1e-9)
+    assert np.allclose(Q.quat_from_matrix(m), q, atol=1e-9)
     q2 = random_local(rng, (200,), np.pi)
     v = rng.normal(size=(200, 3))
-    assert np.allclose(R.quat_rotate(R.quat_multiply(q, q2), v), R.quat_rotate(q, R.quat_rotate(q2, v)))
-    assert np.allclose(R.matrix_from_quat(R.quat_multiply(q, q2)), m @ R.matrix_from_quat(q2))
+    assert np.allclose(Q.quat_rotate(Q.quat_multiply(q, q2), v), Q.quat_rotate(q, Q.quat_rotate(q2, v)))
+    assert np.allclose(Q.matrix_from_quat(Q.quat_multiply(q, q2)), m @ Q.matrix_from_quat(q2))
 
 
 def test_hemisphere_continuity_removes_sign_flips(rng):
     q = random_local(rng, (1,), 0.5)[0]
     track = np.stack([q * (1 if k % 3 else -1) for k in range(10)])[:, None, :]  # (F, M=1, 4) with flips
-    fixed = R.hemisphere_continuous(track, axis=0)
+    fixed = Q.hemisphere_continuous(track, axis=0)
     assert np.all((fixed[1:] * fixed[:-1]).sum(-1) > 0)
     assert np.allclose(np.abs(fixed), np.abs(track))
 
@@ -150,7 +152,7 @@ def test_hierarchy_solve_matches_numpy_forward_kinematics(mixamo, rng):
     res = R.retarget_frames(mixamo, joints)
     pose = R.forward_kinematics(mixamo.rest, res.local)
     rest_rot = mixamo.rest.rest_matrices[mixamo.mapped, :3, :3]
-    want = R.matrix_from_quat(res.world) @ rest_rot
+    want = Q.matrix_from_quat(res.world) @ rest_rot
     assert np.allclose(pose[:, mixamo.mapped, :3, :3], want, atol=1e-6)  # rest matrices are float32 measurements
 
 
@@ -179,7 +181,7 @@ def test_any_object_transform_and_bone_roll(variant, rng):
 def test_yaw_correction_turns_captured_directions_into_character_space(mixamo, rng):
     joints = _posed_bodies(mixamo.rest, rng, 20)
     alpha = np.radians(40.0)
-    turned = R.rotate_about_z(joints, alpha)
+    turned = Q.rotate_about_z(joints, alpha)
     a = R.retarget_frames(mixamo, joints).local
     b = R.retarget_frames(mixamo, turned, yaw_correction=np.full(20, -alpha)).local
     assert np.allclose(np.abs((a * b).sum(-1)), 1.0, atol=1e-9)
@@ -242,7 +244,7 @@ def test_round_trip_bvh_through_noise_free_simulator_recovers_directions():
     bvh = SAMPLES / "bvh" / "CMU_13_29.bvh"
     if not bvh.exists():
         pytest.skip("samples/bvh/CMU_13_29.bvh not committed yet")
-    take, truth = simulator.simulate_bvh(bvh, noise=False)
+    take, truth = simulate_bvh(bvh, noise=False)
     t, p, s = take.arrays()
     rig = R.bind(ybot_rest(), P.load_preset("mixamo"))
     camera = simulator.world_pose(truth)
@@ -252,7 +254,7 @@ def test_round_trip_bvh_through_noise_free_simulator_recovers_directions():
     res = pipe.run(t, p, s)
     truth_joints = np.asarray(truth["joints"])
     n = min(len(truth_joints), len(t))
-    truth_char = R.rotate_about_z(truth_joints[:n], np.radians(res.yaw_correction_deg[:n])[:, None])
+    truth_char = Q.rotate_about_z(truth_joints[:n], np.radians(res.yaw_correction_deg[:n])[:, None])
     errors = _direction_errors(rig, truth_char, res.quats[:n])
     # Side-on, the simulator also moves tracked joints (it reproduces the Kinect's collapse): compare the
     # frames where the segment's two joints reached the retarget as the BVH has them.

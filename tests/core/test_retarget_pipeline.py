@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 
 from kinect_retarget.core import presets as P
+from kinect_retarget.io.bvh import simulate_bvh
 from kinect_retarget.core import retarget as R
 from kinect_retarget.core.coords import estimate_pose_from_feet
-from kinect_retarget.core.pipeline import (PerformerPipeline, PipelineSettings, bench_core, hip_line_yaw_deg,
-                                           process_many, synthetic_bodies)
+from bench.synthetic import bench_core, synthetic_bodies
+from kinect_retarget.core.pipeline import PerformerPipeline, PipelineSettings, hip_line_yaw_deg, process_many
 from kinect_retarget.core.skeleton import J
 from tests.conftest import SAMPLES
 from tests.core._retarget_rigs import world_heads, ybot_rest
@@ -80,7 +81,7 @@ def test_a_turn_through_the_back_is_relabelled_before_retargeting(rig):
     bvh = SAMPLES / "bvh" / "131_03.bvh"
     if not bvh.exists():
         pytest.skip("samples/bvh/131_03.bvh not committed yet")
-    take, truth = simulator.simulate_bvh(bvh, noise=False)
+    take, truth = simulate_bvh(bvh, noise=False)
     t, p, s = take.arrays()
     camera = simulator.world_pose(truth)
     swapped = np.asarray(truth["swapped"], dtype=bool)[: len(t)]
@@ -101,7 +102,7 @@ def test_a_turn_through_the_back_is_relabelled_before_retargeting(rig):
     # Unfiltered, the sensor's swapped labels turn the character around while the performer's back is turned.
     err_raw = np.abs(wrap(rig_yaw(raw) - truth_yaw))
     assert np.median(err_raw[swapped]) > 90.0
-    # Filtered and relabelled, the character faces the filtered yaw on every frame (character space, SPEC §3).
+    # Filtered and relabelled, the character faces the filtered yaw on every frame (character space, docs/DESIGN.md#yaw).
     err = np.abs(wrap(rig_yaw(filt) - filt.yaw_deg))
     assert np.percentile(err, 95) < 5.0
     assert np.median(np.abs(wrap(rig_yaw(filt) - truth_yaw))[swapped]) < 45.0

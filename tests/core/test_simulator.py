@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from kinect_retarget.core import simulator as sim
+from kinect_retarget.core import coords
 from kinect_retarget.core.coords import pose_from_floor
 from kinect_retarget.core.skeleton import INFERRED, J, MIRROR, TRACKED, Body, Frame, Take, TakeHeader
 from kinect_retarget.errors import ConfigError, FormatError
@@ -46,8 +47,8 @@ def world_of(take: Take) -> np.ndarray:
 
 def raw_shoulder_error(take: Take, truth: dict) -> np.ndarray:
     w = world_of(take)
-    raw = sim.line_yaw_deg(w[:, J["ShoulderLeft"]], w[:, J["ShoulderRight"]])
-    return np.abs(sim.wrap_deg(raw - truth["chest_yaw_deg"] - sim.truth_yaw_offset(truth)))
+    raw = coords.line_yaw_deg(w[:, J["ShoulderLeft"]], w[:, J["ShoulderRight"]])
+    return np.abs(coords.wrap_deg(raw - truth["chest_yaw_deg"] - sim.truth_yaw_offset(truth)))
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -103,7 +104,7 @@ def test_truth_world_is_the_world_of_the_takes_own_floor_plane(hop_truth):
     clean = (np.abs(truth["view_deg"]) < 40) & ~truth["swapped"]
     assert clean.sum() > 100
     np.testing.assert_allclose(w[clean], truth["joints"][clean], atol=1e-9)
-    # Camera-space conventions of SPEC §3: facing the sensor, ShoulderLeft.x < ShoulderRight.x; +Y up; +Z depth.
+    # Camera-space conventions of docs/DESIGN.md#coordinates: facing the sensor, ShoulderLeft.x < ShoulderRight.x; +Y up; +Z depth.
     _, p, _ = take.arrays()
     assert (p[clean, J["ShoulderLeft"], 0] < p[clean, J["ShoulderRight"], 0]).all()
     n = np.array(take.header.floor[:3])  # the camera is tilted: "up" is the floor normal
@@ -117,8 +118,8 @@ def test_truth_world_is_the_world_of_the_takes_own_floor_plane(hop_truth):
 def test_truth_yaw_is_the_true_hip_line_and_a_perfect_estimator_scores_zero(hop_truth):
     take, truth = sim.simulate_take(hop_truth, seed=1, camera_yaw_deg=45.0)
     j = truth["joints"]
-    hips = sim.line_yaw_deg(j[:, J["HipLeft"]], j[:, J["HipRight"]])
-    np.testing.assert_allclose(sim.wrap_deg(hips - truth["yaw_deg"] - sim.truth_yaw_offset(truth)), 0.0, atol=1e-9)
+    hips = coords.line_yaw_deg(j[:, J["HipLeft"]], j[:, J["HipRight"]])
+    np.testing.assert_allclose(coords.wrap_deg(hips - truth["yaw_deg"] - sim.truth_yaw_offset(truth)), 0.0, atol=1e-9)
     assert np.abs(np.diff(truth["yaw_deg"])).max() < 60.0  # unwrapped: no ±360 jumps
 
 
@@ -136,12 +137,12 @@ def test_camera_yaw_turns_the_performer_in_view(hop_truth, jacks_truth):
     _, front = sim.simulate_take(hop_truth, noise=False)
     _, side = sim.simulate_take(hop_truth, noise=False, camera_yaw_deg=90.0)
     assert abs(front["view_deg"][0]) < 15.0
-    np.testing.assert_allclose(sim.wrap_deg(side["yaw_deg"] - front["yaw_deg"]), -90.0, atol=1e-6)
+    np.testing.assert_allclose(coords.wrap_deg(side["yaw_deg"] - front["yaw_deg"]), -90.0, atol=1e-6)
     # A performer who does not move: the camera 90° to their left sees them turned by -90°.
     still = _still_truth(jacks_truth, 2.0)
     _, front = sim.simulate_take(still, noise=False)
     _, side = sim.simulate_take(still, noise=False, camera_yaw_deg=90.0)
-    np.testing.assert_allclose(sim.wrap_deg(side["view_deg"] - front["view_deg"]), -90.0, atol=1e-6)
+    np.testing.assert_allclose(coords.wrap_deg(side["view_deg"] - front["view_deg"]), -90.0, atol=1e-6)
 
 
 def test_side_on_collapses_widths_and_infers_far_joints(hop_truth):
@@ -245,7 +246,7 @@ def test_simulated_still_stretch_reproduces_the_fitted_noise(hop_truth):
     assert ((diff2 / diff > 0.75) & (diff2 / diff < 1.3)).all(), diff2 / diff
     assert np.median(np.abs(rho2 - rho)) < 0.05
     assert 0.75 < np.median(sigma2 / sigma) < 1.15
-    # Jitter as SPEC §13 measures it (RMS of the second difference) per joint within 25 %.
+    # Jitter as docs/EVALUATION.md measures it (RMS of the second difference) per joint within 25 %.
     t, p, _ = take.arrays()
     ok = np.isfinite(p).all(axis=(1, 2))
     run = np.flatnonzero(ok[:-2] & ok[1:-1] & ok[2:])

@@ -48,7 +48,7 @@ def test_fitted_numbers_are_of_kinect_magnitude():
 
 
 def test_benchmark_constants_are_frozen():
-    """Changing any of these changes the benchmark (SPEC §13): bump SIMULATOR_VERSION and say so in the docs."""
+    """Changing any of these changes the benchmark (docs/EVALUATION.md): bump SIMULATOR_VERSION and say so in the docs."""
     assert sim.SIMULATOR_VERSION == 1
     assert sim.FIT_DATE == "2026-12-13"
     assert sim.SWAP_ANGLE_RANGE_DEG == (70.0, 110.0)

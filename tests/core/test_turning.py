@@ -13,6 +13,7 @@ from kinect_retarget.core.turning import (
     settings_for, width_angle,
 )
 from kinect_retarget.errors import ConfigError
+from kinect_retarget.io.bvh import simulate_bvh
 from tests.conftest import SAMPLES
 from tests.core.turning_bodies import sensed, template, turn_profile, turned
 
@@ -330,7 +331,7 @@ def test_the_hop_spin_is_never_followed_the_wrong_way_round(seed):
     from kinect_retarget.core import simulator
     from kinect_retarget.core.evaluation import score_yaw
 
-    take, truth = simulator.simulate_bvh(SAMPLES / "bvh" / "scaled_131_03.bvh", camera_yaw_deg=45.0, seed=seed)
+    take, truth = simulate_bvh(SAMPLES / "bvh" / "scaled_131_03.bvh", camera_yaw_deg=45.0, seed=seed)
     t, p, s, swaps = world_bodies(take)
     g = _sampled(truth["time"], truth["yaw_deg"], t) + simulator.truth_yaw_offset(truth)
     out = run_filter(t, p, s, TurningSettings(variant="robust", swaps=swaps))

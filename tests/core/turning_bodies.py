@@ -3,7 +3,7 @@
 The toy sensor swaps left/right labels while ``|yaw| > swap_deg`` (as a Kinect
 does with the back to it), marks the far shoulder and hip inferred near
 side-on and adds Gaussian noise. Blender world, camera along +Y, body 2.5 m
-from the camera; yaw in degrees (SPEC §3).
+from the camera; yaw in degrees (docs/DESIGN.md#yaw).
 """
 
 from __future__ import annotations

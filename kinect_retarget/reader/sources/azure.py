@@ -18,7 +18,7 @@ The Orbbec Femto Bolt / Mega use the same entry points through Orbbec's
 Struct layouts: k4atypes.h (microsoft/Azure-Kinect-Sensor-SDK) and k4abttypes.h
 (Body Tracking SDK 1.1.x, whose tracker configuration has ``model_path``).
 
-Conversion at the source (SPEC §3): k4abt camera space is millimetres, +X right,
+Conversion at the source (docs/DESIGN.md#coordinates): k4abt camera space is millimetres, +X right,
 +Y down, +Z forward; positions become ``(−x, −y, z) / 1000`` (Kinect camera space,
 metres). That map is the rotation by 180° about Z, so each joint orientation ``q``
 (w, x, y, z; joint frame → k4abt camera) becomes ``q_z180 ⊗ q = (−z, −y, x, w)``:
@@ -215,7 +215,7 @@ class AzureSource(Source):
         parser.add_argument("--sensor-orientation", choices=sorted(SENSOR_ORIENTATIONS), default="default",
                             help="azure: how the camera is mounted")
         parser.add_argument("--no-swap-when-back-facing", dest="swap_when_back_facing", action="store_false",
-                            help="azure: k4abt does not swap left/right when the back faces the camera (SPEC §5)")
+                            help="azure: k4abt does not swap left/right when the back faces the camera (docs/DESIGN.md#turning-filter)")
         add_first_frame_timeout(parser)
 
     def __init__(self, args: argparse.Namespace):

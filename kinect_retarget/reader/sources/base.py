@@ -6,6 +6,7 @@ import argparse
 from typing import Iterator
 
 from ...core.skeleton import Frame, TakeHeader
+from ...errors import ConfigError
 
 
 class Source:
@@ -45,8 +46,6 @@ class Source:
         raise NotImplementedError
 
     def command(self, name: str, args: dict) -> dict:
-        from ...errors import ConfigError
-
         raise ConfigError(f"source {self.name!r} does not understand command {name!r}")
 
     def close(self) -> None:

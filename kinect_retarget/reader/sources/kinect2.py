@@ -14,7 +14,7 @@ Every vtable slot, struct size and field offset below is taken from the SDK's
 ``Kinect.h`` (MIDL-generated, SDK 2.0, "C style interface" section): slots
 count from 0 with IUnknown's QueryInterface/AddRef/Release; see docs/DEVICES.md.
 
-Output: joint set ``kinect_v2`` in Kinect camera space (metres, +Y up, SPEC §3);
+Output: joint set ``kinect_v2`` in Kinect camera space (metres, +Y up, docs/DESIGN.md#coordinates);
 not-tracked joints become NaN; orientations converted from the SDK's x, y, z, w
 to w, x, y, z; the header carries the first frame's floor clip plane.
 """

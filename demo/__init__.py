@@ -1,0 +1,1 @@
+"""Demo: bundled takes onto the bundled character, headless (``make demo``). Runs from a checkout only."""

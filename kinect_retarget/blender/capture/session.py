@@ -1,0 +1,542 @@
+"""The live capture session: reader → slots → pipeline → pose bones, and the take on disk (docs/DESIGN.md#capture).
+
+``CaptureSession`` has no operator in it. The modal Start Capture operator
+owns a window timer and calls ``tick()``; in background mode (tests, the
+CLI) nothing ticks by itself, so callers tick the same session directly —
+both paths run exactly the same code.
+
+One ``tick()``:
+
+1. drains every frame the reader client received since the last tick,
+   without waiting;
+2. writes each of them, raw, to the take when recording (slot bindings in
+   the frame's ``meta`` whenever they change);
+3. updates the body → slot binding for each frame in order;
+4. takes the newest body of each live slot, runs the per-performer pipeline
+   for all of them (camera → world, relabel, turning filter, smoothing,
+   retarget, root motion), writes the poses, then the IK hook;
+5. updates the statistics and the send-stamp → pose-written latency samples.
+
+Whatever else runs with a capture (action-driven slots, coach mode, teaching
+a labelled take) is an extension (``capture.extensions``): the session calls
+its ``on_start``/``on_frame``/``on_pose``/``on_tick``/``on_stop`` hooks and
+never names what it does.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Sequence
+
+import bpy
+import numpy as np
+
+from ...core.coords import CameraPose, camera_pose_for, default_pose
+from ...core.framing import GestureTrigger, framing_feedback
+from ...core.skeleton import Frame, TakeHeader, canonical_from_joint_set
+from ...core.slots import DEFAULT_RELEASE_AFTER, MAX_SLOTS, SlotBinder
+from ...core.takeplan import lateral_position
+from ...errors import ConfigError, ReaderError, RigError
+from ...io.krec import KrecWriter, frame_to_dict, new_take_path, recording_marker
+from ..config import SlotConfig
+from ..rig import anim
+from ..rig import driver as backends
+from . import reader
+
+LATENCY_SAMPLES = 4096
+FPS_WINDOW = 2.0  # seconds over which the status line's rates are averaged
+HISTORY_FRAMES = 45  # newest canonical frames kept per slot for calibration (1.5 s at 30 fps)
+
+
+@dataclass
+class SessionStats:
+    """What the status line shows. Rates in frames/s over the last two seconds, latency in ms."""
+
+    status: str = "stopped"
+    fps_in: float = 0.0
+    fps_applied: float = 0.0
+    latency_ms: float = math.nan
+    bodies: int = 0
+    frames_received: int = 0
+    frames_recorded: int = 0
+    dropped: int = 0
+    restarts: int = 0
+    last_error: str = ""
+
+    def line(self) -> str:
+        lat = "–" if not math.isfinite(self.latency_ms) else f"{self.latency_ms:.0f} ms"
+        text = (f"{self.status}: {self.fps_in:.0f} fps in, {self.fps_applied:.0f} applied, {lat}, "
+                f"{self.bodies} bod{'y' if self.bodies == 1 else 'ies'}, {self.dropped} dropped")
+        return text + (f" — {self.last_error}" if self.last_error else "")
+
+
+class _Rate:
+    """Events per second over a sliding window of ``FPS_WINDOW`` seconds."""
+
+    def __init__(self):
+        self._stamps: deque[float] = deque()
+
+    def add(self, now: float, count: int = 1) -> None:
+        for _ in range(count):
+            self._stamps.append(now)
+
+    def value(self, now: float) -> float:
+        while self._stamps and now - self._stamps[0] > FPS_WINDOW:
+            self._stamps.popleft()
+        if len(self._stamps) < 2:
+            return 0.0
+        return len(self._stamps) / FPS_WINDOW
+
+
+class _Performer:
+    """One slot's live state: its armature, its pipeline and what it last showed."""
+
+    def __init__(self, index: int, config: SlotConfig, header: TakeHeader, camera: CameraPose):
+        self.index = index
+        self.config = config
+        obj = bpy.data.objects.get(config.armature)
+        if obj is None or obj.type != "ARMATURE":
+            raise RigError(f"performer {index + 1}: armature {config.armature!r} is not in this file; "
+                           "pick it again in the Kinect sidebar")
+        self.object_name = obj.name
+        self.driver = backends.make_driver(obj, config, header, camera)
+        self.raw_world: np.ndarray | None = None  # (25, 3) Blender world metres, for the overlay
+        self.raw_states: np.ndarray | None = None
+        self.muted: tuple | None = None
+        self.history: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=HISTORY_FRAMES)
+        self.ik = backends.make_live_ik(obj, self.driver, config) if config.use_ik else None
+
+    def history_arrays(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The newest canonical camera-space frames of this slot's body: ``(positions (N, 25, 3), states (N, 25))``."""
+        if not self.history:
+            return None
+        return np.stack([p for p, _ in self.history]), np.stack([s for _, s in self.history])
+
+    @property
+    def obj(self) -> bpy.types.Object | None:
+        return bpy.data.objects.get(self.object_name)
+
+
+class CaptureSession:
+    """A live capture: one reader, up to six performer slots, an optional take being recorded.
+
+    ``reader_args`` are the reader's command-line arguments after
+    ``python -m kinect_retarget.reader`` (for example ``["--source", "replay",
+    "--input", "take.krec", "--loop"]``); ``client`` may be given instead
+    (an unstarted or started ``ReaderClient``). ``take_dir`` is where
+    ``start_recording()`` puts new takes. ``hands_free`` lets a performer
+    start and stop recording by holding a lasso hand for a second.
+    ``extensions`` run with the capture (``capture.extensions.SessionExtension``
+    hooks; ``capture.extensions.live_session`` adds the add-on's own).
+    """
+
+    def __init__(self, slots: Sequence[SlotConfig], *, reader_args: Sequence[str] | None = None,
+                 client=None, python: str | None = None, take_dir: str | Path | None = None,
+                 release_after: float = DEFAULT_RELEASE_AFTER, hands_free: bool = False,
+                 clock: Callable[[], float] = time.monotonic, extensions: Sequence = ()):
+        if len(slots) > MAX_SLOTS:
+            raise ConfigError(f"at most {MAX_SLOTS} performers, got {len(slots)}")
+        if client is None and reader_args is None:
+            raise ConfigError("a capture session needs reader arguments or a reader client")
+        self.slot_configs = list(slots)
+        self.reader_args = list(reader_args or [])
+        self.python = python or sys.executable
+        self.take_dir = Path(take_dir) if take_dir else None
+        self.clock = clock
+        self.binder = SlotBinder(len(self.slot_configs), release_after=release_after)
+        self.client = client
+        self.header: TakeHeader | None = None
+        self.camera: CameraPose = default_pose()
+        self.performers: list[_Performer] = []
+        self.stats = SessionStats()
+        self.feedback: dict[int, str] = {}  # slot → framing hint for the performer (too near, clipped…)
+        self.latency_ms: deque[float] = deque(maxlen=LATENCY_SAMPLES)
+        self.ik_hook: Callable[[_Performer, object], None] | None = None
+        """Called per slot after its pose is written and its IK targets moved (``perf.ik``), with the result."""
+        self.writer: KrecWriter | None = None
+        self.take_path: Path | None = None
+        self.paused = False
+        self.hands_free = hands_free
+        self._gestures = [None] * len(self.slot_configs)
+        self._events: list[str] = []
+        self._record_at: float | None = None
+        self._rate_in, self._rate_applied = _Rate(), _Rate()
+        self._last_meta: dict | None = None
+        self._known_restarts = 0
+        self._started = False
+        self.extensions = list(extensions)
+
+    # ------------------------------------------------------------ lifecycle
+
+    @property
+    def running(self) -> bool:
+        return self._started
+
+    @property
+    def reader_failed(self) -> bool:
+        """The reader is gone for good (refused to run, incompatible): capture should end."""
+        return self.client is not None and reader.client_failed(self.client)
+
+    def reader_error(self) -> str:
+        """The reader's last error as the client knows it now (empty when there is none)."""
+        if self.client is None:
+            return self.stats.last_error
+        return reader.client_info(self.client).get("last_error") or self.stats.last_error
+
+    def start(self, *, wait: bool = True) -> None:
+        """Start the reader, bind the armatures and mute their Actions once it has said hello.
+
+        ``wait=True`` blocks until the reader's hello (tests, the CLI);
+        ``wait=False`` returns at once and the first ticks finish the set-up, so
+        a sensor SDK that takes seconds to open never freezes Blender's UI.
+        """
+        if self._started:
+            return
+        if self.client is None:
+            self.client = reader.start_client(self.reader_args, python=self.python)
+        elif self.client.status == "idle":  # handed in but not started yet
+            self.client.start()
+        self._started = True
+        self.stats.status = "starting the reader"
+        if wait:
+            try:
+                self._finish_start(reader.client_header(self.client))
+            except BaseException:
+                self._abort_start()
+                raise
+
+    @property
+    def ready(self) -> bool:
+        """The reader said hello and the performers are bound (ticks pose them)."""
+        return self.header is not None and self._started
+
+    def _finish_start(self, header: TakeHeader) -> None:
+        self.header = header
+        self.camera = camera_pose_for(header)
+        self.performers = [_Performer(i, c, header, self.camera) for i, c in enumerate(self.slot_configs)]
+        for p in self.performers:
+            p.muted = mute_action(p.obj)
+            if getattr(p.driver, "setup_note", ""):  # e.g. a Rigify rig's limbs switched to FK for capture
+                self._events.append(f"performer {p.index + 1} ({p.object_name}): {p.driver.setup_note}")
+        started = []
+        try:
+            for ext in self.extensions:
+                ext.on_start(self)
+                started.append(ext)
+        except BaseException:
+            for ext in reversed(started):
+                ext.on_stop(self)
+            raise
+        self.stats.status = "capturing"
+
+    def _abort_start(self) -> None:
+        if self.client is not None:
+            self.client.close()
+            self.client = None
+        self.header = None
+        self._started = False
+
+    def _poll_start(self) -> bool:
+        """During a non-blocking start: finish it when the hello is in; ``ReaderError`` when the reader gave up."""
+        header = self.client.header
+        if header is None:
+            if reader.client_failed(self.client) or self.client.status in ("ended", "stopped"):
+                error = self.reader_error() or "it stopped before saying hello"
+                self._abort_start()
+                raise ReaderError(f"the reader did not start: {error}")
+            return False
+        try:
+            self._finish_start(header)
+        except BaseException:
+            self._abort_start()
+            raise
+        return True
+
+    def stop(self, reason: str = "") -> Path | None:
+        """End the capture: close the take and the reader, give the rigs their Actions back.
+
+        Returns the take's path when one was being recorded. Safe to call twice.
+        """
+        for ext in self.extensions:  # first: e.g. a labelled take being taught is closed and listed
+            ext.on_stop(self)
+        take = self.stop_recording()
+        if self.client is not None:
+            try:
+                self.client.close()
+            finally:
+                self.client = None
+        for p in self.performers:
+            if p.obj is not None and p.muted is not None:
+                restore_action(p.obj, p.muted)
+            p.muted = None
+        self._started = False
+        self.stats.status = "stopped" + (f" ({reason})" if reason else "")
+        return take
+
+    def add_event(self, text: str) -> None:
+        """A message for the user (the sidebar and the CLI show ``take_events()``)."""
+        self._events.append(text)
+
+    def take_events(self) -> list[str]:
+        """Messages for the user since the last call (reader restarts, recording started by gesture…)."""
+        out, self._events = self._events, []
+        return out
+
+    # ------------------------------------------------------------ recording
+
+    def schedule_recording(self, delay_s: float = 0.0) -> None:
+        """Start recording after a countdown of ``delay_s`` seconds (0 = now)."""
+        if self.header is None:
+            raise ConfigError("start the capture before recording")
+        if delay_s <= 0:
+            self.start_recording()
+        else:
+            self._record_at = self.clock() + delay_s
+
+    @property
+    def countdown_active(self) -> bool:
+        return self._record_at is not None
+
+    def countdown_left(self) -> float:
+        return 0.0 if self._record_at is None else max(0.0, self._record_at - self.clock())
+
+    def start_recording(self, path: str | Path | None = None) -> Path:
+        """Begin writing every received frame to a new take; returns its path."""
+        self._record_at = None
+        if self.writer is not None:
+            return self.take_path
+        if self.header is None:
+            raise ConfigError("start the capture before recording")
+        if path is None:
+            if self.take_dir is None:
+                raise ConfigError("no take folder set; choose one in the add-on preferences")
+            path = new_take_path(self.take_dir)
+        header = TakeHeader(**{**self.header.__dict__})
+        header.meta = {**(header.meta or {}), "slots": self._slot_meta(), "recorded_by": "kinect_retarget"}
+        self.take_path = Path(path)
+        self.writer = KrecWriter(self.take_path, header)
+        recording_marker(self.take_path).touch()
+        self._last_meta = None
+        return self.take_path
+
+    def stop_recording(self) -> Path | None:
+        """Close the take (fsynced); returns its path, None when nothing was recording."""
+        self._record_at = None
+        if self.writer is None:
+            return None
+        self.writer.close()
+        self.writer = None
+        marker = recording_marker(self.take_path)
+        if marker.exists():
+            marker.unlink()
+        return self.take_path
+
+    @property
+    def recording(self) -> bool:
+        return self.writer is not None
+
+    def _slot_meta(self) -> list[dict]:
+        return [{"slot": i, "armature": c.armature, "preset": c.preset, "mirror": c.mirror}
+                for i, c in enumerate(self.slot_configs)]
+
+    # ------------------------------------------------------------ the tick
+
+    def tick(self) -> int:
+        """Drain, record, bind, retarget and pose; returns how many performers were posed this tick."""
+        if not self._started:
+            return 0
+        if self.header is None and not self._poll_start():
+            return 0
+        now = self.clock()
+        if self._record_at is not None and now >= self._record_at:
+            self.start_recording()
+            self._events.append(f"recording to {self.take_path.name}")
+        frames = self.client.drain()
+        self._watch_reader()
+        if frames:
+            self._rate_in.add(now, len(frames))
+            self.stats.frames_received += len(frames)
+        newest: dict[int, tuple[Frame, object]] = {}
+        for frame in frames:
+            update = self.binder.update(frame.t, [(b.id, lateral_position(b, self.header)) for b in frame.bodies])
+            if self.writer is not None:
+                self._record(frame)
+            by_id = {b.id: b for b in frame.bodies}
+            for slot, body_id in update.live.items():
+                newest[slot] = (frame, by_id[body_id])
+            if self.hands_free:
+                self._gesture(frame, update.live, by_id)
+            for ext in self.extensions:
+                ext.on_frame(self, frame, update.live, by_id)
+        if frames:
+            self.stats.bodies = len(frames[-1].bodies)
+        posed = 0 if self.paused else self._apply(newest)
+        for ext in self.extensions:
+            ext.on_tick(self)
+        if posed:
+            self._rate_applied.add(now)
+        self.stats.fps_in = self._rate_in.value(now)
+        self.stats.fps_applied = self._rate_applied.value(now)
+        return posed
+
+    def _record(self, frame: Frame) -> None:
+        d = frame_to_dict(frame)
+        meta = self.binder.to_meta()
+        if meta != self._last_meta:
+            d["meta"] = {**(d.get("meta") or {}), "slots": meta}
+            self._last_meta = meta
+        self.writer.write_dict(d)
+        self.stats.frames_recorded += 1
+
+    def world_body(self, body) -> tuple[np.ndarray, np.ndarray]:
+        """A received body as canonical Blender-world ``(positions (25, 3), states (25,))``."""
+        positions, states = canonical_from_joint_set(body.positions, body.states, self.header.joint_set)
+        return self.camera.apply(positions, states)
+
+    def joint_colours(self, slot: int) -> np.ndarray | None:
+        """Colours ``(25, 4)`` an extension wants the overlay to draw ``slot``'s skeleton in, or None."""
+        for ext in self.extensions:
+            colours = ext.joint_colours(self, slot)
+            if colours is not None:
+                return colours
+        return None
+
+    def _gesture(self, frame: Frame, live: dict[int, str], by_id: dict) -> None:
+        for slot, body_id in live.items():
+            trigger = self._gestures[slot] = self._gestures[slot] or GestureTrigger()
+            if trigger.update(frame.t, by_id[body_id].hands):
+                if self.recording or self.countdown_active:
+                    take = self.stop_recording()
+                    self._events.append(f"recording stopped by performer {slot + 1}'s gesture: {take}")
+                else:
+                    self.start_recording()
+                    self._events.append(f"recording started by performer {slot + 1}'s gesture")
+
+    def _apply(self, newest: dict[int, tuple[Frame, object]]) -> int:
+        if not newest:
+            return 0
+        slots = sorted(newest)
+        js = self.header.joint_set
+        positions = np.empty((len(slots), 25, 3))
+        states = np.empty((len(slots), 25), dtype=np.int8)
+        times = np.empty(len(slots))
+        for k, slot in enumerate(slots):
+            frame, body = newest[slot]
+            positions[k], states[k] = canonical_from_joint_set(body.positions, body.states, js)
+            times[k] = frame.t
+        claimed = {slot for ext in self.extensions for slot in ext.claimed_slots()}  # e.g. slots playing Actions
+        posed = [k for k, s in enumerate(slots) if s not in claimed]
+        results = [None] * len(slots)
+        if posed:
+            out = backends.run_drivers([self.performers[slots[k]].driver for k in posed], times[posed],
+                                       positions[posed], states[posed])
+            for k, r in zip(posed, out):
+                results[k] = r
+        for ext in self.extensions:
+            ext.on_pose(self)
+        for k, slot in enumerate(slots):
+            perf = self.performers[slot]
+            obj = perf.obj
+            if obj is None:
+                continue
+            if results[k] is not None:
+                backends.write_pose(obj, perf.driver, results[k])
+                if perf.ik is not None:
+                    perf.ik.update(times[k], results[k], newest[slot][1].hands)
+                if self.ik_hook is not None:
+                    self.ik_hook(perf, results[k])  # anything else that follows the pose (extra IK, props)
+            written = time.time()  # this slot's pose and IK targets are written: its latency ends here
+            sent = newest[slot][0].sent
+            if sent is not None:
+                self.latency_ms.append((written - sent) * 1000.0)
+            perf.history.append((positions[k], states[k]))
+            perf.raw_world, perf.raw_states = self.camera.apply(positions[k], states[k])
+            hint = framing_feedback(positions[k], states[k], clipped=newest[slot][1].clipped,
+                                    space=self.header.space)
+            if hint:
+                self.feedback[slot] = f"performer {slot + 1}: {hint}"
+            else:
+                self.feedback.pop(slot, None)
+        if self.latency_ms:
+            self.stats.latency_ms = self.latency_ms[-1]
+        return len(slots)
+
+    def _watch_reader(self) -> None:
+        info = reader.client_info(self.client)
+        self.stats.dropped = info.get("dropped", 0)
+        restarts = info.get("restarts", 0)
+        error = info.get("last_error") or ""
+        if restarts > self._known_restarts:
+            self._known_restarts = restarts
+            self.stats.restarts = restarts
+            self._events.append(f"the reader stopped and is being restarted: {error or 'no reason given'}")
+        self.stats.last_error = error
+        state = info.get("status")
+        if state in ("restarting", "failed", "ended", "stopped"):
+            self.stats.status = "reader " + state
+        else:
+            self.stats.status = "capturing" + (" (paused)" if self.paused else "") + (
+                ", recording" if self.writer is not None else "")
+
+    # ------------------------------------------------------------ measurements
+
+    def latency_percentiles(self) -> dict[str, float]:
+        """``{"latency_ms_p50": …, "latency_ms_p95": …}`` from the reader's send stamp to the pose written."""
+        if not self.latency_ms:
+            return {"latency_ms_p50": math.nan, "latency_ms_p95": math.nan}
+        a = np.asarray(self.latency_ms)
+        return {"latency_ms_p50": float(np.percentile(a, 50)), "latency_ms_p95": float(np.percentile(a, 95))}
+
+
+def mute_action(obj) -> tuple | None:
+    """Take ``obj``'s Action off while live capture drives it; returns what ``restore_action`` needs."""
+    if obj is None or obj.animation_data is None:
+        return None
+    action, slot = anim.active(obj)
+    ad = obj.animation_data
+    saved = (action, slot, ad.use_nla)
+    ad.action = None
+    ad.use_nla = False
+    return saved
+
+
+def restore_action(obj, saved: tuple) -> None:
+    """Give ``obj`` back the Action ``mute_action`` took off."""
+    action, slot, use_nla = saved
+    ad = obj.animation_data or obj.animation_data_create()
+    ad.use_nla = use_nla
+    if action is not None:
+        anim.assign(obj, action, slot)
+
+
+# ---------------------------------------------------------------- the one live session
+
+_active: CaptureSession | None = None
+
+
+def active_session() -> CaptureSession | None:
+    """The running capture, if any (there is at most one)."""
+    return _active
+
+
+def set_active(session: CaptureSession | None) -> None:
+    global _active
+    _active = session
+
+
+def stop_active(reason: str = "") -> Path | None:
+    """Stop the running capture (file load, add-on disable); returns the take it was recording."""
+    global _active
+    session, _active = _active, None
+    if session is None:
+        return None
+    return session.stop(reason)
+
+
+__all__ = ["SessionStats", "CaptureSession", "mute_action", "restore_action", "active_session", "set_active",
+           "stop_active", "HISTORY_FRAMES"]

@@ -1,0 +1,1 @@
+"""Coach mode: live scoring against a reference, and the trainer rig."""

@@ -1,0 +1,319 @@
+"""The headless ``bake`` command's Blender side: load a rig, run every performer's pipeline, bake, save, dump.
+
+``bake(...)`` is what ``python -m kinect_retarget bake`` calls (``cli/bake.py``
+only parses arguments; docs/DESIGN.md#command-line). Every body of the take by default (one rig
+copy per extra performer) or one chosen body; the dump ``.npz`` holds
+``time (F,)``, ``bone_names (B,)``, ``heads``/``tails (P, F, B, 3)`` (every
+bone, world metres, evaluated after constraints), ``yaw_deg (P, F)``,
+``input_joints (P, F, J, 3)`` (canonical body in Blender world after the camera
+conversion of docs/DESIGN.md, before smoothing or filtering), ``input_states (P, F, J)`` and
+``joint_names (J,)``; frames where a performer is absent are NaN.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import bpy
+import numpy as np
+
+from ...core import presets as presets_mod
+from ...core.coords import take_camera_pose
+from ...core.pipeline import PerformerPipeline, PipelineSettings, TakeResult
+from ...core.retarget import bind_preset
+from ...core.skeleton import CANONICAL, Take
+from ...errors import ConfigError, RigError
+from ...io import read_take
+from ..rig import ik as IK
+from ..rig import rigify
+from ..rig.driver import IK_UNSUPPORTED, evaluated_take
+from ..rig.pose import PoseWriter, bake_fk, evaluated_heads_tails, reset_to_rest, writer_for
+from ..rig.rest import find_armatures, rest_data
+
+RIG_EXTENSIONS = (".blend", ".fbx", ".glb", ".gltf")
+
+
+def load_rig_file(path: str | os.PathLike) -> None:
+    """Open a ``.blend`` or import an ``.fbx`` / ``.glb`` / ``.gltf`` into an empty file."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no such rig file: {path}")
+    ext = path.suffix.lower()
+    if ext not in RIG_EXTENSIONS:
+        raise ConfigError(f"rig {path}: unsupported type {ext!r}; give a .blend, .fbx, .glb or .gltf")
+    if ext == ".blend":
+        bpy.ops.wm.open_mainfile(filepath=str(path))
+        return
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    if ext == ".fbx":
+        result = bpy.ops.import_scene.fbx(filepath=str(path))
+    else:
+        result = bpy.ops.import_scene.gltf(filepath=str(path))
+    if "FINISHED" not in result:
+        raise ConfigError(f"rig {path}: Blender could not import it ({result})")
+
+
+def pick_armature(name: str | None, preset: str = "auto") -> bpy.types.Object:
+    """The armature called ``name``; else the only one in the file; else the one a preset fits best.
+
+    A Rigify file holds the metarig and the generated rig: with ``preset="auto"``
+    the armature whose bones a preset maps most completely wins (ties are a
+    ``ConfigError`` naming the choices, so ``--armature NAME`` decides).
+    """
+    arms = find_armatures(bpy.context.scene)
+    if name is not None:
+        obj = bpy.data.objects.get(name)
+        if obj is None or obj.type != "ARMATURE":
+            raise ConfigError(f"no armature called {name!r}; armatures in the file: "
+                              f"{', '.join(a.name for a in arms) or 'none'}")
+        return obj
+    if not arms:
+        raise ConfigError("the rig file has no armature; give a file with a character rig")
+    if len(arms) == 1:
+        return arms[0]
+    choices = ", ".join(a.name for a in arms)
+    if preset != "auto":
+        fitting = [a for a in arms if not presets_mod.match_preset(presets_mod.load_preset(preset),
+                                                                    [b.name for b in a.data.bones]).missing_required]
+        if len(fitting) == 1:
+            return fitting[0]
+        raise ConfigError(f"the rig file has {len(arms)} armatures ({choices}); choose one with --armature NAME")
+    scored = []
+    for a in arms:
+        try:
+            found, _, report = presets_mod.auto_detect([b.name for b in a.data.bones])
+            # In a Rigify file the generated rig is the one to drive, not the metarig it came from.
+            scored.append((report.score + (0.0 if found.name == "rigify_metarig" else 1e-4), a))
+        except RigError:
+            continue
+    scored.sort(key=lambda sa: -sa[0])
+    if not scored or (len(scored) > 1 and abs(scored[0][0] - scored[1][0]) < 1e-9):
+        raise ConfigError(f"the rig file has {len(arms)} armatures ({choices}); choose one with --armature NAME")
+    return scored[0][1]
+
+
+def choose_bodies(take: Take, body: str | None) -> list[str]:
+    """Every body id of the take, or the one ``body`` names (an id, or an index into the ids in order)."""
+    ids = take.body_ids
+    if not ids:
+        raise ConfigError("the take has no bodies to retarget")
+    if body is None:
+        return ids
+    if body in ids:
+        return [body]
+    if body.isdigit() and int(body) < len(ids):
+        return [ids[int(body)]]
+    raise ConfigError(f"--body {body}: the take's bodies are {', '.join(ids)} "
+                      f"(give an id or an index 0–{len(ids) - 1})")
+
+
+def copy_rig(obj: bpy.types.Object, suffix: str) -> bpy.types.Object:
+    """A copy of armature ``obj`` (sharing its armature data) with copies of its child meshes."""
+    new = obj.copy()
+    new.name = f"{obj.name}{suffix}"
+    new.animation_data_clear()
+    for coll in obj.users_collection:
+        coll.objects.link(new)
+    for child in obj.children:
+        c = child.copy()
+        c.name = f"{child.name}{suffix}"
+        c.parent = new
+        c.matrix_parent_inverse = child.matrix_parent_inverse.copy()
+        for mod in c.modifiers:
+            if mod.type == "ARMATURE" and mod.object == obj:
+                mod.object = new
+        for coll in child.users_collection:
+            coll.objects.link(c)
+    return new
+
+
+@dataclass
+class BakeSummary:
+    """What a bake did: the preset and prefix used, performers and frames, files written."""
+
+    preset: str
+    prefix: str
+    armatures: list[str]
+    bodies: list[str]
+    frames: int
+    outputs: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+
+
+def bake(input_path, rig_path, *, out, armature: str | None = None, preset: str = "auto", use_filter: bool = True,
+         use_root: bool = True, use_ik: bool = True, smoothing: str = "one_euro", body: str | None = None,
+         bvh=None, fbx=None, dump=None, report: Callable[[str], None] = print) -> BakeSummary:
+    """Retarget ``input_path`` (anything ``kinect_retarget.io.read_take`` reads) onto ``rig_path``; see module doc."""
+    take = read_take(input_path)
+    if not take.frames:
+        raise ConfigError(f"{input_path}: the take has no frames")
+    bodies = choose_bodies(take, body)
+    load_rig_file(rig_path)
+    obj = pick_armature(armature, preset)
+    rest = rest_data(obj)
+    rig, match = bind_preset(rest, preset)
+    chosen, bone_map = rig.preset, rig.bone_map
+    for w in rig.warnings:
+        report(f"warning: {w}")
+    camera = take_camera_pose(take)
+    settings = PipelineSettings(use_filter=use_filter, use_root=use_root, smoothing=smoothing,
+                                swaps_when_back_facing=take.header.swaps)
+    times = np.array([f.t for f in take.frames], dtype=np.float64)
+    results: list[TakeResult] = []
+    origin = None
+    for body_id in bodies:
+        _, p, s = take.arrays(body_id)
+        pipe = PerformerPipeline(rig, settings, camera=camera)
+        res = pipe.run(times, p, s, origin=origin)
+        if pipe.root is not None and origin is None:
+            origin = pipe.root.origin  # later performers keep their distance from the first
+        results.append(res)
+    root_name = None
+    if use_root and chosen.root_bone:
+        root_name = bone_map.get(chosen.root_bone, chosen.root_bone)
+    keyed = list(rig.mapped_names)
+    wants_ik = bool(use_ik and chosen.ik_chains)
+    followers = _evaluated_keys(obj, rig, results, root_name, report, skipping_ik=wants_ik)
+    if followers is not None:  # the rig needed the evaluated correction: FK keys only
+        keyed += followers
+    elif wants_ik:
+        keyed += _apply_ik(obj, rig, take, bodies, results, root_name)
+
+    scene = bpy.context.scene
+    fps = float(take.header.fps) if take.header.fps and take.header.fps > 0 else 30.0
+    scene.render.fps = max(1, int(round(fps)))
+    scene.render.fps_base = scene.render.fps / fps
+    frames = 1.0 + (times - times[0]) * fps
+    scene.frame_start = 1
+    scene.frame_end = max(1, int(np.ceil(frames[-1])))
+    rigs = [obj] + [copy_rig(obj, f".{k:03d}") for k in range(1, len(bodies))]
+    for k, (target, res) in enumerate(zip(rigs, results)):
+        reset_to_rest(target)
+        bake_fk(target, frames, res.quats, res.root_location, rest.bone_names, bones=keyed,
+                root_bone=root_name, action_name=f"{target.name}_{bodies[k]}_kinect")
+    summary = BakeSummary(chosen.name, match.prefix, [r.name for r in rigs], bodies, len(times),
+                          warnings=list(rig.warnings))
+    if dump is not None:
+        _write_dump(dump, times, frames, rigs, results)
+        summary.outputs.append(str(dump))
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    bpy.ops.wm.save_as_mainfile(filepath=str(out.resolve()), check_existing=False)
+    summary.outputs.append(str(out))
+    if bvh is not None:
+        summary.outputs += _export_bvh(bvh, rigs, scene)
+    if fbx is not None:
+        summary.outputs.append(_export_fbx(fbx))
+    return summary
+
+
+def _evaluated_keys(obj, rig, results: list[TakeResult], root_name, report, *, skipping_ik: bool = False
+                    ) -> list[str] | None:
+    """Rigs whose mapped bones hang off constraint-driven bones (a generated Rigify rig): switch a Rigify
+    rig's limbs to FK (``rig.rigify``), then turn each performer's locals into the ones that, played
+    back WITH the rig's constraints, give the retargeted pose (``results`` edited). Returns the extra
+    bones to key (the correction's followers), or None for a rig that needs no correction. Such a rig
+    is baked without IK (``rig.driver.IK_UNSUPPORTED``; said when ``skipping_ik``)."""
+    changes = rigify.apply_capture_setup(obj)
+    if changes:
+        report(rigify.setup_summary(changes))
+    writer = writer_for(obj, rig, root_bone=root_name)
+    if writer.correction is None:
+        return None
+    if skipping_ik:
+        report(f"warning: {IK_UNSUPPORTED}; baking FK keys (they play back with the rig's own constraints)")
+    for res in results:
+        res.quats = evaluated_take(writer, res.quats, res.root_location if root_name else None)
+    writer.restore_modes()
+    return list(writer.correction.followers)
+
+
+def _apply_ik(obj, rig, take: Take, bodies: list[str], results: list[TakeResult], root_name) -> list[str]:
+    """Run every performer through the IK constraints and keep the visual result as FK (``results`` edited).
+
+    The constraints are removed again, so the saved rig carries plain keys that
+    reproduce the IK pose (what exporters need). Returns the finger bones the
+    hand states curled, to be keyed as well.
+    """
+    writer = PoseWriter(obj, rig.rest.bone_names, driven=rig.mapped_names, root_bone=root_name)
+    fingers: list[str] = []
+    for k, body_id in enumerate(bodies):
+        ikr = IK.IKRig(obj, rig)
+        ikr.setup()
+        hands = np.zeros((len(take.frames), 2), dtype=int)
+        for i, f in enumerate(take.frames):
+            for b in f.bodies:
+                if b.id == body_id and b.hands is not None:
+                    hands[i] = b.hands
+        local, roots, _ = IK.run_take(ikr, writer, results[k], hands=hands if hands.any() else None)
+        results[k].quats = local
+        if roots is not None:
+            results[k].root_location = roots
+        if hands.any():
+            fingers = sorted({n for side in ikr.fingers.values() for bones in side.values() for n in bones})
+        IK.remove_ik(obj)
+    writer.restore_modes()
+    return fingers
+
+
+def _write_dump(path, times, frames, rigs, results: list[TakeResult]) -> None:
+    scene = bpy.context.scene
+    P, F = len(rigs), len(times)
+    names = [pb.name for pb in rigs[0].pose.bones]
+    B = len(names)
+    heads = np.full((P, F, B, 3), np.nan)
+    tails = np.full((P, F, B, 3), np.nan)
+    for f in range(F):
+        whole = int(np.floor(frames[f]))
+        scene.frame_set(whole, subframe=float(frames[f] - whole))
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+        for k, r in enumerate(rigs):
+            h, t, _ = evaluated_heads_tails(r, depsgraph)
+            heads[k, f], tails[k, f] = h, t
+    present = np.stack([(res.input_states > 0).any(axis=-1) for res in results])  # (P, F)
+    heads[~present] = np.nan
+    tails[~present] = np.nan
+    yaw = np.stack([res.yaw_deg for res in results]).astype(np.float64)
+    yaw[~present] = np.nan
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez_compressed(
+        tmp, time=times - times[0], bone_names=np.array(names), heads=heads, tails=tails, yaw_deg=yaw,
+        input_joints=np.stack([res.input_joints for res in results]),
+        input_states=np.stack([res.input_states for res in results]).astype(np.int8),
+        joint_names=np.array(CANONICAL.joints),
+    )
+    os.replace(tmp, path)
+
+
+def _export_bvh(path, rigs, scene) -> list[str]:
+    out = []
+    path = Path(path)
+    for k, r in enumerate(rigs):
+        target = path if k == 0 else path.with_name(f"{path.stem}_p{k}{path.suffix}")
+        for o in bpy.context.view_layer.objects:
+            o.select_set(False)
+        r.select_set(True)
+        bpy.context.view_layer.objects.active = r
+        result = bpy.ops.export_anim.bvh(filepath=str(target.resolve()), frame_start=scene.frame_start,
+                                         frame_end=scene.frame_end, root_transform_only=False)
+        if "FINISHED" not in result:
+            raise RigError(f"BVH export of {r.name!r} failed ({result})")
+        out.append(str(target))
+    return out
+
+
+def _export_fbx(path) -> str:
+    path = Path(path)
+    result = bpy.ops.export_scene.fbx(filepath=str(path.resolve()), use_selection=False, bake_anim=True,
+                                      add_leaf_bones=False)
+    if "FINISHED" not in result:
+        raise RigError(f"FBX export to {path} failed ({result})")
+    return str(path)
+
+
+__all__ = ["bake", "BakeSummary", "load_rig_file", "pick_armature", "choose_bodies", "copy_rig"]

@@ -1,0 +1,1 @@
+"""The sidebar: property declarations, preferences, the one reader of ``scene.kinect``, operators, panels, overlay."""

@@ -1,0 +1,164 @@
+"""Quaternion maths, numpy only: w-x-y-z arrays ``(..., 4)``, broadcasting over leading axes.
+
+The one quaternion module of the package (docs/DESIGN.md#quaternions):
+Hamilton product, rotation of vectors, minimal arcs, matrix conversions, the
+left/right product matrices used by the IK solver, and hemisphere continuity
+(q and −q are the same rotation; keys and filters want neighbours in time on
+the same side).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product ``a ⊗ b`` (apply ``b`` first), broadcasting over ``(..., 4)``."""
+    aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = aw * bw - ax * bx - ay * by - az * bz
+    out[..., 1] = aw * bx + ax * bw + ay * bz - az * by
+    out[..., 2] = aw * by - ax * bz + ay * bw + az * bx
+    out[..., 3] = aw * bz + ax * by - ay * bx + az * bw
+    return out
+
+
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross`` for ``(..., 3)`` without its axis shuffling (it dominates small batches)."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
+    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
+    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    return out
+
+
+def quat_conjugate(q: np.ndarray) -> np.ndarray:
+    return q * np.array([1.0, -1.0, -1.0, -1.0])
+
+
+def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotate vectors ``v (..., 3)`` by unit quaternions ``q (..., 4)``."""
+    w = q[..., :1]
+    u = q[..., 1:]
+    uv = cross3(u, v)
+    return v + 2.0 * (w * uv + cross3(u, uv))
+
+
+def quat_from_axis_angle(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """Unit ``axis (..., 3)`` and ``angle (...)`` radians to ``(..., 4)``."""
+    half = 0.5 * np.asarray(angle)[..., None]
+    return np.concatenate([np.cos(half), axis * np.sin(half)], axis=-1)
+
+
+def unit_and_norm(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(v / |v|, |v|)``; a zero vector stays zero (NaN stays NaN)."""
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v / np.where(n > 0, n, 1.0), n[..., 0]
+
+
+def any_perpendicular(v: np.ndarray) -> np.ndarray:
+    """A unit vector perpendicular to unit ``v (..., 3)``, taken against the axis ``v`` is least along."""
+    pick = np.argmin(np.abs(v), axis=-1)
+    e = np.eye(3)[pick]
+    p, _ = unit_and_norm(cross3(v, e))
+    return p
+
+
+def quat_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The minimal rotation taking unit ``a`` onto unit ``b`` (both ``(..., 3)``), as ``(..., 4)``.
+
+    Axis ``c = a×b/|a×b|``, angle ``θ = atan2(|a×b|, a·b)`` (exact near 0 and π,
+    where ``arccos`` loses digits). Parallel vectors give the identity;
+    antiparallel ones a half turn about an axis perpendicular to ``a``.
+    """
+    a, b = np.broadcast_arrays(a, b)
+    cross = cross3(a, b)
+    s = np.linalg.norm(cross, axis=-1)
+    c = (a * b).sum(axis=-1)
+    theta = np.arctan2(s, c)
+    axis = cross / np.where(s > 0, s, 1.0)[..., None]
+    degenerate = s < 1e-9
+    if np.any(degenerate):
+        axis = np.where(degenerate[..., None], any_perpendicular(a), axis)
+    return quat_from_axis_angle(axis, theta)
+
+
+def quat_from_matrix(m: np.ndarray) -> np.ndarray:
+    """Rotation matrices ``(..., 3, 3)`` to unit quaternions ``(..., 4)`` with w ≥ 0."""
+    m = np.asarray(m, dtype=np.float64)
+    t = np.trace(m, axis1=-2, axis2=-1)
+    cands = np.stack([
+        np.stack([1 + t, m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]], -1),
+        np.stack([m[..., 2, 1] - m[..., 1, 2], 1 + m[..., 0, 0] - m[..., 1, 1] - m[..., 2, 2],
+                  m[..., 0, 1] + m[..., 1, 0], m[..., 0, 2] + m[..., 2, 0]], -1),
+        np.stack([m[..., 0, 2] - m[..., 2, 0], m[..., 0, 1] + m[..., 1, 0],
+                  1 - m[..., 0, 0] + m[..., 1, 1] - m[..., 2, 2], m[..., 1, 2] + m[..., 2, 1]], -1),
+        np.stack([m[..., 1, 0] - m[..., 0, 1], m[..., 0, 2] + m[..., 2, 0], m[..., 1, 2] + m[..., 2, 1],
+                  1 - m[..., 0, 0] - m[..., 1, 1] + m[..., 2, 2]], -1),
+    ], axis=-2)  # (..., 4, 4): row k is 4·q·q_k, best conditioned where |q_k| is largest
+    diag = np.stack([1 + t, 1 + m[..., 0, 0] - m[..., 1, 1] - m[..., 2, 2],
+                     1 - m[..., 0, 0] + m[..., 1, 1] - m[..., 2, 2],
+                     1 - m[..., 0, 0] - m[..., 1, 1] + m[..., 2, 2]], -1)
+    k = np.argmax(diag, axis=-1)
+    q = np.take_along_axis(cands, k[..., None, None], axis=-2)[..., 0, :]
+    q, _ = unit_and_norm(q)
+    return np.where(q[..., :1] < 0, -q, q)
+
+
+def matrix_from_quat(q: np.ndarray) -> np.ndarray:
+    """Unit quaternions ``(..., 4)`` to rotation matrices ``(..., 3, 3)``."""
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+    ], axis=-2)
+
+
+def left_matrix(q: np.ndarray) -> np.ndarray:
+    """``(..., 4, 4)`` matrix ``L`` with ``L(q) @ p == q ⊗ p``."""
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    return np.stack([np.stack([w, -x, -y, -z], -1), np.stack([x, w, -z, y], -1),
+                     np.stack([y, z, w, -x], -1), np.stack([z, -y, x, w], -1)], -2)
+
+
+def right_matrix(q: np.ndarray) -> np.ndarray:
+    """``(..., 4, 4)`` matrix ``R`` with ``R(q) @ p == p ⊗ q``."""
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    return np.stack([np.stack([w, -x, -y, -z], -1), np.stack([x, w, z, -y], -1),
+                     np.stack([y, -z, w, x], -1), np.stack([z, y, -x, w], -1)], -2)
+
+
+def hemisphere_continuous(q: np.ndarray, previous: np.ndarray | None = None, *, axis: int = -3) -> np.ndarray:
+    """Flip signs so consecutive quaternions along ``axis`` (time) never jump between q and −q.
+
+    ``q (..., F, M, 4)`` with time at ``axis``; ``previous (..., M, 4)`` the
+    frame before the first one (live use), or None.
+    """
+    q = np.moveaxis(q, axis, 0).copy()
+    if previous is not None:
+        q[0] *= np.where((q[0] * previous).sum(-1, keepdims=True) < 0, -1.0, 1.0)
+    if len(q) > 1:
+        flips = np.where((q[1:] * q[:-1]).sum(-1, keepdims=True) < 0, -1.0, 1.0)
+        q[1:] *= np.cumprod(flips, axis=0)
+    return np.moveaxis(q, 0, axis)
+
+
+def rotate_about_z(v: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """Rotate vectors ``v (..., 3)`` about world +Z by ``angle`` radians (broadcast against ``v[..., 0]``)."""
+    c = np.cos(angle)
+    s = np.sin(angle)
+    x, y = v[..., 0], v[..., 1]
+    return np.stack([c * x - s * y, s * x + c * y, v[..., 2]], axis=-1)
+
+
+def blend_quaternions(q: np.ndarray, lo: np.ndarray, hi: np.ndarray, alpha: np.ndarray) -> np.ndarray:
+    """Normalised lerp of ``q (F, B, 4)`` between samples, shortest arc, then sign-continuous in time: ``(K, B, 4)``."""
+    a, b = q[lo], q[hi]
+    sign = np.where((a * b).sum(-1, keepdims=True) < 0, -1.0, 1.0)
+    out = a * (1 - alpha)[:, None, None] + b * sign * alpha[:, None, None]
+    out /= np.maximum(np.linalg.norm(out, axis=-1, keepdims=True), 1e-12)
+    return hemisphere_continuous(out, axis=0)
+
+
+__all__ = ["cross3", "unit_and_norm", "quat_multiply", "quat_conjugate", "quat_rotate", "quat_from_axis_angle", "any_perpendicular", "quat_between", "quat_from_matrix", "matrix_from_quat", "left_matrix", "right_matrix", "hemisphere_continuous", "rotate_about_z", "blend_quaternions"]

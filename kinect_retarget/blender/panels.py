@@ -96,6 +96,8 @@ class VIEW3D_PT_kinect_capture(_KinectPanel, bpy.types.Panel):
         col.label(text=f"{stats.fps_in:.0f} fps in, {stats.fps_applied:.0f} fps applied")
         col.label(text="latency " + ("–" if stats.latency_ms != stats.latency_ms else f"{stats.latency_ms:.0f} ms"))
         col.label(text=f"{stats.bodies} bodies, {stats.dropped} dropped")
+        if stats.source_status:
+            col.label(text=stats.source_status, icon="LINKED")
         if stats.last_error:
             col.label(text=stats.last_error, icon="ERROR")
         for feedback in session.feedback.values():

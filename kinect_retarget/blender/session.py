@@ -103,6 +103,8 @@ class SessionStats:
     dropped: int = 0
     restarts: int = 0
     last_error: str = ""
+    source_status: str = ""
+    """What the reader's source found, e.g. which OSC sender it recognised."""
 
     def line(self) -> str:
         lat = "–" if not math.isfinite(self.latency_ms) else f"{self.latency_ms:.0f} ms"
@@ -517,6 +519,7 @@ class CaptureSession:
             self.stats.restarts = restarts
             self._events.append(f"the reader stopped and is being restarted: {error or 'no reason given'}")
         self.stats.last_error = error
+        self.stats.source_status = info.get("source_status") or ""
         state = info.get("status")
         if state in ("restarting", "failed", "ended", "stopped"):
             self.stats.status = "reader " + state

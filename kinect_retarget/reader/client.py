@@ -162,6 +162,7 @@ class ReaderClient:
         self.status = IDLE
         self.last_error: str | None = None
         self.serving: dict | None = None
+        self.source_status: str | None = None
         self._n_joints = 0
         self._last_seq: int | None = None
         self._ended = False
@@ -260,6 +261,7 @@ class ReaderClient:
             out = dict(self.counters)
             lat = np.array(self._latency_ms, dtype=np.float64)
             out.update(status=self.status, last_error=self.last_error, pending=len(self._pending),
+                       source_status=self.source_status,
                        generation=self.generation, latency_samples=int(lat.size))
         if lat.size:
             out["latency_recv_ms_p50"] = float(np.percentile(lat, 50))
@@ -448,7 +450,9 @@ class ReaderClient:
                         self._fatal = self.last_error
                 elif message.get("state") == "ended":
                     self._ended = True
-                elif message.get("state") == "serving":
+                if message.get("source_status"):  # what the source found (the OSC sender it recognised)
+                    self.source_status = str(message["source_status"])[:300]
+                if message.get("state") == "serving":
                     self.serving = {"host": message.get("host"), "port": message.get("port")}
                 self._changed.notify_all()
 

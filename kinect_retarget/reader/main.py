@@ -256,6 +256,8 @@ class Reader:
 
     def run(self) -> int:
         self.source = self.source_cls(self.args)
+        if hasattr(self.source, "notify"):  # a source that reports what it found (the osc sender profile)
+            self.source.notify = lambda **fields: self.emit(protocol.status_message("running", **fields))
         try:
             header = self.source.open()
             if self.args.serve:

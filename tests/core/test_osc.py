@@ -73,11 +73,13 @@ def test_nimate_two_users_with_orientations_and_sync():
             for j, name in enumerate(OPENNI_15.joints):
                 x, y, z = position(user, NIMATE_NAMES.index(_nimate_name(name)), k)
                 np.testing.assert_allclose(b.positions[j], (-x, y, -z), rtol=1e-6)  # NI mate axes → camera
-            np.testing.assert_allclose(b.orientations[0], (1.0, -0.1 * user, 0.2, -0.3), rtol=1e-6)
+            # Delicode's Blender add-on reading, brought into camera space: (w, x, y, z) -> (w, x, -y, z).
+            np.testing.assert_allclose(b.orientations[0], (1.0, 0.1 * user, -0.2, 0.3), rtol=1e-6)
     canonical = frames[0].bodies[0].to_canonical("openni_15")
     assert canonical.states[J["ShoulderLeft"]] == 2 and canonical.states[J["ThumbLeft"]] == 0
     assert stats["ignored_expressions"] == 6  # three '@' and three '?' addresses
     assert stats["unknown_addresses"] == 3 and "/Some_Gesture_Controller" in stats["unknown_examples"]
+    assert stats["profile"] == "nimate" and stats["rejected"] == 9
 
 
 def _nimate_name(openni_name: str) -> str:
@@ -116,20 +118,22 @@ def test_osceleton_two_users_lost_user_and_frames_by_repetition():
 
 
 def test_osceleton_kinectsdk_variant_with_sensor_confidence_and_time():
-    args = ["--source", "osc", "--osc-format", "osceleton", "--port", "0", "--joint-set", "kinect_v2",
+    args = ["--source", "osc", "--osc-format", "osceleton_kinectsdk", "--port", "0", "--joint-set", "kinect_v2",
             "--frame-gap", "0.5"]
     with ReaderClient(args) as client:
         assert client.wait_status("running", timeout=30)
         sender = SimpleUDPClient("127.0.0.1", osc_port(client))
-        # "siiffffd": joint, sensor 0, user 5, x y z (mm), confidence, time stamp
-        sender.send_message("/joint", ["ShoulderLeft", 0, 5, 100.0, 200.0, 3000.0, 1.0, 1.7e12])
-        sender.send_message("/joint", ["ElbowLeft", 0, 5, 100.0, 0.0, 3000.0, 0.3, 1.7e12])
+        # "siiffffd": joint, sensor 0, user 5, x, -y, z (mm), confidence (1 / 0.5 / 0.1), time stamp
+        sender.send(_sdk("l_shoulder", 5, 100.0, -200.0, 3000.0, 1.0))
+        sender.send(_sdk("l_elbow", 5, 100.0, 0.0, 3000.0, 0.5))
+        sender.send(_sdk("l_hand", 5, 100.0, 0.0, 3000.0, 0.1))
         assert client.wait_frames(1, timeout=10)
         frame = client.drain()[0]
     (body,) = frame.bodies
     assert client.header.joint_set == "kinect_v2" and body.id == "5"
     np.testing.assert_allclose(body.positions[J["ShoulderLeft"]], (0.1, 0.2, 3.0), rtol=1e-6)
     assert body.states[J["ShoulderLeft"]] == 2 and body.states[J["ElbowLeft"]] == 1
+    assert body.states[J["HandLeft"]] == 0  # 0.1 is the bridge's "not tracked", not an inferred joint
     assert body.states[J["Head"]] == 0 and np.isnan(body.positions[J["Head"]]).all()
 
 
@@ -147,10 +151,18 @@ def test_auto_format_and_slashless_nimate_addresses():
         stats = stats_of(client)
         sock.close()
     (body,) = frame.bodies
-    assert body.id == "0"
-    assert body.states[OPENNI_15.index("LeftHand")] == 2 and body.states[OPENNI_15.index("RightHand")] == 0
-    np.testing.assert_allclose(body.positions[OPENNI_15.index("Head")], (-0.5, 1.5, -2.5), rtol=1e-6)
-    assert stats["malformed"] == 1
+    assert body.id == "0" and client.header.joint_set == "kinect_v2"  # auto announces the set every sender fits
+    assert body.states[J["HandLeft"]] == 2 and body.states[J["HandRight"]] == 0
+    np.testing.assert_allclose(body.positions[J["Head"]], (-0.5, 1.5, -2.5), rtol=1e-6)
+    assert stats["malformed"] == 1 and stats["profile"] == "nimate"
+
+
+def _sdk(name, user, x, y, z, confidence):
+    b = OscMessageBuilder("/joint")
+    for value, tag in ((name, "s"), (0, "i"), (user, "i"), (x, "f"), (y, "f"), (z, "f"), (confidence, "f"),
+                       (1.7e12, "d")):
+        b.add_arg(value, tag)
+    return b.build()
 
 
 def _slashless(address: str, *args) -> bytes:

@@ -6,6 +6,8 @@ import math
 import os
 from pathlib import Path
 
+from .osc_latency import rows as osc_latency_rows
+
 COMMAND = ".venv/bpy45/bin/python -m kinect_retarget bench --out out/bench.json --table docs/BENCHMARKS.md"
 
 # Kang et al. 2019, Table 1: Unity/C# on an Intel i7-6700 with a Kinect v2 (another machine and another engine).
@@ -95,7 +97,7 @@ def rows(f: dict) -> list[tuple[str, str, str, str]]:
         ("  outputs identical (both runs and one-by-one `bake`)", "batch_outputs_identical",
          _fmt(f.get("batch_outputs_identical")), "—"),
         ("Peak memory (largest process)", "peak_memory_mb", _fmt(f["peak_memory_mb"], " MB", 0), "—"),
-    ]
+    ] + osc_latency_rows(f)
 
 
 def render(f: dict) -> str:
@@ -149,6 +151,10 @@ def render(f: dict) -> str:
         "subprocess replaying a 1-performer take at 30 fps (its own clock pacing) into a `ReaderClient`; "
         "from the reader's `sent` stamp to the client's I/O thread having parsed the line "
         f"({_fmt(f.get('latency_recv_frames'))} frames).",
+        "* **OSC sender latency** (`osc_latency_ms_*_<profile>`): `bench.osc_latency` — each sender's encoder "
+        "(`tests/core/osc_senders.py`) sends a recorded take over UDP to the real reader at 30 fps in real time; "
+        "from the wall clock after the sender's last datagram of a frame to the reader's `sent` stamp on that "
+        f"frame ({_fmt(f.get('osc_latency_frames'))} frames per profile).",
         "* **Reader → pose latency** (`latency_ms_*`, `latency6_ms_*`): the real reader replaying a "
         f"{_fmt(f.get('latency_seconds'), ' s', 0)} take of 1 or 6 bodies at 30 fps, ticked every 1/60 s like "
         f"the modal operator's timer; path: {f.get('latency_method', 'n/a')} (FK; the session stamps each "

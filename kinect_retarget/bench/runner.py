@@ -25,6 +25,7 @@ from typing import Callable
 from ..errors import KinectRetargetError
 from . import REQUIRED_KEYS
 from .core_bench import classifier_cost, core_fps, receive_latency
+from .osc_latency import osc_frame_latency
 from .takes import REPO, machine_info, synthetic_take
 
 FRAME_BUDGET_MS = 1000.0 / 30.0  # a Kinect delivers 30 frames/s: the live step must fit in one frame
@@ -111,6 +112,7 @@ def run_all(out: str | os.PathLike, table: str | os.PathLike | None = None, *, q
         step("classifier", lambda: classifier_cost(sizes.classifier_frames))
         step("receive latency", lambda: receive_latency(
             synthetic_take(tmp / "recv.krec", 1, int(sizes.recv_seconds * 30))))
+        step("osc latency", lambda: osc_frame_latency(30 if quick else 90))
         for part in ("live", "latency", "bake"):
             step(part, lambda part=part: run_blender_part(part, quick, tmp))
         step("batch", lambda: batch_speedup(sizes.batch_takes, check_alone=sizes.batch_check_alone))

@@ -74,7 +74,8 @@ def check_take(fixture: str, take_frames, got_frames, table) -> None:
                 inferred_seen += state == INFERRED
             else:
                 assert body.states[i] == TRACKED
-        head, pelvis = body.positions[V2["Head"]], body.positions[V2["SpineMid"]]
+        head = body.positions[V2["Head"]]
+        pelvis = (body.positions[V2["HipLeft"]] + body.positions[V2["HipRight"]]) / 2
         if src.states[V2["Head"]] == TRACKED or fixture != "nuitrack":  # a joint the sender dropped is NaN
             assert head[1] > pelvis[1], (fixture, k, "upside down")
         hl, hr = body.positions[V2["HandLeft"]], body.positions[V2["HandRight"]]

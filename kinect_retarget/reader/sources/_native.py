@@ -22,26 +22,57 @@ IS_WINDOWS = sys.platform == "win32"
 HRESULT = ctypes.c_int32
 ULONG = ctypes.c_uint32  # 32-bit on Windows, also on Win64 (c_ulong is 64-bit on Linux)
 
-# HRESULT values (winerror.h) and what each means to a user of a depth sensor.
+# HRESULT values and what each means to a user of a depth sensor, with the fix. winerror.h for the
+# general ones (Kinect SDK 2.0's Kinect.h defines no codes of its own: its calls return these);
+# Kinect SDK 1.x NuiApi.h's _NUI_HRESULTS block ("ALSO DEFINED IN NuiError.h") for FACILITY_NUI 0x301,
+# MAKE_HRESULT(SEVERITY_ERROR, FACILITY_NUI, n) = 0x83010000 + n. See docs/DEVICES.md.
 _HRESULT_NAMES = {
-    0x80004001: ("E_NOTIMPL", "the SDK does not implement this call"),
-    0x80004003: ("E_POINTER", "a null pointer was passed (a bug in the binding)"),
-    0x80004005: ("E_FAIL", "unspecified failure"),
+    0x80004001: ("E_NOTIMPL", "the SDK does not implement this call: update the Kinect SDK"),
+    0x80004003: ("E_POINTER", "a null pointer was passed (a bug in the binding): please report it"),
+    0x80004004: ("E_ABORT", "the call was aborted: start the capture again"),
+    0x80004005: ("E_FAIL", "unspecified failure: unplug the sensor, plug it in again and restart the capture"),
     0x8000000A: ("E_PENDING", "no new data yet"),
-    0x80070005: ("E_ACCESSDENIED", "access denied: another program may hold the sensor"),
-    0x8007000E: ("E_OUTOFMEMORY", "out of memory"),
-    0x80070057: ("E_INVALIDARG", "invalid argument (a bug in the binding)"),
-    0x8007001F: ("ERROR_GEN_FAILURE", "the device is not functioning"),
-    0x80070015: ("ERROR_NOT_READY / E_NUI_DEVICE_NOT_READY", "the device is not ready (is its power supply on?)"),
-    # Kinect SDK 1.8 NuiError.h: FACILITY_NUI 0x301, and Win32-derived codes
+    0x8000FFFF: ("E_UNEXPECTED", "the SDK was in an unexpected state: close other Kinect programs and restart"),
+    0x80010106: ("RPC_E_CHANGED_MODE", "COM was set up differently by another library in this process: run the "
+                 "reader in its own process (the default)"),
+    0x800401F0: ("CO_E_NOTINITIALIZED", "COM is not initialised in the reader (a bug): please report it"),
+    0x80070005: ("E_ACCESSDENIED", "access denied: the sensor is in use by another program; close it"),
+    0x80070006: ("E_HANDLE", "the sensor's handle is no longer valid: unplug and replug the sensor"),
+    0x8007000E: ("E_OUTOFMEMORY", "out of memory: close other programs"),
+    0x80070057: ("E_INVALIDARG", "invalid argument (a bug in the binding): please report it"),
+    0x8007001F: ("ERROR_GEN_FAILURE", "the device is not functioning: replug it, or try another USB 3.0 port"),
+    0x80070015: ("ERROR_NOT_READY / E_NUI_DEVICE_NOT_READY",
+                 "the device is not ready: plug the power supply in and wait until its light is on"),
+    0x800700AA: ("ERROR_BUSY", "the device is busy: the sensor is in use by another program; close it"),
+    # Kinect SDK 1.x: FACILITY_NUI 0x301, and Win32-derived codes
     0x83010001: ("E_NUI_FRAME_NO_DATA", "no new frame yet"),
-    0x83010002: ("E_NUI_STREAM_NOT_ENABLED", "the stream was not enabled"),
-    0x83010003: ("E_NUI_IMAGE_STREAM_IN_USE", "another program uses the sensor's stream"),
-    0x83010006: ("E_NUI_NOTGENUINE", "not a genuine Kinect sensor"),
-    0x83010007: ("E_NUI_INSUFFICIENTBANDWIDTH", "not enough USB bandwidth: use another USB controller"),
-    0x8007048F: ("E_NUI_DEVICE_NOT_CONNECTED", "no sensor is connected"),
-    0x800704DF: ("E_NUI_ALREADY_INITIALIZED", "the sensor is already initialised (by another program?)"),
+    0x83010002: ("E_NUI_STREAM_NOT_ENABLED", "the stream was not enabled (a bug in the binding): please report it"),
+    0x83010003: ("E_NUI_IMAGE_STREAM_IN_USE", "another program uses the sensor's stream: close it"),
+    0x83010004: ("E_NUI_FRAME_LIMIT_EXCEEDED", "too many frames held: restart the capture"),
+    0x83010005: ("E_NUI_FEATURE_NOT_INITIALIZED", "skeleton tracking was not initialised: restart the capture"),
+    0x83010006: ("E_NUI_NOTGENUINE", "not a genuine Kinect sensor: use a Microsoft Kinect"),
+    0x83010007: ("E_NUI_INSUFFICIENTBANDWIDTH", "not enough USB bandwidth: use a USB port on another controller, "
+                 "without a hub"),
+    0x83010008: ("E_NUI_NOTSUPPORTED", "this Kinect model is not supported by the installed SDK: install SDK 1.8"),
+    0x83010009: ("E_NUI_DEVICE_IN_USE", "the sensor is in use by another program: close it"),
+    0x8301000D: ("E_NUI_DATABASE_NOT_FOUND", "the SDK's tracking database is missing: reinstall the Kinect SDK 1.8"),
+    0x8301000E: ("E_NUI_DATABASE_VERSION_MISMATCH", "the SDK's tracking database is the wrong version: reinstall "
+                 "the Kinect SDK 1.8"),
+    0x8301000F: ("E_NUI_HARDWARE_FEATURE_UNAVAILABLE", "this sensor lacks the feature: a Kinect for Windows may be "
+                 "needed"),
+    0x83010014: ("E_NUI_NOTCONNECTED", "the sensor's hub is no longer connected: plug its USB cable in"),
+    0x83010015: ("E_NUI_NOTREADY", "part of the sensor is not connected: check both the USB and the power cable"),
+    0x830100AA: ("E_NUI_SKELETAL_ENGINE_BUSY", "skeleton tracking is in use by another program: close it"),
+    0x8301027F: ("E_NUI_NOTPOWERED", "the hub and motor are connected but the camera is not powered: plug the "
+                 "power supply in"),
+    0x83010585: ("E_NUI_BADIINDEX", "no sensor at that index: check how many Kinects are plugged in"),
+    0x80070103: ("E_NUI_NO_MORE_ITEMS", "no more sensors to list"),
+    0x8007048F: ("E_NUI_DEVICE_NOT_CONNECTED", "no sensor is connected: plug the Kinect's USB and power in"),
+    0x800704DF: ("E_NUI_ALREADY_INITIALIZED", "the sensor is already initialised by another program: close it"),
 }
+
+HRESULT_NAMES = {code: name for code, (name, _) in _HRESULT_NAMES.items()}
+"""Code → name, for tests and docs."""
 
 E_PENDING = 0x8000000A - (1 << 32)  # winerror.h E_PENDING as a signed 32-bit HRESULT
 

@@ -211,3 +211,98 @@ def test_reader_subprocess_motor_only_without_a_motor_says_so():
     messages, code, err = run_reader(["--source", "kinect1", "--motor-only"], {}, until_frames=1)
     assert code == 2, err
     assert "Kinect" in [m for m in messages if m["type"] == "error"][0]["message"]
+
+
+# ------------------------------------------------------------------ model 1473 / Kinect for Windows
+
+
+class FakeAudio:
+    """The audio device of a Kinect 1473 / Kinect for Windows with its firmware running: the bulk protocol of
+    libfreenect tilt.c (commands on 0x01, answers on 0x81)."""
+
+    def __init__(self, product=0x02AD, interfaces=2, accel=(10, -819, 70000), tilt=-7, status=0, magic=0x0A6FE000):
+        self.idVendor, self.idProduct = 0x045E, product
+        self.interfaces, self.accel, self.tilt, self.status, self.magic = interfaces, accel, tilt, status, magic
+        self.written = []
+        self.answers = []
+
+    def get_active_configuration(self):
+        return argparse.Namespace(bNumInterfaces=self.interfaces)
+
+    def write(self, endpoint, data, timeout=None):
+        assert endpoint == 0x01
+        data = bytes(data)
+        self.written.append(data)
+        magic, tag, arg1, cmd = struct.unpack("<4I", data[:16])
+        assert magic == 0x06022009
+        if cmd == 0x8032:
+            assert len(data) == 16 and arg1 == 0x68
+            body = struct.pack("<4I", 0, 0, 0, 0) + struct.pack("<4i", *self.accel, self.tilt)
+            self.answers.append(body + bytes(104 - len(body)))
+        self.answers.append(struct.pack("<3I", self.magic, tag, self.status))
+        return len(data)
+
+    def read(self, endpoint, size, timeout=None):
+        assert endpoint == 0x81
+        return self.answers.pop(0)
+
+
+class FakeCamera:
+    def __init__(self, product=0x02AE, bcd=0x0110):
+        self.idVendor, self.idProduct, self.bcdDevice = 0x045E, product, bcd
+
+
+def _lister(*devices):
+    return lambda product: [d for d in devices if d.idProduct == product]
+
+
+def test_model_1473_motor_led_and_state_through_the_audio_device():
+    audio = FakeAudio()
+    motor = kinect1.find_motor(_lister(FakeCamera(0x02AE, bcd=0x0110), audio))
+    assert isinstance(motor, kinect1.Kinect1AudioMotor) and motor.model == "Kinect for Xbox 360 model 1473"
+    assert motor.set_tilt(12.6) == 13.0
+    assert motor.set_tilt(-40) == -31.0
+    assert motor.set_led("red") == 4 and motor.set_led("yellow") == 3 and motor.set_led(4) == 2
+    state = motor.state()
+    cmds = [struct.unpack(f"<{len(w) // 4}I", w) for w in audio.written]
+    assert cmds[0] == (0x06022009, 0, 0, 0x803B, 13)
+    assert cmds[1] == (0x06022009, 1, 0, 0x803B, (-31) & 0xFFFFFFFF)
+    assert cmds[2][3:] == (0x10, 4) and cmds[3][3:] == (0x10, 3) and cmds[4][3:] == (0x10, 2)
+    assert cmds[5] == (0x06022009, 5, 0x68, 0x8032)
+    # 70000 keeps its low 16 bits, as libfreenect's (int16_t) cast does
+    assert state.accelerometer_raw == (10, -819, 70000 - 65536) and state.tilt_degrees == -7.0
+    assert state.accelerometer_ms2[1] == pytest.approx(-9.80665)
+    with pytest.raises(ConfigError, match="not available on a Kinect for Xbox 360 model 1473"):
+        motor.set_led("blink_red_yellow")
+
+
+def test_kinect_for_windows_and_a_bad_reply():
+    audio = FakeAudio(product=0x02C3, status=1)
+    motor = kinect1.find_motor(_lister(FakeCamera(0x02BF), audio))
+    assert motor.model == "Kinect for Windows"
+    with pytest.raises(DeviceError, match="Kinect for Windows tilt: the device refused the command"):
+        motor.set_tilt(5)
+    bad = kinect1.find_motor(_lister(FakeCamera(0x02BF), FakeAudio(product=0x02BE, magic=0x12345678)))
+    with pytest.raises(DeviceError, match="bad reply magic 0x12345678"):
+        bad.set_led("green")
+
+
+def test_model_1414_still_uses_its_motor_device():
+    device = FakeMotor(state=_state_bytes(0, 819, 0, 10, 0))
+    device.idProduct = 0x02B0
+    motor = kinect1.find_motor(_lister(FakeCamera(0x02AE, bcd=267), device, FakeAudio()))
+    assert isinstance(motor, kinect1.Kinect1Motor) and motor.state().tilt_degrees == 5.0
+    assert kinect1.kinect1_model(FakeCamera(0x02AE, bcd=267)) == "Kinect for Xbox 360 model 1414"
+
+
+@pytest.mark.parametrize("devices, words", [
+    ((FakeCamera(0x02AE, bcd=0x0110), FakeAudio(interfaces=1)), "model 1473.*no firmware loaded"),
+    ((FakeCamera(0x02BF), FakeAudio(product=0x02BB)), "Kinect for Windows.*beta SDK firmware"),
+    ((FakeCamera(0x02BF),), "Kinect for Windows.*audio device .* is not attached"),
+    ((), "no Kinect for Xbox 360 motor"),
+])
+def test_without_a_usable_motor_the_message_names_the_model_and_what_works(devices, words):
+    with pytest.raises(DeviceError, match=words) as e:
+        kinect1.find_motor(_lister(*devices))
+    if devices:
+        assert "skeletons through the Kinect SDK 1.8 still work" in str(e.value)

@@ -12,6 +12,22 @@ documents in libfreenect (``src/tilt.c``); the code here is our own:
   bytes 2..7 (819 counts per g), tilt angle at byte 8 (int8, half-degrees;
   −128 = unknown), tilt status at byte 9 (0 stopped, 1 at limit, 4 moving).
 
+Kinect for Xbox 360 model 1473 and Kinect for Windows have no motor device: libfreenect
+(``src/tilt.c``: ``freenect_set_tilt_degs_alt``, ``fnusb_set_led_alt``, ``update_tilt_state_alt``,
+``get_reply``) reaches their motor, LED and accelerometer with bulk transfers to the audio device
+(045e:02ad, or 02be/02c3 on Kinect for Windows) once its firmware runs (two USB interfaces). A command is
+five little-endian uint32 (magic 0x06022009, tag, arg1, cmd, arg2) written to endpoint 0x01; the device
+answers on 0x81 with 12 bytes (magic 0x0A6FE000, tag, status 0 = done):
+
+* tilt: cmd 0x803B, arg2 = whole degrees (±31);
+* LED: cmd 0x10, arg2 = off 1, blink green 2, green 3, red 4 (no yellow or red-yellow blink);
+* state: 16 bytes (cmd 0x8032, arg1 0x68), answered first by 104 bytes holding accelerometer x, y, z and
+  the tilt in degrees as int32 at bytes 16..31, then by the 12-byte reply.
+
+The model comes from the camera (libfreenect ``usb_libusb10.c``): 045e:02bf is Kinect for Windows, and an
+02ae camera whose bcdDevice is not 0x010B is a model 1473. Without the audio firmware (libfreenect
+uploads Microsoft's ``audios.bin``; we do not ship it) the source says so, naming the model.
+
 Skeletons (20 joints, joint set ``kinect_v1``) come from Kinect10.dll
 (``NuiInitialize`` / ``NuiSkeletonTrackingEnable`` / ``NuiSkeletonGetNextFrame`` /
 ``NuiShutdown``), which exists on Windows only. Without it the source refuses to
@@ -40,6 +56,11 @@ from .base import Source
 
 MICROSOFT_VENDOR = 0x045E
 MOTOR_PRODUCT = 0x02B0
+# libfreenect usb_libusb10.h product ids
+CAMERA_PRODUCTS = {0x02AE: "Kinect for Xbox 360", 0x02BF: "Kinect for Windows"}
+AUDIO_PRODUCTS = (0x02AD, 0x02BE, 0x02C3, 0x02BB)
+K4W_BETA_AUDIO = 0x02BB  # "beta SDK firmware ... doesn't support motor control" (usb_libusb10.h)
+MODEL_1414_BCD = 267  # an 02ae camera with this bcdDevice is the first model (separate motor device)
 LIB_ENV = "KINECT_RETARGET_KINECT10_LIB"
 
 # libfreenect (OpenKinect) tilt.c constants, credited above.
@@ -52,6 +73,13 @@ GRAVITY = 9.80665
 LED_OPTIONS = {"off": 0, "green": 1, "red": 2, "yellow": 3, "blink_green": 4, "blink_red_yellow": 6}
 TILT_STATUS = {0x00: "stopped", 0x01: "limit", 0x04: "moving"}
 USB_TIMEOUT_MS = 1000
+
+# libfreenect tilt.c, the 1473 / Kinect for Windows commands through the audio device.
+ALT_MAGIC, ALT_REPLY_MAGIC = 0x06022009, 0x0A6FE000
+ALT_OUT, ALT_IN = 0x01, 0x81
+ALT_TILT, ALT_LED, ALT_STATE, ALT_STATE_ARG = 0x803B, 0x10, 0x8032, 0x68
+ALT_LED_OPTIONS = {"off": 1, "blink_green": 2, "green": 3, "red": 4}
+ALT_STATE_LENGTH = 104
 
 
 @dataclass(frozen=True)
@@ -112,8 +140,9 @@ class Kinect1Motor:
         self.device = device
 
     @classmethod
-    def find(cls, index: int = 0) -> "Kinect1Motor":
-        """The ``index``-th plugged-in motor (045e:02b0); ``DeviceError`` saying what to do when there is none."""
+    def find(cls, index: int = 0) -> "Kinect1Motor | Kinect1AudioMotor":
+        """The ``index``-th Kinect v1 motor: the motor device 045e:02b0 of a model 1414, else the audio device
+        of a model 1473 or Kinect for Windows; ``DeviceError`` naming the model and what to do otherwise."""
         from ..devices import _usb_backend
 
         backend, _, problem = _usb_backend()
@@ -121,15 +150,15 @@ class Kinect1Motor:
             raise DeviceError(f"cannot reach the Kinect v1 motor: {problem}")
         import usb.core
 
+        def find_all(product):
+            return list(usb.core.find(find_all=True, idVendor=MICROSOFT_VENDOR, idProduct=product, backend=backend))
+
         try:
-            motors = list(usb.core.find(find_all=True, idVendor=MICROSOFT_VENDOR, idProduct=MOTOR_PRODUCT,
-                                        backend=backend))
+            return find_motor(find_all, index)
+        except DeviceError:
+            raise
         except Exception as e:  # libusb enumeration errors
             raise DeviceError(f"the USB scan for a Kinect v1 motor failed: {e}") from None
-        if len(motors) <= index:
-            raise DeviceError("no Kinect for Xbox 360 motor (USB 045e:02b0) is attached: plug the sensor's power "
-                              "supply in (the motor needs it) and check `python -m kinect_retarget devices`")
-        return cls(motors[index])
 
     def _transfer(self, what: str, *args):
         try:
@@ -155,6 +184,126 @@ class Kinect1Motor:
 
     def state(self) -> MotorState:
         return parse_state(self._transfer("state read", STATE_REQUEST_TYPE, STATE_REQUEST, 0, 0, STATE_LENGTH))
+
+
+def kinect1_model(camera) -> str:
+    """"Kinect for Windows", "Kinect for Xbox 360 model 1473" or "… model 1414" for a camera device."""
+    if int(camera.idProduct) == 0x02BF:
+        return "Kinect for Windows"
+    return "Kinect for Xbox 360 model " + ("1414" if int(getattr(camera, "bcdDevice", MODEL_1414_BCD)) ==
+                                           MODEL_1414_BCD else "1473")
+
+
+def _interfaces(device) -> int:
+    try:
+        return int(device.get_active_configuration().bNumInterfaces)
+    except Exception:  # not configured, or no access: firmware state unknown
+        return 0
+
+
+def find_motor(find_all, index: int = 0):
+    """The motor of the ``index``-th Kinect v1 among the devices ``find_all(product_id)`` lists (see ``find``)."""
+    motors = find_all(MOTOR_PRODUCT)
+    if len(motors) > index:
+        return Kinect1Motor(motors[index])
+    cameras = [c for product in CAMERA_PRODUCTS for c in find_all(product)]
+    newer = [c for c in cameras if kinect1_model(c) != "Kinect for Xbox 360 model 1414"]
+    audio = [a for product in AUDIO_PRODUCTS for a in find_all(product)]
+    if not newer and not audio:
+        raise DeviceError("no Kinect for Xbox 360 motor (USB 045e:02b0) is attached: plug the sensor's power "
+                          "supply in (the motor needs it) and check `python -m kinect_retarget devices`")
+    model = kinect1_model(newer[0]) if newer else ("Kinect for Windows" if any(
+        int(a.idProduct) != 0x02AD for a in audio) else "Kinect for Xbox 360 model 1473")
+    ready = [a for a in audio if _interfaces(a) >= 2 and int(a.idProduct) != K4W_BETA_AUDIO]
+    if len(ready) > index:
+        return Kinect1AudioMotor(ready[index], model)
+    if any(int(a.idProduct) == K4W_BETA_AUDIO for a in audio):
+        why = "its audio device runs the beta SDK firmware (045e:02bb), which has no motor control"
+    elif audio:
+        why = "its audio device has no firmware loaded yet (libfreenect uploads Microsoft's audios.bin; we do not ship it)"
+    else:
+        why = "its audio device (045e:02ad / 02be) is not attached: plug the power supply in"
+    raise DeviceError(f"{model}: the motor, LED and accelerometer are reached through the audio device, but {why}; "
+                      "skeletons through the Kinect SDK 1.8 still work (start without --motor-only), and the "
+                      "Kinect SDK's own driver loads the firmware when the sensor is plugged into Windows")
+
+
+class Kinect1AudioMotor:
+    """Motor, LED and accelerometer of a Kinect model 1473 or Kinect for Windows, through its audio device."""
+
+    def __init__(self, device, model: str = "Kinect for Xbox 360 model 1473"):
+        self.device = device
+        self.model = model
+        self._tag = 0
+        self._lock = threading.Lock()
+
+    def _command(self, cmd: int, arg1: int = 0, arg2: int | None = None) -> bytes:
+        fields = [ALT_MAGIC, self._tag, arg1, cmd] + ([] if arg2 is None else [arg2 & 0xFFFFFFFF])
+        self._tag = (self._tag + 1) & 0xFFFFFFFF
+        return struct.pack(f"<{len(fields)}I", *fields)
+
+    def _io(self, what: str, fn, *args):
+        try:
+            return fn(*args, USB_TIMEOUT_MS)
+        except NotImplementedError:
+            raise DeviceError(f"{self.model} {what}: pyusb cannot use the audio device with its current driver; on "
+                              "Windows install WinUSB for 'Xbox NUI Audio' with Zadig") from None
+        except Exception as e:  # usb.core.USBError: permission, unplugged, timeout
+            hint = " (add the udev rule from docs/DEVICES.md and replug)" if getattr(e, "errno", None) == 13 else ""
+            raise DeviceError(f"{self.model} {what} failed: {e}{hint}") from None
+
+    def _reply(self, what: str) -> None:
+        data = bytes(self._io(what, self.device.read, ALT_IN, 512))
+        if len(data) != 12:
+            raise DeviceError(f"{self.model} {what}: the audio device answered {len(data)} bytes, expected 12")
+        magic, _tag, status = struct.unpack("<3I", data)
+        if magic != ALT_REPLY_MAGIC:
+            raise DeviceError(f"{self.model} {what}: bad reply magic 0x{magic:08X} (expected 0x{ALT_REPLY_MAGIC:08X})")
+        if status != 0:
+            raise DeviceError(f"{self.model} {what}: the device refused the command (status {status})")
+
+    def set_tilt(self, degrees: float) -> float:
+        d = float(degrees)
+        if not np.isfinite(d):
+            raise ConfigError(f"tilt {degrees!r}: give a number of degrees between -31 and 31")
+        whole = int(round(min(MAX_TILT_DEGREES, max(-MAX_TILT_DEGREES, d))))
+        with self._lock:
+            self._io("tilt", self.device.write, ALT_OUT, self._command(ALT_TILT, 0, whole))
+            self._reply("tilt")
+        return float(whole)
+
+    def set_led(self, option: str | int) -> int:
+        key = option.strip().lower().replace("-", "_").replace(" ", "_") if isinstance(option, str) else None
+        if key is None:
+            names = {v: k for k, v in LED_OPTIONS.items()}
+            key = names.get(int(option))
+        if key == "yellow":
+            key = "green"  # libfreenect fnusb_set_led_alt: these models have no yellow
+        if key not in ALT_LED_OPTIONS:
+            raise ConfigError(f"LED option {option!r} is not available on a {self.model}: use one of "
+                              f"{', '.join(ALT_LED_OPTIONS)}")
+        with self._lock:
+            self._io("LED", self.device.write, ALT_OUT, self._command(ALT_LED, 0, ALT_LED_OPTIONS[key]))
+            self._reply("LED")
+        return ALT_LED_OPTIONS[key]
+
+    def state(self) -> MotorState:
+        with self._lock:
+            self._io("state read", self.device.write, ALT_OUT, self._command(ALT_STATE, ALT_STATE_ARG))
+            data = bytes(self._io("state read", self.device.read, ALT_IN, 256))
+            self._reply("state read")
+        return parse_alt_state(data, self.model)
+
+
+def parse_alt_state(data: bytes, model: str = "Kinect model 1473") -> MotorState:
+    """The 104-byte state answer of the audio device: int32 accelerometer x, y, z and tilt (degrees) at 16..31."""
+    if len(data) < 32:
+        raise DeviceError(f"{model} state: expected {ALT_STATE_LENGTH} bytes, got {len(data)}")
+    x, y, z, tilt = struct.unpack("<4i", data[16:32])
+    raw = tuple(((v & 0xFFFF) ^ 0x8000) - 0x8000 for v in (x, y, z))  # libfreenect keeps the low 16 bits
+    ms2 = tuple(v / COUNTS_PER_G * GRAVITY for v in raw)
+    degrees = ((tilt & 0xFF) ^ 0x80) - 0x80  # (int8_t)tilt, in whole degrees on these models
+    return MotorState(raw, ms2, float(degrees), "unknown (not reported by this model)")
 
 
 # ------------------------------------------------------------------ Kinect SDK 1.8 skeletons

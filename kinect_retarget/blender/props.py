@@ -18,7 +18,8 @@ SOURCES = (
     ("kinect2", "Kinect v2", "Kinect for Windows v2 / Xbox One Kinect through the Kinect SDK 2.0 (Windows)"),
     ("azure", "Azure Kinect", "Azure Kinect or Orbbec Femto through the k4a and k4abt SDKs"),
     ("kinect1", "Kinect v1", "Kinect for Xbox 360 (motor and LED over USB; skeleton needs the SDK 1.8)"),
-    ("osc", "OSC (NI mate)", "Joints sent over OSC by NI mate or OSCeleton on this machine"),
+    ("osc", "OSC (NI mate, OSCeleton…)", "Joints sent over OSC by NI mate, OSCeleton, a Kinect SDK bridge, "
+     "KinectV2-OSC or Nuitrack; the sender is recognised and named below"),
     ("tcp", "Network bridge", "A reader on another machine started with --serve HOST:PORT --token T"),
 )
 

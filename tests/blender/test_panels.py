@@ -63,6 +63,11 @@ def test_every_branch_draws_with_slots_takes_devices_and_a_session(addon, tmp_pa
     session = live.CaptureSession([live.SlotConfig("A"), live.SlotConfig("B")], reader_args=["--source", "replay"])
     session.stats.last_error = "reader died"
     session.feedback[0] = "performer 1: too near"
+    # what the reader's source found reaches the sidebar through the client's stats
+    session.client = SimpleNamespace(stats=lambda: {"status": "running", "source_status":
+                                                    "OSC sender: OSCeleton-KinectSDK2 (recognised from /osceleton2/joint)"})
+    session._watch_reader()
+    session.client = None
     live.set_active(session)
     logs += _draw_all(bpy.context)
     assert check_log(logs) == []
@@ -79,6 +84,7 @@ def test_every_branch_draws_with_slots_takes_devices_and_a_session(addon, tmp_pa
     labels = [e[1] for e in logs if e[0] == "label"]
     assert "    needs the Kinect SDK 2.0" in labels
     assert "performer 1: too near" in labels
+    assert "OSC sender: OSCeleton-KinectSDK2 (recognised from /osceleton2/joint)" in labels
     assert any(e[0] == "operator_prop" and e[2] == "mode" for e in logs)
 
 

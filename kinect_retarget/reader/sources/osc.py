@@ -110,13 +110,13 @@ class Joint:
 
 @dataclass
 class Decoded:
-    """What one message means: joints, a user's end, a frame end, a lost user, or nothing."""
+    """What one message means: joints, a user's end, a frame end, a lost user; an empty one is an event
+    (``/new_user`` …) that changes nothing here."""
 
     joints: list = field(default_factory=list)
     user_end: str | None = None
     frame_end: bool = False
     lost_user: str | None = None
-    event: bool = False
     rejected: str | None = None
     """The counter to bump when the message adds nothing (``unknown_addresses``, ``malformed`` …)."""
 
@@ -292,6 +292,7 @@ class OscSource(Source):
         self._previous_users: set[str] = set()
         self._seq = 0
         self._t0 = 0.0
+        self._last_joint_t = 0.0
         self.notify: Callable[..., None] | None = None
         """Set by the reader: ``notify(**fields)`` writes one ``status`` line (the profile chosen, the first
         message not understood)."""
@@ -349,6 +350,10 @@ class OscSource(Source):
             except OSError:
                 return  # closed from another thread
             yield from self.handle_datagram(data)
+            if self._users and time.monotonic() - self._last_joint_t > self.frame_gap:
+                frame = self._flush()  # the sender went quiet while other datagrams kept arriving
+                if frame is not None:
+                    yield frame
 
     def stats(self) -> dict:
         return {**self.counts, "port": self.port, "format": self.format,
@@ -408,7 +413,7 @@ class OscSource(Source):
             self.counts["messages"] += 1
             try:
                 decoded = self._decode(address, tags, params)
-            except (ValueError, TypeError, IndexError, OverflowError, KeyError, AttributeError):
+            except Exception:  # a message no decoder foresaw: counted, never a crash of the reader
                 decoded = Decoded(rejected="malformed")
             if decoded.rejected is not None:
                 why = why or decoded.rejected
@@ -455,11 +460,11 @@ class OscSource(Source):
             return Decoded(rejected="ignored_expressions")
         lowered = bare.lower()
         if lowered in ("new_user", "new_skel", "exit_user", "re-enter_user", "calib_start", "calib_fail"):
-            return Decoded(event=True) if params and isinstance(params[0], int) else Decoded(rejected="malformed")
+            return Decoded() if params and isinstance(params[0], int) else Decoded(rejected="malformed")
         if lowered == "lost_user":
             if not (params and isinstance(params[0], int) and not isinstance(params[0], bool)):
                 return Decoded(rejected="malformed")
-            return Decoded(lost_user=str(params[0]), event=True)
+            return Decoded(lost_user=str(params[0]))
         if self.profile is None:
             found = recognise(address, tags, lambda name: self._index(name) is not None)
             if found is None:
@@ -551,7 +556,7 @@ class OscSource(Source):
         if kind == "hands":
             if tags != "ss" or name not in ("Left", "Right"):
                 return Decoded(rejected="unknown_addresses")
-            return Decoded(user_end=user if name == "Right" else None, event=True)
+            return Decoded(user_end=user if name == "Right" else None)
         if tags not in ("fffs", "fff"):
             return Decoded(rejected="unknown_addresses")
         values = [float(v) for v in params[:3]]
@@ -659,6 +664,7 @@ class OscSource(Source):
             pending.orientations[index] = joint.orientation
         pending.seen.add(index)
         self.counts["joints"] += 1
+        self._last_joint_t = time.monotonic()
         return done
 
     def _end_user(self, user: str, lost: bool = False) -> list[Frame]:

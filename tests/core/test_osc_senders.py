@@ -82,7 +82,7 @@ def check_take(fixture: str, take_frames, got_frames, table) -> None:
         tl, tr = src.positions[V2["HandLeft"]], src.positions[V2["HandRight"]]
         if np.isfinite(hl).all() and np.isfinite(hr).all():
             assert np.sign(hl[0] - hr[0]) == np.sign(tl[0] - tr[0]), (fixture, k, "left/right swapped")
-    if fixture in CARRIES_STATES:
+    if fixture in CARRIES_STATES and len(take_frames) > 100:
         assert inferred_seen > 0, "the take must exercise inferred joints"
 
 
@@ -107,7 +107,26 @@ def test_sender_through_reader_with_auto(fixture, take):
     assert stats["profile"] == profile, stats
     assert stats["rejected"] == 0 and stats["malformed"] == 0, stats
     assert "OSC sender:" in source_status and stats["profile_title"].split(" (")[0] in source_status
+    if profile == "osceleton":  # the two OSCeleton outputs share their type tags: the line says so
+        assert "--osceleton-coords" in source_status
     check_take(fixture, take.frames, got, table)
+
+
+@pytest.mark.parametrize("fixture", sorted(SENDERS))
+def test_sender_through_reader_with_its_profile_named(fixture, take):
+    frames = take.frames[:30]
+    datagrams, table = SENDERS[fixture](frames)
+    profile = PROFILE_OF.get(fixture, fixture)
+    args = ["--source", "osc", "--osc-format", profile, "--joint-set", "kinect_v2", "--port", "0",
+            "--frame-gap", "0.5"]
+    with ReaderClient(args) as client:
+        assert client.wait_status("running", timeout=30), client.stats()
+        send_lockstep(client, datagrams, explicit_end=fixture in WITH_FRAME_END)
+        got = client.drain()
+        stats = _stats(client, "s")
+    assert client.header.meta["osc"]["profile"] == profile and stats["profile_why"] == "set by --osc-format"
+    assert stats["rejected"] == 0
+    check_take(fixture, frames, got, table)
 
 
 def test_sender_profiles_explicit_native_joint_sets(take):

@@ -35,7 +35,12 @@ from typing import Callable, Iterator
 
 import numpy as np
 
-from ...core.skeleton import INFERRED, NOT_TRACKED, TRACKED, Body, Frame, TakeHeader, joint_set
+try:  # python-osc comes with the add-on's wheels; without it the source says so when it opens
+    from pythonosc.osc_packet import OscPacket, ParseError
+except ImportError:
+    OscPacket = ParseError = None
+
+from ...core.skeleton import TRACKED, Body, Frame, TakeHeader, joint_set
 from ...errors import ConfigError, DeviceError
 from .base import Source
 from .osc_profiles import (AUTO_JOINT_SET, OSCELETON_NORMALISED_Z_MAX, PROFILES, STATE_WORDS, confidence_state,
@@ -308,11 +313,9 @@ class OscSource(Source):
     # ---------------------------------------------------------------- Source
 
     def open(self) -> TakeHeader:
-        try:
-            from pythonosc.osc_packet import OscPacket  # noqa: F401  (fail early, with a clear message)
-        except ImportError:
+        if OscPacket is None:
             raise DeviceError("the osc source needs the python-osc package; reinstall the add-on "
-                              "(its wheels carry it) or pip install python-osc") from None
+                              "(its wheels carry it) or pip install python-osc")
         # python-osc logs a warning on the root logger for every type tag it does not know; a sender of
         # garbage would flood stderr with them. The datagram is still counted here.
         logging.getLogger().addFilter(_drop_unhandled_type_warnings)
@@ -386,8 +389,6 @@ class OscSource(Source):
 
     def handle_datagram(self, data: bytes) -> list[Frame]:
         """Frames completed by one datagram; never raises for anything that arrives."""
-        from pythonosc.osc_packet import OscPacket, ParseError
-
         self.counts["datagrams"] += 1
         if len(data) > self.max_datagram:
             return self._reject("oversize")

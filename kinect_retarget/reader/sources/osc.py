@@ -239,8 +239,8 @@ class OscSource(Source):
     def add_arguments(cls, parser) -> None:
         parser.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
         parser.add_argument("--port", type=int, default=None,
-                            help="UDP port (default 7000 for NI mate, KinectV2-OSC and auto; 7110 for the "
-                                 "OSCeleton family and Nuitrack)")
+                            help="UDP port (default 7000 for NI mate and auto, 12345 for KinectV2-OSC, 7110 for "
+                                 "the OSCeleton family and Nuitrack)")
         parser.add_argument("--osc-format", choices=FORMATS, default="auto",
                             help="sender profile (see docs/DEVICES.md); auto recognises it from the first frame")
         parser.add_argument("--joint-set", choices=("openni_15", "kinect_v2", "kinect_v1"), default=None,

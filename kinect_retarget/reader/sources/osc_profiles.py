@@ -102,9 +102,10 @@ PROFILES: dict[str, SenderProfile] = {p.key: p for p in (
         type_tags="fffs (x, y, z, Tracked|Inferred|NotTracked); older versions fff; hands ss (state, confidence)",
         units="metres", axes="Kinect camera space as the SDK gives it",
         confidence="the tracking state string", frame_end="/bodies/<id>/hands/Right ends each body",
-        source="microcosm/KinectV2-OSC: Model/Network/MessageBuilder.cs, Model/Network/BodySender.cs",
-        setting="KinectV2-OSC: the IP and port fields in its window (no default port in the source)",
-        port=7000, joint_set="kinect_v2"),
+        source="microcosm/KinectV2-OSC: Model/Network/MessageBuilder.cs, Model/Network/BodySender.cs, "
+               "Properties/Resources.resx (PortNumber 12345, IpAddressFileName ip.txt)",
+        setting="KinectV2-OSC: port 12345 by default, destination IPs in its ip.txt",
+        port=12345, joint_set="kinect_v2"),
     SenderProfile(
         key="nuitrack", title="Nuitrack (nuitrack-osceleton)",
         address="/joint, one OSC bundle per skeleton per frame",

@@ -90,7 +90,8 @@ def test_oversize_datagram_is_dropped_and_counted():
 
 def test_users_per_frame_are_capped():
     src = source("--osc-format", "osceleton", "--max-users", "6")
-    msgs = [message("/joint", ("head", "s"), (u, "i"), (0.5, "f"), (0.5, "f"), (2.0, "f")) for u in range(40)]
+    msgs = [message("/joint", (name, "s"), (u, "i"), (0.5, "f"), (0.5, "f"), (2.0, "f"))
+            for u in range(40) for name in ("head", "neck")]
     frames = []
     for m in msgs:
         frames += src.handle_datagram(m)

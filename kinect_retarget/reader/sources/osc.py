@@ -295,6 +295,7 @@ class OscSource(Source):
         self._closed = threading.Event()
         self._users: dict[str, _UserFrame] = {}
         self._previous_users: set[str] = set()
+        self._over_cap: set[str] = set()
         self._seq = 0
         self._t0 = 0.0
         self._last_joint_t = 0.0
@@ -599,8 +600,10 @@ class OscSource(Source):
         if len(params) > 5:
             confidence = float(params[5])
             state = confidence_state(confidence)
-        coords = self._osceleton_coords
+        coords = "mm" if len(params) > 5 else self._osceleton_coords  # -xb/-xg (with confidence) are raw mm
         if coords == "auto":
+            if values[2] == 0.0:
+                return Decoded(rejected="out_of_range")  # a joint at the lens: no size to tell the form by
             coords = "normalised" if abs(values[2]) < OSCELETON_NORMALISED_Z_MAX else "mm"
             self._osceleton_coords = coords
         if coords == "normalised":
@@ -652,7 +655,9 @@ class OscSource(Source):
             pending = None
         if pending is None:
             if len(self._users) >= self.max_users:
-                self.counts["users_over_cap"] += 1
+                if joint.user not in self._over_cap:  # counted once per user and frame
+                    self._over_cap.add(joint.user)
+                    self.counts["users_over_cap"] += 1
                 return done
             n = len(self.joint_set)
             pending = _UserFrame(positions=np.full((n, 3), np.nan), states=np.zeros(n, dtype=np.int8))
@@ -687,6 +692,7 @@ class OscSource(Source):
         """The frame of every user with at least one joint since the last one; None if there is none."""
         users = {u: f for u, f in self._users.items() if f.seen}
         self._users = {}
+        self._over_cap = set()
         if not users:
             return None
         self._previous_users = set(users)

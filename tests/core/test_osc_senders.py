@@ -76,8 +76,12 @@ def check_take(fixture: str, take_frames, got_frames, table) -> None:
                 assert body.states[i] == TRACKED
         head = body.positions[V2["Head"]]
         pelvis = (body.positions[V2["HipLeft"]] + body.positions[V2["HipRight"]]) / 2
-        if src.states[V2["Head"]] == TRACKED or fixture != "nuitrack":  # a joint the sender dropped is NaN
+        if np.isfinite(head).all() and np.isfinite(pelvis).all():
             assert head[1] > pelvis[1], (fixture, k, "upside down")
+        else:  # only a joint the sender drops (not tracked; for Nuitrack also inferred) may be missing
+            assert fixture not in CARRIES_STATES, (fixture, k)
+            needed = [src.states[V2[j]] for j in ("Head", "HipLeft", "HipRight")]
+            assert min(needed) < TRACKED, (fixture, k, needed)
         hl, hr = body.positions[V2["HandLeft"]], body.positions[V2["HandRight"]]
         tl, tr = src.positions[V2["HandLeft"]], src.positions[V2["HandRight"]]
         if np.isfinite(hl).all() and np.isfinite(hr).all():

@@ -19,21 +19,25 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     t = sub.add_parser("train", help="train a model on a manifest of labelled takes")
     t.add_argument("--data", required=True, type=Path, help="manifest JSON (SPEC §10)")
     t.add_argument("--out", required=True, type=Path, help="model file (.npz)")
-    t.add_argument("--window", type=float, default=actions.WindowConfig.length, help="window length, s")
-    t.add_argument("--hop", type=float, default=actions.WindowConfig.hop, help="window step, s")
-    t.add_argument("--C", type=float, default=10.0, help="SVM regularisation")
-    t.add_argument("--min-vote-share", type=float, default=0.6,
-                   help="share of one-vs-one votes the winner needs, else 'none of these'")
-    e = sub.add_parser("eval", help="accuracy and confusion of a model on a manifest")
+    _training_options(t)
+    t.add_argument("--subjects", metavar="S1,S2", help="train only on the entries of these subjects")
+    e = sub.add_parser("eval", help="accuracy, per-class recall and confusion of a model on a manifest")
     e.add_argument("--model", required=True, type=Path)
     e.add_argument("--data", required=True, type=Path)
-    e.add_argument("--json", type=Path, help="write accuracy, labels, confusion as JSON")
+    e.add_argument("--json", type=Path, help="write accuracy, recall, labels, confusion as JSON")
     e.add_argument("--no-reject", action="store_true", help="count every window, never 'none of these'")
+    e.add_argument("--subjects", metavar="S1,S2", help="evaluate only the entries of these subjects")
+    e.add_argument("--per", choices=("window", "entry"), default="window",
+                   help="score every window (default) or one label per manifest entry (its windows' vote)")
     c = sub.add_parser("cv", help="cross-validation that never splits a take or source stretch")
     c.add_argument("--data", required=True, type=Path)
     c.add_argument("--by", choices=("group", "subject"), default="group",
                    help="what may not be on both sides: the source stretch (default) or the subject")
     c.add_argument("--folds", type=int, default=2)
+    c.add_argument("--per", choices=("window", "entry"), default="window",
+                   help="score every held-out window (default) or one label per manifest entry")
+    c.add_argument("--subjects", metavar="S1,S2", help="cross-validate only the entries of these subjects")
+    _training_options(c)
     c.add_argument("--json", type=Path)
     r = sub.add_parser("predict", help="label the stretches of a take")
     r.add_argument("--model", required=True, type=Path)
@@ -42,38 +46,66 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     r.add_argument("--json", type=Path)
 
 
+def _training_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--window", type=float, default=actions.WindowConfig.length, help="window length, s")
+    p.add_argument("--hop", type=float, default=actions.WindowConfig.hop, help="window step, s")
+    p.add_argument("--C", type=float, default=10.0, help="SVM regularisation")
+    p.add_argument("--gamma-factor", type=float, default=0.3,
+                   help="RBF width: gamma = factor / features on standardised features (1 = scikit-learn 'scale')")
+    p.add_argument("--augment", type=int, default=0, metavar="N",
+                   help="N varied copies of every training window (time warp, trim, turn, size; mirror where "
+                        "the manifest entry allows it)")
+    p.add_argument("--min-vote-share", type=float, default=0.6,
+                   help="share of one-vs-one votes the winner needs, else 'none of these'")
+
+
+def _config(args) -> actions.WindowConfig:
+    if args.window <= 0 or args.hop <= 0:
+        raise ConfigError("--window and --hop must be positive seconds")
+    if args.augment < 0:
+        raise ConfigError("--augment must be 0 or more copies")
+    return actions.WindowConfig(length=args.window, hop=args.hop)
+
+
+def _train_kwargs(args) -> dict:
+    return {"C": args.C, "gamma_factor": args.gamma_factor, "min_vote_share": args.min_vote_share}
+
+
 def run(args: argparse.Namespace) -> int:
     return {"train": _train, "eval": _eval, "cv": _cv, "predict": _predict}[args.action](args)
 
 
-def _dataset(path: Path, config: actions.WindowConfig):
-    from ..io.manifest import build_dataset, read_manifest
+def _dataset(path: Path, config: actions.WindowConfig, subjects: str | None = None, augment: int = 0):
+    from ..io.manifest import build_dataset, read_manifest, select_subjects
 
-    return build_dataset(read_manifest(path), config)
+    return build_dataset(select_subjects(read_manifest(path), subjects), config, augment=augment)
 
 
 def _train(args) -> int:
-    if args.window <= 0 or args.hop <= 0:
-        raise ConfigError("--window and --hop must be positive seconds")
-    config = actions.WindowConfig(length=args.window, hop=args.hop)
+    config = _config(args)
     t0 = time.perf_counter()
-    ds = _dataset(args.data, config)
-    model = actions.train(ds.features, ds.labels, config=config, C=args.C, min_vote_share=args.min_vote_share,
-                          meta={"manifest": str(args.data), "windows": int(len(ds.labels))})
+    ds = _dataset(args.data, config, args.subjects, args.augment)
+    real = ~ds.augmented
+    model = actions.train(ds.features, ds.labels, config=config, references=real, **_train_kwargs(args),
+                          meta={"manifest": str(args.data), "windows": int(real.sum()), "augment": args.augment,
+                                "subjects": args.subjects})
     model.save(args.out)
-    counts = {str(k): int(v) for k, v in zip(*np.unique(ds.labels, return_counts=True))}
-    print(f"trained on {len(ds.labels)} windows of {len(counts)} actions in {time.perf_counter() - t0:.1f} s "
-          f"-> {args.out}")
+    counts = {str(k): int(v) for k, v in zip(*np.unique(ds.labels[real], return_counts=True))}
+    extra = f" (+{int(ds.augmented.sum())} augmented)" if args.augment else ""
+    print(f"trained on {int(real.sum())} windows{extra} of {len(counts)} actions in "
+          f"{time.perf_counter() - t0:.1f} s -> {args.out}")
     for k, v in counts.items():
         print(f"  {k:20s} {v:5d} windows")
     return 0
 
 
-def report(true: np.ndarray, pred: list, labels: list[str]) -> dict:
-    """Accuracy over every window (a rejected window counts as wrong) and the confusion matrix.
+def report(true: np.ndarray, pred: list, labels: list[str], unit: str = "windows") -> dict:
+    """Accuracy over every window or entry (a rejection counts as wrong), per-class recall and the confusion.
 
-    ``confusion[i][j]`` counts windows of ``labels[i]`` predicted as ``labels[j]``;
-    the last column counts rejections ("none").
+    ``confusion[i][j]`` counts items of ``labels[i]`` predicted as ``labels[j]``;
+    the last column counts rejections ("none"). ``recall[label]`` is the share
+    of that label's items predicted as it; ``accepted_accuracy`` the share of
+    accepted items that are right.
     """
     index = {l: i for i, l in enumerate(labels)}
     conf = np.zeros((len(labels), len(labels) + 1), dtype=int)
@@ -81,16 +113,36 @@ def report(true: np.ndarray, pred: list, labels: list[str]) -> dict:
         conf[index[str(t)], index.get(p, len(labels)) if p is not None else len(labels)] += 1
     correct = int(sum(str(t) == p for t, p in zip(true, pred)))
     rejected = int(sum(p is None for p in pred))
+    rows = conf.sum(1)
+    recall = {l: (float(conf[i, i] / rows[i]) if rows[i] else None) for i, l in enumerate(labels)}
+    accepted = len(true) - rejected
     return {"accuracy": correct / max(len(true), 1), "labels": labels, "columns": labels + ["none"],
-            "confusion": conf.tolist(), "windows": int(len(true)), "rejected": rejected}
+            "confusion": conf.tolist(), "recall": recall, "unit": unit, "windows": int(len(true)),
+            "rejected": rejected, "accepted_accuracy": correct / accepted if accepted else None}
+
+
+def entry_predictions(model: actions.ActionModel, ds, *, reject: bool = True):
+    """``(entry ids, true labels, predicted labels)``: one label per manifest entry, the vote of its windows."""
+    real = ~ds.augmented
+    pred, _, _ = model.predict(ds.features[real], reject=reject)
+    ids, true, out = [], [], []
+    for e in np.unique(ds.entries[real]):
+        sel = ds.entries[real] == e
+        ids.append(int(e))
+        true.append(str(ds.labels[real][sel][0]))
+        out.append(actions.vote([p for p, s in zip(pred, sel) if s]))
+    return ids, np.array(true), out
 
 
 def _print_report(rep: dict) -> None:
-    print(f"accuracy {rep['accuracy'] * 100:.1f} % on {rep['windows']} windows ({rep['rejected']} rejected)")
+    print(f"accuracy {rep['accuracy'] * 100:.1f} % on {rep['windows']} {rep.get('unit', 'windows')} "
+          f"({rep['rejected']} rejected)")
     width = max(len(l) for l in rep["columns"])
     print(" " * (width + 1) + " ".join(f"{c[:6]:>6s}" for c in rep["columns"]))
     for lab, row in zip(rep["labels"], rep["confusion"]):
-        print(f"{lab:>{width}s} " + " ".join(f"{v:6d}" for v in row))
+        r = rep.get("recall", {}).get(lab)
+        print(f"{lab:>{width}s} " + " ".join(f"{v:6d}" for v in row)
+              + (f"   recall {r * 100:5.1f} %" if r is not None else ""))
 
 
 def _write_json(path: Path | None, data: dict) -> None:
@@ -101,10 +153,14 @@ def _write_json(path: Path | None, data: dict) -> None:
 
 def _eval(args) -> int:
     model = actions.ActionModel.load(args.model)
-    ds = _dataset(args.data, model.config)
-    pred, _, _ = model.predict(ds.features, reject=not args.no_reject)
+    ds = _dataset(args.data, model.config, args.subjects)
     labels = sorted(set(map(str, model.classes)) | set(map(str, ds.labels)))
-    rep = report(ds.labels, pred, labels)
+    if args.per == "entry":
+        _ids, true, pred = entry_predictions(model, ds, reject=not args.no_reject)
+        rep = report(true, pred, labels, unit="entries")
+    else:
+        pred, _, _ = model.predict(ds.features, reject=not args.no_reject)
+        rep = report(ds.labels, pred, labels)
     _print_report(rep)
     _write_json(args.json, rep)
     return 0
@@ -126,31 +182,61 @@ def fold_of(labels: np.ndarray, groups: np.ndarray, folds: int) -> np.ndarray:
     return out
 
 
-def cross_validate(ds, *, by: str = "group", folds: int = 2, config=actions.WindowConfig()) -> dict:
-    keys = ds.groups if by == "group" else ds.subjects
-    fold = fold_of(ds.labels, keys, folds)
+def subject_fold_of(labels: np.ndarray, subjects: np.ndarray, folds: int) -> np.ndarray:
+    """Fold of every window by subject: every subject's windows in one fold for all labels (dealt in name order).
+
+    Windows of a label that a single subject performed are train-only (-1).
+    """
+    order = {s: k % folds for k, s in enumerate(sorted(set(subjects)))}
+    out = np.array([order[s] for s in subjects], dtype=int)
+    for lab in np.unique(labels):
+        sel = labels == lab
+        if len(set(subjects[sel])) < 2:
+            out[sel] = -1
+    return out
+
+
+def cross_validate(ds, *, by: str = "group", folds: int = 2, config=actions.WindowConfig(), per: str = "window",
+                   **train_kwargs) -> dict:
+    """Held-out predictions of ``folds`` models, never putting one group (or subject) on both sides.
+
+    Augmented windows of the training side train; only real windows are tested.
+    ``per="entry"`` scores one label per manifest entry (the vote of its windows).
+    """
+    if by == "group":
+        fold = fold_of(ds.labels, ds.groups, folds)
+    else:
+        fold = subject_fold_of(ds.labels, ds.subjects, folds)
     true, pred = [], []
     for k in range(folds):
         test = fold == k
         if not test.any():
             continue
-        model = actions.train(ds.features[~test], ds.labels[~test], config=config)
-        p, _, _ = model.predict(ds.features[test])
-        true += list(ds.labels[test])
-        pred += p
+        train_part = ds.subset(~test)
+        model = actions.train(train_part.features, train_part.labels, config=config,
+                              references=~train_part.augmented, **train_kwargs)
+        held = ds.subset(test & ~ds.augmented)
+        if per == "entry":
+            _ids, t, p = entry_predictions(model, held)
+        else:
+            t = held.labels
+            p, _, _ = model.predict(held.features)
+        true += list(t)
+        pred += list(p)
     evaluable = sorted(set(ds.labels[fold >= 0]))
-    rep = report(np.array(true), pred, evaluable)
+    rep = report(np.array(true), pred, evaluable, unit="entries" if per == "entry" else "windows")
     rep["train_only"] = sorted(set(map(str, ds.labels)) - set(evaluable))
     rep["split"] = by
+    rep["folds"] = folds
     return rep
 
 
 def _cv(args) -> int:
     if args.folds < 2:
         raise ConfigError("--folds must be at least 2")
-    config = actions.WindowConfig()
-    ds = _dataset(args.data, config)
-    rep = cross_validate(ds, by=args.by, folds=args.folds, config=config)
+    config = _config(args)
+    ds = _dataset(args.data, config, args.subjects, args.augment)
+    rep = cross_validate(ds, by=args.by, folds=args.folds, config=config, per=args.per, **_train_kwargs(args))
     _print_report(rep)
     if rep["train_only"]:
         print("not evaluable (one independent take/stretch only, so never tested): " + ", ".join(rep["train_only"]))

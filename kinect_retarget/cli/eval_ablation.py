@@ -9,7 +9,12 @@
 * ``coach`` — repetition counts, score spread, view independence and wrong
   executions (``kinect_retarget.evaluation.coach_eval``).
 * ``actions`` — the classifier's cross-validation on the committed manifest,
-  never splitting a take or a source stretch.
+  never splitting a take or a source stretch, and how many windows of motions
+  it was not trained on it rejects.
+* ``classifier_msr`` — cross-subject accuracy on the real Kinect v1 skeletons
+  of MSR Action3D (``../shared/data/msr_action3d``; skipped without it): one
+  label per file, odd subjects train and even subjects test, 5-fold by
+  subject, and an ablation of what each feature and training change adds.
 """
 
 from __future__ import annotations
@@ -199,4 +204,124 @@ def section_actions(ctx: EvalContext) -> SectionResult:
         lines.append(f"| {lab} | " + " | ".join(str(v) for v in row) + " |")
     lines.append("not evaluable (a single take or stretch, train only): " + ", ".join(rep["train_only"]))
     rep["accepted_accuracy"] = float(no_reject)
+    unknown = unknown_rejection(ds)
+    lines.append(f"unknown motions: {unknown['rejected']} of {unknown['windows']} windows "
+                 f"({unknown['share'] * 100:.1f} %) rejected, five models each trained without three of the "
+                 f"{len(set(ds.labels))} actions and shown those")
+    rep["unknown"] = unknown
     return SectionResult("\n".join(lines), rep)
+
+
+def unknown_rejection(ds, **train_kwargs) -> dict:
+    """Share of windows of actions a model was not trained on that it rejects.
+
+    The actions (sorted by name) are dealt into five sets of three
+    (``labels[k::5]``); each model trains without one set and is shown its windows.
+    """
+    from ..core import actions
+
+    labels = sorted(set(map(str, ds.labels)))
+    rejected = total = 0
+    per_set = []
+    for k in range(5):
+        unseen = labels[k::5]
+        out = np.isin(ds.labels, unseen)
+        model = actions.train(ds.features[~out], ds.labels[~out], **train_kwargs)
+        pred, _, _ = model.predict(ds.features[out])
+        r = sum(p is None for p in pred)
+        per_set.append({"unseen": unseen, "rejected": int(r), "windows": int(out.sum())})
+        rejected += r
+        total += int(out.sum())
+    return {"rejected": int(rejected), "windows": int(total), "share": rejected / max(total, 1), "sets": per_set}
+
+
+MSR_FOLDER = "msr_action3d"
+MSR_MANIFEST = "actions/msr_action3d.json"
+MSR_TRAIN, MSR_TEST = ("s01", "s03", "s05", "s07", "s09"), ("s02", "s04", "s06", "s08", "s10")
+MSR_SETTINGS = {"window": 4.0, "augment": 4, "C": 10.0, "gamma_factor": 0.1}
+"""Window, augmentation and SVM settings for MSR Action3D, chosen by 5-fold cross-validation over the odd
+(training) subjects only (window 2.5/3/4 s, C 10/30, gamma factor 0.1/0.3); the even subjects never took part."""
+
+
+def _msr_rows():
+    """(name, window s, augment copies, mirror, feature groups, feature options, svm kwargs) of the ablation."""
+    from ..core import actions
+
+    every = actions.FEATURE_GROUPS
+    old = ("stats", "descriptors")
+    s = MSR_SETTINGS
+    tuned = {"C": s["C"], "gamma_factor": s["gamma_factor"]}
+    return (
+        ("features before this change (statistics + descriptors), 1.5 s", 1.5, 0, False, old, {}, {}),
+        ("+ thirds and joint angles", 1.5, 0, False, every, {}, {}),
+        ("+ RBF width tuned by CV on odd subjects", 1.5, 0, False, every, {}, tuned),
+        (f"+ window {s['window']:g} s (whole action)", s["window"], 0, False, every, {}, tuned),
+        (f"+ time warp / trim / turn / size augmentation x{s['augment']} (final)", s["window"], s["augment"], False,
+         every, {}, tuned),
+        ("final without size normalisation", s["window"], s["augment"], False, every, {"normalise_size": False},
+         tuned),
+        ("final without facing normalisation", s["window"], s["augment"], False, every,
+         {"normalise_facing": False}, tuned),
+        ("final + mirrored copies (left-handed performers)", s["window"], s["augment"], True, every, {}, tuned),
+    )
+
+
+def msr_split_accuracy(ds, train_subjects, test_subjects, groups=None, **train_kwargs):
+    """``(report, model)``: one label per file of the test subjects from a model of the train subjects."""
+    from ..core import actions
+    from .classify import entry_predictions, report
+
+    cols = None
+    if groups is not None:
+        names = actions.feature_names()
+        cols = np.array([i for i, n in enumerate(names) if actions.feature_group(n) in groups])
+    train_part = ds.subset(np.isin(ds.subjects, train_subjects))
+    test_part = ds.subset(np.isin(ds.subjects, test_subjects) & ~ds.augmented)
+    if cols is not None and len(cols) < ds.features.shape[1]:
+        train_part.features = train_part.features[:, cols]
+        test_part.features = test_part.features[:, cols]
+    model = actions.train(train_part.features, train_part.labels, references=~train_part.augmented, **train_kwargs)
+    _ids, true, pred = entry_predictions(model, test_part)
+    return report(true, pred, sorted(set(true)), unit="files"), model
+
+
+@register_section("classifier_msr", "action classifier across people: MSR Action3D (real Kinect v1), odd subjects "
+                                    "train, even test; 5-fold by subject; ablation")
+def section_classifier_msr(ctx: EvalContext) -> SectionResult:
+    from ..core import actions
+    from ..io.manifest import build_dataset, read_manifest
+    from .classify import cross_validate
+
+    folder = ctx.samples.parent.parent / "shared" / "data" / MSR_FOLDER
+    manifest = ctx.samples / MSR_MANIFEST
+    if not folder.is_dir():
+        return SectionResult("", skipped=f"{folder} is not present (MSR Action3D is research-only data kept in "
+                                         f"../shared, never in the repository)")
+    entries = read_manifest(manifest)
+    lines = ["| change | odd→even files correct | rejected |", "|---|---|---|"]
+    rows = []
+    cache: dict = {}
+    final_rep = final_ds = None
+    for name, window, aug, mirror, groups, opts, svm in _msr_rows():
+        key = (window, aug, mirror, tuple(sorted(opts.items())))
+        if key not in cache:
+            cache[key] = build_dataset(entries, actions.WindowConfig(length=window), augment=aug, mirror=mirror,
+                                       feature_options=opts)
+        ds = cache[key]
+        rep, _model = msr_split_accuracy(ds, MSR_TRAIN, MSR_TEST, groups=groups, **svm)
+        rows.append({"change": name, "accuracy": rep["accuracy"], "rejected": rep["rejected"], "files": rep["windows"]})
+        lines.append(f"| {name} | {rep['accuracy'] * 100:.1f} % of {rep['windows']} | {rep['rejected']} |")
+        if "(final)" in name:
+            final_rep, final_ds = rep, ds
+    s = MSR_SETTINGS
+    config = actions.WindowConfig(length=s["window"])
+    cv = cross_validate(final_ds, by="subject", folds=5, config=config, per="entry", C=s["C"],
+                        gamma_factor=s["gamma_factor"])
+    out = [f"odd subjects train, even test (final settings: {s['window']:g} s window, x{s['augment']} augmentation, "
+           f"C {s['C']:g}, gamma factor {s['gamma_factor']:g}): {final_rep['accuracy'] * 100:.1f} % of "
+           f"{final_rep['windows']} files ({final_rep['rejected']} rejected); plain SVM baseline 81.1 %",
+           "recall: " + ", ".join(f"{k} {v * 100:.0f} %" for k, v in final_rep["recall"].items()),
+           f"5-fold by subject (all ten): {cv['accuracy'] * 100:.1f} % of {cv['windows']} files "
+           f"({cv['rejected']} rejected)", "", *lines]
+    return SectionResult("\n".join(out), {"odd_even": final_rep, "cv_by_subject": cv, "ablation": rows,
+                                          "settings": s})

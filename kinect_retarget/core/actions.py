@@ -35,7 +35,7 @@ from ..errors import ModelError
 from .skeleton import J, MIRROR, TRACKED
 
 MODEL_FORMAT = "kinect_retarget.actions"
-MODEL_VERSION = 1
+MODEL_VERSION = 2  # 2: per-second speeds, thirds, angle signals (509 features)
 
 FEATURE_JOINTS = (
     "SpineBase", "SpineMid", "SpineShoulder", "Head",
@@ -101,29 +101,82 @@ def resample(times: np.ndarray, positions: np.ndarray, samples: int) -> np.ndarr
     return out.reshape(samples, *positions.shape[1:])
 
 
-def window_features(times: np.ndarray, positions: np.ndarray, samples: int = 24) -> np.ndarray:
-    """Feature vector ``(D,)`` of one window: ``times (F,)`` s, canonical ``positions (F, 25, 3)`` world metres."""
-    p = resample(np.asarray(times, float), _fill(np.asarray(positions, float)), samples)  # (S, 16, 3)
+ANGLE_SIGNALS = (
+    "trunk_lean",
+    *(f"{side}.{what}" for side in ("Left", "Right")
+      for what in ("shoulder", "elbow", "hip", "knee", "forearm_up",
+                   "hand_x", "hand_y", "hand_z", "foot_x", "foot_y", "foot_z")),
+)
+"""Per-frame signals that depend on the pose, not the performer's size: joint angles (radians) and the
+hands and feet relative to their shoulder and hip (torso lengths, body frame)."""
+PYRAMID = 3  # the window's thirds: where in the window a pose happens (order, not only spread)
+FEATURE_GROUPS = ("stats", "pyramid", "angles", "angle_pyramid", "descriptors")
+
+
+def _angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    na, nb = np.linalg.norm(a, axis=-1), np.linalg.norm(b, axis=-1)
+    return np.arccos(np.clip((a * b).sum(-1) / np.maximum(na * nb, 1e-9), -1.0, 1.0))
+
+
+def angle_signals(body: np.ndarray) -> np.ndarray:
+    """``ANGLE_SIGNALS`` ``(S, 23)`` of a body-frame window ``(S, 16, 3)`` (facing −Y, +Z up, torso units)."""
+    j = {n: body[:, i] for i, n in enumerate(FEATURE_JOINTS)}
+    spine = j["SpineShoulder"] - j["SpineBase"]
+    up = np.array([0.0, 0.0, 1.0])
+    out = [_angle(spine, up)]
+    for side in ("Left", "Right"):
+        upper, fore = j["Elbow" + side] - j["Shoulder" + side], j["Hand" + side] - j["Elbow" + side]
+        thigh, shin = j["Knee" + side] - j["Hip" + side], j["Foot" + side] - j["Knee" + side]
+        hand = j["Hand" + side] - j["Shoulder" + side]
+        foot = j["Foot" + side] - j["Hip" + side]
+        out += [_angle(upper, -spine), _angle(upper, fore), _angle(thigh, -spine), _angle(thigh, shin),
+                _angle(fore, up), hand[:, 0], hand[:, 1], hand[:, 2], foot[:, 0], foot[:, 1], foot[:, 2]]
+    return np.stack(out, axis=1)
+
+
+def window_features(times: np.ndarray, positions: np.ndarray, samples: int = 24, *,
+                    normalise_size: bool = True, normalise_facing: bool | str = True) -> np.ndarray:
+    """Feature vector ``(D,)`` of one window: ``times (F,)`` s, canonical ``positions (F, 25, 3)`` world metres.
+
+    The window is resampled to ``samples`` instants over its own duration, so a
+    window of any length (a stretch shorter than the model's window too) gives
+    the same layout; speeds are per second. ``normalise_size`` and
+    ``normalise_facing`` exist for the ablation (docs/EVALUATION.md §6); the
+    classifier always uses both.
+    """
+    times = np.asarray(times, float)
+    p = resample(times, _fill(np.asarray(positions, float)), samples)  # (S, 16, 3)
     hip_l, hip_r = FEATURE_JOINTS.index("HipLeft"), FEATURE_JOINTS.index("HipRight")
     sh_l, sh_r = FEATURE_JOINTS.index("ShoulderLeft"), FEATURE_JOINTS.index("ShoulderRight")
     hip_yaw = np.unwrap(_yaw(p[:, hip_l] - p[:, hip_r]))
     sh_yaw = np.unwrap(_yaw(p[:, sh_l] - p[:, sh_r]))
-    facing = float(np.median(hip_yaw) * 0.5 + np.median(sh_yaw) * 0.5)
+    if normalise_facing == "hips":
+        facing = float(np.median(hip_yaw))
+    elif normalise_facing == "shoulders":
+        facing = float(np.median(sh_yaw))
+    else:
+        facing = float(np.median(hip_yaw) * 0.5 + np.median(sh_yaw) * 0.5) if normalise_facing else 0.0
     c, s = np.cos(-facing), np.sin(-facing)
     rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
     pelvis = p[:, 0, :]
     torso = np.linalg.norm(p[:, 2] - p[:, 0], axis=-1)
-    size = float(np.median(torso)) if np.median(torso) > 1e-3 else 0.5
+    size = float(np.median(torso)) if np.median(torso) > 1e-3 and normalise_size else 0.5
     floor = float(np.min(p[:, :, 2]))
     origin = np.array([pelvis[:, 0].mean(), pelvis[:, 1].mean(), floor])
     body = ((p - origin) @ rot.T) / size  # window frame: facing −Y, floor at 0, torso lengths
     rel = body - body[:, :1, :] * np.array([1.0, 1.0, 0.0])  # each joint relative to the pelvis (x, y)
     rel[:, 0, :2] = body[:, 0, :2]  # the pelvis keeps its own travel
-    vel = np.diff(body, axis=0)
-    speed = np.linalg.norm(vel, axis=-1)  # (S-1, 16)
+    per_second = (samples - 1) / max(float(times[-1] - times[0]), 1e-3)
+    vel = np.diff(body, axis=0) * per_second
+    speed = np.linalg.norm(vel, axis=-1)  # (S-1, 16) torso lengths per second
     stats = np.concatenate([rel.mean(0), rel.std(0), rel.max(0) - rel.min(0), np.abs(vel).mean(0)], axis=-1)
+    thirds = np.array_split(np.arange(samples), PYRAMID)
+    pyramid = np.concatenate([(rel[k].mean(0) - rel.mean(0)).ravel() for k in thirds])
+    ang = angle_signals(body)
+    angles = np.concatenate([ang.mean(0), ang.std(0), ang.min(0), ang.max(0)])
+    angle_pyramid = np.concatenate([ang[k].mean(0) - ang.mean(0) for k in thirds])
 
-    energy = speed.sum(0)  # per joint
+    energy = speed.sum(0) / per_second  # per joint, torso lengths travelled
     total = energy.sum() + 1e-9
     e_l, e_r = energy[_HANDS[0]], energy[_HANDS[1]]
     hand_l, hand_r = rel[:, _HANDS[0]], rel[:, _HANDS[1]]
@@ -145,31 +198,120 @@ def window_features(times: np.ndarray, positions: np.ndarray, samples: int = 24)
                       .min(axis=1) > 0.15)),                           # both feet off the floor
         float(np.ptp(hip_yaw)),                                        # turning
         float(np.ptp(np.unwrap(sh_yaw - hip_yaw))),                    # torso twist
-        float(np.log1p(total)),                                        # how much moves at all
+        float(np.log1p(total)),                                        # how much moves at all (last)
     ])
-    return np.concatenate([stats.ravel(), descriptors])
+    return np.concatenate([stats.ravel(), pyramid, angles, angle_pyramid, descriptors])
 
 
 def feature_names() -> list[str]:
     names = [f"{j}.{stat}.{axis}" for j in FEATURE_JOINTS for stat in ("mean", "std", "range", "speed")
              for axis in "xyz"]
+    names += [f"{j}.third{k}.{axis}" for k in range(PYRAMID) for j in FEATURE_JOINTS for axis in "xyz"]
+    names += [f"{a}.{stat}" for stat in ("mean", "std", "min", "max") for a in ANGLE_SIGNALS]
+    names += [f"{a}.third{k}" for k in range(PYRAMID) for a in ANGLE_SIGNALS]
     return names + list(DESCRIPTORS)
 
 
-def windows(times: np.ndarray, positions: np.ndarray, config: WindowConfig = WindowConfig(),
-            start: float | None = None, end: float | None = None):
-    """Yield ``(t_start, t_end, features)`` for every full window between ``start`` and ``end`` seconds."""
+NOVELTY_GROUPS = ("stats", "descriptors")
+"""What the novelty gate compares: the per-joint statistics and descriptors, not the thirds and angles.
+Nearest-neighbour distances over all 509 features crowd together (every window is about as far from
+every other), so the gate measured there rejected far fewer unknown motions (docs/EVALUATION.md §6)."""
+
+
+def novelty_columns() -> np.ndarray:
+    """Indices of the ``NOVELTY_GROUPS`` columns of ``feature_names()``."""
+    return np.array([i for i, n in enumerate(feature_names()) if feature_group(n) in NOVELTY_GROUPS], dtype=np.intp)
+
+
+def feature_group(name: str) -> str:
+    """Which of ``FEATURE_GROUPS`` a ``feature_names()`` entry belongs to (for the ablation)."""
+    if name in DESCRIPTORS:
+        return "descriptors"
+    head = name.split(".")[0]
+    if head in FEATURE_JOINTS:
+        return "pyramid" if ".third" in name else "stats"
+    return "angle_pyramid" if ".third" in name else "angles"
+
+
+def window_frames(times: np.ndarray, positions: np.ndarray, config: WindowConfig = WindowConfig(),
+                  start: float | None = None, end: float | None = None, *, whole_if_short: bool = False):
+    """Yield ``(t_start, t_end, times, positions)`` of every full window between ``start`` and ``end`` seconds.
+
+    Only frames with a pelvis are handed out, and only windows where at least
+    60 % of the frames have one. With ``whole_if_short`` a stretch shorter than
+    one window (at least four frames) is handed out whole, so it still gets a label.
+    """
     times = np.asarray(times, float)
     lo = times[0] if start is None else max(start, times[0])
     hi = times[-1] if end is None else min(end, times[-1])
     t0 = lo
+    yielded = False
     while t0 + config.length <= hi + 1e-9:
         sel = (times >= t0 - 1e-9) & (times <= t0 + config.length + 1e-9)
         pos = positions[sel]
-        if sel.sum() >= 4 and np.isfinite(pos[:, J["SpineBase"]]).all(axis=-1).mean() > 0.6:
-            ok = np.isfinite(pos[:, J["SpineBase"]]).all(axis=-1)
-            yield t0, t0 + config.length, window_features(times[sel][ok], pos[ok], config.samples)
+        ok = np.isfinite(pos[:, J["SpineBase"]]).all(axis=-1)
+        if sel.sum() >= 4 and ok.mean() > 0.6:
+            yielded = True
+            yield t0, t0 + config.length, times[sel][ok], pos[ok]
         t0 += config.hop
+    if whole_if_short and not yielded:
+        sel = (times >= lo - 1e-9) & (times <= hi + 1e-9)
+        ok = sel & np.isfinite(positions[:, J["SpineBase"]]).all(axis=-1)
+        if ok.sum() >= 4:
+            yield lo, hi, times[ok], positions[ok]
+
+
+def windows(times: np.ndarray, positions: np.ndarray, config: WindowConfig = WindowConfig(),
+            start: float | None = None, end: float | None = None, *, whole_if_short: bool = False):
+    """Yield ``(t_start, t_end, features)`` for every window of ``window_frames``."""
+    for t0, t1, t, p in window_frames(times, positions, config, start, end, whole_if_short=whole_if_short):
+        yield t0, t1, window_features(t, p, config.samples)
+
+
+def stretch_windows(times: np.ndarray, positions: np.ndarray, config: WindowConfig = WindowConfig()):
+    """Features ``(N, D)`` of every full window of a stretch; a stretch shorter than one window is one window."""
+    feats = [f for _t0, _t1, f in windows(times, positions, config, whole_if_short=True)]
+    return np.array(feats).reshape(len(feats), -1) if feats else np.zeros((0, len(feature_names())))
+
+
+def vote(labels: Sequence[str | None]) -> str | None:
+    """One label for a stretch from its windows' labels: the most common accepted one (None if all rejected).
+
+    Ties go to the label whose first window came first.
+    """
+    accepted = [lab for lab in labels if lab is not None]
+    if not accepted:
+        return None
+    counts: dict[str, int] = {}
+    for lab in accepted:
+        counts[lab] = counts.get(lab, 0) + 1
+    return max(counts, key=lambda lab: (counts[lab], -accepted.index(lab)))
+
+
+def augment(times: np.ndarray, positions: np.ndarray, rng: np.random.Generator, *, mirror: bool = False):
+    """One randomly varied copy ``(times, positions)`` of a window, for training (speed and people vary).
+
+    Time is warped monotonically (the motion runs up to 15 % faster in one part
+    and slower in another, so the speed profile changes while the start and end
+    stay), up to 8 % is cut from either end, the body turns by up to ±20° about
+    the vertical and its size changes by ±10 %. With ``mirror`` the copy is done
+    with the other side (a left-handed performer) half of the time.
+    """
+    times, positions = np.asarray(times, float), np.asarray(positions, float)
+    span = times[-1] - times[0]
+    keep = (times >= times[0] + rng.uniform(0, 0.08) * span) & (times <= times[-1] - rng.uniform(0, 0.08) * span)
+    if keep.sum() >= 4:
+        times, positions = times[keep], positions[keep]
+    u = (times - times[0]) / max(times[-1] - times[0], 1e-6)
+    warped = u + rng.uniform(-0.15, 0.15) * np.sin(np.pi * u) / np.pi  # derivative 1 ± 0.15 > 0: monotone
+    times = times[0] + warped * (times[-1] - times[0])
+    a = np.radians(rng.uniform(-20.0, 20.0))
+    rot = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+    centre = np.nanmean(positions[:, J["SpineBase"]], axis=0) * np.array([1.0, 1.0, 0.0])
+    positions = ((positions - centre) @ rot.T) * rng.uniform(0.9, 1.1) + centre
+    if mirror and rng.random() < 0.5:
+        positions = mirror_positions(positions)
+    return times, positions
 
 
 # ---------------------------------------------------------------- the model
@@ -199,6 +341,7 @@ class ActionModel:
     train_features: np.ndarray          # (N, D) scaled, for novelty
     train_labels: np.ndarray            # (N,) int
     novelty_radius: np.ndarray          # (C,) scaled-space distance
+    novelty_columns: np.ndarray | None = None  # (K,) feature columns the novelty gate measures (None: all)
     config: WindowConfig = field(default_factory=WindowConfig)
     min_vote_share: float = 0.6
     min_energy: float = 0.0
@@ -243,7 +386,8 @@ class ActionModel:
         v = self.votes(x)
         winner = v.argmax(1)
         share = v.max(1) / max(len(self.classes) - 1, 1)
-        dist = np.sqrt(np.maximum(((x[:, None, :] - self.train_features[None]) ** 2).sum(-1), 0))  # (N, T)
+        xn = x if self.novelty_columns is None else x[:, self.novelty_columns]
+        dist = np.sqrt(np.maximum(((xn[:, None, :] - self.train_features[None]) ** 2).sum(-1), 0))  # (N, T)
         own = np.where(self.train_labels[None, :] == winner[:, None], dist, np.inf).min(1)
         novelty = own / np.maximum(self.novelty_radius[winner], 1e-9)
         confidence = share * np.clip(2.0 - novelty, 0.0, 1.0)
@@ -269,6 +413,8 @@ class ActionModel:
                  n_support=self.n_support.astype(np.int64), gamma=np.array(self.gamma),
                  train_features=self.train_features.astype(np.float32), train_labels=self.train_labels.astype(np.int64),
                  novelty_radius=self.novelty_radius,
+                 novelty_columns=(np.arange(self.mean.shape[0]) if self.novelty_columns is None
+                                  else self.novelty_columns).astype(np.int64),
                  window=np.array([self.config.length, self.config.hop, self.config.samples], dtype=float),
                  min_vote_share=np.array(self.min_vote_share), min_energy=np.array(self.min_energy),
                  feature_count=np.array(self.mean.shape[0]), meta=np.array(json.dumps(self.meta)))
@@ -304,7 +450,8 @@ class ActionModel:
             try:
                 arrays = {k: data[k] for k in ("classes", "mean", "scale", "support_vectors", "dual_coef",
                                                 "intercept", "n_support", "gamma", "train_features",
-                                                "train_labels", "novelty_radius", "window", "min_vote_share",
+                                                "train_labels", "novelty_radius", "novelty_columns", "window",
+                                                "min_vote_share",
                                                 "min_energy", "feature_count", "meta")}
             except KeyError as e:
                 raise ModelError(f"{path}: action model lacks {e}") from None
@@ -331,7 +478,10 @@ class ActionModel:
         check(a["dual_coef"].shape == (c - 1, sv.shape[0]), "dual coefficients")
         check(a["intercept"].shape == (c * (c - 1) // 2,), "intercepts")
         check(a["n_support"].shape == (c,) and int(a["n_support"].sum()) == sv.shape[0], "support counts")
-        check(a["train_features"].ndim == 2 and a["train_features"].shape[1] == d, "novelty references")
+        cols = a["novelty_columns"]
+        check(cols.ndim == 1 and cols.dtype.kind == "i" and len(cols) >= 1 and (cols >= 0).all() and (cols < d).all(),
+              "novelty columns")
+        check(a["train_features"].ndim == 2 and a["train_features"].shape[1] == len(cols), "novelty references")
         check(a["train_labels"].shape == (a["train_features"].shape[0],), "novelty labels")
         check(a["novelty_radius"].shape == (c,), "novelty radius")
         check(a["window"].shape == (3,), "window")
@@ -347,31 +497,45 @@ class ActionModel:
                    dual_coef=a["dual_coef"], intercept=a["intercept"], n_support=a["n_support"].astype(int),
                    gamma=float(a["gamma"]), train_features=a["train_features"],
                    train_labels=a["train_labels"].astype(int), novelty_radius=a["novelty_radius"],
+                   novelty_columns=cols.astype(np.intp),
                    config=WindowConfig(float(w[0]), float(w[1]), int(w[2])),
                    min_vote_share=float(a["min_vote_share"]), min_energy=float(a["min_energy"]),
                    meta=meta if isinstance(meta, dict) else {})
 
 
 def train(features: np.ndarray, labels: Sequence[str], *, config: WindowConfig = WindowConfig(),
-          C: float = 10.0, min_vote_share: float = 0.6, novelty_quantile: float = 0.98,
-          novelty_margin: float = 2.0, meta: dict | None = None) -> ActionModel:
-    """Fit the scaler and the SVM on ``features (N, D)`` with string ``labels (N,)``."""
+          C: float = 10.0, gamma_factor: float = 0.3, min_vote_share: float = 0.6,
+          novelty_quantile: float = 0.98, novelty_margin: float = 2.0, references: np.ndarray | None = None,
+          meta: dict | None = None) -> ActionModel:
+    """Fit the scaler and the SVM on ``features (N, D)`` with string ``labels (N,)``.
+
+    The RBF width is ``gamma_factor / D`` on standardised features
+    (scikit-learn's ``gamma="scale"`` when 1). ``references (N,)`` bool marks
+    the windows kept for the novelty gate and its radii (default: all);
+    augmented copies train the SVM but are left out of it, so the gate measures
+    distances to real windows and the model stays small.
+    """
     from sklearn.preprocessing import StandardScaler
     from sklearn.svm import SVC
 
     features = np.asarray(features, float)
     labels = np.asarray(labels, dtype=str)
+    refs = np.ones(len(labels), bool) if references is None else np.asarray(references, bool)
     classes = np.unique(labels)
     if len(classes) < 2:
         raise ModelError(f"training needs at least two actions; got {list(classes)}")
     scaler = StandardScaler().fit(features)
     scale = np.where(scaler.scale_ > 1e-9, scaler.scale_, 1.0)
     x = (features - scaler.mean_) / scale
-    svc = SVC(kernel="rbf", C=C, gamma="scale", decision_function_shape="ovo").fit(x, labels)
+    gamma = gamma_factor / (x.shape[1] * max(float(x.var()), 1e-12))
+    svc = SVC(kernel="rbf", C=C, gamma=gamma, decision_function_shape="ovo").fit(x, labels)
     y = np.searchsorted(classes, labels)
+    # A column subset (the ablation) measures novelty on all of its columns.
+    cols = novelty_columns() if x.shape[1] == len(feature_names()) else np.arange(x.shape[1])
+    xn = x[:, cols]
     radius = np.empty(len(classes))
     for k in range(len(classes)):
-        xi = x[y == k]
+        xi = xn[(y == k) & refs]
         if len(xi) < 2:
             radius[k] = 1.0
             continue
@@ -382,7 +546,8 @@ def train(features: np.ndarray, labels: Sequence[str], *, config: WindowConfig =
     return ActionModel(classes=classes, mean=scaler.mean_.copy(), scale=scale,
                        support_vectors=svc.support_vectors_.copy(), dual_coef=svc.dual_coef_.copy(),
                        intercept=svc.intercept_.copy(), n_support=svc.n_support_.astype(int),
-                       gamma=float(svc._gamma), train_features=x, train_labels=y, novelty_radius=radius,
+                       gamma=float(svc._gamma), train_features=xn[refs], train_labels=y[refs], novelty_radius=radius,
+                       novelty_columns=cols,
                        config=config, min_vote_share=min_vote_share,
                        min_energy=float(np.quantile(energy, 0.01) * 0.5), meta=dict(meta or {}))
 

@@ -1,7 +1,7 @@
 """Recording formats: ``read_take(path)`` opens any supported file as a ``Take``; ``FORMATS`` lists them.
 
 Each format lives in its own module (``krec``, ``ntu``, ``labanotation``,
-``keraal``, ``generic_csv``; ``bvh`` for optical mocap). The format is chosen
+``keraal``, ``msr_action3d``, ``generic_csv``; ``bvh`` for optical mocap). The format is chosen
 from the extension and, where an extension is shared (``.csv``, ``.txt``),
 by sniffing the first line. Nothing here imports bpy.
 """
@@ -36,6 +36,8 @@ FORMATS: dict[str, FormatInfo] = {f.key: f for f in (
     FormatInfo("generic_csv", (".csv",), "documented generic joint CSV (header of <Joint>_x/_y/_z/_s columns)",
                True),
     FormatInfo("keraal_kinect", (".txt",), "KERAAL Kinect v2 text (25 x position + quaternion x-y-z-w)", True),
+    FormatInfo("msr_action3d", (".txt",),
+               "MSR Action3D skeleton text (Kinect v1, 20 x (x, y, z, confidence) lines a frame, 15 fps)", False),
     FormatInfo("keraal_vicon", (".txt",),
                "KERAAL Vicon text (17 targets, mm): arrays by segment via keraal.read_keraal_vicon, not a Take",
                False),
@@ -54,7 +56,7 @@ def _first_line(path: Path) -> str:
 
 def sniff_format(path: str | os.PathLike) -> str:
     """The ``FORMATS`` key of a file, from its extension and first line; ``FormatError`` if unknown."""
-    from . import generic_csv, keraal, labanotation
+    from . import generic_csv, keraal, labanotation, msr_action3d
 
     path = Path(path)
     if not path.is_file():
@@ -82,8 +84,11 @@ def sniff_format(path: str | os.PathLike) -> str:
             return "keraal_kinect"
         if columns == keraal.VICON_COLUMNS:
             return "keraal_vicon"
-        raise FormatError(f"a .txt take must be KERAAL Kinect ({keraal.KINECT_COLUMNS} values a line) or Vicon "
-                          f"({keraal.VICON_COLUMNS}); this one has {columns}", path=path, line=1)
+        if msr_action3d.looks_like_msr(first):
+            return "msr_action3d"
+        raise FormatError(f"a .txt take must be KERAAL Kinect ({keraal.KINECT_COLUMNS} values a line), KERAAL Vicon "
+                          f"({keraal.VICON_COLUMNS}) or MSR Action3D ({msr_action3d.COLUMNS}); this one has {columns}",
+                          path=path, line=1)
     if first.lstrip().startswith("{") and '"krec"' in first:
         return "krec"  # a take file under another name
     known = sorted({e for f in FORMATS.values() for e in f.extensions})
@@ -116,6 +121,9 @@ def read_take(path: str | os.PathLike, *, format: str | None = None, **options) 
     if key == "keraal_kinect":
         from .keraal import read_keraal_kinect
         return read_keraal_kinect(path, **options)
+    if key == "msr_action3d":
+        from .msr_action3d import read_msr_action3d
+        return read_msr_action3d(path, **options)
     if key == "keraal_vicon":
         raise FormatError("a KERAAL Vicon file holds 17 rigid-body targets, not a Kinect body; read it with "
                           "kinect_retarget.io.keraal.read_keraal_vicon (it is ground truth for evaluation)",

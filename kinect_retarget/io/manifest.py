@@ -10,7 +10,9 @@ keys of our own: ``body`` (which body of a multi-body take, by order of first
 appearance, default 0) and ``simulate`` — for a BVH file, the options of
 ``core.simulator.simulate_bvh`` (camera_yaw_deg, seed, …) plus ``speed`` (a
 time scale: 1.25 plays the motion 25 % faster), so labelled Kinect-like data
-can be made from optical mocap without committing the generated takes.
+can be made from optical mocap without committing the generated takes; and
+``mirror`` (true: the action means the same done with the other side, so
+training may add mirrored copies; default false).
 
 Windows of one entry share a *group*: the take plus its source stretch. Splits
 never put one group on both sides.
@@ -44,6 +46,7 @@ class Entry:
     body: int = 0
     simulate: dict | None = None
     index: int = 0
+    mirror: bool = False
 
     @property
     def group(self) -> str:
@@ -83,10 +86,16 @@ def read_manifest(path: str | Path) -> list[Entry]:
         body = e.get("body", 0)
         if not isinstance(body, int) or body < 0:
             raise FormatError(f"{where}: 'body' must be a body number >= 0", path=path)
+        mirror = e.get("mirror", False)
+        if not isinstance(mirror, bool):
+            raise FormatError(f"{where}: 'mirror' must be true or false", path=path)
+        subject = e.get("subject")
+        if subject is not None and not isinstance(subject, str):
+            raise FormatError(f"{where}: 'subject' must be a string", path=path)
         f = (path.parent / e["file"]).resolve()
         if not f.is_file():
             raise FormatError(f"{where}: take {e['file']} not found (paths are relative to the manifest)", path=path)
-        entries.append(Entry(f, e["label"], start, end, e.get("subject"), body, sim, i))
+        entries.append(Entry(f, e["label"], start, end, subject, body, sim, i, mirror))
     return entries
 
 
@@ -134,30 +143,68 @@ def entry_arrays(e: Entry):
 
 @dataclass
 class Dataset:
-    """Window features with their labels, groups (source stretches) and subjects."""
+    """Window features with their labels, groups (source stretches), subjects and manifest entries.
+
+    ``augmented`` marks the varied copies ``build_dataset(augment=N)`` adds for
+    training; evaluation uses only the other windows.
+    """
 
     features: np.ndarray
     labels: np.ndarray
     groups: np.ndarray
     subjects: np.ndarray
     starts: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    entries: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    augmented: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+
+    def subset(self, keep: np.ndarray) -> "Dataset":
+        return Dataset(self.features[keep], self.labels[keep], self.groups[keep], self.subjects[keep],
+                       self.starts[keep], self.entries[keep], self.augmented[keep])
 
 
-def build_dataset(entries: list[Entry], config: actions.WindowConfig = actions.WindowConfig()) -> Dataset:
-    feats, labels, groups, subjects, starts = [], [], [], [], []
+def select_subjects(entries: list[Entry], subjects: str | None) -> list[Entry]:
+    """The entries whose subject is in the comma-separated ``subjects`` (all when None)."""
+    if not subjects:
+        return entries
+    wanted = {s.strip() for s in subjects.split(",") if s.strip()}
+    chosen = [e for e in entries if e.subject in wanted]
+    if not chosen:
+        known = sorted({e.subject for e in entries if e.subject})
+        raise ConfigError(f"no manifest entry has subject {', '.join(sorted(wanted))}; subjects: {', '.join(known)}")
+    return chosen
+
+
+def build_dataset(entries: list[Entry], config: actions.WindowConfig = actions.WindowConfig(), *,
+                  augment: int = 0, seed: int = 0, mirror: bool | None = None,
+                  feature_options: dict | None = None) -> Dataset:
+    """Windows of every entry; an entry shorter than one window gives one window of its whole stretch.
+
+    ``augment`` adds that many varied copies of every window (``core.actions.augment``:
+    time warping, trimming, turning, size; mirrored for entries marked ``mirror``,
+    or for every entry when ``mirror`` is True). ``feature_options`` go to
+    ``window_features`` (the ablation switches normalisations off with them).
+    """
+    opts = dict(feature_options or {})
+    rng = np.random.default_rng(seed)
+    feats, labels, groups, subjects, starts, index, aug = [], [], [], [], [], [], []
     for e in entries:
         t, p, _s, speed = entry_arrays(e)
         # A stretch given in source seconds is scaled with the playback speed.
         start = None if e.start is None else e.start / speed
         end = None if e.end is None else e.end / speed
-        for t0, _t1, f in actions.windows(t, p, config, start, end):
-            feats.append(f)
-            labels.append(e.label)
-            groups.append(e.group)
-            subjects.append(e.subject or e.group)
-            starts.append(t0)
+        for t0, _t1, wt, wp in actions.window_frames(t, p, config, start, end, whole_if_short=True):
+            flip = e.mirror if mirror is None else mirror
+            copies = [(wt, wp)] + [actions.augment(wt, wp, rng, mirror=flip) for _ in range(augment)]
+            for k, (ct, cp) in enumerate(copies):
+                feats.append(actions.window_features(ct, cp, config.samples, **opts))
+                labels.append(e.label)
+                groups.append(e.group)
+                subjects.append(e.subject or e.group)
+                starts.append(t0)
+                index.append(e.index)
+                aug.append(k > 0)
     if not feats:
-        raise ConfigError("the manifest gives no full window; stretches must be longer than "
-                          f"{config.length} s")
+        raise ConfigError("the manifest gives no window; every stretch needs at least four frames with a body")
     return Dataset(np.array(feats), np.array(labels, dtype=str), np.array(groups, dtype=str),
-                   np.array(subjects, dtype=str), np.array(starts))
+                   np.array(subjects, dtype=str), np.array(starts), np.array(index, dtype=int),
+                   np.array(aug, dtype=bool))

@@ -9,12 +9,12 @@ import sys
 import numpy as np
 import pytest
 
-from kinect_retarget.cli.classify import cross_validate, fold_of
+from kinect_retarget.cli.classify import cross_validate, fold_of, subject_fold_of
 from kinect_retarget.core import actions
 from kinect_retarget.core.skeleton import J, canonical_from_joint_set
 from kinect_retarget.errors import ModelError
 from kinect_retarget.io.manifest import build_dataset, read_manifest, world_arrays
-from tests.conftest import REPO, SAMPLES
+from tests.conftest import REPO, SAMPLES, SHARED_DATA, needs_shared
 
 MANIFEST = SAMPLES / "actions" / "manifest.json"
 BUNDLED = REPO / "kinect_retarget" / "models" / "actions_default.npz"
@@ -190,12 +190,84 @@ def test_classify_cli_train_eval_predict(tmp_path):
     r = run("eval", "--model", str(model), "--data", str(man), "--json", str(out))
     assert r.returncode == 0, r.stderr
     rep = json.loads(out.read_text())
-    assert set(rep) >= {"accuracy", "labels", "confusion"}
+    assert set(rep) >= {"accuracy", "labels", "confusion", "recall"}
     assert rep["labels"] == ["kick", "squat", "twist"]
     assert rep["accuracy"] > 0.8
+    conf = np.array(rep["confusion"])
+    for i, lab in enumerate(rep["labels"]):  # recall is the diagonal over the row, rejections included
+        assert rep["recall"][lab] == pytest.approx(conf[i, i] / conf[i].sum())
+    r = run("eval", "--model", str(model), "--data", str(man), "--per", "entry", "--json", str(out))
+    assert r.returncode == 0, r.stderr
+    rep = json.loads(out.read_text())
+    assert rep["unit"] == "entries" and rep["windows"] == len(small)
     r = run("predict", "--model", str(tmp_path / "nope.npz"), str(SAMPLES / "labanotation" / "Ges01_wavehand.csv"))
     assert r.returncode == 2 and r.stderr.count("\n") == 1
     bad = tmp_path / "bad.json"
     bad.write_text("[{\"file\": \"missing.krec\", \"label\": \"x\"}]")
     r = run("train", "--data", str(bad), "--out", str(model))
     assert r.returncode == 2 and "not found" in r.stderr
+
+
+def test_subject_folds_keep_each_subject_on_one_side():
+    labels = np.array(["a", "a", "b", "b", "b", "c"])
+    subjects = np.array(["s1", "s2", "s1", "s3", "s2", "s3"])
+    fold = subject_fold_of(labels, subjects, 2)
+    for s in set(subjects):
+        assert len(set(fold[(subjects == s) & (labels != "c")])) == 1
+    assert fold[labels == "c"].tolist() == [-1]  # one subject only: train-only
+    assert fold[subjects == "s1"][0] != fold[subjects == "s2"][0]
+
+
+def test_short_stretch_still_gets_a_window_and_a_label(model):
+    t, p, _s = world_arrays(_cmu_take(), 0)
+    sel = (t >= 34.0) & (t < 34.9)  # 0.9 s of squatting, shorter than the 1.5 s window
+    assert list(actions.windows(t[sel], p[sel], model.config)) == []
+    feats = actions.stretch_windows(t[sel], p[sel], model.config)
+    assert feats.shape == (1, len(actions.feature_names()))
+    labels, _, _ = model.predict(feats, reject=False)
+    assert labels == ["squat"]
+
+
+def test_vote_takes_the_most_common_accepted_label():
+    assert actions.vote(["a", None, "b", "b"]) == "b"
+    assert actions.vote([None, None]) is None
+    assert actions.vote(["a", "b"]) == "a"
+
+
+def test_augmented_copies_change_speed_and_pose_but_not_the_action(dataset):
+    t, p, _s = world_arrays(_cmu_take(), 0)
+    sel = slice(960, 1006)  # squatting
+    rng = np.random.default_rng(5)
+    ta, pa = actions.augment(t[sel], p[sel], rng)
+    assert np.all(np.diff(ta) > 0) and ta[-1] - ta[0] <= t[sel][-1] - t[sel][0] + 1e-9
+    assert not np.allclose(np.diff(ta), np.diff(ta)[0])  # the speed profile changed
+    base, varied = actions.window_features(t[sel], p[sel]), actions.window_features(ta, pa)
+    scale = np.abs(dataset.features).max(0) + 1e-6
+    assert 0 < np.median(np.abs(base - varied) / scale) < 0.05
+
+
+def test_augmented_windows_train_but_are_never_tested():
+    entries = [e for e in read_manifest(MANIFEST) if e.label in ("squat", "kick")]
+    ds = build_dataset(entries, augment=1)
+    assert ds.augmented.sum() == (~ds.augmented).sum()
+    rep = cross_validate(ds, by="group", folds=2)
+    assert rep["windows"] == int((~ds.augmented).sum())
+
+
+MSR_MANIFEST = SAMPLES / "actions" / "msr_action3d.json"
+
+
+@needs_shared
+def test_msr_manifest_cross_subject_cli(tmp_path):
+    """`classify cv --by subject --folds 5` on the MSR manifest; odd subjects train, even subjects are labelled."""
+    out = tmp_path / "cv.json"
+    r = subprocess.run([sys.executable, "-m", "kinect_retarget", "classify", "cv", "--data", str(MSR_MANIFEST),
+                        "--by", "subject", "--folds", "5", "--per", "entry", "--window", "4", "--json", str(out)],
+                       cwd=REPO, capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr
+    rep = json.loads(out.read_text())
+    assert rep["split"] == "subject" and rep["windows"] == 286 and len(rep["labels"]) == 10
+    assert rep["accuracy"] > 0.75
+    entries = read_manifest(MSR_MANIFEST)
+    assert {e.subject for e in entries} == {f"s{k:02d}" for k in range(1, 11)}
+    assert all(e.file.is_relative_to(SHARED_DATA) for e in entries)

@@ -20,6 +20,7 @@ from kinect_retarget.io.generic_csv import read_generic_csv, write_generic_csv
 from kinect_retarget.io.keraal import read_keraal_kinect, read_keraal_vicon
 from kinect_retarget.io.krec import TruncatedTakeWarning, read_krec, write_krec
 from kinect_retarget.io.labanotation import read_labanotation_csv
+from kinect_retarget.io.msr_action3d import read_msr_action3d
 from kinect_retarget.io.ntu import read_ntu, write_ntu
 from tests.conftest import SAMPLES
 
@@ -64,6 +65,8 @@ FORMATS = [
            lambda _: _head(SAMPLES / "keraal" / "G3-Kinect-CTK-P1T1-Unknown-C-0.txt", 6), None, 3),
     Format("keraal_vicon", ".txt", read_keraal_vicon,
            lambda _: _head(SAMPLES / "keraal" / "G3-Vicon-CTK-P1T1-Unknown-C-0.txt", 6), None, 3),
+    Format("msr_action3d", ".txt", read_msr_action3d,
+           lambda _: _head(SAMPLES / "msr_action3d" / "a01_s99_e01_skeleton3D.txt", 40), None, 3),
     Format("generic_csv", ".csv", read_generic_csv, _generic_sample, ",", 3),
     Format("krec", ".krec", read_krec, _krec_sample, None, 3),
 ]

@@ -57,6 +57,8 @@ def _training_options(p: argparse.ArgumentParser) -> None:
                         "the manifest entry allows it)")
     p.add_argument("--min-vote-share", type=float, default=0.6,
                    help="share of one-vs-one votes the winner needs, else 'none of these'")
+    p.add_argument("--novelty-margin", type=float, default=2.0,
+                   help="how much farther than its own class's spread a window may be before it is 'none of these'")
 
 
 def _config(args) -> actions.WindowConfig:
@@ -68,7 +70,8 @@ def _config(args) -> actions.WindowConfig:
 
 
 def _train_kwargs(args) -> dict:
-    return {"C": args.C, "gamma_factor": args.gamma_factor, "min_vote_share": args.min_vote_share}
+    return {"C": args.C, "gamma_factor": args.gamma_factor, "min_vote_share": args.min_vote_share,
+            "novelty_margin": args.novelty_margin}
 
 
 def run(args: argparse.Namespace) -> int:

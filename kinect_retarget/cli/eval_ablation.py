@@ -238,9 +238,10 @@ def unknown_rejection(ds, **train_kwargs) -> dict:
 MSR_FOLDER = "msr_action3d"
 MSR_MANIFEST = "actions/msr_action3d.json"
 MSR_TRAIN, MSR_TEST = ("s01", "s03", "s05", "s07", "s09"), ("s02", "s04", "s06", "s08", "s10")
-MSR_SETTINGS = {"window": 4.0, "augment": 4, "C": 10.0, "gamma_factor": 0.1}
-"""Window, augmentation and SVM settings for MSR Action3D, chosen by 5-fold cross-validation over the odd
-(training) subjects only (window 2.5/3/4 s, C 10/30, gamma factor 0.1/0.3); the even subjects never took part."""
+MSR_SETTINGS = {"window": 4.0, "augment": 4, "C": 10.0, "gamma_factor": 0.1, "novelty_margin": 3.0}
+"""Window, augmentation, SVM and rejection settings for MSR Action3D, chosen by 5-fold cross-validation over
+the odd (training) subjects only (window 2.5/3/4 s, C 10/30, gamma factor 0.1/0.3, novelty margin 2/3/4, vote
+share 0.4/0.5/0.6); the even subjects never took part in the choice."""
 
 
 def _msr_rows():
@@ -250,14 +251,17 @@ def _msr_rows():
     every = actions.FEATURE_GROUPS
     old = ("stats", "descriptors")
     s = MSR_SETTINGS
-    tuned = {"C": s["C"], "gamma_factor": s["gamma_factor"]}
+    width = {"C": s["C"], "gamma_factor": s["gamma_factor"]}
+    tuned = {**width, "novelty_margin": s["novelty_margin"]}
+    plain = {"gamma_factor": 1.0}
     return (
-        ("features before this change (statistics + descriptors), 1.5 s", 1.5, 0, False, old, {}, {}),
-        ("+ thirds and joint angles", 1.5, 0, False, every, {}, {}),
-        ("+ RBF width tuned by CV on odd subjects", 1.5, 0, False, every, {}, tuned),
-        (f"+ window {s['window']:g} s (whole action)", s["window"], 0, False, every, {}, tuned),
-        (f"+ time warp / trim / turn / size augmentation x{s['augment']} (final)", s["window"], s["augment"], False,
-         every, {}, tuned),
+        ("features before this change (statistics + descriptors), 1.5 s", 1.5, 0, False, old, {}, plain),
+        ("+ thirds and joint angles", 1.5, 0, False, every, {}, plain),
+        ("+ RBF width tuned by CV on odd subjects", 1.5, 0, False, every, {}, width),
+        (f"+ window {s['window']:g} s (whole action)", s["window"], 0, False, every, {}, width),
+        (f"+ time warp / trim / turn / size augmentation x{s['augment']}", s["window"], s["augment"], False,
+         every, {}, width),
+        (f"+ novelty margin {s['novelty_margin']:g} (final)", s["window"], s["augment"], False, every, {}, tuned),
         ("final without size normalisation", s["window"], s["augment"], False, every, {"normalise_size": False},
          tuned),
         ("final without facing normalisation", s["window"], s["augment"], False, every,
@@ -298,7 +302,7 @@ def section_classifier_msr(ctx: EvalContext) -> SectionResult:
         return SectionResult("", skipped=f"{folder} is not present (MSR Action3D is research-only data kept in "
                                          f"../shared, never in the repository)")
     entries = read_manifest(manifest)
-    lines = ["| change | odd→even files correct | rejected |", "|---|---|---|"]
+    lines = ["| change | odd→even files correct | rejected | 5-fold CV on the odd subjects |", "|---|---|---|---|"]
     rows = []
     cache: dict = {}
     final_rep = final_ds = None
@@ -309,16 +313,25 @@ def section_classifier_msr(ctx: EvalContext) -> SectionResult:
                                        feature_options=opts)
         ds = cache[key]
         rep, _model = msr_split_accuracy(ds, MSR_TRAIN, MSR_TEST, groups=groups, **svm)
-        rows.append({"change": name, "accuracy": rep["accuracy"], "rejected": rep["rejected"], "files": rep["windows"]})
-        lines.append(f"| {name} | {rep['accuracy'] * 100:.1f} % of {rep['windows']} | {rep['rejected']} |")
+        odd = ds.subset(np.isin(ds.subjects, MSR_TRAIN))
+        if groups != actions.FEATURE_GROUPS:
+            names = actions.feature_names()
+            odd.features = odd.features[:, [i for i, n in enumerate(names) if actions.feature_group(n) in groups]]
+        cv_odd = cross_validate(odd, by="subject", folds=5, config=actions.WindowConfig(length=window),
+                                per="entry", **svm)
+        rows.append({"change": name, "accuracy": rep["accuracy"], "rejected": rep["rejected"], "files": rep["windows"],
+                     "cv_odd": cv_odd["accuracy"]})
+        lines.append(f"| {name} | {rep['accuracy'] * 100:.1f} % of {rep['windows']} | {rep['rejected']} | "
+                     f"{cv_odd['accuracy'] * 100:.1f} % |")
         if "(final)" in name:
             final_rep, final_ds = rep, ds
     s = MSR_SETTINGS
     config = actions.WindowConfig(length=s["window"])
     cv = cross_validate(final_ds, by="subject", folds=5, config=config, per="entry", C=s["C"],
-                        gamma_factor=s["gamma_factor"])
+                        gamma_factor=s["gamma_factor"], novelty_margin=s["novelty_margin"])
     out = [f"odd subjects train, even test (final settings: {s['window']:g} s window, x{s['augment']} augmentation, "
-           f"C {s['C']:g}, gamma factor {s['gamma_factor']:g}): {final_rep['accuracy'] * 100:.1f} % of "
+           f"C {s['C']:g}, gamma factor {s['gamma_factor']:g}, novelty margin {s['novelty_margin']:g}): "
+           f"{final_rep['accuracy'] * 100:.1f} % of "
            f"{final_rep['windows']} files ({final_rep['rejected']} rejected); plain SVM baseline 81.1 %",
            "recall: " + ", ".join(f"{k} {v * 100:.0f} %" for k, v in final_rep["recall"].items()),
            f"5-fold by subject (all ten): {cv['accuracy'] * 100:.1f} % of {cv['windows']} files "

@@ -4,23 +4,32 @@ A window of the canonical body (Blender world, metres) becomes one feature
 vector, normalised for position (pelvis), facing (the window's median hip and
 shoulder yaw) and body size (median torso length), so the same action scores
 alike wherever the performer stands, however they face the sensor and however
-tall they are. The vector holds
+tall they are. The window is resampled to a fixed number of instants over its
+own duration (speeds are per second), so a stretch shorter than the window
+gives the same layout. The vector holds
 
 * per-joint statistics of the body-frame pose (mean, spread, range, speed) on
   the 16 joints every supported joint set has (Kinect v1 lacks Neck, HandTip
   and Thumb; OpenNI lacks wrists and ankles, so hands and feet fall back);
+* the mean pose in each third of the window against the whole window's (the
+  order things happen in: bend then throw is not throw then bend);
+* joint angles and hand/foot offsets from their shoulder/hip (``ANGLE_SIGNALS``),
+  which do not depend on the performer's proportions: statistics and thirds;
 * the descriptors the paper takes from the Kinect SDK's gesture module: whole
   body or upper body, one hand or two, symmetric or not, hands involved; plus
   vertical pelvis range, airborne share, turning and torso twist.
 
 The classifier is scikit-learn's ``SVC`` (RBF, one-vs-one) behind a
-``StandardScaler``. The trained model is kept as plain arrays and evaluated here
-in numpy (no scikit-learn needed to predict), and it is saved as ``.npz`` with
-a format version and ``allow_pickle=False`` — loading a model never executes
+``StandardScaler``. Training may add varied copies of every window
+(``augment``: time warped, trimmed, turned, resized, mirrored where the action
+allows it). The trained model is kept as plain arrays and evaluated here in
+numpy (no scikit-learn needed to predict), and it is saved as ``.npz`` with a
+format version and ``allow_pickle=False`` — loading a model never executes
 code. Rejection ("none of these", the rig waits) has three gates: too little
-motion (idle), too small a one-vs-one vote share, and novelty (the window is
-farther from every training window of the winning class than that class's own
-windows are from each other).
+motion (idle), too small a one-vs-one vote share, and novelty (on the
+statistics and descriptors, the window is farther from every real training
+window of the winning class than that class's own windows are from each other).
+A stretch (a file, a manifest entry) gets one label: the vote of its windows.
 """
 
 from __future__ import annotations
@@ -78,10 +87,9 @@ def _fill(positions: np.ndarray) -> np.ndarray:
     fb = positions[:, _FB, :]
     miss = ~np.isfinite(p).all(axis=-1)
     p[miss] = fb[miss]
-    for j in range(p.shape[1]):
-        ok = np.isfinite(p[:, j]).all(axis=-1)
-        if ok.all():
-            continue
+    valid = np.isfinite(p).all(axis=-1)  # (F, 16)
+    for j in np.flatnonzero(~valid.all(axis=0)):
+        ok = valid[:, j]
         if not ok.any():
             p[:, j] = 0.0
             continue
@@ -92,12 +100,16 @@ def _fill(positions: np.ndarray) -> np.ndarray:
 
 
 def resample(times: np.ndarray, positions: np.ndarray, samples: int) -> np.ndarray:
-    """Positions ``(F, J, 3)`` at ``samples`` evenly spaced instants over ``times`` (linear)."""
+    """Positions ``(F, J, 3)`` at ``samples`` evenly spaced instants over ``times`` (linear, all columns at once)."""
+    times = np.asarray(times, float)
     grid = np.linspace(times[0], times[-1], samples)
     flat = positions.reshape(len(times), -1)
-    out = np.empty((samples, flat.shape[1]))
-    for k in range(flat.shape[1]):
-        out[:, k] = np.interp(grid, times, flat[:, k])
+    if len(times) < 2:
+        return np.repeat(flat, samples, axis=0).reshape(samples, *positions.shape[1:])
+    idx = np.clip(np.searchsorted(times, grid, side="right") - 1, 0, len(times) - 2)
+    t0, t1 = times[idx], times[idx + 1]
+    w = np.where(t1 > t0, (grid - t0) / np.where(t1 > t0, t1 - t0, 1.0), 0.0)[:, None]
+    out = flat[idx] * (1.0 - w) + flat[idx + 1] * w
     return out.reshape(samples, *positions.shape[1:])
 
 
@@ -317,9 +329,14 @@ def augment(times: np.ndarray, positions: np.ndarray, rng: np.random.Generator, 
 # ---------------------------------------------------------------- the model
 
 
-def _rbf(a: np.ndarray, b: np.ndarray, gamma: float) -> np.ndarray:
-    d = (a * a).sum(1)[:, None] + (b * b).sum(1)[None, :] - 2.0 * a @ b.T
-    return np.exp(-gamma * np.maximum(d, 0.0))
+def _sq_dist(a: np.ndarray, b: np.ndarray, b_sq: np.ndarray | None = None) -> np.ndarray:
+    """Squared distances ``(N, M)`` between rows of ``a (N, D)`` and ``b (M, D)`` (``b_sq``: its row norms²)."""
+    b_sq = (b * b).sum(1) if b_sq is None else b_sq
+    return np.maximum((a * a).sum(1)[:, None] + b_sq[None, :] - 2.0 * a @ b.T, 0.0)
+
+
+def _rbf(a: np.ndarray, b: np.ndarray, gamma: float, b_sq: np.ndarray | None = None) -> np.ndarray:
+    return np.exp(-gamma * _sq_dist(a, b, b_sq))
 
 
 @dataclass
@@ -349,33 +366,37 @@ class ActionModel:
 
     # ------------------------------------------------------------ prediction
 
+    def __post_init__(self):
+        # Cached for prediction: support-vector norms, the novelty references, and every one-vs-one pair's
+        # weights over all support vectors as one matrix (so a decision is one product, not a loop of pairs).
+        self._sv_sq = (self.support_vectors * self.support_vectors).sum(1)
+        self._ref = np.asarray(self.train_features, float)
+        self._ref_sq = (self._ref * self._ref).sum(1)
+        c = len(self.classes)
+        starts = np.r_[0, np.cumsum(self.n_support)]
+        pairs = [(i, j) for i in range(c) for j in range(i + 1, c)]
+        self._pair_i = np.array([i for i, _ in pairs], dtype=np.intp)
+        self._pair_j = np.array([j for _, j in pairs], dtype=np.intp)
+        weights = np.zeros((len(self.support_vectors), len(pairs)))
+        if len(self.dual_coef) == c - 1:
+            for p, (i, j) in enumerate(pairs):
+                si, sj = slice(starts[i], starts[i + 1]), slice(starts[j], starts[j + 1])
+                weights[si, p] = self.dual_coef[j - 1, si]
+                weights[sj, p] = self.dual_coef[i, sj]
+        self._pair_weights = weights
+
     def decision_ovo(self, x_scaled: np.ndarray) -> np.ndarray:
         """One-vs-one decision values ``(N, C(C-1)/2)``, in scikit-learn's pair order."""
-        k = _rbf(x_scaled, self.support_vectors, self.gamma)  # (N, S)
-        starts = np.r_[0, np.cumsum(self.n_support)]
-        c = len(self.classes)
-        out = np.empty((len(x_scaled), c * (c - 1) // 2))
-        p = 0
-        for i in range(c):
-            for j in range(i + 1, c):
-                si, sj = slice(starts[i], starts[i + 1]), slice(starts[j], starts[j + 1])
-                out[:, p] = (k[:, si] @ self.dual_coef[j - 1, si] + k[:, sj] @ self.dual_coef[i, sj]
-                             + self.intercept[p])
-                p += 1
-        return out
+        k = _rbf(x_scaled, self.support_vectors, self.gamma, self._sv_sq)  # (N, S)
+        return k @ self._pair_weights + self.intercept
 
     def votes(self, x_scaled: np.ndarray) -> np.ndarray:
         """One-vs-one votes per class ``(N, C)``."""
-        dec = self.decision_ovo(x_scaled)
+        win = self.decision_ovo(x_scaled) > 0  # (N, P): True = the pair's first class wins
         c = len(self.classes)
-        votes = np.zeros((len(x_scaled), c))
-        p = 0
-        for i in range(c):
-            for j in range(i + 1, c):
-                votes[:, i] += dec[:, p] > 0
-                votes[:, j] += dec[:, p] <= 0
-                p += 1
-        return votes
+        first = np.eye(c)[self._pair_i]   # (P, C)
+        second = np.eye(c)[self._pair_j]
+        return win.astype(float) @ first + (~win).astype(float) @ second
 
     def scale_features(self, features: np.ndarray) -> np.ndarray:
         return (np.atleast_2d(features) - self.mean) / self.scale
@@ -387,7 +408,7 @@ class ActionModel:
         winner = v.argmax(1)
         share = v.max(1) / max(len(self.classes) - 1, 1)
         xn = x if self.novelty_columns is None else x[:, self.novelty_columns]
-        dist = np.sqrt(np.maximum(((xn[:, None, :] - self.train_features[None]) ** 2).sum(-1), 0))  # (N, T)
+        dist = np.sqrt(_sq_dist(xn, self._ref, self._ref_sq))  # (N, T)
         own = np.where(self.train_labels[None, :] == winner[:, None], dist, np.inf).min(1)
         novelty = own / np.maximum(self.novelty_radius[winner], 1e-9)
         confidence = share * np.clip(2.0 - novelty, 0.0, 1.0)

@@ -271,3 +271,12 @@ def test_msr_manifest_cross_subject_cli(tmp_path):
     entries = read_manifest(MSR_MANIFEST)
     assert {e.subject for e in entries} == {f"s{k:02d}" for k in range(1, 11)}
     assert all(e.file.is_relative_to(SHARED_DATA) for e in entries)
+
+
+def test_msr_eval_section_skips_with_a_note_without_shared(tmp_path):
+    from kinect_retarget.cli import eval_ablation  # noqa: F401  (registers the section)
+    from kinect_retarget.cli.eval import SECTIONS, EvalContext
+
+    (tmp_path / "repo" / "samples").mkdir(parents=True)
+    res = SECTIONS["classifier_msr"].run(EvalContext(samples=tmp_path / "repo" / "samples", out=tmp_path))
+    assert res.skipped and "msr_action3d" in res.skipped and "not present" in res.skipped

@@ -161,11 +161,15 @@ class BakeSummary:
 
 def bake(input_path, rig_path, *, out, armature: str | None = None, preset: str = "auto", use_filter: bool = True,
          use_root: bool = True, use_ik: bool = True, smoothing: str = "one_euro", body: str | None = None,
-         bvh=None, fbx=None, dump=None, report: Callable[[str], None] = print) -> BakeSummary:
-    """Retarget ``input_path`` (anything ``kinect_retarget.io.read_take`` reads) onto ``rig_path``; see module doc."""
+         bvh=None, fbx=None, dump=None, report: Callable[[str], None] = print, take: Take | None = None
+         ) -> BakeSummary:
+    """Retarget ``input_path`` (anything ``kinect_retarget.io.read_take`` reads) onto ``rig_path``; see module doc.
+
+    ``take``: ``input_path`` already read (a batch worker reads it first to scale the take's time limit).
+    """
     from ..io import read_take
 
-    take = read_take(input_path)
+    take = read_take(input_path) if take is None else take
     if not take.frames:
         raise ConfigError(f"{input_path}: the take has no frames")
     bodies = choose_bodies(take, body)

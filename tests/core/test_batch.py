@@ -1,8 +1,10 @@
-"""Batch baking: a real process pool of headless Blenders, resumption, interruption, a Dask cluster."""
+"""Batch baking: persistent headless Blenders and one process per take, resumption, interruption, faults,
+manifest roots, one run per output folder, a Dask cluster."""
 
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -12,10 +14,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from kinect_retarget.batch import BakeOptions, run_batch
+from kinect_retarget.batch import BakeOptions, BatchJob, Limits, OutputLock, collect_takes, dask_bake, run_batch
 from kinect_retarget.io import read_take
 from kinect_retarget.io.krec import write_krec
 from kinect_retarget.core.skeleton import Take
+from kinect_retarget.errors import ConfigError
 from tests.conftest import REPO, SAMPLES
 
 pytest.importorskip("bpy")  # every take is baked by a headless Blender
@@ -123,3 +126,147 @@ def test_bad_batch_usage_exits_2(tmp_path):
     assert r.returncode == 2 and "no takes match" in r.stderr
     r = run(str(tmp_path / "*.krec"), "--rig", str(tmp_path / "nope.blend"), "--out", str(tmp_path / "o"))
     assert r.returncode == 2 and "rig file" in r.stderr
+
+
+def _arrays_equal(a: Path, b: Path) -> list[str]:
+    """The keys whose arrays differ between two dumps (NaN equal to NaN); [] when every array is equal."""
+    with np.load(a, allow_pickle=False) as x, np.load(b, allow_pickle=False) as y:
+        assert sorted(x.files) == sorted(y.files)
+        return [k for k in x.files if x[k].shape != y[k].shape or x[k].dtype != y[k].dtype
+                or not np.array_equal(x[k], y[k], equal_nan=x[k].dtype.kind in "fc")]
+
+
+@pytest.fixture(scope="module")
+def mixed_takes(tmp_path_factory) -> Path:
+    """Takes that differ in performer count (2 vs 1), joint set (generic CSV, Kinect v1, Kinect v2) and length."""
+    folder = tmp_path_factory.mktemp("mixed")
+    (folder / "two_bodies.csv").write_bytes((SAMPLES / "generic" / "two_bodies.csv").read_bytes())
+    laban = read_take(SAMPLES / "labanotation" / "Ges04_comehere.csv")
+    write_krec(folder / "laban.krec", Take(laban.header, laban.frames[:60]))
+    keraal = read_take(SAMPLES / "keraal" / "G3-Kinect-CTK-P1T1-Unknown-C-0.txt")
+    write_krec(folder / "keraal.krec", Take(keraal.header, keraal.frames[:23]))
+    return folder
+
+
+def test_persistent_worker_gives_the_outputs_of_single_bakes_in_any_order(mixed_takes, tmp_path):
+    names = ["two_bodies", "laban", "keraal"]
+    files = {"two_bodies": "two_bodies.csv", "laban": "laban.krec", "keraal": "keraal.krec"}
+    forward, backward = tmp_path / "forward.txt", tmp_path / "backward.txt"
+    forward.write_text("\n".join(str(mixed_takes / files[n]) for n in names))
+    backward.write_text("\n".join(str(mixed_takes / files[n]) for n in reversed(names)))
+    opts = _options(bvh=True)
+    runs = {}
+    for label, manifest, kw in (("forward", forward, {}), ("backward", backward, {}),
+                                ("process", forward, {"persistent": False})):
+        results = run_batch(str(manifest), tmp_path / label, opts, jobs=1, progress=False, root=mixed_takes, **kw)
+        assert {r["status"] for r in results} == {"ok"}, results
+        runs[label] = results
+    # One loaded Blender baked every take of a persistent run, in the manifest's order.
+    for label in ("forward", "backward"):
+        assert len({r["worker"] for r in runs[label]}) == 1
+    assert len({r["worker"] for r in runs["process"]}) == 3
+    for n in names:
+        alone = tmp_path / "alone" / n
+        alone.mkdir(parents=True)
+        proc = subprocess.run([sys.executable, "-m", "kinect_retarget", "bake", str(mixed_takes / files[n]),
+                               "--rig", str(RIG), "--out", str(alone / f"{n}.blend"), "--dump", str(alone / f"{n}.npz"),
+                               "--bvh", str(alone / f"{n}.bvh")], cwd=REPO, capture_output=True, text=True,
+                              timeout=600)
+        assert proc.returncode == 0, proc.stderr
+        bvhs = sorted(p.name for p in alone.glob("*.bvh"))
+        assert len(bvhs) == (2 if n == "two_bodies" else 1)
+        for label in runs:
+            out = tmp_path / label / n
+            assert _arrays_equal(alone / f"{n}.npz", out / f"{n}.npz") == [], (label, n)
+            assert sorted(p.name for p in out.glob("*.bvh")) == bvhs
+            for b in bvhs:
+                assert (out / b).read_text() == (alone / b).read_text(), (label, b)
+    with np.load(tmp_path / "forward" / "two_bodies" / "two_bodies.npz") as d:
+        assert d["heads"].shape[0] == 2  # the second performer is there, on its own rig copy
+
+
+def test_a_crashing_and_a_hanging_take_fail_alone(takes, tmp_path, monkeypatch):
+    monkeypatch.setenv("KINECT_RETARGET_BATCH_FAULTS", "crash:take1,hang:take2")
+    out = tmp_path / "out"
+    limits = Limits(timeout=20.0, timeout_per_frame=0.0)
+    results = run_batch(str(takes / "take*.krec"), out, _options(no_ik=True), jobs=1, progress=False, limits=limits)
+    by_name = {r["name"]: r for r in results}
+    assert by_name["take0"]["status"] == by_name["take3"]["status"] == "ok"
+    assert by_name["take1"]["status"] == "failed" and "SIGSEGV" in by_name["take1"]["error"]
+    assert by_name["take2"]["status"] == "failed" and "timed out" in by_name["take2"]["error"]
+    # A fresh Blender after each lost one; the outputs of the good takes are complete and stamped.
+    assert len({by_name[n]["worker"] for n in ("take0", "take2", "take3")}) == 3
+    for n in ("take0", "take3"):
+        assert (out / n / ".batch.json").is_file() and (out / n / f"{n}.npz").is_file()
+    assert not (out / "take1").exists() and not (out / "take2").exists() and not list(out.glob(".tmp-*"))
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["counts"] == {"ok": 2, "failed": 2} and summary["run"]["failed"] == 2
+    # Run again without the faults: only the two failed takes are baked.
+    monkeypatch.delenv("KINECT_RETARGET_BATCH_FAULTS")
+    again = {r["name"]: r["status"] for r in run_batch(str(takes / "take*.krec"), out, _options(no_ik=True),
+                                                        jobs=1, progress=False)}
+    assert again == {"take0": "skipped", "take1": "ok", "take2": "ok", "take3": "skipped"}
+
+
+def test_a_worker_is_recycled_after_n_takes(takes, tmp_path):
+    results = run_batch(str(takes / "take*.krec"), tmp_path / "out", _options(no_ik=True), jobs=1, progress=False,
+                        limits=Limits(recycle_after=2))
+    pids = [r["worker"] for r in sorted(results, key=lambda r: r["name"])]
+    assert pids[0] == pids[1] != pids[2] == pids[3]
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())["run"]
+    assert summary["workers"] == 2 and summary["worker_peak_rss_mb"] > 50
+    assert summary["done"] == summary["total"] == 4 and summary["takes_per_second"] > 0
+
+
+def test_progress_shows_rate_time_left_and_failures(takes, tmp_path):
+    import io
+
+    stream = io.StringIO()
+    run_batch(str(takes / "*.krec"), tmp_path / "out", _options(no_ik=True), jobs=1, stream=stream)
+    lines = stream.getvalue().splitlines()
+    assert lines[-1].startswith("[##############################] 5/5") and "takes/s" in lines[-1]
+    assert "0:00 left" in lines[-1] and "1 failed" in lines[-1]
+    assert any("broken" in ln and "failed" in ln for ln in lines)  # a failure is shown when it happens
+
+
+def test_manifest_paths_outside_the_root_are_refused(takes, tmp_path):
+    folder = tmp_path / "manifests"
+    folder.mkdir()
+    (folder / "evil.json").write_text(json.dumps([{"file": "../../../../etc/passwd"}]))
+    r = subprocess.run([sys.executable, "-m", "kinect_retarget", "batch", str(folder / "evil.json"), "--rig", str(RIG),
+                        "--out", str(tmp_path / "out")], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "outside" in r.stderr and "--root" in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "out" / "passwd").exists()
+    (folder / "list.txt").write_text(str(takes / "take0.krec") + "\n")
+    with pytest.raises(ConfigError, match="outside"):
+        collect_takes(str(folder / "list.txt"))
+    assert collect_takes(str(folder / "list.txt"), root=takes) == [takes / "take0.krec"]
+    # The committed sample manifest names ../labanotation/…: its root is samples/.
+    with pytest.raises(ConfigError, match="outside"):
+        collect_takes(str(SAMPLES / "actions" / "manifest.json"))
+    assert len(collect_takes(str(SAMPLES / "actions" / "manifest.json"), root=SAMPLES)) > 5
+    # A Dask worker checks the job again before it opens anything.
+    job = BatchJob(take="/etc/passwd", name="passwd", out_root=str(tmp_path / "out"), options={"rig": str(RIG)},
+                   fingerprint="x", root=str(takes))
+    from dataclasses import asdict
+
+    with pytest.raises(ConfigError, match="outside"):
+        dask_bake(asdict(job))
+
+
+def test_a_second_run_leaves_a_live_runs_temporaries_alone(takes, tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    cmd = [sys.executable, "-m", "kinect_retarget", "batch", str(takes / "take0.krec"), "--rig", str(RIG),
+           "--out", str(out), "--no-ik", "--no-progress"]
+    with OutputLock(out):  # a live run holds the folder and has work in progress
+        work = out / ".tmp-livebatch-take0-0001"
+        work.mkdir()
+        (work / "take0.npz").write_bytes(b"half written")
+        r = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120)
+        assert r.returncode == 2 and "in use by another batch run" in r.stderr and f"pid {os.getpid()}" in r.stderr
+        assert (work / "take0.npz").read_bytes() == b"half written"
+    # That run is gone: the next one takes the folder over and drops what the dead run left.
+    r = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert not work.exists() and (out / "take0" / ".batch.json").is_file()

@@ -1,9 +1,12 @@
-"""Batch baking speed-up: the same simulated takes through ``batch.run_batch`` with ``--jobs 2`` and ``--jobs 1``.
+"""Batch baking cost: persistent Blender workers against one ``bake`` process per take, locally and on Dask.
 
-No bpy in this process: every take is baked by its own headless ``bake``
-subprocess (``kinect_retarget.batch``). The outputs of both runs are compared
-array by array, and a few takes are also baked one by one with the plain
-``bake`` command and compared with the batch's dumps (issue 11).
+No bpy in this process: ``batch.run_batch`` bakes on headless Blender
+subprocesses (``kinect_retarget.batch_worker``, or one ``bake`` each with
+``persistent=False``). Per-take cost is a run's wall seconds ÷ its takes,
+writing every ``.blend`` and dump included (worker start-up included too).
+Every comparison is within this one run, since other processes share the
+machine. The dumps of every run are compared array by array with each other
+and with one-by-one ``bake`` commands.
 """
 
 from __future__ import annotations
@@ -18,9 +21,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..batch import BakeOptions, run_batch
+from ..batch import BakeOptions, Limits, run_batch
 from ..errors import KinectRetargetError
 from .takes import BENCH_RIG, REPO, simulated_takes
+
+NTU_TAKES = 56_880  # NTU RGB+D 60: samples in the data set
+SHARED_NTU = REPO.parent / "shared" / "data" / "ntu"
 
 
 def _dumps_equal(a: Path, b: Path) -> bool:
@@ -57,38 +63,202 @@ def _children_cpu_seconds() -> float:
     return usage.ru_utime + usage.ru_stime
 
 
-def _timed_batch(takes_glob: str, out: Path, jobs: int) -> tuple[float, float, list[dict]]:
-    """``(wall seconds, CPU seconds of the bake processes, results)`` of one ``run_batch``."""
+def _timed_batch(spec: str, out: Path, jobs: int | None, *, persistent: bool = True, scheduler: str | None = None,
+                 options: BakeOptions | None = None, limits: Limits | None = None) -> dict:
+    """One ``run_batch``: wall and CPU seconds (of the Blenders it waited for), per-take cost, memory."""
     cpu = _children_cpu_seconds()
     start = time.perf_counter()
-    results = run_batch(takes_glob, out, BakeOptions(rig=str(BENCH_RIG)), jobs=jobs, progress=False)
+    results = run_batch(spec, out, options or BakeOptions(rig=str(BENCH_RIG)), jobs=jobs, scheduler=scheduler,
+                        progress=False, persistent=persistent, limits=limits)
     seconds = time.perf_counter() - start
     cpu = _children_cpu_seconds() - cpu
     failed = [r for r in results if r["status"] != "ok"]
     if failed:
-        raise KinectRetargetError(f"bench: batch with --jobs {jobs}: {len(failed)} take(s) failed, first: "
+        raise KinectRetargetError(f"bench: batch ({'persistent' if persistent else 'process per take'}, "
+                                  f"--jobs {jobs}): {len(failed)} take(s) failed, first: "
                                   f"{failed[0]['take']}: {failed[0]['error']}")
-    return seconds, cpu, results
+    rss = [r["rss_mb"] for r in results if r.get("rss_mb")]  # in the order the takes finished
+    steady = [r["seconds"] for r in results[1:]] or [r["seconds"] for r in results]
+    return {"seconds": seconds, "cpu": cpu, "per_take": seconds / len(results), "results": results,
+            "cpu_per_take": cpu / len(results), "steady": float(np.median(steady)),
+            "names": sorted(r["name"] for r in results), "rss_first": rss[0] if rss else None,
+            "rss_last": rss[-1] if rss else None, "rss_peak": max(rss) if rss else None,
+            "frames": int(np.mean([r["frames"] for r in results]))}
+
+
+def _one_frame_takes(sources: list[Path], folder: Path) -> None:
+    from ..core.skeleton import Take
+    from ..io import read_take
+    from ..io.krec import write_krec
+
+    folder.mkdir(parents=True, exist_ok=True)
+    for src in sources:
+        take = read_take(src)
+        write_krec(folder / src.name, Take(take.header, take.frames[:1]))
+
+
+def _same(runs: list[tuple[Path, list[str]]]) -> bool:
+    """Every run's dump of every take equals the first run's."""
+    (first, names), rest = runs[0], runs[1:]
+    return all(_dumps_equal(first / n / f"{n}.npz", folder / n / f"{n}.npz") for folder, _ in rest for n in names)
+
+
+def _dask_run(spec: str, out: Path) -> dict | None:
+    try:
+        from distributed import LocalCluster
+    except ImportError:
+        return None
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=None) as cluster:
+        return _timed_batch(spec, out, None, scheduler=cluster.scheduler_address)
 
 
 def batch_speedup(n_takes: int, *, seconds_per_take: float = 2.5, check_alone: int = 3) -> dict:
-    """``batch_speedup_2_jobs`` = wall time of ``--jobs 1`` / ``--jobs 2`` over ``n_takes`` simulated takes,
-    with ``batch_outputs_identical`` (both runs, and ``check_alone`` one-by-one bakes, give equal dumps)."""
+    """Per-take cost of 1-, 75- and 1,000-frame takes, persistent workers against one process per take;
+    the ``--jobs 2`` speed-up of both; worker memory over a long run; the Dask path on a local cluster of 2
+    workers; ``batch_outputs_identical`` over every run and ``check_alone`` one-by-one bakes."""
+    few = max(1, n_takes // 2)
+    long_n = 3 * n_takes
+    f: dict = {}
     with tempfile.TemporaryDirectory(prefix="kr-bench-batch-") as tmp:
         tmp = Path(tmp)
-        takes = simulated_takes(tmp / "takes", n_takes, seconds=seconds_per_take)
-        pattern = str(tmp / "takes" / "*.krec")
-        two_s, _, two = _timed_batch(pattern, tmp / "jobs2", 2)
-        one_s, one_cpu, one = _timed_batch(pattern, tmp / "jobs1", 1)
-        names = sorted(r["name"] for r in one)
-        identical = all(_dumps_equal(tmp / "jobs1" / n / f"{n}.npz", tmp / "jobs2" / n / f"{n}.npz") for n in names)
-        by_stem = {Path(r["take"]).stem: r["name"] for r in one}
+        takes = simulated_takes(tmp / "t75", n_takes, seconds=seconds_per_take)
+        t75 = str(tmp / "t75" / "*.krec")
+        simulated_takes(tmp / "t1000", max(1, n_takes // 10), seconds=1000 / 30)
+        t1000 = str(tmp / "t1000" / "*.krec")
+        _one_frame_takes(simulated_takes(tmp / "t1src", long_n, seconds=2 / 30), tmp / "t1")
+        for src, dst, k in (("t1", "t1few", few), ("t75", "t75few", few)):
+            (tmp / dst).mkdir()
+            for p in sorted((tmp / src).glob("*.krec"))[:k]:
+                (tmp / dst / p.name).write_bytes(p.read_bytes())
+        t75few = str(tmp / "t75few" / "*.krec")
+
+        pj1 = _timed_batch(t75, tmp / "p1", 1)
+        pj2 = _timed_batch(t75, tmp / "p2", 2)
+        oj1 = _timed_batch(t75few, tmp / "o1", 1, persistent=False)
+        oj2 = _timed_batch(t75few, tmp / "o2", 2, persistent=False)
+        fk = _timed_batch(t75, tmp / "fk", 1, options=BakeOptions(rig=str(BENCH_RIG), no_ik=True))
+        long = _timed_batch(str(tmp / "t1" / "*.krec"), tmp / "l1", 1, limits=Limits(recycle_after=10 ** 6))
+        one = _timed_batch(str(tmp / "t1few" / "*.krec"), tmp / "s1", 1, persistent=False)
+        kp = _timed_batch(t1000, tmp / "k1", 1)
+        ko = _timed_batch(t1000, tmp / "ko", 1, persistent=False)
+        dask = _dask_run(t75, tmp / "dask")
+        ntu = None
+        if SHARED_NTU.is_dir() and list(SHARED_NTU.glob("*.skeleton")):
+            ntu = _timed_batch(str(SHARED_NTU / "*.skeleton"), tmp / "ntu", 1)
+
+        names = pj1["names"]
+        identical = _same([(tmp / "p1", names), (tmp / "p2", names)] + ([(tmp / "dask", names)] if dask else []))
+        identical = identical and _same([(tmp / "p1", oj1["names"]), (tmp / "o1", oj1["names"]),
+                                         (tmp / "o2", oj1["names"])])
+        identical = identical and _same([(tmp / "k1", kp["names"]), (tmp / "ko", kp["names"])])
+        identical = identical and _same([(tmp / "l1", one["names"]), (tmp / "s1", one["names"])])
+        by_stem = {Path(r["take"]).stem: r["name"] for r in pj1["results"]}
         alone_checked = 0
         for take in takes[:check_alone]:
             name = by_stem[take.stem]
             alone = _bake_alone(take, tmp / "alone")
-            identical = identical and _dumps_equal(alone, tmp / "jobs2" / name / f"{name}.npz")
+            identical = identical and _dumps_equal(alone, tmp / "p1" / name / f"{name}.npz")
             alone_checked += 1
-    return {"batch_speedup_2_jobs": one_s / two_s, "batch_seconds_jobs_1": one_s, "batch_seconds_jobs_2": two_s,
-            "batch_cores_busy_jobs_1": one_cpu / one_s, "batch_takes": n_takes, "batch_take_frames": int(round(seconds_per_take * 30)),
-            "batch_outputs_identical": bool(identical), "batch_checked_one_by_one": alone_checked}
+
+    f.update({
+        # the figures earlier benchmark runs reported (one process per take)
+        "batch_speedup_2_jobs": oj1["seconds"] / oj2["seconds"], "batch_seconds_jobs_1": oj1["seconds"],
+        "batch_seconds_jobs_2": oj2["seconds"], "batch_cores_busy_jobs_1": oj1["cpu"] / oj1["seconds"],
+        "batch_takes": n_takes, "batch_takes_process": few, "batch_take_frames": pj1["frames"],
+        "batch_outputs_identical": bool(identical), "batch_checked_one_by_one": alone_checked,
+        # persistent workers against one process per take
+        "batch_take_s_75": pj1["per_take"], "batch_take_s_75_process": oj1["per_take"],
+        "batch_take_s_75_fk": fk["per_take"], "batch_take_s_75_steady": pj1["steady"],
+        "batch_take_cpu_s_75": pj1["cpu_per_take"], "batch_take_cpu_s_75_process": oj1["cpu_per_take"],
+        "batch_take_cpu_s_75_fk": fk["cpu_per_take"],
+        "batch_take_s_1": long["per_take"], "batch_take_s_1_process": one["per_take"],
+        "batch_takes_1": long_n, "batch_takes_1_process": few,
+        "batch_take_s_1000": kp["per_take"], "batch_take_s_1000_process": ko["per_take"],
+        "batch_takes_1000": len(kp["results"]), "batch_take_frames_1000": kp["frames"],
+        "batch_persistent_gain_75": oj1["per_take"] / pj1["per_take"],
+        "batch_speedup_2_jobs_persistent": pj1["seconds"] / pj2["seconds"],
+        "batch_cores_busy_persistent_jobs_1": pj1["cpu"] / pj1["seconds"],
+        "batch_cores_busy_persistent_jobs_2": pj2["cpu"] / pj2["seconds"],
+        "batch_worker_rss_mb_first": long["rss_first"], "batch_worker_rss_mb_last": long["rss_last"],
+        "batch_worker_rss_mb_peak": max(x for x in (long["rss_peak"], pj1["rss_peak"], kp["rss_peak"]) if x),
+        "batch_ntu_hours_estimate": NTU_TAKES * pj2["per_take"] / 3600.0,
+        "batch_ntu_hours_estimate_process": NTU_TAKES * oj2["per_take"] / 3600.0,
+    })
+    if dask:
+        f.update({"batch_take_s_75_dask": dask["per_take"], "batch_dask_workers": 2})
+    if ntu:
+        f.update({"batch_take_s_ntu": ntu["per_take"], "batch_ntu_frames": ntu["frames"],
+                  "batch_ntu_takes_measured": len(ntu["results"])})
+    return f
+
+
+def table_rows(f: dict, fmt) -> list[tuple[str, str, str, str]]:
+    """The batch rows of docs/BENCHMARKS.md (``fmt`` is the report's number formatter)."""
+    s = lambda key, d=3: fmt(f.get(key), " s", d)
+    x = lambda key, d=2: fmt(f.get(key), "×", d)
+    rows = [
+        (f"Batch, per take, {fmt(f.get('batch_take_frames'))}-frame takes ({fmt(f.get('batch_takes'))} / "
+         f"{fmt(f.get('batch_takes_process'))}), `--jobs 1`: persistent workers / one process per take (gain)",
+         "batch_take_s_75 / _process",
+         f"{s('batch_take_s_75')} / {s('batch_take_s_75_process')} ({x('batch_persistent_gain_75', 1)})", "—"),
+        ("  CPU seconds per take (the Blenders'): persistent / one process per take", "batch_take_cpu_s_75 / _process",
+         f"{s('batch_take_cpu_s_75')} / {s('batch_take_cpu_s_75_process')}", "—"),
+        ("  persistent, one take's own time once the worker runs (median)", "batch_take_s_75_steady",
+         s("batch_take_s_75_steady"), "—"),
+        ("  persistent, `--no-ik` (FK keys only): wall / CPU seconds per take", "batch_take_s_75_fk / batch_take_cpu_s_75_fk",
+         f"{s('batch_take_s_75_fk')} / {s('batch_take_cpu_s_75_fk')}", "—"),
+        (f"  1-frame takes: persistent ({fmt(f.get('batch_takes_1'))}) / process per take "
+         f"({fmt(f.get('batch_takes_1_process'))})", "batch_take_s_1 / _process",
+         f"{s('batch_take_s_1')} / {s('batch_take_s_1_process')}", "—"),
+        (f"  {fmt(f.get('batch_take_frames_1000'))}-frame takes ({fmt(f.get('batch_takes_1000'))}): persistent / "
+         "process per take", "batch_take_s_1000 / _process",
+         f"{s('batch_take_s_1000')} / {s('batch_take_s_1000_process')}", "—"),
+        ("  Dask, local cluster of 2 workers (persistent), per take", "batch_take_s_75_dask",
+         s("batch_take_s_75_dask"), "—"),
+    ]
+    if f.get("batch_take_s_ntu") is not None:
+        rows.append((f"  real NTU RGB+D takes ({fmt(f.get('batch_ntu_takes_measured'))}, "
+                     f"{fmt(f.get('batch_ntu_frames'))} frames on average), persistent, per take",
+                     "batch_take_s_ntu", s("batch_take_s_ntu"), "—"))
+    rows += [
+        ("Batch `--jobs 2` vs `--jobs 1`: persistent / process per take", "batch_speedup_2_jobs_persistent / "
+         "batch_speedup_2_jobs", f"{x('batch_speedup_2_jobs_persistent')} / {x('batch_speedup_2_jobs')}", "—"),
+        ("  cores busy (CPU s ÷ wall s), persistent `--jobs 1` / `--jobs 2`",
+         "batch_cores_busy_persistent_jobs_1 / _2",
+         f"{fmt(f.get('batch_cores_busy_persistent_jobs_1'), '', 2)} / "
+         f"{fmt(f.get('batch_cores_busy_persistent_jobs_2'), '', 2)}", "—"),
+        (f"  worker memory over {fmt(f.get('batch_takes_1'))} takes: after the first / after the last / peak",
+         "batch_worker_rss_mb_first / _last / _peak",
+         f"{fmt(f.get('batch_worker_rss_mb_first'), ' MB', 0)} / {fmt(f.get('batch_worker_rss_mb_last'), ' MB', 0)}"
+         f" / {fmt(f.get('batch_worker_rss_mb_peak'), ' MB', 0)}", "—"),
+        (f"  NTU-size batch ({NTU_TAKES:,} takes like these) at `--jobs 2`: persistent / process per take",
+         "batch_ntu_hours_estimate / _process",
+         f"{fmt(f.get('batch_ntu_hours_estimate'), ' h', 1)} / {fmt(f.get('batch_ntu_hours_estimate_process'), ' h', 1)}",
+         "—"),
+        ("  outputs identical (every run, and one-by-one `bake`)", "batch_outputs_identical",
+         fmt(f.get("batch_outputs_identical")), "—"),
+    ]
+    return rows
+
+
+def method_note(f: dict, fmt) -> str:
+    """How the batch rows are measured (a paragraph of docs/BENCHMARKS.md)."""
+    return (
+        "* **Batch** (`batch_*`): `batch.run_batch` over simulated Kinect v2 takes of `samples/bvh/CMU_13_29.bvh` "
+        "(different camera angles and seeds) onto `test_blend/mixamo.blend` with the `bake` defaults (IK on), "
+        "dump and `.blend` written for every take. Per-take cost is a run's wall seconds ÷ its takes, worker "
+        "start-up included. Persistent workers (`kinect_retarget.batch_worker`) start Blender and load the rig "
+        "once and reopen the pristine rig between takes; one process per take is `--process-per-take` (a fresh "
+        "`bake` process each, what batches did before). The 1-frame persistent figure is the long run "
+        f"({fmt(f.get('batch_takes_1'))} takes on one worker, never recycled) whose resident memory after the first "
+        "and the last take is the memory row. `--jobs 2` ÷ `--jobs 1` is wall time; beside it the Blenders' CPU "
+        "seconds ÷ wall seconds: on 2 cores whatever one worker already keeps above 1 core busy (Blender's own "
+        "threads evaluating the depsgraph), and whatever other processes take, `--jobs 2` cannot add. The Dask "
+        "row is a `distributed.LocalCluster` of 2 worker processes (1 thread each) on this machine, cluster "
+        "start-up not included. The NTU estimate is the number of NTU RGB+D 60 samples × the persistent `--jobs 2` "
+        "per-take cost of these takes (NTU's clips are of similar length; its two-person actions cost more). "
+        "The dumps of every run are compared array by array (persistent `--jobs 1`/`2`, process per take "
+        f"`--jobs 1`/`2`, Dask; 1- and 1,000-frame runs across modes), and {fmt(f.get('batch_checked_one_by_one'))} "
+        "takes are also baked alone with `bake` and compared."
+    )

@@ -6,6 +6,8 @@ import math
 import os
 from pathlib import Path
 
+from . import batch_bench
+
 COMMAND = ".venv/bpy45/bin/python -m kinect_retarget bench --out out/bench.json --table docs/BENCHMARKS.md"
 
 # Kang et al. 2019, Table 1: Unity/C# on an Intel i7-6700 with a Kinect v2 (another machine and another engine).
@@ -90,10 +92,7 @@ def rows(f: dict) -> list[tuple[str, str, str, str]]:
          "ik_targets_take_ms_per_frame / ik_targets_ms_per_frame",
          f"{_fmt(f.get('ik_targets_take_ms_per_frame'), ms, 3)} / {_fmt(f.get('ik_targets_ms_per_frame'), ms, 2)}",
          "—"),
-        (f"Batch, {_fmt(f.get('batch_takes'))} simulated takes, `--jobs 2` vs `--jobs 1`", "batch_speedup_2_jobs",
-         _fmt(f["batch_speedup_2_jobs"], x, 2), "—"),
-        ("  outputs identical (both runs and one-by-one `bake`)", "batch_outputs_identical",
-         _fmt(f.get("batch_outputs_identical")), "—"),
+        *batch_bench.table_rows(f, _fmt),
         ("Peak memory (largest process)", "peak_memory_mb", _fmt(f["peak_memory_mb"], " MB", 0), "—"),
     ]
 
@@ -182,17 +181,7 @@ def render(f: dict) -> str:
            "captured orientation), a step `nla.bake` does not have; every other bone agrees within "
            f"{_fmt(f.get('bake_visual_max_diff_deg_other_bones'), '°')}."
            if f.get("bake_visual_bones_over_0_01_deg") else ""),
-        "* **Batch** (`batch_speedup_2_jobs`): `batch.run_batch` over "
-        f"{_fmt(f.get('batch_takes'))} simulated Kinect v2 takes of `samples/bvh/CMU_13_29.bvh` "
-        f"({_fmt(f.get('batch_take_frames'))} frames each, different camera angles and seeds), every take baked "
-        "by its own headless `bake` process; wall time with `--jobs 1` ÷ with `--jobs 2` "
-        f"({_fmt(f.get('batch_seconds_jobs_1'), ' s')} vs {_fmt(f.get('batch_seconds_jobs_2'), ' s')}). "
-        f"The bake processes of `--jobs 1` kept {_fmt(f.get('batch_cores_busy_jobs_1'), '', 2)} cores busy on "
-        "average (their CPU seconds ÷ wall seconds; Blender runs threads of its own while it starts and loads): "
-        "whatever is above 1 is parallelism `--jobs 2` cannot add on 2 cores, and other load on the machine "
-        "comes straight off the `--jobs 2` figure. "
-        "The dumps of both runs are compared array by array, and "
-        f"{_fmt(f.get('batch_checked_one_by_one'))} takes are also baked alone with `bake` and compared.",
+        batch_bench.method_note(f, _fmt),
         "* **Peak memory**: the largest resident set of any benchmark process (`ru_maxrss`: this process, "
         "the Blender parts, the bake and reader subprocesses).",
         "",

@@ -19,6 +19,7 @@ frame-by-frame reference ``run_take_frames()``.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import re
 from dataclasses import dataclass
@@ -35,6 +36,9 @@ from ..errors import RigError
 
 CONSTRAINT_NAME = "KR IK"
 STATE_KEY = "KR_IK_STATE"
+# Pole angles found by ``IKRig.setup``, by everything the search depends on (``IKRig._setup_key``): a
+# process that bakes the same rig many times (a batch worker) searches once per rig state.
+_POLE_ANGLES: dict[str, dict[str, float]] = {}
 _SIDE = {"left": re.compile(r"(^|[^a-z])(left|l)([^a-z]|$)|\.l$|_l$", re.I),
          "right": re.compile(r"(^|[^a-z])(right|r)([^a-z]|$)|\.r$|_r$", re.I)}
 
@@ -197,6 +201,8 @@ class IKRig:
         """Add targets, poles, constraints and IK limits; returns the chains set up."""
         if self.obj.get(STATE_KEY):
             remove_ik(self.obj)
+        key = self._setup_key()
+        known = _POLE_ANGLES.get(key, {})
         coll = bpy.data.collections.new(collection_name(self.obj))
         bpy.context.scene.collection.children.link(coll)
         state = {"collection": coll.name, "constraints": [], "limits": {}, "objects": []}
@@ -230,20 +236,47 @@ class IKRig:
             con.influence = 0.0
             state["constraints"].append([pb.name, con.name])
         self.obj[STATE_KEY] = json.dumps(state)
+        found = {}
         for cname, chain in self.chains.items():
             con = pose[chain.bones[-1]].constraints[f"{CONSTRAINT_NAME} {cname}"]
             if con.pole_target is not None:
-                con.pole_angle = self._calibrate_pole_angle(chain, con)
+                found[cname] = self._calibrate_pole_angle(chain, con, known=known.get(cname))
+                con.pole_angle = found[cname]
+        _POLE_ANGLES[key] = found
         self.place_at_rest()
         return list(self.chains)
 
-    def _calibrate_pole_angle(self, chain: ChainBones, con) -> float:
+    def _setup_key(self) -> str:
+        """A digest of everything ``setup``'s pole-angle search reads: the armature's bones, the object's
+        matrix, every pose bone's transform, IK settings and constraints, the chains and their limits."""
+        h = hashlib.sha256()
+        h.update(np.array(self.obj.matrix_world, dtype=np.float64).tobytes())
+        for b in self.obj.data.bones:
+            h.update(f"{b.name}|{b.parent.name if b.parent else ''}|{b.use_connect}|{b.use_inherit_rotation}|"
+                     f"{b.inherit_scale}".encode())
+            h.update(np.array([*b.head_local, *b.tail_local, *np.ravel(b.matrix_local)], dtype=np.float64).tobytes())
+        for pb in self.obj.pose.bones:
+            ik = [getattr(pb, f"{a}_{x}") for a in ("lock_ik", "use_ik_limit", "ik_min", "ik_max", "ik_stiffness")
+                  for x in "xyz"]
+            h.update(f"{pb.name}|{pb.rotation_mode}|{ik}|{pb.ik_stretch}".encode())
+            h.update(np.array([*np.ravel(pb.matrix_basis), *pb.rotation_quaternion, *pb.rotation_euler,
+                               *pb.rotation_axis_angle], dtype=np.float64).tobytes())
+            for c in pb.constraints:
+                h.update(f"{c.type}|{c.name}|{c.influence}|{c.mute}|{getattr(c, 'target', None)}|"
+                         f"{getattr(c, 'subtarget', '')}".encode())
+        h.update(repr(sorted((c.name, c.bones, c.upper, c.lower) for c in self.chains.values())).encode())
+        h.update(repr(sorted((k, np.asarray(v).tolist()) for k, v in self.limits.items())).encode())
+        return h.hexdigest()
+
+    def _calibrate_pole_angle(self, chain: ChainBones, con, known: float | None = None) -> float:
         """The pole angle under which the IK reproduces a bent FK pose of the chain (searched, not guessed).
 
         The rig's bone rolls decide how Blender's pole angle relates to the bend
         plane; rather than trusting a formula, the chain is bent in FK by 60°
         about its flexion axis, the target and pole are put where that pose has
         them, and the angle whose solution best matches the FK middle joint wins.
+        ``known``: the angle an earlier search from this very state found; every
+        step but the search itself runs, so the scene ends as it would.
         """
         pose = self.obj.pose.bones
         tip = pose[chain.bones[-1]]
@@ -284,16 +317,20 @@ class IKRig:
             m = np.array(ev.matrix_world)
             return float(np.linalg.norm((m @ np.r_[np.array(ev.pose.bones[tip.name].head), 1.0])[:3] - mid))
 
-        grid = np.radians(np.arange(-180.0, 180.0, 15.0))
-        best = min(grid, key=error)
-        fine = best + np.radians(np.arange(-7.0, 7.5, 1.0))
-        best = float(min(fine, key=error))
+        if known is None:
+            grid = np.radians(np.arange(-180.0, 180.0, 15.0))
+            best = min(grid, key=error)
+            fine = best + np.radians(np.arange(-7.0, 7.5, 1.0))
+            best = float(min(fine, key=error))
+        else:
+            error(known)  # the scene as the search leaves it: the last angle tried, evaluated
+            best = known
         con.influence = influence
         for n, (mode, quat) in saved.items():
             pose[n].rotation_quaternion = quat
             pose[n].rotation_mode = mode
         view_layer.update()
-        return (best + np.pi) % (2 * np.pi) - np.pi
+        return best if known is not None else (best + np.pi) % (2 * np.pi) - np.pi
 
     def _empty(self, coll, name, shape, state) -> bpy.types.Object:
         ob = bpy.data.objects.new(name, None)

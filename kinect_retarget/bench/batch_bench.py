@@ -222,8 +222,9 @@ def table_rows(f: dict, fmt) -> list[tuple[str, str, str, str]]:
                      f"{fmt(f.get('batch_ntu_frames'))} frames on average), persistent, per take",
                      "batch_take_s_ntu", s("batch_take_s_ntu"), "—"))
     rows += [
-        ("Batch `--jobs 2` vs `--jobs 1`: persistent / process per take", "batch_speedup_2_jobs_persistent / "
-         "batch_speedup_2_jobs", f"{x('batch_speedup_2_jobs_persistent')} / {x('batch_speedup_2_jobs')}", "—"),
+        ("Batch `--jobs 2` vs `--jobs 1` (wall time), persistent workers", "batch_speedup_2_jobs_persistent",
+         x("batch_speedup_2_jobs_persistent"), "—"),
+        ("  one process per take", "batch_speedup_2_jobs", x("batch_speedup_2_jobs"), "—"),
         ("  cores busy (CPU s ÷ wall s), persistent `--jobs 1` / `--jobs 2`",
          "batch_cores_busy_persistent_jobs_1 / _2",
          f"{fmt(f.get('batch_cores_busy_persistent_jobs_1'), '', 2)} / "

@@ -507,7 +507,11 @@ class BlenderWorker:
         return msg
 
     def _death(self) -> str:
-        code = self.proc.wait(timeout=30) if self.proc is not None else None
+        try:
+            code = self.proc.wait(timeout=30) if self.proc is not None else None
+        except subprocess.TimeoutExpired:  # it closed its answers but lives on: end it
+            self.kill()
+            code = self.proc.returncode
         if code is not None and code < 0:
             try:
                 how = f"killed by {signal.Signals(-code).name}"

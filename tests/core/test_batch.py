@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+from dataclasses import replace
 import signal
 import subprocess
 import sys
@@ -17,7 +18,7 @@ import pytest
 from kinect_retarget.batch import BakeOptions, BatchJob, Limits, OutputLock, collect_takes, dask_bake, run_batch
 from kinect_retarget.io import read_take
 from kinect_retarget.io.krec import write_krec
-from kinect_retarget.core.skeleton import Take
+from kinect_retarget.core.skeleton import J, KINECT_V1, Body, Frame, Take
 from kinect_retarget.errors import ConfigError
 from tests.conftest import REPO, SAMPLES
 
@@ -138,19 +139,27 @@ def _arrays_equal(a: Path, b: Path) -> list[str]:
 
 @pytest.fixture(scope="module")
 def mixed_takes(tmp_path_factory) -> Path:
-    """Takes that differ in performer count (2 vs 1), joint set (generic CSV, Kinect v1, Kinect v2) and length."""
+    """Takes that differ in performer count (2 vs 1), joint set (Kinect v2, Kinect v1), source format and length."""
     folder = tmp_path_factory.mktemp("mixed")
     (folder / "two_bodies.csv").write_bytes((SAMPLES / "generic" / "two_bodies.csv").read_bytes())
     laban = read_take(SAMPLES / "labanotation" / "Ges04_comehere.csv")
     write_krec(folder / "laban.krec", Take(laban.header, laban.frames[:60]))
     keraal = read_take(SAMPLES / "keraal" / "G3-Kinect-CTK-P1T1-Unknown-C-0.txt")
     write_krec(folder / "keraal.krec", Take(keraal.header, keraal.frames[:23]))
+    # The same motion as a Kinect v1 reports it: its 20 joints, three of them under other names.
+    v1_from_v2 = {"HipCenter": "SpineBase", "Spine": "SpineMid", "ShoulderCenter": "SpineShoulder"}
+    pick = [J[v1_from_v2.get(n, n)] for n in KINECT_V1.joints]
+    frames = [Frame(t=f.t, seq=f.seq, bodies=[Body(id=b.id, positions=b.positions[pick].copy(),
+                                                   states=b.states[pick].copy()) for b in f.bodies])
+              for f in keraal.frames[30:64]]
+    write_krec(folder / "kinect1.krec", Take(replace(keraal.header, joint_set="kinect_v1"), frames))
+    assert read_take(folder / "kinect1.krec").header.joint_set == "kinect_v1"
     return folder
 
 
 def test_persistent_worker_gives_the_outputs_of_single_bakes_in_any_order(mixed_takes, tmp_path):
-    names = ["two_bodies", "laban", "keraal"]
-    files = {"two_bodies": "two_bodies.csv", "laban": "laban.krec", "keraal": "keraal.krec"}
+    names = ["two_bodies", "laban", "keraal", "kinect1"]
+    files = {"two_bodies": "two_bodies.csv", "laban": "laban.krec", "keraal": "keraal.krec", "kinect1": "kinect1.krec"}
     forward, backward = tmp_path / "forward.txt", tmp_path / "backward.txt"
     forward.write_text("\n".join(str(mixed_takes / files[n]) for n in names))
     backward.write_text("\n".join(str(mixed_takes / files[n]) for n in reversed(names)))
@@ -164,7 +173,7 @@ def test_persistent_worker_gives_the_outputs_of_single_bakes_in_any_order(mixed_
     # One loaded Blender baked every take of a persistent run, in the manifest's order.
     for label in ("forward", "backward"):
         assert len({r["worker"] for r in runs[label]}) == 1
-    assert len({r["worker"] for r in runs["process"]}) == 3
+    assert len({r["worker"] for r in runs["process"]}) == 4
     for n in names:
         alone = tmp_path / "alone" / n
         alone.mkdir(parents=True)

@@ -1,13 +1,13 @@
 """A persistent headless Blender for ``batch``: start bpy once, load the rig once, then bake take after take.
 
-``python -m kinect_retarget.batch_worker --rig RIG`` (a bpy Python) reads one
+``python -m kinect_retarget.blender.takes.worker --rig RIG`` (a bpy Python) reads one
 JSON request per line on stdin and answers with JSON lines on its own copy of
 stdout; Blender's own messages (``Read blend: …``) go to stderr, so they can
 never be taken for an answer. The parent side is ``batch.BlenderWorker``
 (docs/USER_GUIDE.md, "Batch"). Requests and answers are plain JSON: nothing
 received is executed or unpickled.
 
-Each take runs exactly the ``bake`` command's code (``blender.bake_cli.bake``)
+Each take runs exactly the ``bake`` command's code (``blender.takes.headless.bake``)
 with the arguments ``bake`` would parse. Between takes the scene is reset by
 reopening the rig's pristine ``.blend`` (about 10 ms): every Action, slot,
 temporary object, constraint, pose and scene setting of take N is gone before
@@ -37,6 +37,8 @@ import time
 import traceback
 from pathlib import Path
 
+from ...io import read_take
+
 
 def _protocol_stream():
     """A private copy of stdout for answers; fd 1 (C-level prints included) goes to stderr from now on."""
@@ -59,9 +61,9 @@ def rss_mb() -> float:
 
 
 def bake_kwargs(request: dict) -> dict:
-    """The ``bake_cli.bake`` keyword arguments the ``bake`` command would pass for this request."""
-    from .batch import BakeOptions
-    from .cli import build_parser
+    """The ``headless.bake`` keyword arguments the ``bake`` command would pass for this request."""
+    from ...batch import BakeOptions
+    from ...cli import build_parser
 
     opts = BakeOptions(**request["options"])
     argv = opts.bake_args(Path(request["take"]), Path(request["out_dir"]), request["name"])
@@ -81,7 +83,7 @@ def _fault(name: str) -> str | None:
 
 def error_line(exc: BaseException) -> str:
     """The one line the ``bake`` command would end with for this exception (``cli.main``'s wording)."""
-    from .errors import ConfigError, FormatError, KinectRetargetError
+    from ...errors import ConfigError, FormatError, KinectRetargetError
 
     if isinstance(exc, (ConfigError, FormatError, FileNotFoundError, IsADirectoryError, PermissionError,
                         KinectRetargetError)):
@@ -94,15 +96,15 @@ class Worker:
     """One loaded rig; ``bake`` runs one request (under bpy)."""
 
     def __init__(self, rig: str):
-        from .blender import bake_cli
+        from . import headless  # bpy: only after main() has moved Blender's own prints off the answer stream
 
-        self.bake_cli = bake_cli
+        self.bake_cli = headless
         self.rig = str(rig)
         self.pristine = self.rig
         if Path(self.rig).suffix.lower() != ".blend":
             import bpy
 
-            bake_cli.load_rig_file(self.rig)
+            headless.load_rig_file(self.rig)
             self._private = tempfile.TemporaryDirectory(prefix="kr-worker-")
             os.chmod(self._private.name, 0o700)
             self.pristine = str(Path(self._private.name) / "rig.blend")
@@ -110,8 +112,6 @@ class Worker:
         self.bake_cli.load_rig_file(self.pristine)
 
     def bake(self, request: dict, answer) -> dict:
-        from .io import read_take
-
         kwargs = bake_kwargs(request)
         take = read_take(request["take"])
         answer({"event": "started", "id": request["id"], "frames": len(take.frames)})
@@ -128,7 +128,7 @@ class Worker:
 
 def main(argv: list[str] | None = None) -> int:
     out = _protocol_stream()
-    parser = argparse.ArgumentParser(prog="kinect_retarget.batch_worker")
+    parser = argparse.ArgumentParser(prog="kinect_retarget.blender.takes.worker")
     parser.add_argument("--rig", required=True)
     args = parser.parse_args(argv)
 

@@ -128,7 +128,7 @@ def render(f: dict) -> str:
         "",
         "## How each figure is measured",
         "",
-        "* **Core frames/s** (`core_fps_*`): `core.pipeline.bench_core` — deterministic moving bodies "
+        "* **Core frames/s** (`core_fps_*`): `bench.synthetic.bench_core` — deterministic moving bodies "
         "(`synthetic_bodies`) through `process_many` (camera → world, relabel and turning filter, retarget, "
         "root motion) on the Mixamo preset bound to the measured Y Bot skeleton; one frame = every performer "
         "updated. No bpy.",
@@ -158,9 +158,9 @@ def render(f: dict) -> str:
         + (f" `CaptureSession` could not be used: {f['latency_session_error']}; the same steps ran without it."
            if f.get("latency_session_error") else ""),
         "* **Bakes** (`bake_*`): the same poses (the pipeline run over a "
-        f"{_fmt(f.get('bake_frames'))}-frame take) on the same rig. FK: `blender.pose.bake_fk` (arrays → "
+        f"{_fmt(f.get('bake_frames'))}-frame take) on the same rig. FK: `blender.rig.pose.bake_fk` (arrays → "
         "F-curves in bulk) against `bpy.ops.nla.bake` of that FK action (selected mapped bones, frame by frame). "
-        "Visual: `blender.ik.run_take` + `bake_fk`, against `nla.bake(visual_keying=True)` of the FK action "
+        "Visual: `blender.rig.ik.run_take` + `bake_fk`, against `nla.bake(visual_keying=True)` of the FK action "
         "with the IK constraints active and their targets, poles, influences and finger curls keyed. `run_take` "
         "computes the IK targets for the whole take first (stateless steps vectorised, the contact and hold "
         f"state machine in a lean loop), then evaluates {_fmt(f.get('bake_visual_batch_frames'))} frames per "

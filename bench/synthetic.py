@@ -12,8 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from kinect_retarget.core.pipeline import PerformerPipeline, PipelineSettings, process_many
-from kinect_retarget.core.presets import load_preset
-from kinect_retarget.core.retarget import RetargetRig, bind
+from kinect_retarget.core.retarget import RetargetRig, bind_preset
 from kinect_retarget.core.rig import RestData
 from kinect_retarget.core.skeleton import CANONICAL, J, NUM_JOINTS
 from kinect_retarget.errors import ConfigError
@@ -72,7 +71,7 @@ def default_benchmark_rig() -> RetargetRig:
     parents = [names.index(b["parent"]) if b["parent"] else -1 for b in d["bones"]]
     rest = RestData(names, parents, np.array([b["matrix_local"] for b in d["bones"]]),
                     np.array([b["tail"] for b in d["bones"]]), np.array(d["object"]["matrix_world"]), name="YBot")
-    return bind(rest, load_preset("mixamo"))
+    return bind_preset(rest, "mixamo")[0]
 
 
 def bench_core(n_performers: int = 1, n_frames: int = 300, *, rig: RetargetRig | None = None,

@@ -17,7 +17,7 @@ sys.path.insert(0, str(REPO))
 import bpy  # noqa: E402
 
 import kinect_retarget  # noqa: E402
-from kinect_retarget.blender.ui import panels
+from kinect_retarget.blender.ui import panels  # noqa: E402
 from kinect_retarget.blender.ui import panels_live  # noqa: E402
 from tests.blender.layout_recorder import RecordingLayout, outline_text  # noqa: E402
 

@@ -12,6 +12,8 @@ import numpy as np
 
 from ..core import actions
 from ..errors import ConfigError
+from ..io import read_take
+from ..io.manifest import build_dataset, read_manifest, world_arrays
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -47,8 +49,6 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _dataset(path: Path, config: actions.WindowConfig):
-    from ..io.manifest import build_dataset, read_manifest
-
     return build_dataset(read_manifest(path), config)
 
 
@@ -159,9 +159,6 @@ def _cv(args) -> int:
 
 
 def _predict(args) -> int:
-    from ..io import read_take
-    from ..io.manifest import world_arrays
-
     model = actions.ActionModel.load(args.model)
     t, p, s = world_arrays(read_take(args.take), args.body)
     rec = actions.ActionRecognizer(model)

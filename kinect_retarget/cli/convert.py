@@ -19,8 +19,11 @@ from typing import Iterator
 
 from ..core import simulator
 from ..core.skeleton import Frame, Take
-from ..io import bvh
 from ..errors import ConfigError
+from ..io import bvh, read_take, sniff_format
+from ..io.generic_csv import write_generic_csv
+from ..io.krec import write_krec
+from ..io.ntu import write_ntu
 
 PROGRESS_EVERY_S = 1.0
 SIMULATE_ONLY = ("camera_yaw", "camera_distance", "camera_height", "seed", "no_noise")
@@ -104,13 +107,10 @@ def _with_progress(frames: list[Frame]) -> Iterator[Frame]:
 def _write(take: Take, out: Path) -> None:
     suffix = out.suffix.lower()
     if suffix == ".krec":
-        from ..io.krec import write_krec
         write_krec(out, take.header, _with_progress(take.frames))
     elif suffix == ".csv":
-        from ..io.generic_csv import write_generic_csv
         write_generic_csv(out, take)
     else:
-        from ..io.ntu import write_ntu
         write_ntu(out, take)
 
 
@@ -120,8 +120,6 @@ def truth_path(out: Path) -> Path:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..io import read_take, sniff_format
-
     src, out = _check(args)
     started = time.monotonic()
     truth = write_truth = None

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 
+from ..reader.devices import scan_devices
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print the scan as JSON instead of text")
@@ -13,8 +15,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..reader.devices import scan_devices
-
     scan = scan_devices(probe=not args.no_probe)
     print(json.dumps(scan.as_dict(), indent=2) if args.json else scan.text())
     return 0

@@ -19,14 +19,22 @@ import importlib
 import json
 import os
 from dataclasses import dataclass, field
+from itertools import product
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
-from ..core import coords
-from ..io import bvh
+from ..core import coords, metrics, simulator
+from ..core.evaluation import (format_table, smoothing_table, still_compensation, stillest_window, track_yaw_ar1,
+                               turning_table)
+from ..core.skeleton import Frame, J, MIRROR, Take
+from ..core.turning import TurningSettings, run_filter
 from ..errors import ConfigError, FormatError
+from ..io import bvh, read_take
+from ..io.bvh import bvh_to_take
+from ..io.keraal import read_keraal_kinect, read_keraal_vicon
+from ..io.labanotation import read_labanotation_csv
 
 REPO = Path(__file__).resolve().parents[2]
 SAMPLES = REPO / "samples"
@@ -100,8 +108,6 @@ def world_bodies(take, body_id: str | None = None):
 
 
 def _truth_for(take_path: Path, truth_path: Path | None) -> dict | None:
-    from ..core import simulator
-
     if truth_path is None:
         guess = simulator.truth_path_for(take_path)
         if not guess.is_file():
@@ -120,8 +126,6 @@ def _truth_for(take_path: Path, truth_path: Path | None) -> dict | None:
 
 
 def _truth_offset(truth: dict) -> float | None:
-    from ..core import simulator
-
     if "camera" in truth and "floor" in truth:
         return simulator.truth_yaw_offset(truth)
     return None
@@ -133,7 +137,6 @@ def _sampled(truth_t, truth_deg, t) -> np.ndarray:
 
 
 def _table(title: str, table: dict, columns=YAW_COLUMNS) -> str:
-    from ..core.evaluation import format_table
     return format_table(title, table, columns)
 
 
@@ -156,9 +159,6 @@ def _mean_rows(tables: list[dict]) -> dict:
 
 @register_section("turning_sim", "turning filter on simulated BVH takes (camera 0/45/90°, several swap angles)")
 def section_turning_sim(ctx: EvalContext) -> SectionResult:
-    from ..core import simulator
-    from ..core.evaluation import turning_table
-
     missing = [c for c in SIM_CLIPS if not (ctx.samples / c).is_file()]
     if missing:
         return SectionResult("", skipped=f"missing {', '.join(missing)} under {ctx.samples}")
@@ -213,11 +213,6 @@ def section_turning_bound(ctx: EvalContext) -> SectionResult:
     and the grid point whose pooled median is best on these very takes (tuned
     on the test, so optimistic). Pooled over every frame.
     """
-    from itertools import product
-
-    from ..core import simulator
-    from ..core.evaluation import track_yaw_ar1
-    from ..core.skeleton import MIRROR, J
 
     missing = [c for c in SIM_CLIPS if not (ctx.samples / c).is_file()]
     if missing:
@@ -267,11 +262,6 @@ def section_turning_bound(ctx: EvalContext) -> SectionResult:
 
 @register_section("turning_keraal", "turning filter on KERAAL Kinect v2 against Vicon (real pairs)")
 def section_turning_keraal(ctx: EvalContext) -> SectionResult:
-    from ..core import metrics
-    from ..core.evaluation import turning_table
-    from ..core.skeleton import J
-    from ..io.keraal import read_keraal_kinect, read_keraal_vicon
-
     folder = ctx.samples / "keraal"
     pairs = [(folder / f"G3-Kinect-{e}-P1T1-Unknown-C-0.txt", folder / f"G3-Vicon-{e}-P1T1-Unknown-C-0.txt")
              for e in KERAAL_EXERCISES]
@@ -300,10 +290,6 @@ def section_turning_keraal(ctx: EvalContext) -> SectionResult:
 
 def _still_take(ctx: EvalContext):
     """A still performer: the first frame of 131_03 held for ``STILL_SECONDS``, through the simulator with noise."""
-    from ..core import simulator
-    from ..core.skeleton import Frame, Take
-    from ..io.bvh import bvh_to_take
-
     source = bvh_to_take(ctx.samples / SIM_CLIPS[0])
     first = source.frames[0]
     fps = source.header.fps
@@ -313,9 +299,6 @@ def _still_take(ctx: EvalContext):
 
 @register_section("still", "still performer: filtered yaw spread with and without L_loss")
 def section_still(ctx: EvalContext) -> SectionResult:
-    from ..core.evaluation import still_compensation, stillest_window
-    from ..io.labanotation import read_labanotation_csv
-
     lines, data = [], {}
     columns = [("std_without", "std without L_loss°", ".2f"), ("std_with", "std with°", ".2f"),
                ("ratio", "ratio", ".2f")]
@@ -344,9 +327,6 @@ def section_still(ctx: EvalContext) -> SectionResult:
 
 @register_section("smoothing", "Holt (SDK presets) and One Euro on real Labanotation takes: jitter and lag")
 def section_smoothing(ctx: EvalContext) -> SectionResult:
-    from ..core.evaluation import smoothing_table
-    from ..io.labanotation import read_labanotation_csv
-
     paths = sorted((ctx.samples / "labanotation").glob("*.csv"))
     if not paths:
         return SectionResult("", skipped=f"no Labanotation CSVs under {ctx.samples / 'labanotation'}")
@@ -411,10 +391,6 @@ def _json_default(o):
 
 
 def run_turning(args: argparse.Namespace) -> int:
-    from ..core.evaluation import turning_table
-    from ..core.turning import TurningSettings, run_filter
-    from ..io import read_take
-
     take_path = Path(args.take)
     if not take_path.is_file():
         raise ConfigError(f"take {take_path} does not exist")

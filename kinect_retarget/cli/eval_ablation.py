@@ -14,9 +14,21 @@
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 
+from ..core import metrics
 from ..core.coords import camera_pose_for
+from ..core.pipeline import PerformerPipeline, PipelineSettings
+from ..core.retarget import bind_preset, forward_kinematics
+from ..core.simulator import truth_yaw_offset
+from ..core.skeleton import J
+from ..evaluation import coach_eval
+from ..io import read_take
+from ..io.bvh import simulate_bvh
+from ..io.manifest import build_dataset, read_manifest
+from .classify import cross_validate
 from .eval import EvalContext, SectionResult, register_section
 
 # (label, turning filter, IK, jitter smoothing): the filter stage includes the jitter smoother (docs/DESIGN.md#the-chain).
@@ -27,8 +39,6 @@ SIM_TAKES = (("turning (131_03)", "bvh/131_03.bvh", None), ("squats and jumps (1
 
 def _bone_directions(rig, local, root):
     """World directions ``(F, M, 3)`` of every mapped bone (head → head of its lead bone) and the segment pairs."""
-    from ..core.retarget import forward_kinematics
-
     rest = rig.rest
     ri = None
     if rig.preset.root_bone:
@@ -65,9 +75,6 @@ def _run_configs(obj, rig, take, truth):
     """Every configuration on one take: a row of figures each."""
     from ..blender.rig import ik as IK
     from ..blender.rig.pose import PoseWriter
-    from ..core import metrics
-    from ..core.pipeline import PerformerPipeline, PipelineSettings
-    from ..core.skeleton import J
 
     t, p, s = take.arrays()
     camera = camera_pose_for(take.header, p, s)
@@ -91,8 +98,6 @@ def _run_configs(obj, rig, take, truth):
         row = {}
         present = np.isfinite(res.input_joints[:, J["SpineBase"]]).all(-1)
         if truth is not None:
-            from ..core.simulator import truth_yaw_offset
-
             row["yaw"] = metrics.yaw_error(res.yaw_deg[present], truth["yaw_deg"][present],
                                            offset_deg=truth_yaw_offset(truth))
             seg = _segment_directions(rig, truth["joints"])
@@ -121,12 +126,8 @@ def section_ablation(ctx: EvalContext) -> SectionResult:
         import bpy  # noqa: F401
     except ImportError:
         return SectionResult("", skipped="needs the bpy module (run with a bpy venv: make eval)")
-    import sys
 
     from ..blender.rig.rest import rest_data
-    from ..core.retarget import bind_preset
-    from ..io.bvh import simulate_bvh
-    from ..io import read_take
 
     repo = ctx.samples.parent
     if str(repo) not in sys.path:
@@ -165,8 +166,6 @@ def section_ablation(ctx: EvalContext) -> SectionResult:
 
 @register_section("coach", "coach mode: repetitions, score spread, camera angle, wrong executions (ROC AUC)")
 def section_coach(ctx: EvalContext) -> SectionResult:
-    from ..evaluation import coach_eval
-
     if not (ctx.samples / "bvh" / coach_eval.CMU_13_29).is_file():
         return SectionResult("", skipped="samples/bvh/CMU_13_29.bvh is missing")
     result = coach_eval.run(ctx.samples, seeds=ctx.seeds[:2])
@@ -175,9 +174,6 @@ def section_coach(ctx: EvalContext) -> SectionResult:
 
 @register_section("actions", "action classifier: cross-validation by source stretch on the committed manifest")
 def section_actions(ctx: EvalContext) -> SectionResult:
-    from ..io.manifest import build_dataset, read_manifest
-    from .classify import cross_validate
-
     manifest = ctx.samples / "actions" / "manifest.json"
     if not manifest.is_file():
         return SectionResult("", skipped=f"{manifest} is missing")

@@ -17,6 +17,8 @@ import time
 from pathlib import Path
 
 from ..errors import ConfigError, ReaderError
+from ..io.krec import KrecWriter
+from ..reader.client import ENDED, FAILED, ReaderClient, STOPPED
 
 HELLO_TIMEOUT_S = 15.0
 
@@ -33,9 +35,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..io.krec import KrecWriter
-    from ..reader.client import ENDED, FAILED, STOPPED, ReaderClient
-
     reader_args = list(args.reader_args)
     if reader_args[:1] == ["--"]:
         reader_args = reader_args[1:]

@@ -7,6 +7,8 @@ import json
 from pathlib import Path
 
 from .. import coach_report
+from ..io import read_take
+from ..io.manifest import world_arrays
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -25,9 +27,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..io import read_take
-    from ..io.manifest import world_arrays
-
     ref = coach_report.load_reference(args.reference, start=args.ref_start, end=args.ref_end, seated=args.seated)
     if args.save_reference:
         ref.save(args.save_reference)

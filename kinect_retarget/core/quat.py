@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import ConfigError
+
 def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product ``a ⊗ b`` (apply ``b`` first), broadcasting over ``(..., 4)``."""
     aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
@@ -161,4 +163,27 @@ def blend_quaternions(q: np.ndarray, lo: np.ndarray, hi: np.ndarray, alpha: np.n
     return hemisphere_continuous(out, axis=0)
 
 
-__all__ = ["cross3", "unit_and_norm", "quat_multiply", "quat_conjugate", "quat_rotate", "quat_from_axis_angle", "any_perpendicular", "quat_between", "quat_from_matrix", "matrix_from_quat", "left_matrix", "right_matrix", "hemisphere_continuous", "rotate_about_z", "blend_quaternions"]
+
+def continuous_quaternions(q) -> np.ndarray:
+    """Quaternions ``(..., F, 4)`` w-x-y-z with signs chosen so consecutive frames never jump q → −q.
+
+    Each frame keeps the hemisphere of the previous one (non-negative dot
+    product); frames that are NaN or all zeros (Kinect's leaf joints) are left
+    as they are and do not break the chain.
+    """
+    q = np.array(q, dtype=np.float64, copy=True)
+    if q.ndim < 2 or q.shape[-1] != 4:
+        raise ConfigError(f"continuous_quaternions: expected (..., F, 4), got {q.shape}")
+    flat = q.reshape(-1, q.shape[-2], 4)
+    for chain in flat:
+        ref = None
+        for i in range(len(chain)):
+            v = chain[i]
+            if not np.isfinite(v).all() or not v.any():
+                continue
+            if ref is not None and float(np.dot(ref, v)) < 0.0:
+                chain[i] = -v
+            ref = chain[i]
+    return flat.reshape(q.shape)
+
+__all__ = ["cross3", "unit_and_norm", "quat_multiply", "quat_conjugate", "quat_rotate", "quat_from_axis_angle", "any_perpendicular", "quat_between", "quat_from_matrix", "matrix_from_quat", "left_matrix", "right_matrix", "hemisphere_continuous", "rotate_about_z", "blend_quaternions", "continuous_quaternions"]

@@ -1,4 +1,4 @@
-"""Jitter smoothing of joint positions (docs/DESIGN.md#smoothing): Kinect SDK Holt double-exponential and One Euro, plus quaternion sign continuity.
+"""Jitter smoothing of joint positions (docs/DESIGN.md#smoothing): Kinect SDK Holt double-exponential and One Euro.
 
 Both filters run per anatomical joint, vectorised over joints, on one
 performer's relabelled body (docs/DESIGN.md#the-chain: the relabel comes first, so a swapped
@@ -271,30 +271,7 @@ def smooth_track(smoother, times, positions, states=None) -> np.ndarray:
     return out
 
 
-def continuous_quaternions(q) -> np.ndarray:
-    """Quaternions ``(..., F, 4)`` w-x-y-z with signs chosen so consecutive frames never jump q → −q.
-
-    Each frame keeps the hemisphere of the previous one (non-negative dot
-    product); frames that are NaN or all zeros (Kinect's leaf joints) are left
-    as they are and do not break the chain.
-    """
-    q = np.array(q, dtype=np.float64, copy=True)
-    if q.ndim < 2 or q.shape[-1] != 4:
-        raise ConfigError(f"continuous_quaternions: expected (..., F, 4), got {q.shape}")
-    flat = q.reshape(-1, q.shape[-2], 4)
-    for chain in flat:
-        ref = None
-        for i in range(len(chain)):
-            v = chain[i]
-            if not np.isfinite(v).all() or not v.any():
-                continue
-            if ref is not None and float(np.dot(ref, v)) < 0.0:
-                chain[i] = -v
-            ref = chain[i]
-    return flat.reshape(q.shape)
-
-
 __all__ = [
     "HOLT_PRESETS", "HoltParameters", "HoltSmoother", "OneEuroSmoother", "NoSmoother", "SMOOTHERS",
-    "make_smoother", "smooth_track", "continuous_quaternions",
+    "make_smoother", "smooth_track",
 ]

@@ -8,13 +8,13 @@ by sniffing the first line. Nothing here imports bpy.
 
 from __future__ import annotations
 
-import importlib
 import os
 from dataclasses import dataclass
 from pathlib import Path
 
 from ..core.skeleton import Take
 from ..errors import ConfigError, FormatError
+from . import bvh, generic_csv, keraal, krec, labanotation, ntu
 
 
 @dataclass(frozen=True)
@@ -54,8 +54,6 @@ def _first_line(path: Path) -> str:
 
 def sniff_format(path: str | os.PathLike) -> str:
     """The ``FORMATS`` key of a file, from its extension and first line; ``FormatError`` if unknown."""
-    from . import generic_csv, keraal, labanotation
-
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no such file: {path}")
@@ -102,29 +100,17 @@ def read_take(path: str | os.PathLike, *, format: str | None = None, **options) 
     if key not in FORMATS:
         raise ConfigError(f"unknown format {key!r}; known: {', '.join(FORMATS)}")
     if key == "krec":
-        from .krec import read_krec
-        return read_krec(path, **options)
+        return krec.read_krec(path, **options)
     if key == "ntu":
-        from .ntu import read_ntu
-        return read_ntu(path, **options)
+        return ntu.read_ntu(path, **options)
     if key == "labanotation":
-        from .labanotation import read_labanotation_csv
-        return read_labanotation_csv(path, **options)
+        return labanotation.read_labanotation_csv(path, **options)
     if key == "generic_csv":
-        from .generic_csv import read_generic_csv
-        return read_generic_csv(path, **options)
+        return generic_csv.read_generic_csv(path, **options)
     if key == "keraal_kinect":
-        from .keraal import read_keraal_kinect
-        return read_keraal_kinect(path, **options)
+        return keraal.read_keraal_kinect(path, **options)
     if key == "keraal_vicon":
         raise FormatError("a KERAAL Vicon file holds 17 rigid-body targets, not a Kinect body; read it with "
                           "kinect_retarget.io.keraal.read_keraal_vicon (it is ground truth for evaluation)",
                           path=path)
-    try:
-        bvh_to_take = importlib.import_module(".bvh", __package__).bvh_to_take
-    except ModuleNotFoundError as e:
-        if e.name and e.name.endswith("io.bvh"):
-            raise FormatError("BVH import is not available in this build (kinect_retarget.io.bvh is missing)",
-                              path=path) from None
-        raise
-    return bvh_to_take(path, **options)
+    return bvh.bvh_to_take(path, **options)

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from kinect_retarget.core.metrics import jitter, lag_frames
+from kinect_retarget.core.quat import continuous_quaternions
 from kinect_retarget.core.smoothing import (
-    HOLT_PRESETS, HoltParameters, HoltSmoother, OneEuroSmoother, continuous_quaternions, make_smoother, smooth_track,
+    HOLT_PRESETS, HoltParameters, HoltSmoother, OneEuroSmoother, make_smoother, smooth_track,
 )
 from kinect_retarget.errors import ConfigError
 from tests.conftest import SAMPLES

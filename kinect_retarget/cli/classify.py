@@ -12,6 +12,8 @@ import numpy as np
 
 from ..core import actions
 from ..errors import ConfigError
+from ..io import read_take
+from ..io.manifest import build_dataset, read_manifest, select_subjects, world_arrays
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -79,8 +81,6 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _dataset(path: Path, config: actions.WindowConfig, subjects: str | None = None, augment: int = 0):
-    from ..io.manifest import build_dataset, read_manifest, select_subjects
-
     return build_dataset(select_subjects(read_manifest(path), subjects), config, augment=augment)
 
 
@@ -248,9 +248,6 @@ def _cv(args) -> int:
 
 
 def _predict(args) -> int:
-    from ..io import read_take
-    from ..io.manifest import world_arrays
-
     model = actions.ActionModel.load(args.model)
     t, p, s = world_arrays(read_take(args.take), args.body)
     rec = actions.ActionRecognizer(model)

@@ -98,7 +98,7 @@ class Worker:
     def __init__(self, rig: str):
         from . import headless  # bpy: only after main() has moved Blender's own prints off the answer stream
 
-        self.bake_cli = headless
+        self.headless = headless
         self.rig = str(rig)
         self.pristine = self.rig
         if Path(self.rig).suffix.lower() != ".blend":
@@ -109,7 +109,7 @@ class Worker:
             os.chmod(self._private.name, 0o700)
             self.pristine = str(Path(self._private.name) / "rig.blend")
             bpy.ops.wm.save_as_mainfile(filepath=self.pristine, check_existing=False, copy=True)
-        self.bake_cli.load_rig_file(self.pristine)
+        self.headless.load_rig_file(self.pristine)
 
     def bake(self, request: dict, answer) -> dict:
         kwargs = bake_kwargs(request)
@@ -121,7 +121,7 @@ class Worker:
         elif fault == "hang":
             while True:
                 time.sleep(60)
-        summary = self.bake_cli.bake(request["take"], self.pristine, take=take, report=lambda line: None,
+        summary = self.headless.bake(request["take"], self.pristine, take=take, report=lambda line: None,
                                      **kwargs)
         return {"frames": summary.frames}
 

@@ -20,6 +20,7 @@ import numpy as np
 
 from ..core.skeleton import JOINT_SETS, Body, Frame, Take, TakeHeader, joint_set
 from ..errors import FormatError
+from . import jsonsafe
 
 FORMAT = "krec"
 VERSION = 1
@@ -208,11 +209,10 @@ def frame_from_dict(d: object, n_joints: int) -> Frame:
 
 def _json_line(raw: bytes, path, line: int):
     try:
-        return json.loads(raw.decode("utf-8"))
-    except UnicodeDecodeError:
-        raise FormatError("not UTF-8 text", path=path, line=line) from None
-    except json.JSONDecodeError as e:
-        raise FormatError(f"not valid JSON ({e.msg} at column {e.colno})", path=path, line=line) from None
+        return jsonsafe.loads(raw)
+    except jsonsafe.JSONRejected as e:
+        reason = str(e).replace("not JSON (", "not valid JSON (", 1)
+        raise FormatError(reason, path=path, line=line) from None
 
 
 def iter_krec(path: str | os.PathLike) -> tuple[TakeHeader, Iterator[Frame]]:
@@ -243,14 +243,14 @@ def iter_krec(path: str | os.PathLike) -> tuple[TakeHeader, Iterator[Frame]]:
                     continue
                 complete = raw.endswith(b"\n")
                 try:
-                    obj = json.loads(raw.decode("utf-8"))
+                    obj = jsonsafe.loads(raw)
                     frame = frame_from_dict(obj, n)
-                except (UnicodeDecodeError, json.JSONDecodeError, ValueError) as e:
+                except (ValueError, TypeError, OverflowError) as e:
                     if not complete:  # only the last line can lack its newline
                         warnings.warn(f"{path}:{lineno}: truncated last line skipped (the take was cut off)",
                                       TruncatedTakeWarning, stacklevel=2)
                         return
-                    if isinstance(e, (UnicodeDecodeError, json.JSONDecodeError)):
+                    if isinstance(e, jsonsafe.JSONRejected):
                         _json_line(raw, path, lineno)  # raises the precise FormatError
                     raise FormatError(str(e), path=path, line=lineno) from None
                 yield frame

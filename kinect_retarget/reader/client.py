@@ -45,6 +45,11 @@ IDLE, STARTING, RUNNING, RESTARTING, ENDED, STOPPED, FAILED, CLOSED = (
     "idle", "starting", "running", "restarting", "ended", "stopped", "failed", "closed")
 
 EXIT_USAGE = 2
+SILENT_AFTER_S = 1.0
+"""No line at all from a running reader for this long is silence (it sends a heartbeat at least every
+0.5 s, see ``reader.main.HEARTBEAT_S``): the UI says so and the next frame carries a gap marker."""
+SILENCE_RESTART_S = 10.0
+"""Default silence after which ``check_watchdog()`` kills the reader, so the restart policy starts a new one."""
 
 
 def reader_command(source_args: Sequence[str], *, interpreter: str | None = None,
@@ -121,13 +126,22 @@ class ReaderClient:
     twice as long each time up to ``backoff[1]``; the wait resets after ``stable_after`` s of
     running. ``max_pending`` bounds the undrained frames (the oldest beyond it are counted in
     ``overflow``); ``latency_samples`` bounds the receive-latency sample.
+
+    ``clock`` (seconds, ``time.monotonic`` by default; tests inject their own) stamps every line
+    that arrives: ``silent_for()`` is how long the running reader has said nothing, and
+    ``check_watchdog()``, called by the consumer (each capture tick, the record loop), kills a
+    reader silent for ``silence_restart`` s. The first frame after a restart or a silence
+    carries ``meta["gap"]`` (docs/FORMATS.md), and a restarted reader's times are shifted so
+    the stream's ``t`` never goes back. A line that cannot be decoded, or any exception while
+    handling one, is counted in ``rejected`` and skipped; the stream goes on.
     """
 
     def __init__(self, source_args: Sequence[str] = (), *, interpreter: str | None = None,
                  command: Sequence[str] | None = None, wheels_dirs: Sequence[str | os.PathLike] | None = None,
                  env: dict | None = None, restart: bool = True, backoff: tuple[float, float] = (0.5, 8.0),
                  stable_after: float = 10.0, max_pending: int = 1_000_000, latency_samples: int = 4096,
-                 package_dir: Path | None = None):
+                 package_dir: Path | None = None, clock: Callable[[], float] = time.monotonic,
+                 silence_restart: float | None = SILENCE_RESTART_S):
         self.source_args = list(map(str, source_args))
         self.package_dir = Path(package_dir) if package_dir is not None else PACKAGE_DIR
         self._command = list(command) if command is not None else reader_command(
@@ -137,6 +151,8 @@ class ReaderClient:
         self.restart_enabled = restart
         self.backoff = (float(backoff[0]), float(backoff[1]))
         self.stable_after = float(stable_after)
+        self.clock = clock
+        self.silence_restart = silence_restart
 
         # Re-entrant so a wait_for() predicate may call stats(), latest() or stderr_tail.
         self._lock = threading.RLock()
@@ -168,7 +184,18 @@ class ReaderClient:
         self._fatal: str | None = None
         self._incompatible = False
         self.counters = collections.Counter(frames=0, dropped=0, overflow=0, parse_errors=0, protocol_errors=0,
-                                            restarts=0, oversized=0)
+                                            restarts=0, oversized=0, lines=0, rejected=0, crashes=0,
+                                            watchdog_restarts=0, gaps=0)
+        self.reader_status: dict = {}
+        """The reader's newest heartbeat ``status`` (its own counters: ``caps``, frames sent)."""
+        self._last_line_at: float | None = None
+        self._last_frame_at: float | None = None
+        self._last_t: float | None = None
+        self._gap: dict | None = None
+        self._rebase = False
+        self._t_shift = 0.0
+        self._kill_reason: str | None = None
+        self._fps = 30.0
 
     # ---------------------------------------------------------------- lifecycle
 
@@ -260,7 +287,8 @@ class ReaderClient:
             out = dict(self.counters)
             lat = np.array(self._latency_ms, dtype=np.float64)
             out.update(status=self.status, last_error=self.last_error, pending=len(self._pending),
-                       generation=self.generation, latency_samples=int(lat.size))
+                       generation=self.generation, latency_samples=int(lat.size), silent_for=self.silent_for(),
+                       caps=dict(self.reader_status.get("caps") or {}))
         if lat.size:
             out["latency_recv_ms_p50"] = float(np.percentile(lat, 50))
             out["latency_recv_ms_p95"] = float(np.percentile(lat, 95))
@@ -268,6 +296,29 @@ class ReaderClient:
         else:
             out["latency_recv_ms_p50"] = out["latency_recv_ms_p95"] = out["latency_recv_ms_mean"] = None
         return out
+
+    def silent_for(self) -> float:
+        """Seconds (of ``clock``) since the running reader's last line; 0 unless it is running."""
+        with self._lock:
+            if self.status != RUNNING or self._last_line_at is None:
+                return 0.0
+            return max(0.0, self.clock() - self._last_line_at)
+
+    def check_watchdog(self) -> float:
+        """``silent_for()``, after killing the reader when it is ``silence_restart`` s or more (a hung
+        driver, a stopped process): the restart policy then starts a new one, and says why."""
+        silent = self.silent_for()
+        if self.silence_restart is None or silent < self.silence_restart:
+            return silent
+        with self._lock:
+            proc = self._proc
+            if proc is None or proc.poll() is not None or self._kill_reason is not None:
+                return silent
+            self._kill_reason = f"reader silent for {silent:.0f} s"
+            self.counters["watchdog_restarts"] += 1
+        log.warning("%s: killing it so it restarts", self._kill_reason)
+        _kill(proc)
+        return silent
 
     def wait_for(self, predicate: Callable[["ReaderClient"], bool], timeout: float) -> bool:
         """Block until ``predicate(self)`` holds (checked on every message) or ``timeout`` s pass."""
@@ -327,6 +378,16 @@ class ReaderClient:
         return proc
 
     def _run(self) -> None:
+        try:
+            self._run_readers()
+        except BaseException as e:  # the last resort: say why, never a silent dead thread
+            log.exception("the reader client's I/O thread failed")
+            proc = self._proc
+            if proc is not None:
+                _kill(proc)
+            self._set_status(FAILED, f"the reader connection failed ({type(e).__name__}: {e})")
+
+    def _run_readers(self) -> None:
         attempt = 0
         while not self._closing.is_set():
             try:
@@ -337,13 +398,24 @@ class ReaderClient:
             if proc is None:
                 return
             started = time.monotonic()
-            self._read_stdout(proc)
+            try:
+                self._read_stdout(proc)
+            except Exception as e:  # a bug in handling one line must not end the capture: restart instead
+                log.exception("reading the reader's output failed")
+                with self._lock:
+                    self.counters["crashes"] += 1
+                    self._kill_reason = f"reading its output failed ({type(e).__name__}: {e})"
+                _kill(proc)
             code = proc.wait()
             self._release(proc)
             if self._closing.is_set():
                 return
             ran_for = time.monotonic() - started
             reason = describe_exit(code)
+            with self._lock:
+                killed_because, self._kill_reason = self._kill_reason, None
+            if killed_because is not None:
+                reason = f"{killed_because}; {reason}"
             if self._incompatible:
                 self._set_status(FAILED, self.last_error)
                 return
@@ -363,6 +435,7 @@ class ReaderClient:
             attempt += 1
             with self._lock:
                 self.counters["restarts"] += 1
+                self._gap = {"reason": f"reader restarted ({reason})"}
             self._set_status(RESTARTING, f"reader died ({reason}); restarting in {delay:.1f} s"
                              + (f" — {detail}" if detail != reason else ""))
             log.warning("%s", self.last_error)
@@ -407,8 +480,23 @@ class ReaderClient:
                 self._skip_rest_of_line(stream, limit)
                 self._problem("oversized", f"reader sent a line longer than {limit} bytes; skipped it")
                 continue
+            self._note_line()
             if raw.strip():
-                self._handle_line(raw, proc)
+                try:
+                    self._handle_line(raw, proc)
+                except Exception as e:  # one line, however odd, is one rejected line
+                    self._problem("rejected", f"reader sent a line that could not be handled "
+                                              f"({type(e).__name__}: {e}); skipped it")
+
+    def _note_line(self) -> None:
+        """Stamp a line's arrival; a running reader quiet for ``SILENT_AFTER_S`` leaves a gap marker."""
+        now = self.clock()
+        with self._lock:
+            self.counters["lines"] += 1
+            last, self._last_line_at = self._last_line_at, now
+            if (last is not None and self.status == RUNNING and now - last >= SILENT_AFTER_S
+                    and self._gap is None):
+                self._gap = {"reason": f"reader silent for {now - last:.1f} s"}
 
     @staticmethod
     def _skip_rest_of_line(stream, limit: int) -> None:
@@ -433,12 +521,17 @@ class ReaderClient:
             message = protocol.decode(raw)
         except protocol.ProtocolError as e:
             self._problem("parse_errors", f"reader sent a line that is not a protocol message: {e}")
+            with self._lock:
+                self.counters["rejected"] += 1
             return
         kind = message["type"]
         if kind == "frame":
             self._handle_frame(message)
         elif kind == "hello":
             self._handle_hello(message, proc)
+        elif kind == "status" and message.get("heartbeat"):
+            with self._lock:
+                self.reader_status = message
         else:
             with self._lock:
                 self._events.append(message)
@@ -472,6 +565,8 @@ class ReaderClient:
             self.hello = message
             self._n_joints = len(joint_set(header.joint_set))
             self._last_seq = None
+            self._rebase = True
+            self._fps = header.fps
             self.generation += 1
             self.status = RUNNING
             self._changed.notify_all()
@@ -487,8 +582,12 @@ class ReaderClient:
             frame = frame_from_dict(message, n_joints)
         except ValueError as e:
             self._problem("parse_errors", f"reader sent a bad frame (seq {message.get('seq')!r}): {e}")
+            with self._lock:
+                self.counters["rejected"] += 1
             return
+        now = self.clock()
         with self._lock:
+            self._continue_stream(frame, now)
             self.counters["frames"] += 1
             if frame.sent is not None:
                 self._latency_ms.append((received - frame.sent) * 1000.0)
@@ -503,6 +602,28 @@ class ReaderClient:
             for body in frame.bodies:
                 self._latest[body.id] = (frame.t, body)
             self._changed.notify_all()
+
+    def _continue_stream(self, frame: Frame, now: float) -> None:
+        """A restarted reader's times continue the stream; the first frame after a gap says so."""
+        since = self._last_frame_at
+        if self._rebase:
+            self._rebase = False
+            shift = 0.0
+            if self._last_t is not None and frame.t <= self._last_t:
+                waited = now - since if since is not None else 0.0
+                shift = self._last_t + max(waited, 1.0 / self._fps) - frame.t
+            self._t_shift = shift
+        if self._t_shift:
+            frame.t += self._t_shift
+        if self._gap is not None and self._last_t is not None:
+            gap = {**self._gap, "after_t": round(self._last_t, 6),
+                   "seconds": round(now - since, 3) if since is not None else None}
+            if self._t_shift:
+                gap["t_shift"] = round(self._t_shift, 6)
+            frame.meta = {**(frame.meta or {}), "gap": gap}
+            self.counters["gaps"] += 1
+        self._gap = None
+        self._last_t, self._last_frame_at = frame.t, now
 
     def _read_stderr(self, proc: subprocess.Popen) -> None:
         for raw in iter(proc.stderr.readline, b""):
@@ -525,6 +646,14 @@ class ReaderClient:
         """The reader's last lines of log (for an error report)."""
         with self._lock:
             return list(self._stderr_tail)
+
+
+def _kill(proc: subprocess.Popen) -> None:
+    """SIGKILL: the one signal a stopped (SIGSTOP) or hung reader cannot ignore or postpone."""
+    try:
+        proc.kill()
+    except OSError:
+        pass
 
 
 def _stop_process(proc: subprocess.Popen, timeout: float) -> None:

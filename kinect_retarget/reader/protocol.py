@@ -21,6 +21,7 @@ import json
 
 from ..core.skeleton import TakeHeader
 from ..errors import FormatError
+from ..io import jsonsafe
 from ..io.krec import FORMAT, VERSION, header_from_dict, header_to_dict
 
 PROTOCOL_VERSION = 1
@@ -54,9 +55,9 @@ def decode(line: bytes | str) -> dict:
         except UnicodeDecodeError:
             raise ProtocolError("line is not UTF-8 text") from None
     try:
-        obj = json.loads(line)
-    except json.JSONDecodeError as e:
-        raise ProtocolError(f"not JSON ({e.msg} at column {e.colno}): {_preview(line)}") from None
+        obj = jsonsafe.loads(line)
+    except jsonsafe.JSONRejected as e:
+        raise ProtocolError(f"{e}: {_preview(line)}") from None
     if not isinstance(obj, dict):
         raise ProtocolError(f"not a JSON object: {_preview(line)}")
     kind = obj.get("type")
@@ -72,9 +73,9 @@ def decode_command(line: bytes | str) -> dict:
             raise ProtocolError(f"command line of {len(line)} bytes exceeds the {MAX_LINE_BYTES}-byte limit")
         line = line.decode("utf-8", errors="replace")
     try:
-        obj = json.loads(line)
-    except json.JSONDecodeError as e:
-        raise ProtocolError(f"command is not JSON ({e.msg}): {_preview(line)}") from None
+        obj = jsonsafe.loads(line)
+    except jsonsafe.JSONRejected as e:
+        raise ProtocolError(f"command is {e}: {_preview(line)}") from None
     if not isinstance(obj, dict) or not isinstance(obj.get("cmd"), str):
         raise ProtocolError(f'a command must be an object like {{"cmd": "tilt", "degrees": 10}}: {_preview(line)}')
     return obj

@@ -81,6 +81,7 @@ class ReplaySource(Source):
         header = dataclasses.replace(take.header)
         header.meta = {**(header.meta or {}), "replay_of": self.path.name}
         self.fps = header.fps
+        self.nominal_fps = header.fps * self.speed  # what the output-rate cap allows twice of
         return header
 
     def frames(self) -> Iterator[Frame]:

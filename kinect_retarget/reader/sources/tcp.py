@@ -17,7 +17,6 @@ import argparse
 import collections
 import hmac
 import ipaddress
-import json
 import logging
 import socket
 import threading
@@ -25,6 +24,7 @@ from typing import Iterator
 
 from ...core.skeleton import Frame, TakeHeader, joint_set
 from ...errors import ConfigError, DeviceError, ReaderError
+from ...io import jsonsafe
 from ...io.krec import frame_from_dict
 from .. import protocol
 from .base import Source
@@ -39,6 +39,12 @@ SEND_BUFFER_BYTES = 256 * 1024
 """Kernel send buffer per client: small, so a slow link's backlog sits in our counted, dropping
 queue rather than in megabytes of kernel buffer that only add latency."""
 MAX_AUTH_BYTES = 4096
+LISTEN_BACKLOG = 128
+"""Connections the kernel queues before ``accept``; a burst of more waits for a retry (1 s and up)."""
+MAX_UNAUTHENTICATED = 64
+"""Connections still owing their auth line; more at once are closed at once (counted in ``busy``)."""
+MAX_CLIENTS = 64
+"""Authenticated clients served at once; one more is refused with a ``busy`` error."""
 
 
 def parse_endpoint(spec: str, *, default_host: str = "127.0.0.1", option: str = "--serve") -> tuple[str, int]:
@@ -118,6 +124,9 @@ class BridgeServer:
         self.refused = 0
         self.accepted = 0
         self.too_long = 0
+        self.busy = 0
+        self.failed = 0
+        self._authenticating = 0
 
     @classmethod
     def from_spec(cls, spec: str, token: str | None) -> "BridgeServer":
@@ -133,7 +142,7 @@ class BridgeServer:
             listener = socket.socket(family, socket.SOCK_STREAM)
             listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
             listener.bind((self.host, self.port))
-            listener.listen(8)
+            listener.listen(LISTEN_BACKLOG)
         except OSError as e:
             raise DeviceError(f"--serve {self.host}:{self.port}: cannot listen ({e.strerror or e})") from None
         self._listener = listener
@@ -160,7 +169,8 @@ class BridgeServer:
     def stats(self) -> dict:
         with self._lock:
             clients = [{"address": c.address, "sent": c.sent, "dropped": c.dropped} for c in self._clients]
-        return {"port": self.port, "accepted": self.accepted, "refused": self.refused, "clients": clients}
+        return {"port": self.port, "accepted": self.accepted, "refused": self.refused, "busy": self.busy,
+                "failed": self.failed, "clients": clients}
 
     def close(self) -> None:
         self._closed.set()
@@ -185,10 +195,37 @@ class BridgeServer:
                 sock, address = listener.accept()
             except socket.timeout:
                 continue
-            except OSError:
-                return
-            threading.Thread(target=self._serve_client, args=(sock, address), name="bridge-client",
-                             daemon=True).start()
+            except OSError as e:
+                if self._closed.is_set() or e.errno is None:
+                    return
+                log.warning("bridge: accept failed (%s); going on", e)  # EMFILE, ECONNABORTED: transient
+                self._closed.wait(0.05)
+                continue
+            with self._lock:
+                full = self._authenticating >= MAX_UNAUTHENTICATED
+                if not full:
+                    self._authenticating += 1
+            if full:
+                self.busy += 1
+                _close_quietly(sock)
+                continue
+            try:
+                threading.Thread(target=self._serve_client_safely, args=(sock, address), name="bridge-client",
+                                 daemon=True).start()
+            except RuntimeError:  # no thread to be had: this client waits for a retry
+                with self._lock:
+                    self._authenticating -= 1
+                self.busy += 1
+                _close_quietly(sock)
+
+    def _serve_client_safely(self, sock: socket.socket, address) -> None:
+        """The last resort around one connection: whatever happens, it is closed and counted."""
+        try:
+            self._serve_client(sock, address)
+        except Exception as e:
+            self.failed += 1
+            log.warning("bridge: client %s failed (%s: %s); closed", address, type(e).__name__, e)
+            _close_quietly(sock)
 
     def _authenticate(self, sock: socket.socket, who: str) -> bool:
         sock.settimeout(AUTH_TIMEOUT_S)
@@ -196,18 +233,18 @@ class BridgeServer:
             line = _read_line(sock, MAX_AUTH_BYTES)
         except (OSError, socket.timeout):
             line = None
-        given = b""
+        given, why = b"", "no token sent"
         if line:
             try:
-                obj = json.loads(line.decode("utf-8"))
-                if isinstance(obj, dict) and isinstance(obj.get("token"), str):
-                    given = obj["token"].encode("utf-8")
-            except (UnicodeDecodeError, json.JSONDecodeError):
-                pass
+                obj = jsonsafe.loads(line)
+            except jsonsafe.JSONRejected as e:
+                obj, why = None, f"bad auth line ({e})"
+            if isinstance(obj, dict) and isinstance(obj.get("token"), str):
+                given = obj["token"].encode("utf-8", errors="surrogatepass")
         if given and hmac.compare_digest(given, self._token):
             return True
         self.refused += 1
-        log.warning("bridge: refused client %s: %s", who, "wrong token" if given else "no token sent")
+        log.warning("bridge: refused client %s: %s", who, "wrong token" if given else why)
         try:
             sock.sendall(protocol.encode(protocol.error_message("token refused", kind="AuthError", fatal=True)))
         except OSError:
@@ -216,7 +253,24 @@ class BridgeServer:
 
     def _serve_client(self, sock: socket.socket, address) -> None:
         client = _BridgeClient(sock, address, self.queue_frames)
-        if not self._authenticate(sock, client.address) or self._closed.is_set():
+        try:
+            ok = self._authenticate(sock, client.address)
+        finally:
+            with self._lock:
+                self._authenticating -= 1
+        if not ok or self._closed.is_set():
+            client.close()
+            return
+        with self._lock:
+            full = len(self._clients) >= MAX_CLIENTS
+        if full:
+            self.busy += 1
+            log.warning("bridge: refused client %s: %d clients already", client.address, MAX_CLIENTS)
+            try:
+                sock.sendall(protocol.encode(protocol.error_message(
+                    f"the bridge serves {MAX_CLIENTS} clients already", kind="BusyError", fatal=True)))
+            except OSError:
+                pass
             client.close()
             return
         self.accepted += 1
@@ -246,6 +300,13 @@ class BridgeServer:
                 if client in self._clients:
                     self._clients.remove(client)
             client.close()
+
+
+def _close_quietly(sock: socket.socket) -> None:
+    try:
+        sock.close()
+    except OSError:
+        pass
 
 
 def _is_loopback(host: str) -> bool:
@@ -288,7 +349,7 @@ class TcpSource(Source):
         self._stream = None
         self._closed = threading.Event()
         self._n_joints = 0
-        self.counts = {"frames": 0, "bad_frames": 0, "bad_lines": 0}
+        self.counts = {"frames": 0, "bad_frames": 0, "bad_lines": 0, "rejected": 0}
 
     @property
     def where(self) -> str:
@@ -344,18 +405,23 @@ class TcpSource(Source):
                 raise ReaderError(f"the bridge at {self.where} sent a line longer than {limit} bytes")
             try:
                 message = protocol.decode(raw)
+                kind = message["type"]
+                frame = frame_from_dict(message, self._n_joints) if kind == "frame" else None
             except protocol.ProtocolError as e:
                 self.counts["bad_lines"] += 1
+                self.counts["rejected"] += 1
                 log.warning("bridge %s: %s", self.where, e)
                 continue
-            kind = message["type"]
-            if kind == "frame":
-                try:
-                    frame = frame_from_dict(message, self._n_joints)
-                except ValueError as e:
-                    self.counts["bad_frames"] += 1
-                    log.warning("bridge %s: bad frame: %s", self.where, e)
-                    continue
+            except ValueError as e:
+                self.counts["bad_frames"] += 1
+                self.counts["rejected"] += 1
+                log.warning("bridge %s: bad frame: %s", self.where, e)
+                continue
+            except Exception as e:  # whatever one line does, it is one rejected line
+                self.counts["rejected"] += 1
+                log.warning("bridge %s: line rejected (%s: %s)", self.where, type(e).__name__, e)
+                continue
+            if frame is not None:
                 self.counts["frames"] += 1
                 yield frame
             elif kind == "status" and message.get("state") == "ended":

@@ -534,6 +534,8 @@ class ReaderClient:
                 self.reader_status = message
         else:
             with self._lock:
+                if kind == "status" and "caps" in message:
+                    self.reader_status = message
                 self._events.append(message)
                 if kind == "error":
                     self.last_error = str(message.get("message"))

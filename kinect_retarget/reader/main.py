@@ -141,6 +141,12 @@ class OutputCaps:
             frame, self._held = self._held, None
             return frame
 
+    def flush(self) -> Frame | None:
+        """The held frame, if any, whatever the rate (the source has ended)."""
+        with self._lock:
+            frame, self._held = self._held, None
+            return frame
+
     def _take_token(self, now: float) -> bool:
         if self.max_fps <= 0:
             return True
@@ -294,7 +300,11 @@ class Reader:
                     self._write_frame(frame)
             else:
                 if not self.stop.is_set():
-                    self.emit(protocol.status_message("ended", frames=self.frames_sent))
+                    held = self.caps.flush()
+                    if held is not None:  # the source's last frame is never lost to the rate cap
+                        self._write_frame(held)
+                    with self._frame_lock:
+                        self.emit(protocol.status_message("ended", frames=self.frames_sent, **self._counters()))
                     self.request_stop("source ended", EXIT_OK)
         except KinectRetargetError as e:
             if not self.stop.is_set():
@@ -452,7 +462,8 @@ class Reader:
         source_thread.join(STOP_GRACE_S)
         if source_thread.is_alive():
             log.warning("the source did not stop within %.1f s; exiting anyway", STOP_GRACE_S)
-        self._write_last(protocol.status_message("stopped", reason=self.stop_reason, frames=self.frames_sent))
+        self._write_last(protocol.status_message("stopped", reason=self.stop_reason, frames=self.frames_sent,
+                                                 **self._counters()))
         return self.exit_code
 
     def _max_fps(self, header) -> float:

@@ -317,14 +317,18 @@ def _is_loopback(host: str) -> bool:
 
 
 def _read_line(sock: socket.socket, limit: int) -> bytes | None:
-    """Bytes up to and including the first newline, read byte-wise so nothing after it is consumed."""
+    """Bytes up to and including the first newline, and nothing after it (peeked first, then read)."""
     buf = bytearray()
     while len(buf) <= limit:
-        b = sock.recv(1)
-        if not b:
+        chunk = sock.recv(min(4096, limit + 1 - len(buf)), socket.MSG_PEEK)
+        if not chunk:
             return None
-        buf += b
-        if b == b"\n":
+        newline = chunk.find(b"\n")
+        data = sock.recv(newline + 1 if newline >= 0 else len(chunk))
+        if not data:
+            return None
+        buf += data
+        if newline >= 0 and buf.endswith(b"\n"):
             return bytes(buf)
     return None
 

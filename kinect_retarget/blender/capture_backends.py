@@ -33,11 +33,16 @@ def _optional(module: str):
 # ---------------------------------------------------------------- reader
 
 
-def start_client(reader_args: Sequence[str], *, python: str | None = None):
-    """A started ``reader.client.ReaderClient`` running ``python -m kinect_retarget.reader ARGS``."""
-    from ..reader.client import ReaderClient
+def start_client(reader_args: Sequence[str], *, python: str | None = None, env: dict | None = None,
+                 clock=None, silence_restart: float | None = None):
+    """A started ``reader.client.ReaderClient`` running ``python -m kinect_retarget.reader ARGS``
+    (``env``: extra environment such as the bridge token; ``clock``: the session's clock)."""
+    from ..reader.client import SILENCE_RESTART_S, ReaderClient
 
-    return ReaderClient(list(reader_args), interpreter=python).start()
+    kwargs = {"clock": clock} if clock is not None else {}
+    return ReaderClient(list(reader_args), interpreter=python, env=env or None,
+                        silence_restart=SILENCE_RESTART_S if silence_restart is None else silence_restart,
+                        **kwargs).start()
 
 
 def client_header(client, timeout: float = HELLO_TIMEOUT_S) -> TakeHeader:
@@ -57,7 +62,14 @@ def client_info(client) -> dict:
     """``status``, ``last_error``, ``dropped``, ``restarts`` and the receive latency, from the client."""
     stats = client.stats()
     stats["dropped"] = stats.get("dropped", 0) + stats.get("overflow", 0)
+    stats["reader_status"] = dict(getattr(client, "reader_status", None) or {})
     return stats
+
+
+def client_watchdog(client) -> float:
+    """Seconds the running reader has been silent (the client restarts it past its limit)."""
+    check = getattr(client, "check_watchdog", None)
+    return float(check()) if callable(check) else 0.0
 
 
 def client_failed(client) -> bool:
@@ -419,6 +431,6 @@ def _hold_gaps(track: np.ndarray, fallback: np.ndarray) -> np.ndarray:
     return out
 
 
-__all__ = ["start_client", "client_header", "client_info", "client_failed", "Driver", "make_driver",
+__all__ = ["start_client", "client_header", "client_info", "client_watchdog", "client_failed", "Driver", "make_driver",
            "run_drivers", "run_take", "write_pose", "write_pose_arrays", "reset_to_rest", "preset_names",
            "has_ik", "ik_unsupported", "remove_ik", "evaluated_take", "list_devices", "LiveIK", "make_live_ik", "run_take_visual"]

@@ -55,7 +55,9 @@ class KINECT_OT_start_capture(bpy.types.Operator):
         try:
             session = live.session_from_scene(context.scene, python=prefs.reader_python(context),
                                               take_dir=prefs.take_folder(context),
-                                              osc_port=prefs.get(context).osc_port)
+                                              osc_port=prefs.get(context).osc_port,
+                                              token=prefs.network_token(context),
+                                              silence_restart=prefs.get(context).reader_silence_restart)
             # With a UI the first ticks finish the start (no freeze while a sensor opens); headless, wait here.
             session.start(wait=bpy.app.background or context.window is None)
         except KinectRetargetError as e:
@@ -85,15 +87,16 @@ class KINECT_OT_start_capture(bpy.types.Operator):
             return {"PASS_THROUGH"}
         try:
             session.tick()
-        except KinectRetargetError as e:
-            live.stop_active(str(e))
-            self.report({"ERROR"}, f"capture stopped: {e}")
+        except Exception as e:  # tick turns the unexpected into a CaptureError; anything at all ends here
+            message = str(e) if isinstance(e, KinectRetargetError) else f"{type(e).__name__}: {e}"
+            live.fail_active(message if message.startswith("capture stopped") else f"capture stopped: {message}")
+            self.report({"ERROR"}, live.last_failure())
             return self._finish(context, None)
         for message in session.take_events():
             self.report({"WARNING"}, message)
         if session.reader_failed:
             reason = session.reader_error() or "the reader failed"
-            live.stop_active(reason)
+            live.fail_active(f"capture stopped: {reason}")
             self.report({"ERROR"}, f"capture stopped: {reason}")
             return self._finish(context, None)
         _redraw(context)

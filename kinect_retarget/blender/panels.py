@@ -11,6 +11,7 @@ from pathlib import Path
 
 import bpy
 
+from . import prefs
 from . import session as live
 from .props import active_slot, active_take
 
@@ -72,7 +73,11 @@ class VIEW3D_PT_kinect_capture(_KinectPanel, bpy.types.Panel):
             row.prop(settings, "replay_loop")
         elif settings.source == "tcp":
             layout.prop(settings, "network_address")
-            layout.prop(settings, "network_token")
+            preferences = prefs.get(context)
+            if hasattr(preferences, "bl_rna"):  # the token lives in the preferences, never in the .blend
+                layout.prop(preferences, "network_token")
+            else:
+                layout.label(text="Bridge token: set it in the add-on preferences", icon="LOCKED")
         box = layout.box()
         row = box.row()
         row.label(text="Devices", icon="OUTLINER_DATA_CAMERA")
@@ -88,6 +93,8 @@ class VIEW3D_PT_kinect_capture(_KinectPanel, bpy.types.Panel):
         session = live.active_session()
         if session is None:
             layout.operator("kinect.start_capture", icon="PLAY")
+            if live.last_failure():
+                layout.label(text=live.last_failure(), icon="ERROR")
             return
         layout.operator("kinect.stop_capture", icon="PAUSE")
         stats = session.stats
@@ -96,8 +103,11 @@ class VIEW3D_PT_kinect_capture(_KinectPanel, bpy.types.Panel):
         col.label(text=f"{stats.fps_in:.0f} fps in, {stats.fps_applied:.0f} fps applied")
         col.label(text="latency " + ("–" if stats.latency_ms != stats.latency_ms else f"{stats.latency_ms:.0f} ms"))
         col.label(text=f"{stats.bodies} bodies, {stats.dropped} dropped")
+        col.label(text=stats.fault_counts())
         if stats.last_error:
             col.label(text=stats.last_error, icon="ERROR")
+        for fault in session.fault_lines()[-4:]:
+            col.label(text=fault, icon="ERROR")
         for feedback in session.feedback.values():
             col.label(text=feedback, icon="INFO")
         from .panels_live import action_status_lines

@@ -8,12 +8,13 @@ the package without enabling it as an add-on).
 from __future__ import annotations
 
 import sys
-import tempfile
 from pathlib import Path
 from types import SimpleNamespace
 
 import bpy
-from bpy.props import EnumProperty, IntProperty, StringProperty
+from bpy.props import EnumProperty, FloatProperty, IntProperty, StringProperty
+
+from ..io.paths import private_folder
 
 from .props import SMOOTHING
 
@@ -21,7 +22,9 @@ ADDON_PACKAGE = __package__.rsplit(".", 1)[0]
 """``kinect_retarget`` from a checkout, ``bl_ext.user_default.kinect_retarget`` installed as an extension."""
 
 DEFAULTS = dict(reader_python="", take_folder="", osc_port=7000, tcp_port=7300, default_preset="auto",
-                default_smoothing="holt")
+                default_smoothing="holt", network_token="", reader_silence_restart=10.0)
+TOKEN_ENV = "KINECT_RETARGET_TOKEN"
+"""The reader reads the bridge token from this environment variable, never from its command line."""
 
 
 class KinectRetargetPreferences(bpy.types.AddonPreferences):
@@ -43,6 +46,15 @@ class KinectRetargetPreferences(bpy.types.AddonPreferences):
                                    description="Preset new performer slots start with ('auto' = detect)")
     default_smoothing: EnumProperty(name="Default Smoothing", items=SMOOTHING, default=DEFAULTS["default_smoothing"],
                                     description="Jitter filter new performer slots start with")
+    network_token: StringProperty(
+        name="Bridge Token", subtype="PASSWORD", default=DEFAULTS["network_token"],
+        description="The token the remote reader (--serve) was started with. Kept in the preferences, never in "
+                    "a .blend; it reaches the reader through its environment, never its command line")
+    reader_silence_restart: FloatProperty(
+        name="Restart Silent Reader", default=DEFAULTS["reader_silence_restart"], min=2.0, max=600.0,
+        unit="TIME_ABSOLUTE",
+        description="Seconds without a single line from the reader (a hung driver, a stopped process) "
+                    "before it is restarted; the sidebar says 'reader silent' after 1 s")
 
     def draw(self, context):
         layout = self.layout
@@ -55,6 +67,9 @@ class KinectRetargetPreferences(bpy.types.AddonPreferences):
         row = layout.row()
         row.prop(self, "default_preset")
         row.prop(self, "default_smoothing")
+        row = layout.row()
+        row.prop(self, "network_token")
+        row.prop(self, "reader_silence_restart")
 
 
 classes = (KinectRetargetPreferences,)
@@ -80,12 +95,16 @@ def reader_python(context=None) -> str:
 
 
 def take_folder(context=None) -> Path:
-    """Folder for new takes: the preference, else the extension's user path, else a temporary folder."""
+    """Folder for new takes: the preference, else the extension's user path, else a private folder of
+    this user in Blender's user data (mode 0700; ``ConfigError`` when another user owns it)."""
     chosen = get(context).take_folder
     if chosen:
         return Path(bpy.path.abspath(chosen))
     if ADDON_PACKAGE.startswith("bl_ext."):
         return Path(bpy.utils.extension_path_user(ADDON_PACKAGE, path="takes", create=True))
-    folder = Path(tempfile.gettempdir()) / "kinect_retarget_takes"
-    folder.mkdir(parents=True, exist_ok=True)
-    return folder
+    return private_folder(Path(bpy.utils.user_resource("DATAFILES")) / "kinect_retarget" / "takes")
+
+
+def network_token(context=None) -> str:
+    """The bridge token from the preferences (empty when none is set)."""
+    return getattr(get(context), "network_token", "") or ""

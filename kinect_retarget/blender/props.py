@@ -197,8 +197,7 @@ class KinectSettings(bpy.types.PropertyGroup):
     replay_loop: BoolProperty(name="Loop", default=True, description="Start the take over when it ends")
     network_address: StringProperty(name="Address", default="127.0.0.1:7300",
                                     description="HOST:PORT of the reader started with --serve on the sensor machine")
-    network_token: StringProperty(name="Token", default="", subtype="PASSWORD",
-                                  description="The token the remote reader was started with")
+    # The bridge token is an add-on preference (prefs.network_token): a scene property would be saved in every .blend.
     release_after: FloatProperty(name="Release After", default=DEFAULT_RELEASE_AFTER, min=0.0, max=30.0,
                                  unit="TIME_ABSOLUTE",
                                  description="Seconds a lost body holds its slot before a newcomer may take it")

@@ -28,7 +28,20 @@ def on_load_pre(*_args):
 
 @persistent
 def on_load_post(*_args):
+    forget_saved_tokens()
     overlay.sync(bpy.context.scene)
+
+
+def forget_saved_tokens() -> int:
+    """Drop the bridge token older versions saved in the scene (it is an add-on preference now,
+    never written to a .blend); returns how many scenes had one."""
+    count = 0
+    for scene in bpy.data.scenes:
+        group = scene.get("kinect")
+        if group is not None and hasattr(group, "keys") and "network_token" in group.keys():
+            del group["network_token"]
+            count += 1
+    return count
 
 
 HANDLERS = ((bpy.app.handlers.load_pre, on_load_pre), (bpy.app.handlers.load_post, on_load_post))

@@ -16,6 +16,14 @@ One ``tick()``:
    for all of them (camera → world, relabel, turning filter, smoothing,
    retarget, root motion), writes the poses, then the IK hook;
 5. updates the statistics and the send-stamp → pose-written latency samples.
+
+Faults never end a tick with a traceback. The reader's own (a restart, a
+silence, rejected lines, a cap that cut or merged) are listed in ``faults``
+by session time and shown in the sidebar; the reader client marks each gap
+in the take (``meta["gap"]``, docs/FORMATS.md). A frame the pose maths cannot
+take is skipped and counted; an unexpected exception anywhere else in a tick
+stops the capture cleanly (the take so far is kept) and raises one
+``CaptureError`` sentence, which the operator reports.
 """
 
 from __future__ import annotations
@@ -23,6 +31,7 @@ from __future__ import annotations
 import math
 import sys
 import time
+import traceback
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -35,13 +44,28 @@ from ..core.coords import CameraPose, default_pose, pose_from_floor
 from ..core.ik import SEGMENTS
 from ..core.skeleton import Frame, TakeHeader, canonical_from_joint_set
 from ..core.slots import DEFAULT_RELEASE_AFTER, MAX_SLOTS, SlotBinder
-from ..errors import ConfigError, ReaderError, RigError
+from ..errors import ConfigError, KinectRetargetError, ReaderError, RigError
 from ..io.krec import KrecWriter, frame_to_dict
 from . import capture_backends as backends
 
 LATENCY_SAMPLES = 4096
 FPS_WINDOW = 2.0  # seconds over which the status line's rates are averaged
 HISTORY_FRAMES = 45  # newest canonical frames kept per slot for calibration (1.5 s at 30 fps)
+SILENT_AFTER_S = 1.0  # no line from the reader for this long (session clock): the sidebar says so
+FAULT_SHOW_S = 10.0  # how long (session clock) a fault stays listed in the sidebar
+POSE_ERRORS_TO_STOP = 30  # this many ticks in a row whose poses all fail (half a second) end the capture
+
+
+FAULT_WORDS = {"rejected": "lines from the reader rejected (malformed or hostile); the stream goes on",
+               "rejected_by_reader": "messages rejected by the reader (malformed or hostile); the stream goes on",
+               "bodies_cut": "bodies over the per-frame cap left out",
+               "frames_merged": "frames over the output-rate cap merged",
+               "gaps": "gap(s) in the stream, marked in the take",
+               "watchdog": "silent reader(s) restarted by the watchdog"}
+
+
+class CaptureError(KinectRetargetError):
+    """Live capture stopped on something unexpected; the message is the one sentence the user sees."""
 
 
 CALIBRATION_KEYS = ("shoulder_width", "hip_width", "performer_hip_height", "turn_low", "turn_high") + tuple(SEGMENTS)
@@ -103,12 +127,23 @@ class SessionStats:
     dropped: int = 0
     restarts: int = 0
     last_error: str = ""
+    silent_for: float = 0.0
+    rejected: int = 0  # lines or messages refused: by the client, by the reader's source, commands
+    bodies_cut: int = 0  # by the reader's bodies-per-frame cap
+    frames_merged: int = 0  # by the reader's output-rate cap
+    pose_errors: int = 0  # frames the pose maths could not take (skipped)
+    gaps: int = 0  # gaps marked in the stream (restarts, silences)
 
     def line(self) -> str:
         lat = "–" if not math.isfinite(self.latency_ms) else f"{self.latency_ms:.0f} ms"
         text = (f"{self.status}: {self.fps_in:.0f} fps in, {self.fps_applied:.0f} applied, {lat}, "
                 f"{self.bodies} bod{'y' if self.bodies == 1 else 'ies'}, {self.dropped} dropped")
         return text + (f" — {self.last_error}" if self.last_error else "")
+
+    def fault_counts(self) -> str:
+        """The fault counters in one line for the sidebar's statistics."""
+        return (f"{self.rejected} rejected, {self.bodies_cut} bodies cut, {self.frames_merged} merged, "
+                f"{self.gaps} gaps, {self.restarts} restarts, {self.pose_errors} poses skipped")
 
 
 class _Rate:
@@ -172,7 +207,8 @@ class CaptureSession:
     def __init__(self, slots: Sequence[SlotConfig], *, reader_args: Sequence[str] | None = None,
                  client=None, python: str | None = None, take_dir: str | Path | None = None,
                  release_after: float = DEFAULT_RELEASE_AFTER, hands_free: bool = False,
-                 clock: Callable[[], float] = time.monotonic, coach=None):
+                 clock: Callable[[], float] = time.monotonic, coach=None, reader_env: dict | None = None,
+                 silence_restart: float | None = 10.0):
         if len(slots) > MAX_SLOTS:
             raise ConfigError(f"at most {MAX_SLOTS} performers, got {len(slots)}")
         if client is None and reader_args is None:
@@ -182,6 +218,15 @@ class CaptureSession:
         self.python = python or sys.executable
         self.take_dir = Path(take_dir) if take_dir else None
         self.clock = clock
+        self.reader_env = dict(reader_env or {})
+        """Extra environment for the reader (the bridge token travels here, never on its command line)."""
+        self.silence_restart = silence_restart
+        self.faults: deque[tuple[float, str]] = deque(maxlen=64)
+        """``(session time, sentence)`` of each fault seen (restart, silence, rejected lines, caps)."""
+        self._silent_reported = False
+        self._known: dict[str, int] = {}
+        self._totals: dict[str, int] = {}
+        self._pose_error_ticks = 0
         self.binder = SlotBinder(len(self.slot_configs), release_after=release_after)
         self.client = client
         self.header: TakeHeader | None = None
@@ -239,7 +284,8 @@ class CaptureSession:
         if self._started:
             return
         if self.client is None:
-            self.client = backends.start_client(self.reader_args, python=self.python)
+            self.client = backends.start_client(self.reader_args, python=self.python, env=self.reader_env,
+                                                clock=self.clock, silence_restart=self.silence_restart)
         elif self.client.status == "idle":  # handed in but not started yet
             self.client.start()
         self._started = True
@@ -379,9 +425,36 @@ class CaptureSession:
     # ------------------------------------------------------------ the tick
 
     def tick(self) -> int:
-        """Drain, record, bind, retarget and pose; returns how many performers were posed this tick."""
+        """Drain, record, bind, retarget and pose; returns how many performers were posed this tick.
+
+        Never a traceback: an unexpected exception stops the capture (the take is kept) and becomes
+        one ``CaptureError`` sentence; the project's own errors are raised as they are.
+        """
         if not self._started:
             return 0
+        try:
+            return self._tick()
+        except KinectRetargetError:
+            raise
+        except Exception as e:
+            traceback.print_exc()  # the details, for a bug report, on the console only
+            take = self.take_path if self.writer is not None else None
+            sentence = (f"capture stopped after an unexpected {type(e).__name__} ({e})"
+                        + (f"; the take so far is kept in {take.name}" if take is not None else ""))
+            self.stop(sentence)
+            self.stats.last_error = sentence
+            raise CaptureError(sentence) from None
+
+    def fault_lines(self) -> list[str]:
+        """The faults of the last ``FAULT_SHOW_S`` seconds of session time, oldest first, for the sidebar."""
+        now = self.clock()
+        return [text for t, text in self.faults if now - t <= FAULT_SHOW_S]
+
+    def _fault(self, text: str) -> None:
+        self.faults.append((self.clock(), text))
+        self._events.append(text)
+
+    def _tick(self) -> int:
         if self.header is None and not self._poll_start():
             return 0
         now = self.clock()
@@ -407,7 +480,7 @@ class CaptureSession:
                 self._feed_listeners(frame, update.live, by_id)
         if frames:
             self.stats.bodies = len(frames[-1].bodies)
-        posed = 0 if self.paused else self._apply(newest)
+        posed = 0 if self.paused else self._apply_safely(newest)
         if self.teach is not None:
             from . import live_extras
 
@@ -454,6 +527,24 @@ class CaptureSession:
                 else:
                     self.start_recording()
                     self._events.append(f"recording started by performer {slot + 1}'s gesture")
+
+    def _apply_safely(self, newest: dict[int, tuple[Frame, object]]) -> int:
+        """``_apply``, with a frame the pose maths cannot take skipped and counted (it is in the take
+        already); only when every tick fails for ``POSE_ERRORS_TO_STOP`` ticks does the error go up."""
+        try:
+            posed = self._apply(newest)
+        except KinectRetargetError:
+            raise
+        except Exception as e:
+            self.stats.pose_errors += 1
+            self._pose_error_ticks += 1
+            if self._pose_error_ticks >= POSE_ERRORS_TO_STOP:
+                raise
+            if self.stats.pose_errors == 1 or self._pose_error_ticks == 1:
+                self._fault(f"a frame could not be posed ({type(e).__name__}: {e}); skipped, the take has it")
+            return 0
+        self._pose_error_ticks = 0
+        return posed
 
     def _apply(self, newest: dict[int, tuple[Frame, object]]) -> int:
         from .takebake import framing_feedback
@@ -508,6 +599,7 @@ class CaptureSession:
         return len(slots)
 
     def _watch_reader(self) -> None:
+        silent = backends.client_watchdog(self.client)  # restarts a reader silent for too long
         info = backends.client_info(self.client)
         self.stats.dropped = info.get("dropped", 0)
         restarts = info.get("restarts", 0)
@@ -515,14 +607,45 @@ class CaptureSession:
         if restarts > self._known_restarts:
             self._known_restarts = restarts
             self.stats.restarts = restarts
-            self._events.append(f"the reader stopped and is being restarted: {error or 'no reason given'}")
+            self._fault(f"the reader stopped and is being restarted: {error or 'no reason given'}")
         self.stats.last_error = error
+        self._count_faults(info)
+        self.stats.silent_for = silent
+        if silent < SILENT_AFTER_S:
+            self._silent_reported = False
+        elif not self._silent_reported:
+            self._silent_reported = True
+            self._fault("the reader went silent (no line for 1 s): a hung driver or a stopped process?")
         state = info.get("status")
+        recording = ", recording" if self.writer is not None else ""
         if state in ("restarting", "failed", "ended", "stopped"):
             self.stats.status = "reader " + state
+        elif silent >= SILENT_AFTER_S:
+            self.stats.status = f"reader silent for {silent:.0f} s{recording}"
         else:
-            self.stats.status = "capturing" + (" (paused)" if self.paused else "") + (
-                ", recording" if self.writer is not None else "")
+            self.stats.status = "capturing" + (" (paused)" if self.paused else "") + recording
+
+    def _count_faults(self, info: dict) -> None:
+        """The client's and the reader's counters into the statistics; each rise is a listed fault.
+        (The reader's own counters start from 0 again when it restarts; the totals here go on.)"""
+        reader = info.get("reader_status") or {}
+        caps = reader.get("caps") or {}
+        source = reader.get("source") or {}
+        now = {"rejected": info.get("rejected", 0),
+               "rejected_by_reader": int(source.get("rejected", 0) or 0) + int(reader.get("rejected_commands", 0) or 0),
+               "bodies_cut": int(caps.get("bodies_cut", 0) or 0), "frames_merged": int(caps.get("frames_merged", 0) or 0),
+               "gaps": info.get("gaps", 0), "watchdog": info.get("watchdog_restarts", 0)}
+        for key, value in now.items():
+            known = self._known.get(key, 0)
+            rise = value - known if value >= known else value
+            if rise > 0:
+                self._totals[key] = self._totals.get(key, 0) + rise
+                self._fault(f"{rise} {FAULT_WORDS[key]}")
+            self._known[key] = value
+        self.stats.rejected = self._totals.get("rejected", 0) + self._totals.get("rejected_by_reader", 0)
+        self.stats.bodies_cut = self._totals.get("bodies_cut", 0)
+        self.stats.frames_merged = self._totals.get("frames_merged", 0)
+        self.stats.gaps = self._totals.get("gaps", 0)
 
     # ------------------------------------------------------------ measurements
 
@@ -541,7 +664,11 @@ def _marker(take: Path) -> Path:
 
 
 def reader_args_for(settings, *, osc_port: int = 7000) -> list[str]:
-    """The reader's arguments for the sidebar's source settings (``props.KinectSettings``)."""
+    """The reader's arguments for the sidebar's source settings (``props.KinectSettings``).
+
+    Never the bridge token: any local user can read a command line (``ps``); the token goes
+    through the reader's environment (``reader_env_for``).
+    """
     source = settings.source
     if source == "replay":
         path = bpy.path.abspath(settings.replay_path) if settings.replay_path else ""
@@ -552,25 +679,38 @@ def reader_args_for(settings, *, osc_port: int = 7000) -> list[str]:
     if source == "tcp":
         if not settings.network_address:
             raise ConfigError("give the remote reader's HOST:PORT (Kinect sidebar → Source → Address)")
-        args = ["--source", "tcp", "--connect", settings.network_address]
-        return args + (["--token", settings.network_token] if settings.network_token else [])
+        return ["--source", "tcp", "--connect", settings.network_address]
     if source == "osc":
         return ["--source", "osc", "--port", str(osc_port)]
     return ["--source", source]
 
 
+def reader_env_for(token: str) -> dict:
+    """The reader's extra environment: the bridge token, when there is one."""
+    from .prefs import TOKEN_ENV
+
+    return {TOKEN_ENV: token} if token else {}
+
+
 def session_from_scene(scene, *, python: str | None = None, take_dir: str | Path | None = None,
-                       osc_port: int = 7000) -> CaptureSession:
-    """A (not yet started) session for the scene's Kinect settings; ``ConfigError`` says what is missing."""
+                       osc_port: int = 7000, token: str = "", silence_restart: float | None = 10.0
+                       ) -> CaptureSession:
+    """A (not yet started) session for the scene's Kinect settings; ``ConfigError`` says what is missing.
+
+    ``token`` (the add-on preference) reaches the reader through its environment only."""
     settings = scene.kinect
     slots = [SlotConfig.from_props(s) for s in settings.slots]
     if not slots:
         raise ConfigError("no performers: add a performer slot and pick its armature first")
     from .live_extras import coach_config_from_settings
 
+    if settings.source == "tcp" and not token:
+        raise ConfigError("the network source needs the bridge token: set it in the add-on preferences "
+                          "(Edit → Preferences → Add-ons → Kinect Retarget → Bridge Token)")
     return CaptureSession(slots, reader_args=reader_args_for(settings, osc_port=osc_port), python=python,
                           take_dir=take_dir, release_after=settings.release_after, hands_free=settings.use_gesture,
-                          coach=coach_config_from_settings(settings))
+                          coach=coach_config_from_settings(settings), reader_env=reader_env_for(token),
+                          silence_restart=silence_restart)
 
 
 # ---------------------------------------------------------------- helpers
@@ -683,6 +823,7 @@ def bench_latency(n_performers: int, make_rig: Callable[[], bpy.types.Object], f
 # ---------------------------------------------------------------- the one live session
 
 _active: CaptureSession | None = None
+_last_failure = ""
 
 
 def active_session() -> CaptureSession | None:
@@ -691,8 +832,22 @@ def active_session() -> CaptureSession | None:
 
 
 def set_active(session: CaptureSession | None) -> None:
-    global _active
+    global _active, _last_failure
     _active = session
+    if session is not None:
+        _last_failure = ""
+
+
+def last_failure() -> str:
+    """Why the last capture stopped on an error (the sidebar keeps saying it until the next start)."""
+    return _last_failure
+
+
+def fail_active(sentence: str) -> Path | None:
+    """Stop the running capture because of an error, keeping ``sentence`` for the sidebar."""
+    global _last_failure
+    _last_failure = sentence
+    return stop_active(sentence)
 
 
 def stop_active(reason: str = "") -> Path | None:
@@ -705,5 +860,5 @@ def stop_active(reason: str = "") -> Path | None:
 
 
 __all__ = ["SlotConfig", "SessionStats", "CaptureSession", "camera_pose_for", "new_take_path", "reader_args_for",
-           "session_from_scene",
+           "session_from_scene", "reader_env_for", "CaptureError", "last_failure", "fail_active",
            "mute_action", "restore_action", "bench_latency", "active_session", "set_active", "stop_active", "preset_names"]

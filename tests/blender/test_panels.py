@@ -99,7 +99,8 @@ def test_preferences_draw(addon):
     stand_in = SimpleNamespace(layout=RecordingLayout(log), **prefs.DEFAULTS)
     prefs.KinectRetargetPreferences.draw(stand_in, bpy.context)
     names = [e[2] for e in log if e[0] == "prop"]
-    assert names == ["reader_python", "take_folder", "osc_port", "tcp_port", "default_preset", "default_smoothing"]
+    assert names == ["reader_python", "take_folder", "osc_port", "tcp_port", "default_preset", "default_smoothing",
+                     "network_token", "reader_silence_restart"]
     for name in names:
         assert prefs.KinectRetargetPreferences.bl_rna.properties.get(name) is not None, name
     assert prefs.take_folder().is_dir()

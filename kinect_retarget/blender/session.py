@@ -21,7 +21,8 @@ Faults never end a tick with a traceback. The reader's own (a restart, a
 silence, rejected lines, a cap that cut or merged) are listed in ``faults``
 by session time and shown in the sidebar; the reader client marks each gap
 in the take (``meta["gap"]``, docs/FORMATS.md). A frame the pose maths cannot
-take is skipped and counted; an unexpected exception anywhere else in a tick
+take is skipped for that performer and counted (recording goes on); an unexpected
+exception anywhere else in a tick
 stops the capture cleanly (the take so far is kept) and raises one
 ``CaptureError`` sentence, which the operator reports.
 """
@@ -53,7 +54,6 @@ FPS_WINDOW = 2.0  # seconds over which the status line's rates are averaged
 HISTORY_FRAMES = 45  # newest canonical frames kept per slot for calibration (1.5 s at 30 fps)
 SILENT_AFTER_S = 1.0  # no line from the reader for this long (session clock): the sidebar says so
 FAULT_SHOW_S = 10.0  # how long (session clock) a fault stays listed in the sidebar
-POSE_ERRORS_TO_STOP = 30  # this many ticks in a row whose poses all fail (half a second) end the capture
 
 
 FAULT_WORDS = {"rejected": "lines from the reader rejected (malformed or hostile); the stream goes on",
@@ -226,7 +226,7 @@ class CaptureSession:
         self._silent_reported = False
         self._known: dict[str, int] = {}
         self._totals: dict[str, int] = {}
-        self._pose_error_ticks = 0
+        self._pose_error_said = -math.inf
         self.binder = SlotBinder(len(self.slot_configs), release_after=release_after)
         self.client = client
         self.header: TakeHeader | None = None
@@ -529,22 +529,34 @@ class CaptureSession:
                     self._events.append(f"recording started by performer {slot + 1}'s gesture")
 
     def _apply_safely(self, newest: dict[int, tuple[Frame, object]]) -> int:
-        """``_apply``, with a frame the pose maths cannot take skipped and counted (it is in the take
-        already); only when every tick fails for ``POSE_ERRORS_TO_STOP`` ticks does the error go up."""
+        """``_apply``, with a frame the pose maths cannot take skipped and counted (the take has it
+        already, raw). When all performers together fail, each is tried alone, so one performer's
+        bad body never stills the others."""
         try:
-            posed = self._apply(newest)
+            return self._apply(newest)
         except KinectRetargetError:
             raise
         except Exception as e:
-            self.stats.pose_errors += 1
-            self._pose_error_ticks += 1
-            if self._pose_error_ticks >= POSE_ERRORS_TO_STOP:
+            if len(newest) == 1:
+                self._pose_failed(next(iter(newest)), e)
+                return 0
+        posed = 0
+        for slot in sorted(newest):
+            try:
+                posed += self._apply({slot: newest[slot]})
+            except KinectRetargetError:
                 raise
-            if self.stats.pose_errors == 1 or self._pose_error_ticks == 1:
-                self._fault(f"a frame could not be posed ({type(e).__name__}: {e}); skipped, the take has it")
-            return 0
-        self._pose_error_ticks = 0
+            except Exception as e:
+                self._pose_failed(slot, e)
         return posed
+
+    def _pose_failed(self, slot: int, error: Exception) -> None:
+        self.stats.pose_errors += 1
+        now = self.clock()
+        if now - self._pose_error_said >= 1.0:  # one sentence a second at most, however many frames
+            self._pose_error_said = now
+            self._fault(f"performer {slot + 1}: a frame could not be posed ({type(error).__name__}: {error}); "
+                        "skipped, the take keeps it")
 
     def _apply(self, newest: dict[int, tuple[Frame, object]]) -> int:
         from .takebake import framing_feedback

@@ -137,6 +137,7 @@ class HostileBridge:
         self.connections = 0
         self.sent = 0
         self.fps = fps
+        self.hello_extra: dict = {}
         self.closed = False
         threading.Thread(target=self._serve, daemon=True).start()
 
@@ -159,7 +160,7 @@ class HostileBridge:
     def _client(self, sock) -> None:
         try:
             sock.makefile("rb").readline()  # the auth line
-            sock.sendall(protocol.encode(hello(fps=self.fps, source="hostile-bridge")))
+            sock.sendall(protocol.encode(hello(**{"fps": self.fps, "source": "hostile-bridge", **self.hello_extra})))
             while not self.closed:
                 with self.ready:
                     while not self.lines and not self.closed:

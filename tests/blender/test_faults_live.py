@@ -1,0 +1,282 @@
+"""Live capture under faults and attacks, headless under bpy with the real reader subprocess.
+
+* a 60 s recording (session time) through the ``tcp`` source from a hostile bridge, with a
+  reader SIGKILL, a 5 s SIGSTOP and 10,000 hostile lines mixed in: every frame the reader
+  wrote is in the take, every gap is marked, and the sidebar shows each fault by the first
+  tick at least 1 s of session time after it;
+* flat, NaN and absurd bodies: capture survives, the good performer moves, the take keeps
+  every frame, and the problem is reported;
+* the bridge token: in no process's argv, in no saved ``.blend``.
+
+Session time is an injected clock advanced by 1/30 s per tick; the bridge is paced by the
+test, one frame per tick, so 60 s of session time take a few seconds of wall time.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from kinect_retarget.blender import panels, registration  # noqa: E402
+from kinect_retarget.blender import session as live  # noqa: E402
+from kinect_retarget.blender.session import CaptureSession, SlotConfig  # noqa: E402
+from kinect_retarget.core.pipeline import synthetic_bodies  # noqa: E402
+from kinect_retarget.core.skeleton import Body, Frame  # noqa: E402
+from kinect_retarget.io import read_take  # noqa: E402
+from kinect_retarget.io.krec import frame_to_dict, read_krec, write_krec  # noqa: E402
+from kinect_retarget.reader.client import ReaderClient  # noqa: E402
+from tests.conftest import SAMPLES  # noqa: E402
+from tests.core.test_faults import FakeClock, HostileBridge, _stopped, _wait_quiet  # noqa: E402
+
+make_fixtures = pytest.importorskip("test_blend.make_fixtures")
+
+TOKEN = "tok-3f9a1c77e2b04d5e8a61-not-in-argv"
+FPS = 30.0
+TICK = 1.0 / FPS
+HOSTILE = ["[" * 40, '{"type":"frame","t":' + "7" * 5000 + "}", "\udcff\udcfe", '{"type":"frame","t":1,"bodies":7}',
+           '{"type":"frame","t":0,"seq":0,"bodies":[{"id":"x","p":[[0,0,0]]}]}', "null", '{"type":7}',
+           '{"type":"status","state":' + "[" * 33 + "]" * 33 + "}", "\x00\x01\x02", '{"type":"frame","t":NaN}']
+
+
+def _frame(k: int, positions: np.ndarray) -> dict:
+    body = Body("1", positions, np.full(25, 2, dtype=np.int8))
+    return {"type": "frame", **frame_to_dict(Frame(t=k / FPS, seq=k, bodies=[body])), "sent": time.time()}
+
+
+def _sidebar_mentions(session, words: str) -> bool:
+    """What the capture panel shows: the status line, the error line and the listed faults."""
+    shown = [session.stats.status, session.stats.last_error, session.stats.fault_counts(), *session.fault_lines()]
+    return any(words in line for line in shown)
+
+
+def test_sixty_seconds_with_a_sigkill_a_sigstop_and_ten_thousand_hostile_lines(tmp_path):
+    """Session time: 60 s = 1,800 frames at 30 fps, ticked 10 times a second (3 frames a tick)."""
+    rig = make_fixtures.make_fixture("mixamo", with_mesh=False)
+    n_frames, per_tick, hostile_total = 1800, 3, 10_000
+    hostile_per_frame = hostile_total // n_frames + 1  # 6 after each frame until 10,000 are out
+    poses = synthetic_bodies(1, n_frames)[0]
+    bridge = HostileBridge(fps=FPS)
+    bridge.hello_extra = {"space": "blender_world"}
+    clock = FakeClock()
+    session = CaptureSession([SlotConfig(rig.name, use_ik=False)], take_dir=tmp_path,
+                             reader_args=["--source", "tcp", "--connect", f"127.0.0.1:{bridge.port}",
+                                          "--max-fps", "3000"],
+                             reader_env={"KINECT_RETARGET_TOKEN": TOKEN}, clock=clock, silence_restart=10.0)
+    session.start()
+    take_path = session.start_recording()
+    client = session.client
+    faults_seen = {}
+    checks = []  # [due session time, what the sidebar must mention, fault name]
+    sent_hostile = 0
+    stopped_pid = stopped_at = None
+    try:
+        for first in range(0, n_frames, per_tick):
+            for k in range(first, first + per_tick):
+                n = min(hostile_per_frame, hostile_total - sent_hostile)
+                bridge.queue(_frame(k, poses[k]), *[HOSTILE[(k + j) % len(HOSTILE)] for j in range(n)])
+                sent_hostile += n
+            if first == 0:
+                checks.append([clock() + 1.0, "rejected by the reader", "hostile lines"])
+            if first == 600:  # SIGKILL: the client restarts the reader, whose tcp source reconnects
+                os.kill(client.pid, signal.SIGKILL)
+                assert client.wait_for(lambda c: c.counters["restarts"] >= 1, timeout=20), client.stats()
+                checks.append([clock() + 1.0, "restarted", "SIGKILL"])
+            if first == 1200:  # SIGSTOP for 5 s of session time, then SIGCONT
+                stopped_pid = client.pid
+                os.kill(stopped_pid, signal.SIGSTOP)
+                assert _stopped(stopped_pid)
+                _wait_quiet(client)  # what it wrote before the stop is read: from here on, silence
+                stopped_at = clock()
+                checks.append([stopped_at + 1.0, "reader silent for", "SIGSTOP"])
+            if stopped_at is not None and clock() >= stopped_at + 5.0:
+                os.kill(stopped_pid, signal.SIGCONT)
+                stopped_at = None
+            if stopped_at is None:  # pace the bridge: this tick's frames are in (or lost to the SIGKILL)
+                last = first + per_tick - 1
+                client.wait_for(lambda c: c.latest_frame() is not None and c.latest_frame().seq >= last, timeout=3.0)
+            clock.advance(per_tick / FPS)
+            session.tick()
+            assert session.running
+            for check in list(checks):
+                if clock() >= check[0]:  # the first tick at least 1 s of session time after the fault
+                    assert _sidebar_mentions(session, check[1]), (check[2], session.stats, session.fault_lines())
+                    faults_seen[check[2]] = True
+                    checks.remove(check)
+        assert client.wait_for(lambda c: (c.latest_frame() is not None and c.latest_frame().seq == n_frames - 1),
+                               timeout=20), client.stats()
+        session.tick()  # the last frames into the take
+        received = client.counters["frames"]
+        stats = session.stats
+        assert stats.silent_for < 1.0 and session.stats.status == "capturing, recording"
+    finally:
+        if stopped_at is not None:
+            os.kill(stopped_pid, signal.SIGCONT)
+        session.stop()
+        bridge.close()
+    assert sent_hostile == hostile_total
+    assert set(faults_seen) == {"hostile lines", "SIGKILL", "SIGSTOP"} and checks == []
+
+    take = read_krec(take_path)
+    seqs = [f.seq for f in take.frames]
+    assert len(take.frames) == received == stats.frames_recorded  # every frame the reader wrote is in the take
+    assert np.all(np.diff(seqs) > 0) and seqs[-1] == n_frames - 1
+    gaps = [f for f in take.frames if f.meta and "gap" in f.meta]
+    reasons = [g.meta["gap"]["reason"] for g in gaps]
+    assert any(r.startswith("reader restarted") for r in reasons), reasons
+    assert any(r.startswith("reader silent for") for r in reasons), reasons
+    silent = next(g for g in gaps if g.meta["gap"]["reason"].startswith("reader silent"))
+    assert silent.meta["gap"]["seconds"] >= 4.9
+    missing = sorted(set(range(n_frames)) - set(seqs))
+    for k in missing:  # a frame that never reached the reader lies inside a marked gap
+        assert any(g.meta["gap"]["after_t"] < k / FPS < g.t for g in gaps), (k, reasons)
+    assert len(missing) < 60
+    assert stats.rejected >= 9_000 and stats.restarts == 1 and stats.gaps >= 2
+    np.testing.assert_allclose(take.frames[0].bodies[0].positions, poses[take.frames[0].seq], atol=1e-9)
+
+
+def _bad_bodies_take(path: Path) -> None:
+    take = read_take(SAMPLES / "ntu" / "synthetic_two_body.skeleton")
+    two = [f for f in take.frames if len(f.bodies) == 2]
+    assert len(two) >= 40
+    for f in take.frames:
+        for b in f.bodies[:1]:
+            b.positions[:, 1] = b.positions[0, 1]  # every joint at one height: a sensor glitch, or a hostile sender
+    for f in two[30:34]:
+        f.bodies[1].positions[:] = np.nan  # a body that is all NaN
+    for f in two[36:38]:
+        f.bodies[1].positions[:] *= 1000.0  # absurd sizes
+    write_krec(path, take)
+
+
+def test_flat_nan_and_absurd_bodies_leave_capture_running_and_reported(tmp_path):
+    _bad_bodies_take(tmp_path / "bad.krec")
+    a = make_fixtures.make_fixture("mixamo", with_mesh=False)
+    b = make_fixtures.make_fixture("mixamo_tall", with_mesh=False)
+    session = CaptureSession([SlotConfig(a.name), SlotConfig(b.name)], take_dir=tmp_path,
+                             reader_args=["--source", "replay", "--input", str(tmp_path / "bad.krec")])
+    session.start()
+    session.start_recording()
+    posed_after_calibration = 0
+    try:
+        deadline = time.monotonic() + 30
+        while session.client.status != "ended" or session.client.pending:
+            assert time.monotonic() < deadline
+            posed = session.tick()  # never raises
+            if session.stats.frames_received > 35:
+                posed_after_calibration += posed
+            time.sleep(TICK)
+        session.tick()
+        assert session.running
+        stats = session.stats
+        lines = session.fault_lines()
+    finally:
+        take_path = session.stop()
+    assert posed_after_calibration > 0  # the good performer keeps moving
+    assert len(read_krec(take_path).frames) == 60  # the take keeps every frame, bad ones too, raw
+    assert stats.pose_errors > 0 or any("reject" in line for line in lines), (stats, lines)
+
+
+def test_an_unexpected_exception_stops_capture_with_one_sentence_and_keeps_the_take(tmp_path, monkeypatch):
+    rig = make_fixtures.make_fixture("mixamo", with_mesh=False)
+    take = read_take(SAMPLES / "ntu" / "synthetic_two_body.skeleton")
+    write_krec(tmp_path / "two.krec", take)
+    session = CaptureSession([SlotConfig(rig.name)], take_dir=tmp_path,
+                             reader_args=["--source", "replay", "--input", str(tmp_path / "two.krec"), "--loop"])
+    session.start()
+    path = session.start_recording()
+    assert session.client.wait_frames(10, timeout=20)
+    session.tick()
+    recorded = session.stats.frames_recorded
+    assert recorded > 0
+
+    def broken(*_args, **_kw):
+        raise KeyError("injected")
+
+    monkeypatch.setattr(session.binder, "update", broken)
+    with pytest.raises(live.CaptureError) as info:
+        session.tick()
+    sentence = str(info.value)
+    assert sentence.startswith("capture stopped after an unexpected KeyError") and path.name in sentence
+    assert "\n" not in sentence and not session.running and session.client is None
+    assert len(read_krec(path).frames) == recorded  # closed cleanly, nothing lost
+    live.fail_active(sentence)  # as the modal operator does: the sidebar keeps the sentence after the stop
+    assert live.last_failure() == sentence
+
+
+def _cmdlines() -> dict[int, bytes]:
+    out = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                out[int(entry.name)] = (entry / "cmdline").read_bytes()
+            except OSError:
+                pass
+    return out
+
+
+@pytest.mark.skipif(not Path("/proc/self/cmdline").exists(), reason="needs /proc (Linux)")
+def test_the_bridge_token_is_in_no_argv_and_no_saved_blend(addon, tmp_path):
+    take = tmp_path / "take.krec"
+    write_krec(take, read_take(SAMPLES / "ntu" / "synthetic_two_body.skeleton"))
+    server = ReaderClient(["--source", "replay", "--input", take, "--loop", "--serve", "127.0.0.1:0"],
+                          env=live.reader_env_for(TOKEN)).start()
+    rig = make_fixtures.make_fixture("mixamo", with_mesh=False)
+    scene = bpy.context.scene
+    settings = scene.kinect
+    try:
+        assert server.wait_for(lambda c: c.serving is not None, timeout=30), server.stats()
+        settings.source = "tcp"
+        settings.network_address = f"127.0.0.1:{server.serving['port']}"
+        slot = settings.slots.add()
+        slot.armature = rig
+        with pytest.raises(Exception, match="bridge token"):
+            live.session_from_scene(scene, take_dir=tmp_path)  # no token set: one clear sentence
+        session = live.session_from_scene(scene, take_dir=tmp_path, token=TOKEN)
+        assert "--token" not in session.reader_args and TOKEN not in " ".join(session.reader_args)
+        session.start()
+        try:
+            assert session.client.wait_frames(5, timeout=30)  # the token worked: the bridge let it in
+            pid = session.client.pid
+            assert TOKEN.encode() in Path(f"/proc/{pid}/environ").read_bytes()  # it went by the environment
+            cmdlines = _cmdlines()
+            assert pid in cmdlines and server.pid in cmdlines
+            assert not [p for p, line in cmdlines.items() if TOKEN.encode() in line]
+            assert TOKEN not in "\n".join(session.client.stderr_tail + server.stderr_tail)  # never logged
+        finally:
+            session.stop()
+    finally:
+        server.close()
+    assert "network_token" not in settings.bl_rna.properties  # not a scene property any more
+    scene.kinect["network_token"] = TOKEN  # …but a file from an older version still carries one
+    assert registration.forget_saved_tokens() == 1
+    blend = tmp_path / "scene.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(blend), compress=False)
+    assert TOKEN.encode() not in blend.read_bytes()
+    assert "tcp" == bpy.context.scene.kinect.source  # the file was saved with its settings
+
+
+def test_the_sidebar_shows_silence_and_fault_counts(addon):
+    from tests.blender.layout_recorder import RecordingLayout
+
+    session = CaptureSession([SlotConfig("A")], reader_args=["--source", "replay"])
+    session.stats.status = "reader silent for 3 s, recording"
+    session.stats.rejected = 12
+    session._fault("12 lines from the reader rejected (malformed or hostile); the stream goes on")
+    live.set_active(session)
+    try:
+        log = []
+        panels.VIEW3D_PT_kinect_capture.draw(SimpleNamespace(layout=RecordingLayout(log)), bpy.context)
+    finally:
+        live.set_active(None)
+    labels = [e[1] for e in log if e[0] == "label"]
+    assert "reader silent for 3 s, recording" in labels
+    assert any(label.startswith("12 rejected, 0 bodies cut, 0 merged") for label in labels)
+    assert any("12 lines from the reader rejected" in label for label in labels)

@@ -21,10 +21,10 @@ Faults never end a tick with a traceback. The reader's own (a restart, a
 silence, rejected lines, a cap that cut or merged) are listed in ``faults``
 by session time and shown in the sidebar; the reader client marks each gap
 in the take (``meta["gap"]``, docs/FORMATS.md). A frame the pose maths cannot
-take is skipped for that performer and counted (recording goes on); an unexpected
-exception anywhere else in a tick
-stops the capture cleanly (the take so far is kept) and raises one
-``CaptureError`` sentence, which the operator reports.
+take is skipped for that performer and counted (recording goes on); an
+unexpected exception anywhere else in a tick stops the capture cleanly (the
+take so far is kept) and raises one ``CaptureError`` sentence, which the
+operator reports.
 """
 
 from __future__ import annotations
@@ -441,7 +441,11 @@ class CaptureSession:
             take = self.take_path if self.writer is not None else None
             sentence = (f"capture stopped after an unexpected {type(e).__name__} ({e})"
                         + (f"; the take so far is kept in {take.name}" if take is not None else ""))
-            self.stop(sentence)
+            try:
+                self.stop(sentence)
+            except Exception:  # even a failing stop (a full disk) must not hide the first error
+                traceback.print_exc()
+                self._started = False
             self.stats.last_error = sentence
             raise CaptureError(sentence) from None
 

@@ -5,7 +5,8 @@
 
 Everything after ``--`` goes to the reader subprocess unchanged (see docs/PROTOCOL.md).
 The take is written as frames arrive (append-only, flushed per frame), so Ctrl-C or a
-crash keeps what was recorded; a reader that dies is restarted and recording goes on.
+crash keeps what was recorded; a reader that dies, or stays silent for 10 s, is restarted and
+recording goes on, the gap marked in the take (docs/FORMATS.md).
 """
 
 from __future__ import annotations
@@ -76,6 +77,7 @@ def run(args: argparse.Namespace) -> int:
                             writer.write(frame)
                             written += 1
                         break
+                    client.check_watchdog()  # a reader silent for too long is killed, so it restarts
                     # Sleep until something arrives (or the next deadline check), never spin.
                     client.wait_for(lambda c: c.pending > 0 or c.status in done_states, 0.5)
             except KeyboardInterrupt:

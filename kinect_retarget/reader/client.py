@@ -532,6 +532,7 @@ class ReaderClient:
         elif kind == "status" and message.get("heartbeat"):
             with self._lock:
                 self.reader_status = message
+                self._changed.notify_all()
         else:
             with self._lock:
                 if kind == "status" and "caps" in message:

@@ -37,10 +37,14 @@ def forget_saved_tokens() -> int:
     never written to a .blend); returns how many scenes had one."""
     count = 0
     for scene in bpy.data.scenes:
-        group = scene.get("kinect")
-        if group is not None and hasattr(group, "keys") and "network_token" in group.keys():
-            del group["network_token"]
-            count += 1
+        # Blender 4.5 keeps a scene property's values as ID properties (scene["kinect"]); 5.0 keeps
+        # them apart, and an unknown value stays a custom property of the group itself.
+        for group in {id(g): g for g in (scene.get("kinect"), getattr(scene, "kinect", None))
+                      if g is not None and hasattr(g, "keys")}.values():
+            if "network_token" in group.keys():
+                del group["network_token"]
+                count += 1
+                break
     return count
 
 

@@ -133,7 +133,8 @@ def test_reader_killed_mid_capture_is_restarted_and_the_take_keeps_every_frame(t
         assert _tick_until(session, lambda: session.stats.restarts >= 1)
         messages = session.take_events()
         assert any("restarted" in m and "SIGKILL" in m for m in messages), messages
-        assert _tick_until(session, lambda: len(seen) >= received_before_kill + 10)
+        # Frames the killed reader left in the pipe arrive first: wait for the new reader's own.
+        assert _tick_until(session, lambda: session.client.generation >= 2 and len(seen) >= received_before_kill + 10)
         assert session.client.pid not in (None, first_pid)
     finally:
         session.stop()

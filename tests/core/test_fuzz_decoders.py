@@ -21,6 +21,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from kinect_retarget.core.skeleton import TakeHeader
 from kinect_retarget.errors import FormatError, ReaderError
 from kinect_retarget.io import jsonsafe
 from kinect_retarget.io.krec import TruncatedTakeWarning, frame_from_dict, read_krec
@@ -160,8 +161,7 @@ def test_take_file_with_a_deeply_nested_line_names_the_line(tmp_path):
 @pytest.fixture(scope="module")
 def bridge():
     server = BridgeServer("127.0.0.1", 0, "s3cret-token")
-    server.start(protocol.hello_message(__import__("kinect_retarget.core.skeleton", fromlist=["TakeHeader"])
-                                        .TakeHeader(source="fuzz")))
+    server.start(protocol.hello_message(TakeHeader(source="fuzz")))
     yield server
     server.close()
 

@@ -28,7 +28,24 @@ def on_load_pre(*_args):
 
 @persistent
 def on_load_post(*_args):
+    forget_saved_tokens()
     overlay.sync(bpy.context.scene)
+
+
+def forget_saved_tokens() -> int:
+    """Drop the bridge token older versions saved in the scene (it is an add-on preference now,
+    never written to a .blend); returns how many scenes had one."""
+    count = 0
+    for scene in bpy.data.scenes:
+        # Blender 4.5 keeps a scene property's values as ID properties (scene["kinect"]); 5.0 keeps
+        # them apart, and an unknown value stays a custom property of the group itself.
+        for group in {id(g): g for g in (scene.get("kinect"), getattr(scene, "kinect", None))
+                      if g is not None and hasattr(g, "keys")}.values():
+            if "network_token" in group.keys():
+                del group["network_token"]
+                count += 1
+                break
+    return count
 
 
 HANDLERS = ((bpy.app.handlers.load_pre, on_load_pre), (bpy.app.handlers.load_post, on_load_post))

@@ -13,14 +13,19 @@ from ...core.skeleton import TakeHeader
 from ...errors import ReaderError
 from ...reader import client as client_mod
 from ...reader import devices
-from ...reader.client import ReaderClient
+from ...reader.client import SILENCE_RESTART_S, ReaderClient
 
 HELLO_TIMEOUT_S = 15.0
 
 
-def start_client(reader_args: Sequence[str], *, python: str | None = None):
-    """A started ``reader.client.ReaderClient`` running ``python -m kinect_retarget.reader ARGS``."""
-    return ReaderClient(list(reader_args), interpreter=python).start()
+def start_client(reader_args: Sequence[str], *, python: str | None = None, env: dict | None = None,
+                 clock=None, silence_restart: float | None = None):
+    """A started ``reader.client.ReaderClient`` running ``python -m kinect_retarget.reader ARGS``
+    (``env``: extra environment such as the bridge token; ``clock``: the session's clock)."""
+    kwargs = {"clock": clock} if clock is not None else {}
+    return ReaderClient(list(reader_args), interpreter=python, env=env or None,
+                        silence_restart=SILENCE_RESTART_S if silence_restart is None else silence_restart,
+                        **kwargs).start()
 
 
 def client_header(client, timeout: float = HELLO_TIMEOUT_S) -> TakeHeader:
@@ -38,7 +43,14 @@ def client_info(client) -> dict:
     """``status``, ``last_error``, ``dropped``, ``restarts`` and the receive latency, from the client."""
     stats = client.stats()
     stats["dropped"] = stats.get("dropped", 0) + stats.get("overflow", 0)
+    stats["reader_status"] = dict(getattr(client, "reader_status", None) or {})
     return stats
+
+
+def client_watchdog(client) -> float:
+    """Seconds the running reader has been silent (the client restarts it past its limit)."""
+    check = getattr(client, "check_watchdog", None)
+    return float(check()) if callable(check) else 0.0
 
 
 def client_failed(client) -> bool:
@@ -61,4 +73,4 @@ def list_devices() -> list[dict]:
     return out
 
 
-__all__ = ["HELLO_TIMEOUT_S", "start_client", "client_header", "client_info", "client_failed", "list_devices"]
+__all__ = ["HELLO_TIMEOUT_S", "start_client", "client_header", "client_info", "client_watchdog", "client_failed", "list_devices"]

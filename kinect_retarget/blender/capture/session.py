@@ -21,6 +21,14 @@ Whatever else runs with a capture (action-driven slots, coach mode, teaching
 a labelled take) is an extension (``capture.extensions``): the session calls
 its ``on_start``/``on_frame``/``on_pose``/``on_tick``/``on_stop`` hooks and
 never names what it does.
+Faults never end a tick with a traceback. The reader's own (a restart, a
+silence, rejected lines, a cap that cut or merged) are listed in ``faults``
+by session time and shown in the sidebar; the reader client marks each gap
+in the take (``meta["gap"]``, docs/FORMATS.md). A frame the pose maths cannot
+take is skipped for that performer and counted (recording goes on); an
+unexpected exception anywhere else in a tick stops the capture cleanly (the
+take so far is kept) and raises one ``CaptureError`` sentence, which the
+operator reports.
 """
 
 from __future__ import annotations
@@ -28,6 +36,7 @@ from __future__ import annotations
 import math
 import sys
 import time
+import traceback
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
@@ -41,7 +50,7 @@ from ...core.framing import GestureTrigger, framing_feedback
 from ...core.skeleton import Frame, TakeHeader, canonical_from_joint_set
 from ...core.slots import DEFAULT_RELEASE_AFTER, MAX_SLOTS, SlotBinder
 from ...core.takeplan import lateral_position
-from ...errors import ConfigError, ReaderError, RigError
+from ...errors import ConfigError, KinectRetargetError, ReaderError, RigError
 from ...io.krec import KrecWriter, frame_to_dict, new_take_path, recording_marker
 from ..config import SlotConfig
 from ..rig import anim
@@ -51,6 +60,20 @@ from . import reader
 LATENCY_SAMPLES = 4096
 FPS_WINDOW = 2.0  # seconds over which the status line's rates are averaged
 HISTORY_FRAMES = 45  # newest canonical frames kept per slot for calibration (1.5 s at 30 fps)
+SILENT_AFTER_S = 1.0  # no line from the reader for this long (session clock): the sidebar says so
+FAULT_SHOW_S = 10.0  # how long (session clock) a fault stays listed in the sidebar
+
+
+FAULT_WORDS = {"rejected": "lines from the reader rejected (malformed or hostile); the stream goes on",
+               "rejected_by_reader": "messages rejected by the reader (malformed or hostile); the stream goes on",
+               "bodies_cut": "bodies over the per-frame cap left out",
+               "frames_merged": "frames over the output-rate cap merged",
+               "gaps": "gap(s) in the stream, marked in the take",
+               "watchdog": "silent reader(s) restarted by the watchdog"}
+
+
+class CaptureError(KinectRetargetError):
+    """Live capture stopped on something unexpected; the message is the one sentence the user sees."""
 
 
 @dataclass
@@ -69,12 +92,23 @@ class SessionStats:
     last_error: str = ""
     source_status: str = ""
     """What the reader's source found, e.g. which OSC sender it recognised."""
+    silent_for: float = 0.0
+    rejected: int = 0  # lines or messages refused: by the client, by the reader's source, commands
+    bodies_cut: int = 0  # by the reader's bodies-per-frame cap
+    frames_merged: int = 0  # by the reader's output-rate cap
+    pose_errors: int = 0  # frames the pose maths could not take (skipped)
+    gaps: int = 0  # gaps marked in the stream (restarts, silences)
 
     def line(self) -> str:
         lat = "–" if not math.isfinite(self.latency_ms) else f"{self.latency_ms:.0f} ms"
         text = (f"{self.status}: {self.fps_in:.0f} fps in, {self.fps_applied:.0f} applied, {lat}, "
                 f"{self.bodies} bod{'y' if self.bodies == 1 else 'ies'}, {self.dropped} dropped")
         return text + (f" — {self.last_error}" if self.last_error else "")
+
+    def fault_counts(self) -> str:
+        """The fault counters in one line for the sidebar's statistics."""
+        return (f"{self.rejected} rejected, {self.bodies_cut} bodies cut, {self.frames_merged} merged, "
+                f"{self.gaps} gaps, {self.restarts} restarts, {self.pose_errors} poses skipped")
 
 
 class _Rate:
@@ -140,7 +174,8 @@ class CaptureSession:
     def __init__(self, slots: Sequence[SlotConfig], *, reader_args: Sequence[str] | None = None,
                  client=None, python: str | None = None, take_dir: str | Path | None = None,
                  release_after: float = DEFAULT_RELEASE_AFTER, hands_free: bool = False,
-                 clock: Callable[[], float] = time.monotonic, extensions: Sequence = ()):
+                 clock: Callable[[], float] = time.monotonic, extensions: Sequence = (),
+                 reader_env: dict | None = None, silence_restart: float | None = 10.0):
         if len(slots) > MAX_SLOTS:
             raise ConfigError(f"at most {MAX_SLOTS} performers, got {len(slots)}")
         if client is None and reader_args is None:
@@ -150,6 +185,15 @@ class CaptureSession:
         self.python = python or sys.executable
         self.take_dir = Path(take_dir) if take_dir else None
         self.clock = clock
+        self.reader_env = dict(reader_env or {})
+        """Extra environment for the reader (the bridge token travels here, never on its command line)."""
+        self.silence_restart = silence_restart
+        self.faults: deque[tuple[float, str]] = deque(maxlen=64)
+        """``(session time, sentence)`` of each fault seen (restart, silence, rejected lines, caps)."""
+        self._silent_reported = False
+        self._known: dict[str, int] = {}
+        self._totals: dict[str, int] = {}
+        self._pose_error_said = -math.inf
         self.binder = SlotBinder(len(self.slot_configs), release_after=release_after)
         self.client = client
         self.header: TakeHeader | None = None
@@ -200,7 +244,8 @@ class CaptureSession:
         if self._started:
             return
         if self.client is None:
-            self.client = reader.start_client(self.reader_args, python=self.python)
+            self.client = reader.start_client(self.reader_args, python=self.python, env=self.reader_env,
+                                              clock=self.clock, silence_restart=self.silence_restart)
         elif self.client.status == "idle":  # handed in but not started yet
             self.client.start()
         self._started = True
@@ -349,9 +394,40 @@ class CaptureSession:
     # ------------------------------------------------------------ the tick
 
     def tick(self) -> int:
-        """Drain, record, bind, retarget and pose; returns how many performers were posed this tick."""
+        """Drain, record, bind, retarget and pose; returns how many performers were posed this tick.
+
+        Never a traceback: an unexpected exception stops the capture (the take is kept) and becomes
+        one ``CaptureError`` sentence; the project's own errors are raised as they are.
+        """
         if not self._started:
             return 0
+        try:
+            return self._tick()
+        except KinectRetargetError:
+            raise
+        except Exception as e:
+            traceback.print_exc()  # the details, for a bug report, on the console only
+            take = self.take_path if self.writer is not None else None
+            sentence = (f"capture stopped after an unexpected {type(e).__name__} ({e})"
+                        + (f"; the take so far is kept in {take.name}" if take is not None else ""))
+            try:
+                self.stop(sentence)
+            except Exception:  # even a failing stop (a full disk) must not hide the first error
+                traceback.print_exc()
+                self._started = False
+            self.stats.last_error = sentence
+            raise CaptureError(sentence) from None
+
+    def fault_lines(self) -> list[str]:
+        """The faults of the last ``FAULT_SHOW_S`` seconds of session time, oldest first, for the sidebar."""
+        now = self.clock()
+        return [text for t, text in self.faults if now - t <= FAULT_SHOW_S]
+
+    def _fault(self, text: str) -> None:
+        self.faults.append((self.clock(), text))
+        self._events.append(text)
+
+    def _tick(self) -> int:
         if self.header is None and not self._poll_start():
             return 0
         now = self.clock()
@@ -377,7 +453,7 @@ class CaptureSession:
                 ext.on_frame(self, frame, update.live, by_id)
         if frames:
             self.stats.bodies = len(frames[-1].bodies)
-        posed = 0 if self.paused else self._apply(newest)
+        posed = 0 if self.paused else self._apply_safely(newest)
         for ext in self.extensions:
             ext.on_tick(self)
         if posed:
@@ -418,6 +494,36 @@ class CaptureSession:
                 else:
                     self.start_recording()
                     self._events.append(f"recording started by performer {slot + 1}'s gesture")
+
+    def _apply_safely(self, newest: dict[int, tuple[Frame, object]]) -> int:
+        """``_apply``, with a frame the pose maths cannot take skipped and counted (the take has it
+        already, raw). When all performers together fail, each is tried alone, so one performer's
+        bad body never stills the others."""
+        try:
+            return self._apply(newest)
+        except KinectRetargetError:
+            raise
+        except Exception as e:
+            if len(newest) == 1:
+                self._pose_failed(next(iter(newest)), e)
+                return 0
+        posed = 0
+        for slot in sorted(newest):
+            try:
+                posed += self._apply({slot: newest[slot]})
+            except KinectRetargetError:
+                raise
+            except Exception as e:
+                self._pose_failed(slot, e)
+        return posed
+
+    def _pose_failed(self, slot: int, error: Exception) -> None:
+        self.stats.pose_errors += 1
+        now = self.clock()
+        if now - self._pose_error_said >= 1.0:  # one sentence a second at most, however many frames
+            self._pose_error_said = now
+            self._fault(f"performer {slot + 1}: a frame could not be posed ({type(error).__name__}: {error}); "
+                        "skipped, the take keeps it")
 
     def _apply(self, newest: dict[int, tuple[Frame, object]]) -> int:
         if not newest:
@@ -469,6 +575,7 @@ class CaptureSession:
         return len(slots)
 
     def _watch_reader(self) -> None:
+        silent = reader.client_watchdog(self.client)  # restarts a reader silent for too long
         info = reader.client_info(self.client)
         self.stats.dropped = info.get("dropped", 0)
         restarts = info.get("restarts", 0)
@@ -476,15 +583,46 @@ class CaptureSession:
         if restarts > self._known_restarts:
             self._known_restarts = restarts
             self.stats.restarts = restarts
-            self._events.append(f"the reader stopped and is being restarted: {error or 'no reason given'}")
+            self._fault(f"the reader stopped and is being restarted: {error or 'no reason given'}")
         self.stats.last_error = error
         self.stats.source_status = info.get("source_status") or ""
+        self._count_faults(info)
+        self.stats.silent_for = silent
+        if silent < SILENT_AFTER_S:
+            self._silent_reported = False
+        elif not self._silent_reported:
+            self._silent_reported = True
+            self._fault("the reader went silent (no line for 1 s): a hung driver or a stopped process?")
         state = info.get("status")
+        recording = ", recording" if self.writer is not None else ""
         if state in ("restarting", "failed", "ended", "stopped"):
             self.stats.status = "reader " + state
+        elif silent >= SILENT_AFTER_S:
+            self.stats.status = f"reader silent for {silent:.0f} s{recording}"
         else:
-            self.stats.status = "capturing" + (" (paused)" if self.paused else "") + (
-                ", recording" if self.writer is not None else "")
+            self.stats.status = "capturing" + (" (paused)" if self.paused else "") + recording
+
+    def _count_faults(self, info: dict) -> None:
+        """The client's and the reader's counters into the statistics; each rise is a listed fault.
+        (The reader's own counters start from 0 again when it restarts; the totals here go on.)"""
+        reader = info.get("reader_status") or {}
+        caps = reader.get("caps") or {}
+        source = reader.get("source") or {}
+        now = {"rejected": info.get("rejected", 0),
+               "rejected_by_reader": int(source.get("rejected", 0) or 0) + int(reader.get("rejected_commands", 0) or 0),
+               "bodies_cut": int(caps.get("bodies_cut", 0) or 0), "frames_merged": int(caps.get("frames_merged", 0) or 0),
+               "gaps": info.get("gaps", 0), "watchdog": info.get("watchdog_restarts", 0)}
+        for key, value in now.items():
+            known = self._known.get(key, 0)
+            rise = value - known if value >= known else value
+            if rise > 0:
+                self._totals[key] = self._totals.get(key, 0) + rise
+                self._fault(f"{rise} {FAULT_WORDS[key]}")
+            self._known[key] = value
+        self.stats.rejected = self._totals.get("rejected", 0) + self._totals.get("rejected_by_reader", 0)
+        self.stats.bodies_cut = self._totals.get("bodies_cut", 0)
+        self.stats.frames_merged = self._totals.get("frames_merged", 0)
+        self.stats.gaps = self._totals.get("gaps", 0)
 
     # ------------------------------------------------------------ measurements
 
@@ -520,6 +658,7 @@ def restore_action(obj, saved: tuple) -> None:
 # ---------------------------------------------------------------- the one live session
 
 _active: CaptureSession | None = None
+_last_failure = ""
 
 
 def active_session() -> CaptureSession | None:
@@ -528,8 +667,22 @@ def active_session() -> CaptureSession | None:
 
 
 def set_active(session: CaptureSession | None) -> None:
-    global _active
+    global _active, _last_failure
     _active = session
+    if session is not None:
+        _last_failure = ""
+
+
+def last_failure() -> str:
+    """Why the last capture stopped on an error (the sidebar keeps saying it until the next start)."""
+    return _last_failure
+
+
+def fail_active(sentence: str) -> Path | None:
+    """Stop the running capture because of an error, keeping ``sentence`` for the sidebar."""
+    global _last_failure
+    _last_failure = sentence
+    return stop_active(sentence)
 
 
 def stop_active(reason: str = "") -> Path | None:
@@ -541,5 +694,5 @@ def stop_active(reason: str = "") -> Path | None:
     return session.stop(reason)
 
 
-__all__ = ["SessionStats", "CaptureSession", "mute_action", "restore_action", "active_session", "set_active",
-           "stop_active", "HISTORY_FRAMES"]
+__all__ = ["SessionStats", "CaptureSession", "CaptureError", "last_failure", "fail_active", "mute_action",
+           "restore_action", "active_session", "set_active", "stop_active", "HISTORY_FRAMES"]

@@ -13,6 +13,7 @@ import bpy
 
 from ..capture import session as live
 from ..capture.extensions import action_players, coach_of
+from . import prefs
 from .operators import DEVICE_CACHE
 from .settings import active_slot, active_take, kinect_settings
 
@@ -77,7 +78,11 @@ class VIEW3D_PT_kinect_capture(_KinectPanel, bpy.types.Panel):
             row.prop(settings, "replay_loop")
         elif settings.source == "tcp":
             layout.prop(settings, "network_address")
-            layout.prop(settings, "network_token")
+            preferences = prefs.get(context)
+            if hasattr(preferences, "bl_rna"):  # the token lives in the preferences, never in the .blend
+                layout.prop(preferences, "network_token")
+            else:
+                layout.label(text="Bridge token: set it in the add-on preferences", icon="LOCKED")
         box = layout.box()
         row = box.row()
         row.label(text="Devices", icon="OUTLINER_DATA_CAMERA")
@@ -93,6 +98,8 @@ class VIEW3D_PT_kinect_capture(_KinectPanel, bpy.types.Panel):
         session = live.active_session()
         if session is None:
             layout.operator("kinect.start_capture", icon="PLAY")
+            if live.last_failure():
+                layout.label(text=live.last_failure(), icon="ERROR")
             return
         layout.operator("kinect.stop_capture", icon="PAUSE")
         stats = session.stats
@@ -103,8 +110,11 @@ class VIEW3D_PT_kinect_capture(_KinectPanel, bpy.types.Panel):
         col.label(text=f"{stats.bodies} bodies, {stats.dropped} dropped")
         if stats.source_status:
             col.label(text=stats.source_status, icon="LINKED")
+        col.label(text=stats.fault_counts())
         if stats.last_error:
             col.label(text=stats.last_error, icon="ERROR")
+        for fault in session.fault_lines()[-4:]:
+            col.label(text=fault, icon="ERROR")
         for feedback in session.feedback.values():
             col.label(text=feedback, icon="INFO")
         for line in action_status_lines(session):

@@ -25,6 +25,7 @@ from ..capture.session import CaptureSession, active_session
 from ..config import CALIBRATION_KEYS, ActionBinding, BakeOptions, CoachConfig, SlotConfig
 from ..rig import driver as backends
 from ..takes.bake import bake_take, compute_take
+from .prefs import TOKEN_ENV
 
 
 def kinect_settings(scene):
@@ -92,7 +93,11 @@ def coach_config_from_settings(settings) -> CoachConfig | None:
 
 
 def reader_args_for(settings, *, osc_port: int = 7000) -> list[str]:
-    """The reader's arguments for the sidebar's source settings (``ui.props.KinectSettings``)."""
+    """The reader's arguments for the sidebar's source settings (``ui.props.KinectSettings``).
+
+    Never the bridge token: any local user can read a command line (``ps``); the token goes
+    through the reader's environment (``reader_env_for``).
+    """
     source = settings.source
     if source == "replay":
         path = bpy.path.abspath(settings.replay_path) if settings.replay_path else ""
@@ -103,23 +108,34 @@ def reader_args_for(settings, *, osc_port: int = 7000) -> list[str]:
     if source == "tcp":
         if not settings.network_address:
             raise ConfigError("give the remote reader's HOST:PORT (Kinect sidebar → Source → Address)")
-        args = ["--source", "tcp", "--connect", settings.network_address]
-        return args + (["--token", settings.network_token] if settings.network_token else [])
+        return ["--source", "tcp", "--connect", settings.network_address]
     if source == "osc":
         return ["--source", "osc", "--port", str(osc_port)]
     return ["--source", source]
 
 
+def reader_env_for(token: str) -> dict:
+    """The reader's extra environment: the bridge token, when there is one."""
+    return {TOKEN_ENV: token} if token else {}
+
+
 def session_from_scene(scene, *, python: str | None = None, take_dir: str | Path | None = None,
-                       osc_port: int = 7000) -> CaptureSession:
-    """A (not yet started) session for the scene's Kinect settings; ``ConfigError`` says what is missing."""
+                       osc_port: int = 7000, token: str = "", silence_restart: float | None = 10.0
+                       ) -> CaptureSession:
+    """A (not yet started) session for the scene's Kinect settings; ``ConfigError`` says what is missing.
+
+    ``token`` (the add-on preference) reaches the reader through its environment only."""
     settings = kinect_settings(scene)
     slots = [slot_config(s) for s in settings.slots]
     if not slots:
         raise ConfigError("no performers: add a performer slot and pick its armature first")
+    if settings.source == "tcp" and not token:
+        raise ConfigError("the network source needs the bridge token: set it in the add-on preferences "
+                          "(Edit → Preferences → Add-ons → Kinect Retarget → Bridge Token)")
     return live_session(slots, reader_args=reader_args_for(settings, osc_port=osc_port), python=python,
-                          take_dir=take_dir, release_after=settings.release_after, hands_free=settings.use_gesture,
-                          coach=coach_config_from_settings(settings))
+                        take_dir=take_dir, release_after=settings.release_after, hands_free=settings.use_gesture,
+                        coach=coach_config_from_settings(settings), reader_env=reader_env_for(token),
+                        silence_restart=silence_restart)
 
 
 # ---------------------------------------------------------------- bake, take browser, scrub, calibration

@@ -1,7 +1,7 @@
 """Batch baking cost: persistent Blender workers against one ``bake`` process per take, locally and on Dask.
 
 No bpy in this process: ``batch.run_batch`` bakes on headless Blender
-subprocesses (``kinect_retarget.blender.takes.worker``, or one ``bake`` each with
+subprocesses (``kinect_retarget.batch_worker``, or one ``bake`` each with
 ``persistent=False``). Per-take cost is a run's wall seconds ÷ its takes,
 writing every ``.blend`` and dump included (worker start-up included too).
 Every comparison is within this one run, since other processes share the
@@ -248,7 +248,7 @@ def method_note(f: dict, fmt) -> str:
         "* **Batch** (`batch_*`): `batch.run_batch` over simulated Kinect v2 takes of `samples/bvh/CMU_13_29.bvh` "
         "(different camera angles and seeds) onto `test_blend/mixamo.blend` with the `bake` defaults (IK on), "
         "dump and `.blend` written for every take. Per-take cost is a run's wall seconds ÷ its takes, worker "
-        "start-up included. Persistent workers (`kinect_retarget.blender.takes.worker`) start Blender and load the rig "
+        "start-up included. Persistent workers (`kinect_retarget.batch_worker`) start Blender and load the rig "
         "once and reopen the pristine rig between takes; one process per take is `--process-per-take` (a fresh "
         "`bake` process each, what batches did before). The 1-frame persistent figure is the long run "
         f"({fmt(f.get('batch_takes_1'))} takes on one worker, never recycled) whose resident memory after the first "

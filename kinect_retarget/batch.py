@@ -1,6 +1,6 @@
 """Batch baking: many takes through the ``bake`` command's code on persistent headless Blenders, locally or on Dask.
 
-By default each worker is a persistent Blender (``blender.takes.worker``): it starts
+By default each worker is a persistent Blender (``batch_worker``): it starts
 bpy once, loads the rig once, and bakes take after take, reopening the rig's
 pristine file between takes so take N+1 cannot see take N. ``--process-per-take``
 runs a fresh ``bake`` process per take instead (the comparison the benchmark
@@ -441,7 +441,7 @@ class WorkerLost(Exception):
 
 
 class BlenderWorker:
-    """The batch's end of one persistent Blender (``blender.takes.worker``): start it, send it takes, replace it.
+    """The batch's end of one persistent Blender (``batch_worker``): start it, send it takes, replace it.
 
     JSON lines both ways; a reader thread per pipe, so a silent or dying worker
     never blocks the batch, and ``bake`` waits with a time limit.
@@ -472,7 +472,7 @@ class BlenderWorker:
         self.takes, self.killed_on_purpose = 0, False
         self._answers = queue.Queue()
         self._stderr = deque(maxlen=40)
-        self.proc = _spawn([sys.executable, "-m", "kinect_retarget.blender.takes.worker", "--rig", self.rig],
+        self.proc = _spawn([sys.executable, "-m", "kinect_retarget.batch_worker", "--rig", self.rig],
                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, bufsize=1)
         threading.Thread(target=self._read_answers, args=(self.proc, self._answers), daemon=True).start()
         threading.Thread(target=self._read_stderr, args=(self.proc, self._stderr), daemon=True).start()

@@ -231,7 +231,7 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, type | None]:
     source_cls = load_source_class(pre.source)
     args = build_parser(source_cls).parse_args(argv)
     if args.token is None:
-        args.token = os.environ.get("KINECT_RETARGET_TOKEN") or None
+        args.token = os.environ.get(protocol.TOKEN_ENV) or None
     return args, source_cls
 
 

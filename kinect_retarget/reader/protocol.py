@@ -25,6 +25,8 @@ from ..io import jsonsafe
 from ..io.krec import FORMAT, VERSION, header_from_dict, header_to_dict
 
 PROTOCOL_VERSION = 1
+TOKEN_ENV = "KINECT_RETARGET_TOKEN"
+"""The environment variable that carries the bridge token to the reader (never its command line)."""
 MAX_LINE_BYTES = 1 << 20
 """Longest line either side accepts (1 MiB; six 32-joint bodies with orientations are ~30 kB)."""
 

@@ -23,8 +23,6 @@ ADDON_PACKAGE = __package__.rsplit(".", 1)[0]
 
 DEFAULTS = dict(reader_python="", take_folder="", osc_port=7000, tcp_port=7300, default_preset="auto",
                 default_smoothing="holt", network_token="", reader_silence_restart=10.0)
-TOKEN_ENV = "KINECT_RETARGET_TOKEN"
-"""The reader reads the bridge token from this environment variable, never from its command line."""
 
 
 class KinectRetargetPreferences(bpy.types.AddonPreferences):

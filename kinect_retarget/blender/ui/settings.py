@@ -20,12 +20,12 @@ from ...core.takeplan import slot_tracks, trimmed
 from ...core.turning import image_width, otsu_two_thresholds
 from ...errors import ConfigError, FormatError, KinectRetargetError
 from ...io.krec import read_krec, recording_marker
+from ...reader.protocol import TOKEN_ENV
 from ..capture.extensions import live_session
 from ..capture.session import CaptureSession, active_session
 from ..config import CALIBRATION_KEYS, ActionBinding, BakeOptions, CoachConfig, SlotConfig
 from ..rig import driver as backends
 from ..takes.bake import bake_take, compute_take
-from .prefs import TOKEN_ENV
 
 
 def kinect_settings(scene):

@@ -1,6 +1,6 @@
 """A persistent headless Blender for ``batch``: start bpy once, load the rig once, then bake take after take.
 
-``python -m kinect_retarget.blender.takes.worker --rig RIG`` (a bpy Python) reads one
+``python -m kinect_retarget.batch_worker --rig RIG`` (a bpy Python) reads one
 JSON request per line on stdin and answers with JSON lines on its own copy of
 stdout; Blender's own messages (``Read blend: …``) go to stderr, so they can
 never be taken for an answer. The parent side is ``batch.BlenderWorker``
@@ -37,7 +37,10 @@ import time
 import traceback
 from pathlib import Path
 
-from ...io import read_take
+from .batch import BakeOptions
+from .cli import build_parser
+from .errors import ConfigError, FormatError, KinectRetargetError
+from .io import read_take
 
 
 def _protocol_stream():
@@ -54,7 +57,7 @@ def rss_mb() -> float:
         with open("/proc/self/statm") as fh:
             return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
     except (OSError, ValueError, IndexError):
-        import resource
+        import resource  # POSIX only; Linux never gets here
 
         peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
         return peak / 2**20 if sys.platform == "darwin" else peak / 1024
@@ -62,9 +65,6 @@ def rss_mb() -> float:
 
 def bake_kwargs(request: dict) -> dict:
     """The ``headless.bake`` keyword arguments the ``bake`` command would pass for this request."""
-    from ...batch import BakeOptions
-    from ...cli import build_parser
-
     opts = BakeOptions(**request["options"])
     argv = opts.bake_args(Path(request["take"]), Path(request["out_dir"]), request["name"])
     args = build_parser().parse_args(argv)
@@ -83,8 +83,6 @@ def _fault(name: str) -> str | None:
 
 def error_line(exc: BaseException) -> str:
     """The one line the ``bake`` command would end with for this exception (``cli.main``'s wording)."""
-    from ...errors import ConfigError, FormatError, KinectRetargetError
-
     if isinstance(exc, (ConfigError, FormatError, FileNotFoundError, IsADirectoryError, PermissionError,
                         KinectRetargetError)):
         return f"error: {exc}"
@@ -96,7 +94,7 @@ class Worker:
     """One loaded rig; ``bake`` runs one request (under bpy)."""
 
     def __init__(self, rig: str):
-        from . import headless  # bpy: only after main() has moved Blender's own prints off the answer stream
+        from .blender.takes import headless  # bpy: only after main() has moved Blender's own prints off the answer stream
 
         self.headless = headless
         self.rig = str(rig)
@@ -128,7 +126,7 @@ class Worker:
 
 def main(argv: list[str] | None = None) -> int:
     out = _protocol_stream()
-    parser = argparse.ArgumentParser(prog="kinect_retarget.blender.takes.worker")
+    parser = argparse.ArgumentParser(prog="kinect_retarget.batch_worker")
     parser.add_argument("--rig", required=True)
     args = parser.parse_args(argv)
 

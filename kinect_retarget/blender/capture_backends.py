@@ -274,7 +274,7 @@ class LiveIK:
         targets = self.rig.compute(t, joints, states, float(result.yaw_correction_deg), bases, hands=hands)
         # The FK pose within the range-of-motion table, root moved where planted feet want it.
         self.driver.writer.write(quats, self.rig.lifted_root(result.root_location))
-        self.rig.apply(targets)
+        self.rig.apply(targets, bases)
 
 
 IK_UNSUPPORTED = ("IK is not supported yet on this rig: its controls hang off constraint-driven bones "

@@ -29,7 +29,7 @@ import numpy as np
 from ..core.ik import CHAINS, FINGERS, IKSettings, IKTargets, flat_on_floor, flat_on_floor_many, performer_lengths
 from ..core.limits import clamp_rotations, limit_table
 from ..core.rig import RestData
-from ..core.retarget import forward_kinematics, quat_from_matrix, rotate_about_z
+from ..core.retarget import any_perpendicular, forward_kinematics, quat_from_matrix, rotate_about_z
 from ..core.skeleton import J
 from ..errors import RigError
 
@@ -101,6 +101,7 @@ class IKRig:
         self._unit = scale
         self.root_bone, self.lift_per_metre = self._root_lift_axis()
         self.feet = self._resolve_feet()
+        self.effectors = self.effectors_for(obj.data)
 
     # ------------------------------------------------------------ rig facts
 
@@ -167,6 +168,62 @@ class IKRig:
             tails = self.rest.tails[below] - rest[:3, 3]
             out[chain] = (foot, tails @ rest[:3, :3] * self._unit)  # rest rotation is orthonormal: inverse = T
         return out
+
+    def effectors_for(self, data: bpy.types.Armature) -> dict[str, tuple[float, float]]:
+        """Chains whose tip bone's Blender tail is not at the joint the target stands for (glTF imports
+        give bones invented lengths: a shin 42 m long, its tail far past the ankle): per chain
+        ``(joint distance, tail distance)`` in world metres from the bone the tail's offset is measured
+        from (the tip's head for a limb, the chain base for the spine). Blender's IK puts the *tail* on
+        its target, so ``effector_targets`` moves the target along the solved tip bone to where the
+        tail must go for the joint to land on the captured one."""
+        out = {}
+        bones = data.bones
+        scale = float(self.rest.unit_scale())
+        for cname, chain in self.chains.items():
+            tip = chain.bones[-1]
+            lead = self.rig.lead_bone_name(tip) if tip in self.rig.mapped_names else None
+            if lead is None or tip not in bones:
+                continue
+            tail = np.array(bones[tip].tail_local, dtype=np.float64)
+            joint = self.rest.heads[self.rest.index(lead)]
+            start = self.rest.heads[self.rest.index(tip if cname != "spine" else chain.bones[0])]
+            joint_d = float(np.linalg.norm(joint - start)) * scale
+            tail_d = float(np.linalg.norm(tail - start)) * scale
+            if np.linalg.norm(tail - joint) * scale > 1e-4 and joint_d > 1e-6:
+                out[cname] = (joint_d, tail_d)
+        return out
+
+    def effector_targets(self, cname: str, target: np.ndarray, pole: np.ndarray | None, base: np.ndarray,
+                         effectors: dict | None = None) -> np.ndarray:
+        """Where the tail of chain ``cname``'s tip bone must go so its joint reaches ``target (F, 3)``.
+
+        ``base (F, 3)`` is the chain's base (hip, shoulder or pelvis) in world metres as the frame has
+        it, ``pole (F, 3)`` the pole target. The identity for chains whose tail is the joint. A limb's
+        knee (elbow) is solved in the plane of base, target and pole (the plane Blender's pole makes),
+        and the tail put on the tip bone's line through it; the spine is stretched from its base.
+        """
+        target = np.asarray(target, dtype=np.float64)
+        effectors = self.effectors if effectors is None else effectors
+        if cname not in effectors:
+            return target
+        joint_d, tail_d = effectors[cname]
+        base = np.broadcast_to(np.asarray(base, dtype=np.float64), target.shape)
+        reach = target - base
+        dist = np.linalg.norm(reach, axis=-1, keepdims=True)
+        u = reach / np.where(dist > 1e-9, dist, 1.0)
+        if cname == "spine" or pole is None:
+            return base + u * (dist * tail_d / joint_d)
+        upper = self.chains[cname].upper
+        d = np.clip(dist, abs(upper - joint_d) + 1e-6, upper + joint_d - 1e-6)
+        side = np.asarray(pole, dtype=np.float64) - base
+        side = side - (side * u).sum(-1, keepdims=True) * u
+        n = np.linalg.norm(side, axis=-1, keepdims=True)
+        side = np.where(n > 1e-9, side / np.where(n > 1e-9, n, 1.0), any_perpendicular(u))
+        cos_a = np.clip((upper ** 2 + d ** 2 - joint_d ** 2) / (2 * upper * d), -1.0, 1.0)
+        knee = base + upper * (cos_a * u + np.sqrt(1.0 - cos_a ** 2) * side)
+        shin = base + u * d - knee
+        shin /= np.maximum(np.linalg.norm(shin, axis=-1, keepdims=True), 1e-9)
+        return knee + shin * tail_d
 
     def _root_lift_axis(self) -> tuple[str | None, np.ndarray]:
         """The root bone and the change of its ``location`` (armature units) that lifts it 1 m in world Z."""
@@ -439,8 +496,19 @@ class IKRig:
                 targets[f][chain_name].rotation = flat[k]
         return targets, lifts, curls
 
-    def apply(self, targets: dict) -> None:
-        """Move the empties and set each constraint's influence; chains without a target fade out."""
+    def effectors_of(self, cname: str, tgt, bases: dict, lift: float | None = None,
+                     effectors: dict | None = None) -> np.ndarray:
+        """``effector_targets`` of one frame's ``ChainTarget`` with that frame's ``bases``, which rise with
+        the root lift (``lift`` metres, default: the one the last ``compute`` asked)."""
+        base = np.asarray(bases["pelvis"] if cname == "spine" else bases[cname], dtype=np.float64)
+        base = base + np.array([0.0, 0.0, float(self.targets.root_lift if lift is None else lift)])
+        return self.effector_targets(cname, np.asarray(tgt.target, dtype=np.float64)[None],
+                                     None if tgt.pole is None else np.asarray(tgt.pole, dtype=np.float64)[None],
+                                     base[None], effectors)[0]
+
+    def apply(self, targets: dict, bases: dict | None = None) -> None:
+        """Move the empties and set each constraint's influence; chains without a target fade out.
+        ``bases`` (the frame's ``character_bases``) lets chains whose tail is not their joint aim right."""
         pose = self.obj.pose.bones
         for cname, chain in self.chains.items():
             con = pose[chain.bones[-1]].constraints.get(f"{CONSTRAINT_NAME} {cname}")
@@ -451,7 +519,10 @@ class IKRig:
                 con.influence = 0.0
                 continue
             con.influence = float(np.clip(tgt.influence, 0.0, 1.0))
-            con.target.location = tuple(float(v) for v in tgt.target)
+            effector = tgt.target
+            if cname in self.effectors and bases is not None:
+                effector = self.effectors_of(cname, tgt, bases)
+            con.target.location = tuple(float(v) for v in effector)
             if tgt.pole is not None and con.pole_target is not None:
                 con.pole_target.location = tuple(float(v) for v in tgt.pole)
         for chain_name, (foot, _points) in self.feet.items():
@@ -666,9 +737,10 @@ def run_take(ik: IKRig, writer, result, *, hands=None, clamp: bool = True, progr
     fingers = _FingerTrack(ik, curls)
     order = np.array([ik.rest.bone_names.index(pb.name) for pb in ik.obj.pose.bones])
     with _meshes_off(ik.obj), _EvaluationCopies(ik, writer, min(batch, len(targets))) as copies:
-        written, matrices = _evaluate_in_batches(copies, quats, roots, _Placements(ik, targets), fingers, progress)
+        placements = _Placements(ik, targets, bases, lifts, copies.effectors)
+        written, matrices = _evaluate_in_batches(copies, quats, roots, placements, fingers, progress)
         evaluated = order[copies.bones]
-    _leave_like_frames(ik, writer, quats, roots, targets, fingers)
+    _leave_like_frames(ik, writer, quats, roots, targets, fingers, bases, float(lifts[-1]) if len(lifts) else 0.0)
     return _visual_rotations(ik, order, written, evaluated, matrices), roots, contacts
 
 
@@ -735,7 +807,7 @@ def run_take_frames(ik: IKRig, writer, result, *, hands=None, clamp: bool = True
             if roots is not None:
                 roots[f] = ik.lifted_root(roots[f])
             writer.write(quats[f], None if roots is None else roots[f])
-            ik.apply(tg)
+            ik.apply(tg, bases[f])
             contacts[f] = [bool(tg.get(c) and tg[c].locked) for c in ("leg.L", "leg.R")]
             view_layer.update()
             pose_all[f] = evaluated_pose(obj, bpy.context.evaluated_depsgraph_get())
@@ -754,7 +826,8 @@ class _Placements:
     ``apply`` does not set in a frame keeps the frame before's (starting from the rig's empties).
     """
 
-    def __init__(self, ik: IKRig, targets: list[dict]):
+    def __init__(self, ik: IKRig, targets: list[dict], bases: dict | None = None, lifts: np.ndarray | None = None,
+                 effectors: dict | None = None):
         pose = ik.obj.pose.bones
         self.chains, self.feet = [], []
         for cname, chain in ik.chains.items():
@@ -763,7 +836,14 @@ class _Placements:
                 continue
             chain_targets = [tg.get(cname) for tg in targets]
             influence = [0.0 if t is None else min(max(float(t.influence), 0.0), 1.0) for t in chain_targets]
-            location = _held([None if t is None else t.target for t in chain_targets], con.target.location)
+            aims = [None if t is None else t.target for t in chain_targets]
+            effectors = ik.effectors if effectors is None else effectors
+            if cname in effectors and bases is not None:
+                frame_bases = [{k: v[f] for k, v in bases.items()} for f in range(len(targets))]
+                aims = [None if t is None else ik.effectors_of(cname, t, frame_bases[f],
+                                                                0.0 if lifts is None else float(lifts[f]), effectors)
+                        for f, t in enumerate(chain_targets)]
+            location = _held(aims, con.target.location)
             pole = None
             if con.pole_target is not None:
                 pole = _held([None if t is None else t.pole for t in chain_targets], con.pole_target.location)
@@ -848,6 +928,7 @@ class _EvaluationCopies:
         self._data: list = []
         self._collection = None
         self._rigs: list[dict] = []
+        self.effectors = ik.effectors
 
     def __enter__(self) -> "_EvaluationCopies":
         try:
@@ -890,6 +971,7 @@ class _EvaluationCopies:
             if trimmed is not None:
                 copy.data = trimmed
         if trimmed is not None:
+            self.effectors = ik.effectors_for(trimmed)
             bpy.context.view_layer.update()  # the copies' poses drop the trimmed bones' channels
             names = [pb.name for pb in self._created[-1].pose.bones]
             self.bones = np.array([index[name] for name in names], dtype=np.intp)
@@ -949,6 +1031,7 @@ class _EvaluationCopies:
                 for bone in list(data.edit_bones):
                     if bone.name not in keep:
                         data.edit_bones.remove(bone)
+                self._plausible_lengths(data)
             finally:
                 bpy.ops.object.mode_set(mode="OBJECT")
         except RuntimeError:  # edit mode refused here: evaluate the whole rig instead
@@ -956,6 +1039,21 @@ class _EvaluationCopies:
         finally:
             view_layer.objects.active = active
         return data if len(data.bones) == len(keep) else None
+
+    def _plausible_lengths(self, data) -> None:
+        """In edit mode on the copy's data: bones whose length a file never gave (``RestData.tails`` cut
+        them back) get that length, along their own axis, so the solver's effector is the joint. Blender's
+        IK cannot place a joint 0.4 m from a knee through a tail 42 m away: the tail lands within its
+        tolerance and the joint anywhere. Bones with connected children keep theirs (their tail is a head)."""
+        rest = self.ik.rest
+        scale = float(rest.unit_scale())
+        for eb in data.edit_bones:
+            if eb.name not in rest.bone_names or any(c.use_connect for c in eb.children):
+                continue
+            i = rest.index(eb.name)
+            want = float(np.linalg.norm(rest.tails[i] - rest.heads[i]))
+            if want > 1e-9 and abs(eb.length - want) * scale > 1e-4:
+                eb.length = want
 
     def _empty(self, coll, name: str) -> bpy.types.Object:
         ob = bpy.data.objects.new(name, None)
@@ -1026,7 +1124,8 @@ class _EvaluationCopies:
             self._collection = None
 
 
-def _leave_like_frames(ik: IKRig, writer, quats: np.ndarray, roots, targets: list[dict], fingers: _FingerTrack):
+def _leave_like_frames(ik: IKRig, writer, quats: np.ndarray, roots, targets: list[dict], fingers: _FingerTrack,
+                       bases: dict | None = None, lift: float = 0.0):
     """Leave the rig itself as ``run_take_frames`` does: last frame's pose, targets and curls, evaluated."""
     F = len(targets)
     if F == 0:
@@ -1039,7 +1138,9 @@ def _leave_like_frames(ik: IKRig, writer, quats: np.ndarray, roots, targets: lis
                 if name in pose:
                     pose[name].rotation_quaternion = finger_rotation(finger, float(curl[FINGERS.index(finger)]))
     writer.write(quats[-1], None if roots is None else roots[-1])
-    ik.apply(targets[-1])
+    last = None if bases is None else {k: v[-1] for k, v in bases.items()}
+    ik.targets.root_lift = lift
+    ik.apply(targets[-1], last)
     bpy.context.view_layer.update()
 
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 import bpy
 import numpy as np
 
-from ..core.rig import RestData
+from ..core.rig import RestData, plausible_tails
 from ..errors import RigError
 
 
@@ -40,7 +40,9 @@ def rest_data(obj: bpy.types.Object) -> RestData:
 
     Returns ``RestData`` with bones in hierarchy order (depth-first, parents
     first), ``rest_matrices (B, 4, 4)`` = each ``Bone.matrix_local`` (armature
-    space, armature units), ``tails (B, 3)`` = ``Bone.tail_local`` and
+    space, armature units), ``tails (B, 3)`` = ``Bone.tail_local`` (lengths a
+    file never gave, such as a glTF import's 10 m Hips, cut back by
+    ``core.rig.plausible_tails``; directions are Blender's) and
     ``object_matrix (4, 4)`` = ``obj.matrix_world`` (its translation in
     metres); ``unit_scale()`` is then 0.01 for a centimetre FBX import.
     Reads the bones' rest data, so the current pose does not matter; an
@@ -83,7 +85,7 @@ def rest_data(obj: bpy.types.Object) -> RestData:
         bone_names=ordered_names,
         parents=parents,
         rest_matrices=matrices[order],
-        tails=tails[order],
+        tails=plausible_tails(matrices[order][:, :3, 3], tails[order], parents),
         object_matrix=object_matrix,
         name=obj.name,
     )

@@ -10,6 +10,48 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+TAIL_RATIO = 6.0
+"""A bone longer than this many times its reference length (below) has a display tail, not a geometric one."""
+
+
+def plausible_tails(heads: np.ndarray, tails: np.ndarray, parents: np.ndarray, ratio: float = TAIL_RATIO
+                    ) -> np.ndarray:
+    """Bone tails ``(B, 3)`` with implausible lengths cut back along the bone, in armature units.
+
+    A bone's tail is display data wherever the file had no tails to give:
+    Blender's glTF importer invents them (a Mixamo Hips 10 m long, thighs
+    40 m long, feet 15 m long on a character 1.8 m tall), so geometry taken
+    from tails (the floor under the rig, foot extremities, limb lengths)
+    comes out metres off. Heads are joints and always right. The reference
+    length of a bone with children is the distance from its head to its
+    farthest child's head; of an end bone, the distance from its parent's
+    head to its own (unknown when under 0.5 % of the skeleton's size: a
+    control bone on its child's head). A bone more than ``ratio`` times that long gets its tail
+    moved onto its own axis at the reference length; its direction (the
+    bone's Y axis) is kept, so nothing that aims bones changes. Bones of
+    ordinary rigs (the longest we know: a butterfly's wing, 4.5 times its
+    children's distance) are left alone.
+    """
+    heads = np.asarray(heads, dtype=np.float64)
+    tails = np.asarray(tails, dtype=np.float64)
+    parents = np.asarray(parents, dtype=np.intp)
+    out = tails.copy()
+    if not len(heads):
+        return out
+    length = np.linalg.norm(tails - heads, axis=-1)
+    reach = np.zeros(len(heads))
+    child = np.flatnonzero(parents >= 0)
+    np.maximum.at(reach, parents[child], np.linalg.norm(heads[child] - heads[parents[child]], axis=-1))
+    leaf = np.ones(len(heads), dtype=bool)
+    leaf[parents[child]] = False
+    end = leaf & (parents >= 0)
+    reach[end] = np.linalg.norm(heads[end] - heads[parents[end]], axis=-1)
+    size = float(np.ptp(heads, axis=0).max())
+    cut = (reach > 0.005 * size) & (length > ratio * reach)  # a child on the head itself says nothing
+    if cut.any():
+        out[cut] = heads[cut] + (tails[cut] - heads[cut]) * (reach[cut] / length[cut])[:, None]
+    return out
+
 
 @dataclass
 class RestData:

@@ -159,10 +159,30 @@ class BakeSummary:
     warnings: list[str] = field(default_factory=list)
 
 
-def bake(input_path, rig_path, *, out, armature: str | None = None, preset: str = "auto", use_filter: bool = True,
-         use_root: bool = True, use_ik: bool = True, smoothing: str = "one_euro", body: str | None = None,
-         bvh=None, fbx=None, dump=None, report: Callable[[str], None] = print) -> BakeSummary:
-    """Retarget ``input_path`` (anything ``kinect_retarget.io.read_take`` reads) onto ``rig_path``; see module doc."""
+@dataclass
+class BakedTake:
+    """What ``bake`` keys, before keying: the driven armature ``obj``, its ``rig`` (``RetargetRig``), the
+    ``take``, the ``bodies`` baked, one ``TakeResult`` per body (IK already folded into its rotations and
+    root), each body's root-motion ``sigmas`` (None without root motion), the bones to ``keyed`` and the
+    ``root_name`` (None: no root motion)."""
+
+    obj: object
+    rig: object
+    preset: object
+    match: object
+    take: Take
+    bodies: list[str]
+    results: list[TakeResult]
+    sigmas: list[float | None]
+    keyed: list[str]
+    root_name: str | None
+
+
+def bake_results(input_path, rig_path, *, armature: str | None = None, preset: str = "auto",
+                 use_filter: bool = True, use_root: bool = True, use_ik: bool = True, smoothing: str = "one_euro",
+                 body: str | None = None, report: Callable[[str], None] = print) -> BakedTake:
+    """Load the rig and run every performer's pipeline (and IK) on ``input_path``: ``bake`` without the keys
+    and files. The evaluation of root motion on real rigs scores exactly this."""
     from ..io import read_take
 
     take = read_take(input_path)
@@ -185,6 +205,7 @@ def bake(input_path, rig_path, *, out, armature: str | None = None, preset: str 
                                 swaps_when_back_facing=take.header.swaps)
     times = np.array([f.t for f in take.frames], dtype=np.float64)
     results: list[TakeResult] = []
+    sigmas: list[float | None] = []
     origin = None
     for body_id in bodies:
         _, p, s = take.arrays(body_id)
@@ -193,6 +214,7 @@ def bake(input_path, rig_path, *, out, armature: str | None = None, preset: str 
         if pipe.root is not None and origin is None:
             origin = pipe.root.origin  # later performers keep their distance from the first
         results.append(res)
+        sigmas.append(None if pipe.root is None else float(pipe.root.sigma))
     root_name = None
     if use_root and chosen.root_bone:
         root_name = bone_map.get(chosen.root_bone, chosen.root_bone)
@@ -203,7 +225,19 @@ def bake(input_path, rig_path, *, out, armature: str | None = None, preset: str 
         keyed += followers
     elif wants_ik:
         keyed += _apply_ik(obj, rig, take, bodies, results, root_name)
+    return BakedTake(obj, rig, chosen, match, take, bodies, results, sigmas, keyed, root_name)
 
+
+def bake(input_path, rig_path, *, out, armature: str | None = None, preset: str = "auto", use_filter: bool = True,
+         use_root: bool = True, use_ik: bool = True, smoothing: str = "one_euro", body: str | None = None,
+         bvh=None, fbx=None, dump=None, report: Callable[[str], None] = print) -> BakeSummary:
+    """Retarget ``input_path`` (anything ``kinect_retarget.io.read_take`` reads) onto ``rig_path``; see module doc."""
+    baked = bake_results(input_path, rig_path, armature=armature, preset=preset, use_filter=use_filter,
+                         use_root=use_root, use_ik=use_ik, smoothing=smoothing, body=body, report=report)
+    obj, rig, chosen, match, take = baked.obj, baked.rig, baked.preset, baked.match, baked.take
+    bodies, results, keyed, root_name = baked.bodies, baked.results, baked.keyed, baked.root_name
+    rest = rig.rest
+    times = np.array([f.t for f in take.frames], dtype=np.float64)
     scene = bpy.context.scene
     fps = float(take.header.fps) if take.header.fps and take.header.fps > 0 else 30.0
     scene.render.fps = max(1, int(round(fps)))
@@ -346,4 +380,4 @@ def _export_fbx(path) -> str:
     return str(path)
 
 
-__all__ = ["bake", "BakeSummary", "load_rig_file", "pick_armature", "camera_pose_for", "choose_bodies", "copy_rig"]
+__all__ = ["bake", "bake_results", "BakedTake", "BakeSummary", "load_rig_file", "pick_armature", "camera_pose_for", "choose_bodies", "copy_rig"]

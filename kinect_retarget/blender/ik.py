@@ -88,7 +88,7 @@ class IKRig:
         self.chains = self._resolve_chains()
         scale = float(self.rest.unit_scale())
         heads = self.rest.world_heads()
-        self.floor_z = float(min(heads[:, 2].min(), self._world_tails()[:, 2].min()))
+        self.floor_z = self.rest.floor_z([rig.bone_map.get(b, b) for b in rig.preset.foot_bones.values()])
         self.ankle_height = self._ankle_height()
         lengths = {c.name: (c.upper, c.lower) for c in self.chains.values() if c.name != "spine"}
         calibration = calibration or {}

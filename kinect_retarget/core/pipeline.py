@@ -29,7 +29,7 @@ import numpy as np
 from ..errors import ConfigError
 from .coords import CameraPose
 from .retarget import RetargetRig, retarget_frames
-from .rootmotion import RootMotion, RootMotionSettings, root_rig_for
+from .rootmotion import FootGround, RootMotion, RootMotionSettings, root_rig_for
 from .skeleton import J, NUM_JOINTS, TRACKED
 from .smoothing import make_smoother
 from .turning import TurningFilter, TurningSettings
@@ -129,7 +129,7 @@ class PerformerPipeline:
             raise ConfigError(f"missing-joint policy must be 'hold' or 'rest', got {self.settings.missing!r}")
         self.camera = camera
         root_rig = root_rig_for(rig) if self.settings.use_root else None
-        self.root = None if root_rig is None else RootMotion(root_rig, self.settings.root)
+        self.root = None if root_rig is None else RootMotion(root_rig, self.settings.root, FootGround(rig, root_rig))
         self.reset()
 
     # ------------------------------------------------------------ stages
@@ -197,10 +197,10 @@ class PerformerPipeline:
         self._last_basis = res.local[:, 0][:, self.rig.mapped]
         loc = None
         if self.root is not None:
-            loc = self._root_live(p, st)
+            loc = self._root_live(p, st, res.local[0, 0])
         return FrameResult(res.local[0, 0], loc, yaw, world, wst, p, st, corr)
 
-    def _root_live(self, p: np.ndarray, st: np.ndarray) -> np.ndarray:
+    def _root_live(self, p: np.ndarray, st: np.ndarray, quats: np.ndarray | None = None) -> np.ndarray:
         s = self.settings
         if len(self._calib) < s.calibration_frames:
             self._calib.append((p, st))
@@ -215,7 +215,7 @@ class PerformerPipeline:
             self.root.origin = p[J["SpineBase"]].copy() if np.isfinite(p[J["SpineBase"]]).all() else np.zeros(3)
         if self.root.performer_hip_height is None and self.root.settings.scale is None:
             return np.zeros(3) if self.root._last is None else self.root._last
-        return self.root.locations(p[None], st[None])[0]
+        return self.root.locations(p[None], st[None], None if quats is None else quats[None])[0]
 
     # ------------------------------------------------------------ offline
     def run(self, times: np.ndarray, positions: np.ndarray, states: np.ndarray | None = None, *,
@@ -244,7 +244,7 @@ class PerformerPipeline:
         loc = None
         if self.root is not None:
             self.root.calibrate(filt, fst, origin=origin)
-            loc = self.root.locations(filt, fst)
+            loc = self.root.locations(filt, fst, res.local[0])
         return TakeResult(t, res.local[0], loc, yaw, world, wst, res.valid[0], corr, filt, fst)
 
 
@@ -281,7 +281,7 @@ def process_many(pipelines: Sequence[PerformerPipeline], t: float, positions: np
             pl = pipelines[k]
             pl._last_basis = res.local[row:row + 1, 0][:, rig.mapped]
             world, wst, p, st, yaw, corr_k = prepared[k]
-            loc = pl._root_live(p, st) if pl.root is not None else None
+            loc = pl._root_live(p, st, res.local[row, 0]) if pl.root is not None else None
             results[k] = FrameResult(res.local[row, 0], loc, yaw, world, wst, p, st, corr_k)
     return results  # type: ignore[return-value]
 

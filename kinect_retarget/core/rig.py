@@ -99,6 +99,30 @@ class RestData:
         h = np.c_[self.heads, np.ones(len(self.heads))]
         return (h @ self.object_matrix.T)[:, :3]
 
+    def world_tails(self) -> np.ndarray:
+        """Rest tails in world metres, ``(B, 3)``."""
+        t = np.c_[self.tails, np.ones(len(self.tails))]
+        return (t @ self.object_matrix.T)[:, :3]
+
+    def below(self, bones) -> list[int]:
+        """Indices of the named bones and every bone under them (the names the rig lacks are ignored)."""
+        tops = {self.index(b) for b in bones if b in self.bone_names}
+        out = []
+        for b in range(len(self.bone_names)):
+            p = b
+            while p >= 0 and p not in tops:
+                p = int(self.parents[p])
+            if p >= 0:
+                out.append(b)
+        return out
+
+    def floor_z(self, foot_bones=()) -> float:
+        """World height of the floor the rig stands on at rest: the lowest head or tail of its feet (the
+        ``foot_bones`` and everything under them), or of every bone when it names no feet it has. A
+        root bone on the floor, a prop or a control below the feet says nothing about where they stand."""
+        feet = self.below(foot_bones) or list(range(len(self.bone_names)))
+        return float(min(self.world_heads()[feet, 2].min(), self.world_tails()[feet, 2].min()))
+
     def unit_scale(self) -> float:
         """Metres per armature unit (0.01 for a centimetre FBX import)."""
         return float(np.cbrt(abs(np.linalg.det(self.object_matrix[:3, :3]))))

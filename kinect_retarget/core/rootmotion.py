@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ConfigError, RigError
+from .retarget import forward_kinematics
 from .rig import RestData
 from .skeleton import J, NUM_JOINTS
 
@@ -92,6 +93,45 @@ class RootRig:
                    rest.object_matrix.copy())
 
 
+class FootGround:
+    """The character's own feet on the floor: the root height corrected by forward kinematics of the legs.
+
+    The root height from the performer (pelvis above the planted ankle, × σ) puts the character's feet
+    on the floor only when its legs are the performer's legs scaled by σ, and they are not: other
+    proportions, a knee the sensor reads straighter than it is. So, with the retargeted rotations of
+    a frame, the feet (the preset's foot bones and every bone below them) are posed by numpy FK under
+    the root's target, and where the lowest foot point would be under its rest height (under the
+    floor) the root rises by the difference. It never pulls the root down: legs the sensor folds
+    (ankles pulled up towards the pelvis) would drag a standing character into a crouch; feet above
+    the floor are IK's to plant.
+    """
+
+    def __init__(self, retarget_rig, root: RootRig):
+        rest = retarget_rig.rest
+        preset = retarget_rig.preset
+        feet = rest.below([retarget_rig.bone_map.get(b, b) for b in preset.foot_bones.values()])
+        self.enabled = bool(feet)
+        keep: set[int] = set()
+        for b in feet + [root.index]:
+            while b >= 0 and b not in keep:
+                keep.add(b)
+                b = int(rest.parents[b])
+        self.bones = np.array(sorted(keep), dtype=np.intp)
+        position = {int(b): k for k, b in enumerate(self.bones)}
+        self.rest = RestData([rest.bone_names[b] for b in self.bones],
+                             [position.get(int(rest.parents[b]), -1) for b in self.bones],
+                             rest.rest_matrices[self.bones], rest.tails[self.bones], rest.object_matrix, rest.name)
+        self.root = position[root.index]
+        self.feet = np.array([position[b] for b in feet], dtype=np.intp)
+        self.rest_low = float(rest.world_heads()[feet, 2].min()) if feet else 0.0
+
+    def lowest(self, quats: np.ndarray, locations: np.ndarray) -> np.ndarray:
+        """World height ``(F,)`` of the lowest foot point for local ``quats (F, B, 4)`` and root ``locations (F, 3)``."""
+        pose = forward_kinematics(self.rest, np.asarray(quats)[:, self.bones], locations, self.root)
+        z = pose[:, self.feet][..., :3, 3] @ self.rest.object_matrix[2, :3] + self.rest.object_matrix[2, 3]
+        return z.min(axis=-1)
+
+
 def root_rig_for(retarget_rig) -> RootRig | None:
     """The ``RootRig`` of a ``core.retarget.RetargetRig`` (None when its preset names no root bone)."""
     preset = retarget_rig.preset
@@ -138,8 +178,9 @@ class RootMotion:
     ``(F, 25, 3)`` (Blender world) to the root bone's ``location (F, 3)``.
     """
 
-    def __init__(self, root: RootRig, settings: RootMotionSettings | None = None):
+    def __init__(self, root: RootRig, settings: RootMotionSettings | None = None, ground: FootGround | None = None):
         self.root = root
+        self.ground = ground if ground is not None and ground.enabled else None
         self.settings = settings or RootMotionSettings()
         self.performer_hip_height: float | None = self.settings.hip_height
         self.standing_ankle_z: float = DEFAULT_ANKLE_HEIGHT
@@ -200,10 +241,29 @@ class RootMotion:
         out[~usable[:, PELVIS]] = np.nan
         return out
 
-    def locations(self, joints: np.ndarray, states: np.ndarray | None = None) -> np.ndarray:
-        """The root bone's pose ``location (F, 3)`` (its rest frame, armature units); lost pelvis holds."""
+    def locations(self, joints: np.ndarray, states: np.ndarray | None = None, quats: np.ndarray | None = None
+                  ) -> np.ndarray:
+        """The root bone's pose ``location (F, 3)`` (its rest frame, armature units); lost pelvis holds.
+
+        With the frames' retarget ``quats (F, B, 4)`` and a ``FootGround``, the root rises where the
+        character's own feet would go under the floor (``FootGround``)."""
         world = self.world_targets(joints, states)
+        if quats is not None and self.ground is not None:
+            world = self._grounded(world, quats)
         return self.locations_from_world(world)
+
+    def _grounded(self, world: np.ndarray, quats: np.ndarray) -> np.ndarray:
+        ok = np.isfinite(world).all(-1)
+        if not ok.any():
+            return world
+        inv_obj = self.root.inverse_object_matrix
+        rest = self.root.rest_matrix
+        loc = ((world[ok] @ inv_obj[:3, :3].T + inv_obj[:3, 3]) - rest[:3, 3]) @ rest[:3, :3]
+        gap = self.ground.rest_low - self.ground.lowest(np.asarray(quats)[ok], loc)  # > 0: a foot under the floor
+        lift = np.maximum(gap, 0.0)
+        out = world.copy()
+        out[ok, 2] += lift
+        return out
 
     def locations_from_world(self, world: np.ndarray) -> np.ndarray:
         """World head positions ``(F, 3)`` → bone-local locations ``(F, 3)``; NaN rows hold the last value."""
@@ -221,4 +281,4 @@ class RootMotion:
         return loc
 
 
-__all__ = ["RootMotionSettings", "RootRig", "RootMotion", "root_rig_for", "measure_performer"]
+__all__ = ["RootMotionSettings", "RootRig", "RootMotion", "FootGround", "root_rig_for", "measure_performer"]

@@ -1,0 +1,140 @@
+"""Root motion on rigs as Blender's real importers leave them (docs/EVALUATION.md, "Root motion on real rigs").
+
+Each variant of ``test_blend/variants.py`` (FBX import with and without Apply Transform and Automatic Bone
+Orientation, glTF import with and without Guess Original Bind Pose and with another bone heuristic, an
+armature under a rotated empty, an extra root bone, object scales 1 and 100, a rig moved and turned in
+the scene) is made from the generated ``mixamo`` fixture through Blender's own exporters and importers,
+and, when ``../shared`` is present, from the real ``YBot.fbx``. One real take is baked on each, as
+``bake`` does: the Hips trajectory in the rig's placement frame agrees with the plain import's within 1 %
+of the standing hip height, the bounds of ``core.rootbounds`` hold with IK on and off, and the bone
+directions still follow the take within 1°.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from kinect_retarget.blender.rest import rest_data  # noqa: E402
+from kinect_retarget.cli.eval_root import baked_heads, score_bake  # noqa: E402
+from kinect_retarget.core.rootbounds import RigFrame  # noqa: E402
+from tests.conftest import SAMPLES, SHARED_DATA, needs_shared  # noqa: E402
+
+variants = pytest.importorskip("test_blend.variants")
+
+TAKE = SAMPLES / "keraal" / "G3-Kinect-CTK-P1T1-Unknown-C-0.txt"
+YBOT = SHARED_DATA / "mixamo" / "YBot.fbx"
+
+
+@pytest.fixture(scope="module")
+def rig_dir(tmp_path_factory):
+    return tmp_path_factory.mktemp("rig_variants")
+
+
+def _placed_hips(rig_path, *, use_ik: bool):
+    """``(Hips heads (F, 3) in the rig's placement frame ÷ standing hip height, hip height m)``."""
+    from kinect_retarget.blender.bake_cli import bake_results
+
+    baked = bake_results(TAKE, rig_path, use_ik=use_ik, report=lambda _m: None)
+    feet = tuple(baked.rig.bone_map.get(b, b) for b in baked.preset.foot_bones.values())
+    frame = RigFrame.from_rest(baked.rig.rest, baked.root_name, feet)
+    heads = baked_heads(baked)[0]
+    return frame.placement(heads[:, frame.root]), frame.hip_height
+
+
+def _check_variant(name, source, rig_dir, reference):
+    path = variants.build_variant(name, rig_dir, source=source)
+    placed, hip = _placed_hips(path, use_ik=True)
+    ref_placed, ref_hip = reference
+    assert hip == pytest.approx(ref_hip, rel=0.01)
+    err = np.nanmax(np.linalg.norm(placed - ref_placed, axis=-1))
+    assert err <= 0.01, f"{name}: Hips trajectory {err * 100:.2f} % of the hip height off the plain import's"
+    for ik in (False, True):
+        result = score_bake(path, TAKE, use_ik=ik)
+        assert result["bad_frames"] == 0, (name, ik, result)
+        assert result["frames"] == 197
+    return path
+
+
+def _fidelity(path, limit_deg: float = 1.0):
+    from tests.blender.test_retarget import _drive_and_measure, _take
+
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    obj = next(o for o in bpy.context.scene.objects if o.type == "ARMATURE")
+    rig, direction, _twist = _drive_and_measure(obj, _take("keraal"), step=6)
+    assert len(direction) == 18
+    assert max(direction.values()) <= limit_deg, direction
+
+
+def _fidelity_of_keys(path):
+    """Bone directions of the retargeted rotations by numpy FK (what the keys say), against the take."""
+    from kinect_retarget.cli.eval_ablation import _angle_deg, _bone_directions, _segment_directions
+    from kinect_retarget.blender.bake_cli import bake_results
+
+    baked = bake_results(TAKE, path, use_ik=False, use_filter=False, smoothing="none", report=lambda _m: None)
+    res = baked.results[0]
+    dirs, _ = _bone_directions(baked.rig, res.quats, res.root_location)
+    seg = _segment_directions(baked.rig, res.input_joints)
+    worst = np.nanmax(np.where(res.valid, _angle_deg(dirs, seg), np.nan))
+    assert worst <= 1.0
+
+
+@pytest.fixture(scope="module")
+def fixture_reference(rig_dir):
+    if not TAKE.is_file():
+        pytest.skip(f"{TAKE} not in samples/")
+    from test_blend.make_fixtures import make_fixture
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    make_fixture("mixamo")
+    path = rig_dir / "mixamo_reference.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path), check_existing=False)
+    return _placed_hips(path, use_ik=True)
+
+
+@pytest.mark.parametrize("name", variants.VARIANTS)
+def test_fixture_through_real_importers_keeps_its_root_and_bounds(name, rig_dir, fixture_reference):
+    path = _check_variant(name, "mixamo", rig_dir, fixture_reference)
+    if name == "scale_100":
+        # Bone data in hundredths of a metre: Blender's float32 pose evaluation drifts up to 6 mm at the
+        # fingertips (1.35° on a hand); the keys themselves are exact.
+        _fidelity_of_keys(path)
+        _fidelity(path, limit_deg=2.0)
+    elif name.startswith("gltf") or name == "fbx_auto_bones":
+        _fidelity(path)
+
+
+@pytest.fixture(scope="module")
+def ybot_reference(rig_dir):
+    if not YBOT.is_file():
+        pytest.skip("YBot.fbx not present")
+    if not TAKE.is_file():
+        pytest.skip(f"{TAKE} not in samples/")
+    return _placed_hips(variants.build_variant("fbx", rig_dir, source=YBOT), use_ik=True)
+
+
+@needs_shared
+@pytest.mark.parametrize("name", [v for v in variants.VARIANTS if v != "fbx"])
+def test_real_ybot_through_every_importer_variant_agrees_with_its_fbx_import(name, rig_dir, ybot_reference):
+    path = _check_variant(name, YBOT, rig_dir, ybot_reference)
+    if name in ("gltf", "gltf_empty"):
+        _fidelity(path)
+
+
+def test_gltf_import_invents_bone_lengths_and_rest_data_cuts_them_to_the_joints(rig_dir):
+    """The glTF importer's Hips is metres long; the rest data the add-on reads is not, directions kept."""
+    path = variants.build_variant("gltf", rig_dir, source="mixamo")
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    obj = next(o for o in bpy.context.scene.objects if o.type == "ARMATURE")
+    hips = next(b for b in obj.data.bones if b.name.endswith("Hips"))
+    raw = np.linalg.norm(np.array(hips.tail_local) - np.array(hips.head_local)) * 0.01
+    rest = rest_data(obj)
+    i = rest.index(hips.name)
+    cut = rest.tails[i] - rest.heads[i]
+    assert raw > 1.0  # what the importer made of a 10 cm bone
+    assert np.linalg.norm(cut) * rest.unit_scale() < 0.2
+    direction = (np.array(hips.tail_local) - np.array(hips.head_local)) / (raw / 0.01)
+    np.testing.assert_allclose(cut / np.linalg.norm(cut), direction, atol=1e-6)
+    assert abs(rest.floor_z(["mixamorig:LeftFoot", "mixamorig:RightFoot"])) < 0.05

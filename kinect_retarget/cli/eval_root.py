@@ -112,7 +112,7 @@ def baked_heads(baked) -> list[np.ndarray]:
     from ..blender.pose import PoseWriter, evaluated_heads_tails, reset_to_rest
     from ..core.retarget import forward_kinematics
 
-    rig, rest = baked.rig, baked.rig.rest
+    rest = baked.rig.rest
     root_index = None if baked.root_name is None else rest.index(baked.root_name)
     constrained = any(len(pb.constraints) for pb in baked.obj.pose.bones)
     out = []
@@ -124,19 +124,17 @@ def baked_heads(baked) -> list[np.ndarray]:
             heads = pose[..., :3, 3] @ rest.object_matrix[:3, :3].T + rest.object_matrix[:3, 3]
         else:
             writer = PoseWriter(baked.obj, rest.bone_names, driven=baked.keyed, root_bone=baked.root_name)
-            order = [pb.name for pb in baked.obj.pose.bones]
-            at = np.array([order.index(n) for n in rest.bone_names])
             heads = np.empty((len(res.quats), len(rest.bone_names), 3))
             for f in range(len(res.quats)):
                 writer.write(res.quats[f], None if root is None else root[f])
                 bpy.context.view_layer.update()
-                h, _, _ = evaluated_heads_tails(baked.obj)
-                heads[f] = h[at]
+                h, _, names = evaluated_heads_tails(baked.obj)
+                at = {n: i for i, n in enumerate(names)}
+                heads[f] = h[[at[n] for n in rest.bone_names]]
             writer.restore_modes()
             reset_to_rest(baked.obj)
         heads[~present] = np.nan
         out.append(heads)
-    del rig
     return out
 
 

@@ -7,9 +7,11 @@ Mixamo ``YBot.fbx`` in ``../shared``) or from a generated fixture of this folder
 
 =====================  ====================================================================
 ``fbx``                FBX import, default options (scale 0.01, 90° about X, Y-up bone data)
-``fbx_apply``          FBX import with *Apply Transform* (identity object, Z-up bone data)
-``fbx_auto_bones``     FBX import with *Automatic Bone Orientation* (other rolls and axes)
-``fbx_apply_auto``     both
+``fbx_apply``          FBX import with *Apply Transform*
+``fbx_auto_bones``     FBX import with *Automatic Bone Orientation*
+``fbx_apply_auto``     both (on YBot.fbx and on Blender's own FBX exports Blender 4.5 and 5.0 leave
+                       exactly the plain import's bones and object transform with these options:
+                       the bones already point at their children; kept so a change would show)
 ``gltf``               FBX import → glTF export → glTF import (defaults: scale 0.01, Y-up
                        bone data, invented bone lengths: a Hips 10 m long)
 ``gltf_no_bind``       the same glTF imported without *Guess Original Bind Pose*

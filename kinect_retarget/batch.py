@@ -386,8 +386,6 @@ def _finish(job: BatchJob, tmp: Path, result: TakeResult, frames: int | None = N
 
 def _count_frames(take: str) -> int | None:
     try:
-        from .io import read_take
-
         return len(read_take(take).frames)
     except Exception:  # the bake reports what is wrong with the take
         return None

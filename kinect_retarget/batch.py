@@ -51,7 +51,7 @@ from typing import Callable, Iterable
 import numpy as np
 
 from .errors import ConfigError
-from .io import read_take
+from .io import jsonsafe, read_take
 
 STAMP = ".batch.json"
 TMP_PREFIX = ".tmp-"
@@ -165,11 +165,9 @@ def collect_takes(spec: str, root: str | os.PathLike | None = None) -> list[Path
         top = Path(root).resolve() if root is not None else base.resolve()
         if p.suffix.lower() == ".json":
             try:
-                entries = json.loads(p.read_text())
-            except json.JSONDecodeError as e:
-                raise ConfigError(f"{p}: not valid JSON ({e.msg}, line {e.lineno})") from None
-            except RecursionError:
-                raise ConfigError(f"{p}: nested too deeply to be a manifest") from None
+                entries = jsonsafe.loads(p.read_bytes())
+            except jsonsafe.JSONRejected as e:  # invalid, nested too deeply, absurd numbers
+                raise ConfigError(f"{p}: not a JSON manifest ({e})") from None
             if not isinstance(entries, list):
                 raise ConfigError(f"{p}: a manifest is a JSON list of {{'file': …}} entries")
             files = []

@@ -33,6 +33,7 @@ from ..core.coords import camera_pose_for
 from ..core.skeleton import Take
 from ..errors import ConfigError, FormatError
 from . import read_take
+from . import jsonsafe
 from .bvh import simulate_bvh
 
 
@@ -64,10 +65,10 @@ def read_manifest(path: str | Path) -> list[Entry]:
     """Validated entries of a manifest; ``FormatError`` naming the entry for anything malformed."""
     path = Path(path)
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
+        data = jsonsafe.loads(path.read_bytes())
     except FileNotFoundError:
         raise
-    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+    except jsonsafe.JSONRejected as e:  # invalid, too deeply nested or absurd numbers: never a RecursionError
         raise FormatError(f"not a JSON manifest ({e})", path=path) from None
     if not isinstance(data, list) or not data:
         raise FormatError("a manifest is a non-empty JSON list of {\"file\", \"label\", …} entries", path=path)

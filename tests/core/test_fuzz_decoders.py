@@ -179,3 +179,17 @@ def test_bridge_auth_refuses_any_hostile_first_line(bridge, line):
     while bridge.refused == refused and time.monotonic() < deadline:
         time.sleep(0.001)
     assert bridge.refused == refused + 1
+
+
+def test_a_deeply_nested_manifest_is_one_clear_error_for_classify_and_batch(tmp_path):
+    """A manifest of 200,000 ``[`` (a RecursionError for plain ``json.loads``) is refused in one sentence."""
+    from kinect_retarget.batch import collect_takes
+    from kinect_retarget.errors import ConfigError
+    from kinect_retarget.io.manifest import read_manifest
+
+    bad = tmp_path / "manifest.json"
+    bad.write_text("[" * 200_000)
+    with pytest.raises(FormatError, match="nested"):
+        read_manifest(bad)
+    with pytest.raises(ConfigError, match="nested"):
+        collect_takes(str(bad))

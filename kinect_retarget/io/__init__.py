@@ -1,7 +1,7 @@
 """Recording formats: ``read_take(path)`` opens any supported file as a ``Take``; ``FORMATS`` lists them.
 
 Each format lives in its own module (``krec``, ``ntu``, ``labanotation``,
-``keraal``, ``msr_action3d``, ``generic_csv``; ``bvh`` for optical mocap). The format is chosen
+``keraal``, ``msr_action3d``, ``generic_csv``, ``uiprmd``; ``bvh`` for optical mocap). The format is chosen
 from the extension and, where an extension is shared (``.csv``, ``.txt``),
 by sniffing the first line. Nothing here imports bpy.
 """
@@ -14,7 +14,7 @@ from pathlib import Path
 
 from ..core.skeleton import Take
 from ..errors import ConfigError, FormatError
-from . import bvh, generic_csv, keraal, krec, labanotation, msr_action3d, ntu
+from . import bvh, generic_csv, keraal, krec, labanotation, msr_action3d, ntu, uiprmd
 
 
 @dataclass(frozen=True)
@@ -41,6 +41,8 @@ FORMATS: dict[str, FormatInfo] = {f.key: f for f in (
     FormatInfo("keraal_vicon", (".txt",),
                "KERAAL Vicon text (17 targets, mm): arrays by segment via keraal.read_keraal_vicon, not a Take",
                False),
+    FormatInfo("ui_prmd", (".txt", ".txt.gz"),
+               "UI-PRMD Kinect v2 pair (<take>_positions / _angles, 22 joints: offsets + Euler angles)", False),
     FormatInfo("bvh", (".bvh",), "BVH optical mocap, read as a Kinect-like take (io.bvh.bvh_to_take)", False),
 )}
 
@@ -66,6 +68,8 @@ def sniff_format(path: str | os.PathLike) -> str:
         return "ntu"
     if ext == ".bvh":
         return "bvh"
+    if uiprmd.is_uiprmd_name(path):
+        return "ui_prmd"  # its lines are checked by the reader (a .gz cannot be sniffed as text)
     first = _first_line(path)
     if ext in (".csv", ".txt") and not first:
         raise FormatError(f"empty file: no {ext} take data", path=path, line=1)
@@ -77,6 +81,9 @@ def sniff_format(path: str | os.PathLike) -> str:
         raise FormatError("this CSV is neither the Labanotation layout (101 numbers a row) nor a generic joint "
                           "CSV (a header row starting with 't'); see docs/FORMATS.md", path=path, line=1)
     if ext == ".txt":
+        if uiprmd.looks_like_uiprmd(first):
+            raise FormatError("this looks like a UI-PRMD table (66 comma-separated values a line); name it "
+                              "<take>_positions.txt or <take>_angles.txt beside its twin", path=path, line=1)
         columns = keraal.columns_of(first)
         if columns == keraal.KINECT_COLUMNS:
             return "keraal_kinect"
@@ -116,6 +123,8 @@ def read_take(path: str | os.PathLike, *, format: str | None = None, **options) 
         return keraal.read_keraal_kinect(path, **options)
     if key == "msr_action3d":
         return msr_action3d.read_msr_action3d(path, **options)
+    if key == "ui_prmd":
+        return uiprmd.read_uiprmd(path, **options)
     if key == "keraal_vicon":
         raise FormatError("a KERAAL Vicon file holds 17 rigid-body targets, not a Kinect body; read it with "
                           "kinect_retarget.io.keraal.read_keraal_vicon (it is ground truth for evaluation)",

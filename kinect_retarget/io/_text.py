@@ -8,7 +8,9 @@ line. Nothing here can loop without consuming input, so no input hangs.
 
 from __future__ import annotations
 
+import gzip
 import os
+import zlib
 from pathlib import Path
 from typing import Iterator
 
@@ -33,12 +35,22 @@ def check_fps(fps: float) -> float:
 def read_text(path: str | os.PathLike, *, what: str) -> str:
     """The file's text (UTF-8, BOM allowed); ``FormatError`` for empty, binary or non-UTF-8 files.
 
-    ``what`` names the format in messages, e.g. ``"NTU RGB+D skeleton"``.
+    ``what`` names the format in messages, e.g. ``"NTU RGB+D skeleton"``. A
+    name ending in ``.gz`` is decompressed first (a truncated or corrupt
+    archive is a ``FormatError``).
     """
     path = Path(path)
     raw = path.read_bytes()
     if len(raw) > MAX_FILE_BYTES:
         raise FormatError(f"{len(raw)} bytes is too large for a {what} file", path=path)
+    if path.suffix.lower() == ".gz":
+        try:
+            raw = gzip.decompress(raw)
+        except (OSError, EOFError, zlib.error) as e:
+            raise FormatError(f"not a readable gzip file ({e}); expected a gzipped {what} file", path=path,
+                              line=1) from None
+        if len(raw) > MAX_FILE_BYTES:
+            raise FormatError(f"more than {MAX_FILE_BYTES} bytes unpacked is too large for a {what} file", path=path)
     if not raw.strip():
         raise FormatError(f"empty file: expected a {what} file", path=path, line=1)
     nul = raw.find(b"\0")

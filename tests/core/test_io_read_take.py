@@ -76,7 +76,7 @@ def test_unknown_things_are_clear_errors(tmp_path):
 
 def test_formats_table_is_complete():
     assert set(FORMATS) == {"krec", "ntu", "labanotation", "generic_csv", "keraal_kinect", "keraal_vicon", "bvh",
-                            "msr_action3d"}
+                            "msr_action3d", "ui_prmd"}
     assert all(f.extensions and f.description for f in FORMATS.values())
 
 

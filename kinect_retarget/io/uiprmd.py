@@ -17,6 +17,11 @@ values (``mMM_sSS_eEE_positions[_inc].txt[.gz]`` and the matching
   the body stands up from a chair.
 * The resulting frame is the Kinect camera frame turned 180° about the
   vertical: ``(−x, y, −z) / 100`` is Kinect camera space in metres.
+* The vertical is true: a standing subject's trunk is within a few degrees
+  of +y in every movement, so the reader writes a level floor plane (under
+  the feet's 5th-percentile height) into the take's header. Fitting the tilt
+  from the feet instead fails on these takes: a leg raised toward the sensor
+  spans a metre of depth and tilted the body by 25–50°.
 * A joint is the *start* of its segment: "L-upper arm" is the shoulder,
   "L-forearm" the elbow, "L-hand" the wrist; "Head" is the Kinect's Neck and
   "HeadTip" its Head.
@@ -64,6 +69,7 @@ KINECT_FROM_UIPRMD = {
 }
 HAND_EXTENSION = {"Hand": 0.35, "HandTip": 0.6, "Thumb": 0.45}
 """Where the missing hand joints are put: past the wrist by this share of the forearm's length, on its line."""
+FEET = ("AnkleLeft", "AnkleRight", "FootLeft", "FootRight")
 _NAME = re.compile(r"^(?P<stem>.+)_(?P<kind>positions|angles)(?P<inc>_inc)?\.txt(?:\.gz)?$", re.IGNORECASE)
 
 
@@ -180,6 +186,8 @@ def read_uiprmd(path: str | os.PathLike, *, fps: float = FPS) -> Take:
     positions, states = kinect_positions(forward_kinematics(offsets, angles))
     frames = [Frame(t=i / fps, seq=i, bodies=[Body(id="0", positions=positions[i], states=states[i])])
               for i in range(len(positions))]
+    feet = positions[:, [KINECT_V2.index(n) for n in FEET], 1]
+    floor = (0.0, 1.0, 0.0, -float(np.percentile(feet, 5)))  # level, under the feet (camera space, metres)
     header = TakeHeader(joint_set=KINECT_V2.name, fps=float(fps), source="ui_prmd", space="kinect_camera",
-                        meta={"imported_from": pos_path.name, "angles_from": ang_path.name})
+                        floor=floor, meta={"imported_from": pos_path.name, "angles_from": ang_path.name})
     return Take(header, frames)

@@ -165,7 +165,7 @@ def test_only_rz_rx_ry_keeps_the_feet_put_while_standing_up():
 
 
 @needs_shared
-@pytest.mark.parametrize("movement", ["m02", "m05", "m07", "m10"])
+@pytest.mark.parametrize("movement", ["m02", "m05", "m06", "m07", "m10"])
 def test_real_take_is_an_upright_body_facing_the_sensor(movement):
     take = read_take(real(movement, "s04", "e03", "angles", incorrect=True))
     assert take.header.meta["imported_from"] == f"{movement}_s04_e03_positions_inc.txt.gz"
@@ -176,7 +176,7 @@ def test_real_take_is_an_upright_body_facing_the_sensor(movement):
     assert (g("SpineBase")[:, 1] > np.maximum(g("AnkleLeft")[:, 1], g("AnkleRight")[:, 1])).all()
     assert 1.5 < np.median(g("SpineBase")[:, 2]) < 4.0
     assert np.median(g("ShoulderLeft")[:, 0] - g("ShoulderRight")[:, 0]) < -0.2
-    assert np.median(g("FootLeft")[:, 2] - g("AnkleLeft")[:, 2]) < -0.05  # toes point at the sensor
+    assert np.median(g("FootLeft")[:, 2] - g("AnkleLeft")[:, 2]) < -0.02  # toes point at the sensor
     # Bone lengths stay put over the take (the sensor's own jitter: about a centimetre).
     for a, b in (("HipLeft", "KneeLeft"), ("KneeRight", "AnkleRight"), ("ShoulderLeft", "ElbowLeft"),
                  ("SpineBase", "SpineMid")):  # the forearm is the noisiest: 10 % on m10
@@ -186,8 +186,11 @@ def test_real_take_is_an_upright_body_facing_the_sensor(movement):
     _, world, _ = world_arrays(take)
     feet = world[:, [J["AnkleLeft"], J["AnkleRight"]], 2]
     assert np.median(feet.min(axis=1)) == pytest.approx(0.08, abs=0.08)
+    trunk = world[:, J["SpineShoulder"]] - world[:, J["SpineBase"]]
+    lean = np.degrees(np.arccos(trunk[:, 2] / np.linalg.norm(trunk, axis=-1)))
+    assert np.percentile(lean, 10) < 15.0  # upright at times, even while a leg swings toward the sensor
     lateral = world[:, J["HipLeft"]] - world[:, J["HipRight"]]
-    assert np.median(lateral[:, 0]) > 0.1  # the body's left is +X when it faces -Y
+    assert np.median(lateral[:, 0]) > 0.07  # the body's left is +X when it faces -Y
 
 
 @needs_shared

@@ -16,7 +16,7 @@ REQUIRED_KEYS = (
     "latency_ms_p50", "latency_ms_p95", "latency6_ms_p50", "latency6_ms_p95",
     "bake_fk_speedup_vs_nla", "bake_visual_speedup_vs_nla",
     "bake_fk_max_diff_deg", "bake_visual_max_diff_deg", "bake_frames",
-    "classifier_ms_per_frame", "classifier_ms_per_decision",
+    "classifier_ms_per_frame", "classifier_ms_per_decision", "coach_ms_per_frame",
     "live_frame_ms_1", "live_frame_ms_6",
     "peak_memory_mb", "batch_speedup_2_jobs",
 )

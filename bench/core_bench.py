@@ -14,6 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from .synthetic import REPO, bench_core, synthetic_bodies
+from kinect_retarget.coach_report import bundled_references
+from kinect_retarget.core.coach import OnlineCoach, Reference
 from kinect_retarget.errors import ReaderError
 
 
@@ -58,3 +60,23 @@ def receive_latency(take_path: str | os.PathLike) -> dict:
     return {"latency_recv_ms_p50": stats["latency_recv_ms_p50"], "latency_recv_ms_p95": stats["latency_recv_ms_p95"],
             "latency_recv_ms_mean": stats["latency_recv_ms_mean"], "latency_recv_frames": stats["frames"],
             "latency_recv_dropped": stats.get("dropped", 0)}
+
+
+def coach_cost(n_frames: int) -> dict:
+    """Cost of ``OnlineCoach.push`` per frame (its turning filter, angles and cyclic DTW column) at 30 fps.
+
+    The bundled ``squat`` reference against the deterministic moving body of
+    ``synthetic_bodies`` (knee bends, arm waves, turns). Returns
+    ``coach_ms_per_frame`` (mean over every push), ``coach_ms_p95`` and
+    ``coach_frames``.
+    """
+    coach = OnlineCoach(Reference.load(bundled_references()["squat"]))
+    bodies = synthetic_bodies(1, n_frames, seed=5)[0]
+    costs = np.empty(n_frames)
+    for f in range(n_frames):
+        start = time.perf_counter()
+        coach.push(f / 30.0, bodies[f])
+        costs[f] = time.perf_counter() - start
+    ms = costs * 1000.0
+    return {"coach_ms_per_frame": float(ms.mean()), "coach_ms_p95": float(np.percentile(ms, 95)),
+            "coach_frames": int(n_frames)}

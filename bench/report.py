@@ -57,6 +57,8 @@ def rows(f: dict) -> list[tuple[str, str, str, str]]:
          _fmt(f["classifier_ms_per_frame"], ms, 2), "—"),
         ("Action classifier, a frame that decides", "classifier_ms_per_decision",
          _fmt(f["classifier_ms_per_decision"], ms, 2), "—"),
+        ("Online coach, per frame (OnlineCoach.push, mean / p95)", "coach_ms_per_frame",
+         f"{_fmt(f.get('coach_ms_per_frame'), ms, 2)} / {_fmt(f.get('coach_ms_p95'), ms, 2)}", "—"),
         ("Live frame with IK + classifier, 1 performer (budget 33.3 ms)", "live_frame_ms_1",
          _fmt(f["live_frame_ms_1"], ms, 2), "—"),
         ("Live frame with IK + classifier, 6 performers", "live_frame_ms_6", _fmt(f["live_frame_ms_6"], ms, 2), "—"),

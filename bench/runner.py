@@ -24,7 +24,7 @@ from typing import Callable
 
 from kinect_retarget.errors import KinectRetargetError
 from . import REQUIRED_KEYS
-from .core_bench import classifier_cost, core_fps, receive_latency
+from .core_bench import classifier_cost, coach_cost, core_fps, receive_latency
 from .osc_latency import osc_frame_latency
 from .takes import REPO, machine_info, synthetic_take
 
@@ -110,6 +110,7 @@ def run_all(out: str | os.PathLike, table: str | os.PathLike | None = None, *, q
         step("core", lambda: {"core_fps_1": core_fps(1, sizes.core_frames_1),
                               "core_fps_6": core_fps(6, sizes.core_frames_6)})
         step("classifier", lambda: classifier_cost(sizes.classifier_frames))
+        step("coach", lambda: coach_cost(sizes.classifier_frames))
         step("receive latency", lambda: receive_latency(
             synthetic_take(tmp / "recv.krec", 1, int(sizes.recv_seconds * 30))))
         step("osc latency", lambda: osc_frame_latency(30 if quick else 90))

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from bench import REQUIRED_KEYS
-from bench.core_bench import classifier_cost, core_fps
+from bench.core_bench import classifier_cost, coach_cost, core_fps
 from bench.report import render
 from bench.takes import machine_info, simulated_takes, synthetic_take
 from kinect_retarget.io.krec import read_krec
@@ -51,6 +51,12 @@ def test_core_and_classifier_figures_are_positive_and_finite():
     c = classifier_cost(120)
     assert c["classifier_decisions"] >= 1
     assert 0 < c["classifier_ms_per_frame"] <= c["classifier_ms_per_decision"] + 1e-9
+
+
+def test_online_coach_cost_is_measured_over_every_frame():
+    c = coach_cost(40)
+    assert c["coach_frames"] == 40
+    assert 0 < c["coach_ms_per_frame"] < math.inf and c["coach_ms_p95"] > 0
 
 
 def test_machine_names_the_cpu_and_cores():

@@ -31,7 +31,7 @@ from ..errors import ConfigError, FormatError
 REPO = Path(__file__).resolve().parents[2]
 SAMPLES = REPO / "samples"
 
-SECTION_MODULES = ("kinect_retarget.cli.eval_ablation",)
+SECTION_MODULES = ("kinect_retarget.cli.eval_ablation", "kinect_retarget.cli.eval_chest_yaw")
 """Modules that register more sections (the IK ablation); skipped when not written yet."""
 
 SIM_CLIPS = ("bvh/scaled_131_03.bvh", "bvh/CMU_13_29.bvh")

@@ -1,0 +1,87 @@
+"""``eval all --sections chest_yaw``: the chest-yaw estimator (core.chest_yaw) against truth, beside the raw line.
+
+This scores the estimator itself, not the character (the character's spine is not driven by it yet).
+
+* KERAAL C-0 CTK/ELK/RTK: the yaw of the Kinect shoulder line (raw), of the turning filter's chest
+  and of the estimator against the line between the Vicon LeftShoulder and RightShoulder markers,
+  aligned by :func:`kinect_retarget.core.chest_yaw.aligned_error` (lag within ±0.5 s minimising the
+  RMS of the mean-removed difference, then the median offset removed). Median / p95 of |error|.
+* Simulated turning take (131_03) at the context's cameras and seeds: the same three against the
+  simulator's shoulder-line truth with its known offset; median of medians, worst per-take p95, flips.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..core.coords import line_yaw_deg
+from .eval import KERAAL_EXERCISES, EvalContext, SectionResult, _sampled, register_section, world_bodies
+
+SIM_CLIP = "bvh/131_03.bvh"
+ROWS = ("raw shoulder line", "turning filter chest", "chest-yaw estimator")
+
+
+def _estimates(t, p, s, swaps):
+    from ..core.chest_yaw import run_chest_yaw
+    from ..core.turning import SHOULDERS, TurningSettings
+
+    out = run_chest_yaw(t, p, s, TurningSettings(swaps=swaps))
+    return dict(zip(ROWS, (line_yaw_deg(p[:, SHOULDERS[0]], p[:, SHOULDERS[1]]), out["filter_chest_yaw_deg"],
+                           out["chest_yaw_deg"])))
+
+
+def _format(title: str, rows: dict, columns) -> str:
+    from ..core.evaluation import format_table
+    return format_table(title, rows, columns)
+
+
+@register_section("chest_yaw", "chest-yaw estimator (the estimate, not the character) against the Vicon shoulder "
+                               "markers on KERAAL C-0 and the simulator's shoulder line")
+def section_chest_yaw(ctx: EvalContext) -> SectionResult:
+    from ..core import simulator
+    from ..core.chest_yaw import aligned_error
+    from ..core.evaluation import score_yaw
+    from ..io import bvh
+    from ..io.keraal import read_keraal_kinect, read_keraal_vicon
+
+    lines, data = [], {"keraal": {}, "sim": {}}
+    folder = ctx.samples / "keraal"
+    cols = [("median", "median°", ".1f"), ("p95", "p95°", ".1f"), ("lag_s", "lag s", "+.2f")]
+    for e in KERAAL_EXERCISES:
+        kin, vic = folder / f"G3-Kinect-{e}-P1T1-Unknown-C-0.txt", folder / f"G3-Vicon-{e}-P1T1-Unknown-C-0.txt"
+        if not (kin.is_file() and vic.is_file()):
+            continue
+        t, p, s, swaps = world_bodies(read_keraal_kinect(kin))
+        vicon = read_keraal_vicon(vic)
+        truth = vicon.line_yaw_deg("LeftShoulder", "RightShoulder")
+        rows = {}
+        for row, est in _estimates(t, p, s, swaps).items():
+            r = aligned_error(t, est, vicon.time, truth)
+            rows[row] = {k: r[k] for k in ("median", "p95", "lag_s", "offset_deg")}
+        data["keraal"][e] = rows
+        lines.append(_format(f"KERAAL {e} C-0: shoulder-line yaw vs Vicon shoulder markers", rows, cols))
+    if (ctx.samples / SIM_CLIP).is_file():
+        takes = {row: [] for row in ROWS}
+        for cam in ctx.camera_yaws:
+            for seed in ctx.seeds:
+                take, truth = bvh.simulate_bvh(ctx.samples / SIM_CLIP, camera_yaw_deg=cam, seed=seed, noise=ctx.noise)
+                t, p, s, swaps = world_bodies(take)
+                g = _sampled(truth["time"], truth["chest_yaw_deg"], t)
+                off = simulator.truth_yaw_offset(truth)
+                for row, est in _estimates(t, p, s, swaps).items():
+                    ok = np.isfinite(est) & np.isfinite(g)
+                    r = score_yaw(t[ok], est[ok], g[ok], offset_deg=off)
+                    takes[row].append({"camera_yaw_deg": cam, "seed": seed, "median": r["median"], "p95": r["p95"],
+                                       "flips": r["flips"]})
+        pooled = {row: {"median": float(np.median([r["median"] for r in rs])),
+                        "p95": float(np.max([r["p95"] for r in rs])), "flips": int(sum(r["flips"] for r in rs))}
+                  for row, rs in takes.items()}
+        data["sim"] = {"pooled": pooled, "takes": takes, "seeds": list(ctx.seeds),
+                       "cameras": list(ctx.camera_yaws), "simulator_version": simulator.SIMULATOR_VERSION}
+        lines.append(_format(f"{SIM_CLIP}: {len(takes[ROWS[0]])} simulated takes, seeds {ctx.seeds[0]}–{ctx.seeds[-1]}, "
+                             f"cameras {', '.join(f'{c:g}' for c in ctx.camera_yaws)} (median of medians, worst "
+                             f"per-take p95, total flips)", pooled,
+                             [("median", "median°", ".1f"), ("p95", "worst p95°", ".1f"), ("flips", "flips", "d")]))
+    if not lines:
+        return SectionResult("", skipped=f"neither KERAAL C-0 pairs nor {SIM_CLIP} under {ctx.samples}")
+    return SectionResult("\n\n".join(lines), data)

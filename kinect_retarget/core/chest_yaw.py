@@ -1,0 +1,228 @@
+"""Chest (shoulder-region) yaw estimator: the width-based angle, the depth order and continuity, fused causally.
+
+Input convention as core.turning: relabelled bodies in Blender world (depth is world Y, the image
+plane world X–Z), yaw in degrees about +Z, 0 = facing the sensor, positive = turning to the
+performer's left. For a chest at yaw ψ the vector ``ShoulderLeft − ShoulderRight`` is
+``w·(cos ψ, sin ψ, 0)``, so:
+
+* its image-plane length gives the unsigned angle ``arccos(|projected width| / frontal width)``
+  (docs/DESIGN.md#turning-filter): the Kinect's x and height are its best measurements;
+* its depth component's sign (the shoulders' depth order) says which way the chest is turned;
+* its across component's sign says facing or back-facing.
+
+The depth is the sensor's weakest measurement, so each frame four candidates ``±φ``, ``±(180° − φ)``
+are scored: distance to the constant-velocity prediction (continuity), plus a penalty growing with
+the depth span for contradicting the depth order, and with the across span for contradicting the
+facing half. Near side-on the depth order is strong and the across span tiny, so the front/back
+change goes by continuity and the width (no flip at the crossing); near facing the across span is
+strong and the depth order decides the sign only once it is clear of the sensor's noise. The
+chosen reading is smoothed causally with an adaptive gain (heavy when the chest is still, light
+when it turns), so a still performer's chest does not drift and a turn is followed with little lag.
+
+The frontal width is the turning filter's (``TurningFilter.frontal_widths()[0]``: calibrated, given
+in ``TurningSettings.frontal_widths``, or measured over recent near-frontal frames);
+:func:`run_chest_yaw` runs the filter for the relabel and the width and this estimator beside it.
+This module only estimates; it does not drive a character.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import ConfigError
+from .coords import wrap_deg
+from .skeleton import INFERRED, TRACKED
+from .turning import SHOULDERS, TurningFilter, TurningSettings
+
+
+@dataclass
+class ChestYawSettings:
+    """Tuning of :class:`ChestYawEstimator` (tuned on KERAAL C-0 RTK and simulator seeds 1–10).
+
+    ``line_share``: weight of the line's own folded angle in the unsigned angle near facing
+    (the width's arccos is flat there, so its noise is amplified); it fades to 0 between
+    ``width_from_deg`` and ``width_full_deg`` of width angle. ``depth_weight``/``across_weight``:
+    degrees of penalty per metre of depth/across span for contradicting the depth order/facing half.
+    ``depth_noise_m``: depth spans below this carry no sign evidence. ``gain_still``/``gain_scale_deg``:
+    the adaptive smoothing gain is ``clip(|innovation| / gain_scale_deg, gain_still, 1)``.
+    ``max_step_deg``: the prediction's per-frame step is clipped to this.
+    """
+
+    line_share: float = 0.5
+    width_from_deg: float = 15.0
+    width_full_deg: float = 45.0
+    depth_weight: float = 600.0
+    across_weight: float = 600.0
+    depth_noise_m: float = 0.03
+    gain_still: float = 0.15
+    gain_scale_deg: float = 12.0
+    max_step_deg: float = 15.0
+    inferred_weight: float = 0.3
+    reference_weight: float = 0.5
+
+    def __post_init__(self):
+        if not 0.0 <= self.line_share <= 1.0:
+            raise ConfigError(f"chest yaw line_share = {self.line_share}: need 0..1")
+        if not 0.0 <= self.width_from_deg < self.width_full_deg <= 90.0:
+            raise ConfigError(f"chest yaw width_from_deg/width_full_deg = {self.width_from_deg}/"
+                              f"{self.width_full_deg}: need 0 <= from < full <= 90")
+        if not 0.0 < self.gain_still <= 1.0 or self.gain_scale_deg <= 0.0:
+            raise ConfigError(f"chest yaw gain_still = {self.gain_still}, gain_scale_deg = {self.gain_scale_deg}: "
+                              "need 0 < gain_still <= 1 and gain_scale_deg > 0")
+
+
+def _weight(state: int, inferred_weight: float) -> float:
+    return 1.0 if state >= TRACKED else (inferred_weight if state == INFERRED else 0.0)
+
+
+class ChestYawEstimator:
+    """One performer's causal chest yaw; :meth:`update` per frame returns degrees (unwrapped) or None.
+
+    None only before the first usable shoulder pair; after it, a frame without one holds the last value.
+    """
+
+    def __init__(self, settings: ChestYawSettings | None = None):
+        self.settings = settings or ChestYawSettings()
+        self.reset()
+
+    def reset(self) -> None:
+        self._out: float | None = None
+        self._raw_prev: float | None = None
+        self._raw_before: float | None = None
+
+    def _predicted(self) -> float | None:
+        if self._raw_prev is None:
+            return None
+        if self._raw_before is None:
+            return self._raw_prev
+        cap = self.settings.max_step_deg
+        return self._raw_prev + min(max(self._raw_prev - self._raw_before, -cap), cap)
+
+    def reading(self, positions, states, frontal_width: float, prediction: float | None,
+                reference: float | None = None) -> float | None:
+        """This frame's chosen reading (degrees, near ``prediction`` when given), or None when unusable."""
+        s = self.settings
+        p = np.asarray(positions, dtype=np.float64)
+        left, right = p[SHOULDERS[0]], p[SHOULDERS[1]]
+        if not (np.isfinite(left).all() and np.isfinite(right).all()) or not (frontal_width > 1e-3):
+            return None
+        conf = 1.0
+        if states is not None:
+            st = np.asarray(states)
+            conf = min(_weight(int(st[SHOULDERS[0]]), s.inferred_weight), _weight(int(st[SHOULDERS[1]]), s.inferred_weight))
+            if conf <= 0.0:
+                return None
+        d = left - right
+        across, depth = float(d[0]), float(d[1])
+        width = math.hypot(across, float(d[2]))
+        if width < 1e-6 and abs(depth) < 1e-6:
+            return None  # both shoulders at one point: no line
+        phi_w = math.degrees(math.acos(min(max(width / frontal_width, 0.0), 1.0)))
+        phi_l = math.degrees(math.atan2(abs(depth), abs(across)))  # the line's own angle folded to 0..90
+        fade = min(max((phi_w - s.width_from_deg) / (s.width_full_deg - s.width_from_deg), 0.0), 1.0)
+        share = s.line_share * (1.0 - fade) * conf
+        phi = share * phi_l + (1.0 - share) * phi_w
+        depth_ev = max(abs(depth) - s.depth_noise_m, 0.0) * conf
+        across_ev = abs(across) * conf
+        best, best_cost = None, math.inf
+        for sign in (1.0, -1.0):
+            for front in (True, False):
+                c = sign * (phi if front else 180.0 - phi)
+                cost = 0.0
+                if depth != 0.0 and sign * depth < 0.0:
+                    cost += s.depth_weight * depth_ev
+                if (across >= 0.0) != front:
+                    cost += s.across_weight * across_ev
+                if prediction is not None:
+                    c = prediction + wrap_deg(c - prediction)
+                    cost += abs(c - prediction)
+                if reference is not None:
+                    cost += s.reference_weight * abs(wrap_deg(c - reference))
+                if cost < best_cost:
+                    best, best_cost = c, cost
+        return best
+
+    def update(self, positions, states=None, frontal_width: float = 0.35,
+               reference_deg: float | None = None) -> float | None:
+        """Fuse one relabelled body (``(25, 3)`` world metres, ``(25,)`` states or None) with the frontal width (m)."""
+        s = self.settings
+        raw = self.reading(positions, states, frontal_width, self._predicted(), reference_deg)
+        if raw is None:
+            return self._out
+        self._raw_before, self._raw_prev = self._raw_prev, raw
+        if self._out is None:
+            self._out = raw
+        else:
+            innovation = raw - self._out
+            gain = min(max(abs(innovation) / s.gain_scale_deg, s.gain_still), 1.0)
+            self._out += gain * innovation
+        return self._out
+
+
+def run_chest_yaw(times, positions, states=None, turning: TurningSettings | None = None,
+                  settings: ChestYawSettings | None = None) -> dict[str, np.ndarray]:
+    """Run the turning filter (relabel, frontal width) and the estimator over one performer's take.
+
+    Returns ``chest_yaw_deg (F,)`` (NaN before the first usable frame), the filter's own
+    ``filter_chest_yaw_deg (F,)``, the relabelled ``positions``/``states`` and ``frontal_width_m (F,)``.
+    """
+    t = np.asarray(times, dtype=np.float64)
+    p = np.asarray(positions, dtype=np.float64)
+    if p.ndim != 3 or p.shape[0] != len(t) or p.shape[2] != 3:
+        raise ConfigError(f"run_chest_yaw: expected times (F,) and positions (F, J, 3); got {t.shape}, {p.shape}")
+    st = np.where(np.isfinite(p).all(axis=2), TRACKED, 0).astype(np.int8) if states is None else np.asarray(states, np.int8)
+    filt = TurningFilter(turning)
+    est = ChestYawEstimator(settings)
+    n = len(t)
+    out = {"chest_yaw_deg": np.full(n, np.nan), "filter_chest_yaw_deg": np.zeros(n), "frontal_width_m": np.zeros(n)}
+    rel, rel_st = np.full_like(p, np.nan), np.zeros_like(st)
+    for i in range(n):
+        q, s_i = filt.relabel(t[i], p[i], st[i])
+        rel[i], rel_st[i] = q, s_i
+        res = filt.update(t[i], q, s_i)
+        fw = filt.frontal_widths()[0]
+        y = est.update(q, s_i, fw, res.chest_yaw_deg)
+        out["chest_yaw_deg"][i] = np.nan if y is None else y
+        out["filter_chest_yaw_deg"][i] = res.chest_yaw_deg
+        out["frontal_width_m"][i] = fw
+    out["positions"], out["states"] = rel, rel_st
+    return out
+
+
+def aligned_error(times, estimate_deg, truth_times, truth_deg, *, max_lag_s: float = 0.5,
+                  step_s: float = 1.0 / 120.0) -> dict:
+    """Absolute error (degrees) of an estimate against a truth at another rate, aligned as docs/EVALUATION.md says.
+
+    The truth is resampled to ``times`` shifted by each lag within ``±max_lag_s``; the lag minimising
+    the RMS of the mean-removed difference is kept, then the median difference is removed.
+    Returns ``{"median", "p95", "lag_s", "offset_deg", "errors"}``.
+    """
+    t = np.asarray(times, dtype=np.float64)
+    e = np.degrees(np.unwrap(np.radians(np.asarray(estimate_deg, dtype=np.float64))))
+    tt = np.asarray(truth_times, dtype=np.float64)
+    g = np.degrees(np.unwrap(np.radians(np.asarray(truth_deg, dtype=np.float64))))
+    okt = np.isfinite(g)
+    best = None
+    for lag in np.arange(-max_lag_s, max_lag_s + 1e-9, step_s):
+        gi = np.interp(t + lag, tt[okt], g[okt], left=np.nan, right=np.nan)
+        diff = e - gi
+        ok = np.isfinite(diff)
+        if ok.sum() < 10:
+            continue
+        rms = float(np.sqrt(np.mean((diff[ok] - diff[ok].mean()) ** 2)))
+        if best is None or rms < best[0]:
+            best = (rms, float(lag), diff)
+    if best is None:
+        raise ConfigError("aligned_error: the estimate and the truth do not overlap")
+    _, lag, diff = best
+    ok = np.isfinite(diff)
+    offset = float(np.median(diff[ok]))
+    err = np.abs(diff[ok] - offset)
+    return {"median": float(np.median(err)), "p95": float(np.percentile(err, 95)), "lag_s": lag,
+            "offset_deg": offset, "errors": err}
+
+
+__all__ = ["ChestYawSettings", "ChestYawEstimator", "run_chest_yaw", "aligned_error"]

@@ -5,13 +5,14 @@ plane world X–Z), yaw in degrees about +Z, 0 = facing the sensor, positive = t
 performer's left. For a chest at yaw ψ the vector ``ShoulderLeft − ShoulderRight`` is
 ``w·(cos ψ, sin ψ, 0)``, so:
 
-* its image-plane length gives the unsigned angle ``arccos(|projected width| / frontal width)``
+* its horizontal image-plane length gives the unsigned angle ``arccos(|projected width| / frontal width)``
   (docs/DESIGN.md#turning-filter): the Kinect's x and height are its best measurements;
 * its depth component's sign (the shoulders' depth order) says which way the chest is turned;
 * its across component's sign says facing or back-facing.
 
 The depth is the sensor's weakest measurement, so each frame four candidates ``±φ``, ``±(180° − φ)``
-are scored: distance to the constant-velocity prediction (continuity), plus a penalty growing with
+are scored: distance to the constant-velocity prediction (continuity) and to the turning filter's
+chest (a soft reference: the filter knows the front/back region from the feet and the label swaps), plus a penalty growing with
 the depth span for contradicting the depth order, and with the across span for contradicting the
 facing half. Near side-on the depth order is strong and the across span tiny, so the front/back
 change goes by continuity and the width (no flip at the crossing); near facing the across span is
@@ -48,20 +49,25 @@ class ChestYawSettings:
     degrees of penalty per metre of depth/across span for contradicting the depth order/facing half.
     ``depth_noise_m``: depth spans below this carry no sign evidence. ``gain_still``/``gain_scale_deg``:
     the adaptive smoothing gain is ``clip(|innovation| / gain_scale_deg, gain_still, 1)``.
-    ``max_step_deg``: the prediction's per-frame step is clipped to this.
+    ``max_step_deg``: the prediction's per-frame step is clipped to this. ``reference_weight``:
+    degrees of penalty per degree a reading lies from the reference (the turning filter's chest, which
+    knows the front/back region and the feet). ``across_only``: the projected width is the horizontal
+    image width alone (a tilted shoulder line's height difference never shortens to zero side-on);
+    False uses the full image-plane length as core.turning does.
     """
 
-    line_share: float = 0.5
+    line_share: float = 0.8
     width_from_deg: float = 15.0
     width_full_deg: float = 45.0
     depth_weight: float = 600.0
     across_weight: float = 600.0
     depth_noise_m: float = 0.03
-    gain_still: float = 0.15
-    gain_scale_deg: float = 12.0
+    gain_still: float = 0.4
+    gain_scale_deg: float = 6.0
     max_step_deg: float = 15.0
     inferred_weight: float = 0.3
-    reference_weight: float = 0.5
+    reference_weight: float = 1.0
+    across_only: bool = True
 
     def __post_init__(self):
         if not 0.0 <= self.line_share <= 1.0:
@@ -117,7 +123,7 @@ class ChestYawEstimator:
                 return None
         d = left - right
         across, depth = float(d[0]), float(d[1])
-        width = math.hypot(across, float(d[2]))
+        width = abs(across) if s.across_only else math.hypot(across, float(d[2]))
         if width < 1e-6 and abs(depth) < 1e-6:
             return None  # both shoulders at one point: no line
         phi_w = math.degrees(math.acos(min(max(width / frontal_width, 0.0), 1.0)))

@@ -26,8 +26,8 @@ def test_turn_through_side_on_and_back_has_no_flip():
     err = np.abs(est - yaw)
     assert metrics.flips(t, est, yaw)["count"] == 0
     assert np.median(err) < 3.0
-    assert np.percentile(err, 95) < 12.0
-    assert err.max() < 45.0  # never the mirrored or back-to-front reading
+    assert np.percentile(err, 95) < 8.0
+    assert err.max() < 20.0  # never the mirrored or back-to-front reading
 
 
 def test_slow_quarter_turn_tracks_the_width_across_side_on():

@@ -39,7 +39,7 @@ from ..io.labanotation import read_labanotation_csv
 REPO = Path(__file__).resolve().parents[2]
 SAMPLES = REPO / "samples"
 
-SECTION_MODULES = ("kinect_retarget.cli.eval_ablation", "kinect_retarget.cli.eval_root")
+SECTION_MODULES = ("kinect_retarget.cli.eval_ablation", "kinect_retarget.cli.eval_root", "kinect_retarget.cli.eval_chest_yaw")
 """Modules that register more sections (the IK ablation); skipped when not written yet."""
 
 SIM_CLIPS = ("bvh/scaled_131_03.bvh", "bvh/CMU_13_29.bvh")

@@ -34,6 +34,7 @@ import numpy as np
 
 from .errors import ConfigError
 from .io import read_take
+from .reader.client import PACKAGE_DIR
 
 STAMP = ".batch.json"
 TMP_PREFIX = ".tmp-"
@@ -209,7 +210,7 @@ def bake_one(job: BatchJob | dict, *, register: Callable[[subprocess.Popen], Non
     opts = BakeOptions(**job.options)
     # The interpreter and the package of *this* process: on a Dask worker, the worker's own installation.
     env = dict(os.environ)
-    package_parent = str(Path(__file__).resolve().parents[1])
+    package_parent = str(PACKAGE_DIR.parent)
     env["PYTHONPATH"] = os.pathsep.join(p for p in (package_parent, env.get("PYTHONPATH")) if p)
     started = time.perf_counter()
     cmd = [sys.executable, "-m", "kinect_retarget", *opts.bake_args(Path(job.take), tmp, job.name)]

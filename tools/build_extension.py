@@ -9,7 +9,7 @@ which knows per-Python-version wheels. Steps (docs/DESIGN.md#command-line):
 2. check the manifest's ``wheels`` list names exactly those files
    (``--sync-manifest`` rewrites the list instead);
 3. stage ``build/extension/``: the package's contents with the manifest,
-   ``presets/``, ``wheels/`` and the licence beside its ``__init__.py``;
+   ``wheels/`` and the licence beside its ``__init__.py``;
 4. ``blender_ext.py build --split-platforms`` into ``dist/``, then
    ``blender_ext.py validate`` on each zip.
 
@@ -114,7 +114,6 @@ def stage(root: Path, wheels: list[Path]) -> Path:
                     ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
     shutil.copy2(MANIFEST, root / "blender_manifest.toml")
     shutil.copy2(REPO / "LICENSE", root / "LICENSE")
-    shutil.copytree(REPO / "presets", root / "presets")
     (root / "wheels").mkdir()
     for w in wheels:
         shutil.copy2(w, root / "wheels" / w.name)

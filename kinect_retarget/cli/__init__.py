@@ -13,22 +13,21 @@ import argparse
 import importlib
 import sys
 import traceback
-from pathlib import Path
 
 from ..errors import ConfigError, FormatError, KinectRetargetError
 
-REPO = Path(__file__).resolve().parents[2]
-
-
 def from_checkout(module: str):
     """Import ``module`` of a top-level folder of the repository (``demo``, ``bench``): they are not part of
-    the extension; ``ConfigError`` saying so when this package does not sit in a checkout."""
+    the extension and import only when the repository root is the working directory (``python -m``) or on
+    ``PYTHONPATH``; ``ConfigError`` saying so otherwise."""
     top = module.split(".")[0]
-    if not (REPO / top / "__init__.py").is_file():
-        raise ConfigError(f"this command runs from a checkout of the repository ({top}/ is not beside the package)")
-    if str(REPO) not in sys.path:
-        sys.path.insert(0, str(REPO))
-    return importlib.import_module(module)
+    try:
+        return importlib.import_module(module)
+    except ModuleNotFoundError as e:
+        if e.name not in (top, module):
+            raise
+        raise ConfigError(f"this command runs from a checkout of the repository: run it in the repository root "
+                          f"({top}/ is not importable here)") from None
 
 
 COMMANDS = {

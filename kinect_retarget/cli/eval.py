@@ -28,8 +28,8 @@ from ..core import coords
 from ..io import bvh
 from ..errors import ConfigError, FormatError
 
-REPO = Path(__file__).resolve().parents[2]
-SAMPLES = REPO / "samples"
+SAMPLES = Path("samples")
+"""The repository's samples, relative to the working directory: ``eval`` runs in the repository root."""
 
 SECTION_MODULES = ("kinect_retarget.cli.eval_ablation",)
 """Modules that register more sections (the IK ablation); skipped when not written yet."""

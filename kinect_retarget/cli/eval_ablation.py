@@ -128,12 +128,9 @@ def section_ablation(ctx: EvalContext) -> SectionResult:
     from ..io.bvh import simulate_bvh
     from ..io import read_take
 
-    repo = ctx.samples.parent
-    if str(repo) not in sys.path:
-        sys.path.insert(0, str(repo))
-    try:
-        from test_blend.make_fixtures import make_fixture
-    except ImportError:
+    try:  # the repository's test rigs: importable when eval runs in the repository root
+        make_fixture = from_checkout("test_blend.make_fixtures").make_fixture
+    except ConfigError:
         return SectionResult("", skipped="test_blend/ (the fixture rigs) is not importable")
     bpy.ops.wm.read_factory_settings(use_empty=True)
     obj = make_fixture("mixamo", with_mesh=False)

@@ -24,10 +24,8 @@ from .skeleton import J
 
 FORMAT = "kinect_retarget.preset"
 VERSION = 1
-PRESET_DIR = Path(__file__).resolve().parents[2] / "presets"
-"""The bundled presets: ``presets/`` beside the package (repository) or inside it (built extension)."""
-if not PRESET_DIR.is_dir():
-    PRESET_DIR = Path(__file__).resolve().parents[1] / "presets"
+PRESET_DIR = Path(__file__).resolve().parents[1] / "presets"
+"""The bundled presets: ``kinect_retarget/presets/``, inside the package in a checkout and in the extension."""
 
 IK_CHAIN_NAMES = ("spine", "arm.L", "arm.R", "leg.L", "leg.R")
 KINDS = ("humanoid", "non_humanoid")

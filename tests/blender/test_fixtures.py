@@ -291,7 +291,7 @@ def test_non_humanoids_have_the_documented_limbs():
                                                     ("butterfly", "butterfly", ""), ("plant", "plant", "")])
 def test_the_presets_find_their_bones_on_the_fixtures(fixture, preset, strip):
     """Cross-check with presets/*.json (engineer F): every bone a preset names exists on its fixture."""
-    path = REPO / "presets" / f"{preset}.json"
+    path = REPO / "kinect_retarget" / "presets" / f"{preset}.json"
     if not path.is_file():
         pytest.skip(f"{path} not written yet")
     data = json.loads(path.read_text())

@@ -17,7 +17,8 @@ BUILD_PY = REPO / ".venv" / "bpy50" / "bin" / "python"  # the bpy 5.0.1 copy of 
 
 def _newest_source_mtime() -> float:
     files = [p for p in (REPO / "kinect_retarget").rglob("*.py")]
-    files += [REPO / "blender_manifest.toml", *(REPO / "presets").glob("*.json")]
+    files += [REPO / "blender_manifest.toml", *(REPO / "kinect_retarget" / "data").rglob("*.*"),
+              *(REPO / "kinect_retarget" / "presets").glob("*.json")]
     return max(p.stat().st_mtime for p in files if p.exists())
 
 

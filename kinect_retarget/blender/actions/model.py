@@ -14,7 +14,8 @@ from ..config import ActionBinding
 
 PACKAGE = Path(__file__).resolve().parents[2]  # kinect_retarget/
 DEFAULT_MODEL = PACKAGE / "models" / "actions_default.npz"
-BUNDLED_MANIFEST = PACKAGE.parent / "samples" / "actions" / "manifest.json"
+BUNDLED_SAMPLES = PACKAGE / "data" / "action_samples.npz"
+"""Window features of the bundled action samples (tools/make_bundled_data.py), added when retraining."""
 
 
 def load_model(path: str | Path | None) -> ActionModel:
@@ -48,4 +49,4 @@ def check_bindings(obj, model: ActionModel, bindings: Sequence[ActionBinding], i
         raise RigError(f"{obj.name}: idle Action {idle!r} is not in this file")
 
 
-__all__ = ["DEFAULT_MODEL", "BUNDLED_MANIFEST", "load_model", "bundled_labels", "check_bindings"]
+__all__ = ["DEFAULT_MODEL", "BUNDLED_SAMPLES", "load_model", "bundled_labels", "check_bindings"]

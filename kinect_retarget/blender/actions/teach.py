@@ -6,12 +6,15 @@ The manifest is the same interchange as ``classify train`` (docs/FORMATS.md#labe
 from __future__ import annotations
 
 import json
+from dataclasses import asdict
 from pathlib import Path
+
+import numpy as np
 
 from ...core.actions import ActionModel, WindowConfig, train
 from ...errors import ConfigError, ModelError
 from ...io.manifest import build_dataset, read_manifest
-from .model import BUNDLED_MANIFEST
+from .model import BUNDLED_SAMPLES
 
 TEACH_MANIFEST = "manifest.json"
 
@@ -53,21 +56,44 @@ def teach_entry(manifest: Path, take: Path, label: str, *, subject: str = "user"
     return entries
 
 
-def train_model(manifest: Path, out: Path, *, include_bundled: bool = True,
+def bundled_samples(config: WindowConfig = WindowConfig()) -> tuple[np.ndarray, np.ndarray]:
+    """``(features, labels)`` of the bundled action samples; ``ConfigError`` when missing or made for another
+    window configuration (they are features, not takes: tools/make_bundled_data.py)."""
+    if not BUNDLED_SAMPLES.is_file():
+        raise ConfigError(f"the bundled action samples {BUNDLED_SAMPLES} are not installed; reinstall the "
+                          "extension or retrain without them")
+    with np.load(BUNDLED_SAMPLES, allow_pickle=False) as z:
+        made_for = [str(c) for c in z["config"]]
+        if made_for != [f"{k}={v}" for k, v in asdict(config).items()]:
+            raise ConfigError(f"the bundled action samples were made for windows {', '.join(made_for)}; "
+                              "retrain without them for other windows")
+        return z["features"].astype(np.float64), z["labels"].astype(str)
+
+
+def train_model(manifest: Path | None, out: Path, *, include_bundled: bool = True,
                 config: WindowConfig = WindowConfig()) -> ActionModel:
-    """Train from the user's manifest (plus the bundled one when asked and present) and save it to ``out``."""
-    entries = read_manifest(manifest)
-    if include_bundled and BUNDLED_MANIFEST.is_file():
-        entries = entries + read_manifest(BUNDLED_MANIFEST)
-    ds = build_dataset(entries, config)
-    if len(set(ds.labels.tolist())) < 2:
+    """Train from the user's manifest (``None``: no clips of the user's) plus, when asked, the bundled samples,
+    and save the model to ``out``."""
+    features, labels = [], []
+    if manifest is not None:
+        ds = build_dataset(read_manifest(manifest), config)
+        features.append(ds.features)
+        labels.append(ds.labels)
+    if include_bundled:
+        f, lab = bundled_samples(config)
+        features.append(f)
+        labels.append(lab)
+    if not features:
+        raise ModelError("nothing to train on: record a clip or include the bundled samples")
+    features, labels = np.concatenate(features), np.concatenate(labels)
+    if len(set(labels.tolist())) < 2:
         raise ModelError(f"{manifest}: training needs at least two different actions; record another label "
                          "or include the bundled samples")
-    model = train(ds.features, ds.labels, config=config,
+    model = train(features, labels, config=config,
                   meta={"trained_from": str(manifest), "bundled": bool(include_bundled)})
     Path(out).parent.mkdir(parents=True, exist_ok=True)
     model.save(out)
     return model
 
 
-__all__ = ["TEACH_MANIFEST", "check_label", "teach_entry", "train_model"]
+__all__ = ["TEACH_MANIFEST", "check_label", "teach_entry", "bundled_samples", "train_model"]

@@ -13,18 +13,20 @@ from ...io import read_take
 from ..config import BakeOptions, SlotConfig
 from ..takes.bake import bake_take
 
-SAMPLES = Path(__file__).resolve().parents[3] / "samples"
+TRAINERS = Path(__file__).resolve().parents[2] / "data" / "trainers"
+"""Each bundled reference's source stretch, trimmed, as a take (written by tools/make_bundled_data.py)."""
 
 
 def reference_source(name: str) -> tuple[Path, float | None, float | None]:
-    """``(take file, start s, end s)`` a bundled reference was made from (tools/make_references.py)."""
-    if name in coach_report.REFERENCE_SOURCES:
-        start, end = coach_report.REFERENCE_SOURCES[name]
-        return SAMPLES / "bvh" / coach_report.CMU_SOURCE, start, end
-    if name.startswith("keraal_"):
-        code = name.split("_", 1)[1].upper()
-        return SAMPLES / "keraal" / f"G3-Kinect-{code}-P1T1-Unknown-C-0.txt", 0.3, None
+    """``(take file, start s, end s)`` of a bundled reference's source motion, shipped inside the package."""
+    if name in coach_report.REFERENCE_SOURCES or name.startswith("keraal_"):
+        return TRAINERS / f"{name}.krec", None, None
     raise ConfigError(f"reference {name!r} has no bundled source motion; give the trainer an Action yourself")
+
+
+def trainer_exercises() -> list[str]:
+    """The bundled exercises a trainer can be made for."""
+    return sorted(p.stem for p in TRAINERS.glob("*.krec"))
 
 
 def make_trainer(scene, trainer, reference: str, *, preset: str = "auto") -> bpy.types.Action:
@@ -44,4 +46,4 @@ def make_trainer(scene, trainer, reference: str, *, preset: str = "auto") -> bpy
     return action
 
 
-__all__ = ["reference_source", "make_trainer"]
+__all__ = ["TRAINERS", "reference_source", "trainer_exercises", "make_trainer"]

@@ -19,9 +19,9 @@ from ..capture import session as live
 from ..capture.reader import list_devices
 from ..rig.driver import remove_ik
 from ..rig.pose import reset_to_rest
-from . import overlay, prefs
+from . import overlay, prefs, selftest
 from .settings import (active_take, active_take_path, add_take_to_browser, bake_from_settings, calibrate,
-                       kinect_settings, rename_take, scan_take_folder, session_from_scene)
+                       ensure_slots, kinect_settings, rename_take, scan_take_folder, session_from_scene)
 
 TICK_SECONDS = 1.0 / 60.0
 _TIMERS: list = []
@@ -384,7 +384,157 @@ class KINECT_OT_refresh_takes(bpy.types.Operator):
         return {"FINISHED"}
 
 
+# ---------------------------------------------------------------- first steps: the sample, the installation check
+
+
+def _scene_armatures(scene) -> list:
+    return [o for o in scene.objects if o.type == "ARMATURE"]
+
+
+class KINECT_OT_try_sample(bpy.types.Operator):
+    """Play the bundled sample take on the selected armature (or on the bundled mannequin when the scene has
+    none), looping: motion without a sensor"""
+
+    bl_idname = "kinect.try_sample"
+    bl_label = "Try the Sample"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return live.active_session() is None and context.scene is not None
+
+    def execute(self, context):
+        scene = context.scene
+        settings = kinect_settings(scene)
+        if not selftest.SAMPLE_TAKE.is_file():
+            self.report({"ERROR"}, f"the sample take {selftest.SAMPLE_TAKE} is not installed; reinstall the extension")
+            return {"CANCELLED"}
+        obj = context.active_object if context.active_object is not None \
+            and context.active_object.type == "ARMATURE" else None
+        if obj is None and settings.slots and settings.slots[0].armature is not None:
+            obj = settings.slots[0].armature
+        if obj is None:
+            found = _scene_armatures(scene)
+            try:
+                obj = found[0] if found else selftest.add_mannequin(scene)
+            except OSError as e:
+                return _report_error(self, e)
+        ensure_slots(settings, 1)
+        settings.slots[0].armature = obj
+        settings.active_slot = 0
+        settings.source = "replay"
+        settings.replay_path = str(selftest.SAMPLE_TAKE)
+        settings.replay_loop = True
+        result = bpy.ops.kinect.start_capture("INVOKE_DEFAULT" if context.window is not None else "EXEC_DEFAULT")
+        if "CANCELLED" in result:
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"playing the sample take on {obj.name}")
+        return {"FINISHED"}
+
+
+CHECK = selftest.CHECK
+
+
+class KINECT_OT_check_installation(bpy.types.Operator):
+    """Run every part of the add-on once on the bundled data (reader, capture, bake, export, coach, actions,
+    devices) and show what works; nothing is left in the scene or on disk"""
+
+    bl_idname = "kinect.check_installation"
+    bl_label = "Check Installation"
+
+    _timer = None
+    _steps = None
+
+    @classmethod
+    def poll(cls, context):
+        return not CHECK["running"] and live.active_session() is None
+
+    def execute(self, context):  # no window (background): the whole check at once
+        CHECK.update(running=True, done=0, results=[], report=None)
+        try:
+            CHECK["results"] = [r for r in selftest.steps(context.scene) if r is not None]
+        finally:
+            CHECK["running"] = False
+        return self._finish(context)
+
+    def invoke(self, context, event):
+        if context.window is None:
+            return self.execute(context)
+        CHECK.update(running=True, done=0, results=[], report=None)
+        self._steps = selftest.steps(context.scene)
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(0.05, window=context.window)
+        _TIMERS.append(self._timer)
+        wm.modal_handler_add(self)
+        wm.progress_begin(0, len(selftest.STEPS))
+        return {"RUNNING_MODAL"}
+
+    def modal(self, context, event):
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        try:
+            result = next(self._steps)
+        except StopIteration:
+            self._remove_timer(context)
+            return self._finish(context)
+        if result is not None:
+            CHECK["results"].append(result)
+            CHECK["done"] = len(CHECK["results"])
+            context.window_manager.progress_update(CHECK["done"])
+        _redraw_preferences(context)
+        return {"RUNNING_MODAL"}
+
+    def cancel(self, context):
+        if self._steps is not None:
+            self._steps.close()
+        self._remove_timer(context)
+        CHECK["running"] = False
+
+    def _remove_timer(self, context):
+        context.window_manager.progress_end()
+        if self._timer is not None and self._timer in _TIMERS:
+            _TIMERS.remove(self._timer)
+            context.window_manager.event_timer_remove(self._timer)
+        self._timer = None
+
+    def _finish(self, context):
+        CHECK["running"] = False
+        rep = selftest.report(CHECK["results"])
+        CHECK["report"] = rep
+        failed = [s["name"] for s in rep["steps"] if not s["passed"]]
+        if failed:
+            self.report({"WARNING"}, f"installation check: {', '.join(failed)} failed (see the preferences)")
+        else:
+            self.report({"INFO"}, "installation check: every step passed")
+        _redraw_preferences(context)
+        return {"FINISHED"}
+
+
+def _redraw_preferences(context):
+    for window in context.window_manager.windows:
+        for area in window.screen.areas:
+            if area.type == "PREFERENCES":
+                area.tag_redraw()
+
+
+class KINECT_OT_copy_check_report(bpy.types.Operator):
+    """Copy the installation check's report to the clipboard, for a bug report"""
+
+    bl_idname = "kinect.copy_check_report"
+    bl_label = "Copy Report"
+
+    @classmethod
+    def poll(cls, context):
+        return CHECK["report"] is not None
+
+    def execute(self, context):
+        context.window_manager.clipboard = selftest.report_text(CHECK["report"])
+        self.report({"INFO"}, "installation report copied")
+        return {"FINISHED"}
+
+
 classes = (
+    KINECT_OT_try_sample, KINECT_OT_check_installation, KINECT_OT_copy_check_report,
     KINECT_OT_start_capture, KINECT_OT_stop_capture, KINECT_OT_record, KINECT_OT_bake, KINECT_OT_calibrate,
     KINECT_OT_reset_rest, KINECT_OT_remove_ik, KINECT_OT_recover_take, KINECT_OT_rename_take, KINECT_OT_slot_add,
     KINECT_OT_slot_remove, KINECT_OT_refresh_devices, KINECT_OT_refresh_takes,

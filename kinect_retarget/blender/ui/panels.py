@@ -92,7 +92,9 @@ class VIEW3D_PT_kinect_capture(_KinectPanel, bpy.types.Panel):
         layout.prop(settings, "release_after")
         session = live.active_session()
         if session is None:
-            layout.operator("kinect.start_capture", icon="PLAY")
+            row = layout.row(align=True)
+            row.operator("kinect.start_capture", icon="PLAY")
+            row.operator("kinect.try_sample", icon="ARMATURE_DATA")
             return
         layout.operator("kinect.stop_capture", icon="PAUSE")
         stats = session.stats

@@ -15,6 +15,7 @@ from types import SimpleNamespace
 import bpy
 from bpy.props import EnumProperty, IntProperty, StringProperty
 
+from . import selftest
 from .props import SMOOTHING
 
 ADDON_PACKAGE = __package__.rsplit(".", 1)[0]
@@ -55,6 +56,26 @@ class KinectRetargetPreferences(bpy.types.AddonPreferences):
         row = layout.row()
         row.prop(self, "default_preset")
         row.prop(self, "default_smoothing")
+        _draw_check(layout.box())
+
+
+def _draw_check(box) -> None:
+    """The Check Installation button, its progress bar while it runs, and each step's result."""
+    check = selftest.CHECK
+    row = box.row()
+    row.operator("kinect.check_installation", icon="CHECKMARK")
+    row.operator("kinect.copy_check_report", icon="COPYDOWN")
+    if check["running"]:
+        total = len(selftest.STEPS)
+        box.progress(factor=check["done"] / total, type="BAR",
+                     text=f"checking: step {min(check['done'] + 1, total)} of {total}")
+    for r in check["results"]:
+        col = box.column(align=True)
+        col.label(text=f"{r.name} ({r.seconds:.1f} s)", icon="CHECKMARK" if r.passed else "ERROR")
+        col.label(text=f"    {r.message}")
+    if check["report"] is not None and not check["running"]:
+        box.label(text="every step passed" if check["report"]["passed"] else "some steps failed: copy the report "
+                  "into a bug report", icon="INFO")
 
 
 classes = (KinectRetargetPreferences,)

@@ -97,7 +97,11 @@ def reader_args_for(settings, *, osc_port: int = 7000) -> list[str]:
     if source == "replay":
         path = bpy.path.abspath(settings.replay_path) if settings.replay_path else ""
         if not path:
-            raise ConfigError("choose a take to replay (Kinect sidebar → Source → Take)")
+            raise ConfigError("no take to replay: choose one (Kinect sidebar → Source → Take), or press "
+                              "Try the Sample to play the bundled one")
+        if not Path(path).is_file():
+            raise ConfigError(f"the take {path} is not there: choose another (Kinect sidebar → Source → Take), "
+                              "or press Try the Sample to play the bundled one")
         args = ["--source", "replay", "--input", path, "--speed", f"{settings.replay_speed:g}"]
         return args + (["--loop"] if settings.replay_loop else [])
     if source == "tcp":
@@ -114,10 +118,12 @@ def session_from_scene(scene, *, python: str | None = None, take_dir: str | Path
                        osc_port: int = 7000) -> CaptureSession:
     """A (not yet started) session for the scene's Kinect settings; ``ConfigError`` says what is missing."""
     settings = kinect_settings(scene)
+    reader_args = reader_args_for(settings, osc_port=osc_port)
     slots = [slot_config(s) for s in settings.slots]
     if not slots:
-        raise ConfigError("no performers: add a performer slot and pick its armature first")
-    return live_session(slots, reader_args=reader_args_for(settings, osc_port=osc_port), python=python,
+        raise ConfigError("no performers: add a performer slot and pick its armature first, or press "
+                          "Try the Sample to see the bundled take on a character")
+    return live_session(slots, reader_args=reader_args, python=python,
                           take_dir=take_dir, release_after=settings.release_after, hands_free=settings.use_gesture,
                           coach=coach_config_from_settings(settings))
 

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
+import tempfile
 import textwrap
 from pathlib import Path
 
@@ -66,3 +68,92 @@ def test_built_zip_installs_enables_and_unregisters(linux_zip, tmp_path):
                           env=env, cwd=tmp_path, timeout=600)
     assert "INSTALL-OK" in proc.stdout, proc.stdout[-3000:] + proc.stderr[-3000:]
     assert str(tmp_path / "user") in proc.stdout
+
+
+PRODUCT_SCRIPT = textwrap.dedent('''
+    import importlib.util, json, os, sys, time
+    from pathlib import Path
+    import bpy
+
+    zip_path, user, checkout, report = sys.argv[-4:]
+    # The checkout is not importable: only the installed extension can answer.
+    assert importlib.util.find_spec("kinect_retarget") is None, "the checkout's package is importable"
+    assert not any(Path(p or ".").resolve() == Path(checkout) for p in sys.path), "the checkout is on sys.path"
+
+    def listing():
+        return sorted(str(p.relative_to(user)) for p in Path(user).rglob("*") if p.is_file() and "__pycache__" not in p.parts)
+
+    bpy.ops.extensions.package_install_files(filepath=zip_path, repo="user_default", enable_on_install=True)
+    name = "bl_ext.user_default.kinect_retarget"
+    mod = sys.modules[name]
+    assert mod.__file__.startswith(user), mod.__file__
+    assert bpy.context.preferences.addons[name].preferences is not None, "the preferences are not registered"
+    fresh = listing()
+    objects_before = sorted(o.name for o in bpy.data.objects)
+
+    result = mod.self_test(report)
+    print(json.dumps(result, indent=1))
+    assert sorted(o.name for o in bpy.data.objects) == objects_before, "the check left objects behind"
+
+    from importlib import import_module
+    live = import_module(name + ".blender.capture.session")
+    scene = bpy.context.scene
+    for obj in list(bpy.data.objects):
+        bpy.data.objects.remove(obj)  # a new user's empty scene: the sample brings the mannequin
+    assert bpy.ops.kinect.try_sample() == {"FINISHED"}
+    session = live.active_session()
+    arm = scene.kinect.slots[0].armature
+    rest = [tuple(pb.rotation_quaternion) for pb in arm.pose.bones]
+    for _ in range(30):
+        session.tick()
+        time.sleep(1 / 30)
+    moved = sum(tuple(pb.rotation_quaternion) != q for pb, q in zip(arm.pose.bones, rest))
+    live.stop_active("test over")
+    print("SAMPLE", arm.name, moved)
+    after = listing()  # before disabling: disabling removes the wheels' site-packages
+    print("NEW-FILES", json.dumps(sorted(set(after) - set(fresh))))
+    print("GONE-FILES", json.dumps(sorted(set(fresh) - set(after))))
+    bpy.ops.preferences.addon_disable(module=name)
+''')
+
+README_USER_FILES = ()
+"""Files the check and the sample may add to the user folders (README, Install): none."""
+
+
+def test_installed_zip_passes_its_own_check_and_plays_the_sample(linux_zip, tmp_path):
+    """The product path: the zip installed into a fresh user folder, run from outside the checkout."""
+    script = tmp_path / "product.py"
+    script.write_text(PRODUCT_SCRIPT)
+    user, elsewhere, report = tmp_path / "user", tmp_path / "elsewhere", tmp_path / "report.json"
+    elsewhere.mkdir()
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    env["BLENDER_USER_RESOURCES"] = str(user)
+    proc = subprocess.run([sys.executable, str(script), "--", str(linux_zip), str(user), str(REPO), str(report)],
+                          capture_output=True, text=True, env=env, cwd=elsewhere, timeout=900)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 0, out[-4000:]
+    rep = json.loads(report.read_text())
+    assert rep["package"].startswith(str(user)), rep["package"]
+    assert [s["name"] for s in rep["steps"]] == ["Reader and live capture", "Bake and BVH export", "Coach trainers",
+                                                 "Action model and retraining", "Device list"]
+    failed = [f"{s['name']}: {s['message']}" for s in rep["steps"] if not s["passed"]]
+    assert failed == [] and rep["passed"], failed
+    assert "7 bundled exercises" in rep["steps"][2]["message"]
+    sample = next(line for line in proc.stdout.splitlines() if line.startswith("SAMPLE "))
+    assert sample.split()[1] == "Mannequin" and int(sample.split()[2]) > 0, sample
+    new = json.loads(next(line for line in proc.stdout.splitlines() if line.startswith("NEW-FILES "))[10:])
+    gone = json.loads(next(line for line in proc.stdout.splitlines() if line.startswith("GONE-FILES "))[11:])
+    assert set(new) <= set(README_USER_FILES) and gone == [], (new, gone)
+    assert not list(Path(tempfile.gettempdir()).glob("kinect_selftest_*")), "the check left its temporary folder"
+
+
+def test_preferences_belong_to_the_add_on_module():
+    """The preferences' ``bl_idname`` is the add-on's own module name, however deep ``prefs`` sits."""
+    import ast
+
+    source = (REPO / "kinect_retarget" / "blender" / "ui" / "prefs.py").read_text()
+    tree = ast.parse(source)
+    expr = next(n.value for n in tree.body if isinstance(n, ast.Assign) and n.targets[0].id == "ADDON_PACKAGE")
+    for package in ("kinect_retarget.blender.ui", "bl_ext.user_default.kinect_retarget.blender.ui"):
+        value = eval(compile(ast.Expression(expr), "prefs", "eval"), {"__package__": package})
+        assert value == package.removesuffix(".blender.ui"), value

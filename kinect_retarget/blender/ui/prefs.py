@@ -18,7 +18,7 @@ from bpy.props import EnumProperty, IntProperty, StringProperty
 from . import selftest
 from .props import SMOOTHING
 
-ADDON_PACKAGE = __package__.rsplit(".", 1)[0]
+ADDON_PACKAGE = __package__.rsplit(".", 2)[0]  # this module is <add-on>.blender.ui.prefs
 """``kinect_retarget`` from a checkout, ``bl_ext.user_default.kinect_retarget`` installed as an extension."""
 
 DEFAULTS = dict(reader_python="", take_folder="", osc_port=7000, tcp_port=7300, default_preset="auto",

@@ -22,7 +22,6 @@ from typing import Callable, Iterator
 
 import bpy
 
-from ... import __version__
 from ...io.krec import read_krec
 from ..actions.model import DEFAULT_MODEL, load_model
 from ..actions.teach import bundled_samples, train_model
@@ -221,7 +220,8 @@ def steps(scene=None) -> Iterator[StepResult | None]:
 
 def report(results: list[StepResult]) -> dict:
     """The whole check as a dict (the JSON written and the text copied for a bug report)."""
-    return {"kinect_retarget": __version__, "blender": bpy.app.version_string, "python": sys.version.split()[0],
+    package = sys.modules.get(__package__.rsplit(".", 2)[0])  # the add-on's root module, already imported
+    return {"kinect_retarget": getattr(package, "__version__", "unknown"), "blender": bpy.app.version_string, "python": sys.version.split()[0],
             "platform": platform.platform(), "package": str(DATA.parent), "passed": all(r.passed for r in results),
             "steps": [asdict(r) for r in results]}
 

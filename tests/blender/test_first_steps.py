@@ -1,0 +1,81 @@
+"""A new user's first steps in a checkout: Start Capture without a take names Try the Sample, Try the Sample moves
+the selected armature, retraining really uses the bundled samples. (The installed zip: test_install_extension.py.)"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from kinect_retarget.blender.actions import model as actions_model  # noqa: E402
+from kinect_retarget.blender.actions import teach  # noqa: E402
+from kinect_retarget.blender.capture import session as live  # noqa: E402
+from kinect_retarget.blender.coach.trainer import trainer_exercises  # noqa: E402
+from kinect_retarget.blender.ui import selftest  # noqa: E402
+from kinect_retarget.coach_report import bundled_references  # noqa: E402
+from kinect_retarget.errors import ConfigError  # noqa: E402
+
+
+def _clean_scene():
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+
+
+def test_start_capture_without_a_take_names_the_sample_button(addon):
+    _clean_scene()
+    settings = bpy.context.scene.kinect
+    settings.source = "replay"
+    for path in ("", "/nonexistent/take.krec"):
+        settings.replay_path = path
+        with pytest.raises(RuntimeError, match="Try the Sample"):
+            bpy.ops.kinect.start_capture()
+        assert live.active_session() is None
+
+
+def test_try_the_sample_drives_the_selected_armature_and_adds_the_mannequin_only_when_none(addon):
+    _clean_scene()
+    scene = bpy.context.scene
+    mine = selftest.add_mannequin(scene)
+    mine.name = "Mine"
+    bpy.context.view_layer.objects.active = mine
+    assert bpy.ops.kinect.try_sample() == {"FINISHED"}
+    session = live.active_session()
+    try:
+        assert scene.kinect.slots[0].armature == mine and scene.kinect.replay_loop
+        assert [o.name for o in scene.objects if o.type == "ARMATURE"] == ["Mine"]  # no second character
+        rest = np.array([tuple(pb.rotation_quaternion) for pb in mine.pose.bones])
+        for _ in range(30):
+            session.tick()
+            time.sleep(1 / 30)
+        now = np.array([tuple(pb.rotation_quaternion) for pb in mine.pose.bones])
+        assert np.abs(now - rest).max() > 1e-3
+    finally:
+        live.stop_active("test over")
+    _clean_scene()
+    scene = bpy.context.scene
+    assert bpy.ops.kinect.try_sample() == {"FINISHED"}
+    live.stop_active("test over")
+    assert [o.type for o in scene.objects if o.type == "ARMATURE"] == ["ARMATURE"]
+    assert scene.kinect.slots[0].armature.name.startswith("Mannequin")
+
+
+def test_retraining_uses_the_bundled_samples(tmp_path):
+    features, labels = teach.bundled_samples()
+    bundled = set(actions_model.bundled_labels())
+    assert set(labels.tolist()) == bundled and len(features) > 100
+    model = teach.train_model(None, tmp_path / "m.npz", include_bundled=True)
+    assert set(map(str, model.classes)) == bundled
+    with pytest.raises(Exception, match="nothing to train on"):
+        teach.train_model(None, tmp_path / "n.npz", include_bundled=False)
+
+
+def test_missing_bundled_samples_say_so(tmp_path, monkeypatch):
+    monkeypatch.setattr(teach, "BUNDLED_SAMPLES", tmp_path / "gone.npz")
+    with pytest.raises(ConfigError, match="not installed"):
+        teach.train_model(None, tmp_path / "m.npz", include_bundled=True)
+
+
+def test_every_bundled_reference_has_its_trainer_motion():
+    assert trainer_exercises() == sorted(bundled_references())

@@ -218,7 +218,7 @@ def test_start_without_armature_or_take_is_refused(scene):
         bpy.ops.kinect.start_capture()
     settings.slots[0].armature = settings.slots[1].armature
     settings.replay_path = ""
-    with pytest.raises(RuntimeError, match="choose a take"):
+    with pytest.raises(RuntimeError, match="no take to replay.*Try the Sample"):
         bpy.ops.kinect.start_capture()
     assert live.active_session() is None
 

@@ -121,9 +121,9 @@ def section_ablation(ctx: EvalContext) -> SectionResult:
         import bpy  # noqa: F401
     except ImportError:
         return SectionResult("", skipped="needs the bpy module (run with a bpy venv: make eval)")
-    import sys
-
     from ..blender.rig.rest import rest_data
+    from ..errors import ConfigError
+    from . import from_checkout
     from ..core.retarget import bind_preset
     from ..io.bvh import simulate_bvh
     from ..io import read_take

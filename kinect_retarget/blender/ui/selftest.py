@@ -93,14 +93,17 @@ class _Run:
                     data.remove(block)
                 except (ReferenceError, RuntimeError):
                     pass
-        s = self.scene
-        s.frame_start, s.frame_end, _, s.render.fps, s.render.fps_base = self.saved
-        s.frame_set(self.saved[2])
-        view_layer = bpy.context.view_layer
-        for o in view_layer.objects:
-            o.select_set(o in self.selected)
-        view_layer.objects.active = self.active
         shutil.rmtree(self.tmp, ignore_errors=True)
+        try:  # the scene and the selection as they were (unless a file load replaced them meanwhile)
+            s = self.scene
+            s.frame_start, s.frame_end, _, s.render.fps, s.render.fps_base = self.saved
+            s.frame_set(self.saved[2])
+            view_layer = bpy.context.view_layer
+            for o in view_layer.objects:
+                o.select_set(o in self.selected)
+            view_layer.objects.active = self.active
+        except ReferenceError:
+            pass
 
 
 def _step_reader_and_capture(run: _Run) -> Iterator[None]:

@@ -52,6 +52,7 @@ import numpy as np
 
 from .errors import ConfigError
 from .io import jsonsafe, read_take
+from .reader.client import PACKAGE_DIR
 
 STAMP = ".batch.json"
 TMP_PREFIX = ".tmp-"
@@ -358,7 +359,7 @@ _SPAWNER = ThreadPoolExecutor(max_workers=1, thread_name_prefix="kr-spawn")
 def _spawn(cmd: list[str], **kw) -> subprocess.Popen:
     env = dict(os.environ)
     # The interpreter and the package of *this* process: on a Dask worker, the worker's own installation.
-    package_parent = str(Path(__file__).resolve().parents[1])
+    package_parent = str(PACKAGE_DIR.parent)
     env["PYTHONPATH"] = os.pathsep.join(p for p in (package_parent, env.get("PYTHONPATH")) if p)
     preexec = _child_setup if sys.platform.startswith("linux") else None
     return _SPAWNER.submit(subprocess.Popen, cmd, env=env, preexec_fn=preexec, text=True, **kw).result()

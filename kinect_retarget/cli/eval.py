@@ -36,8 +36,8 @@ from ..io.bvh import bvh_to_take
 from ..io.keraal import read_keraal_kinect, read_keraal_vicon
 from ..io.labanotation import read_labanotation_csv
 
-REPO = Path(__file__).resolve().parents[2]
-SAMPLES = REPO / "samples"
+SAMPLES = Path("samples")
+"""The repository's samples, relative to the working directory: ``eval`` runs in the repository root."""
 
 SECTION_MODULES = ("kinect_retarget.cli.eval_ablation", "kinect_retarget.cli.eval_root", "kinect_retarget.cli.eval_chest_yaw")
 """Modules that register more sections (the IK ablation); skipped when not written yet."""

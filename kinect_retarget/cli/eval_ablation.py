@@ -29,10 +29,12 @@ from ..core.pipeline import PerformerPipeline, PipelineSettings
 from ..core.retarget import bind_preset, forward_kinematics
 from ..core.simulator import truth_yaw_offset
 from ..core.skeleton import J
+from ..errors import ConfigError
 from ..evaluation import coach_eval
 from ..io import read_take
 from ..io.bvh import simulate_bvh
 from ..io.manifest import build_dataset, read_manifest
+from . import from_checkout
 from .classify import cross_validate
 from .eval import EvalContext, SectionResult, register_section
 
@@ -131,15 +133,11 @@ def section_ablation(ctx: EvalContext) -> SectionResult:
         import bpy  # noqa: F401
     except ImportError:
         return SectionResult("", skipped="needs the bpy module (run with a bpy venv: make eval)")
-
     from ..blender.rig.rest import rest_data
 
-    repo = ctx.samples.parent
-    if str(repo) not in sys.path:
-        sys.path.insert(0, str(repo))
-    try:
-        from test_blend.make_fixtures import make_fixture
-    except ImportError:
+    try:  # the repository's test rigs: importable when eval runs in the repository root
+        make_fixture = from_checkout("test_blend.make_fixtures").make_fixture
+    except ConfigError:
         return SectionResult("", skipped="test_blend/ (the fixture rigs) is not importable")
     bpy.ops.wm.read_factory_settings(use_empty=True)
     obj = make_fixture("mixamo", with_mesh=False)

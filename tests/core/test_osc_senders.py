@@ -24,6 +24,10 @@ WITH_FRAME_END = {"nimate", "osceleton", "osceleton_mm", "osceleton_midas", "osc
                   "osceleton_kinectsdk2", "kinectv2osc", "nuitrack"}
 
 
+NO_RATE_CAP = ["--max-fps", "0"]
+"""The tests send in lockstep, faster than real time: the reader's output-rate cap would merge frames."""
+
+
 def _stats(client: ReaderClient, tag: str) -> dict:
     client.send("stats", id=tag)
     assert client.wait_for(lambda c: any(e.get("id") == tag for e in c._events), timeout=20)
@@ -99,7 +103,7 @@ def take():
 def test_sender_through_reader_with_auto(fixture, take):
     datagrams, table = SENDERS[fixture](take.frames)
     profile = PROFILE_OF.get(fixture, fixture)
-    args = ["--source", "osc", "--port", "0", "--frame-gap", "0.5"]
+    args = ["--source", "osc", "--port", "0", "--frame-gap", "0.5"] + NO_RATE_CAP
     with ReaderClient(args) as client:
         assert client.wait_status("running", timeout=30), client.stats()
         send_lockstep(client, datagrams, explicit_end=fixture in WITH_FRAME_END)
@@ -122,7 +126,7 @@ def test_sender_through_reader_with_its_profile_named(fixture, take):
     datagrams, table = SENDERS[fixture](frames)
     profile = PROFILE_OF.get(fixture, fixture)
     args = ["--source", "osc", "--osc-format", profile, "--joint-set", "kinect_v2", "--port", "0",
-            "--frame-gap", "0.5"]
+            "--frame-gap", "0.5"] + NO_RATE_CAP
     with ReaderClient(args) as client:
         assert client.wait_status("running", timeout=30), client.stats()
         send_lockstep(client, datagrams, explicit_end=fixture in WITH_FRAME_END)
@@ -136,7 +140,8 @@ def test_sender_through_reader_with_its_profile_named(fixture, take):
 def test_sender_profiles_explicit_native_joint_sets(take):
     """An explicit profile announces itself in hello and maps onto the sender's own joint set."""
     datagrams, _ = SENDERS["osceleton_kinectsdk"](take.frames[:20])
-    args = ["--source", "osc", "--osc-format", "osceleton_kinectsdk", "--port", "0", "--frame-gap", "0.5"]
+    args = ["--source", "osc", "--osc-format", "osceleton_kinectsdk", "--port", "0",
+            "--frame-gap", "0.5"] + NO_RATE_CAP
     with ReaderClient(args) as client:
         assert client.wait_status("running", timeout=30)
         send_lockstep(client, datagrams)
@@ -223,7 +228,7 @@ def test_ten_seconds_of_sender_with_ten_thousand_broken_datagrams(fixture):
     per_frame[-1] = 0  # and the last frame's end proves the reader has read everything before it
     per_frame[1] += 10000 - sum(per_frame)
     broken = [[broken_datagrams(rng, flat, address, nan_message) for _ in range(n)] for n in per_frame]
-    args = ["--source", "osc", "--port", "0", "--frame-gap", "0.5"]
+    args = ["--source", "osc", "--port", "0", "--frame-gap", "0.5"] + NO_RATE_CAP
     with ReaderClient(args) as client:
         assert client.wait_status("running", timeout=30)
         sent = send_lockstep(client, datagrams, between=lambda k: broken[k])

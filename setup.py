@@ -1,14 +1,13 @@
-"""Package layout for ``pip install .`` (metadata in pyproject.toml): the package plus the bundled presets.
+"""Package layout for ``pip install .`` (metadata in pyproject.toml): the package and the data it reads at run time.
 
-``presets/`` lives beside the package in the repository and is installed as
-``kinect_retarget/presets`` (where ``core.presets`` looks when there is no
-repository around it), as the extension build stages it.
+The presets, the bundled models and references, and ``data/`` (sample take, trainer motions, action-sample
+features, the mannequin) live inside the package folder, as the extension zip carries them.
 """
 
 from setuptools import find_packages, setup
 
 setup(
-    packages=find_packages(include=["kinect_retarget", "kinect_retarget.*"]) + ["kinect_retarget.presets"],
-    package_dir={"kinect_retarget.presets": "presets"},
-    package_data={"kinect_retarget.presets": ["*.json"], "kinect_retarget.models": ["*.npz", "references/*.npz"]},
+    packages=find_packages(include=["kinect_retarget", "kinect_retarget.*"]),
+    package_data={"kinect_retarget": ["presets/*.json", "models/*.npz", "models/references/*.npz",
+                                      "data/*.npz", "data/*.krec", "data/*.blend", "data/trainers/*.krec"]},
 )

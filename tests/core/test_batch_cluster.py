@@ -26,7 +26,7 @@ from tests.conftest import REPO, SAMPLES
 pytest.importorskip("bpy")
 distributed = pytest.importorskip("distributed")
 RIG = REPO / "test_blend" / "mixamo.blend"
-SOURCES = ("pyproject.toml", "setup.py", "README.md", "LICENSE", "kinect_retarget", "presets")
+SOURCES = ("pyproject.toml", "setup.py", "README.md", "LICENSE", "kinect_retarget")
 
 
 def _clean_env() -> dict:

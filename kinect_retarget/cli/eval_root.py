@@ -14,7 +14,6 @@ one to add takes (fault-injected simulator takes, say) and they get rows like ev
 from __future__ import annotations
 
 import hashlib
-import sys
 import tempfile
 from pathlib import Path
 from typing import Callable
@@ -25,6 +24,8 @@ from ..core.retarget import forward_kinematics
 from ..core.rootbounds import RigFrame, check_root
 from ..core.skeleton import J
 from ..io import read_take
+from ..errors import ConfigError
+from . import from_checkout
 from .eval import EvalContext, SectionResult, register_section
 
 TAKE_SUFFIXES = (".txt", ".csv", ".skeleton", ".bvh", ".krec")
@@ -85,8 +86,9 @@ def root_rigs(ctx: EvalContext, work: Path) -> list[tuple[str, Path]]:
     """``(label, .blend)`` of every rig of the table, built into ``work`` (reused when already there)."""
     import bpy
 
-    from test_blend.make_fixtures import make_fixture
-    from test_blend.variants import VARIANTS, build_variant
+    make_fixture = from_checkout("test_blend.make_fixtures").make_fixture
+    variants = from_checkout("test_blend.variants")
+    VARIANTS, build_variant = variants.VARIANTS, variants.build_variant
 
     work.mkdir(parents=True, exist_ok=True)
     rigs = []
@@ -202,12 +204,9 @@ def section_root_bounds(ctx: EvalContext) -> SectionResult:
         import bpy  # noqa: F401
     except ImportError:
         return SectionResult("", skipped="needs the bpy module (run with a bpy venv: make eval)")
-    repo = ctx.samples.parent
-    if str(repo) not in sys.path:
-        sys.path.insert(0, str(repo))
-    try:
-        import test_blend.variants  # noqa: F401
-    except ImportError:
+    try:  # the repository's test rigs: importable when eval runs in the repository root
+        from_checkout("test_blend.variants")
+    except ConfigError:
         return SectionResult("", skipped="test_blend/ (the fixture rigs) is not importable")
     work = (ctx.out / "root_rigs") if ctx.out is not None else Path(tempfile.mkdtemp(prefix="kr_root_rigs_"))
     rigs = root_rigs(ctx, work)

@@ -379,8 +379,8 @@ def record_ik_inputs(ik: IKRig, writer: PoseWriter, result) -> tuple[dict, dict,
     frames: list[tuple] = []
     place = ik.apply
 
-    def apply_and_record(targets) -> None:
-        place(targets)
+    def apply_and_record(targets, bases=None) -> None:
+        place(targets, bases)
         frames.append((recorder.quats, recorder.root, [con.influence for _, con in constraints],
                        {o.name: tuple(o.location) + tuple(o.rotation_quaternion) for _, con in constraints
                         for o in (con.target, getattr(con, "pole_target", None)) if o is not None},

@@ -204,6 +204,7 @@ def test_an_unexpected_exception_stops_capture_with_one_sentence_and_keeps_the_t
         raise KeyError("injected")
 
     monkeypatch.setattr(session.binder, "update", broken)
+    assert session.client.wait_for(lambda c: c.pending > 0, timeout=20)  # the next tick has frames to bind
     with pytest.raises(live.CaptureError) as info:
         session.tick()
     sentence = str(info.value)

@@ -23,6 +23,7 @@ import numpy as np
 from ..core import presets as presets_mod
 from ..core.coords import CameraPose, default_pose, estimate_pose_from_feet, pose_from_floor
 from ..core.pipeline import PerformerPipeline, PipelineSettings, TakeResult
+from ..core.plausibility import untangle_ids
 from ..core.retarget import bind
 from ..core.skeleton import CANONICAL, Take
 from ..errors import ConfigError, RigError
@@ -148,7 +149,8 @@ def copy_rig(obj: bpy.types.Object, suffix: str) -> bpy.types.Object:
 
 @dataclass
 class BakeSummary:
-    """What a bake did: the preset and prefix used, performers and frames, files written."""
+    """What a bake did: the preset and prefix used, performers and frames, files written; ``warnings``
+    includes one line per performer whose measurement or plausibility gate had something to say."""
 
     preset: str
     prefix: str
@@ -157,6 +159,8 @@ class BakeSummary:
     frames: int
     outputs: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+    sigmas: list[float] = field(default_factory=list)
+    """Per performer the root motion's σ (character ÷ performer hip height), NaN without root motion."""
 
 
 def bake(input_path, rig_path, *, out, armature: str | None = None, preset: str = "auto", use_filter: bool = True,
@@ -185,13 +189,24 @@ def bake(input_path, rig_path, *, out, armature: str | None = None, preset: str 
                                 swaps_when_back_facing=take.header.swaps)
     times = np.array([f.t for f in take.frames], dtype=np.float64)
     results: list[TakeResult] = []
+    messages: list[str] = []  # measurement and plausibility notes, one line per performer
+    sigmas: list[float] = []
     origin = None
-    for body_id in bodies:
-        _, p, s = take.arrays(body_id)
+    arrays = [take.arrays(body_id)[1:] for body_id in bodies]
+    if len(arrays) > 1:  # tracking ids that jumped between people go back to their performer
+        pos, sts, swaps = untangle_ids(np.stack([a[0] for a in arrays]), np.stack([a[1] for a in arrays]))
+        arrays = list(zip(pos, sts))
+        if swaps:
+            report(f"warning: tracking ids swapped between performers {swaps} time(s); followed each body instead")
+    for body_id, (p, s) in zip(bodies, arrays):
         pipe = PerformerPipeline(rig, settings, camera=camera)
         res = pipe.run(times, p, s, origin=origin)
         if pipe.root is not None and origin is None:
             origin = pipe.root.origin  # later performers keep their distance from the first
+        if pipe.message:
+            report(f"body {body_id}: {pipe.message}")
+            messages.append(f"body {body_id}: {pipe.message}")
+        sigmas.append(float(pipe.root.sigma) if pipe.root is not None else float("nan"))
         results.append(res)
     root_name = None
     if use_root and chosen.root_bone:
@@ -217,7 +232,7 @@ def bake(input_path, rig_path, *, out, armature: str | None = None, preset: str 
         bake_fk(target, frames, res.quats, res.root_location, rest.bone_names, bones=keyed,
                 root_bone=root_name, action_name=f"{target.name}_{bodies[k]}_kinect")
     summary = BakeSummary(chosen.name, match.prefix, [r.name for r in rigs], bodies, len(times),
-                          warnings=list(rig.warnings))
+                          warnings=list(rig.warnings) + messages, sigmas=sigmas)
     if dump is not None:
         _write_dump(dump, times, frames, rigs, results)
         summary.outputs.append(str(dump))

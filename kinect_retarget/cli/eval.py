@@ -29,8 +29,8 @@ from ..errors import ConfigError, FormatError
 REPO = Path(__file__).resolve().parents[2]
 SAMPLES = REPO / "samples"
 
-SECTION_MODULES = ("kinect_retarget.cli.eval_ablation",)
-"""Modules that register more sections (the IK ablation); skipped when not written yet."""
+SECTION_MODULES = ("kinect_retarget.cli.eval_ablation", "kinect_retarget.cli.eval_root")
+"""Modules that register more sections (the IK ablation, root motion under faults); skipped when not written yet."""
 
 SIM_CLIPS = ("bvh/scaled_131_03.bvh", "bvh/CMU_13_29.bvh")
 SIM_CAMERA_YAWS = (0.0, 45.0, 90.0)

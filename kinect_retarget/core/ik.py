@@ -130,6 +130,13 @@ class IKSettings:
     # On the simulated Kinect (docs/USER_GUIDE.md, calibration) the measured segments follow the true
     # reach better: they shrink with the limb when the sensor foreshortens it side-on.
     reach_from_calibration: bool = False
+    # Bounds on the root-height correction (lift when legs cannot fold, lower when a planted foot is
+    # out of reach): at most this fraction of the character's leg length either way, changing by at most
+    # this many leg lengths per second; never farther from a planted foot than the leg reaches, never
+    # below a full crouch unless the captured hips already are (docs/EVALUATION.md "Root motion under
+    # tracking faults").
+    max_root_correction: float = 0.35
+    max_root_speed: float = 1.5
 
 
 @dataclass
@@ -488,6 +495,7 @@ class IKTargets:
     def reset(self) -> None:
         self._t: float | None = None
         self.root_lift = 0.0
+        self._prev_lift: float | None = None
         self.leg_lift = {"leg.L": 0.0, "leg.R": 0.0}
         self.contacts = {c: FootContact(self.s) for c in ("leg.L", "leg.R")}
         self._locks: dict[str, np.ndarray | None] = {"leg.L": None, "leg.R": None}
@@ -624,6 +632,7 @@ class IKTargets:
         lift = None
         raises: list[float] = []
         lowers: list[float] = []
+        legs_seen: list[tuple] = []
         # Legs first: where the planted feet are decides how low the hips may go.
         for chain in ("leg.L", "leg.R", "spine", "arm.L", "arm.R"):
             if chain == "spine" and self.root_lift != 0.0:
@@ -647,8 +656,10 @@ class IKTargets:
                 raises.append(_lift_needed(bases[chain], tgt.target, self.lengths[chain]))
                 if tgt.locked:
                     lowers.append(_drop_needed(bases[chain], tgt.target, self.lengths[chain]))
+                legs_seen.append((bases[chain], tgt.target.copy(), self.lengths[chain], tgt.locked))
                 # Hips too low for a planted foot: lift; too high to reach it: lower (root height from contact).
-                self.root_lift = max(raises) if max(raises) > 0.0 else min(lowers, default=0.0)
+                wanted = max(raises) if max(raises) > 0.0 else min(lowers, default=0.0)
+                self.root_lift = self._bounded_lift(wanted, legs_seen, dt, floor_z, ankle_height)
             if finish and chain.startswith("arm") and char_spine is not None:
                 radius = self.s.torso_radius * self.scale
                 tgt.target = push_out_of_capsule(tgt.target, char_spine[0], char_spine[1], radius)
@@ -663,7 +674,34 @@ class IKTargets:
             for side, state in zip(("left", "right"), hands):
                 if state in CURL:
                     self.curl[side].toward(CURL[state], dt, self.s.curl_time_s)
+        self._prev_lift = self.root_lift if legs_seen else None
         return out
+
+    def _bounded_lift(self, wanted: float, legs: list[tuple], dt: float, floor_z: float, ankle_height: float) -> float:
+        """The root-height correction ``wanted`` (m) within its bounds (``IKSettings.max_root_*``).
+
+        ``legs``: ``(hip base, foot target, (upper, lower), locked)`` of the legs seen so far this frame.
+        In order: at most ``max_root_correction`` leg lengths; at most ``max_root_speed`` leg lengths per
+        second from the last frame's; no higher than a planted foot's leg reaches; no lower than a full
+        crouch above the floor unless the uncorrected hips already are that low (lying down).
+        """
+        leg = max(sum(lengths) for _h, _f, lengths, _l in legs)
+        cap = self.s.max_root_correction * leg
+        lift = min(max(wanted, -cap), cap)
+        if self._prev_lift is not None and dt > 0.0:
+            step = self.s.max_root_speed * leg * dt
+            lift = min(max(lift, self._prev_lift - step), self._prev_lift + step)
+        for hip, foot, lengths, locked in legs:
+            if not locked:
+                continue
+            full = 0.995 * (lengths[0] + lengths[1])
+            h = _norm((hip - foot)[:2])
+            if h < full:
+                lift = min(lift, foot[2] + math.sqrt(full * full - h * h) - hip[2])
+        for hip, _foot, lengths, _locked in legs:
+            crouch = floor_z + ankle_height + min_reach(lengths)
+            lift = max(lift, min(0.0, crouch - hip[2]))
+        return float(lift)
 
     # ------------------------------------------------------------ pieces
 

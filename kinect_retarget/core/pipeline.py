@@ -28,8 +28,9 @@ import numpy as np
 
 from ..errors import ConfigError
 from .coords import CameraPose
+from .plausibility import PlausibilityGate
 from .retarget import RetargetRig, retarget_frames
-from .rootmotion import RootMotion, RootMotionSettings, root_rig_for
+from .rootmotion import FloorGuard, RootMotion, RootMotionSettings, root_rig_for
 from .skeleton import J, NUM_JOINTS, TRACKED
 from .smoothing import make_smoother
 from .turning import TurningFilter, TurningSettings
@@ -60,6 +61,9 @@ class PipelineSettings:
     set from the source); ``smoothing``: ``"none"``, ``"holt"`` or ``"one_euro"`` with
     ``smoothing_params``; ``use_root``: write root motion; ``missing``: ``"hold"`` or
     ``"rest"`` for bones whose joints are lost; ``min_state``: the lowest joint state used.
+    ``plausibility``: the per-frame plausibility gate (``core.plausibility``) holds implausible joints
+    before anything uses them (malformed bodies are rejected whether or not it is on).
+    ``floor_guard``: lift the root where the FK pose would put a foot under the floor (``core.rootmotion.FloorGuard``).
     ``turning_on_smoothed``: feed the turning filter the smoothed body (SPEC §2's drawing) instead
     of the unsmoothed relabelled one (the default: the smoother's lag cannot delay the yaw, which
     is 2-4x more accurate on the simulated turning takes; the price is a slightly noisier root on
@@ -77,6 +81,8 @@ class PipelineSettings:
     swaps_when_back_facing: bool = True
     calibration_frames: int = 30
     turning_on_smoothed: bool = False
+    plausibility: bool = True
+    floor_guard: bool = True
 
 
 @dataclass
@@ -85,7 +91,8 @@ class FrameResult:
     without root motion), ``yaw_deg`` the facing given to the root, ``joints (25, 3)`` and
     ``states (25,)`` the canonical body in Blender world before smoothing/filtering;
     ``filtered_joints``/``filtered_states`` after relabel and smoothing, and
-    ``yaw_correction_deg`` the turn into character space (what IK targets use)."""
+    ``yaw_correction_deg`` the turn into character space (what IK targets use); ``rejected``: why
+    the body was malformed (it was treated as absent), else None."""
 
     quats: np.ndarray
     root_location: np.ndarray | None
@@ -95,6 +102,7 @@ class FrameResult:
     filtered_joints: np.ndarray | None = None
     filtered_states: np.ndarray | None = None
     yaw_correction_deg: float = 0.0
+    rejected: str | None = None
 
 
 @dataclass
@@ -119,7 +127,13 @@ class TakeResult:
 
 
 class PerformerPipeline:
-    """One performer on one rig. ``camera``: camera → world (None: input already in Blender world)."""
+    """One performer on one rig. ``camera``: camera → world (None: input already in Blender world).
+
+    Every frame goes camera → world → plausibility gate (``core.plausibility``: malformed bodies
+    become absent, implausible joints are held) → the stages below. ``message`` is one line for
+    the sidebar and the bake log: the performer measurement when its evidence disagreed, and what
+    the gate held or rejected ('' when there is nothing to say).
+    """
 
     def __init__(self, rig: RetargetRig, settings: PipelineSettings | None = None, *,
                  camera: CameraPose | None = None):
@@ -130,6 +144,7 @@ class PerformerPipeline:
         self.camera = camera
         root_rig = root_rig_for(rig) if self.settings.use_root else None
         self.root = None if root_rig is None else RootMotion(root_rig, self.settings.root)
+        self.floor = None if root_rig is None or not self.settings.floor_guard else FloorGuard(rig, root_rig)
         self.reset()
 
     # ------------------------------------------------------------ stages
@@ -144,13 +159,30 @@ class PerformerPipeline:
         self._last_basis: np.ndarray | None = None
         self._calib: list[tuple[np.ndarray, np.ndarray]] = []
         self._raw_unwrapped: float | None = None
+        self.gate = PlausibilityGate(enabled=s.plausibility)
         if self.root is not None:
             self.root.origin = None
             self.root._last = None
+            self.root.measurement = None
+
+    @property
+    def message(self) -> str:
+        """One line for the user: measurement disagreements and the gate's holds ('' when none)."""
+        parts = [] if self.root is None else [self.root.message]
+        parts.append(self.gate.summary())
+        return "; ".join(p for p in parts if p)
+
+    def gate_frame(self, t: float, world: np.ndarray, wst: np.ndarray) -> tuple[np.ndarray, np.ndarray, str | None]:
+        """The plausibility gate on one world frame: ``(positions, states, rejected reason or None)``."""
+        res = self.gate.update(t, world, wst)
+        return res.positions, res.states, res.rejected
 
     def to_world(self, positions: np.ndarray, states: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
         """Canonical camera-space body ``(..., 25, 3)`` to Blender world (identity without a camera)."""
-        p = np.asarray(positions, dtype=np.float64)
+        try:
+            p = np.asarray(positions, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ConfigError("pipeline: joint positions are not numbers") from None
         st = (np.where(np.isfinite(p).all(-1), TRACKED, 0).astype(np.int8) if states is None
               else np.asarray(states, dtype=np.int8))
         if p.shape[-2:] != (NUM_JOINTS, 3):
@@ -188,9 +220,14 @@ class PerformerPipeline:
 
     # ------------------------------------------------------------ live
     def step(self, t: float, positions: np.ndarray, states: np.ndarray | None = None) -> FrameResult:
-        """One frame ``positions (25, 3)`` (the take's space), ``states (25,)`` → the pose."""
-        world, wst = self.to_world(positions, states)
-        p, st, yaw, corr = self._filter_one(float(t), world, wst)
+        """One frame ``positions (25, 3)`` (the take's space), ``states (25,)`` → the pose.
+
+        A malformed body (``core.plausibility.malformed_reason``) never reaches the maths: it is
+        handled as an absent body (the pose holds) and ``FrameResult.rejected`` says why."""
+        world, wst, rejected = self._world_or_absent(positions, states)
+        g, gst, reason = self.gate_frame(float(t), world, wst)
+        rejected = rejected or reason
+        p, st, yaw, corr = self._filter_one(float(t), g, gst)
         res = retarget_frames(self.rig, p[None, None], st[None, None], yaw_correction=np.radians([[corr]]),
                               missing=self.settings.missing, min_state=self.settings.min_state,
                               initial=self._last_basis)
@@ -198,7 +235,30 @@ class PerformerPipeline:
         loc = None
         if self.root is not None:
             loc = self._root_live(p, st)
-        return FrameResult(res.local[0, 0], loc, yaw, world, wst, p, st, corr)
+            if self.floor is not None:
+                loc = self.floor.lift(res.local[0, :1], loc[None])[0]
+        return FrameResult(res.local[0, 0], loc, yaw, world, wst, p, st, corr, rejected)
+
+    def _world_or_absent(self, positions, states) -> tuple[np.ndarray, np.ndarray, str | None]:
+        """``to_world`` for one frame, or an absent body and the reason when the input is malformed."""
+        from .plausibility import malformed_reason
+
+        if states is None:
+            try:
+                states = np.isfinite(np.asarray(positions, dtype=np.float64)).all(-1).astype(np.int8) * TRACKED
+            except (TypeError, ValueError):
+                states = None
+        reason = malformed_reason(positions, states)
+        if reason is None:
+            try:
+                world, wst = self.to_world(positions, states)
+            except (ConfigError, ValueError, TypeError) as e:
+                reason = str(e)
+        if reason is not None:
+            self.gate.rejected += 1
+            self.gate.last_rejection = reason
+            return np.full((NUM_JOINTS, 3), np.nan), np.zeros(NUM_JOINTS, dtype=np.int8), reason
+        return world, wst, None
 
     def _root_live(self, p: np.ndarray, st: np.ndarray) -> np.ndarray:
         s = self.settings
@@ -238,13 +298,16 @@ class PerformerPipeline:
         yaw = np.zeros(F)
         corr = np.zeros(F)
         for i in range(F):
-            filt[i], fst[i], yaw[i], corr[i] = self._filter_one(t[i], world[i], wst[i])
+            g, gst, _ = self.gate_frame(t[i], world[i], wst[i])
+            filt[i], fst[i], yaw[i], corr[i] = self._filter_one(t[i], g, gst)
         res = retarget_frames(self.rig, filt[None], fst[None], yaw_correction=np.radians(corr)[None],
                               missing=self.settings.missing, min_state=self.settings.min_state)
         loc = None
         if self.root is not None:
             self.root.calibrate(filt, fst, origin=origin)
             loc = self.root.locations(filt, fst)
+            if self.floor is not None:
+                loc = self.floor.lift(res.local[0], loc)
         return TakeResult(t, res.local[0], loc, yaw, world, wst, res.valid[0], corr, filt, fst)
 
 
@@ -260,9 +323,10 @@ def process_many(pipelines: Sequence[PerformerPipeline], t: float, positions: np
         raise ConfigError(f"process_many: {len(pipelines)} pipelines for {len(positions)} bodies")
     prepared = []
     for k, pl in enumerate(pipelines):
-        world, wst = pl.to_world(positions[k], None if states is None else states[k])
-        p, st, yaw, corr = pl._filter_one(float(t), world, wst)
-        prepared.append((world, wst, p, st, yaw, corr))
+        world, wst, rejected = pl._world_or_absent(positions[k], None if states is None else states[k])
+        g, gst, reason = pl.gate_frame(float(t), world, wst)
+        p, st, yaw, corr = pl._filter_one(float(t), g, gst)
+        prepared.append((world, wst, p, st, yaw, corr, rejected or reason))
     results: list[FrameResult | None] = [None] * len(pipelines)
     groups: dict[int, list[int]] = {}
     for k, pl in enumerate(pipelines):
@@ -280,9 +344,11 @@ def process_many(pipelines: Sequence[PerformerPipeline], t: float, positions: np
         for row, k in enumerate(members):
             pl = pipelines[k]
             pl._last_basis = res.local[row:row + 1, 0][:, rig.mapped]
-            world, wst, p, st, yaw, corr_k = prepared[k]
+            world, wst, p, st, yaw, corr_k, rejected = prepared[k]
             loc = pl._root_live(p, st) if pl.root is not None else None
-            results[k] = FrameResult(res.local[row, 0], loc, yaw, world, wst, p, st, corr_k)
+            if loc is not None and pl.floor is not None:
+                loc = pl.floor.lift(res.local[row:row + 1, 0], loc[None])[0]
+            results[k] = FrameResult(res.local[row, 0], loc, yaw, world, wst, p, st, corr_k, rejected)
     return results  # type: ignore[return-value]
 
 

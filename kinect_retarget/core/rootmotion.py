@@ -19,12 +19,24 @@ import numpy as np
 
 from ..errors import ConfigError, RigError
 from .rig import RestData
-from .skeleton import J, NUM_JOINTS
+from .skeleton import J, NUM_JOINTS, TRACKED
 
 PELVIS = J["SpineBase"]
 ANKLES = (J["AnkleLeft"], J["AnkleRight"])
 DEFAULT_ANKLE_HEIGHT = 0.08
 """Standing ankle-joint height above the floor (metres) assumed until a performer is measured."""
+HIP_HEIGHT_RANGE = (0.45, 1.3)
+"""Performer hip heights (pelvis above the ankles, metres) root motion accepts: a small child to a very
+tall adult. σ is therefore always within character hip height ÷ 1.3 … ÷ 0.45 (docs/EVALUATION.md
+"Root motion under tracking faults"); a measurement outside is replaced by the most plausible evidence."""
+DEFAULT_HIP_HEIGHT = 0.85
+"""Assumed when no evidence is plausible (an adult's Kinect pelvis above the ankles)."""
+ANKLE_Z_RANGE = (-0.1, 0.25)
+"""Standing ankle heights above the world floor (z = 0) that are believable."""
+AGREE = 0.15
+"""Two hip-height estimates agree within this fraction of the larger."""
+STRAIGHT = 0.95
+"""A leg is straight when hip→ankle is at least this fraction of thigh + shin, and near vertical."""
 
 
 @dataclass(frozen=True)
@@ -92,6 +104,85 @@ class RootRig:
                    rest.object_matrix.copy())
 
 
+class FloorGuard:
+    """Keeps a rig's feet out of the floor in FK: lifts the root bone when a foot or toe would go under it.
+
+    The floor is the lowest rest point of the rig (heads and tails, world). ``lift(quats (F, B, 4),
+    locations (F, 3))`` returns the root locations raised (in the root bone's rest frame, armature
+    units) by however much the lowest point of the preset's foot bones and their children went
+    under the floor, frame by frame (numpy FK of the bones from the root down to the feet only).
+    """
+
+    def __init__(self, retarget_rig, root: RootRig):
+        rest = retarget_rig.rest
+        self.rest = rest
+        self.root = root
+        names = rest.bone_names
+        feet = [names.index(retarget_rig.bone_map.get(b, b)) for b in retarget_rig.preset.foot_bones.values()
+                if retarget_rig.bone_map.get(b, b) in names]
+        below = [b for b in range(len(names)) if any(_descends(rest.parents, b, f) for f in feet)]
+        self.points = np.array(sorted(set(below)), dtype=np.intp)
+        chain = set()
+        for b in self.points:
+            while b >= 0:
+                chain.add(int(b))
+                b = int(rest.parents[b])
+        self.chain = np.array(sorted(chain), dtype=np.intp)
+        heads = rest.world_heads()
+        tails = np.c_[rest.tails, np.ones(len(rest.tails))] @ rest.object_matrix.T
+        self.floor_z = float(min(heads[:, 2].min(), tails[:, 2].min()))
+        self.length = np.linalg.norm(rest.tails - rest.heads, axis=-1)
+        m = rest.object_matrix[:3, :3] @ root.rest_matrix[:3, :3]
+        self.lift_vector = np.linalg.solve(m, np.array([0.0, 0.0, 1.0]))
+        inv = np.linalg.inv(rest.rest_matrices)
+        self._rel = np.array([rest.rest_matrices[b] if rest.parents[b] < 0 else inv[rest.parents[b]] @ rest.rest_matrices[b]
+                              for b in range(len(names))])
+
+    def lowest(self, quats: np.ndarray, locations: np.ndarray) -> np.ndarray:
+        """The lowest world z ``(F,)`` of the feet and toes (heads and tails) for the pose."""
+        from .retarget import matrix_from_quat
+
+        quats = np.asarray(quats, dtype=np.float64)
+        F = len(quats)
+        pose = {}
+        ri = self.root.index
+        for b in self.chain:
+            basis = np.zeros((F, 4, 4))
+            basis[:, :3, :3] = matrix_from_quat(quats[:, b])
+            basis[:, 3, 3] = 1.0
+            if b == ri:
+                basis[:, :3, 3] = locations
+            p = int(self.rest.parents[b])
+            parent = pose[p] if p >= 0 else np.eye(4)
+            pose[b] = parent @ self._rel[b] @ basis
+        om = self.rest.object_matrix
+        low = np.full(F, np.inf)
+        for b in self.points:
+            head = pose[b][:, :3, 3]
+            tail = head + pose[b][:, :3, 1] * self.length[b]
+            for pt in (head, tail):
+                z = (pt @ om[:3, :3].T + om[:3, 3])[:, 2]
+                low = np.minimum(low, z)
+        return low
+
+    def lift(self, quats: np.ndarray, locations: np.ndarray) -> np.ndarray:
+        if not len(self.points):
+            return locations
+        loc = np.asarray(locations, dtype=np.float64)
+        ok = np.isfinite(loc).all(-1)
+        low = self.lowest(quats, np.where(ok[:, None], loc, 0.0))
+        sink = np.where(ok & np.isfinite(low), np.maximum(self.floor_z - low, 0.0), 0.0)
+        return loc + sink[:, None] * self.lift_vector
+
+
+def _descends(parents: np.ndarray, b: int, ancestor: int) -> bool:
+    while b >= 0:
+        if b == ancestor:
+            return True
+        b = int(parents[b])
+    return False
+
+
 def root_rig_for(retarget_rig) -> RootRig | None:
     """The ``RootRig`` of a ``core.retarget.RetargetRig`` (None when its preset names no root bone)."""
     preset = retarget_rig.preset
@@ -130,6 +221,135 @@ def measure_performer(joints: np.ndarray, states: np.ndarray | None = None, *, m
     return float(np.median(height)), float(np.percentile(low[ok], 10))
 
 
+@dataclass(frozen=True)
+class PerformerMeasure:
+    """The performer's hip height and standing ankle height, where they came from, and what to tell the user.
+
+    ``source``: ``"ankles"`` (median pelvis − lowest ankle, the plain measure), ``"legs"`` (pelvis −
+    ankle on straight, tracked legs), ``"bones"`` (thigh + shin),
+    ``"floor"`` (the pelvis above the world floor), ``"calibration"`` (T-pose or by hand) or
+    ``"default"``; ``evidence`` every estimate found (metres); ``message`` one line for the sidebar
+    and the bake log ('' when the evidence agreed).
+    """
+
+    hip_height: float
+    standing_ankle_z: float
+    source: str
+    evidence: dict
+    message: str = ""
+
+
+def _agree(a: float, b: float) -> bool:
+    return abs(a - b) <= AGREE * max(a, b)
+
+
+def _plausible(h: float | None) -> bool:
+    return h is not None and np.isfinite(h) and HIP_HEIGHT_RANGE[0] <= h <= HIP_HEIGHT_RANGE[1]
+
+
+def measure_hip_height(joints: np.ndarray, states: np.ndarray | None = None, *,
+                       calibration: float | None = None) -> PerformerMeasure:
+    """The performer's hip height from evidence that agrees (never raises, never near zero).
+
+    ``joints (F, 25, 3)`` Blender world (floor at z = 0), ``states (F, 25)``; ``calibration`` a hip
+    height from a T-pose or typed in (metres), used as given when plausible. Evidence:
+
+    * ``legs``: median pelvis − lowest ankle on frames where both legs are tracked, straight
+      (hip→ankle ≥ ``STRAIGHT`` × thigh + shin) and below the pelvis;
+    * ``bones``: median thigh + shin over frames with both legs tracked;
+    * ``floor``: the 80th percentile of the pelvis height over frames with an upright trunk, minus the
+      standing ankle height (a take that squats or sits still stands some of the time).
+
+    ``ankles``, else ``legs``, is used when it is plausible (``HIP_HEIGHT_RANGE``) and agrees
+    (``AGREE``) with another estimate (the two leg-based ones do not confirm each other) or none
+    other exists; otherwise the plausible estimate most others agree with (ties:
+    calibration, floor, legs, bones), else ``DEFAULT_HIP_HEIGHT``; the result is clamped to
+    ``HIP_HEIGHT_RANGE`` and ``message`` says what was done.
+    """
+    joints = np.asarray(joints, dtype=np.float64).reshape(-1, NUM_JOINTS, 3)
+    usable = np.isfinite(joints).all(-1)
+    st = None if states is None else np.asarray(states).reshape(-1, NUM_JOINTS)
+    if st is not None:
+        usable &= st >= 1
+    tracked = usable if st is None else usable & (st >= TRACKED)
+    evidence: dict[str, float] = {}
+    legs_ok = np.ones(len(joints), dtype=bool)
+    lengths = []
+    straight = np.ones(len(joints), dtype=bool)
+    for side in ("Left", "Right"):
+        h, k, a = J["Hip" + side], J["Knee" + side], J["Ankle" + side]
+        ok = tracked[:, h] & tracked[:, k] & tracked[:, a]
+        legs_ok &= ok
+        with np.errstate(invalid="ignore"):
+            thigh = np.linalg.norm(joints[:, k] - joints[:, h], axis=-1)
+            shin = np.linalg.norm(joints[:, a] - joints[:, k], axis=-1)
+            reach = joints[:, h] - joints[:, a]
+            dist = np.linalg.norm(reach, axis=-1)
+            straight &= (dist >= STRAIGHT * (thigh + shin)) & (reach[:, 2] >= 0.9 * dist)
+        lengths.append(thigh + shin)
+    legs_ok &= usable[:, PELVIS]
+    low = _lowest_ankle(joints, tracked)
+    if legs_ok.any():
+        evidence["bones"] = float(np.median((lengths[0] + lengths[1])[legs_ok] / 2.0))
+    any_low = _lowest_ankle(joints, usable)
+    seen = usable[:, PELVIS] & np.isfinite(any_low)
+    if seen.any():
+        evidence["ankles"] = float(np.median(joints[seen, PELVIS, 2] - any_low[seen]))
+    sel = legs_ok & straight & np.isfinite(low)
+    if sel.sum() >= 5:
+        evidence["legs"] = float(np.median(joints[sel, PELVIS, 2] - low[sel]))
+    ankle_rows = usable[:, PELVIS] & np.isfinite(low) & (legs_ok if legs_ok.any() else True)
+    ankle_z = float(np.percentile(low[ankle_rows], 10)) if ankle_rows.any() else DEFAULT_ANKLE_HEIGHT
+    if not ANKLE_Z_RANGE[0] <= ankle_z <= ANKLE_Z_RANGE[1]:
+        ankle_z = DEFAULT_ANKLE_HEIGHT
+    chest = J["SpineShoulder"]
+    trunk = joints[:, chest] - joints[:, PELVIS]
+    with np.errstate(invalid="ignore"):
+        upright = usable[:, PELVIS] & usable[:, chest] & (trunk[:, 2] > 0.7 * np.linalg.norm(trunk, axis=-1))
+    if upright.sum() >= 3:
+        evidence["floor"] = float(np.percentile(joints[upright, PELVIS, 2], 80)) - ankle_z
+    if calibration is not None and np.isfinite(calibration) and calibration > 0:
+        evidence["calibration"] = float(calibration)
+    said = ", ".join(f"{SOURCE_WORDS[k]} {v:.2f} m" for k, v in evidence.items())
+
+    def confirmed(name: str) -> bool:  # the two pelvis-to-ankle measures do not confirm each other
+        v = evidence.get(name)
+        others = [w for k, w in evidence.items() if k not in ("ankles", "legs") and _plausible(w)]
+        return _plausible(v) and (not others or any(_agree(v, w) for w in others))
+
+    if "calibration" in evidence and _plausible(evidence["calibration"]):
+        source = "calibration"
+    elif confirmed("ankles"):
+        source = "ankles"
+    elif confirmed("legs"):
+        source = "legs"
+    else:
+        source = "default"
+        best = -1
+        for name in ("calibration", "floor", "legs", "ankles", "bones"):
+            v = evidence.get(name)
+            if not _plausible(v):
+                continue
+            votes = sum(_agree(v, w) for k, w in evidence.items() if k != name and _plausible(w))
+            if votes > best:
+                source, best = name, votes
+    hip = evidence.get(source, DEFAULT_HIP_HEIGHT)
+    hip = float(min(max(hip, HIP_HEIGHT_RANGE[0]), HIP_HEIGHT_RANGE[1]))
+    message = ""
+    disagree = [k for k, v in evidence.items() if k != source and np.isfinite(v) and not _agree(hip, v)]
+    if source == "default":
+        message = (f"performer hip height: no plausible measurement ({said or 'no legs or pelvis seen'}); "
+                   f"assuming {hip:.2f} m")
+    elif source not in ("ankles", "legs") or disagree:
+        message = (f"performer hip height {hip:.2f} m from {SOURCE_WORDS[source]}"
+                   + (f" (disagrees: {said})" if disagree else f" ({said})"))
+    return PerformerMeasure(hip, ankle_z, source, evidence, message)
+
+
+SOURCE_WORDS = {"ankles": "pelvis above the ankles", "legs": "straight legs", "bones": "thigh + shin", "floor": "pelvis above the floor",
+                "calibration": "the calibration", "default": "the default"}
+
+
 class RootMotion:
     """Root-bone locations for one performer on one rig.
 
@@ -145,15 +365,23 @@ class RootMotion:
         self.standing_ankle_z: float = DEFAULT_ANKLE_HEIGHT
         self.origin: np.ndarray | None = None
         self._last: np.ndarray | None = None
+        self.measurement: PerformerMeasure | None = None
+
+    @property
+    def message(self) -> str:
+        """One line about the performer measurement for the sidebar and the bake log ('' when all agreed)."""
+        return "" if self.measurement is None else self.measurement.message
 
     @property
     def sigma(self) -> float:
-        """σ = character hip height / performer hip height (or the setting)."""
+        """σ = character hip height / performer hip height (or the setting); the hip height is kept
+        within ``HIP_HEIGHT_RANGE``, so σ never divides by a near-zero height."""
         if self.settings.scale is not None:
             return float(self.settings.scale)
         if self.performer_hip_height is None:
             raise ConfigError("root motion is not calibrated: call calibrate() or set the performer's hip height")
-        return self.root.hip_height / self.performer_hip_height
+        hip = min(max(float(self.performer_hip_height), HIP_HEIGHT_RANGE[0]), HIP_HEIGHT_RANGE[1])
+        return self.root.hip_height / hip
 
     def calibrate(self, joints: np.ndarray, states: np.ndarray | None = None, *,
                   origin: np.ndarray | None = None) -> None:
@@ -163,10 +391,11 @@ class RootMotion:
         first usable pelvis); several performers sharing one origin keep
         their spacing.
         """
-        hip, ankle = measure_performer(joints, states)
+        m = measure_hip_height(joints, states, calibration=self.settings.hip_height)
+        self.measurement = m
         if self.settings.hip_height is None:
-            self.performer_hip_height = hip
-        self.standing_ankle_z = ankle
+            self.performer_hip_height = m.hip_height
+        self.standing_ankle_z = m.standing_ankle_z
         if origin is not None:
             self.origin = np.asarray(origin, dtype=np.float64)
         else:
@@ -221,4 +450,5 @@ class RootMotion:
         return loc
 
 
-__all__ = ["RootMotionSettings", "RootRig", "RootMotion", "root_rig_for", "measure_performer"]
+__all__ = ["RootMotionSettings", "RootRig", "RootMotion", "FloorGuard", "root_rig_for", "measure_performer", "measure_hip_height",
+           "PerformerMeasure", "HIP_HEIGHT_RANGE"]

@@ -49,7 +49,7 @@ from __future__ import annotations
 import math
 import os
 from pathlib import Path
-from typing import Iterable
+from typing import Iterable, Sequence
 
 import numpy as np
 
@@ -415,6 +415,7 @@ def simulate_bvh(
     swap_angle_deg: float | None = None,
     fps: float = KINECT_FPS,
     scale: str | float = "auto",
+    faults: Sequence[str] = (),
 ) -> tuple[Take, dict]:
     """Read a BVH file as ground truth (``io.bvh.bvh_to_take``) and simulate a Kinect v2 viewing it.
 
@@ -425,7 +426,7 @@ def simulate_bvh(
     truth_take = bvh_to_take(bvh_path, scale=scale)
     return simulate_take(truth_take, camera_yaw_deg=camera_yaw_deg, camera_distance=camera_distance,
                          camera_height=camera_height, camera_tilt_deg=camera_tilt_deg, seed=seed, noise=noise,
-                         swap_angle_deg=swap_angle_deg, fps=fps)
+                         swap_angle_deg=swap_angle_deg, fps=fps, faults=faults)
 
 
 def _check_placement(camera_yaw_deg, camera_distance, camera_height, camera_tilt_deg, fps):
@@ -644,6 +645,7 @@ def simulate_take(
     swap_angle_deg: float | None = None,
     fps: float = KINECT_FPS,
     body_id: str | None = None,
+    faults: Sequence[str] = (),
 ) -> tuple[Take, dict]:
     """Simulate a Kinect v2 viewing a ground-truth take; returns ``(camera-space take, truth dict)``.
 
@@ -660,7 +662,13 @@ def simulate_take(
     The take: ``kinect_camera`` space at ``fps``, ``floor`` and ``sensor`` in
     the header, one body per frame (none in lost frames), labels swapped while
     back-facing. The truth: see ``write_truth``.
+
+    ``faults``: opt-in tracking faults (``FAULT_MODES``, docs/SIMULATOR.md "Fault
+    injection"), applied after the model above from their own random stream, so
+    a take without faults is byte-identical to one made before they existed. The
+    truth of a faulty take adds ``faults`` (the names) and ``fault_frames (F,)``.
     """
+    faults = _check_faults(faults)
     _check_placement(camera_yaw_deg, camera_distance, camera_height, camera_tilt_deg, fps)
     if truth_take.header.space != "blender_world":
         raise ConfigError(f"simulate_take needs a blender_world ground-truth take, got {truth_take.header.space}")
@@ -691,9 +699,17 @@ def simulate_take(
     states = np.where(swapped[:, None], states[:, MIRROR], states)
 
     bid = body_id or "1"
+    others: list = []
+    fault_frames = np.zeros(len(t), dtype=bool)
+    if faults:
+        measured, states, lost, others, fault_frames = _apply_faults(
+            faults, camera, measured, states, lost, np.random.default_rng([int(seed), FAULT_STREAM]), bid)
     frames = []
     for i in range(len(t)):
         bodies = [] if lost[i] else [Body(id=bid, positions=measured[i].copy(), states=states[i].copy())]
+        for oid, op, ost, present in others:
+            if present[i]:
+                bodies.append(Body(id=oid, positions=op[i].copy(), states=ost[i].copy()))
         frames.append(Frame(t=float(t[i]), seq=i, bodies=bodies))
     src = truth_take.header.source
     header = TakeHeader(
@@ -724,7 +740,135 @@ def simulate_take(
         "simulator_version": SIMULATOR_VERSION,
         "source": src,
     }
+    if faults:
+        header.meta["faults"] = list(faults)
+        truth["faults"] = np.array(faults)
+        truth["fault_frames"] = fault_frames
     return Take(header, frames), truth
+
+
+# ---------------------------------------------------------------- fault injection
+
+FAULT_MODES = ("legs_mistracked", "legs_occluded", "cropped_knees", "enter_leave", "id_swap", "joint_jump")
+"""Opt-in tracking faults of ``simulate_take(faults=...)`` (docs/SIMULATOR.md "Fault injection")."""
+FAULT_STREAM = 1017
+"""The faults draw from ``default_rng([seed, FAULT_STREAM])``: the model's own stream is untouched."""
+MISTRACK_PULL = 0.95
+"""legs_mistracked: ankles and feet pulled this fraction of the way to the pelvis."""
+MISTRACK_PULL_KNEE = 0.35
+"""legs_mistracked: knees pulled this fraction of the way (on CMU 13_29 the legs then measure 0.52 m, the
+pelvis starts 4 cm above the ankles and drops 0.76 m: the real squat take's 0.52 m, 5 cm and 0.72 m)."""
+OCCLUDER_DEPTH_FRACTION = 0.55
+"""legs_occluded: the second person stands at this fraction of the performer's depth, in front of them."""
+OCCLUDED_PULL = 0.7
+"""legs_occluded: the hidden knees, ankles and feet are reported this far toward the occluder's legs."""
+SECOND_PERSON_OFFSET_M = 1.2
+"""id_swap: the second person stands this far to the performer's side (camera x)."""
+JUMP_M = 0.5
+JUMP_FRAMES = 4
+JUMP_JOINTS = ("AnkleLeft", "SpineBase", "KneeRight")
+_LOWER_LEGS = [J[n] for n in ("KneeLeft", "AnkleLeft", "FootLeft", "KneeRight", "AnkleRight", "FootRight")]
+
+
+def _check_faults(faults) -> tuple[str, ...]:
+    if isinstance(faults, str):
+        faults = (faults,)
+    out = tuple(str(f) for f in faults)
+    unknown = [f for f in out if f not in FAULT_MODES]
+    if unknown:
+        raise ConfigError(f"unknown simulator fault(s) {', '.join(unknown)}; known: {', '.join(FAULT_MODES)}")
+    return out
+
+
+def _second_person(camera: np.ndarray, offset: np.ndarray) -> np.ndarray:
+    """Another person ``offset (3,)`` (camera space) from the performer's pelvis all take long, in the
+    performer's true poses played backwards (a different body in motion, never far away)."""
+    pel = camera[:, J["SpineBase"]]
+    pose = camera[::-1] - pel[::-1, None]
+    return pose + (pel + offset)[:, None]
+
+
+def _apply_faults(faults, camera, measured, states, lost, rng, bid):
+    """The opt-in faults on the simulated camera-space body: ``(measured, states, lost, others, fault_frames)``.
+
+    ``camera (F, 25, 3)`` the true joints (camera space, true labels); ``others`` lists the extra
+    bodies ``(id, positions (F, 25, 3), states (F, 25), present (F,))``.
+    """
+    n = len(camera)
+    measured, states, lost = measured.copy(), states.copy(), lost.copy()
+    fault = np.zeros(n, dtype=bool)
+    others = []
+    pelvis = measured[:, J["SpineBase"]]
+    other_id = "2" if bid != "2" else "3"
+    if "legs_mistracked" in faults:
+        # The sensor keeps the legs "tracked" but puts the ankles and feet up near the pelvis.
+        for name, pull in (("Ankle", MISTRACK_PULL), ("Foot", MISTRACK_PULL), ("Knee", MISTRACK_PULL_KNEE)):
+            for side in ("Left", "Right"):
+                j = J[name + side]
+                measured[:, j] += pull * (pelvis - measured[:, j])
+        fault[:] = True
+    if "legs_occluded" in faults:
+        depth = float(np.median(camera[:, J["SpineBase"], 2]))
+        offset = np.array([0.15, 0.0, -(1.0 - OCCLUDER_DEPTH_FRACTION) * depth])
+        occluder = _second_person(camera, offset)
+        start, stop = int(0.15 * n), int(0.85 * n)
+        hidden = np.zeros(n, dtype=bool)
+        hidden[start:stop] = True
+        drift = _ar1(rng, (n, len(_LOWER_LEGS), 3), 0.9) * 0.05
+        legs = measured[:, _LOWER_LEGS]
+        guess = legs + OCCLUDED_PULL * (occluder[:, _LOWER_LEGS] - legs) + drift
+        measured[:, _LOWER_LEGS] = np.where(hidden[:, None, None], guess, legs)
+        inferred = _markov(rng.random((n, len(_LOWER_LEGS))), 0.3, 0.8)
+        sub = states[:, _LOWER_LEGS]
+        states[:, _LOWER_LEGS] = np.where(hidden[:, None] & inferred, np.minimum(sub, INFERRED), sub)
+        others.append((other_id, occluder, np.full((n, NUM_JOINTS), TRACKED, dtype=np.int8), np.ones(n, bool)))
+        fault |= hidden
+    if "cropped_knees" in faults:
+        # Sensor too close: the image ends just above the knees; joints below are guessed at its edge.
+        knee_y = float(np.median(camera[:, [J["KneeLeft"], J["KneeRight"]], 1]))
+        edge = knee_y + 0.05
+        below = measured[..., 1] < edge
+        measured[..., 1] = np.where(below, edge + rng.normal(0.0, 0.01, below.shape), measured[..., 1])
+        states = np.where(below, np.minimum(states, INFERRED), states).astype(np.int8)
+        fault |= below.any(-1)
+    if "enter_leave" in faults:
+        absent = np.zeros(n, dtype=bool)
+        absent[:int(0.2 * n)] = True
+        absent[n - int(0.2 * n):] = True
+        lost |= absent
+        # The first and last half second in view: only the near half of the body is seen well.
+        edge = np.zeros(n, dtype=bool)
+        k = int(0.2 * n)
+        edge[k:k + 15] = True
+        edge[max(n - k - 15, 0):n - k] = True
+        far = _ARM_RIGHT + _LEG_RIGHT
+        states[np.ix_(edge, far)] = np.minimum(states[np.ix_(edge, far)], INFERRED)
+        measured[np.ix_(edge, far)] += rng.normal(0.0, 0.05, (int(edge.sum()), len(far), 3))
+        fault |= absent | edge
+    if "id_swap" in faults:
+        other = _second_person(camera, np.array([SECOND_PERSON_OFFSET_M, 0.0, 0.3]))
+        other = other + _ar1(rng, other.shape, 0.9) * 0.004
+        other_states = np.full((n, NUM_JOINTS), TRACKED, dtype=np.int8)
+        swap = np.zeros(n, dtype=bool)
+        swap[int(0.4 * n):int(0.7 * n)] = True
+        mine, mine_st = measured.copy(), states.copy()
+        measured = np.where(swap[:, None, None], other, measured)
+        states = np.where(swap[:, None], other_states, states)
+        theirs = np.where(swap[:, None, None], mine, other)
+        theirs_st = np.where(swap[:, None], mine_st, other_states)
+        present = np.ones(n, dtype=bool)
+        others.append((other_id if "legs_occluded" not in faults else "3", theirs, theirs_st, present))
+        fault |= swap
+    if "joint_jump" in faults:
+        for k, name in enumerate(JUMP_JOINTS):
+            start = int((k + 1) * n / (len(JUMP_JOINTS) + 1))
+            direction = rng.normal(size=3)
+            direction /= np.linalg.norm(direction)
+            sl = slice(start, min(start + JUMP_FRAMES, n))
+            measured[sl, J[name]] += JUMP_M * direction
+            states[sl, J[name]] = TRACKED
+            fault[sl] = True
+    return measured, states, lost, others, fault
 
 
 # ---------------------------------------------------------------- truth file
@@ -815,5 +959,5 @@ def world_pose(truth: dict) -> CameraPose:
 __all__ = [
     "simulate_bvh", "simulate_take", "fit_noise_model", "format_noise_model", "write_truth", "read_truth",
     "truth_path_for", "truth_yaw_offset", "world_pose", "line_yaw_deg", "wrap_deg", "NOISE_MODEL",
-    "SIMULATOR_VERSION", "SWAP_ANGLE_RANGE_DEG", "SWAP_HYSTERESIS_DEG",
+    "SIMULATOR_VERSION", "SWAP_ANGLE_RANGE_DEG", "SWAP_HYSTERESIS_DEG", "FAULT_MODES",
 ]

@@ -1,0 +1,457 @@
+"""Plausibility of a tracked body, per frame, before anything trusts a joint (bpy-free).
+
+Two layers, both usable on their own:
+
+* ``malformed_reason(positions, states=None, *, up_axis=None) -> str | None``: whether a body is
+  unusable as a whole, with a short reason (``None``: usable). A body is malformed when it does
+  not have ``(25, 3)`` coordinates, when a joint the sensor reports (state > 0, or any joint when
+  no states are given) is NaN, when any coordinate is infinite or beyond ``MAX_COORDINATE_M``,
+  when it spans more than ``MAX_EXTENT_M`` (no person does) or less than ``MIN_EXTENT_M``
+  (collapsed to a point), or when it is flat: every joint at the same height along ``up_axis``
+  (within ``FLAT_M``) or all joints on one plane to ``PLANAR_M``. A body whose joints are all absent
+  (NaN with state 0) is *absent*, not malformed (``None``). Never raises on array-like input.
+* ``PlausibilityGate``: stateful, one per performer, in Blender world (metres, z up, the floor
+  at z = 0). ``gate.update(t, positions, states) -> GateResult`` returns the body with every
+  implausible joint *held*: its position is its last plausible one and its state is
+  ``NOT_TRACKED``, so root motion, IK targets, foot contact and retargeting treat it as
+  lost (they hold it) rather than follow it. A malformed body is rejected whole
+  (``GateResult.rejected`` holds the reason, the body comes back all NaN / state 0). The
+  rules (names as in ``GateResult.flags`` and ``RULES``):
+
+  - ``bone_length``: a segment whose length breaks from the performer's measured length (the
+    median over the first plausible frames; leg segments must also lie within
+    ``LEG_SEGMENT_RANGE_M``) by more than ``BONE_TOLERANCE`` of it plus ``BONE_SLACK_M``; the joint
+    most of whose segments broke is held;
+  - ``teleport``: a joint farther from its last plausible position than ``MAX_SPEED_M_S`` (trunk,
+    legs, arms) times the time since allows, plus ``TELEPORT_SLACK_M``: a step no body makes in
+    1/30 s. The allowance grows with time, so a joint that really moved is taken back; a joint that
+    lands where its Left/Right twin was is a label swap (the sensor's back-facing mirror), not a teleport;
+  - ``ankle_above_knee``: while the trunk is upright, both ankles above their knees, or an ankle
+    within ``ANKLE_UNDER_PELVIS_M`` of the pelvis height: nobody stands like that;
+  - ``leg_left_behind``: the pelvis farther from an ankle than the leg (thigh + shin + pelvis→hip)
+    reaches, by ``LEFT_BEHIND_TOLERANCE``: the pelvis left that leg behind.
+
+  Legs lost longer than ``STANCE_AFTER_S`` (held here, or not tracked by the sensor) of an upright
+  performer are put in a standing pose under the hips, state ``INFERRED`` (``stance=False``: held).
+
+  The SDK's tracking state is one input: joints it calls inferred stay inferred (root motion may
+  use them, IK holds them), joints it calls tracked can still be held here.
+
+``untangle_ids(positions (P, F, 25, 3), states)`` undoes tracking-id swaps between performers
+(the bake runs it on multi-person takes before each performer's gate).
+
+``GateResult.flags`` maps joint index → rule for the joints held this frame; ``gate.counts``
+totals them per rule and ``gate.summary()`` is a one-line account for logs (empty when nothing
+was held). Defaults are documented in docs/EVALUATION.md "Root motion under tracking faults".
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .skeleton import INFERRED, J, MIRROR, NOT_TRACKED, NUM_JOINTS, TRACKED
+
+MAX_COORDINATE_M = 100.0
+"""A coordinate farther than this from the origin is absurd (the Kinect v2 sees to 4.5 m)."""
+MAX_EXTENT_M = 3.0
+"""No person spans more than this (arms spread of a 2.1 m person is about 2.2 m)."""
+MIN_EXTENT_M = 0.1
+"""A body smaller than this along every axis has collapsed to a point."""
+FLAT_M = 0.01
+"""Every joint within this of one height (``up_axis``): a flat body."""
+PLANAR_M = 1e-4
+"""Every joint within this of one plane: a synthetic, flat body (real sensors are noisier)."""
+
+RULES = ("bone_length", "teleport", "ankle_above_knee", "leg_left_behind")
+
+SEGMENTS = (
+    ("SpineBase", "SpineMid"), ("SpineMid", "SpineShoulder"), ("SpineShoulder", "Neck"), ("Neck", "Head"),
+    ("SpineShoulder", "ShoulderLeft"), ("ShoulderLeft", "ElbowLeft"), ("ElbowLeft", "WristLeft"),
+    ("SpineShoulder", "ShoulderRight"), ("ShoulderRight", "ElbowRight"), ("ElbowRight", "WristRight"),
+    ("SpineBase", "HipLeft"), ("HipLeft", "KneeLeft"), ("KneeLeft", "AnkleLeft"), ("AnkleLeft", "FootLeft"),
+    ("SpineBase", "HipRight"), ("HipRight", "KneeRight"), ("KneeRight", "AnkleRight"), ("AnkleRight", "FootRight"),
+)
+_SEG = np.array([[J[a], J[b]] for a, b in SEGMENTS])
+LEG_SEGMENT_RANGE_M = {("HipLeft", "KneeLeft"): (0.15, 0.7), ("KneeLeft", "AnkleLeft"): (0.15, 0.7),
+                       ("HipRight", "KneeRight"): (0.15, 0.7), ("KneeRight", "AnkleRight"): (0.15, 0.7)}
+"""Thigh and shin lengths outside these are not a person's, whatever the first frames say."""
+_RULE_SEGMENTS = np.array([seg in LEG_SEGMENT_RANGE_M or seg in (("SpineBase", "SpineMid"), ("SpineMid", "SpineShoulder"))
+                           for seg in SEGMENTS])
+"""The segments the ``bone_length`` rule judges: thighs, shins and the spine. Shoulder, hip and foot
+offsets are too short and arms too often foreshortened for a length test (they stay in the measured
+lengths)."""
+_DEPTH = {J[n]: d for n, d in (("HipLeft", 1), ("HipRight", 1), ("KneeLeft", 2), ("KneeRight", 2),
+                                ("AnkleLeft", 3), ("AnkleRight", 3), ("FootLeft", 4), ("FootRight", 4))}
+BONE_TOLERANCE = 0.3
+BONE_SLACK_M = 0.04
+REFERENCE_FRAMES = 60
+"""Plausible frames whose segment lengths make the performer's measured lengths."""
+MIN_REFERENCE_FRAMES = 10
+
+TRUNK = [J[n] for n in ("SpineBase", "SpineMid", "SpineShoulder", "Neck", "Head", "HipLeft", "HipRight",
+                        "ShoulderLeft", "ShoulderRight")]
+LEGS = [J[n] for n in ("KneeLeft", "AnkleLeft", "FootLeft", "KneeRight", "AnkleRight", "FootRight")]
+MAX_SPEED_M_S = {"trunk": 6.0, "legs": 12.0, "arms": 25.0}
+"""Fastest a joint of each group moves (sprint, kick, throw); faster is a teleport."""
+TELEPORT_SLACK_M = 0.08
+ANKLE_UNDER_PELVIS_M = 0.15
+LEFT_BEHIND_TOLERANCE = 0.3
+STANCE_AFTER_S = 0.2
+"""A leg lost this long (or never seen) is put in a standing pose under its hip (``stance``)."""
+STANCE_ANKLE_Z = 0.08
+DEFAULT_LEG_M = (0.42, 0.42)
+"""Thigh and shin (metres) of a leg never measured."""
+UPRIGHT_COS = 0.7
+"""The trunk (pelvis → SpineShoulder) within about 45° of vertical: standing or walking."""
+
+_LEG_SIDES = {
+    "Left": [J[n] for n in ("KneeLeft", "AnkleLeft", "FootLeft")],
+    "Right": [J[n] for n in ("KneeRight", "AnkleRight", "FootRight")],
+}
+
+
+def malformed_reason(positions, states=None, *, up_axis: int | None = None) -> str | None:
+    """Why ``positions (25, 3)`` is not a usable body, or None (see the module doc). ``states (25,)``
+    optional; ``up_axis`` 0/1/2 when the frame has a known up (2 in Blender world, 1 in Kinect camera)."""
+    try:
+        p = np.asarray(positions, dtype=np.float64)
+    except (TypeError, ValueError):
+        return "joint positions are not numbers"
+    if p.ndim != 2 or p.shape[1] != 3:
+        return f"expected {NUM_JOINTS} joints × 3 coordinates, got shape {p.shape}"
+    if p.shape[0] != NUM_JOINTS:
+        return f"expected {NUM_JOINTS} joints, got {p.shape[0]}"
+    reported = np.ones(NUM_JOINTS, dtype=bool)
+    if states is not None:
+        try:
+            st = np.asarray(states).reshape(-1)
+        except (TypeError, ValueError):
+            return "joint states are not numbers"
+        if st.shape != (NUM_JOINTS,):
+            return f"expected {NUM_JOINTS} joint states, got {st.shape[0]}"
+        reported = st > NOT_TRACKED
+    if np.isinf(p).any():
+        return "infinite joint coordinates"
+    finite = np.isfinite(p).all(-1)
+    if (reported & ~finite).any():
+        if not finite.any():
+            return None if states is not None else "every joint is NaN"
+        return f"NaN coordinates on {int((reported & ~finite).sum())} reported joint(s)"
+    use = finite & reported if reported.any() else finite
+    if not use.any():
+        return None  # absent body
+    q = p[use]
+    if np.abs(q).max() > MAX_COORDINATE_M:
+        return f"coordinates beyond {MAX_COORDINATE_M:.0f} m (absurd)"
+    if len(q) < 3:
+        return None  # too few joints to judge its shape; the gate decides per joint
+    extent = q.max(0) - q.min(0)
+    if extent.max() > MAX_EXTENT_M:
+        return f"the body spans {extent.max():.1f} m (more than {MAX_EXTENT_M:.0f} m: not a person)"
+    if extent.max() < MIN_EXTENT_M:
+        return f"the body spans {extent.max() * 100:.1f} cm (collapsed to a point)"
+    if up_axis is not None and extent[up_axis] < FLAT_M:
+        return "flat body: every joint at the same height"
+    if len(q) >= 4:
+        centred = q - q.mean(0)
+        smallest = np.linalg.svd(centred, compute_uv=False)[-1] / np.sqrt(len(q))
+        if smallest < PLANAR_M:
+            return "flat body: every joint on one plane"
+    return None
+
+
+@dataclass
+class GateResult:
+    """One frame through the gate: ``positions (25, 3)``, ``states (25,)`` (held joints: last plausible
+    position, state 0), ``flags`` {joint index: rule}, ``rejected`` the malformed reason or None."""
+
+    positions: np.ndarray
+    states: np.ndarray
+    flags: dict = field(default_factory=dict)
+    rejected: str | None = None
+
+
+def _group_speed(j: int) -> float:
+    if j in TRUNK:
+        return MAX_SPEED_M_S["trunk"]
+    if j in LEGS:
+        return MAX_SPEED_M_S["legs"]
+    return MAX_SPEED_M_S["arms"]
+
+
+_SPEED = np.array([_group_speed(j) for j in range(NUM_JOINTS)])
+
+
+class PlausibilityGate:
+    """Per-performer plausibility gate (module doc). ``enabled=False`` passes bodies through (malformed
+    ones are still rejected); ``stance=False`` holds lost legs instead of standing them under the hips."""
+
+    def __init__(self, *, enabled: bool = True, stance: bool = True):
+        self.enabled = enabled
+        self.stance = stance
+        self.reset()
+
+    def reset(self) -> None:
+        self._last_pos = np.full((NUM_JOINTS, 3), np.nan)
+        self._last_t = np.full(NUM_JOINTS, np.nan)
+        self._samples: list[np.ndarray] = []
+        self.reference: np.ndarray | None = None  # per SEGMENTS, metres (NaN: unknown)
+        self.counts = {r: 0 for r in RULES}
+        self.rejected = 0
+        self.last_rejection: str | None = None
+        self.frames = 0
+
+    # ------------------------------------------------------------ public
+
+    def update(self, t: float, positions, states=None) -> GateResult:
+        """Gate one frame (Blender world); see the module doc."""
+        self.frames += 1
+        reason = malformed_reason(positions, states, up_axis=2)
+        if reason is not None:
+            self.rejected += 1
+            self.last_rejection = reason
+            return GateResult(np.full((NUM_JOINTS, 3), np.nan), np.zeros(NUM_JOINTS, dtype=np.int8), {}, reason)
+        p = np.array(positions, dtype=np.float64)
+        st = (np.where(np.isfinite(p).all(-1), TRACKED, NOT_TRACKED) if states is None
+              else np.asarray(states)).astype(np.int8).copy()
+        if not self.enabled:
+            return GateResult(p, st)
+        ok = (st > NOT_TRACKED) & np.isfinite(p).all(-1)
+        flags: dict[int, str] = {}
+        self._teleports(float(t), p, ok, flags)
+        self._bone_lengths(p, ok, flags)
+        self._legs(p, ok, flags)
+        for j, rule in flags.items():
+            self.counts[rule] += 1
+            st[j] = NOT_TRACKED
+            if np.isfinite(self._last_pos[j]).all():
+                p[j] = self._last_pos[j]
+        good = ok.copy()
+        good[list(flags)] = False
+        self._last_pos[good] = p[good]
+        self._last_t[good] = float(t)
+        self._learn(p, good, st)
+        if self.stance:
+            self._stance_legs(float(t), p, st, good)
+        return GateResult(p, st, flags)
+
+    def _stance_legs(self, t: float, p: np.ndarray, st: np.ndarray, good: np.ndarray) -> None:
+        """Legs the gate or the sensor lost for ``STANCE_AFTER_S`` (or never saw) stand under the hips.
+
+        While the trunk is upright, such a leg's knee, ankle and foot are put where a standing leg of
+        the performer's measured lengths would be (ankle at ``STANCE_ANKLE_Z`` under its hip, knee bent
+        forward), state ``INFERRED``: FK keeps the feet on the floor and IK holds them, instead of
+        straight rest legs through the floor.
+        """
+        pel, chest = J["SpineBase"], J["SpineShoulder"]
+        if not (good[pel] and good[chest]):
+            return
+        trunk = p[chest] - p[pel]
+        if trunk[2] <= UPRIGHT_COS * float(np.linalg.norm(trunk)):
+            return
+        hips = (J["HipLeft"], J["HipRight"])
+        line = p[hips[0]] - p[hips[1]] if good[hips[0]] and good[hips[1]] else np.array([1.0, 0.0, 0.0])
+        line[2] = 0.0
+        n = float(np.linalg.norm(line))
+        line = line / n if n > 1e-6 else np.array([1.0, 0.0, 0.0])
+        forward = np.array([line[1], -line[0], 0.0])  # hip line × z: the facing (−Y for a +X hip line)
+        thigh, shin = self.leg_lengths or DEFAULT_LEG_M
+        for side, sign in (("Left", 1.0), ("Right", -1.0)):
+            knee, ankle, foot = _LEG_SIDES[side]
+            since = np.nanmin([self._last_t[knee], self._last_t[ankle]]) if np.isfinite(
+                self._last_t[[knee, ankle]]).all() else -np.inf
+            if good[knee] and good[ankle]:
+                continue
+            if t - since < STANCE_AFTER_S:
+                continue
+            hip_j = J["Hip" + side]
+            hip = p[hip_j] if good[hip_j] else p[pel] + sign * 0.08 * line
+            target = np.array([hip[0], hip[1], STANCE_ANKLE_Z])
+            d = float(np.clip(hip[2] - STANCE_ANKLE_Z, 0.05, 0.999 * (thigh + shin)))
+            target[2] = hip[2] - d
+            along = (thigh * thigh - shin * shin + d * d) / (2.0 * d)
+            bend = float(np.sqrt(max(thigh * thigh - along * along, 0.0)))
+            p[knee] = hip + np.array([0.0, 0.0, -along]) + bend * forward
+            p[ankle] = target
+            p[foot] = target + 0.1 * forward - np.array([0.0, 0.0, 0.05])
+            st[[knee, ankle, foot]] = INFERRED
+
+    def summary(self) -> str:
+        """One line: what the gate held or rejected so far ('' when nothing)."""
+        parts = [f"{rule.replace('_', ' ')} {n}" for rule, n in self.counts.items() if n]
+        out = []
+        if parts:
+            out.append("held implausible joints (" + ", ".join(parts) + " joint-frames)")
+        if self.rejected:
+            out.append(f"rejected {self.rejected} malformed bod{'y' if self.rejected == 1 else 'ies'} "
+                       f"(last: {self.last_rejection})")
+        return "plausibility gate: " + "; ".join(out) if out else ""
+
+    @property
+    def leg_lengths(self) -> tuple[float, float] | None:
+        """The performer's measured (thigh, shin) lengths, mean of both sides (None until measured)."""
+        if self.reference is None:
+            return None
+        idx = [SEGMENTS.index(s) for s in (("HipLeft", "KneeLeft"), ("HipRight", "KneeRight"))]
+        jdx = [SEGMENTS.index(s) for s in (("KneeLeft", "AnkleLeft"), ("KneeRight", "AnkleRight"))]
+        ref = self.reference
+        if not (np.isfinite(ref[idx]).any() and np.isfinite(ref[jdx]).any()):
+            return None
+        thigh, shin = np.nanmean(ref[idx]), np.nanmean(ref[jdx])
+        return float(thigh), float(shin)
+
+    # ------------------------------------------------------------ rules
+
+    def _teleports(self, t: float, p: np.ndarray, ok: np.ndarray, flags: dict) -> None:
+        known = ok & np.isfinite(self._last_t)
+        if not known.any():
+            return
+        dt = np.maximum(t - self._last_t, 1.0 / 30.0)
+        allowed = _SPEED * dt + TELEPORT_SLACK_M
+        step = np.linalg.norm(p - self._last_pos, axis=-1)
+        bad = known & (step > allowed)
+        if bad.any():  # a Left/Right label swap (back-facing) moves names, not joints
+            twin = np.linalg.norm(p - self._last_pos[MIRROR], axis=-1)
+            bad &= ~(np.isfinite(twin) & (twin <= allowed[MIRROR]))
+        for j in np.flatnonzero(bad):
+            flags[int(j)] = "teleport"
+
+    def _lengths(self, p: np.ndarray) -> np.ndarray:
+        return np.linalg.norm(p[_SEG[:, 1]] - p[_SEG[:, 0]], axis=-1)
+
+    def _bone_lengths(self, p: np.ndarray, ok: np.ndarray, flags: dict) -> None:
+        lengths = self._lengths(p)
+        both = ok[_SEG[:, 0]] & ok[_SEG[:, 1]]
+        broken = np.zeros(len(SEGMENTS), dtype=bool)
+        if self.reference is not None:
+            ref = self.reference
+            known = both & np.isfinite(ref)
+            broken |= known & (np.abs(lengths - np.where(known, ref, 0.0)) > BONE_TOLERANCE * ref + BONE_SLACK_M)
+        for k, seg in enumerate(SEGMENTS):
+            lo_hi = LEG_SEGMENT_RANGE_M.get(seg)
+            if lo_hi is not None and both[k] and not lo_hi[0] <= lengths[k] <= lo_hi[1]:
+                broken[k] = True
+        broken &= _RULE_SEGMENTS
+        # Greedy: the joint that explains the most broken segments is held (ties: the one farther from the trunk).
+        while broken.any():
+            ends = _SEG[broken]
+            joints, counts = np.unique(ends, return_counts=True)
+            best = counts.max()
+            j = int(max(joints[counts == best], key=lambda x: _DEPTH.get(int(x), 0)))
+            flags.setdefault(j, "bone_length")
+            broken &= ~((_SEG[:, 0] == j) | (_SEG[:, 1] == j))
+
+    def _legs(self, p: np.ndarray, ok: np.ndarray, flags: dict) -> None:
+        pel, chest = J["SpineBase"], J["SpineShoulder"]
+        if not (ok[pel] and pel not in flags):
+            return
+        trunk = p[chest] - p[pel] if ok[chest] else None
+        upright = trunk is not None and trunk[2] > UPRIGHT_COS * max(float(np.linalg.norm(trunk)), 1e-6)
+        sides = {}
+        for side, (knee, ankle, foot) in _LEG_SIDES.items():
+            if ok[knee] and ok[ankle] and knee not in flags and ankle not in flags:
+                sides[side] = (knee, ankle, foot)
+        if upright:
+            above = [s for s, (k, a, _f) in sides.items() if p[a, 2] > p[k, 2]]
+            for side, (knee, ankle, foot) in sides.items():
+                near_pelvis = p[ankle, 2] > p[pel, 2] - ANKLE_UNDER_PELVIS_M
+                if near_pelvis or (len(above) == 2 and side in above):
+                    flags.setdefault(ankle, "ankle_above_knee")
+                    if ok[foot]:
+                        flags.setdefault(foot, "ankle_above_knee")
+        legs = self.leg_lengths
+        hip_offset = self._ref("SpineBase", "HipLeft")
+        if legs is None:
+            return
+        reach = (sum(legs) + (hip_offset if np.isfinite(hip_offset) else 0.1)) * (1.0 + LEFT_BEHIND_TOLERANCE)
+        for side, (knee, ankle, foot) in _LEG_SIDES.items():
+            if ok[ankle] and ankle not in flags and np.linalg.norm(p[ankle] - p[pel]) > reach:
+                for j in (knee, ankle, foot):
+                    if ok[j]:
+                        flags.setdefault(j, "leg_left_behind")
+
+    def _ref(self, a: str, b: str) -> float:
+        if self.reference is None:
+            return float("nan")
+        return float(self.reference[SEGMENTS.index((a, b))])
+
+    def _learn(self, p: np.ndarray, good: np.ndarray, st: np.ndarray) -> None:
+        if len(self._samples) >= REFERENCE_FRAMES:
+            return
+        tracked = good & (st >= TRACKED)
+        both = tracked[_SEG[:, 0]] & tracked[_SEG[:, 1]]
+        if not both.any():
+            return
+        self._samples.append(np.where(both, self._lengths(p), np.nan))
+        if len(self._samples) >= MIN_REFERENCE_FRAMES:
+            rows = np.array(self._samples)
+            enough = np.isfinite(rows).sum(0) >= MIN_REFERENCE_FRAMES
+            with np.errstate(all="ignore"):
+                med = np.nanmedian(np.where(enough, rows, 0.0), axis=0) if enough.any() else None
+            if med is not None:
+                self.reference = np.where(enough, med, np.nan)
+
+
+SWAP_MIN_M = 0.3
+"""untangle_ids: a pairing must cost this much pelvis travel before a swap of ids is considered."""
+
+
+def untangle_ids(positions: np.ndarray, states: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None, int]:
+    """Undo tracking-id swaps between performers: ``positions (P, F, 25, 3)`` (any rigid frame), ``states (P, F, 25)``.
+
+    Frame by frame, two tracks whose bodies are each far nearer the other track's last pelvis
+    (swapping halves the pelvis travel, and keeping them would travel more than ``SWAP_MIN_M``)
+    exchange their bodies from that frame on. Returns ``(positions, states, frames swapped)``.
+    """
+    p = np.array(positions, dtype=np.float64, copy=True)
+    st = None if states is None else np.array(states, copy=True)
+    P, F = p.shape[:2]
+    if P < 2:
+        return p, st, 0
+    pel = J["SpineBase"]
+    last = np.full((P, 3), np.nan)
+    swapped = 0
+    for f in range(F):
+        for a in range(P):
+            for b in range(a + 1, P):
+                pa, pb = p[a, f, pel], p[b, f, pel]
+                if not (np.isfinite(last[a]).all() and np.isfinite(last[b]).all()):
+                    continue
+                keep = swap = 0.0
+                ok = False
+                for mine, other, track in ((pa, pb, last[a]), (pb, pa, last[b])):
+                    if np.isfinite(mine).all():
+                        keep += float(np.linalg.norm(mine - track))
+                        ok = True
+                    if np.isfinite(other).all():
+                        swap += float(np.linalg.norm(other - track))
+                if ok and keep > SWAP_MIN_M and swap < 0.5 * keep:
+                    p[[a, b], f:] = p[[b, a], f:]
+                    if st is not None:
+                        st[[a, b], f:] = st[[b, a], f:]
+                    swapped += 1
+        here = np.isfinite(p[:, f, pel]).all(-1)
+        last[here] = p[here, f, pel]
+    return p, st, swapped
+
+
+def gate_take(times, positions, states=None, *, enabled: bool = True
+              ) -> tuple[np.ndarray, np.ndarray, PlausibilityGate]:
+    """``PlausibilityGate`` over a whole take ``(F, 25, 3)`` Blender world: ``(positions, states, gate)``.
+
+    Rejected (malformed) frames come back as absent bodies (NaN, state 0)."""
+    t = np.asarray(times, dtype=np.float64)
+    p = np.asarray(positions, dtype=np.float64)
+    st = None if states is None else np.asarray(states)
+    gate = PlausibilityGate(enabled=enabled)
+    out_p = np.empty((len(t), NUM_JOINTS, 3))
+    out_s = np.empty((len(t), NUM_JOINTS), dtype=np.int8)
+    for i in range(len(t)):
+        res = gate.update(t[i], p[i], None if st is None else st[i])
+        out_p[i], out_s[i] = res.positions, res.states
+    return out_p, out_s, gate
+
+
+__all__ = ["malformed_reason", "PlausibilityGate", "GateResult", "gate_take", "untangle_ids", "RULES", "INFERRED"]

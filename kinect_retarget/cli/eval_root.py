@@ -109,10 +109,14 @@ def bake_hips(take_path: Path, rig_path: Path, *, use_ik: bool, work: Path) -> d
 
 def score(baked: dict, reference: dict) -> dict:
     """One row: the baked Hips against the truth's bake, and the bounds on the baked take."""
-    from ..evaluation.root_faults import hips_error, root_bounds
+    from ..evaluation.root_faults import hips_error, normalised, root_bounds
 
     f = baked["facts"]
-    return {**hips_error(baked["hips"], reference["hips"]),
+    root = f["root"]
+    anchor = root.head_world
+    after = normalised(baked["hips"], baked["sigma"], reference["sigma"], anchor)
+    raw = hips_error(baked["hips"], reference["hips"])
+    return {**hips_error(after, reference["hips"]), "raw_median_m": raw["median_m"], "raw_p95_m": raw["p95_m"],
             **root_bounds(baked["hips"], baked["feet_z"], baked["pelvis_in"], sigma=baked["sigma"],
                           standing_hip_z=f["standing_hip_z"], crouch_z=f["crouch_z"], floor_z=f["floor_z"]),
             "sigma": baked["sigma"], "sigma_true": reference["sigma"], "notes": baked["notes"]}
@@ -129,6 +133,7 @@ def bake_and_score(take, truth: dict, path: Path, rig_path: Path, *, use_ik: boo
 
 
 COLUMNS = [("median_cm", "Hips err median cm", ".1f"), ("p95_cm", "p95 cm", ".1f"),
+           ("raw_cm", "same σ: median / p95 cm", ""),
            ("crouch_margin_cm", "min over crouch cm", ".1f"), ("max_hips_ratio", "max Hips / standing", ".2f"),
            ("max_step_cm", "max step cm", ".1f"), ("min_foot_cm", "min foot cm", ".1f"),
            ("frames_out", "frames out", "d"), ("sigma_ratio", "σ / true σ", ".3f"), ("ok", "ok", "")]
@@ -138,6 +143,7 @@ def _printable(row: dict) -> dict:
     from ..evaluation.root_faults import passes
 
     return {"median_cm": 100 * row["median_m"], "p95_cm": 100 * row["p95_m"],
+            "raw_cm": f"{100 * row['raw_median_m']:.1f} / {100 * row['raw_p95_m']:.1f}",
             "crouch_margin_cm": 100 * row["crouch_margin_m"], "max_hips_ratio": row["max_hips_ratio"],
             "max_step_cm": 100 * row["max_step_m"], "min_foot_cm": 100 * row["min_foot_m"],
             "frames_out": row["frames_out"], "sigma_ratio": row["sigma"] / row["sigma_true"],

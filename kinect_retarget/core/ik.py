@@ -633,6 +633,7 @@ class IKTargets:
         raises: list[float] = []
         lowers: list[float] = []
         legs_seen: list[tuple] = []
+        moved_root = False
         # Legs first: where the planted feet are decides how low the hips may go.
         for chain in ("leg.L", "leg.R", "spine", "arm.L", "arm.R"):
             if chain == "spine" and self.root_lift != 0.0:
@@ -653,13 +654,16 @@ class IKTargets:
                 tgt = self._hold_or_follow(chain, tgt, tracked[chain], dt)
             if chain.startswith("leg") and not self.s.seated:
                 tgt = self._foot_lock(chain, t, tgt, dt, floor_z, ankle_height)
-                raises.append(_lift_needed(bases[chain], tgt.target, self.lengths[chain]))
-                if tgt.locked:
-                    lowers.append(_drop_needed(bases[chain], tgt.target, self.lengths[chain]))
-                legs_seen.append((bases[chain], tgt.target.copy(), self.lengths[chain], tgt.locked))
+                # Only a foot the sensor sees this frame moves the root: a held one is a guess.
+                if not tgt.held:
+                    raises.append(_lift_needed(bases[chain], tgt.target, self.lengths[chain]))
+                    if tgt.locked:
+                        lowers.append(_drop_needed(bases[chain], tgt.target, self.lengths[chain]))
+                    legs_seen.append((bases[chain], tgt.target.copy(), self.lengths[chain], tgt.locked))
                 # Hips too low for a planted foot: lift; too high to reach it: lower (root height from contact).
-                wanted = max(raises) if max(raises) > 0.0 else min(lowers, default=0.0)
+                wanted = max(raises, default=0.0) if max(raises, default=0.0) > 0.0 else min(lowers, default=0.0)
                 self.root_lift = self._bounded_lift(wanted, legs_seen, dt, floor_z, ankle_height)
+                moved_root = True
             if finish and chain.startswith("arm") and char_spine is not None:
                 radius = self.s.torso_radius * self.scale
                 tgt.target = push_out_of_capsule(tgt.target, char_spine[0], char_spine[1], radius)
@@ -674,7 +678,8 @@ class IKTargets:
             for side, state in zip(("left", "right"), hands):
                 if state in CURL:
                     self.curl[side].toward(CURL[state], dt, self.s.curl_time_s)
-        self._prev_lift = self.root_lift if legs_seen else None
+        if moved_root:
+            self._prev_lift = self.root_lift
         return out
 
     def _bounded_lift(self, wanted: float, legs: list[tuple], dt: float, floor_z: float, ankle_height: float) -> float:
@@ -685,7 +690,7 @@ class IKTargets:
         second from the last frame's; no higher than a planted foot's leg reaches; no lower than a full
         crouch above the floor unless the uncorrected hips already are that low (lying down).
         """
-        leg = max(sum(lengths) for _h, _f, lengths, _l in legs)
+        leg = max((sum(v) for k, v in self.lengths.items() if k.startswith("leg")), default=1.0)
         cap = self.s.max_root_correction * leg
         lift = min(max(wanted, -cap), cap)
         if self._prev_lift is not None and dt > 0.0:

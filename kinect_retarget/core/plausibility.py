@@ -26,13 +26,16 @@ Two layers, both usable on their own:
     legs, arms) times the time since allows, plus ``TELEPORT_SLACK_M``: a step no body makes in
     1/30 s. The allowance grows with time, so a joint that really moved is taken back; a joint that
     lands where its Left/Right twin was is a label swap (the sensor's back-facing mirror), not a teleport;
-  - ``ankle_above_knee``: while the trunk is upright, both ankles above their knees, or an ankle
-    within ``ANKLE_UNDER_PELVIS_M`` of the pelvis height: nobody stands like that;
+  - ``ankle_above_knee``: while the trunk is upright, both ankles above their knees or less than
+    ``LEVEL_SHIN_M`` below them (knees off the floor: not kneeling); while standing (upright, or the
+    pelvis above ``STANDING_PELVIS_Z``), an ankle within ``ANKLE_UNDER_PELVIS_M`` of the pelvis
+    height: nobody stands like that;
   - ``leg_left_behind``: the pelvis farther from an ankle than the leg (thigh + shin + pelvis→hip)
     reaches, by ``LEFT_BEHIND_TOLERANCE``: the pelvis left that leg behind.
 
   Legs lost longer than ``STANCE_AFTER_S`` (held here, or not tracked by the sensor) of an upright
-  performer are put in a standing pose under the hips, state ``INFERRED`` (``stance=False``: held).
+  performer are put in a standing pose under the hips, state ``TRACKED`` so that IK follows that
+  estimate (``stance=False``: held).
 
   The SDK's tracking state is one input: joints it calls inferred stay inferred (root motion may
   use them, IK holds them), joints it calls tracked can still be held here.
@@ -97,6 +100,10 @@ MAX_SPEED_M_S = {"trunk": 6.0, "legs": 12.0, "arms": 25.0}
 """Fastest a joint of each group moves (sprint, kick, throw); faster is a teleport."""
 TELEPORT_SLACK_M = 0.08
 ANKLE_UNDER_PELVIS_M = 0.15
+LEVEL_SHIN_M = 0.1
+"""ankle_above_knee: an ankle less than this below its knee counts as level with it."""
+KNEELING_KNEE_Z = 0.25
+"""ankle_above_knee: knees lower than this (metres above the floor) may be kneeling, shins level."""
 LEFT_BEHIND_TOLERANCE = 0.3
 STANCE_AFTER_S = 0.2
 """A leg lost this long (or never seen) is put in a standing pose under its hip (``stance``)."""
@@ -104,6 +111,8 @@ STANCE_ANKLE_Z = 0.08
 DEFAULT_LEG_M = (0.42, 0.42)
 """Thigh and shin (metres) of a leg never measured."""
 UPRIGHT_COS = 0.7
+STANDING_PELVIS_Z = 0.55
+"""A pelvis this high above the floor (metres) is a standing body, even bent forward at the waist."""
 """The trunk (pelvis → SpineShoulder) within about 45° of vertical: standing or walking."""
 
 _LEG_SIDES = {
@@ -240,16 +249,14 @@ class PlausibilityGate:
     def _stance_legs(self, t: float, p: np.ndarray, st: np.ndarray, good: np.ndarray) -> None:
         """Legs the gate or the sensor lost for ``STANCE_AFTER_S`` (or never saw) stand under the hips.
 
-        While the trunk is upright, such a leg's knee, ankle and foot are put where a standing leg of
+        While the performer stands (upright trunk, or pelvis above ``STANDING_PELVIS_Z``), such a leg's knee, ankle and foot are put where a standing leg of
         the performer's measured lengths would be (ankle at ``STANCE_ANKLE_Z`` under its hip, knee bent
-        forward), state ``INFERRED``: FK keeps the feet on the floor and IK holds them, instead of
-        straight rest legs through the floor.
+        forward) instead of straight rest legs through the floor. They are reported ``TRACKED``: they
+        are the gate's estimate, and IK and foot contact must follow them (an IK chain holds its last
+        target while its joints are not tracked, which would pin the feet where the leg was lost).
         """
-        pel, chest = J["SpineBase"], J["SpineShoulder"]
-        if not (good[pel] and good[chest]):
-            return
-        trunk = p[chest] - p[pel]
-        if trunk[2] <= UPRIGHT_COS * float(np.linalg.norm(trunk)):
+        pel = J["SpineBase"]
+        if not self._standing(p, good):
             return
         hips = (J["HipLeft"], J["HipRight"])
         line = p[hips[0]] - p[hips[1]] if good[hips[0]] and good[hips[1]] else np.array([1.0, 0.0, 0.0])
@@ -276,7 +283,7 @@ class PlausibilityGate:
             p[knee] = hip + np.array([0.0, 0.0, -along]) + bend * forward
             p[ankle] = target
             p[foot] = target + 0.1 * forward - np.array([0.0, 0.0, 0.05])
-            st[[knee, ankle, foot]] = INFERRED
+            st[[knee, ankle, foot]] = TRACKED
 
     def summary(self) -> str:
         """One line: what the gate held or rejected so far ('' when nothing)."""
@@ -347,17 +354,19 @@ class PlausibilityGate:
         pel, chest = J["SpineBase"], J["SpineShoulder"]
         if not (ok[pel] and pel not in flags):
             return
-        trunk = p[chest] - p[pel] if ok[chest] else None
-        upright = trunk is not None and trunk[2] > UPRIGHT_COS * max(float(np.linalg.norm(trunk)), 1e-6)
+        upright = self._standing(p, ok)
         sides = {}
         for side, (knee, ankle, foot) in _LEG_SIDES.items():
             if ok[knee] and ok[ankle] and knee not in flags and ankle not in flags:
                 sides[side] = (knee, ankle, foot)
-        if upright:
-            above = [s for s, (k, a, _f) in sides.items() if p[a, 2] > p[k, 2]]
+        if upright or p[pel, 2] > STANDING_PELVIS_Z:
+            # Both shins level or upside down while the knees are off the floor (not kneeling), or an
+            # ankle up near the pelvis: the sensor has the lower legs wrong. One raised shin is a kick.
+            level = [s for s, (k, a, _f) in sides.items()
+                     if p[k, 2] > KNEELING_KNEE_Z and p[a, 2] > p[k, 2] - LEVEL_SHIN_M]
             for side, (knee, ankle, foot) in sides.items():
                 near_pelvis = p[ankle, 2] > p[pel, 2] - ANKLE_UNDER_PELVIS_M
-                if near_pelvis or (len(above) == 2 and side in above):
+                if near_pelvis or (upright and len(level) == 2 and side in level):
                     flags.setdefault(ankle, "ankle_above_knee")
                     if ok[foot]:
                         flags.setdefault(foot, "ankle_above_knee")
@@ -371,6 +380,19 @@ class PlausibilityGate:
                 for j in (knee, ankle, foot):
                     if ok[j]:
                         flags.setdefault(j, "leg_left_behind")
+
+    @staticmethod
+    def _standing(p: np.ndarray, ok: np.ndarray) -> bool:
+        """Upright trunk, or the pelvis high above the floor (bent forward at the waist)."""
+        pel, chest = J["SpineBase"], J["SpineShoulder"]
+        if not ok[pel]:
+            return False
+        if p[pel, 2] > STANDING_PELVIS_Z:
+            return True
+        if not ok[chest]:
+            return False
+        trunk = p[chest] - p[pel]
+        return bool(trunk[2] > UPRIGHT_COS * max(float(np.linalg.norm(trunk)), 1e-6))
 
     def _ref(self, a: str, b: str) -> float:
         if self.reference is None:

@@ -6,7 +6,8 @@ Its height comes from foot contact: while the lowest foot is planted the
 pelvis height is measured from that foot, so a squat lowers the hips and
 leaves the feet on the floor; once both feet are higher than the standing
 foot height plus a margin (a jump) the height is measured from the standing
-floor, so the whole body rises. Per-axis locks keep the root in place. The
+floor, so the whole body rises. Only tracked ankles count: an inferred or
+held one is taken as planted, so a jump needs both feet seen off the floor. Per-axis locks keep the root in place. The
 result is the root bone's ``location`` in its own rest frame, in the
 armature's units (centimetres on a 0.01-scale FBX import).
 """
@@ -257,8 +258,8 @@ def measure_hip_height(joints: np.ndarray, states: np.ndarray | None = None, *,
     * ``legs``: median pelvis − lowest ankle on frames where both legs are tracked, straight
       (hip→ankle ≥ ``STRAIGHT`` × thigh + shin) and below the pelvis;
     * ``bones``: median thigh + shin over frames with both legs tracked;
-    * ``floor``: the 80th percentile of the pelvis height over frames with an upright trunk, minus the
-      standing ankle height (a take that squats or sits still stands some of the time).
+    * ``floor``: the median pelvis height over frames with an upright trunk, minus the standing ankle
+      height (measured, else ``DEFAULT_ANKLE_HEIGHT``).
 
     ``ankles``, else ``legs``, is used when it is plausible (``HIP_HEIGHT_RANGE``) and agrees
     (``AGREE``) with another estimate (the two leg-based ones do not confirm each other) or none
@@ -307,7 +308,7 @@ def measure_hip_height(joints: np.ndarray, states: np.ndarray | None = None, *,
     with np.errstate(invalid="ignore"):
         upright = usable[:, PELVIS] & usable[:, chest] & (trunk[:, 2] > 0.7 * np.linalg.norm(trunk, axis=-1))
     if upright.sum() >= 3:
-        evidence["floor"] = float(np.percentile(joints[upright, PELVIS, 2], 80)) - ankle_z
+        evidence["floor"] = float(np.median(joints[upright, PELVIS, 2])) - ankle_z
     if calibration is not None and np.isfinite(calibration) and calibration > 0:
         evidence["calibration"] = float(calibration)
     said = ", ".join(f"{SOURCE_WORDS[k]} {v:.2f} m" for k, v in evidence.items())
@@ -417,7 +418,9 @@ class RootMotion:
         sigma = self.sigma
         f0 = self.standing_ankle_z
         pelvis = joints[:, PELVIS]
-        low = _lowest_ankle(joints, usable)
+        # Only ankles the sensor tracks say a foot left the floor; inferred ones count as planted.
+        feet_seen = usable if states is None else usable & (np.asarray(states).reshape(-1, NUM_JOINTS) >= TRACKED)
+        low = _lowest_ankle(joints, feet_seen)
         low = np.where(np.isfinite(low), low, f0)  # no ankle in view: take the feet as planted
         ground = f0 + np.minimum(low - f0, s.contact_margin) if s.foot_contact else np.full(len(low), f0)
         out = np.empty((len(joints), 3))

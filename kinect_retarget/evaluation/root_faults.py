@@ -4,12 +4,14 @@
 (root motion on the truth, its own σ); ``root_bounds`` checks a baked Hips trajectory against the
 bounds of docs/EVALUATION.md "Root motion under tracking faults":
 
-* the Hips between a full crouch (unless the input pelvis after σ is that low: lying down) and
+* the Hips between a full crouch (unless the input pelvis after σ is that low — lying down — within
+  ``LAG_FRAMES``, the jitter smoother's lag) and
   ``MAX_HIPS_RATIO`` × the character's standing hip height;
 * no jump over ``MAX_JUMP_M`` between consecutive frames unless the input pelvis moved as far × σ;
 * the feet never more than ``MAX_SINK_M`` under the floor.
 
-``score_take`` puts both together for one baked performer. The eval section that bakes the takes
+``hips_error`` scores a Hips trajectory against the truth's; ``normalised`` first brings a bake to
+the truth's σ ("after σ": the trajectory's shape, with σ's own accuracy reported apart). The eval section that bakes the takes
 is ``kinect_retarget.cli.eval_root`` (needs bpy).
 """
 
@@ -23,6 +25,7 @@ from ..core.skeleton import J
 MAX_HIPS_RATIO = 1.7
 MAX_JUMP_M = 0.5
 MAX_SINK_M = 0.02
+LAG_FRAMES = 5
 PELVIS = J["SpineBase"]
 
 
@@ -50,7 +53,11 @@ def root_bounds(hips: np.ndarray, feet_z: np.ndarray, input_pelvis: np.ndarray, 
     hips = np.asarray(hips, dtype=np.float64)
     present = np.isfinite(hips).all(-1)
     pel = np.asarray(input_pelvis, dtype=np.float64)
-    lying = floor_z + sigma * np.where(np.isfinite(pel[:, 2]), pel[:, 2], np.inf)
+    z = np.where(np.isfinite(pel[:, 2]), pel[:, 2], np.inf)
+    # "That low" within LAG_FRAMES either side: the jitter smoother may trail the input by a few frames.
+    padded = np.concatenate([np.full(LAG_FRAMES, np.inf), z, np.full(LAG_FRAMES, np.inf)])
+    window = np.lib.stride_tricks.sliding_window_view(padded, 2 * LAG_FRAMES + 1).min(-1)
+    lying = floor_z + sigma * window
     low = np.minimum(crouch_z, lying)
     margin = np.where(present, hips[:, 2] - low, np.inf)
     ratio = np.where(present, (hips[:, 2] - floor_z) / max(standing_hip_z, 1e-6), -np.inf)
@@ -81,10 +88,16 @@ def hips_error(hips: np.ndarray, truth: np.ndarray) -> dict:
     return {"median_m": float(np.median(d)), "p95_m": float(np.percentile(d, 95)), "scored": int(len(d))}
 
 
+def normalised(hips: np.ndarray, sigma: float, sigma_ref: float, anchor: np.ndarray) -> np.ndarray:
+    """``hips (F, 3)`` re-scaled from σ to ``sigma_ref`` about ``anchor (3,)`` (the rest Hips: root motion
+    puts the standing performer there whatever σ), so that two bakes are compared after σ."""
+    return anchor + (np.asarray(hips) - anchor) * (sigma_ref / sigma)
+
+
 def passes(row: dict) -> bool:
     """Done-when of a fault take: Hips error median ≤ 5 cm, p95 ≤ 15 cm, no frame outside the bounds."""
     return bool(row.get("median_m", np.inf) <= 0.05 and row.get("p95_m", np.inf) <= 0.15
                 and row.get("frames_out", 1) == 0)
 
 
-__all__ = ["hips_truth", "root_bounds", "hips_error", "passes", "MAX_HIPS_RATIO", "MAX_JUMP_M", "MAX_SINK_M"]
+__all__ = ["hips_truth", "root_bounds", "hips_error", "normalised", "passes", "MAX_HIPS_RATIO", "MAX_JUMP_M", "MAX_SINK_M"]

@@ -68,7 +68,8 @@ def truth_take(take, truth: dict):
     frames = []
     for i, f in enumerate(take.frames):
         here = any(b.id == "1" for b in f.bodies)
-        bodies = [Body(id="1", positions=joints[i].copy(), states=np.full(len(joints[i]), TRACKED, np.int8))] if here else []
+        body = Body(id="1", positions=joints[i].copy(), states=np.full(len(joints[i]), TRACKED, np.int8))
+        bodies = [body] if here else []
         frames.append(Frame(t=f.t, seq=i, bodies=bodies))
     h = take.header
     return Take(TakeHeader(joint_set=h.joint_set, fps=h.fps, source=f"truth:{h.source}", space="blender_world",

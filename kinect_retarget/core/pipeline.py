@@ -28,7 +28,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from .coords import CameraPose
-from .plausibility import PlausibilityGate
+from .plausibility import PlausibilityGate, malformed_reason
 from .retarget import RetargetRig, retarget_frames
 from .rootmotion import FloorGuard, RootMotion, RootMotionSettings, root_rig_for
 from .skeleton import J, NUM_JOINTS, TRACKED
@@ -163,6 +163,7 @@ class PerformerPipeline:
         if self.root is not None:
             self.root.origin = None
             self.root._last = None
+            self.root._last_low = None
             self.root.measurement = None
 
     @property
@@ -241,8 +242,6 @@ class PerformerPipeline:
 
     def _world_or_absent(self, positions, states) -> tuple[np.ndarray, np.ndarray, str | None]:
         """``to_world`` for one frame, or an absent body and the reason when the input is malformed."""
-        from .plausibility import malformed_reason
-
         if states is None:
             try:
                 states = np.isfinite(np.asarray(positions, dtype=np.float64)).all(-1).astype(np.int8) * TRACKED

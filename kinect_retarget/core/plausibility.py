@@ -26,15 +26,15 @@ Two layers, both usable on their own:
     legs, arms) times the time since allows, plus ``TELEPORT_SLACK_M``: a step no body makes in
     1/30 s. The allowance grows with time, so a joint that really moved is taken back; a joint that
     lands where its Left/Right twin was is a label swap (the sensor's back-facing mirror), not a teleport;
-  - ``ankle_above_knee``: while the trunk is upright, both ankles above their knees or less than
-    ``LEVEL_SHIN_M`` below them (knees off the floor: not kneeling); while standing (upright, or the
-    pelvis above ``STANDING_PELVIS_Z``), an ankle within ``ANKLE_UNDER_PELVIS_M`` of the pelvis
+  - ``ankle_above_knee``: while standing (upright trunk, or the pelvis above
+    ``STANDING_PELVIS_Z``), both ankles above their knees or less than ``LEVEL_SHIN_M`` below them
+    (knees off the floor: not kneeling), or an ankle within ``ANKLE_UNDER_PELVIS_M`` of the pelvis
     height: nobody stands like that;
   - ``leg_left_behind``: the pelvis farther from an ankle than the leg (thigh + shin + pelvis→hip)
     reaches, by ``LEFT_BEHIND_TOLERANCE``: the pelvis left that leg behind.
 
-  Legs lost longer than ``STANCE_AFTER_S`` (held here, or not tracked by the sensor) of an upright
-  performer are put in a standing pose under the hips, state ``TRACKED`` so that IK follows that
+  Legs lost longer than ``STANCE_AFTER_S`` (held here, or not tracked by the sensor) of a standing
+  performer (pelvis above ``STANDING_PELVIS_Z``) are put in a standing pose under the hips, state ``TRACKED`` so that IK follows that
   estimate (``stance=False``: held).
 
   The SDK's tracking state is one input: joints it calls inferred stay inferred (root motion may
@@ -80,8 +80,8 @@ _SEG = np.array([[J[a], J[b]] for a, b in SEGMENTS])
 LEG_SEGMENT_RANGE_M = {("HipLeft", "KneeLeft"): (0.15, 0.7), ("KneeLeft", "AnkleLeft"): (0.15, 0.7),
                        ("HipRight", "KneeRight"): (0.15, 0.7), ("KneeRight", "AnkleRight"): (0.15, 0.7)}
 """Thigh and shin lengths outside these are not a person's, whatever the first frames say."""
-_RULE_SEGMENTS = np.array([seg in LEG_SEGMENT_RANGE_M or seg in (("SpineBase", "SpineMid"), ("SpineMid", "SpineShoulder"))
-                           for seg in SEGMENTS])
+_SPINE = (("SpineBase", "SpineMid"), ("SpineMid", "SpineShoulder"))
+_RULE_SEGMENTS = np.array([seg in LEG_SEGMENT_RANGE_M or seg in _SPINE for seg in SEGMENTS])
 """The segments the ``bone_length`` rule judges: thighs, shins and the spine. Shoulder, hip and foot
 offsets are too short and arms too often foreshortened for a length test (they stay in the measured
 lengths)."""
@@ -249,14 +249,13 @@ class PlausibilityGate:
     def _stance_legs(self, t: float, p: np.ndarray, st: np.ndarray, good: np.ndarray) -> None:
         """Legs the gate or the sensor lost for ``STANCE_AFTER_S`` (or never saw) stand under the hips.
 
-        While the performer stands (upright trunk, or pelvis above ``STANDING_PELVIS_Z``), such a leg's knee, ankle and foot are put where a standing leg of
-        the performer's measured lengths would be (ankle at ``STANCE_ANKLE_Z`` under its hip, knee bent
+        While the performer stands (pelvis above ``STANDING_PELVIS_Z``), such a leg's knee, ankle and foot are put where a standing leg of the performer's measured lengths would be (ankle at ``STANCE_ANKLE_Z`` under its hip, knee bent
         forward) instead of straight rest legs through the floor. They are reported ``TRACKED``: they
         are the gate's estimate, and IK and foot contact must follow them (an IK chain holds its last
         target while its joints are not tracked, which would pin the feet where the leg was lost).
         """
         pel = J["SpineBase"]
-        if not self._standing(p, good):
+        if not (good[pel] and p[pel, 2] > STANDING_PELVIS_Z):  # a pelvis that low: kneeling, or a wrong floor
             return
         hips = (J["HipLeft"], J["HipRight"])
         line = p[hips[0]] - p[hips[1]] if good[hips[0]] and good[hips[1]] else np.array([1.0, 0.0, 0.0])
@@ -354,19 +353,19 @@ class PlausibilityGate:
         pel, chest = J["SpineBase"], J["SpineShoulder"]
         if not (ok[pel] and pel not in flags):
             return
-        upright = self._standing(p, ok)
+        standing = self._standing(p, ok)
         sides = {}
         for side, (knee, ankle, foot) in _LEG_SIDES.items():
             if ok[knee] and ok[ankle] and knee not in flags and ankle not in flags:
                 sides[side] = (knee, ankle, foot)
-        if upright or p[pel, 2] > STANDING_PELVIS_Z:
+        if standing:
             # Both shins level or upside down while the knees are off the floor (not kneeling), or an
             # ankle up near the pelvis: the sensor has the lower legs wrong. One raised shin is a kick.
             level = [s for s, (k, a, _f) in sides.items()
                      if p[k, 2] > KNEELING_KNEE_Z and p[a, 2] > p[k, 2] - LEVEL_SHIN_M]
             for side, (knee, ankle, foot) in sides.items():
                 near_pelvis = p[ankle, 2] > p[pel, 2] - ANKLE_UNDER_PELVIS_M
-                if near_pelvis or (upright and len(level) == 2 and side in level):
+                if near_pelvis or (len(level) == 2 and side in level):
                     flags.setdefault(ankle, "ankle_above_knee")
                     if ok[foot]:
                         flags.setdefault(foot, "ankle_above_knee")

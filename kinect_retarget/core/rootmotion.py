@@ -6,8 +6,9 @@ Its height comes from foot contact: while the lowest foot is planted the
 pelvis height is measured from that foot, so a squat lowers the hips and
 leaves the feet on the floor; once both feet are higher than the standing
 foot height plus a margin (a jump) the height is measured from the standing
-floor, so the whole body rises. Only tracked ankles count: an inferred or
-held one is taken as planted, so a jump needs both feet seen off the floor. Per-axis locks keep the root in place. The
+floor, so the whole body rises. A jump needs both feet seen off the floor:
+while no ankle is usable (lost, or held by the plausibility gate) the feet
+stay planted where they last were. Per-axis locks keep the root in place. The
 result is the root bone's ``location`` in its own rest frame, in the
 armature's units (centimetres on a 0.01-scale FBX import).
 """
@@ -30,6 +31,8 @@ HIP_HEIGHT_RANGE = (0.45, 1.3)
 """Performer hip heights (pelvis above the ankles, metres) root motion accepts: a small child to a very
 tall adult. σ is therefore always within character hip height ÷ 1.3 … ÷ 0.45 (docs/EVALUATION.md
 "Root motion under tracking faults"); a measurement outside is replaced by the most plausible evidence."""
+FOOT_STEP_M = 0.1
+"""The lowest ankle moves at most this much a frame for root motion (3 m/s at 30 fps: a jump's take-off)."""
 DEFAULT_HIP_HEIGHT = 0.85
 """Assumed when no evidence is plausible (an adult's Kinect pelvis above the ankles)."""
 ANKLE_Z_RANGE = (-0.1, 0.25)
@@ -136,8 +139,8 @@ class FloorGuard:
         m = rest.object_matrix[:3, :3] @ root.rest_matrix[:3, :3]
         self.lift_vector = np.linalg.solve(m, np.array([0.0, 0.0, 1.0]))
         inv = np.linalg.inv(rest.rest_matrices)
-        self._rel = np.array([rest.rest_matrices[b] if rest.parents[b] < 0 else inv[rest.parents[b]] @ rest.rest_matrices[b]
-                              for b in range(len(names))])
+        self._rel = np.array([rest.rest_matrices[b] if rest.parents[b] < 0
+                              else inv[rest.parents[b]] @ rest.rest_matrices[b] for b in range(len(names))])
 
     def lowest(self, quats: np.ndarray, locations: np.ndarray) -> np.ndarray:
         """The lowest world z ``(F,)`` of the feet and toes (heads and tails) for the pose."""
@@ -347,7 +350,8 @@ def measure_hip_height(joints: np.ndarray, states: np.ndarray | None = None, *,
     return PerformerMeasure(hip, ankle_z, source, evidence, message)
 
 
-SOURCE_WORDS = {"ankles": "pelvis above the ankles", "legs": "straight legs", "bones": "thigh + shin", "floor": "pelvis above the floor",
+SOURCE_WORDS = {"ankles": "pelvis above the ankles", "legs": "straight legs", "bones": "thigh + shin",
+                "floor": "pelvis above the floor",
                 "calibration": "the calibration", "default": "the default"}
 
 
@@ -366,6 +370,7 @@ class RootMotion:
         self.standing_ankle_z: float = DEFAULT_ANKLE_HEIGHT
         self.origin: np.ndarray | None = None
         self._last: np.ndarray | None = None
+        self._last_low: float | None = None
         self.measurement: PerformerMeasure | None = None
 
     @property
@@ -406,8 +411,12 @@ class RootMotion:
                 ok &= np.asarray(states).reshape(-1, NUM_JOINTS)[:, PELVIS] > 0
             self.origin = p[np.argmax(ok)].copy() if ok.any() else np.zeros(3)
 
-    def world_targets(self, joints: np.ndarray, states: np.ndarray | None = None) -> np.ndarray:
-        """The root bone head's world position ``(F, 3)`` metres; NaN where the pelvis is unusable."""
+    def world_targets(self, joints: np.ndarray, states: np.ndarray | None = None, *, follow: bool = False
+                      ) -> np.ndarray:
+        """The root bone head's world position ``(F, 3)`` metres; NaN where the pelvis is unusable.
+
+        ``follow``: these frames continue the ones given before (live, frame by frame): the planted
+        feet and the foot-speed limit carry over."""
         s = self.settings
         joints = np.asarray(joints, dtype=np.float64).reshape(-1, NUM_JOINTS, 3)
         usable = np.isfinite(joints).all(-1)
@@ -418,10 +427,23 @@ class RootMotion:
         sigma = self.sigma
         f0 = self.standing_ankle_z
         pelvis = joints[:, PELVIS]
-        # Only ankles the sensor tracks say a foot left the floor; inferred ones count as planted.
-        feet_seen = usable if states is None else usable & (np.asarray(states).reshape(-1, NUM_JOINTS) >= TRACKED)
-        low = _lowest_ankle(joints, feet_seen)
-        low = np.where(np.isfinite(low), low, f0)  # no ankle in view: take the feet as planted
+        low = _lowest_ankle(joints, usable)
+        # No ankle seen: the feet stay planted where they last were (before the first one: where it is).
+        seen = np.isfinite(low)
+        last = np.maximum.accumulate(np.where(seen, np.arange(len(low)), -1))
+        first = low[np.argmax(seen)] if seen.any() else f0
+        carried = self._last_low if follow else None
+        if carried is not None:
+            first = carried
+        low = np.where(last >= 0, low[np.maximum(last, 0)], first)
+        # A foot moves at most FOOT_STEP_M a frame: an inferred ankle that jumps cannot throw the root.
+        prev = carried
+        for i in range(len(low)):
+            if prev is not None:
+                low[i] = min(max(low[i], prev - FOOT_STEP_M), prev + FOOT_STEP_M)
+            prev = low[i]
+        if len(low) and follow:
+            self._last_low = float(low[-1])
         ground = f0 + np.minimum(low - f0, s.contact_margin) if s.foot_contact else np.full(len(low), f0)
         out = np.empty((len(joints), 3))
         out[:, :2] = self.root.head_world[:2] + sigma * (pelvis[:, :2] - self.origin[:2])
@@ -434,7 +456,7 @@ class RootMotion:
 
     def locations(self, joints: np.ndarray, states: np.ndarray | None = None) -> np.ndarray:
         """The root bone's pose ``location (F, 3)`` (its rest frame, armature units); lost pelvis holds."""
-        world = self.world_targets(joints, states)
+        world = self.world_targets(joints, states, follow=True)
         return self.locations_from_world(world)
 
     def locations_from_world(self, world: np.ndarray) -> np.ndarray:
@@ -453,5 +475,6 @@ class RootMotion:
         return loc
 
 
-__all__ = ["RootMotionSettings", "RootRig", "RootMotion", "FloorGuard", "root_rig_for", "measure_performer", "measure_hip_height",
+__all__ = ["RootMotionSettings", "RootRig", "RootMotion", "FloorGuard", "root_rig_for", "measure_performer",
+           "measure_hip_height",
            "PerformerMeasure", "HIP_HEIGHT_RANGE"]

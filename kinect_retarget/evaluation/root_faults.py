@@ -1,41 +1,27 @@
 """Root motion under tracking faults: the Hips against the truth and the bounds a character must keep (bpy-free).
 
-``hips_truth`` is where the root bone's head should be for the true joints of a simulated take
-(root motion on the truth, its own σ); ``root_bounds`` checks a baked Hips trajectory against the
-bounds of docs/EVALUATION.md "Root motion under tracking faults":
+``root_bounds`` checks a baked Hips trajectory against the bounds of docs/EVALUATION.md "Root
+motion under tracking faults":
 
 * the Hips between a full crouch (unless the input pelvis after σ is that low — lying down — within
-  ``LAG_FRAMES``, the jitter smoother's lag) and
-  ``MAX_HIPS_RATIO`` × the character's standing hip height;
+  ``LAG_FRAMES``, the jitter smoother's lag) and ``MAX_HIPS_RATIO`` × the character's standing hip height;
 * no jump over ``MAX_JUMP_M`` between consecutive frames unless the input pelvis moved as far × σ;
 * the feet never more than ``MAX_SINK_M`` under the floor.
 
 ``hips_error`` scores a Hips trajectory against the truth's; ``normalised`` first brings a bake to
-the truth's σ ("after σ": the trajectory's shape, with σ's own accuracy reported apart). The eval section that bakes the takes
-is ``kinect_retarget.cli.eval_root`` (needs bpy).
+the truth's σ ("after σ": the trajectory's shape, with σ's own accuracy reported apart). The eval
+section that bakes the takes and their truth is ``kinect_retarget.cli.eval_root`` (needs bpy).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from ..core.rootmotion import RootMotion, RootRig
-from ..core.skeleton import J
 
 MAX_HIPS_RATIO = 1.7
 MAX_JUMP_M = 0.5
 MAX_SINK_M = 0.02
 LAG_FRAMES = 5
-PELVIS = J["SpineBase"]
-
-
-def hips_truth(root: RootRig, truth_joints: np.ndarray, origin_frame: int = 0) -> tuple[np.ndarray, float]:
-    """``(world Hips (F, 3), σ)`` for the true joints ``(F, 25, 3)`` (truth world = the take's world),
-    displacements measured from the true pelvis at ``origin_frame`` (where the bake's origin was)."""
-    motion = RootMotion(root)
-    joints = np.asarray(truth_joints, dtype=np.float64)
-    motion.calibrate(joints, origin=joints[origin_frame, PELVIS])
-    return motion.world_targets(joints), motion.sigma
 
 
 def root_bounds(hips: np.ndarray, feet_z: np.ndarray, input_pelvis: np.ndarray, *, sigma: float,
@@ -100,4 +86,5 @@ def passes(row: dict) -> bool:
                 and row.get("frames_out", 1) == 0)
 
 
-__all__ = ["hips_truth", "root_bounds", "hips_error", "normalised", "passes", "MAX_HIPS_RATIO", "MAX_JUMP_M", "MAX_SINK_M"]
+__all__ = ["root_bounds", "hips_error", "normalised", "passes", "MAX_HIPS_RATIO", "MAX_JUMP_M",
+           "MAX_SINK_M"]

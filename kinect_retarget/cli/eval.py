@@ -39,8 +39,9 @@ from ..io.labanotation import read_labanotation_csv
 REPO = Path(__file__).resolve().parents[2]
 SAMPLES = REPO / "samples"
 
-SECTION_MODULES = ("kinect_retarget.cli.eval_ablation", "kinect_retarget.cli.eval_root")
-"""Modules that register more sections (the IK ablation); skipped when not written yet."""
+SECTION_MODULES = ("kinect_retarget.cli.eval_ablation", "kinect_retarget.cli.eval_root",
+                   "kinect_retarget.cli.eval_faults")
+"""Modules that register more sections (IK ablation, root motion on real rigs and under faults); skipped if absent."""
 
 SIM_CLIPS = ("bvh/scaled_131_03.bvh", "bvh/CMU_13_29.bvh")
 SIM_CAMERA_YAWS = (0.0, 45.0, 90.0)

@@ -24,6 +24,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 
@@ -528,6 +529,7 @@ def simulate_bvh(
     swap_angle_deg: float | None = None,
     fps: float = KINECT_FPS,
     scale: str | float = "auto",
+    faults: Sequence[str] = (),
 ) -> tuple[Take, dict]:
     """Read a BVH file as ground truth (``bvh_to_take``) and simulate a Kinect v2 viewing it.
 
@@ -536,7 +538,7 @@ def simulate_bvh(
     truth_take = bvh_to_take(bvh_path, scale=scale)
     return simulate_take(truth_take, camera_yaw_deg=camera_yaw_deg, camera_distance=camera_distance,
                          camera_height=camera_height, camera_tilt_deg=camera_tilt_deg, seed=seed, noise=noise,
-                         swap_angle_deg=swap_angle_deg, fps=fps)
+                         swap_angle_deg=swap_angle_deg, fps=fps, faults=faults)
 
 
 __all__ = ["Bvh", "read_bvh", "write_bvh", "bvh_to_take", "kinect_positions", "kinect_joint_map",

@@ -116,7 +116,7 @@ class FootGround:
     on the floor only when its legs are the performer's legs scaled by σ, and they are not: other
     proportions, a knee the sensor reads straighter than it is. So, with the retargeted rotations of
     a frame, the feet (the preset's foot bones and every bone below them) are posed by numpy FK under
-    the root's target, and where the lowest foot point would be under its rest height (under the
+    the root's target, and where the lowest foot head or toe end would be under its rest height (under the
     floor) the root rises by the difference. It never pulls the root down: legs the sensor folds
     (ankles pulled up towards the pelvis) would drag a standing character into a crouch; feet above
     the floor are IK's to plant.
@@ -140,12 +140,24 @@ class FootGround:
         self.root = position[root.index]
         self.feet = np.array([position[b] for b in feet], dtype=np.intp)
         self.rest_low = float(rest.world_heads()[feet, 2].min()) if feet else 0.0
+        self.rest_low_tails = float(rest.world_tails()[feet, 2].min()) if feet else 0.0
+        self.lengths = np.linalg.norm(rest.tails[feet] - rest.heads[feet], axis=-1)
 
-    def lowest(self, quats: np.ndarray, locations: np.ndarray) -> np.ndarray:
-        """World height ``(F,)`` of the lowest foot point for local ``quats (F, B, 4)`` and root ``locations (F, 3)``."""
+    def lowest(self, quats: np.ndarray, locations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World heights ``(F,)`` of the lowest foot head and of the lowest foot tail (toe ends) for local
+        ``quats (F, B, 4)`` and root ``locations (F, 3)``."""
         pose = forward_kinematics(self.rest, np.asarray(quats)[:, self.bones], locations, self.root)
-        z = pose[:, self.feet][..., :3, 3] @ self.rest.object_matrix[2, :3] + self.rest.object_matrix[2, 3]
-        return z.min(axis=-1)
+        feet = pose[:, self.feet]
+        heads = feet[..., :3, 3]
+        tails = heads + feet[..., :3, 1] * self.lengths[:, None]
+        row = self.rest.object_matrix[2]
+        return (heads @ row[:3] + row[3]).min(axis=-1), (tails @ row[:3] + row[3]).min(axis=-1)
+
+    def sink(self, quats: np.ndarray, locations: np.ndarray) -> np.ndarray:
+        """How far ``(F,)`` the feet go under the floor (0 when they do not): no foot head lower than the
+        lowest one at rest, no toe end lower than the lowest one at rest."""
+        heads, tails = self.lowest(quats, locations)
+        return np.maximum(np.maximum(self.rest_low - heads, self.rest_low_tails - tails), 0.0)
 
 
 def root_rig_for(retarget_rig) -> RootRig | None:
@@ -434,8 +446,7 @@ class RootMotion:
         inv_obj = self.root.inverse_object_matrix
         rest = self.root.rest_matrix
         loc = ((world[ok] @ inv_obj[:3, :3].T + inv_obj[:3, 3]) - rest[:3, 3]) @ rest[:3, :3]
-        gap = self.ground.rest_low - self.ground.lowest(np.asarray(quats)[ok], loc)  # > 0: a foot under the floor
-        lift = np.maximum(gap, 0.0)
+        lift = self.ground.sink(np.asarray(quats)[ok], loc)
         out = world.copy()
         out[ok, 2] += lift
         return out

@@ -10,8 +10,8 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 from kinect_retarget.cli import eval_faults  # noqa: E402
-from kinect_retarget.io import bvh  # noqa: E402
 from kinect_retarget.evaluation.root_faults import passes  # noqa: E402
+from kinect_retarget.io import bvh  # noqa: E402
 from kinect_retarget.io.krec import write_krec  # noqa: E402
 from tests.conftest import REPO, SAMPLES  # noqa: E402
 

@@ -96,7 +96,7 @@ class SessionStats:
     rejected: int = 0  # lines or messages refused: by the client, by the reader's source, commands
     bodies_cut: int = 0  # by the reader's bodies-per-frame cap
     frames_merged: int = 0  # by the reader's output-rate cap
-    pose_errors: int = 0  # frames the pose maths could not take (skipped)
+    pose_errors: int = 0  # frames the pose maths could not take (skipped) or malformed bodies rejected (held)
     gaps: int = 0  # gaps marked in the stream (restarts, silences)
 
     def line(self) -> str:
@@ -525,6 +525,14 @@ class CaptureSession:
             self._fault(f"performer {slot + 1}: a frame could not be posed ({type(error).__name__}: {error}); "
                         "skipped, the take keeps it")
 
+    def _pose_rejected(self, slot: int, reason: str) -> None:
+        self.stats.pose_errors += 1
+        now = self.clock()
+        if now - self._pose_error_said >= 1.0:  # one sentence a second at most, however many frames
+            self._pose_error_said = now
+            self._fault(f"performer {slot + 1}: a malformed body was rejected ({reason}); the pose holds, "
+                        "the take keeps it")
+
     def _apply(self, newest: dict[int, tuple[Frame, object]]) -> int:
         if not newest:
             return 0
@@ -545,6 +553,8 @@ class CaptureSession:
                                        positions[posed], states[posed])
             for k, r in zip(posed, out):
                 results[k] = r
+                if getattr(r, "rejected", None):  # a malformed body: the pipeline held the pose
+                    self._pose_rejected(slots[k], r.rejected)
         for ext in self.extensions:
             ext.on_pose(self)
         for k, slot in enumerate(slots):

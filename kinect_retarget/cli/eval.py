@@ -39,8 +39,9 @@ from ..io.labanotation import read_labanotation_csv
 SAMPLES = Path("samples")
 """The repository's samples, relative to the working directory: ``eval`` runs in the repository root."""
 
-SECTION_MODULES = ("kinect_retarget.cli.eval_ablation", "kinect_retarget.cli.eval_root", "kinect_retarget.cli.eval_chest_yaw")
-"""Modules that register more sections (the IK ablation); skipped when not written yet."""
+SECTION_MODULES = ("kinect_retarget.cli.eval_ablation", "kinect_retarget.cli.eval_root",
+                   "kinect_retarget.cli.eval_faults", "kinect_retarget.cli.eval_chest_yaw")
+"""Modules that register more sections (IK ablation, root motion, chest yaw); skipped if absent."""
 
 SIM_CLIPS = ("bvh/scaled_131_03.bvh", "bvh/CMU_13_29.bvh")
 SIM_CAMERA_YAWS = (0.0, 45.0, 90.0)

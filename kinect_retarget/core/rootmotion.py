@@ -6,7 +6,9 @@ Its height comes from foot contact: while the lowest foot is planted the
 pelvis height is measured from that foot, so a squat lowers the hips and
 leaves the feet on the floor; once both feet are higher than the standing
 foot height plus a margin (a jump) the height is measured from the standing
-floor, so the whole body rises. Per-axis locks keep the root in place. The
+floor, so the whole body rises. A jump needs both feet seen off the floor:
+while no ankle is usable (lost, or held by the plausibility gate) the feet
+stay planted where they last were. Per-axis locks keep the root in place. The
 result is the root bone's ``location`` in its own rest frame, in the
 armature's units (centimetres on a 0.01-scale FBX import).
 """
@@ -20,12 +22,26 @@ import numpy as np
 from ..errors import ConfigError, RigError
 from .retarget import forward_kinematics
 from .rig import RestData
-from .skeleton import J, NUM_JOINTS
+from .skeleton import J, NUM_JOINTS, TRACKED
 
 PELVIS = J["SpineBase"]
 ANKLES = (J["AnkleLeft"], J["AnkleRight"])
 DEFAULT_ANKLE_HEIGHT = 0.08
 """Standing ankle-joint height above the floor (metres) assumed until a performer is measured."""
+HIP_HEIGHT_RANGE = (0.45, 1.3)
+"""Performer hip heights (pelvis above the ankles, metres) root motion accepts: a small child to a very
+tall adult. σ is therefore always within character hip height ÷ 1.3 … ÷ 0.45 (docs/EVALUATION.md
+"Root motion under tracking faults"); a measurement outside is replaced by the most plausible evidence."""
+FOOT_STEP_M = 0.1
+"""The lowest ankle moves at most this much a frame for root motion (3 m/s at 30 fps: a jump's take-off)."""
+DEFAULT_HIP_HEIGHT = 0.85
+"""Assumed when no evidence is plausible (an adult's Kinect pelvis above the ankles)."""
+ANKLE_Z_RANGE = (-0.1, 0.25)
+"""Standing ankle heights above the world floor (z = 0) that are believable."""
+AGREE = 0.15
+"""Two hip-height estimates agree within this fraction of the larger."""
+STRAIGHT = 0.95
+"""A leg is straight when hip→ankle is at least this fraction of thigh + shin, and near vertical."""
 
 
 @dataclass(frozen=True)
@@ -100,7 +116,7 @@ class FootGround:
     on the floor only when its legs are the performer's legs scaled by σ, and they are not: other
     proportions, a knee the sensor reads straighter than it is. So, with the retargeted rotations of
     a frame, the feet (the preset's foot bones and every bone below them) are posed by numpy FK under
-    the root's target, and where the lowest foot point would be under its rest height (under the
+    the root's target, and where the lowest foot head or toe end would be under its rest height (under the
     floor) the root rises by the difference. It never pulls the root down: legs the sensor folds
     (ankles pulled up towards the pelvis) would drag a standing character into a crouch; feet above
     the floor are IK's to plant.
@@ -124,12 +140,24 @@ class FootGround:
         self.root = position[root.index]
         self.feet = np.array([position[b] for b in feet], dtype=np.intp)
         self.rest_low = float(rest.world_heads()[feet, 2].min()) if feet else 0.0
+        self.rest_low_tails = float(rest.world_tails()[feet, 2].min()) if feet else 0.0
+        self.lengths = np.linalg.norm(rest.tails[feet] - rest.heads[feet], axis=-1)
 
-    def lowest(self, quats: np.ndarray, locations: np.ndarray) -> np.ndarray:
-        """World height ``(F,)`` of the lowest foot point for local ``quats (F, B, 4)`` and root ``locations (F, 3)``."""
+    def lowest(self, quats: np.ndarray, locations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World heights ``(F,)`` of the lowest foot head and of the lowest foot tail (toe ends) for local
+        ``quats (F, B, 4)`` and root ``locations (F, 3)``."""
         pose = forward_kinematics(self.rest, np.asarray(quats)[:, self.bones], locations, self.root)
-        z = pose[:, self.feet][..., :3, 3] @ self.rest.object_matrix[2, :3] + self.rest.object_matrix[2, 3]
-        return z.min(axis=-1)
+        feet = pose[:, self.feet]
+        heads = feet[..., :3, 3]
+        tails = heads + feet[..., :3, 1] * self.lengths[:, None]
+        row = self.rest.object_matrix[2]
+        return (heads @ row[:3] + row[3]).min(axis=-1), (tails @ row[:3] + row[3]).min(axis=-1)
+
+    def sink(self, quats: np.ndarray, locations: np.ndarray) -> np.ndarray:
+        """How far ``(F,)`` the feet go under the floor (0 when they do not): no foot head lower than the
+        lowest one at rest, no toe end lower than the lowest one at rest."""
+        heads, tails = self.lowest(quats, locations)
+        return np.maximum(np.maximum(self.rest_low - heads, self.rest_low_tails - tails), 0.0)
 
 
 def root_rig_for(retarget_rig) -> RootRig | None:
@@ -170,6 +198,136 @@ def measure_performer(joints: np.ndarray, states: np.ndarray | None = None, *, m
     return float(np.median(height)), float(np.percentile(low[ok], 10))
 
 
+@dataclass(frozen=True)
+class PerformerMeasure:
+    """The performer's hip height and standing ankle height, where they came from, and what to tell the user.
+
+    ``source``: ``"ankles"`` (median pelvis − lowest ankle, the plain measure), ``"legs"`` (pelvis −
+    ankle on straight, tracked legs), ``"bones"`` (thigh + shin),
+    ``"floor"`` (the pelvis above the world floor), ``"calibration"`` (T-pose or by hand) or
+    ``"default"``; ``evidence`` every estimate found (metres); ``message`` one line for the sidebar
+    and the bake log ('' when the evidence agreed).
+    """
+
+    hip_height: float
+    standing_ankle_z: float
+    source: str
+    evidence: dict
+    message: str = ""
+
+
+def _agree(a: float, b: float) -> bool:
+    return abs(a - b) <= AGREE * max(a, b)
+
+
+def _plausible(h: float | None) -> bool:
+    return h is not None and np.isfinite(h) and HIP_HEIGHT_RANGE[0] <= h <= HIP_HEIGHT_RANGE[1]
+
+
+def measure_hip_height(joints: np.ndarray, states: np.ndarray | None = None, *,
+                       calibration: float | None = None) -> PerformerMeasure:
+    """The performer's hip height from evidence that agrees (never raises, never near zero).
+
+    ``joints (F, 25, 3)`` Blender world (floor at z = 0), ``states (F, 25)``; ``calibration`` a hip
+    height from a T-pose or typed in (metres), used as given when plausible. Evidence:
+
+    * ``legs``: median pelvis − lowest ankle on frames where both legs are tracked, straight
+      (hip→ankle ≥ ``STRAIGHT`` × thigh + shin) and below the pelvis;
+    * ``bones``: median thigh + shin over frames with both legs tracked;
+    * ``floor``: the median pelvis height over frames with an upright trunk, minus the standing ankle
+      height (measured, else ``DEFAULT_ANKLE_HEIGHT``).
+
+    ``ankles``, else ``legs``, is used when it is plausible (``HIP_HEIGHT_RANGE``) and agrees
+    (``AGREE``) with another estimate (the two leg-based ones do not confirm each other) or none
+    other exists; otherwise the plausible estimate most others agree with (ties:
+    calibration, floor, legs, bones), else ``DEFAULT_HIP_HEIGHT``; the result is clamped to
+    ``HIP_HEIGHT_RANGE`` and ``message`` says what was done.
+    """
+    joints = np.asarray(joints, dtype=np.float64).reshape(-1, NUM_JOINTS, 3)
+    usable = np.isfinite(joints).all(-1)
+    st = None if states is None else np.asarray(states).reshape(-1, NUM_JOINTS)
+    if st is not None:
+        usable &= st >= 1
+    tracked = usable if st is None else usable & (st >= TRACKED)
+    evidence: dict[str, float] = {}
+    legs_ok = np.ones(len(joints), dtype=bool)
+    lengths = []
+    straight = np.ones(len(joints), dtype=bool)
+    for side in ("Left", "Right"):
+        h, k, a = J["Hip" + side], J["Knee" + side], J["Ankle" + side]
+        ok = tracked[:, h] & tracked[:, k] & tracked[:, a]
+        legs_ok &= ok
+        with np.errstate(invalid="ignore"):
+            thigh = np.linalg.norm(joints[:, k] - joints[:, h], axis=-1)
+            shin = np.linalg.norm(joints[:, a] - joints[:, k], axis=-1)
+            reach = joints[:, h] - joints[:, a]
+            dist = np.linalg.norm(reach, axis=-1)
+            straight &= (dist >= STRAIGHT * (thigh + shin)) & (reach[:, 2] >= 0.9 * dist)
+        lengths.append(thigh + shin)
+    legs_ok &= usable[:, PELVIS]
+    low = _lowest_ankle(joints, tracked)
+    if legs_ok.any():
+        evidence["bones"] = float(np.median((lengths[0] + lengths[1])[legs_ok] / 2.0))
+    any_low = _lowest_ankle(joints, usable)
+    seen = usable[:, PELVIS] & np.isfinite(any_low)
+    if seen.any():
+        evidence["ankles"] = float(np.median(joints[seen, PELVIS, 2] - any_low[seen]))
+    sel = legs_ok & straight & np.isfinite(low)
+    if sel.sum() >= 5:
+        evidence["legs"] = float(np.median(joints[sel, PELVIS, 2] - low[sel]))
+    ankle_rows = usable[:, PELVIS] & np.isfinite(low) & (legs_ok if legs_ok.any() else True)
+    ankle_z = float(np.percentile(low[ankle_rows], 10)) if ankle_rows.any() else DEFAULT_ANKLE_HEIGHT
+    if not ANKLE_Z_RANGE[0] <= ankle_z <= ANKLE_Z_RANGE[1]:
+        ankle_z = DEFAULT_ANKLE_HEIGHT
+    chest = J["SpineShoulder"]
+    trunk = joints[:, chest] - joints[:, PELVIS]
+    with np.errstate(invalid="ignore"):
+        upright = usable[:, PELVIS] & usable[:, chest] & (trunk[:, 2] > 0.7 * np.linalg.norm(trunk, axis=-1))
+    if upright.sum() >= 3:
+        evidence["floor"] = float(np.median(joints[upright, PELVIS, 2])) - ankle_z
+    if calibration is not None and np.isfinite(calibration) and calibration > 0:
+        evidence["calibration"] = float(calibration)
+    said = ", ".join(f"{SOURCE_WORDS[k]} {v:.2f} m" for k, v in evidence.items())
+
+    def confirmed(name: str) -> bool:  # the two pelvis-to-ankle measures do not confirm each other
+        v = evidence.get(name)
+        others = [w for k, w in evidence.items() if k not in ("ankles", "legs") and _plausible(w)]
+        return _plausible(v) and (not others or any(_agree(v, w) for w in others))
+
+    if "calibration" in evidence and _plausible(evidence["calibration"]):
+        source = "calibration"
+    elif confirmed("ankles"):
+        source = "ankles"
+    elif confirmed("legs"):
+        source = "legs"
+    else:
+        source = "default"
+        best = -1
+        for name in ("calibration", "floor", "legs", "ankles", "bones"):
+            v = evidence.get(name)
+            if not _plausible(v):
+                continue
+            votes = sum(_agree(v, w) for k, w in evidence.items() if k != name and _plausible(w))
+            if votes > best:
+                source, best = name, votes
+    hip = evidence.get(source, DEFAULT_HIP_HEIGHT)
+    hip = float(min(max(hip, HIP_HEIGHT_RANGE[0]), HIP_HEIGHT_RANGE[1]))
+    message = ""
+    disagree = [k for k, v in evidence.items() if k != source and np.isfinite(v) and not _agree(hip, v)]
+    if source == "default":
+        message = (f"performer hip height: no plausible measurement ({said or 'no legs or pelvis seen'}); "
+                   f"assuming {hip:.2f} m")
+    elif source not in ("ankles", "legs") or disagree:
+        message = (f"performer hip height {hip:.2f} m from {SOURCE_WORDS[source]}"
+                   + (f" (disagrees: {said})" if disagree else f" ({said})"))
+    return PerformerMeasure(hip, ankle_z, source, evidence, message)
+
+
+SOURCE_WORDS = {"ankles": "pelvis above the ankles", "legs": "straight legs", "bones": "thigh + shin",
+                "floor": "pelvis above the floor",
+                "calibration": "the calibration", "default": "the default"}
+
+
 class RootMotion:
     """Root-bone locations for one performer on one rig.
 
@@ -186,15 +344,24 @@ class RootMotion:
         self.standing_ankle_z: float = DEFAULT_ANKLE_HEIGHT
         self.origin: np.ndarray | None = None
         self._last: np.ndarray | None = None
+        self._last_low: float | None = None
+        self.measurement: PerformerMeasure | None = None
+
+    @property
+    def message(self) -> str:
+        """One line about the performer measurement for the sidebar and the bake log ('' when all agreed)."""
+        return "" if self.measurement is None else self.measurement.message
 
     @property
     def sigma(self) -> float:
-        """σ = character hip height / performer hip height (or the setting)."""
+        """σ = character hip height / performer hip height (or the setting); the hip height is kept
+        within ``HIP_HEIGHT_RANGE``, so σ never divides by a near-zero height."""
         if self.settings.scale is not None:
             return float(self.settings.scale)
         if self.performer_hip_height is None:
             raise ConfigError("root motion is not calibrated: call calibrate() or set the performer's hip height")
-        return self.root.hip_height / self.performer_hip_height
+        hip = min(max(float(self.performer_hip_height), HIP_HEIGHT_RANGE[0]), HIP_HEIGHT_RANGE[1])
+        return self.root.hip_height / hip
 
     def calibrate(self, joints: np.ndarray, states: np.ndarray | None = None, *,
                   origin: np.ndarray | None = None) -> None:
@@ -204,10 +371,11 @@ class RootMotion:
         first usable pelvis); several performers sharing one origin keep
         their spacing.
         """
-        hip, ankle = measure_performer(joints, states)
+        m = measure_hip_height(joints, states, calibration=self.settings.hip_height)
+        self.measurement = m
         if self.settings.hip_height is None:
-            self.performer_hip_height = hip
-        self.standing_ankle_z = ankle
+            self.performer_hip_height = m.hip_height
+        self.standing_ankle_z = m.standing_ankle_z
         if origin is not None:
             self.origin = np.asarray(origin, dtype=np.float64)
         else:
@@ -217,8 +385,12 @@ class RootMotion:
                 ok &= np.asarray(states).reshape(-1, NUM_JOINTS)[:, PELVIS] > 0
             self.origin = p[np.argmax(ok)].copy() if ok.any() else np.zeros(3)
 
-    def world_targets(self, joints: np.ndarray, states: np.ndarray | None = None) -> np.ndarray:
-        """The root bone head's world position ``(F, 3)`` metres; NaN where the pelvis is unusable."""
+    def world_targets(self, joints: np.ndarray, states: np.ndarray | None = None, *, follow: bool = False
+                      ) -> np.ndarray:
+        """The root bone head's world position ``(F, 3)`` metres; NaN where the pelvis is unusable.
+
+        ``follow``: these frames continue the ones given before (live, frame by frame): the planted
+        feet and the foot-speed limit carry over."""
         s = self.settings
         joints = np.asarray(joints, dtype=np.float64).reshape(-1, NUM_JOINTS, 3)
         usable = np.isfinite(joints).all(-1)
@@ -230,7 +402,22 @@ class RootMotion:
         f0 = self.standing_ankle_z
         pelvis = joints[:, PELVIS]
         low = _lowest_ankle(joints, usable)
-        low = np.where(np.isfinite(low), low, f0)  # no ankle in view: take the feet as planted
+        # No ankle seen: the feet stay planted where they last were (before the first one: where it is).
+        seen = np.isfinite(low)
+        last = np.maximum.accumulate(np.where(seen, np.arange(len(low)), -1))
+        first = low[np.argmax(seen)] if seen.any() else f0
+        carried = self._last_low if follow else None
+        if carried is not None:
+            first = carried
+        low = np.where(last >= 0, low[np.maximum(last, 0)], first)
+        # A foot moves at most FOOT_STEP_M a frame: an inferred ankle that jumps cannot throw the root.
+        prev = carried
+        for i in range(len(low)):
+            if prev is not None:
+                low[i] = min(max(low[i], prev - FOOT_STEP_M), prev + FOOT_STEP_M)
+            prev = low[i]
+        if len(low) and follow:
+            self._last_low = float(low[-1])
         ground = f0 + np.minimum(low - f0, s.contact_margin) if s.foot_contact else np.full(len(low), f0)
         out = np.empty((len(joints), 3))
         out[:, :2] = self.root.head_world[:2] + sigma * (pelvis[:, :2] - self.origin[:2])
@@ -247,7 +434,7 @@ class RootMotion:
 
         With the frames' retarget ``quats (F, B, 4)`` and a ``FootGround``, the root rises where the
         character's own feet would go under the floor (``FootGround``)."""
-        world = self.world_targets(joints, states)
+        world = self.world_targets(joints, states, follow=True)
         if quats is not None and self.ground is not None:
             world = self._grounded(world, quats)
         return self.locations_from_world(world)
@@ -259,8 +446,7 @@ class RootMotion:
         inv_obj = self.root.inverse_object_matrix
         rest = self.root.rest_matrix
         loc = ((world[ok] @ inv_obj[:3, :3].T + inv_obj[:3, 3]) - rest[:3, 3]) @ rest[:3, :3]
-        gap = self.ground.rest_low - self.ground.lowest(np.asarray(quats)[ok], loc)  # > 0: a foot under the floor
-        lift = np.maximum(gap, 0.0)
+        lift = self.ground.sink(np.asarray(quats)[ok], loc)
         out = world.copy()
         out[ok, 2] += lift
         return out
@@ -281,4 +467,5 @@ class RootMotion:
         return loc
 
 
-__all__ = ["RootMotionSettings", "RootRig", "RootMotion", "FootGround", "root_rig_for", "measure_performer"]
+__all__ = ["RootMotionSettings", "RootRig", "RootMotion", "FootGround", "root_rig_for", "measure_performer",
+           "measure_hip_height", "PerformerMeasure", "HIP_HEIGHT_RANGE"]

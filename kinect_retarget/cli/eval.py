@@ -36,7 +36,7 @@ from ..io.bvh import bvh_to_take
 from ..io.keraal import read_keraal_kinect, read_keraal_vicon
 from ..io.labanotation import read_labanotation_csv
 
-SAMPLES = Path("samples")
+SAMPLES = Path("samples").absolute()
 """The repository's samples, relative to the working directory: ``eval`` runs in the repository root."""
 
 SECTION_MODULES = ("kinect_retarget.cli.eval_ablation", "kinect_retarget.cli.eval_root",

@@ -25,7 +25,7 @@ from ..core.skeleton import TRACKED, Body, Frame, Take, TakeHeader
 from ..evaluation.root_faults import hips_error, normalised, passes, root_bounds
 from ..io.bvh import simulate_bvh
 from ..io.krec import write_krec
-from .eval import REPO, EvalContext, SectionResult, register_section
+from .eval import EvalContext, SectionResult, register_section
 
 HOP = "bvh/scaled_131_03.bvh"
 SQUATS = "bvh/CMU_13_29.bvh"
@@ -42,13 +42,15 @@ TAKES = (
     ("squats legs_occluded (failure 3)", SQUATS, ("legs_occluded",)),
 )
 SEED = 1
-SHARED_YBOT = REPO.parent / "shared" / "data" / "mixamo" / "YBot.fbx"
 
 
-def rigs() -> list[tuple[str, Path]]:
-    out = [("mixamo fixture", REPO / "test_blend" / "mixamo.blend")]
-    if SHARED_YBOT.is_file():
-        out.append(("YBot.fbx", SHARED_YBOT))
+def rigs(ctx: EvalContext) -> list[tuple[str, Path]]:
+    """The bundled fixture rig and, when ``../shared`` is there, YBot by FBX import (paths from the repository root)."""
+    repo = ctx.samples.parent
+    out = [("mixamo fixture", repo / "test_blend" / "mixamo.blend")]
+    ybot = repo.parent / "shared" / "data" / "mixamo" / "YBot.fbx"
+    if ybot.is_file():
+        out.append(("YBot.fbx", ybot))
     return out
 
 
@@ -168,7 +170,7 @@ def section_root_faults(ctx: EvalContext) -> SectionResult:
             path = work / (label.split(" (")[0].replace(" ", "_") + ".krec")
             write_krec(path, take)
             takes.append((label, take, path, truth))
-        for rig_label, rig_path in rigs():
+        for rig_label, rig_path in rigs(ctx):
             table = {}
             for label, take, path, truth in takes:
                 for use_ik in (False, True):

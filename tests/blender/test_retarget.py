@@ -169,7 +169,7 @@ def test_butterfly_wings_follow_the_arms():
     rig = bind(rest, preset, bone_map)
     body = np.zeros((2, 25, 3))
     for k, arm_z in enumerate((1.40, 1.80)):  # arms out sideways, then raised
-        body[k, J["SpineBase"]] = (0, 0, 0.95)
+        body[k, J["SpineBase"]] = (0, 0.03, 0.95)  # not exactly planar: an exactly flat body is malformed
         body[k, J["ShoulderLeft"]] = (0.18, 0, 1.40)
         body[k, J["ShoulderRight"]] = (-0.18, 0, 1.40)
         body[k, J["WristLeft"]] = (0.70, 0, arm_z)

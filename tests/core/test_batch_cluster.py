@@ -58,7 +58,8 @@ def venv(tmp_path_factory) -> Path:
     python = env_dir / "bin" / "python"
     purelib = subprocess.run([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
                              capture_output=True, text=True, check=True, cwd=top).stdout.strip()
-    ours = [p for p in site.getsitepackages() if Path(p).is_dir() and REPO not in Path(p).resolve().parents]
+    # Only site-packages folders: a venv inside the checkout (.venv/) is fine, the checkout itself is not on the path.
+    ours = [p for p in site.getsitepackages() if Path(p).is_dir() and Path(p).resolve() != REPO]
     (Path(purelib) / "bpy_site.pth").write_text("\n".join(str(Path(p).resolve()) for p in ours) + "\n")
     proc = subprocess.run([str(python), "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation", str(src)],
                           capture_output=True, text=True, cwd=top, env=_clean_env(), timeout=600)

@@ -30,10 +30,11 @@ $(VENV50)/.ready: requirements/bpy50.txt requirements/common.txt
 	$(PY50) -m pip install -q -r requirements/bpy50.txt
 	touch $@
 
+# The three suites run at once (most of their time is spent waiting on subprocesses, sockets and Blender
+# start-ups); each prints its output when it ends, and `make test` fails if any of them fails.
 test: setup
-	$(MAKE) --no-print-directory test-core
-	$(MAKE) --no-print-directory test-blender45
-	$(MAKE) --no-print-directory test-blender5
+	@echo "core, bpy 4.5 and bpy 5.0 suites running in parallel; each prints when it ends"
+	$(MAKE) --no-print-directory -j3 --output-sync=target test-core test-blender45 test-blender5
 
 # Core tests run in a plain interpreter: bpy is installed in the venv but never imported by them.
 test-core: $(VENV45)/.ready

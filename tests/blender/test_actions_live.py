@@ -78,7 +78,7 @@ def _session(obj, take, tmp_path, **slot_kw):
                                                  "--speed", f"{SPEED:g}"], take_dir=tmp_path / "takes")
 
 
-def _tick_until(session, predicate, timeout=20.0):
+def _tick_until(session, predicate, timeout=60.0):  # an upper bound for a loaded machine
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         session.tick()
@@ -225,7 +225,7 @@ def test_teach_records_a_labelled_take_and_retrains(deer, wave_take, tmp_path):
         with pytest.raises(ConfigError, match="label"):
             live_extras.start_teaching(session, "no spaces!", 3.0)
         take = live_extras.start_teaching(session, "my_wave", 2.5)
-        assert _tick_until(session, lambda: teaching(session) is None, timeout=15)
+        assert _tick_until(session, lambda: teaching(session) is None, timeout=60)
         assert not session.recording
         manifest = tmp_path / "takes" / "teach" / "manifest.json"
         entries = json.loads(manifest.read_text())

@@ -65,7 +65,7 @@ def _offline(path, ref):
     return oc
 
 
-def _tick_through(session, take_end, timeout=30.0):
+def _tick_through(session, take_end, timeout=90.0):
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         session.tick()
@@ -238,7 +238,7 @@ def test_operators_report_delete_teach_and_refuse_a_one_label_retrain(addon, squ
     try:
         assert bpy.ops.kinect.teach_record() == {"FINISHED"}
         assert teaching(session) is not None and session.recording
-        deadline = time.monotonic() + 15
+        deadline = time.monotonic() + 60
         while teaching(session) is not None and time.monotonic() < deadline:
             session.tick()
             time.sleep(1 / 60)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 import subprocess
@@ -29,12 +30,16 @@ def linux_zip() -> Path:
     if not BUILD_PY.exists():
         pytest.skip("the bpy 5.0.1 venv is missing; run make setup")
     dist = REPO / "build" / "test-dist"
-    zips = list(dist.glob("*linux_x64.zip"))
-    if not zips or zips[0].stat().st_mtime < _newest_source_mtime():
-        proc = subprocess.run([str(BUILD_PY), str(REPO / "tools" / "build_extension.py"), "--dist", str(dist),
-                               "--quiet"], capture_output=True, text=True, timeout=1800)
-        assert proc.returncode == 0, proc.stdout + proc.stderr
+    dist.mkdir(parents=True, exist_ok=True)
+    # `make test` runs the 4.5 and 5.0 suites at once: the first to get here builds, the other waits and reuses.
+    with open(dist / ".lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
         zips = list(dist.glob("*linux_x64.zip"))
+        if not zips or zips[0].stat().st_mtime < _newest_source_mtime():
+            proc = subprocess.run([str(BUILD_PY), str(REPO / "tools" / "build_extension.py"), "--dist", str(dist),
+                                   "--quiet"], capture_output=True, text=True, timeout=1800)
+            assert proc.returncode == 0, proc.stdout + proc.stderr
+            zips = list(dist.glob("*linux_x64.zip"))
     assert len(zips) == 1
     return zips[0]
 

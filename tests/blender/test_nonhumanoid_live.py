@@ -39,7 +39,7 @@ def test_non_humanoid_slot_moves_live_and_bakes(fixture, tmp_path):
     session.start()
     try:
         moved = 0.0
-        deadline = time.monotonic() + 15
+        deadline = time.monotonic() + 60
         while time.monotonic() < deadline and session.stats.frames_received < 100:
             session.tick()
             moved = max(moved, float(np.abs(_quats(rig) - rest).max()))

@@ -82,7 +82,7 @@ def test_modal_ticks_on_timer_and_ends_on_esc(scene):
     # A mouse move does not tick; TIMER events do.
     assert op.modal(bpy.context, _event("MOUSEMOVE")) == {"PASS_THROUGH"}
     assert session.stats.frames_received == 0
-    deadline = time.monotonic() + 20
+    deadline = time.monotonic() + 60
     while session.stats.frames_received < 20 and time.monotonic() < deadline:
         assert op.modal(bpy.context, _event("TIMER")) == {"PASS_THROUGH"}
         time.sleep(1 / 30)
@@ -111,7 +111,7 @@ def test_modal_ends_and_says_why_when_the_reader_fails_for_good(scene):
 
     os.kill(session.client.pid, signal.SIGKILL)
     op = StandInOperator()
-    deadline = time.monotonic() + 10
+    deadline = time.monotonic() + 60
     result = {"PASS_THROUGH"}
     while result == {"PASS_THROUGH"} and time.monotonic() < deadline:
         result = op.modal(bpy.context, _event("TIMER"))
@@ -126,7 +126,7 @@ def test_record_stop_bake_through_the_operators(scene):
     session = live.active_session()
     bpy.ops.kinect.record()
     assert session.recording
-    deadline = time.monotonic() + 20
+    deadline = time.monotonic() + 60
     while session.stats.frames_recorded < 45 and time.monotonic() < deadline:
         session.tick()
         time.sleep(1 / 30)
@@ -166,7 +166,7 @@ def test_visual_bake_after_live_ik_leaves_no_constraints_to_apply_twice(scene):
 
     bpy.ops.kinect.start_capture()
     session = live.active_session()
-    deadline = time.monotonic() + 20
+    deadline = time.monotonic() + 60
     while session.stats.frames_received < 20 and time.monotonic() < deadline:
         session.tick()
         time.sleep(1 / 30)

@@ -285,7 +285,7 @@ def test_a_live_session_tick_moves_the_deform_bones(rig_obj, take, tmp_path):
         driver = session.performers[0].driver
         assert driver.writer.correction is not None and "Rigify capture set-up" in driver.setup_note
         assert any("limb(s) to FK" in e for e in session.take_events())  # what was switched, for the status
-        posed, deadline = 0, time.monotonic() + 20.0
+        posed, deadline = 0, time.monotonic() + 60
         while posed < 5 and time.monotonic() < deadline:
             posed += session.tick()
             time.sleep(0.02)

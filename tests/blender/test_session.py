@@ -48,7 +48,7 @@ def _quats(obj) -> np.ndarray:
     return buf.reshape(-1, 4)
 
 
-def _tick_until(session, predicate, timeout=20.0):
+def _tick_until(session, predicate, timeout=60.0):  # an upper bound for a loaded machine, not a speed check
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         session.tick()
@@ -80,7 +80,7 @@ def test_two_performers_move_live_and_bake_keys_every_frame(two_body_take, two_r
         # Left to right: the NTU body further to the camera's +x is further left on screen → slot 0.
         ids = session.binder.body_ids()
         assert ids == ["72057594037931901", "72057594037931648"]
-        assert session.stats.fps_in > 10 and session.stats.bodies == 2
+        assert session.stats.fps_in > 5 and session.stats.bodies == 2
         lat = session.latency_percentiles()
         assert 0 <= lat["latency_ms_p50"] <= lat["latency_ms_p95"]
         received = session.stats.frames_received
@@ -154,7 +154,7 @@ def test_rig_with_an_action_is_muted_during_capture_and_restored(two_body_take, 
     anim.assign(a, action, slot)
     from kinect_retarget.reader.client import ReaderClient
 
-    client = ReaderClient(["--source", "replay", "--input", str(two_body_take)])  # handed in unstarted
+    client = ReaderClient(["--source", "replay", "--input", str(two_body_take), "--loop"])  # handed in unstarted
     session = live_session([SlotConfig(r.name) for r in two_rigs], client=client)
     session.start()
     assert client.status == "running"
@@ -229,7 +229,7 @@ def test_non_blocking_start_of_a_reader_that_cannot_start_fails_in_a_tick(two_ri
                              reader_args=["--source", "replay", "--input", str(tmp_path / "gone.krec")])
     session.start(wait=False)
     with pytest.raises(ReaderError, match="gone.krec"):
-        deadline = time.monotonic() + 20
+        deadline = time.monotonic() + 60
         while time.monotonic() < deadline:
             session.tick()
             time.sleep(0.02)

@@ -179,7 +179,7 @@ def test_hands_free_gesture_and_countdown_start_recording(rig, tmp_path):
                              take_dir=tmp_path / "takes", hands_free=True)
     session.start()
     try:
-        deadline = time.monotonic() + 15
+        deadline = time.monotonic() + 60
         while not session.recording and time.monotonic() < deadline:
             session.tick()
             time.sleep(1 / 30)
@@ -188,7 +188,7 @@ def test_hands_free_gesture_and_countdown_start_recording(rig, tmp_path):
         session.stop_recording()
         session.schedule_recording(0.2)
         assert session.countdown_active and not session.recording
-        deadline = time.monotonic() + 5
+        deadline = time.monotonic() + 60
         while not session.recording and time.monotonic() < deadline:
             session.tick()
             time.sleep(0.02)

@@ -215,7 +215,7 @@ def test_close_from_another_thread_stops_a_waiting_stream(lib, tmp_path, monkeyp
 
     worker = threading.Thread(target=consume, daemon=True)
     worker.start()
-    deadline = time.monotonic() + 10
+    deadline = time.monotonic() + 60
     while len(got) < len(scene) and time.monotonic() < deadline:
         done.wait(0.01)
     source.close()  # the stream is now waiting on captures that never come

@@ -175,7 +175,7 @@ def test_bridge_auth_refuses_any_hostile_first_line(bridge, line):
         reply = sock.makefile("rb").readline()
     if reply:  # a line over the auth limit is cut off without a reply; anything else gets the refusal
         assert protocol.decode(reply)["kind"] == "AuthError"
-    deadline = time.monotonic() + 5
+    deadline = time.monotonic() + 60
     while bridge.refused == refused and time.monotonic() < deadline:
         time.sleep(0.001)
     assert bridge.refused == refused + 1

@@ -19,6 +19,11 @@ from .skeleton import CANONICAL, NUM_JOINTS, J, MIRROR, TRACKED
 CAMERA_TO_BLENDER = np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]])
 
 FOOT_JOINTS = (J["FootLeft"], J["FootRight"], J["AnkleLeft"], J["AnkleRight"])
+FOOT_BELOW_PELVIS = 0.4
+"""A foot or ankle is floor evidence only this far (metres, camera up) or more below its frame's pelvis:
+legs the sensor folds up (a performer too close, legs occluded) put 'tracked' feet near the pelvis."""
+MIN_FOOT_SHARE = 0.1
+"""Tracked feet are used alone when this share of the frames (at least 5) has one; else inferred ones too."""
 
 
 def wrap_deg(angle):
@@ -136,16 +141,21 @@ def estimate_pose_from_feet(
     """Camera pose estimated from where the feet are over a stretch of frames.
 
     ``positions (F, 25, 3)`` canonical camera-space joints. The floor height is
-    the 5th percentile of the tracked feet's heights; when the feet cover at
+    the 5th percentile of the feet's heights: the feet and ankles at least ``FOOT_BELOW_PELVIS`` below
+    their frame's pelvis, the tracked ones when ``MIN_FOOT_SHARE`` of the frames has one, else the
+    inferred ones too; when the feet cover at
     least ``min_depth_span`` metres of depth the tilt is fitted too (a line
     through the lowest foot per depth bin), otherwise the sensor is taken as level.
     """
     p = np.asarray(positions, dtype=np.float64)
-    feet = p[:, FOOT_JOINTS, :].reshape(-1, 3)
+    foot = p[:, FOOT_JOINTS, :]
+    with np.errstate(invalid="ignore"):
+        ok = np.isfinite(foot).all(-1) & ((p[:, J["SpineBase"], 1][:, None] - foot[..., 1]) >= FOOT_BELOW_PELVIS)
     if states is not None:
-        ok = (np.asarray(states)[:, FOOT_JOINTS] == TRACKED).reshape(-1)
-        feet = feet[ok]
-    feet = feet[np.isfinite(feet).all(axis=1)]
+        st = np.asarray(states)[:, FOOT_JOINTS]
+        tracked = ok & (st == TRACKED)
+        ok = tracked if tracked.any(-1).sum() >= max(5, MIN_FOOT_SHARE * len(p)) else ok & (st >= 1)
+    feet = foot[ok]
     if len(feet) == 0:
         # No feet at all: a seated or cropped performer. Put the pelvis 0.95 m up.
         pelvis = p[:, J["SpineBase"], :]

@@ -20,7 +20,7 @@ bpy = pytest.importorskip("bpy")
 from kinect_retarget.blender.rig.rest import rest_data  # noqa: E402
 from kinect_retarget.cli.eval_root import baked_heads, score_bake  # noqa: E402
 from kinect_retarget.core.rootbounds import RigFrame  # noqa: E402
-from tests.conftest import SAMPLES, SHARED_DATA, needs_shared  # noqa: E402
+from tests.conftest import REPO, SAMPLES, SHARED_DATA, needs_shared  # noqa: E402
 
 variants = pytest.importorskip("test_blend.variants")
 
@@ -138,3 +138,25 @@ def test_gltf_import_invents_bone_lengths_and_rest_data_cuts_them_to_the_joints(
     direction = (np.array(hips.tail_local) - np.array(hips.head_local)) / (raw / 0.01)
     np.testing.assert_allclose(cut / np.linalg.norm(cut), direction, atol=1e-6)
     assert abs(rest.floor_z(["mixamorig:LeftFoot", "mixamorig:RightFoot"])) < 0.05
+
+
+FOLDED_LEGS = SAMPLES / "labanotation" / "KinectReader_Data_joints.csv"
+"""A real take whose first frames have 'tracked' ankles up at the pelvis and whose legs are inferred after."""
+
+
+@pytest.mark.parametrize("rig", ["fixture", "ybot"])
+def test_folded_legs_take_keeps_the_hips_up_and_the_feet_on_the_floor(rig, rig_dir):
+    """The floor of a take with folded tracked legs comes from the plausible feet: no crouch, no sunk foot."""
+    from kinect_retarget.core.rootbounds import FULL_CROUCH
+
+    if rig == "ybot":
+        if not YBOT.is_file():
+            pytest.skip("YBot.fbx not present")
+        path = variants.build_variant("fbx", rig_dir, source=YBOT)
+    else:
+        path = REPO / "test_blend" / "mixamo.blend"
+    for ik in (False, True):
+        result = score_bake(path, FOLDED_LEGS, use_ik=ik)
+        assert result["bad_frames"] == 0, (ik, result)
+        assert result["low"] >= FULL_CROUCH * 2, (ik, result)  # she stands all take: no crouch at all
+        assert result["sink"] <= 0.02, (ik, result)

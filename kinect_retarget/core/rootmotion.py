@@ -42,6 +42,12 @@ AGREE = 0.15
 """Two hip-height estimates agree within this fraction of the larger."""
 STRAIGHT = 0.95
 """A leg is straight when hip→ankle is at least this fraction of thigh + shin, and near vertical."""
+BENT = 0.85
+"""A leg is bent when hip→ankle is less than this fraction of thigh + shin (seated, kneeling, crouched)."""
+BENT_TAKE = 0.5
+"""When both legs are tracked in more than this share of the frames and more than this share of those has a
+bent leg, the performer sits or kneels: the pelvis height of such a take (above the ankles, above the
+floor) is not a standing hip height."""
 
 
 @dataclass(frozen=True)
@@ -237,7 +243,9 @@ def measure_hip_height(joints: np.ndarray, states: np.ndarray | None = None, *,
     * ``floor``: the median pelvis height over frames with an upright trunk, minus the standing ankle
       height (measured, else ``DEFAULT_ANKLE_HEIGHT``).
 
-    ``ankles``, else ``legs``, is used when it is plausible (``HIP_HEIGHT_RANGE``) and agrees
+    When most frames with both legs tracked have a bent leg (hip→ankle under ``BENT`` × thigh + shin:
+    seated or kneeling), ``ankles`` and ``floor`` measure the pelvis of a bent body and are not used
+    (the message says so). ``ankles``, else ``legs``, is used when it is plausible (``HIP_HEIGHT_RANGE``) and agrees
     (``AGREE``) with another estimate (the two leg-based ones do not confirm each other) or none
     other exists; otherwise the plausible estimate most others agree with (ties:
     calibration, floor, legs, bones), else ``DEFAULT_HIP_HEIGHT``; the result is clamped to
@@ -253,6 +261,7 @@ def measure_hip_height(joints: np.ndarray, states: np.ndarray | None = None, *,
     legs_ok = np.ones(len(joints), dtype=bool)
     lengths = []
     straight = np.ones(len(joints), dtype=bool)
+    bent = np.zeros(len(joints), dtype=bool)
     for side in ("Left", "Right"):
         h, k, a = J["Hip" + side], J["Knee" + side], J["Ankle" + side]
         ok = tracked[:, h] & tracked[:, k] & tracked[:, a]
@@ -263,6 +272,7 @@ def measure_hip_height(joints: np.ndarray, states: np.ndarray | None = None, *,
             reach = joints[:, h] - joints[:, a]
             dist = np.linalg.norm(reach, axis=-1)
             straight &= (dist >= STRAIGHT * (thigh + shin)) & (reach[:, 2] >= 0.9 * dist)
+            bent |= dist < BENT * (thigh + shin)
         lengths.append(thigh + shin)
     legs_ok &= usable[:, PELVIS]
     low = _lowest_ankle(joints, tracked)
@@ -288,6 +298,15 @@ def measure_hip_height(joints: np.ndarray, states: np.ndarray | None = None, *,
     if calibration is not None and np.isfinite(calibration) and calibration > 0:
         evidence["calibration"] = float(calibration)
     said = ", ".join(f"{SOURCE_WORDS[k]} {v:.2f} m" for k, v in evidence.items())
+    # Seated or kneeling (most leg-tracked frames bent): the pelvis heights measure the chair or the
+    # knees, not the standing legs. They are told but not used; the legs' own lengths remain.
+    judged = legs_ok.sum() >= max(5, BENT_TAKE * usable[:, PELVIS].sum())  # legs seen in most frames
+    # A pelvis higher above the floor than the legs reach is not seated: the legs are wrong (pulled up).
+    seated = bool(judged and (bent & legs_ok).sum() > BENT_TAKE * legs_ok.sum() and "bones" in evidence
+                  and evidence.get("floor", 0.0) < evidence["bones"])
+    unused = {}
+    if seated:
+        unused = {k: evidence.pop(k) for k in ("ankles", "floor") if k in evidence}
 
     def confirmed(name: str) -> bool:  # the two pelvis-to-ankle measures do not confirm each other
         v = evidence.get(name)
@@ -314,13 +333,17 @@ def measure_hip_height(joints: np.ndarray, states: np.ndarray | None = None, *,
     hip = float(min(max(hip, HIP_HEIGHT_RANGE[0]), HIP_HEIGHT_RANGE[1]))
     message = ""
     disagree = [k for k, v in evidence.items() if k != source and np.isfinite(v) and not _agree(hip, v)]
-    if source == "default":
+    if seated and source != "calibration":
+        share = 100.0 * (bent & legs_ok).sum() / legs_ok.sum()
+        message = (f"performer hip height {hip:.2f} m from {SOURCE_WORDS[source]}: legs bent in {share:.0f} % "
+                   f"of the frames (seated or kneeling), so the pelvis height is not used ({said})")
+    elif source == "default":
         message = (f"performer hip height: no plausible measurement ({said or 'no legs or pelvis seen'}); "
                    f"assuming {hip:.2f} m")
     elif source not in ("ankles", "legs") or disagree:
         message = (f"performer hip height {hip:.2f} m from {SOURCE_WORDS[source]}"
                    + (f" (disagrees: {said})" if disagree else f" ({said})"))
-    return PerformerMeasure(hip, ankle_z, source, evidence, message)
+    return PerformerMeasure(hip, ankle_z, source, {**evidence, **unused}, message)
 
 
 SOURCE_WORDS = {"ankles": "pelvis above the ankles", "legs": "straight legs", "bones": "thigh + shin",

@@ -146,3 +146,38 @@ def test_root_location_puts_the_posed_hips_where_asked(rig, rng):
     loc = motion.locations_from_world(world)
     local = np.tile([1.0, 0, 0, 0], (20, 65, 1))
     assert np.allclose(world_heads(rig.rest, local, loc)[:, 0], world, atol=1e-9)
+
+
+def _keraal_measure(exercise):
+    from kinect_retarget.core.coords import take_camera_pose
+    from kinect_retarget.core.rootmotion import measure_hip_height
+    from kinect_retarget.io import read_take
+
+    take = read_take(SAMPLES / "keraal" / f"G3-Kinect-{exercise}-P1T1-Unknown-C-0.txt")
+    _t, p, s = take.arrays(take.body_ids[0])
+    return measure_hip_height(*take_camera_pose(take).apply(p, s))
+
+
+def test_seated_performer_is_measured_by_the_legs_not_the_pelvis_height():
+    """KERAAL's exercises are done seated (thighs level, shins vertical): the pelvis 0.4–0.54 m above the
+    ankles is the chair's height, not the legs'. The same performer's three takes get one hip height, from
+    thigh + shin, and the user is told why in one line."""
+    measures = {ex: _keraal_measure(ex) for ex in ("CTK", "ELK", "RTK")}
+    for ex, m in measures.items():
+        assert m.source == "bones", (ex, m)
+        assert m.evidence["ankles"] < 0.6 and m.hip_height > 0.65, (ex, m)
+        assert "seated or kneeling" in m.message and "\n" not in m.message
+    hips = [m.hip_height for m in measures.values()]
+    assert max(hips) <= 1.15 * min(hips), hips  # one performer: agreeing within AGREE
+
+
+def test_standing_takes_keep_the_plain_measure():
+    from kinect_retarget.core.coords import take_camera_pose
+    from kinect_retarget.core.rootmotion import measure_hip_height
+    from kinect_retarget.io import read_take
+
+    for path in sorted((SAMPLES / "labanotation").glob("*.csv")):
+        take = read_take(path)
+        _t, p, s = take.arrays(take.body_ids[0])
+        m = measure_hip_height(*take_camera_pose(take).apply(p, s))
+        assert m.source == "ankles" and "seated" not in m.message, (path.name, m)

@@ -17,7 +17,7 @@ from kinect_retarget.core.retarget import forward_kinematics
 from kinect_retarget.core.plausibility import gate_take, untangle_ids
 from kinect_retarget.core.rootmotion import HIP_HEIGHT_RANGE, RootMotion, measure_hip_height, root_rig_for
 from kinect_retarget.core.skeleton import INFERRED, J, TRACKED
-from kinect_retarget.evaluation.root_faults import root_bounds
+from kinect_retarget.core.rootbounds import RigFrame, check_root
 from tests.conftest import SAMPLES
 from tests.core._retarget_rigs import ybot_rest
 from tests.core.test_plausibility import standing
@@ -254,13 +254,12 @@ def test_every_fault_take_keeps_the_root_in_bounds_in_the_core_chain(rig, mode):
     pipe = PerformerPipeline(rig, PipelineSettings(smoothing="one_euro", swaps_when_back_facing=swaps))
     res = pipe.run(t, p, s)
     root = pipe.root.root
-    floor_z = pipe.root.ground.rest_low  # the feet's rest height (FootGround's floor)
     pose = forward_kinematics(rig.rest, res.quats, res.root_location, root.index)
     om = rig.rest.object_matrix
     heads = pose[..., :3, 3] @ om[:3, :3].T + om[:3, 3]
     present = np.isfinite(p).all(-1).any(-1)
-    hips = np.where(present[:, None], heads[:, root.index], np.nan)
-    feet = [i for i, n in enumerate(rig.rest.bone_names) if "Foot" in n or "Toe" in n]
-    row = root_bounds(hips, heads[:, feet, 2].min(-1), p[:, J["SpineBase"]], sigma=pipe.root.sigma,
-                      standing_hip_z=root.head_world[2] - floor_z, crouch_z=floor_z + 0.35, floor_z=floor_z)
-    assert row["frames_out"] == 0, row
+    heads[~present] = np.nan
+    feet = tuple(rig.bone_map.get(b, b) for b in rig.preset.foot_bones.values())
+    frame = RigFrame.from_rest(rig.rest, root.name, feet)
+    check = check_root(frame, heads, p[:, J["SpineBase"]], pipe.root.sigma)  # the one checker of every table
+    assert check.ok and check.frames > 0, check

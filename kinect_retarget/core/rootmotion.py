@@ -43,7 +43,9 @@ AGREE = 0.15
 STRAIGHT = 0.95
 """A leg is straight when hip→ankle is at least this fraction of thigh + shin, and near vertical."""
 BENT = 0.85
-"""A leg is bent when hip→ankle is less than this fraction of thigh + shin (seated, kneeling, crouched)."""
+LEVEL_SIN = 0.5
+"""A leg is bent (seated, kneeling) when hip→ankle is less than ``BENT`` × thigh + shin and its thigh or its
+shin lies within 30° of level (sin 30° = ``LEVEL_SIN``): a standing leg folded a little is neither."""
 BENT_TAKE = 0.5
 """When both legs are tracked in more than this share of the frames and more than this share of those has a
 bent leg, the performer sits or kneels: the pelvis height of such a take (above the ankles, above the
@@ -243,8 +245,8 @@ def measure_hip_height(joints: np.ndarray, states: np.ndarray | None = None, *,
     * ``floor``: the median pelvis height over frames with an upright trunk, minus the standing ankle
       height (measured, else ``DEFAULT_ANKLE_HEIGHT``).
 
-    When most frames with both legs tracked have a bent leg (hip→ankle under ``BENT`` × thigh + shin:
-    seated or kneeling), ``ankles`` and ``floor`` measure the pelvis of a bent body and are not used
+    When most frames with both legs tracked have a bent leg (hip→ankle under ``BENT`` × thigh + shin,
+    the thigh or the shin near level: seated or kneeling), ``ankles`` and ``floor`` measure the pelvis of a bent body and are not used
     (the message says so). ``ankles``, else ``legs``, is used when it is plausible (``HIP_HEIGHT_RANGE``) and agrees
     (``AGREE``) with another estimate (the two leg-based ones do not confirm each other) or none
     other exists; otherwise the plausible estimate most others agree with (ties:
@@ -272,7 +274,10 @@ def measure_hip_height(joints: np.ndarray, states: np.ndarray | None = None, *,
             reach = joints[:, h] - joints[:, a]
             dist = np.linalg.norm(reach, axis=-1)
             straight &= (dist >= STRAIGHT * (thigh + shin)) & (reach[:, 2] >= 0.9 * dist)
-            bent |= dist < BENT * (thigh + shin)
+            # Seated (thigh level) or kneeling (shin level): one segment within 30° of horizontal.
+            level = np.minimum(np.abs(joints[:, k, 2] - joints[:, h, 2]) / thigh,
+                               np.abs(joints[:, a, 2] - joints[:, k, 2]) / shin) < LEVEL_SIN
+            bent |= (dist < BENT * (thigh + shin)) & level
         lengths.append(thigh + shin)
     legs_ok &= usable[:, PELVIS]
     low = _lowest_ankle(joints, tracked)

@@ -266,7 +266,9 @@ def root_table(rows: list[dict]) -> str:
         off, on = row["ik_off"], row["ik_on"]
 
         def metres(r):
-            return "—" if "skipped" in r else f"{r['hips_min_m']:.2f}–{r['hips_max_m']:.2f}"
+            if "skipped" in r or r.get("hips_min_m") is None:
+                return "—"
+            return f"{r['hips_min_m']:.2f}–{r['hips_max_m']:.2f}"
 
         lines.append(f"| {row['rig']} | {row['take']} | {metres(off)} | {metres(on)} | {_cell(off)} | {_cell(on)} "
                      f"| {_error(off)} | {_error(on)} |")

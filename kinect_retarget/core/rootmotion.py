@@ -305,7 +305,7 @@ def measure_hip_height(joints: np.ndarray, states: np.ndarray | None = None, *,
     said = ", ".join(f"{SOURCE_WORDS[k]} {v:.2f} m" for k, v in evidence.items())
     # Seated or kneeling (most leg-tracked frames bent): the pelvis heights measure the chair or the
     # knees, not the standing legs. They are told but not used; the legs' own lengths remain.
-    judged = legs_ok.sum() >= max(5, BENT_TAKE * usable[:, PELVIS].sum())  # legs seen in most frames
+    judged = legs_ok.sum() >= max(1, BENT_TAKE * usable[:, PELVIS].sum())  # legs seen in most frames
     # A pelvis higher above the floor than the legs reach is not seated: the legs are wrong (pulled up).
     seated = bool(judged and (bent & legs_ok).sum() > BENT_TAKE * legs_ok.sum() and "bones" in evidence
                   and evidence.get("floor", 0.0) < evidence["bones"])

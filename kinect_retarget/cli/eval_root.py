@@ -43,6 +43,9 @@ LONG_TAKE_RIGS = ("mixamo", "YBot fbx", "YBot gltf")
 SIM_PREFIX = "sim/"
 """Labels of the fault-injected simulator takes (``cli/eval_faults.py``): they run on ``SIM_RIGS`` only."""
 SIM_RIGS = ("mixamo", "YBot fbx")
+BULK_TAKES = {"shared/msr_action3d/": ("YBot fbx",)}
+"""Folders of many short takes (MSR Action3D: 287 clips of Kinect v1) that run on these rigs only: on every
+rig they would make the section hours long, and the importer variants are checked on the other takes."""
 TRUTH_SUFFIX = ".truth.krec"
 
 
@@ -56,6 +59,9 @@ def runs_on(rig_label: str, take_label: str, long_takes: set[str]) -> bool:
     """Whether the table has a row for this rig × take (long and simulated takes run on a few rigs)."""
     if take_label.startswith(SIM_PREFIX):
         return rig_label in SIM_RIGS
+    for prefix, rigs in BULK_TAKES.items():
+        if take_label.startswith(prefix):
+            return rig_label in rigs
     return take_label not in long_takes or rig_label in LONG_TAKE_RIGS
 
 

@@ -24,7 +24,10 @@ from tests.conftest import REPO, SAMPLES, SHARED_DATA, needs_shared  # noqa: E40
 
 variants = pytest.importorskip("test_blend.variants")
 
-TAKE = SAMPLES / "keraal" / "G3-Kinect-CTK-P1T1-Unknown-C-0.txt"
+TAKE = SAMPLES / "labanotation" / "Ges01_wavehand.csv"
+"""A standing take. The seated KERAAL takes put the feet at the floor, where the root's foot grounding
+(``core.rootmotion.FootGround``) depends on each import's own foot-bone tails: there the fixture's
+variants differ from the plain fixture by up to 3 % of the hip height (docs/EVALUATION.md §8)."""
 YBOT = SHARED_DATA / "mixamo" / "YBot.fbx"
 
 
@@ -54,7 +57,7 @@ def _check_variant(name, source, rig_dir, reference):
     for ik in (False, True):
         result = score_bake(path, TAKE, use_ik=ik)
         assert result["bad_frames"] == 0, (name, ik, result)
-        assert result["frames"] == 197
+        assert result["frames"] == 154
     return path
 
 

@@ -419,43 +419,68 @@ SWAP_MIN_M = 0.3
 """untangle_ids: a pairing must cost this much pelvis travel before a swap of ids is considered."""
 
 
-def untangle_ids(positions: np.ndarray, states: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None, int]:
-    """Undo tracking-id swaps between performers: ``positions (P, F, 25, 3)`` (any rigid frame), ``states (P, F, 25)``.
+class IdTracker:
+    """Follows ``n`` tracks (performers, or live performer slots) through tracking-id swaps, frame by frame.
 
-    Frame by frame, two tracks whose bodies are each far nearer the other track's last pelvis
-    (swapping halves the pelvis travel, and keeping them would travel more than ``SWAP_MIN_M``)
-    exchange their bodies from that frame on. Returns ``(positions, states, frames swapped)``.
-    """
-    p = np.array(positions, dtype=np.float64, copy=True)
-    st = None if states is None else np.array(states, copy=True)
-    P, F = p.shape[:2]
-    if P < 2:
-        return p, st, 0
-    pel = J["SpineBase"]
-    last = np.full((P, 3), np.nan)
-    swapped = 0
-    for f in range(F):
-        for a in range(P):
-            for b in range(a + 1, P):
-                pa, pb = p[a, f, pel], p[b, f, pel]
-                if not (np.isfinite(last[a]).all() and np.isfinite(last[b]).all()):
+    ``update(pelvises (n, 3))`` takes each track's body pelvis this frame as the ids deliver it (NaN:
+    no body) and returns ``order``: track ``k`` shows the body delivered for track ``order[k]``. Two
+    tracks whose bodies are each far nearer the other track's last pelvis (swapping halves the pelvis
+    travel, and keeping them would travel more than ``SWAP_MIN_M``) exchange bodies from that frame on.
+    ``forget(k)``: track ``k`` has a new body (a live slot rebound): its crossing and last pelvis go.
+    ``swaps`` counts the exchanges. Used by ``untangle_ids`` (a whole take) and by live capture."""
+
+    def __init__(self, n: int):
+        self.order = list(range(int(n)))
+        self.last = np.full((int(n), 3), np.nan)
+        self.swaps = 0
+
+    def update(self, pelvises) -> list[int]:
+        raw = np.asarray(pelvises, dtype=np.float64).reshape(len(self.order), 3)
+        for a in range(len(self.order)):
+            for b in range(a + 1, len(self.order)):
+                if not (np.isfinite(self.last[a]).all() and np.isfinite(self.last[b]).all()):
                     continue
+                pa, pb = raw[self.order[a]], raw[self.order[b]]
                 keep = swap = 0.0
                 ok = False
-                for mine, other, track in ((pa, pb, last[a]), (pb, pa, last[b])):
+                for mine, other, track in ((pa, pb, self.last[a]), (pb, pa, self.last[b])):
                     if np.isfinite(mine).all():
                         keep += float(np.linalg.norm(mine - track))
                         ok = True
                     if np.isfinite(other).all():
                         swap += float(np.linalg.norm(other - track))
                 if ok and keep > SWAP_MIN_M and swap < 0.5 * keep:
-                    p[[a, b], f:] = p[[b, a], f:]
-                    if st is not None:
-                        st[[a, b], f:] = st[[b, a], f:]
-                    swapped += 1
-        here = np.isfinite(p[:, f, pel]).all(-1)
-        last[here] = p[here, f, pel]
-    return p, st, swapped
+                    self.order[a], self.order[b] = self.order[b], self.order[a]
+                    self.swaps += 1
+        now = raw[self.order]
+        here = np.isfinite(now).all(-1)
+        self.last[here] = now[here]
+        return list(self.order)
+
+    def forget(self, k: int) -> None:
+        if self.order[k] != k:  # undo the crossing: whoever showed k's body shows what k showed
+            other = self.order.index(k)
+            self.order[other], self.order[k] = self.order[k], k
+        self.last[k] = np.nan
+
+
+def untangle_ids(positions: np.ndarray, states: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None, int]:
+    """Undo tracking-id swaps between performers: ``positions (P, F, 25, 3)`` (any rigid frame), ``states (P, F, 25)``.
+
+    ``IdTracker`` frame by frame over the performers' pelvises. Returns ``(positions, states, frames swapped)``.
+    """
+    p = np.array(positions, dtype=np.float64, copy=True)
+    st = None if states is None else np.array(states, copy=True)
+    P, F = p.shape[:2]
+    if P < 2:
+        return p, st, 0
+    tracker = IdTracker(P)
+    for f in range(F):
+        order = tracker.update(p[:, f, J["SpineBase"]])
+        p[:, f] = p[order, f]
+        if st is not None:
+            st[:, f] = st[order, f]
+    return p, st, tracker.swaps
 
 
 def gate_take(times, positions, states=None, *, enabled: bool = True
@@ -475,4 +500,5 @@ def gate_take(times, positions, states=None, *, enabled: bool = True
     return out_p, out_s, gate
 
 
-__all__ = ["malformed_reason", "PlausibilityGate", "GateResult", "gate_take", "untangle_ids", "RULES", "INFERRED"]
+__all__ = ["malformed_reason", "PlausibilityGate", "GateResult", "gate_take", "untangle_ids", "IdTracker", "RULES",
+           "INFERRED"]

@@ -1,81 +1,162 @@
-"""Live capture on a glTF-imported character keeps the root bounds ``bake`` keeps (docs/EVALUATION.md,
-"Root motion on real rigs"): the real reader subprocess replays a real KERAAL take, ``CaptureSession.tick()``
-poses the rig, and every posed frame is scored by ``core.rootbounds`` as the evaluation scores a bake."""
+"""Live capture on a glTF-imported character gives what ``bake`` gives and keeps the root bounds
+(docs/EVALUATION.md, "Root motion on real rigs"): the real reader subprocess replays a take, the session
+poses every frame of it in order (``live_drive``: deterministic, however busy the machine), and each
+posed frame is scored by ``core.rootbounds.check_root``, the checker the evaluation scores a bake with.
+
+* a real KERAAL take, IK off and on: the Hips live and baked agree frame by frame, and both keep the bounds;
+* simulator fault takes (docs/SIMULATOR.md "Fault injection"), 3 s each: two people whose tracking ids
+  swap mid-take (each character keeps following its own performer), a body that enters and leaves, a
+  body cropped at the knees: the bounds hold on every frame.
+"""
 
 from __future__ import annotations
-
-import time
 
 import numpy as np
 import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from kinect_retarget.blender.rig.pose import evaluated_heads_tails  # noqa: E402
-from kinect_retarget.blender.rig.rest import rest_data  # noqa: E402
-from kinect_retarget.blender.capture.session import CaptureSession  # noqa: E402
 from kinect_retarget.blender.config import SlotConfig  # noqa: E402
-from kinect_retarget.cli.eval_root import score_bake  # noqa: E402
-from kinect_retarget.core.rootbounds import RigFrame, check_root  # noqa: E402
-from kinect_retarget.core.skeleton import J  # noqa: E402
-from kinect_retarget.io import read_take  # noqa: E402
+from kinect_retarget.blender.takes.headless import bake_results, copy_rig  # noqa: E402
+from kinect_retarget.cli.eval_root import baked_heads  # noqa: E402
+from kinect_retarget.core import rootbounds  # noqa: E402
+from kinect_retarget.core.rootbounds import check_root  # noqa: E402
+from kinect_retarget.core.rootmotion import root_rig_for  # noqa: E402
+from kinect_retarget.core.simulator import simulate_take  # noqa: E402
+from kinect_retarget.core.skeleton import J, Take  # noqa: E402
+from kinect_retarget.io import bvh, read_take  # noqa: E402
 from kinect_retarget.io.krec import write_krec  # noqa: E402
+from tests.blender.live_drive import capture  # noqa: E402
 from tests.conftest import SAMPLES  # noqa: E402
 
 variants = pytest.importorskip("test_blend.variants")
 
 TAKE = SAMPLES / "keraal" / "G3-Kinect-CTK-P1T1-Unknown-C-0.txt"
+HOP = SAMPLES / "bvh" / "scaled_131_03.bvh"
+FRAMES = 90  # 3 s at 30 fps: the live calibration's first second and two more
+SAME_M = 1e-4
+"""Live and baked Hips, given the same performer measurement: the same chain runs on the same frames, so
+they differ only by the float32 of Blender's evaluated bone heads (measured: under 1e-7 m)."""
 
 
-def _live(rig_path, krec, *, use_ik: bool, posed: int = 40, timeout: float = 120.0):
-    """Drive the rig live (the take looping) until ``posed`` ticks posed a new frame: ``(heads (N, B, 3), input
-    pelvis (N, 3), σ, rig frame)`` of those ticks, bone order of ``rest_data``."""
+@pytest.fixture(scope="module")
+def gltf_rig(tmp_path_factory):
+    """The Mixamo fixture through Blender's FBX export, glTF export and glTF import (scale 0.01, Y-up bones)."""
+    return variants.build_variant("gltf", tmp_path_factory.mktemp("rigs"), source="mixamo")
+
+
+def _open(rig_path, copies: int = 1) -> list[str]:
+    """Open the rig file; ``copies`` armatures in it (copies share the armature data, as bake's do)."""
     bpy.ops.wm.open_mainfile(filepath=str(rig_path))
     obj = next(o for o in bpy.context.scene.objects if o.type == "ARMATURE")
-    rest = rest_data(obj)
-    session = CaptureSession([SlotConfig(obj.name, use_ik=use_ik)],
-                             reader_args=["--source", "replay", "--input", str(krec), "--loop"])
-    heads, pelvis = [], []
-    session.start()
-    try:
-        perf = session.performers[0]
-        driver = perf.driver
-        seen = 0
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline and len(heads) < posed:
-            session.tick()
-            if session.stats.frames_received > seen and perf.raw_world is not None:
-                seen = session.stats.frames_received
-                h, _t, names = evaluated_heads_tails(obj)
-                at = {n: i for i, n in enumerate(names)}
-                heads.append(h[[at[n] for n in rest.bone_names]])
-                ok = perf.raw_states is None or perf.raw_states[J["SpineBase"]] > 0
-                pelvis.append(perf.raw_world[J["SpineBase"]] if ok else np.full(3, np.nan))
-            time.sleep(1.0 / 60.0)
-        sigma = float(driver.pipeline.root.sigma)
-        feet = tuple(driver.rig.bone_map.get(b, b) for b in driver.rig.preset.foot_bones.values())
-        frame = RigFrame.from_rest(rest, driver.root_bone, feet)
-    finally:
-        session.stop()
-    return np.array(heads), np.array(pelvis), sigma, frame
+    return [obj.name] + [copy_rig(obj, f".{k:03d}").name for k in range(1, copies)]
 
 
 @pytest.mark.parametrize("use_ik", [False, True], ids=["fk", "ik"])
-def test_live_capture_on_a_gltf_character_keeps_the_bounds_bake_keeps(use_ik, tmp_path):
+def test_live_capture_gives_the_hips_bake_gives_and_keeps_the_bounds(gltf_rig, use_ik, tmp_path):
     if not TAKE.is_file():
         pytest.skip(f"{TAKE} not in samples/")
+    full = read_take(TAKE)
     krec = tmp_path / "ctk.krec"
-    write_krec(krec, read_take(TAKE))
-    rig_path = variants.build_variant("gltf", tmp_path, source="mixamo")
-    heads, pelvis, sigma, frame = _live(rig_path, krec, use_ik=use_ik)
-    assert len(heads) == 40  # a tick poses the newest frame: a loaded machine skips some
-    live = check_root(frame, heads, pelvis, sigma)
-    assert live.ok, live
-    baked = score_bake(rig_path, TAKE, use_ik=use_ik)
-    assert baked["bad_frames"] == 0, baked
-    # The Hips heights live stay within what the bake makes of the whole take (the ticks sample it). Live
-    # root motion measures the performer on the first frames it sees, the bake on the whole take: FK
-    # heights differ by up to 4 cm on this take for that reason alone.
-    hips = heads[:, frame.root, 2]
-    assert baked["hips_min_m"] - 0.05 <= np.nanmin(hips) <= np.nanmax(hips) <= baked["hips_max_m"] + 0.05
-    assert live.sink <= baked["sink"] + 0.02
+    write_krec(krec, Take(full.header, full.frames[:FRAMES]))
+    baked = bake_results(krec, gltf_rig, use_ik=use_ik, report=lambda _m: None)
+    bake_heads = baked_heads(baked)[0]
+    sigma = baked.sigmas[0]
+    # Live root motion measures the performer on what it has seen so far (the first second), the bake
+    # on the whole take; the slot is given the bake's measurement as the sidebar's T-pose calibration
+    # gives one, so the comparison is of the chain, not of two measurements on different evidence.
+    hip = root_rig_for(baked.rig).hip_height / sigma
+    name = _open(gltf_rig)[0]
+    run = capture([SlotConfig(name, use_ik=use_ik, calibration={"performer_hip_height": hip})], krec)
+    assert run.frames == FRAMES  # every frame of the take, posed in order
+    frame = run.frame[0]
+    assert run.sigma[0] == pytest.approx(sigma, rel=1e-9)
+    live_hips, bake_hips = run.heads[0][:, frame.root], bake_heads[:, frame.root]
+    assert np.isfinite(live_hips).all() and np.isfinite(bake_hips).all()
+    gap = np.linalg.norm(live_hips - bake_hips, axis=-1)
+    assert gap.max() <= SAME_M, (gap.max(), int(gap.argmax()))
+    live = check_root(frame, run.heads[0], run.pelvis[0], run.sigma[0])
+    assert live.ok and live.frames == FRAMES, live
+    res = baked.results[0]
+    pelvis = np.where((res.input_states[:, J["SpineBase"]] > 0)[:, None], res.input_joints[:, J["SpineBase"]],
+                      np.nan)
+    # The same input frame by frame, but for its height: this take's header has no floor or sensor height,
+    # so live capture places the camera by the default (a level sensor 0.8 m up) before it has seen the
+    # feet, the bake by the whole take's feet (docs/DESIGN.md#camera-pose). The root is measured from
+    # the ankles, so the Hips do not move with it.
+    np.testing.assert_allclose(run.pelvis[0][:, :2], pelvis[:, :2], atol=1e-9)
+    assert np.ptp(run.pelvis[0][:, 2] - pelvis[:, 2]) < 1e-9
+    assert check_root(frame, bake_heads, pelvis, sigma).ok
+
+
+def _truth() -> Take:
+    """The hop of CMU 131_03 as ground truth, its first 3 s."""
+    truth = bvh.bvh_to_take(HOP)
+    return Take(truth.header, truth.frames[:int(round(FRAMES * truth.header.fps / 30.0))])
+
+
+def _fault_take(mode: str, tmp_path):
+    """``_truth`` seen by the simulated Kinect with fault ``mode``: ``(take, truth dict, .krec path)``."""
+    take, info = simulate_take(_truth(), seed=1, faults=(mode,))
+    path = tmp_path / f"{mode}.krec"
+    write_krec(path, take)
+    return take, info, path
+
+
+def _hips_in_bounds(run, k: int) -> rootbounds.RootCheck:
+    check = check_root(run.frame[k], run.heads[k], run.pelvis[k], run.sigma[k])
+    assert check.ok, (k, check)
+    return check
+
+
+def test_an_id_swap_between_two_people_does_not_swap_the_characters(gltf_rig, tmp_path):
+    take, info, krec = _fault_take("id_swap", tmp_path)
+    swapped = np.flatnonzero(info["fault_frames"])
+    assert len(take.body_ids) == 2 and 0 < swapped[0] and swapped[-1] < len(take.frames) - 1
+    names = _open(gltf_rig, copies=2)
+    run = capture([SlotConfig(n, use_ik=False) for n in names], krec)
+    assert run.frames == len(take.frames)
+    assert run.session.ids.swaps == 2  # into the swap and out of it
+    assert any("tracking ids swapped" in text for _t, text in run.session.faults)
+    for k in range(2):
+        _hips_in_bounds(run, k)
+    # The two people stand 1.2 m apart all take long. A character that followed the id instead of its
+    # performer would jump to where the other one is (about 2 m at σ ≈ 1.7) in one frame, twice.
+    hips = [run.heads[k][:, run.frame[k].root] for k in range(2)]
+    both = np.isfinite(hips[0]).all(-1) & np.isfinite(hips[1]).all(-1)
+    assert both[swapped].all() and both.sum() >= len(take.frames) - 2
+    for h in hips:
+        step = np.linalg.norm(np.diff(h[both], axis=0), axis=-1)
+        assert step.max() < rootbounds.STEP, step.max()
+    # Each slot was fed its own person's body on every frame: the performer's slot the performer's
+    # pelvis as the same simulation without the swap reports it, the other slot the other person's.
+    clean, _ = simulate_take(_truth(), seed=1)
+    _t, p, st = clean.arrays("1")
+    own = run.session.camera.apply(p, st)[0][:, J["SpineBase"]]
+    performer = int(np.argmin([np.linalg.norm(run.pelvis[k][0] - own[0]) for k in range(2)]))
+    fed = run.pelvis[performer]
+    ok = np.isfinite(fed).all(-1)
+    assert ok[swapped].all() and np.linalg.norm(fed[ok] - own[ok], axis=-1).max() < 0.05
+    other = run.pelvis[1 - performer]
+    assert np.nanmin(np.linalg.norm(other - own, axis=-1)) > 1.0
+    # …and the performer's character moves as the performer does (σ × the pelvis's travel across the floor).
+    h = hips[performer][ok]
+    travel = run.sigma[performer] * (own[ok, :2] - own[ok][0, :2])
+    assert np.linalg.norm((h[:, :2] - h[0, :2]) - travel, axis=-1).max() < 0.1
+
+
+@pytest.mark.parametrize("mode", ["enter_leave", "cropped_knees"])
+@pytest.mark.parametrize("use_ik", [False, True], ids=["fk", "ik"])
+def test_a_body_entering_leaving_or_cropped_never_flies_off_or_sinks(gltf_rig, mode, use_ik, tmp_path):
+    take, info, krec = _fault_take(mode, tmp_path)
+    name = _open(gltf_rig)[0]
+    run = capture([SlotConfig(name, use_ik=use_ik)], krec)
+    assert run.frames == len(take.frames)
+    posed = np.isfinite(run.heads[0][:, run.frame[0].root]).all(-1)
+    present = np.array([bool(f.bodies) for f in take.frames])
+    if mode == "enter_leave":
+        assert not present[0] and not present[-1]  # it really enters and leaves
+    assert (posed == present).all()  # posed on every frame with a body, held on the others
+    check = _hips_in_bounds(run, 0)
+    assert check.frames == present.sum()
+    assert check.high <= rootbounds.HIGH and check.sink <= rootbounds.SINK

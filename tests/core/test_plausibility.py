@@ -182,6 +182,24 @@ def test_untangle_ids_follows_each_body():
     assert n == 2 and np.allclose(fixed, pos)
 
 
+def test_the_id_tracker_follows_each_body_frame_by_frame_and_forgets_a_rebound_track():
+    a = np.stack([standing(x=-0.6 + 0.01 * f) for f in range(30)])
+    b = np.stack([standing(x=0.6) for _ in range(30)])
+    pel = np.stack([a, b])[:, :, J["SpineBase"]]
+    tracker = G.IdTracker(3)  # a third, empty track never swaps
+    for f in range(30):
+        raw = np.stack([pel[1, f], pel[0, f]]) if 10 <= f < 20 else pel[:, f]
+        order = tracker.update(np.vstack([raw, np.full((1, 3), np.nan)]))
+        assert np.allclose(np.vstack([raw, np.full((1, 3), np.nan)])[order][:2], pel[:, f])
+        if f == 15:
+            assert order == [1, 0, 2]
+    assert tracker.swaps == 2 and tracker.order == [0, 1, 2]
+    tracker.update(np.vstack([pel[::-1, 0], np.full((1, 3), np.nan)]))
+    assert tracker.order == [1, 0, 2]
+    tracker.forget(0)  # a new body on track 0: no crossing left, nothing to follow back
+    assert tracker.order == [0, 1, 2] and not np.isfinite(tracker.last[0]).any()
+
+
 # ---------------------------------------------------------------- the pipeline hook
 
 @pytest.fixture(scope="module")

@@ -11,7 +11,9 @@ One ``tick()``:
    without waiting;
 2. writes each of them, raw, to the take when recording (slot bindings in
    the frame's ``meta`` whenever they change);
-3. updates the body → slot binding for each frame in order;
+3. updates the body → slot binding for each frame in order, and follows each
+   performer's own body when two people's tracking ids swap (``IdTracker``,
+   the same rule ``bake`` applies to a whole take);
 4. takes the newest body of each live slot, runs the per-performer pipeline
    for all of them (camera → world, relabel, turning filter, smoothing,
    retarget, root motion), writes the poses, then the IK hook;
@@ -47,7 +49,8 @@ import numpy as np
 
 from ...core.coords import CameraPose, camera_pose_for, default_pose
 from ...core.framing import GestureTrigger, framing_feedback
-from ...core.skeleton import Frame, TakeHeader, canonical_from_joint_set
+from ...core.plausibility import IdTracker
+from ...core.skeleton import J, Frame, TakeHeader, canonical_from_joint_set
 from ...core.slots import DEFAULT_RELEASE_AFTER, MAX_SLOTS, SlotBinder
 from ...core.takeplan import lateral_position
 from ...errors import ConfigError, KinectRetargetError, ReaderError, RigError
@@ -195,6 +198,8 @@ class CaptureSession:
         self._totals: dict[str, int] = {}
         self._pose_error_said = -math.inf
         self.binder = SlotBinder(len(self.slot_configs), release_after=release_after)
+        self.ids = IdTracker(len(self.slot_configs))
+        """Which slot's body each slot shows: ids that jumped between people are followed back."""
         self.client = client
         self.header: TakeHeader | None = None
         self.camera: CameraPose = default_pose()
@@ -442,15 +447,16 @@ class CaptureSession:
         newest: dict[int, tuple[Frame, object]] = {}
         for frame in frames:
             update = self.binder.update(frame.t, [(b.id, lateral_position(b, self.header)) for b in frame.bodies])
+            by_id = {b.id: b for b in frame.bodies}
+            live = self._untangle(update, by_id)
             if self.writer is not None:
                 self._record(frame)
-            by_id = {b.id: b for b in frame.bodies}
-            for slot, body_id in update.live.items():
+            for slot, body_id in live.items():
                 newest[slot] = (frame, by_id[body_id])
             if self.hands_free:
-                self._gesture(frame, update.live, by_id)
+                self._gesture(frame, live, by_id)
             for ext in self.extensions:
-                ext.on_frame(self, frame, update.live, by_id)
+                ext.on_frame(self, frame, live, by_id)
         if frames:
             self.stats.bodies = len(frames[-1].bodies)
         posed = 0 if self.paused else self._apply_safely(newest)
@@ -462,9 +468,32 @@ class CaptureSession:
         self.stats.fps_applied = self._rate_applied.value(now)
         return posed
 
+    def _untangle(self, update, by_id: dict) -> dict[int, str]:
+        """The body each live slot shows this frame: its bound id's, unless two people's ids swapped
+        (``core.plausibility.IdTracker`` on the slots' pelvises), when each slot keeps its performer."""
+        for slot in (*update.bound, *update.released):
+            self.ids.forget(slot)  # a new body on the slot: nothing to follow back
+        pelvises = np.full((self.binder.n_slots, 3), np.nan)
+        for slot, body_id in update.live.items():
+            body = by_id[body_id]
+            positions, _ = canonical_from_joint_set(body.positions, body.states, self.header.joint_set)
+            pelvises[slot] = positions[J["SpineBase"]]
+        swaps = self.ids.swaps
+        order = self.ids.update(pelvises)
+        if self.ids.swaps > swaps:
+            crossed = [k + 1 for k, src in enumerate(order) if src != k]
+            self._fault(f"tracking ids swapped between performers {' and '.join(map(str, crossed)) or '…'}; "
+                        "each character keeps following its own performer")
+        return {slot: update.live[src] for slot, src in enumerate(order) if src in update.live}
+
+    def slot_body_ids(self) -> list[str | None]:
+        """The tracking id each slot shows (its bound id, or the one its performer's body swapped to)."""
+        bound = self.binder.body_ids()
+        return [bound[src] for src in self.ids.order]
+
     def _record(self, frame: Frame) -> None:
         d = frame_to_dict(frame)
-        meta = self.binder.to_meta()
+        meta = {str(i): b for i, b in enumerate(self.slot_body_ids()) if b is not None}
         if meta != self._last_meta:
             d["meta"] = {**(d.get("meta") or {}), "slots": meta}
             self._last_meta = meta

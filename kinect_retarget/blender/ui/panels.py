@@ -40,7 +40,7 @@ class KINECT_UL_slots(bpy.types.UIList):
         row.label(text=f"{index + 1}")
         row.prop(item, "armature", text="", emboss=False, icon="ARMATURE_DATA")
         session = live.active_session()
-        body = session.binder.body_ids()[index] if session is not None and index < session.binder.n_slots else None
+        body = session.slot_body_ids()[index] if session is not None and index < session.binder.n_slots else None
         row.label(text=f"body {body}" if body else "free")
         row.prop(item, "show_overlay", text="", icon="HIDE_OFF" if item.show_overlay else "HIDE_ON", emboss=False)
 

@@ -40,7 +40,7 @@ class LiveRun:
     """Per slot ``heads (F, B, 3)`` world bone heads after each frame (``rest_data`` order; NaN where the
     slot was not posed by that frame), ``pelvis (F, 3)`` its input pelvis (Blender world, NaN: not
     tracked), ``sigma`` its root-motion σ at the end, ``frame`` its ``RigFrame``; ``frames`` ticked;
-    ``session`` the stopped session (its faults and ids)."""
+    ``session`` the stopped session (its faults and ids); ``take`` the recorded take's path (or None)."""
 
     heads: list[np.ndarray]
     pelvis: list[np.ndarray]
@@ -48,20 +48,24 @@ class LiveRun:
     frame: list[RigFrame]
     frames: int
     session: CaptureSession
+    take: object = None
 
 
-def capture(slots, krec, *, speed: float = 4.0) -> LiveRun:
-    """Capture ``krec`` live onto the armatures of ``slots`` (``SlotConfig``s, in the open file)."""
+def capture(slots, krec, *, speed: float = 4.0, take_dir=None) -> LiveRun:
+    """Capture ``krec`` live onto the armatures of ``slots`` (``SlotConfig``s, in the open file); with
+    ``take_dir``, record it there."""
     objects = [bpy.data.objects[c.armature] for c in slots]
     rests = [rest_data(o) for o in objects]
     client = OneFramePerTick(["--source", "replay", "--input", str(krec), "--speed", str(speed), "--max-fps", "0"],
                              silence_restart=None)
-    session = CaptureSession(slots, client=client)
+    session = CaptureSession(slots, client=client, take_dir=take_dir)
     posed: dict[int, np.ndarray] = {}
     session.ik_hook = lambda perf, result: posed.__setitem__(perf.index, result)
     heads = [[] for _ in slots]
     pelvis = [[] for _ in slots]
     session.start()
+    if take_dir is not None:
+        session.start_recording()
     try:
         deadline = time.monotonic() + HANG_S
         while True:
@@ -92,6 +96,6 @@ def capture(slots, krec, *, speed: float = 4.0) -> LiveRun:
             feet = tuple(driver.rig.bone_map.get(b, b) for b in driver.rig.preset.foot_bones.values())
             frames.append(RigFrame.from_rest(rest, driver.root_bone, feet))
     finally:
-        session.stop()
+        take = session.stop()
     return LiveRun([np.array(h) for h in heads], [np.array(p) for p in pelvis], sigmas, frames,
-                   len(heads[0]), session)
+                   len(heads[0]), session, take)

@@ -4,7 +4,7 @@ poses every frame of it in order (``live_drive``: deterministic, however busy th
 posed frame is scored by ``core.rootbounds.check_root``, the checker the evaluation scores a bake with.
 
 * a real KERAAL take, IK off and on: the Hips live and baked agree frame by frame, and both keep the bounds;
-* simulator fault takes (docs/SIMULATOR.md "Fault injection"), 3 s each: two people whose tracking ids
+* simulator fault takes (docs/SIMULATOR.md "Fault injection"), 2 s each: two people whose tracking ids
   swap mid-take (each character keeps following its own performer), a body that enters and leaves, a
   body cropped at the knees: the bounds hold on every frame.
 """
@@ -25,7 +25,8 @@ from kinect_retarget.core.rootmotion import root_rig_for  # noqa: E402
 from kinect_retarget.core.simulator import simulate_take  # noqa: E402
 from kinect_retarget.core.skeleton import J, Take  # noqa: E402
 from kinect_retarget.io import bvh, read_take  # noqa: E402
-from kinect_retarget.io.krec import write_krec  # noqa: E402
+from kinect_retarget.core.takeplan import slot_tracks  # noqa: E402
+from kinect_retarget.io.krec import read_krec, write_krec  # noqa: E402
 from tests.blender.live_drive import capture  # noqa: E402
 from tests.conftest import SAMPLES  # noqa: E402
 
@@ -34,6 +35,7 @@ variants = pytest.importorskip("test_blend.variants")
 TAKE = SAMPLES / "keraal" / "G3-Kinect-CTK-P1T1-Unknown-C-0.txt"
 HOP = SAMPLES / "bvh" / "scaled_131_03.bvh"
 FRAMES = 90  # 3 s at 30 fps: the live calibration's first second and two more
+FAULT_FRAMES = 60  # 2 s: the faults happen at fractions of the take (an id swap over 40–70 %…)
 SAME_M = 1e-4
 """Live and baked Hips, given the same performer measurement: the same chain runs on the same frames, so
 they differ only by the float32 of Blender's evaluated bone heads (measured: under 1e-7 m)."""
@@ -90,9 +92,9 @@ def test_live_capture_gives_the_hips_bake_gives_and_keeps_the_bounds(gltf_rig, u
 
 
 def _truth() -> Take:
-    """The hop of CMU 131_03 as ground truth, its first 3 s."""
+    """The hop of CMU 131_03 as ground truth, its first 2 s."""
     truth = bvh.bvh_to_take(HOP)
-    return Take(truth.header, truth.frames[:int(round(FRAMES * truth.header.fps / 30.0))])
+    return Take(truth.header, truth.frames[:int(round(FAULT_FRAMES * truth.header.fps / 30.0))])
 
 
 def _fault_take(mode: str, tmp_path):
@@ -114,7 +116,7 @@ def test_an_id_swap_between_two_people_does_not_swap_the_characters(gltf_rig, tm
     swapped = np.flatnonzero(info["fault_frames"])
     assert len(take.body_ids) == 2 and 0 < swapped[0] and swapped[-1] < len(take.frames) - 1
     names = _open(gltf_rig, copies=2)
-    run = capture([SlotConfig(n, use_ik=False) for n in names], krec)
+    run = capture([SlotConfig(n, use_ik=False) for n in names], krec, take_dir=tmp_path / "takes")
     assert run.frames == len(take.frames)
     assert run.session.ids.swaps == 2  # into the swap and out of it
     assert any("tracking ids swapped" in text for _t, text in run.session.faults)
@@ -143,6 +145,11 @@ def test_an_id_swap_between_two_people_does_not_swap_the_characters(gltf_rig, tm
     h = hips[performer][ok]
     travel = run.sigma[performer] * (own[ok, :2] - own[ok][0, :2])
     assert np.linalg.norm((h[:, :2] - h[0, :2]) - travel, axis=-1).max() < 0.1
+    # The recorded take says which body each slot showed: re-baked, the slots follow the same people.
+    tracks = slot_tracks(read_krec(run.take), 2)
+    assert tracks[performer][0].all()
+    rebaked = run.session.camera.apply(tracks[performer][1], tracks[performer][2])[0][:, J["SpineBase"]]
+    assert np.linalg.norm(rebaked - own, axis=-1).max() < 0.05
 
 
 @pytest.mark.parametrize("mode", ["enter_leave", "cropped_knees"])

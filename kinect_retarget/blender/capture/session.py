@@ -476,8 +476,11 @@ class CaptureSession:
         pelvises = np.full((self.binder.n_slots, 3), np.nan)
         for slot, body_id in update.live.items():
             body = by_id[body_id]
-            positions, _ = canonical_from_joint_set(body.positions, body.states, self.header.joint_set)
-            pelvises[slot] = positions[J["SpineBase"]]
+            try:
+                positions, _ = canonical_from_joint_set(body.positions, body.states, self.header.joint_set)
+                pelvises[slot] = positions[J["SpineBase"]]
+            except Exception:  # a body the pose maths cannot take: _apply_safely skips and counts it
+                continue
         swaps = self.ids.swaps
         order = self.ids.update(pelvises)
         if self.ids.swaps > swaps:

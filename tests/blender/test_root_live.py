@@ -39,6 +39,14 @@ FAULT_FRAMES = 60  # 2 s: the faults happen at fractions of the take (an id swap
 SAME_M = 1e-4
 """Live and baked Hips, given the same performer measurement: the same chain runs on the same frames, so
 they differ only by the float32 of Blender's evaluated bone heads (measured: under 1e-7 m)."""
+FEET_M = 0.02
+"""Live and baked ankles (foot heads) with IK: both put a reachable ankle on the same target, the bake on
+trimmed copies of the rig, live by solving the limb on the user's own bones (``IKRig.solve_limbs``), so
+they agree to float noise (measured: under 1 mm); 2 cm is the floor tolerance of the root bounds, and the
+fault this guards against left them 24 cm apart (median) with the ankles 15 cm above a planted foot's."""
+PLANTED_M = 0.03
+"""A planted foot's ankle stands at the rig's rest ankle height; IK puts it there (foot lock), to within
+this much (measured: under 5 mm; the fault this guards against: 15 cm)."""
 
 
 @pytest.fixture(scope="module")
@@ -89,6 +97,31 @@ def test_live_capture_gives_the_hips_bake_gives_and_keeps_the_bounds(gltf_rig, u
     np.testing.assert_allclose(run.pelvis[0][:, :2], pelvis[:, :2], atol=1e-9)
     assert np.ptp(run.pelvis[0][:, 2] - pelvis[:, 2]) < 1e-9
     assert check_root(frame, bake_heads, pelvis, sigma).ok
+    if use_ik:
+        _feet_on_their_targets(baked, run, bake_heads)
+
+
+def _feet_on_their_targets(baked, run, bake_heads) -> None:
+    """Live IK ankles are the bake's, never under the floor, and on the floor where the input foot is planted."""
+    rig, frame = baked.rig, run.frame[0]
+    feet = [rig.rest.index(rig.bone_map.get(b, b)) for b in rig.preset.foot_bones.values()]
+    live = run.heads[0]
+    gap = np.linalg.norm(live[:, feet] - bake_heads[:, feet], axis=-1)
+    assert gap.max() <= FEET_M, (gap.max(), np.unravel_index(int(gap.argmax()), gap.shape))
+    sink = frame.floor_z - live[:, list(frame.feet), 2].min()
+    assert sink <= rootbounds.SINK, sink
+    # Planted: the input ankle within 3 cm of its lowest in the take and still (under 0.15 m/s).
+    res = baked.results[0]
+    rest_ankle = rig.rest.world_heads()[feet, 2] - frame.floor_z
+    for k, joint in enumerate(("AnkleLeft", "AnkleRight") if "Left" in rig.rest.bone_names[feet[0]] else
+                              ("AnkleRight", "AnkleLeft")):
+        ankle = res.input_joints[:, J[joint]]
+        tracked = res.input_states[:, J[joint]] > 0
+        speed = np.r_[np.inf, np.linalg.norm(np.diff(ankle, axis=0), axis=-1) * 30.0]
+        planted = tracked & (ankle[:, 2] <= np.nanmin(ankle[tracked, 2]) + 0.03) & (speed < 0.15)
+        assert planted.sum() >= 10, (joint, planted.sum())  # the take stands on both feet most of the time
+        height = live[planted, feet[k], 2] - frame.floor_z - rest_ankle[k]
+        assert np.abs(height).max() <= PLANTED_M, (joint, height.min(), height.max())
 
 
 def _truth() -> Take:

@@ -168,7 +168,8 @@ class LiveIK:
         states = result.states if result.filtered_states is None else result.filtered_states
         targets = self.rig.compute(t, joints, states, float(result.yaw_correction_deg), bases, hands=hands)
         # The FK pose within the range-of-motion table, root moved where planted feet want it.
-        self.driver.writer.write(quats, self.rig.lifted_root(result.root_location))
+        root = self.rig.lifted_root(result.root_location)
+        self.driver.writer.write(self.rig.solve_limbs(quats, root, targets), root)
         self.rig.apply(targets, bases)
 
 

@@ -15,6 +15,11 @@ the whole take first (``IKRig.compute_take``, vectorised where no state is
 involved), then ``BATCH_FRAMES`` frames per depsgraph update, each on a
 temporary copy of the rig (``_EvaluationCopies``), with the same keys as the
 frame-by-frame reference ``run_take_frames()``.
+
+On a rig whose limb tails are not its joints (glTF imports: bones of invented
+length), live capture and ``run_take_frames`` pose those limbs with
+``IKRig.solve_limbs`` (numpy, onto the joint) instead of the constraint, which
+would aim the far-away tail (docs/DESIGN.md#ik).
 """
 
 from __future__ import annotations
@@ -30,7 +35,7 @@ import numpy as np
 from ...core.ik import CHAINS, FINGERS, IKSettings, IKTargets, flat_on_floor, flat_on_floor_many, performer_lengths
 from ...core.limits import clamp_rotations, limit_table
 from ...core.rig import RestData
-from ...core.quat import any_perpendicular, quat_from_matrix, rotate_about_z
+from ...core.quat import any_perpendicular, matrix_from_quat, quat_between, quat_from_matrix, rotate_about_z
 from ...core.retarget import forward_kinematics
 from ...core.skeleton import J
 from ...errors import RigError
@@ -107,6 +112,10 @@ class IKRig:
         self.root_bone, self.lift_per_metre = self._root_lift_axis()
         self.feet = self._resolve_feet()
         self.effectors = self.effectors_for(obj.data)
+        # Limbs whose tip's tail is not their joint (``effectors``): ``solve_limbs`` poses them, not Blender's IK.
+        self.analytic = [c for c in self.effectors if c != "spine" and len(self.chains[c].bones) == 2
+                         and self.rig.preset.ik_chains[c].pole_joint]
+        self._solved: set[str] = set()
 
     # ------------------------------------------------------------ rig facts
 
@@ -488,6 +497,7 @@ class IKRig:
     def compute(self, t: float, joints: np.ndarray, states: np.ndarray, yaw_correction_deg: float,
                 bases: dict, hands=None):
         """IK targets for one frame: captured ``joints (25, 3)`` world are turned into character space first."""
+        self._solved = set()  # until ``solve_limbs`` poses this frame's limbs
         pel = joints[J["SpineBase"]]
         char = joints.copy()
         if np.isfinite(pel).all() and yaw_correction_deg:
@@ -512,6 +522,7 @@ class IKRig:
         Returns ``(targets: F dicts as compute gives, root_lift (F,) metres, curls (F, 2, 5))``; the
         stateless steps run vectorised over the frames (``IKTargets.update_take``).
         """
+        self._solved = set()
         joints = np.asarray(joints, dtype=np.float64)
         yaw = np.asarray(yaw_correction_deg, dtype=np.float64)
         pel = joints[:, J["SpineBase"]]
@@ -556,7 +567,7 @@ class IKRig:
             if tgt is None:
                 con.influence = 0.0
                 continue
-            con.influence = float(np.clip(tgt.influence, 0.0, 1.0))
+            con.influence = 0.0 if cname in self._solved else float(np.clip(tgt.influence, 0.0, 1.0))
             effector = tgt.target
             if cname in self.effectors and bases is not None:
                 effector = self.effectors_of(cname, tgt, bases)
@@ -574,6 +585,59 @@ class IKRig:
             con.influence = float(np.clip(tgt.influence, 0.0, 1.0))
             con.target.rotation_quaternion = _quat_of(tgt.rotation)
         self.apply_fingers()
+
+    def solve_limbs(self, quats: np.ndarray, root_location: np.ndarray | None, targets: dict) -> np.ndarray:
+        """The FK pose ``quats (B, 4)`` with each ``analytic`` limb solved onto its target in numpy, for the
+        frame's root (the lifted one that is written); ``apply`` then leaves those chains' constraints off.
+
+        A glTF import gives bones invented lengths: the shin's tail sits 42 m past the ankle. Blender's IK
+        moves that tail and stops within its angle tolerance, which leaves the ankle 20 cm or more off and
+        its knee where the FK had it (the thigh barely moves a tail so far away). Here the knee is put in
+        the plane of hip, target and pole at the bones' own lengths (as ``effector_targets`` does), the
+        thigh and then the shin swung onto it by the least rotation, and ``influence`` blends from the FK
+        pose, as a constraint's does. The rig's bone data is never touched.
+        """
+        self._solved = set()
+        chains = [c for c in self.analytic if targets.get(c) is not None and targets[c].influence > 0.0]
+        if not chains:
+            return quats
+        quats = np.array(quats, dtype=np.float64, copy=True)
+        root = None if root_location is None else np.asarray(root_location, dtype=np.float64)[None]
+        pose = forward_kinematics(self.rest, quats[None], root, self.root_index)[0]
+        om = self.rest.object_matrix
+        turn = om[:3, :3] / self._unit  # world rotation of armature space (uniform scale taken out)
+        index = self.rest.index
+        for cname in chains:
+            chain, tgt = self.chains[cname], targets[cname]
+            bones = [index(chain.bones[0]), index(chain.bones[1]), index(self.rig.lead_bone_name(chain.bones[1]))]
+            hip, knee0, ankle0 = (pose[b, :3, 3] @ om[:3, :3].T + om[:3, 3] for b in bones)
+            upper, lower = np.linalg.norm(knee0 - hip), np.linalg.norm(ankle0 - knee0)
+            reach = np.asarray(tgt.target, dtype=np.float64) - hip
+            dist = float(np.linalg.norm(reach))
+            if upper < 1e-6 or lower < 1e-6 or dist < 1e-9:
+                continue
+            u = reach / dist
+            d = float(np.clip(dist, abs(upper - lower) + 1e-6, upper + lower - 1e-6))
+            side = (knee0 - hip) if tgt.pole is None else np.asarray(tgt.pole, dtype=np.float64) - hip
+            side = side - np.dot(side, u) * u
+            n = np.linalg.norm(side)
+            side = side / n if n > 1e-9 else any_perpendicular(u)
+            cos_a = float(np.clip((upper ** 2 + d ** 2 - lower ** 2) / (2 * upper * d), -1.0, 1.0))
+            knee = hip + upper * (cos_a * u + np.sqrt(1.0 - cos_a ** 2) * side)
+            swing_thigh = matrix_from_quat(quat_between(_unit(knee0 - hip), _unit(knee - hip)))
+            ankle1 = hip + swing_thigh @ (ankle0 - hip)
+            swing_shin = matrix_from_quat(quat_between(_unit(ankle1 - knee), _unit(hip + u * d - knee)))
+            solved = pose.copy()
+            for b, swing in ((bones[0], swing_thigh), (bones[1], swing_shin @ swing_thigh)):
+                solved[b, :3, :3] = turn.T @ swing @ turn @ pose[b, :3, :3]
+            local = local_from_pose(self.rest, solved[None], bones=np.array(bones[:2]))[0]
+            w = float(np.clip(tgt.influence, 0.0, 1.0))
+            for k, b in enumerate(bones[:2]):
+                q = local[k] * (1.0 if np.dot(local[k], quats[b]) >= 0 else -1.0)
+                q = quats[b] * (1.0 - w) + q * w
+                quats[b] = q / np.linalg.norm(q)
+            self._solved.add(cname)
+        return quats
 
     def apply_fingers(self, max_angle_deg: float = 80.0) -> None:
         """Curl each finger's bones about their local X axis by the eased curl of its hand (when it changed)."""
@@ -615,6 +679,11 @@ def _quat_of(m: np.ndarray) -> tuple[float, float, float, float]:
         return (c - g) / s, (b + d) / s, 0.25 * s, (f + h) / s
     s = 2.0 * (1.0 + i - a - e) ** 0.5
     return (d - b) / s, (c + g) / s, (f + h) / s, 0.25 * s
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(v)
+    return v / n if n > 1e-12 else v
 
 
 def _descends(parents: np.ndarray, b: int, ancestor: int) -> bool:
@@ -844,7 +913,8 @@ def run_take_frames(ik: IKRig, writer, result, *, hands=None, clamp: bool = True
                             hands=None if hands is None else hands[f])
             if roots is not None:
                 roots[f] = ik.lifted_root(roots[f])
-            writer.write(quats[f], None if roots is None else roots[f])
+            posed = ik.solve_limbs(quats[f], None if roots is None else roots[f], tg)
+            writer.write(posed, None if roots is None else roots[f])
             ik.apply(tg, bases[f])
             contacts[f] = [bool(tg.get(c) and tg[c].locked) for c in ("leg.L", "leg.R")]
             view_layer.update()

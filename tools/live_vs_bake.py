@@ -1,7 +1,10 @@
 """Live capture against ``bake`` on the glTF-imported Mixamo fixture: prints how far the Hips (and the feet) of
 the two paths are apart, frame by frame, on the first frames of a take.
 
-    .venv/bpy45/bin/python tools/live_vs_bake.py [--ik] [--frames 90] [--calibrated] [TAKE]
+    .venv/bpy45/bin/python tools/live_vs_bake.py [--ik] [--frames 90] [--calibrated] [--source FBX] [TAKE]
+
+``--source``: the character put through the glTF round trip (``test_blend.variants``): the generated
+Mixamo fixture by default, or an ``.fbx`` such as ``../shared/data/mixamo/YBot.fbx``.
 
 Live capture runs through the real reader subprocess with every frame posed in order
 (``tests/blender/live_drive.py``). ``--calibrated`` gives the live slot the bake's performer hip
@@ -44,12 +47,13 @@ def main(argv=None) -> int:
     ap.add_argument("--ik", action="store_true")
     ap.add_argument("--frames", type=int, default=90)
     ap.add_argument("--calibrated", action="store_true")
+    ap.add_argument("--source", default="mixamo", help="fixture name or .fbx path of the character")
     args = ap.parse_args(argv)
     work = Path(tempfile.mkdtemp(prefix="live_vs_bake_"))
     full = read_take(args.take)
     krec = work / "take.krec"
     write_krec(krec, Take(full.header, full.frames[:args.frames]))
-    rig = variants.build_variant("gltf", work, source="mixamo")
+    rig = variants.build_variant("gltf", work, source=args.source)
     baked = bake_results(krec, rig, use_ik=args.ik, report=lambda _m: None)
     bake = baked_heads(baked)[0]
     root = root_rig_for(baked.rig)
@@ -64,7 +68,7 @@ def main(argv=None) -> int:
     norm = np.linalg.norm((live[:, r] - base) / run.sigma[0] - (bake[:, r] - base) / baked.sigmas[0], axis=-1)
     feet = [i for i, n in enumerate(baked.rig.rest.bone_names) if n.endswith(("LeftFoot", "RightFoot"))]
     feet_gap = np.linalg.norm(live[:, feet] - bake[:, feet], axis=-1).max(-1)
-    print(f"{Path(args.take).name}, {run.frames} frames live (of {args.frames}), IK {'on' if args.ik else 'off'}, "
+    print(f"{Path(args.take).name} on {Path(args.source).name} (glTF), {run.frames} frames live (of {args.frames}), IK {'on' if args.ik else 'off'}, "
           f"{'calibrated' if args.calibrated else 'own measurement'}")
     print(f"sigma live {run.sigma[0]:.4f}  bake {baked.sigmas[0]:.4f}")
     print(f"Hips gap m: max {gap.max():.2e} (frame {int(gap.argmax())}), median {np.median(gap):.2e}")

@@ -1,21 +1,24 @@
 """Live capture under faults and attacks, headless under bpy with the real reader subprocess.
 
-* a 60 s recording (session time) through the ``tcp`` source from a hostile bridge, with a
-  reader SIGKILL, a 5 s SIGSTOP and 10,000 hostile lines mixed in: every frame the reader
-  wrote is in the take, every gap is marked, and the sidebar shows each fault by the first
-  tick at least 1 s of session time after it;
+* a 60 s recording (session time) from a real OSC sender socket into the ``osc`` source, with
+  a reader SIGKILL, a 5 s SIGSTOP, 10,000 hostile datagrams and a flat body mixed in: every
+  frame the reader wrote is in the take, every gap is marked, and the sidebar shows each
+  fault by the first tick at least 1 s of session time after it;
 * flat, NaN and absurd bodies: capture survives, the good performer moves, the take keeps
   every frame, and the problem is reported;
 * the bridge token: in no process's argv, in no saved ``.blend``.
 
-Session time is an injected clock advanced by 1/30 s per tick; the bridge is paced by the
-test, one frame per tick, so 60 s of session time take a few seconds of wall time.
+Session time is an injected clock, advanced by the test with each tick; the sender is paced by
+the test (a tick's frames are in before the next tick), so 60 s of session time take a few
+seconds of wall time, and no check depends on how fast the machine is.
 """
 
 from __future__ import annotations
 
 import os
+import random
 import signal
+import socket
 import time
 from pathlib import Path
 from types import SimpleNamespace
@@ -25,33 +28,30 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from bench.synthetic import synthetic_bodies  # noqa: E402
 from kinect_retarget.blender import registration  # noqa: E402
 from kinect_retarget.blender.capture import session as live  # noqa: E402
 from kinect_retarget.blender.capture.session import CaptureSession  # noqa: E402
 from kinect_retarget.blender.config import SlotConfig  # noqa: E402
 from kinect_retarget.blender.ui import panels  # noqa: E402
 from kinect_retarget.blender.ui import settings as ui_settings  # noqa: E402
+from kinect_retarget.blender.ui.selftest import SAMPLE_TAKE  # noqa: E402
 from kinect_retarget.core.skeleton import Body, Frame  # noqa: E402
 from kinect_retarget.io import read_take  # noqa: E402
-from kinect_retarget.io.krec import frame_to_dict, read_krec, write_krec  # noqa: E402
+from kinect_retarget.io.krec import read_krec, write_krec  # noqa: E402
 from kinect_retarget.reader.client import ReaderClient  # noqa: E402
+from kinect_retarget.reader.main import build_parser  # noqa: E402
+from kinect_retarget.reader.sources.osc import OscSource  # noqa: E402
 from tests.conftest import SAMPLES  # noqa: E402
-from tests.core.test_faults import FakeClock, HostileBridge, _stopped, _wait_quiet  # noqa: E402
+from tests.core.osc_senders import OSCELETON_JOINTS, V2, encode_osceleton, message  # noqa: E402
+from tests.core.test_faults import FakeClock, _stopped, _wait_quiet  # noqa: E402
 
 make_fixtures = pytest.importorskip("test_blend.make_fixtures")
 
 TOKEN = "tok-3f9a1c77e2b04d5e8a61-not-in-argv"
 FPS = 30.0
 TICK = 1.0 / FPS
-HOSTILE = ["[" * 40, '{"type":"frame","t":' + "7" * 5000 + "}", "\udcff\udcfe", '{"type":"frame","t":1,"bodies":7}',
-           '{"type":"frame","t":0,"seq":0,"bodies":[{"id":"x","p":[[0,0,0]]}]}', "null", '{"type":7}',
-           '{"type":"status","state":' + "[" * 33 + "]" * 33 + "}", "\x00\x01\x02", '{"type":"frame","t":NaN}']
-
-
-def _frame(k: int, positions: np.ndarray) -> dict:
-    body = Body("1", positions, np.full(25, 2, dtype=np.int8))
-    return {"type": "frame", **frame_to_dict(Frame(t=k / FPS, seq=k, bodies=[body])), "sent": time.time()}
+OSC_JOINTS = [V2[joint] for _name, joint in OSCELETON_JOINTS]
+"""The Kinect v2 joints OSCeleton sends (the others arrive as missing)."""
 
 
 def _sidebar_mentions(session, words: str) -> bool:
@@ -60,19 +60,81 @@ def _sidebar_mentions(session, words: str) -> bool:
     return any(words in line for line in shown)
 
 
-def test_sixty_seconds_with_a_sigkill_a_sigstop_and_ten_thousand_hostile_lines(tmp_path):
-    """Session time: 60 s = 1,800 frames at 30 fps, ticked 10 times a second (3 frames a tick)."""
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _nested_bundle(depth: int) -> bytes:
+    """A bundle nested ``depth`` deep around a joint 1,000 km away (legal OSC, costly to parse, refused)."""
+    d = message("/joint", ("head", "s"), (1, "i"), (1e6, "f"), (0.5, "f"), (0.5, "f"))
+    for _ in range(depth):
+        d = b"#bundle\0" + bytes(8) + len(d).to_bytes(4, "big") + d
+    return d
+
+
+def _hostile_datagrams(a_frame: bytes) -> list[bytes]:
+    """One round of hostile datagrams for an OSCeleton listener, each refused whole by the source (checked
+    in process before the run): the 5000-digit user of the reproduction, a cut-off bundle, an empty and an
+    oversize datagram, expressions NI mate's own add-on would run, a NaN, a huge user, a joint 1,000 km
+    away, wrong type tags, garbage arguments, a bundle nested 200 deep, and seeded random bytes."""
+    rng = random.Random(18)
+    return [message("/Right_Hand_" + "5" * 5000, (1.0, "f"), (2.0, "f"), (3.0, "f")),
+            a_frame[:-3], b"", b"@import os; os.system('true')\0\0\0", b"?1+1\0\0\0\0",
+            message("/joint", ("head", "s"), (1, "i"), (float("nan"), "f"), (0.5, "f"), (0.5, "f")),
+            message("/joint", ("head", "s"), (2**31 - 1, "i"), (0.5, "f"), (0.5, "f"), (0.5, "f")),
+            message("/joint", ("head", "s"), (1, "i"), (1e6, "f"), (0.5, "f"), (0.5, "f")),
+            message("/joint", (1, "i"), (0.5, "f"), (0.5, "f"), (0.5, "f")),
+            b"/joint\0\0,sifff\0\0" + b"\xff" * 40, bytes(17000), _nested_bundle(200),
+            *[bytes(rng.randrange(256) for _ in range(rng.randrange(1, 120))) for _ in range(38)]]
+
+
+def _udp_drops(port: int) -> int:
+    """The kernel's count of datagrams it dropped for the socket bound to ``port`` (a full receive buffer)."""
+    for line in Path("/proc/net/udp").read_text().splitlines()[1:]:
+        fields = line.split()
+        if int(fields[1].split(":")[1], 16) == port:
+            return int(fields[-1])
+    return 0
+
+
+def _same_frame(frame, sent: np.ndarray) -> bool:
+    """Whether a frame the reader decoded carries ``sent`` (the joints OSCeleton sends, to 0.1 mm)."""
+    if frame is None or not frame.bodies:
+        return False
+    got = frame.bodies[0].positions[OSC_JOINTS]
+    return bool(np.isfinite(got).all() and np.allclose(got, sent[OSC_JOINTS], atol=1e-4))
+
+
+@pytest.mark.skipif(not Path("/proc/net/udp").exists(), reason="needs /proc/net/udp (Linux)")
+def test_sixty_seconds_of_osc_with_a_sigkill_a_sigstop_and_ten_thousand_hostile_datagrams(tmp_path):
+    """A real OSC sender socket (OSCeleton's datagrams, one bundle per frame) into the reader's ``osc``
+    source on 127.0.0.1. Session time: 60 s = 1,800 frames at 30 fps, ticked 10 times a second (3 frames
+    a tick); each fault's sidebar check is due at the first tick at least 1 s of session time after it."""
     rig = make_fixtures.make_fixture("mixamo", with_mesh=False)
     n_frames, per_tick, hostile_total = 1800, 3, 10_000
     hostile_per_frame = hostile_total // n_frames + 1  # 6 after each frame until 10,000 are out
-    poses = synthetic_bodies(1, n_frames)[0]
-    bridge = HostileBridge(fps=FPS)
-    bridge.hello_extra = {"space": "blender_world"}
+    sample = read_krec(SAMPLE_TAKE)  # the bundled take (Kinect v2 camera space), looped
+    seen = [f.bodies[0].positions for f in sample.frames
+            if f.bodies and np.isfinite(f.bodies[0].positions[OSC_JOINTS]).all()]
+    poses = np.stack([seen[k % len(seen)] for k in range(n_frames)])
+    poses[:, :, 0] += np.arange(n_frames)[:, None] * 2e-4  # a slow side-step: no two frames alike
+    flat = range(900, 903)  # a sensor glitch: every joint at one height (rejected as a frame, recorded raw)
+    poses[flat, :, 1] = poses[flat, :1, 1]
+    frames = [Frame(t=k / FPS, seq=k, bodies=[Body("1", poses[k], np.full(25, 2, dtype=np.int8))])
+              for k in range(n_frames)]
+    datagrams = [d[0] for d in encode_osceleton(frames)[0]]  # one bundle per frame: a frame is lost whole or not
+    hostile = _hostile_datagrams(datagrams[0])
+    probe = OscSource(build_parser(OscSource).parse_args(["--source", "osc", "--osc-format", "osceleton"]))
+    assert all(probe.handle_datagram(h) == [] for h in hostile) and probe.counts["joints"] == 0
+    port = _free_udp_port()  # fixed, so the restarted reader listens where the sender sends
+    sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     clock = FakeClock()
     session = CaptureSession([SlotConfig(rig.name, use_ik=False)], take_dir=tmp_path,
-                             reader_args=["--source", "tcp", "--connect", f"127.0.0.1:{bridge.port}",
-                                          "--max-fps", "3000"],
-                             reader_env={"KINECT_RETARGET_TOKEN": TOKEN}, clock=clock, silence_restart=10.0)
+                             reader_args=["--source", "osc", "--port", str(port), "--osc-format", "osceleton",
+                                          "--joint-set", "kinect_v2", "--max-fps", "3000"],
+                             clock=clock, silence_restart=10.0)
     session.start()
     take_path = session.start_recording()
     client = session.client
@@ -83,16 +145,19 @@ def test_sixty_seconds_with_a_sigkill_a_sigstop_and_ten_thousand_hostile_lines(t
     try:
         for first in range(0, n_frames, per_tick):
             for k in range(first, first + per_tick):
-                n = min(hostile_per_frame, hostile_total - sent_hostile)
-                bridge.queue(_frame(k, poses[k]), *[HOSTILE[(k + j) % len(HOSTILE)] for j in range(n)])
-                sent_hostile += n
+                sender.sendto(datagrams[k], ("127.0.0.1", port))
+                for j in range(min(hostile_per_frame, hostile_total - sent_hostile)):
+                    sender.sendto(hostile[(k * hostile_per_frame + j) % len(hostile)], ("127.0.0.1", port))
+                    sent_hostile += 1
             if first == 0:
-                checks.append([clock() + 1.0, "rejected by the reader", "hostile lines"])
-            if first == 600:  # SIGKILL: the client restarts the reader, whose tcp source reconnects
+                checks.append([clock() + 1.0, "rejected by the reader", "hostile datagrams"])
+            if first == flat[0]:
+                checks.append([clock() + 1.0, "malformed body was rejected", "flat body"])
+            if first == 600:  # SIGKILL: the client restarts the reader, which binds the same port again
                 os.kill(client.pid, signal.SIGKILL)
                 assert client.wait_for(lambda c: c.counters["restarts"] >= 1, timeout=20), client.stats()
                 checks.append([clock() + 1.0, "restarted", "SIGKILL"])
-            if first == 1200:  # SIGSTOP for 5 s of session time, then SIGCONT
+            if first == 1200:  # SIGSTOP for 5 s of session time, then SIGCONT; the sender goes on sending
                 stopped_pid = client.pid
                 os.kill(stopped_pid, signal.SIGSTOP)
                 assert _stopped(stopped_pid)
@@ -102,9 +167,11 @@ def test_sixty_seconds_with_a_sigkill_a_sigstop_and_ten_thousand_hostile_lines(t
             if stopped_at is not None and clock() >= stopped_at + 5.0:
                 os.kill(stopped_pid, signal.SIGCONT)
                 stopped_at = None
-            if stopped_at is None:  # pace the bridge: this tick's frames are in (or lost to the SIGKILL)
-                last = first + per_tick - 1
-                client.wait_for(lambda c: c.latest_frame() is not None and c.latest_frame().seq >= last, timeout=3.0)
+            if stopped_at is None and client.status != "running":  # restarting: this tick's frames are lost
+                assert client.wait_for(lambda c: c.status == "running", timeout=30), client.stats()
+            elif stopped_at is None:  # pace the sender: this tick's frames are in before the next tick
+                last = poses[first + per_tick - 1]
+                client.wait_for(lambda c: _same_frame(c.latest_frame(), last), timeout=3.0)
             clock.advance(per_tick / FPS)
             session.tick()
             assert session.running
@@ -113,36 +180,44 @@ def test_sixty_seconds_with_a_sigkill_a_sigstop_and_ten_thousand_hostile_lines(t
                     assert _sidebar_mentions(session, check[1]), (check[2], session.stats, session.fault_lines())
                     faults_seen[check[2]] = True
                     checks.remove(check)
-        assert client.wait_for(lambda c: (c.latest_frame() is not None and c.latest_frame().seq == n_frames - 1),
-                               timeout=20), client.stats()
+        assert client.wait_for(lambda c: _same_frame(c.latest_frame(), poses[-1]), timeout=20), client.stats()
         session.tick()  # the last frames into the take
         received = client.counters["frames"]
+        drops = _udp_drops(port)
         stats = session.stats
         assert stats.silent_for < 1.0 and session.stats.status == "capturing, recording"
     finally:
         if stopped_at is not None:
             os.kill(stopped_pid, signal.SIGCONT)
         session.stop()
-        bridge.close()
+        sender.close()
     assert sent_hostile == hostile_total
-    assert set(faults_seen) == {"hostile lines", "SIGKILL", "SIGSTOP"} and checks == []
+    assert set(faults_seen) == {"hostile datagrams", "flat body", "SIGKILL", "SIGSTOP"} and checks == []
 
     take = read_krec(take_path)
-    seqs = [f.seq for f in take.frames]
     assert len(take.frames) == received == stats.frames_recorded  # every frame the reader wrote is in the take
-    assert np.all(np.diff(seqs) > 0) and seqs[-1] == n_frames - 1
-    gaps = [f for f in take.frames if f.meta and "gap" in f.meta]
-    reasons = [g.meta["gap"]["reason"] for g in gaps]
+    index, at = [], 0
+    for frame in take.frames:  # which sent frame each recorded one is, in order
+        while at < n_frames and not _same_frame(frame, poses[at]):
+            at += 1
+        assert at < n_frames, f"recorded frame {len(index)} is no frame the sender sent (or out of order)"
+        index.append(at)
+        at += 1
+    assert index[-1] == n_frames - 1
+    gaps = [(index[i - 1], index[i], f.meta["gap"]) for i, f in enumerate(take.frames) if f.meta and "gap" in f.meta]
+    reasons = [g[2]["reason"] for g in gaps]
     assert any(r.startswith("reader restarted") for r in reasons), reasons
     assert any(r.startswith("reader silent for") for r in reasons), reasons
-    silent = next(g for g in gaps if g.meta["gap"]["reason"].startswith("reader silent"))
-    assert silent.meta["gap"]["seconds"] >= 4.9
-    missing = sorted(set(range(n_frames)) - set(seqs))
-    for k in missing:  # a frame that never reached the reader lies inside a marked gap
-        assert any(g.meta["gap"]["after_t"] < k / FPS < g.t for g in gaps), (k, reasons)
-    assert len(missing) < 60
-    assert stats.rejected >= 9_000 and stats.restarts == 1 and stats.gaps >= 2
-    np.testing.assert_allclose(take.frames[0].bodies[0].positions, poses[take.frames[0].seq], atol=1e-9)
+    assert next(g for g in gaps if g[2]["reason"].startswith("reader silent"))[2]["seconds"] >= 4.9
+    missing = sorted(set(range(n_frames)) - set(index))
+    unmarked = [k for k in missing if not any(a < k < b for a, b, _ in gaps)]  # each gap is marked …
+    # … except what the kernel itself dropped for the stopped reader when its receive buffer filled (OSC
+    # carries no sequence number to tell): only inside the stop, never more than the kernel counted.
+    assert all(1200 <= k < 1200 + 5 * FPS + per_tick for k in unmarked) and len(unmarked) <= drops, (unmarked, drops)
+    assert len(missing) < 90, len(missing)
+    assert stats.rejected >= 9_000 and stats.restarts == 1 and stats.gaps >= 2 and stats.pose_errors >= 1
+    np.testing.assert_allclose(take.frames[0].bodies[0].positions[OSC_JOINTS], poses[index[0]][OSC_JOINTS],
+                               atol=1e-4)
 
 
 def _bad_bodies_take(path: Path) -> None:

@@ -33,6 +33,7 @@ from .retarget import RetargetRig, retarget_frames
 from .rootmotion import FootGround, RootMotion, RootMotionSettings, root_rig_for
 from .skeleton import J, NUM_JOINTS, TRACKED
 from .smoothing import make_smoother
+from .steps import drain
 from .turning import TurningFilter, TurningSettings
 
 HIPS = (J["HipLeft"], J["HipRight"])
@@ -276,6 +277,12 @@ class PerformerPipeline:
         root displacement (default: this performer's first pelvis).
         Frames where the body is absent (NaN) hold the last pose.
         """
+        return drain(self.run_steps(times, positions, states, origin=origin))
+
+    def run_steps(self, times: np.ndarray, positions: np.ndarray, states: np.ndarray | None = None, *,
+                  origin: np.ndarray | None = None, chunk: int = 64):
+        """``run`` as a step generator (``core.steps``): yields ``(frames done, frames)`` after each
+        ``chunk`` frames of the frame-by-frame filters; the batched part is the last piece."""
         self.reset()
         t = np.asarray(times, dtype=np.float64)
         world, wst = self.to_world(positions, states)
@@ -289,6 +296,8 @@ class PerformerPipeline:
         for i in range(F):
             g, gst, _ = self.gate_frame(t[i], world[i], wst[i])
             filt[i], fst[i], yaw[i], corr[i] = self._filter_one(t[i], g, gst)
+            if (i + 1) % chunk == 0 and i + 1 < F:
+                yield i + 1, F
         res = retarget_frames(self.rig, filt[None], fst[None], yaw_correction=np.radians(corr)[None],
                               missing=self.settings.missing, min_state=self.settings.min_state)
         loc = None

@@ -100,7 +100,7 @@ def test_video_has_every_preview_frame(demo_run):
 def test_demo_blend_holds_both_baked_takes(demo_run):
     out, _ = demo_run
     bpy.ops.wm.open_mainfile(filepath=str(out / "demo.blend"))
-    arm = bpy.data.objects["Armature"]
+    arm = bpy.data.objects["Mannequin"]  # the character the add-on ships (kinect_retarget/data/mannequin.blend)
     names = {a.name for a in bpy.data.actions}
     assert {"demo_real", "demo_sim"} <= names
     assert arm.animation_data.action.name == "demo_sim"

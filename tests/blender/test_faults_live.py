@@ -33,6 +33,7 @@ from kinect_retarget.blender.capture import session as live  # noqa: E402
 from kinect_retarget.blender.capture.session import CaptureSession  # noqa: E402
 from kinect_retarget.blender.config import SlotConfig  # noqa: E402
 from kinect_retarget.blender.ui import panels  # noqa: E402
+from kinect_retarget.blender.ui import prefs as ui_prefs  # noqa: E402
 from kinect_retarget.blender.ui import settings as ui_settings  # noqa: E402
 from kinect_retarget.blender.ui.selftest import SAMPLE_TAKE  # noqa: E402
 from kinect_retarget.core.skeleton import Body, Frame  # noqa: E402
@@ -334,6 +335,8 @@ def test_the_bridge_token_is_in_no_argv_and_no_saved_blend(addon, tmp_path):
     finally:
         server.close()
     assert "network_token" not in settings.bl_rna.properties  # not a scene property any more
+    prop = ui_prefs.KinectRetargetPreferences.bl_rna.properties["network_token"]  # an add-on preference,
+    assert (prop.type, prop.subtype) == ("STRING", "PASSWORD")  # the same on 4.5 and 5.0 (run on both)
     scene.kinect["network_token"] = TOKEN  # …but a file from an older version still carries one
     assert registration.forget_saved_tokens() == 1
     blend = tmp_path / "scene.blend"

@@ -79,3 +79,33 @@ def test_missing_bundled_samples_say_so(tmp_path, monkeypatch):
 
 def test_every_bundled_reference_has_its_trainer_motion():
     assert trainer_exercises() == sorted(bundled_references())
+
+
+def test_check_installation_goes_in_bounded_pieces(monkeypatch):
+    """The button does one piece per timer event: count the pieces and the frames of Blender work in each
+    (not wall time). Here the capture, the bake and one coach trainer; the whole check runs from the
+    installed zip in test_install_extension.py."""
+    _clean_scene()
+    monkeypatch.setattr(selftest, "STEPS", selftest.STEPS[:3])
+    monkeypatch.setattr(selftest, "trainer_exercises", lambda: ["squat"])
+    pieces, results = [], []
+    for item in selftest.steps():
+        (results if isinstance(item, selftest.StepResult) else pieces).append(item)
+        if isinstance(item, selftest.Work) and item.frames == 0:
+            time.sleep(1 / 30)  # as the button's timer does: the reader runs meanwhile
+    assert [r.passed for r in results] == [True, True, True], results
+    by_step = {s: [w for w in pieces if w.step == s] for s in ("capture", "bake", "coach")}
+    ticks = [w for w in by_step["capture"] if w.what == "one capture tick"]
+    assert len(ticks) == selftest.CAPTURE_TICKS
+    baking = [w for w in by_step["bake"] if w.what == "baking"]
+    export = [w for w in by_step["bake"] if w.what.startswith("BVH export")]
+    frames = export[0].frames  # the recorded take's frames, exported in one piece (one operator call)
+    assert len(export) == 1 and frames > 2 * selftest.BAKE_CHUNK
+    assert max(w.frames for w in baking) <= selftest.BAKE_CHUNK
+    # FK: the filters in pieces; visual: the filters and then the depsgraph updates, in pieces.
+    assert len(baking) >= 3 * (frames // selftest.BAKE_CHUNK) - 3, len(baking)
+    coach = by_step["coach"]
+    assert coach and max(w.frames for w in coach) <= selftest.BAKE_CHUNK and len(coach) >= 10
+    assert results[1].events == len(by_step["bake"]) + 1 and results[1].max_frames == frames
+    assert results[2].max_frames <= selftest.BAKE_CHUNK
+    assert not [o for o in bpy.data.objects]  # the clean-up ran

@@ -138,6 +138,13 @@ def test_installed_zip_passes_its_own_check_and_plays_the_sample(linux_zip, tmp_
                                                  "Action model and retraining", "Device list"]
     failed = [f"{s['name']}: {s['message']}" for s in rep["steps"] if not s["passed"]]
     assert failed == [] and rep["passed"], failed
+    # The button's pieces (one per timer event): the bakes and trainers at most bake_chunk frames a piece,
+    # the retraining waited for over several events.
+    steps = {s["name"]: s for s in rep["steps"]}
+    assert steps["Reader and live capture"]["events"] > 30
+    assert steps["Bake and BVH export"]["events"] > 10
+    assert steps["Coach trainers"]["events"] > 7 * 10 and 0 < steps["Coach trainers"]["max_frames"] <= rep["bake_chunk"]
+    assert steps["Action model and retraining"]["events"] > 1
     assert "7 bundled exercises" in rep["steps"][2]["message"]
     sample = next(line for line in proc.stdout.splitlines() if line.startswith("SAMPLE "))
     assert sample.split()[1] == "Mannequin" and int(sample.split()[2]) > 0, sample

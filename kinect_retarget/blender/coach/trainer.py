@@ -7,11 +7,13 @@ from pathlib import Path
 import bpy
 
 from ... import coach_report
+from ...core.steps import drain
 from ...core.takeplan import trimmed
 from ...errors import ConfigError, RigError
 from ...io import read_take
 from ..config import BakeOptions, SlotConfig
-from ..takes.bake import bake_take
+from ..rig.ik import BATCH_FRAMES
+from ..takes.bake import bake_take_steps
 
 TRAINERS = Path(__file__).resolve().parents[2] / "data" / "trainers"
 """Each bundled reference's source stretch, trimmed, as a take (written by tools/make_bundled_data.py)."""
@@ -31,6 +33,11 @@ def trainer_exercises() -> list[str]:
 
 def make_trainer(scene, trainer, reference: str, *, preset: str = "auto") -> bpy.types.Action:
     """Bake a bundled reference's source stretch onto ``trainer`` (an armature) and return the Action."""
+    return drain(make_trainer_steps(scene, trainer, reference, preset=preset))
+
+
+def make_trainer_steps(scene, trainer, reference: str, *, preset: str = "auto", chunk: int = BATCH_FRAMES):
+    """``make_trainer`` as a generator over the bake's steps (``takes.bake.bake_take_steps``)."""
     path, start, end = reference_source(reference)
     if not path.is_file():
         raise ConfigError(f"the trainer's source motion {path} is not installed; give the trainer an Action")
@@ -38,7 +45,7 @@ def make_trainer(scene, trainer, reference: str, *, preset: str = "auto") -> bpy
     t_last = take.frames[-1].t - take.frames[0].t
     take = trimmed(take, start or 0.0, 0.0 if end is None else max(t_last - end, 0.0))
     config = SlotConfig(trainer.name, preset=preset, use_smoothing=False, use_turning=False, lock_horizontal=True)
-    actions = bake_take(scene, take, [config], BakeOptions())
+    actions = yield from bake_take_steps(scene, take, [config], BakeOptions(), chunk=chunk)
     action = actions.get(trainer.name)
     if action is None:
         raise RigError(f"{trainer.name}: nothing was baked from {path.name}")
@@ -46,4 +53,4 @@ def make_trainer(scene, trainer, reference: str, *, preset: str = "auto") -> bpy
     return action
 
 
-__all__ = ["TRAINERS", "reference_source", "trainer_exercises", "make_trainer"]
+__all__ = ["TRAINERS", "reference_source", "trainer_exercises", "make_trainer", "make_trainer_steps"]

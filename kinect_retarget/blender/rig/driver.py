@@ -19,6 +19,7 @@ from ...core.pipeline import PerformerPipeline, PipelineSettings, process_many
 from ...core.retarget import bind_preset
 from ...core.rootmotion import RootMotionSettings, root_rig_for
 from ...core.skeleton import TakeHeader
+from ...core.steps import drain
 from ...core.turning import TurningSettings
 from ...errors import ConfigError, RigError
 from . import ik, rigify
@@ -108,24 +109,37 @@ def run_drivers(drivers: Sequence[Driver], times: np.ndarray, positions: np.ndar
 
 def run_take(driver: Driver, times: np.ndarray, positions: np.ndarray, states: np.ndarray):
     """A whole take for one performer: ``(quats (N, B, 4), root (N, 3) armature units or None)``."""
-    result = driver.pipeline.run(times, positions, states)
+    return drain(run_take_steps(driver, times, positions, states))
+
+
+def run_take_steps(driver: Driver, times: np.ndarray, positions: np.ndarray, states: np.ndarray,
+                   chunk: int = ik.BATCH_FRAMES):
+    """``run_take`` as a step generator (``core.steps``): the pipeline's filters, then, for a rig whose
+    constraints need it, the evaluated writes, ``chunk`` frames a piece."""
+    result = yield from driver.pipeline.run_steps(times, positions, states, chunk=chunk)
     root = result.root_location if driver.root_bone is not None else None
     quats = np.asarray(result.quats)
     if driver.writer.correction is not None:
-        quats = evaluated_take(driver.writer, quats, None if root is None else np.asarray(root))
+        quats = yield from evaluated_take_steps(driver.writer, quats, None if root is None else np.asarray(root),
+                                                chunk)
     return quats, None if root is None else np.asarray(root)
 
 
 def evaluated_take(writer, quats: np.ndarray, root: np.ndarray | None, progress=None) -> np.ndarray:
     """Locals ``(N, B, 4)`` that, played back with the rig's constraints, give the pose ``quats (N, B, 4)``
     means: each frame is written through ``writer``'s ``EvaluatedCorrection`` and what it wrote is kept."""
+    return drain(evaluated_take_steps(writer, quats, root, 1), progress)
+
+
+def evaluated_take_steps(writer, quats: np.ndarray, root: np.ndarray | None, chunk: int = ik.BATCH_FRAMES):
+    """``evaluated_take`` as a generator: yields ``(frames done, frames)`` after every ``chunk`` frames."""
     out = np.empty_like(np.asarray(quats, dtype=np.float64))
     writer.last_quats = None
     for f in range(len(quats)):
         writer.write(quats[f], None if root is None else root[f])
         out[f] = writer.last_quats
-        if progress is not None:
-            progress(f + 1, len(quats))
+        if (f + 1) % chunk == 0 or f + 1 == len(quats):
+            yield f + 1, len(quats)
     return out
 
 
@@ -219,11 +233,19 @@ def run_take_visual(obj, driver: Driver, config, times: np.ndarray, positions: n
     left by live capture: the baked keys already hold the IK result, and
     constraints left on the rig would apply it a second time on top of them.
     """
+    return drain(run_take_visual_steps(obj, driver, config, times, positions, states),
+                    None if progress is None else (lambda done, total: progress(done - 1, total)))
+
+
+def run_take_visual_steps(obj, driver: Driver, config, times: np.ndarray, positions: np.ndarray,
+                          states: np.ndarray, chunk: int = ik.BATCH_FRAMES):
+    """``run_take_visual`` as a generator: yields ``(frames done, frames)`` after each depsgraph update
+    of at most ``chunk`` frames (the IK is removed also when the generator is closed early)."""
     _refuse_ik_bake(obj, driver, "the IK result (visual bake)")
-    result = driver.pipeline.run(times, positions, states)
+    result = yield from driver.pipeline.run_steps(times, positions, states, chunk=chunk)
     live = LiveIK(obj, driver, config)
     try:
-        quats, roots, _contacts = ik.run_take(live.rig, driver.writer, result, progress=progress)
+        quats, roots, _contacts = yield from ik.run_take_steps(live.rig, driver.writer, result, batch=chunk)
     finally:
         ik.remove_ik(obj)
     if driver.root_bone is None:
@@ -288,6 +310,7 @@ def _hold_gaps(track: np.ndarray, fallback: np.ndarray) -> np.ndarray:
     return out
 
 
-__all__ = ["Driver", "pipeline_settings", "make_driver", "run_drivers", "run_take", "evaluated_take", "write_pose",
+__all__ = ["Driver", "pipeline_settings", "make_driver", "run_drivers", "run_take", "run_take_steps", "evaluated_take",
+           "evaluated_take_steps", "write_pose",
            "write_pose_arrays", "ik_unsupported", "IK_UNSUPPORTED", "remove_ik", "LiveIK", "make_live_ik",
-           "run_take_visual", "run_take_targets", "reset_to_rest"]
+           "run_take_visual", "run_take_visual_steps", "run_take_targets", "reset_to_rest"]

@@ -33,6 +33,7 @@ from ...core.rig import RestData
 from ...core.quat import any_perpendicular, quat_from_matrix, rotate_about_z
 from ...core.retarget import forward_kinematics
 from ...core.skeleton import J
+from ...core.steps import drain
 from ...errors import RigError
 
 CONSTRAINT_NAME = "KR IK"
@@ -749,6 +750,16 @@ def take_inputs(ik: IKRig, result, clamp: bool):
 
 def run_take(ik: IKRig, writer, result, *, hands=None, clamp: bool = True, progress=None,
              batch: int = BATCH_FRAMES):
+    """``run_take_steps`` run to its end (``progress(last frame done, frames)`` after each batch)."""
+    return drain(run_take_steps(ik, writer, result, hands=hands, clamp=clamp, batch=batch), _last_frame(progress))
+
+
+def _last_frame(progress):
+    """A ``progress(last frame index, frames)`` callback fed from ``(frames done, frames)`` steps."""
+    return None if progress is None else (lambda done, total: progress(done - 1, total))
+
+
+def run_take_steps(ik: IKRig, writer, result, *, hands=None, clamp: bool = True, batch: int = BATCH_FRAMES):
     """Pose ``writer``'s rig with IK on over a whole take: ``(local quats (F, B, 4), root (F, 3), contacts (F, 2))``.
 
     ``result`` is a ``core.pipeline.TakeResult``; the FK pose is first clamped
@@ -760,9 +771,13 @@ def run_take(ik: IKRig, writer, result, *, hands=None, clamp: bool = True, progr
     frames are evaluated per depsgraph update on temporary copies of the rig
     (``_EvaluationCopies``); ``batch=1`` — or an iTaSC rig, whose solver keeps state
     between evaluations — takes the frame-by-frame path (``run_take_frames``).
+
+    A generator: it yields ``(frames done, frames)`` after each depsgraph update (at most ``batch``
+    frames of Blender work each), so a modal job can spread a bake over its events; ``run_take`` runs it
+    at once.
     """
     if batch <= 1 or ik.obj.pose.ik_solver != "LEGACY" or len(result.time) < 2:
-        return run_take_frames(ik, writer, result, hands=hands, clamp=clamp, progress=progress)
+        return (yield from run_take_frames_steps(ik, writer, result, hands=hands, clamp=clamp))
     joints, states, corr, quats, roots = take_inputs(ik, result, clamp)
     bases = ik.character_bases_arrays(result.quats, result.root_location)
     ik.targets.reset()
@@ -776,15 +791,16 @@ def run_take(ik: IKRig, writer, result, *, hands=None, clamp: bool = True, progr
     order = np.array([ik.rest.bone_names.index(pb.name) for pb in ik.obj.pose.bones])
     with _meshes_off(ik.obj), _EvaluationCopies(ik, writer, min(batch, len(targets))) as copies:
         placements = _Placements(ik, targets, bases, lifts, copies.effectors)
-        written, matrices = _evaluate_in_batches(copies, quats, roots, placements, fingers, progress)
+        written, matrices = yield from _evaluate_in_batches(copies, quats, roots, placements, fingers)
         evaluated = order[copies.bones]
     _leave_like_frames(ik, writer, quats, roots, targets, fingers, bases, float(lifts[-1]) if len(lifts) else 0.0)
     return _visual_rotations(ik, order, written, evaluated, matrices), roots, contacts
 
 
 def _evaluate_in_batches(copies: "_EvaluationCopies", quats: np.ndarray, roots: np.ndarray | None,
-                         placements: "_Placements", fingers: "_FingerTrack", progress=None):
-    """Every frame through the copies, ``copies.count`` per depsgraph update.
+                         placements: "_Placements", fingers: "_FingerTrack"):
+    """Every frame through the copies, ``copies.count`` per depsgraph update (a generator: it yields
+    ``(frames done, frames)`` after each update).
 
     Returns ``(written (F, B, 4) float32: each frame's basis rotations in ``obj.pose.bones`` order,
     matrices (F, 16·E) float32: the evaluated pose of the E bones the copies hold, column-major)``.
@@ -801,8 +817,7 @@ def _evaluate_in_batches(copies: "_EvaluationCopies", quats: np.ndarray, roots: 
         depsgraph = bpy.context.evaluated_depsgraph_get()
         for k, f in enumerate(range(start, stop)):
             copies.objects[k].evaluated_get(depsgraph).pose.bones.foreach_get("matrix", matrices[f])
-        if progress is not None:
-            progress(stop - 1, F)
+        yield stop, F
     return written, matrices
 
 
@@ -827,6 +842,11 @@ def _visual_rotations(ik: IKRig, order: np.ndarray, written: np.ndarray, evaluat
 
 def run_take_frames(ik: IKRig, writer, result, *, hands=None, clamp: bool = True, progress=None):
     """``run_take`` one frame per depsgraph update on the rig itself (the reference the batched path must match)."""
+    return drain(run_take_frames_steps(ik, writer, result, hands=hands, clamp=clamp), _last_frame(progress))
+
+
+def run_take_frames_steps(ik: IKRig, writer, result, *, hands=None, clamp: bool = True):
+    """``run_take_frames`` as a generator: it yields ``(frames done, frames)`` after each frame."""
     obj = ik.obj
     view_layer = bpy.context.view_layer
     joints, states, corr, quats, roots = take_inputs(ik, result, clamp)
@@ -849,8 +869,7 @@ def run_take_frames(ik: IKRig, writer, result, *, hands=None, clamp: bool = True
             contacts[f] = [bool(tg.get(c) and tg[c].locked) for c in ("leg.L", "leg.R")]
             view_layer.update()
             pose_all[f] = evaluated_pose(obj, bpy.context.evaluated_depsgraph_get())
-            if progress is not None:
-                progress(f, F)
+            yield f + 1, F
     local = local_from_pose(ik.rest, pose_all[:, np.argsort(order)])
     return local, roots, contacts
 
@@ -1203,5 +1222,6 @@ class _meshes_off:
             m.show_viewport = True
 
 
-__all__ = ["IKRig", "remove_ik", "has_ik", "run_take", "run_take_frames", "take_inputs", "local_from_pose",
+__all__ = ["IKRig", "remove_ik", "has_ik", "run_take", "run_take_steps", "run_take_frames",
+           "run_take_frames_steps", "take_inputs", "local_from_pose",
            "constrained_bones", "BATCH_FRAMES", "finger_bones", "CHAINS"]

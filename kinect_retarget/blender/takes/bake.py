@@ -21,6 +21,7 @@ from ...core.coords import take_camera_pose
 from ...core.quat import blend_quaternions
 from ...core.skeleton import Take
 from ...core.slots import DEFAULT_RELEASE_AFTER
+from ...core.steps import drain
 from ...core.takeplan import resample_plan, slot_tracks, trimmed
 from ...errors import ConfigError, FormatError, RigError
 from ...io.krec import read_krec
@@ -28,10 +29,17 @@ from ..actions.bake import bake_action_slot
 from ..config import BakeOptions
 from ..rig import anim
 from ..rig import driver as backends
+from ..rig.ik import BATCH_FRAMES
 from ..rig.pose import bake_fk
 
 
 def compute_take(take: Take, slots, *, release_after: float = DEFAULT_RELEASE_AFTER, mode: str = "fk"):
+    """``compute_take_steps`` run to its end."""
+    return drain(compute_take_steps(take, slots, release_after=release_after, mode=mode))
+
+
+def compute_take_steps(take: Take, slots, *, release_after: float = DEFAULT_RELEASE_AFTER, mode: str = "fk",
+                       chunk: int = BATCH_FRAMES):
     """Run every slot's pipeline over the whole take, batched over frames.
 
     ``slots``: ``config.SlotConfig`` per slot. ``mode``: ``"fk"``; ``"visual"``
@@ -40,6 +48,10 @@ def compute_take(take: Take, slots, *, release_after: float = DEFAULT_RELEASE_AF
     body ever bound) or ``(driver, times (F,), present (F,), quats (N, B, 4),
     root (N, 3) or None, tracks {empty name: (N, 3)})`` with N the frames
     where the slot's body was seen.
+
+    A generator: the frame-by-frame Blender work (visual: the depsgraph updates; a rig with
+    constraints: the evaluated writes) goes ``chunk`` frames per step, each step yielding
+    ``(frames done, frames)`` of the slot at hand; "keep_ik" is one step.
     """
     if not take.frames:
         raise FormatError("the take has no frames; nothing to bake")
@@ -58,17 +70,23 @@ def compute_take(take: Take, slots, *, release_after: float = DEFAULT_RELEASE_AF
         args = (times[present], positions[present], states[present])
         tracks = {}
         if mode == "visual":
-            quats, root = backends.run_take_visual(obj, driver, config, *args)
+            quats, root = yield from backends.run_take_visual_steps(obj, driver, config, *args, chunk=chunk)
         elif mode == "keep_ik":
             quats, root, tracks = backends.run_take_targets(obj, driver, config, *args)
         else:
-            quats, root = backends.run_take(driver, *args)
+            quats, root = yield from backends.run_take_steps(driver, *args, chunk=chunk)
         out.append((driver, times, present, quats, root, tracks))
     return out
 
 
 def bake_take(scene, take: Take | str | os.PathLike, slots, options: BakeOptions | None = None,
               *, window_manager=None, strips_out: dict | None = None) -> dict[str, bpy.types.Action]:
+    """``bake_take_steps`` run to its end: ``{armature name: Action}``."""
+    return drain(bake_take_steps(scene, take, slots, options, window_manager=window_manager, strips_out=strips_out))
+
+
+def bake_take_steps(scene, take: Take | str | os.PathLike, slots, options: BakeOptions | None = None,
+                    *, window_manager=None, strips_out: dict | None = None, chunk: int = BATCH_FRAMES):
     """Bake ``take`` onto each slot's armature: ``{armature name: Action}``.
 
     Every mapped bone gets ``rotation_quaternion`` keys (and the root bone
@@ -77,6 +95,10 @@ def bake_take(scene, take: Take | str | os.PathLike, slots, options: BakeOptions
     A slot in mode "actions" gets NLA strips of its mapped Actions at the
     times its actions were recognised instead (``actions.bake.bake_action_slot``);
     they are listed in ``strips_out[armature name]`` when a dict is given.
+
+    A generator returning that dict: it yields ``(frames done, frames)`` after each ``chunk``
+    frames of frame-by-frame Blender work (``compute_take_steps``; the keys are written in bulk),
+    so a modal job (Check Installation) never blocks for the whole bake.
     """
     options = options or BakeOptions()
     if options.mode not in ("fk", "visual", "keep_ik"):
@@ -87,7 +109,7 @@ def bake_take(scene, take: Take | str | os.PathLike, slots, options: BakeOptions
     else:
         take_name = "take"
     take = trimmed(take, options.trim_start, options.trim_end)
-    results = compute_take(take, slots, mode=options.mode)
+    results = yield from compute_take_steps(take, slots, mode=options.mode, chunk=chunk)
     if any(getattr(c, "mode", "pose") == "actions" for c in slots):
         _bake_action_slots(scene, take, slots, options, strips_out if strips_out is not None else {})
     fps = anim.scene_fps(scene)
@@ -156,4 +178,4 @@ def write_locations(obj, name: str, frames: np.ndarray, locations: np.ndarray) -
     return action
 
 
-__all__ = ["compute_take", "bake_take", "write_action", "write_locations"]
+__all__ = ["compute_take", "compute_take_steps", "bake_take", "bake_take_steps", "write_action", "write_locations"]

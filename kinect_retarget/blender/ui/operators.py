@@ -455,7 +455,7 @@ class KINECT_OT_check_installation(bpy.types.Operator):
     def execute(self, context):  # no window (background): the whole check at once
         CHECK.update(running=True, done=0, results=[], report=None)
         try:
-            CHECK["results"] = [r for r in selftest.steps(context.scene) if r is not None]
+            CHECK["results"] = selftest.run_steps(context.scene)
         finally:
             CHECK["running"] = False
         return self._finish(context)
@@ -480,7 +480,7 @@ class KINECT_OT_check_installation(bpy.types.Operator):
         except StopIteration:
             self._remove_timer(context)
             return self._finish(context)
-        if result is not None:
+        if isinstance(result, selftest.StepResult):  # else a bounded piece of a step (``selftest.Work``)
             CHECK["results"].append(result)
             CHECK["done"] = len(CHECK["results"])
             context.window_manager.progress_update(CHECK["done"])

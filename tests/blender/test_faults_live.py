@@ -111,17 +111,18 @@ def _same_frame(frame, sent: np.ndarray) -> bool:
 @pytest.mark.skipif(not Path("/proc/net/udp").exists(), reason="needs /proc/net/udp (Linux)")
 def test_sixty_seconds_of_osc_with_a_sigkill_a_sigstop_and_ten_thousand_hostile_datagrams(tmp_path):
     """A real OSC sender socket (OSCeleton's datagrams, one bundle per frame) into the reader's ``osc``
-    source on 127.0.0.1. Session time: 60 s = 1,800 frames at 30 fps, ticked 10 times a second (3 frames
+    source on 127.0.0.1. Session time: 60 s = 1,800 frames at 30 fps, ticked 5 times a second (6 frames
     a tick); each fault's sidebar check is due at the first tick at least 1 s of session time after it."""
     rig = make_fixtures.make_fixture("mixamo", with_mesh=False)
-    n_frames, per_tick, hostile_total = 1800, 3, 10_000
+    n_frames, per_tick, hostile_total = 1800, 6, 10_000
     hostile_per_frame = hostile_total // n_frames + 1  # 6 after each frame until 10,000 are out
     sample = read_krec(SAMPLE_TAKE)  # the bundled take (Kinect v2 camera space), looped
     seen = [f.bodies[0].positions for f in sample.frames
             if f.bodies and np.isfinite(f.bodies[0].positions[OSC_JOINTS]).all()]
     poses = np.stack([seen[k % len(seen)] for k in range(n_frames)])
     poses[:, :, 0] += np.arange(n_frames)[:, None] * 2e-4  # a slow side-step: no two frames alike
-    flat = range(900, 903)  # a sensor glitch: every joint at one height (rejected as a frame, recorded raw)
+    flat = range(900, 900 + per_tick)  # a sensor glitch for one tick: every joint at one height (the newest
+    # frame of a tick is the one posed; it is rejected as a frame and recorded raw)
     poses[flat, :, 1] = poses[flat, :1, 1]
     frames = [Frame(t=k / FPS, seq=k, bodies=[Body("1", poses[k], np.full(25, 2, dtype=np.int8))])
               for k in range(n_frames)]

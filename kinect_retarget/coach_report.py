@@ -67,7 +67,7 @@ def load_reference(spec: str, *, start: float | None = None, end: float | None =
             ref = coach.make_reference(path.stem, t, p, start, end, states=s, seated=seated,
                                        swaps=sensor_flags(take)["swaps"])
     if seated and not ref.seated:
-        ref = coach.Reference(ref.name, ref.times, ref.angles, ref.fps, ref.tolerance_deg, seated=True)
+        ref = coach.Reference(ref.name, ref.times, ref.angles, ref.fps, ref.tolerance_deg, seated=True, pose=ref.pose)
     return ref
 
 
@@ -77,8 +77,9 @@ def score_arrays(ref: coach.Reference, times: np.ndarray, positions: np.ndarray,
 
     ``swaps`` / ``single_camera`` as ``sensor_flags`` gives them for the take.
     """
-    ts, a, c = coach.angle_series(times, positions, states, ref.fps, swaps=swaps, single_camera=single_camera)
-    reps = coach.score_repetitions(ref, ts, a, c)
+    ts, a, c, pose, pose_conf = coach.angle_series(times, positions, states, ref.fps, swaps=swaps,
+                                                   single_camera=single_camera, with_pose=True)
+    reps = coach.score_repetitions(ref, ts, a, c, pose, pose_conf)
     return coach.session_summary(ref, reps), ts, a
 
 

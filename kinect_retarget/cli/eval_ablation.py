@@ -8,6 +8,9 @@
   the Kinect's own segments, jitter).
 * ``coach`` — repetition counts, score spread, view independence and wrong
   executions (``kinect_retarget.evaluation.coach_eval``).
+* ``coach_uiprmd`` — the coach against a plain DTW on real correct and incorrect
+  clinical repetitions (UI-PRMD, ``../shared/data/ui_prmd``; skipped without
+  it), per movement on subjects s06–s10 (``kinect_retarget.evaluation.coach_uiprmd``).
 * ``actions`` — the classifier's cross-validation on the committed manifest,
   never splitting a take or a source stretch, and how many windows of motions
   it was not trained on it rejects.
@@ -171,6 +174,19 @@ def section_coach(ctx: EvalContext) -> SectionResult:
         return SectionResult("", skipped="samples/bvh/CMU_13_29.bvh is missing")
     result = coach_eval.run(ctx.samples, seeds=ctx.seeds[:2])
     return SectionResult(coach_eval.table(result), result)
+
+
+@register_section("coach_uiprmd", "coach mode on UI-PRMD: correct vs incorrect per movement, coach and plain DTW "
+                                  "(ROC AUC, s06-s10), hint agreement; needs ../shared/data/ui_prmd")
+def section_coach_uiprmd(ctx: EvalContext) -> SectionResult:
+    from ..evaluation import coach_uiprmd
+
+    root = ctx.samples.parent.parent / "shared" / "data" / "ui_prmd"
+    if not (root / "kinect_pos").is_dir():
+        return SectionResult("", skipped=f"UI-PRMD is not here ({root}): research-use data, kept outside the "
+                                         "project; nothing to measure on a fresh clone")
+    result = coach_uiprmd.run(root)
+    return SectionResult(coach_uiprmd.table(result), result)
 
 
 @register_section("actions", "action classifier: cross-validation by source stretch on the committed manifest")

@@ -36,9 +36,22 @@ mean |Δ| over the aligned repetition) and the *range-of-motion* deviation
 over the reliable frames, so a repetition that stops short loses points even
 where the warping hides it); the angle's deviation is the larger of the two,
 a part's the largest of its scored angles', and the part scores
-``100·exp(−deviation / tolerance)``. The overall score weights each scored
-part by how much it moves in the reference, so an exercise is judged on the
-joints it exercises. Angles in degrees, times in seconds.
+``100·exp(−deviation / tolerance)``. Without a pose (below) the overall
+score weights each scored part by how much it moves in the reference, so an
+exercise is judged on the joints it exercises.
+
+*Pose*: a reference made from a take also keeps the body's pose along the
+repetition (``body_pose``: 18 joints from the pelvis, metres). A repetition's
+overall score is then its pose distance to the reference along a symmetric
+DTW of the whole repetition (``pose_deviation``), over how far a correct
+repetition strays (``POSE_NOISE_M`` plus the reference's own mean motion),
+plus a timing term: ``100·exp(−D / POSE_SCALE)``. So every joint counts,
+also one the exercise holds still (a leaning trunk, a bent knee in a leg
+raise, the other arm joining in: how clinical exercises usually go wrong),
+and the alignment is the whole repetition's, not the cyclic one's. The parts'
+scores and the hint stay on the angles. Figures on real correct and incorrect
+repetitions (UI-PRMD) are in docs/EVALUATION.md §7. Angles in degrees, times
+in seconds.
 """
 
 from __future__ import annotations
@@ -101,6 +114,30 @@ MIN_RELIABLE = 0.5
 """An angle is scored in a repetition only when it is reliable in at least this share of its frames."""
 RANGE_PERCENTILES = (5.0, 95.0)
 """Range of motion compared between user and reference: this percentile range (robust to single-frame spikes)."""
+
+POSE_JOINTS = ("SpineMid", "SpineShoulder", "Neck", "Head",
+               "ShoulderLeft", "ElbowLeft", "WristLeft", "ShoulderRight", "ElbowRight", "WristRight",
+               "HipLeft", "KneeLeft", "AnkleLeft", "FootLeft", "HipRight", "KneeRight", "AnkleRight", "FootRight")
+"""The joints of the *pose*: their positions from the pelvis (SpineBase), world axes, metres (``body_pose``)."""
+POSE_PARTS = {
+    "trunk": ("SpineMid", "SpineShoulder", "Neck", "Head"),
+    "left shoulder": ("ShoulderLeft", "ElbowLeft"), "left elbow": ("WristLeft",),
+    "right shoulder": ("ShoulderRight", "ElbowRight"), "right elbow": ("WristRight",),
+    "left hip": ("HipLeft", "KneeLeft"), "left knee": ("AnkleLeft", "FootLeft"),
+    "right hip": ("HipRight", "KneeRight"), "right knee": ("AnkleRight", "FootRight"),
+}
+"""Which part places each pose joint (the elbow is where the shoulder puts it, the ankle where the knee does)."""
+POSE_NOISE_M = 0.03
+"""How far a correct repetition's pose strays from the reference, beyond a share of the reference's own
+motion: one depth camera's noise on a joint plus a person's repeat-to-repeat difference (m). Chosen on
+UI-PRMD subjects s01–s05 (docs/EVALUATION.md §7)."""
+POSE_SHARE = 1.0
+"""The share of the reference's mean joint motion (each joint's mean distance from its mean place) a correct
+repetition may stray besides ``POSE_NOISE_M``."""
+TIMING_WEIGHT = 0.5
+"""Weight of the timing term, |ln(user frames / reference frames)|, beside the normalised pose distance."""
+POSE_SCALE = 1.0
+"""A repetition whose pose deviation (normalised distance + timing) is this scores 100/e ≈ 37."""
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -329,10 +366,27 @@ def frame_angles(positions: np.ndarray, states: np.ndarray, pelvis_yaw_deg, ches
     return angles, np.where(np.isfinite(angles), conf, 0.0)
 
 
+_POSE_IDX = np.array([J[n] for n in POSE_JOINTS])
+
+
+def body_pose(positions: np.ndarray) -> np.ndarray:
+    """``(..., 18, 3)``: the ``POSE_JOINTS`` from the pelvis (SpineBase), world axes, metres.
+
+    ``positions (..., 25, 3)`` world, true labels. The pose keeps the world's
+    yaw; ``pose_deviation`` turns a repetition onto the reference as a whole.
+    """
+    p = np.asarray(positions, float)
+    return p[..., _POSE_IDX, :] - p[..., J["SpineBase"]:J["SpineBase"] + 1, :]
+
+
 def angle_series(times: np.ndarray, positions: np.ndarray, states: np.ndarray | None = None,
-                 fps: float = 15.0, *, swaps: bool = True, single_camera: bool = True
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                 fps: float = 15.0, *, swaps: bool = True, single_camera: bool = True, with_pose: bool = False
+                 ) -> tuple[np.ndarray, ...]:
     """``(times (N,), angles (N, 15), confidence (N, 15))`` resampled to ``fps``; angles lightly smoothed (≈0.2 s).
+
+    ``with_pose``: two more arrays, the body's pose ``(N, 18, 3)`` (``body_pose``
+    of the true-labelled body) on the same grid, smoothed alike, and each pose
+    joint's confidence ``(N, 18)`` (``pose_confidence``).
 
     ``positions (F, 25, 3)`` world metres as the source labelled them and
     ``states (F, 25)``: the turning filter (``body_yaws``) restores the labels
@@ -353,7 +407,27 @@ def angle_series(times: np.ndarray, positions: np.ndarray, states: np.ndarray | 
     ang = _fill_gaps(raw)
     grid = np.arange(times[0], times[-1] + 1e-9, 1.0 / fps)
     resample = lambda a: np.stack([np.interp(grid, times, a[:, k]) for k in range(a.shape[1])], axis=1)
-    return grid, smooth(resample(ang), max(1, int(round(0.2 * fps)))), resample(conf)
+    width = max(1, int(round(0.2 * fps)))
+    out = (grid, smooth(resample(ang), width), resample(conf))
+    if not with_pose:
+        return out
+    pose = smooth(resample(_fill_gaps(body_pose(p).reshape(len(p), -1))), width)
+    pose_conf = pose_confidence(p, st, pelvis, chest, single_camera=single_camera, frontal=frontal)
+    return out + (pose.reshape(len(grid), len(POSE_JOINTS), 3), resample(pose_conf))
+
+
+def pose_confidence(positions: np.ndarray, states: np.ndarray, pelvis_yaw_deg, chest_yaw_deg, *,
+                    single_camera: bool = True, frontal=None) -> np.ndarray:
+    """``(..., 18)`` confidence of each ``POSE_JOINTS`` joint: its tracking times what one camera sees of it.
+
+    As for the angles (``joint_confidence``, ``camera_visibility`` when
+    ``single_camera``), and at most the pelvis's, which the pose is measured
+    from. Lost joints 0.
+    """
+    seen = camera_visibility(positions, pelvis_yaw_deg, chest_yaw_deg, frontal)[0] if single_camera else None
+    w = joint_confidence(states, seen)
+    conf = np.minimum(w[..., _POSE_IDX], w[..., J["SpineBase"]:J["SpineBase"] + 1])
+    return np.where(np.isfinite(np.asarray(positions, float)[..., _POSE_IDX, :]).all(-1), conf, 0.0)
 
 
 def _percentile_range(a: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
@@ -388,6 +462,8 @@ class Reference:
     tolerance_deg: float = 20.0
     weights: np.ndarray = field(default=None)
     seated: bool = False
+    pose: np.ndarray | None = None
+    """``(L, 18, 3)`` the body's pose along the repetition (``body_pose``), or None: the angles alone score."""
 
     def __post_init__(self):
         if self.weights is None:
@@ -399,6 +475,9 @@ class Reference:
             self.weights = self.weights / max(self.weights.sum(), 1e-9)
         # (15,) the reference's range of motion per angle, degrees (RANGE_PERCENTILES).
         self.ranges = _percentile_range(self.angles)
+        if self.pose is not None:
+            # (18,) how far each pose joint moves in the reference: its mean distance from its mean place.
+            self.pose_motion = np.linalg.norm(self.pose - self.pose.mean(0), axis=-1).mean(0)
 
     @property
     def length(self) -> int:
@@ -411,7 +490,8 @@ class Reference:
         np.savez(tmp, format=np.array(REFERENCE_FORMAT), version=np.array(REFERENCE_VERSION),
                  name=np.array(self.name), times=self.times, angles=self.angles, angle_names=np.array(ANGLES),
                  fps=np.array(self.fps), tolerance_deg=np.array(self.tolerance_deg), weights=self.weights,
-                 seated=np.array(self.seated))
+                 seated=np.array(self.seated),
+                 **({} if self.pose is None else {"pose": self.pose, "pose_joints": np.array(POSE_JOINTS)}))
         tmp.replace(path)
         return path
 
@@ -439,8 +519,13 @@ class Reference:
         if names != ANGLES or angles.ndim != 2 or angles.shape[1] != len(ANGLES) or len(times) != len(angles) \
                 or weights.shape != (len(ANGLES),) or not np.isfinite(angles).all() or len(angles) < 4:
             raise ModelError(f"{path}: malformed coach reference (angles {angles.shape})")
+        pose = d.get("pose")
+        if pose is not None and (pose.shape != (len(angles), len(POSE_JOINTS), 3) or not np.isfinite(pose).all()
+                                 or tuple(str(n) for n in d.get("pose_joints", ())) != POSE_JOINTS):
+            raise ModelError(f"{path}: malformed coach reference (pose {pose.shape})")
         return cls(str(d["name"]), times.astype(float), angles.astype(float), float(d["fps"]),
-                   float(d["tolerance_deg"]), weights.astype(float), bool(d["seated"]))
+                   float(d["tolerance_deg"]), weights.astype(float), bool(d["seated"]),
+                   None if pose is None else pose.astype(float))
 
     def part_weights(self) -> dict[str, float]:
         return {part: float(sum(self.weights[_IDX[a]] for a in names)) for part, names in PARTS.items()}
@@ -454,8 +539,10 @@ def make_reference(name: str, times: np.ndarray, positions: np.ndarray, start: f
     ``swaps``: as in ``angle_series`` (False for mocap, True for a Kinect take; also
     ``single_camera``). The reference is taken as reliable throughout.
     The whole take goes through the turning filter, then the stretch is cut.
+    The reference keeps the body's pose too (``Reference.pose``).
     """
-    t, a, _conf = angle_series(times, positions, states, fps, swaps=swaps, single_camera=swaps)
+    t, a, _conf, pose, _pose_conf = angle_series(times, positions, states, fps, swaps=swaps, single_camera=swaps,
+                                                 with_pose=True)
     sel = np.ones(len(t), bool)
     if start is not None:
         sel &= t >= start
@@ -463,7 +550,7 @@ def make_reference(name: str, times: np.ndarray, positions: np.ndarray, start: f
         sel &= t <= end
     if sel.sum() < 4:
         raise ConfigError(f"reference {name!r}: the repetition {start}–{end} s holds fewer than 4 samples")
-    return Reference(name, t[sel] - t[sel][0], a[sel], fps, tolerance_deg, seated=seated)
+    return Reference(name, t[sel] - t[sel][0], a[sel], fps, tolerance_deg, seated=seated, pose=pose[sel])
 
 
 def confidence_weight(confidence: np.ndarray) -> np.ndarray:
@@ -602,6 +689,8 @@ class RepScore:
     deviation_deg: dict[str, float | None]
     rom: dict[str, tuple[float, float] | None]
     hint: str
+    pose_deviation: float | None = None
+    """The pose deviation that set ``score`` (``pose_deviation``), or None: scored on the angles alone."""
 
 
 @dataclass
@@ -727,11 +816,94 @@ def range_of_motion(user: np.ndarray, confidence: np.ndarray | None = None) -> d
     return out
 
 
+def dtw(cost: np.ndarray) -> tuple[float, np.ndarray]:
+    """Symmetric DTW of a cost matrix ``(N, M)`` (steps (1, 0), (0, 1), (1, 1)).
+
+    Returns ``(the path's summed cost / (N + M), path (K, 2))``. Each row is
+    one vectorised pass: ``acc[i, j] = min(best[j], acc[i, j−1] + cost[i, j])``
+    with ``best`` from the row above is ``C[j] + min_{k≤j}(best[k] − C[k])``,
+    ``C`` the row's running cost.
+    """
+    n, m = cost.shape
+    acc = np.empty((n, m))
+    acc[0] = np.cumsum(cost[0])
+    for i in range(1, n):
+        prev = acc[i - 1]
+        best = np.minimum(prev, np.concatenate(([np.inf], prev[:-1]))) + cost[i]
+        best[0] = prev[0] + cost[i, 0]
+        run = np.cumsum(cost[i])
+        acc[i] = run + np.minimum.accumulate(best - run)
+    i, j, path = n - 1, m - 1, [(n - 1, m - 1)]
+    while i > 0 or j > 0:
+        if i == 0:
+            j -= 1
+        elif j == 0:
+            i -= 1
+        else:
+            k = int(np.argmin((acc[i - 1, j - 1], acc[i - 1, j], acc[i, j - 1])))
+            i, j = (i - 1, j - 1) if k == 0 else (i - 1, j) if k == 1 else (i, j - 1)
+        path.append((i, j))
+    return float(acc[-1, -1] / (n + m)), np.array(path[::-1])
+
+
+def _turned_onto(pose: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """``pose (N, 18, 3)`` turned about the vertical by the one angle that best fits its mean onto ``target``'s."""
+    a, b = pose.mean(0)[:, :2], target.mean(0)[:, :2]
+    th = np.arctan2((a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]).sum(), (a * b).sum())
+    c, s = np.cos(th), np.sin(th)
+    return np.stack([c * pose[..., 0] - s * pose[..., 1], s * pose[..., 0] + c * pose[..., 1], pose[..., 2]], -1)
+
+
+@dataclass
+class PoseDeviation:
+    """One repetition's pose against the reference's (``pose_deviation``).
+
+    ``value``: the normalised pose distance plus the timing term; ``distance``
+    the DTW distance (m, mean joint distance per path step); ``joints (18,)``
+    each pose joint's mean distance along the path (m); ``path (K, 2)`` user
+    and reference frames matched.
+    """
+
+    value: float
+    distance: float
+    joints: np.ndarray
+    path: np.ndarray
+
+
+def pose_deviation(ref: Reference, pose: np.ndarray, confidence: np.ndarray | None = None) -> PoseDeviation:
+    """Compare a whole repetition's pose ``(N, 18, 3)`` with the reference's along a symmetric DTW.
+
+    The repetition is first turned about the vertical onto the reference (so
+    where the camera stands does not count). The DTW distance is divided by
+    how far a correct repetition strays (``POSE_NOISE_M`` + ``POSE_SHARE`` ×
+    the reference's mean joint motion), and ``TIMING_WEIGHT`` × |ln(N / L)|
+    is added for a repetition much slower or faster than the reference.
+    ``confidence (N, 18)`` (``pose_confidence``): a joint's say in a frame's
+    cost is its ``confidence_weight``, so a far-side joint one camera barely
+    sees counts little.
+    """
+    pose = _turned_onto(np.asarray(pose, float), ref.pose)
+    cost = np.linalg.norm(pose[:, None] - ref.pose[None], axis=-1)  # (N, L, 18)
+    w = np.ones(pose.shape[:2]) if confidence is None else confidence_weight(confidence) + 1e-6
+    distance, path = dtw((cost * w[:, None]).sum(-1) / w.sum(-1)[:, None])
+    wp = w[path[:, 0]]
+    joints = (cost[path[:, 0], path[:, 1]] * wp).sum(0) / wp.sum(0)
+    value = distance / (POSE_NOISE_M + POSE_SHARE * float(ref.pose_motion.mean())) \
+        + TIMING_WEIGHT * abs(float(np.log(len(pose) / ref.length)))
+    return PoseDeviation(float(value), distance, joints, path)
+
+
 def _rep_score(ref: Reference, times: np.ndarray, user: np.ndarray, idx: np.ndarray,
-               conf: np.ndarray | None) -> RepScore:
+               conf: np.ndarray | None, pose: np.ndarray | None = None,
+               pose_conf: np.ndarray | None = None) -> RepScore:
+    """Score one repetition: the parts and hint on the angles; overall on the pose when both sides have one."""
     parts, devs, overall = part_scores(ref, user, idx, conf)
+    dev = None
+    if ref.pose is not None and pose is not None and len(pose) >= 2:
+        dev = pose_deviation(ref, pose, pose_conf)
+        overall = float(100.0 * np.exp(-dev.value / POSE_SCALE))
     return RepScore(float(times[0]), float(times[-1]), overall, parts, devs, range_of_motion(user, conf),
-                    hint_for(ref, user, idx, parts, conf))
+                    hint_for(ref, user, idx, parts, conf), None if dev is None else dev.value)
 
 
 def _without_end_holds(idx: np.ndarray, sel: np.ndarray) -> np.ndarray:
@@ -755,8 +927,18 @@ def _without_end_holds(idx: np.ndarray, sel: np.ndarray) -> np.ndarray:
 
 
 def score_repetitions(ref: Reference, times: np.ndarray, angles: np.ndarray,
-                      confidence: np.ndarray | None = None) -> list[RepScore]:
-    """Score every repetition of a performance (``angle_series`` output at the reference's rate)."""
+                      confidence: np.ndarray | None = None, pose: np.ndarray | None = None,
+                      pose_conf: np.ndarray | None = None) -> list[RepScore]:
+    """Score every repetition of a performance (``angle_series`` output at the reference's rate).
+
+    ``pose (N, 18, 3)`` and ``pose_conf (N, 18)`` (``angle_series(..., with_pose=True)``): each
+    repetition's overall score is its pose's (``pose_deviation``) over all the
+    frames the cyclic alignment gave it. When the alignment completes at most
+    one repetition and the whole performance can be one (it lasts 0.4–2.5
+    times the reference and its joints move at least 30 % as much as the reference's),
+    the whole performance is scored as that one repetition, aligned by the
+    pose's DTW: a cyclic alignment that wraps early or late would cut it.
+    """
     idx, rep = align_offline(ref, angles, confidence)
     out = []
     key = ref.weights > 0.5 * ref.weights.max()
@@ -772,7 +954,15 @@ def score_repetitions(ref: Reference, times: np.ndarray, angles: np.ndarray,
         if np.ptp(covered) < 0.6 * (ref.length - 1) or sel.sum() < 3 or not 0.4 <= duration <= 2.5 \
                 or not moved.all():
             continue
-        out.append(_rep_score(ref, times[sel], user, covered, None if confidence is None else confidence[sel]))
+        out.append(_rep_score(ref, times[sel], user, covered, None if confidence is None else confidence[sel],
+                              None if pose is None else pose[rep == r],
+                              None if pose_conf is None else pose_conf[rep == r]))
+    if len(out) <= 1 and ref.pose is not None and pose is not None and 0.4 <= len(angles) / ref.length <= 2.5 \
+            and np.linalg.norm(pose - pose.mean(0), axis=-1).mean() >= 0.3 * ref.pose_motion.mean():
+        path = pose_deviation(ref, pose, pose_conf).path
+        covered = np.zeros(len(angles), int)
+        np.maximum.at(covered, path[:, 0], path[:, 1])  # each user frame's last matched reference frame
+        out = [_rep_score(ref, times, angles, covered, confidence, pose, pose_conf)]
     return out
 
 
@@ -826,6 +1016,8 @@ class OnlineCoach:
         self._c: list[np.ndarray] = []
         self._idx: list[int] = []
         self._rep: list[int] = []
+        self._pose: list[np.ndarray] = []
+        self._pose_conf: list[np.ndarray] = []
         self.last: RepScore | None = None
         self.phase = 0.0
         self.part_deviation: dict[str, float] = {}
@@ -853,6 +1045,11 @@ class OnlineCoach:
         self._t.append(t)
         self._a.append(ang)
         self._c.append(conf)
+        if self.ref.pose is not None:
+            pose = body_pose(p)
+            self._pose.append(np.where(np.isfinite(pose), pose, self._pose[-1] if self._pose else 0.0))
+            self._pose_conf.append(pose_confidence(p, st, yaw.pelvis_yaw_deg, yaw.chest_yaw_deg,
+                                                   single_camera=self.single_camera, frontal=frontal))
         j, wraps = self.aligner.step(ang, conf)
         self._idx.append(j)
         self._rep.append(wraps)
@@ -867,11 +1064,14 @@ class OnlineCoach:
     def _close_repetition(self, rep: int) -> None:
         # The online path's repetition labels are provisional; score the stretch between wraps.
         idx = np.array(self._idx)
-        sel = np.flatnonzero(_without_end_holds(idx, np.array(self._rep) == rep))
+        mine = np.array(self._rep) == rep
+        sel = np.flatnonzero(_without_end_holds(idx, mine))
         if len(sel) < 3:
             return
+        pose = np.stack(self._pose)[mine] if self._pose else None
+        pose_conf = np.stack(self._pose_conf)[mine] if self._pose_conf else None
         self.last = _rep_score(self.ref, np.array(self._t)[sel], np.stack(self._a)[sel], idx[sel],
-                               np.stack(self._c)[sel])
+                               np.stack(self._c)[sel], pose, pose_conf)
 
     @property
     def hint(self) -> str:

@@ -124,14 +124,15 @@ def seen_by_kinect(truth: Take, yaw: float, seed: int) -> tuple[np.ndarray, np.n
 def _score(ref: coach.Reference, t: np.ndarray, p: np.ndarray, s: np.ndarray | None, stretch, *,
            swaps: bool = True) -> list[coach.RepScore]:
     """Score the ``stretch`` (s) of a whole take; the turning filter runs over the whole take first, as live."""
-    return _score_series(ref, coach.angle_series(t, p, s, ref.fps, swaps=swaps), stretch)
+    return _score_series(ref, coach.angle_series(t, p, s, ref.fps, swaps=swaps, with_pose=True), stretch)
 
 
 def _score_series(ref: coach.Reference, series, stretch) -> list[coach.RepScore]:
-    """Score the ``stretch`` (s) of an ``angle_series`` output ``(times, angles, confidence)``."""
-    ts, a, c = series
+    """Score the ``stretch`` (s) of an ``angle_series`` output ``(times, angles, confidence[, pose, pose conf])``."""
+    ts, a, c = series[:3]
+    pose, pose_conf = series[3:5] if len(series) > 3 else (None, None)
     sel = (ts >= stretch[0]) & (ts <= stretch[1])
-    return coach.score_repetitions(ref, ts[sel], a[sel], c[sel])
+    return coach.score_repetitions(ref, ts[sel], a[sel], c[sel], *(() if pose is None else (pose[sel], pose_conf[sel])))
 
 
 def auc(positive: list[float], negative: list[float]) -> float:
@@ -171,7 +172,7 @@ def run(samples: Path, seeds=(1, 2), view_seeds=VIEW_SEEDS) -> dict:
     truth = truth_take(bvh)
     t0, p0, _ = truth.arrays()
     refs = {name: coach.make_reference(name, t0, p0, *ex["reference"], swaps=False) for name, ex in EXERCISES.items()}
-    series = {(yaw, seed): coach.angle_series(*seen_by_kinect(truth, yaw, seed))
+    series = {(yaw, seed): coach.angle_series(*seen_by_kinect(truth, yaw, seed), with_pose=True)
               for yaw in VIEWS for seed in tuple(seeds) + tuple(view_seeds)}
     out: dict = {"exercises": {}, "views_deg": list(VIEWS), "seeds": list(seeds), "view_seeds": list(view_seeds)}
     all_good, all_bad = [], []
@@ -238,7 +239,7 @@ def angle_accuracy(t0: np.ndarray, p0: np.ndarray, series: dict) -> dict:
             for lo, hi in stretches:
                 est, ok = [], []
                 for yaw in VIEWS:
-                    ts, a, c = series[yaw, seed]
+                    ts, a, c = series[yaw, seed][:3]
                     sel = (ts >= lo) & (ts <= hi)
                     truth = np.interp(ts[sel], t_true, a_true[:, k])
                     good = c[sel, k] >= coach.RELIABLE_CONFIDENCE

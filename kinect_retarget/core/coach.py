@@ -45,7 +45,7 @@ repetition (``body_pose``: 18 joints from the pelvis, metres). A repetition's
 overall score is then its pose distance to the reference along a symmetric
 DTW of the whole repetition (``pose_deviation``), over how far a correct
 repetition strays (``POSE_NOISE_M`` plus the reference's own mean motion),
-plus a timing term: ``100·exp(−D / POSE_SCALE)``. So every joint counts,
+times a timing factor: ``100·exp(−D / POSE_SCALE)``. So every joint counts,
 also one the exercise holds still (a leaning trunk, a bent knee in a leg
 raise, the other arm joining in: how clinical exercises usually go wrong),
 and the alignment is the whole repetition's, not the cyclic one's. The parts'
@@ -134,10 +134,11 @@ UI-PRMD subjects s01–s05 (docs/EVALUATION.md §7)."""
 POSE_SHARE = 1.0
 """The share of the reference's mean joint motion (each joint's mean distance from its mean place) a correct
 repetition may stray besides ``POSE_NOISE_M``."""
-TIMING_WEIGHT = 0.5
-"""Weight of the timing term, |ln(user frames / reference frames)|, beside the normalised pose distance."""
+TIMING_EXPONENT = 0.5
+"""The normalised pose distance is multiplied by (the longer / the shorter of user and reference) to this power:
+a repetition much slower or faster than the reference differs by more than its path shows."""
 POSE_SCALE = 1.0
-"""A repetition whose pose deviation (normalised distance + timing) is this scores 100/e ≈ 37."""
+"""A repetition whose pose deviation (normalised distance × timing) is this scores 100/e ≈ 37."""
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -858,7 +859,7 @@ def _turned_onto(pose: np.ndarray, target: np.ndarray) -> np.ndarray:
 class PoseDeviation:
     """One repetition's pose against the reference's (``pose_deviation``).
 
-    ``value``: the normalised pose distance plus the timing term; ``distance``
+    ``value``: the normalised pose distance times the timing factor; ``distance``
     the DTW distance (m, mean joint distance per path step); ``joints (18,)``
     each pose joint's mean distance along the path (m); ``path (K, 2)`` user
     and reference frames matched.
@@ -876,8 +877,9 @@ def pose_deviation(ref: Reference, pose: np.ndarray, confidence: np.ndarray | No
     The repetition is first turned about the vertical onto the reference (so
     where the camera stands does not count). The DTW distance is divided by
     how far a correct repetition strays (``POSE_NOISE_M`` + ``POSE_SHARE`` ×
-    the reference's mean joint motion), and ``TIMING_WEIGHT`` × |ln(N / L)|
-    is added for a repetition much slower or faster than the reference.
+    the reference's mean joint motion) and multiplied by
+    ``max(N / L, L / N) ** TIMING_EXPONENT`` for a repetition much slower or
+    faster than the reference.
     ``confidence (N, 18)`` (``pose_confidence``): a joint's say in a frame's
     cost is its ``confidence_weight``, so a far-side joint one camera barely
     sees counts little.
@@ -888,8 +890,8 @@ def pose_deviation(ref: Reference, pose: np.ndarray, confidence: np.ndarray | No
     distance, path = dtw((cost * w[:, None]).sum(-1) / w.sum(-1)[:, None])
     wp = w[path[:, 0]]
     joints = (cost[path[:, 0], path[:, 1]] * wp).sum(0) / wp.sum(0)
-    value = distance / (POSE_NOISE_M + POSE_SHARE * float(ref.pose_motion.mean())) \
-        + TIMING_WEIGHT * abs(float(np.log(len(pose) / ref.length)))
+    stretch = max(len(pose) / ref.length, ref.length / len(pose))
+    value = distance / (POSE_NOISE_M + POSE_SHARE * float(ref.pose_motion.mean())) * stretch ** TIMING_EXPONENT
     return PoseDeviation(float(value), distance, joints, path)
 
 
@@ -933,11 +935,12 @@ def score_repetitions(ref: Reference, times: np.ndarray, angles: np.ndarray,
 
     ``pose (N, 18, 3)`` and ``pose_conf (N, 18)`` (``angle_series(..., with_pose=True)``): each
     repetition's overall score is its pose's (``pose_deviation``) over all the
-    frames the cyclic alignment gave it. When the alignment completes at most
-    one repetition and the whole performance can be one (it lasts 0.4–2.5
-    times the reference and its joints move at least 30 % as much as the reference's),
-    the whole performance is scored as that one repetition, aligned by the
-    pose's DTW: a cyclic alignment that wraps early or late would cut it.
+    frames the cyclic alignment gave it. When the whole performance is one
+    repetition — it lasts 0.4–1.5 times the reference (too short for two at
+    the reference's pace), or up to 2.5 times when the alignment completes at
+    most one, and its joints move at least 30 % as much as the reference's —
+    it is scored whole as that one repetition, aligned by the pose's DTW: a
+    cyclic alignment that wraps early or late would cut it.
     """
     idx, rep = align_offline(ref, angles, confidence)
     out = []
@@ -957,7 +960,8 @@ def score_repetitions(ref: Reference, times: np.ndarray, angles: np.ndarray,
         out.append(_rep_score(ref, times[sel], user, covered, None if confidence is None else confidence[sel],
                               None if pose is None else pose[rep == r],
                               None if pose_conf is None else pose_conf[rep == r]))
-    if len(out) <= 1 and ref.pose is not None and pose is not None and 0.4 <= len(angles) / ref.length <= 2.5 \
+    ratio = len(angles) / ref.length
+    if (ratio <= 1.5 or len(out) <= 1) and 0.4 <= ratio <= 2.5 and ref.pose is not None and pose is not None \
             and np.linalg.norm(pose - pose.mean(0), axis=-1).mean() >= 0.3 * ref.pose_motion.mean():
         path = pose_deviation(ref, pose, pose_conf).path
         covered = np.zeros(len(angles), int)

@@ -68,8 +68,6 @@ def test_pose_deviation_ignores_where_the_body_faces_and_grows_with_a_wrong_limb
     turn = np.array([[np.cos(th), -np.sin(th), 0], [np.sin(th), np.cos(th), 0], [0, 0, 1]])
     turned = coach.pose_deviation(ref, ref.pose @ turn.T)
     assert turned.value < 0.02
-    slow = coach.pose_deviation(ref, np.repeat(ref.pose, 2, axis=0))  # the same path, twice as slow
-    assert slow.value == pytest.approx(coach.TIMING_WEIGHT * np.log(2.0), abs=0.05)
     # The left lower leg pulled back throughout (joints the exercise holds still): they differ most.
     bent = ref.pose.copy()
     for name in ("AnkleLeft", "FootLeft"):
@@ -77,6 +75,8 @@ def test_pose_deviation_ignores_where_the_body_faces_and_grows_with_a_wrong_limb
     wrong = coach.pose_deviation(ref, bent)
     assert wrong.value > 0.3 + turned.value
     assert coach.POSE_JOINTS[int(np.argmax(wrong.joints))] in ("AnkleLeft", "FootLeft")
+    slow = coach.pose_deviation(ref, np.repeat(bent, 2, axis=0))  # the same, twice as slow: it costs more
+    assert slow.value > 1.2 * wrong.value
     assert 100 * np.exp(-wrong.value / coach.POSE_SCALE) + 20 < 100 * np.exp(-turned.value / coach.POSE_SCALE)
 
 

@@ -57,6 +57,9 @@ def _training_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--augment", type=int, default=0, metavar="N",
                    help="N varied copies of every training window (time warp, trim, turn, size; mirror where "
                         "the manifest entry allows it)")
+    p.add_argument("--whole", action="store_true",
+                   help="one window per manifest entry, its whole stretch (one label per file, e.g. MSR Action3D); "
+                        "a model trained so is evaluated so")
     p.add_argument("--min-vote-share", type=float, default=0.6,
                    help="share of one-vs-one votes the winner needs, else 'none of these'")
     p.add_argument("--novelty-margin", type=float, default=2.0,
@@ -80,18 +83,19 @@ def run(args: argparse.Namespace) -> int:
     return {"train": _train, "eval": _eval, "cv": _cv, "predict": _predict}[args.action](args)
 
 
-def _dataset(path: Path, config: actions.WindowConfig, subjects: str | None = None, augment: int = 0):
-    return build_dataset(select_subjects(read_manifest(path), subjects), config, augment=augment)
+def _dataset(path: Path, config: actions.WindowConfig, subjects: str | None = None, augment: int = 0,
+             whole: bool = False):
+    return build_dataset(select_subjects(read_manifest(path), subjects), config, augment=augment, whole=whole)
 
 
 def _train(args) -> int:
     config = _config(args)
     t0 = time.perf_counter()
-    ds = _dataset(args.data, config, args.subjects, args.augment)
+    ds = _dataset(args.data, config, args.subjects, args.augment, args.whole)
     real = ~ds.augmented
     model = actions.train(ds.features, ds.labels, config=config, references=real, **_train_kwargs(args),
                           meta={"manifest": str(args.data), "windows": int(real.sum()), "augment": args.augment,
-                                "subjects": args.subjects})
+                                "subjects": args.subjects, "whole": bool(args.whole)})
     model.save(args.out)
     counts = {str(k): int(v) for k, v in zip(*np.unique(ds.labels[real], return_counts=True))}
     extra = f" (+{int(ds.augmented.sum())} augmented)" if args.augment else ""
@@ -156,7 +160,7 @@ def _write_json(path: Path | None, data: dict) -> None:
 
 def _eval(args) -> int:
     model = actions.ActionModel.load(args.model)
-    ds = _dataset(args.data, model.config, args.subjects)
+    ds = _dataset(args.data, model.config, args.subjects, whole=bool(model.meta.get("whole")))
     labels = sorted(set(map(str, model.classes)) | set(map(str, ds.labels)))
     if args.per == "entry":
         _ids, true, pred = entry_predictions(model, ds, reject=not args.no_reject)
@@ -238,7 +242,7 @@ def _cv(args) -> int:
     if args.folds < 2:
         raise ConfigError("--folds must be at least 2")
     config = _config(args)
-    ds = _dataset(args.data, config, args.subjects, args.augment)
+    ds = _dataset(args.data, config, args.subjects, args.augment, args.whole)
     rep = cross_validate(ds, by=args.by, folds=args.folds, config=config, per=args.per, **_train_kwargs(args))
     _print_report(rep)
     if rep["train_only"]:

@@ -224,35 +224,41 @@ def unknown_rejection(ds, **train_kwargs) -> dict:
 MSR_FOLDER = "msr_action3d"
 MSR_MANIFEST = "actions/msr_action3d.json"
 MSR_TRAIN, MSR_TEST = ("s01", "s03", "s05", "s07", "s09"), ("s02", "s04", "s06", "s08", "s10")
-MSR_SETTINGS = {"window": 4.0, "augment": 4, "C": 10.0, "gamma_factor": 0.1, "novelty_margin": 3.0}
-"""Window, augmentation, SVM and rejection settings for MSR Action3D, chosen by 5-fold cross-validation over
-the odd (training) subjects only (window 2.5/3/4 s, C 10/30, gamma factor 0.1/0.3, novelty margin 2/3/4, vote
-share 0.4/0.5/0.6); the even subjects never took part in the choice."""
+MSR_SETTINGS = {"window": 4.0, "augment": 4, "C": 30.0, "gamma_factor": 0.03, "novelty_margin": 3.0, "whole": True}
+"""Settings for MSR Action3D, chosen by 5-fold cross-validation over the odd (training) subjects only; the even
+subjects never took part in the choice. Window 2.5/3/4/6 s or the whole file, augmentation x4/x8, C 3/10/30,
+gamma factor 0.03/0.1/0.3, novelty margin 2/3/4, vote share 0.4/0.5/0.6 (docs/EVALUATION.md §6)."""
+MSR_PREVIOUS = {"C": 10.0, "gamma_factor": 0.1, "novelty_margin": 3.0}
+"""The SVM settings the same cross-validation chose before the angle covariance and whole-file windows."""
 
 
 def _msr_rows():
-    """(name, window s, augment copies, mirror, feature groups, feature options, svm kwargs) of the ablation."""
+    """(name, window s, augment copies, mirror, whole, feature groups, feature options, svm kwargs) of the ablation."""
     from ..core import actions
 
     every = actions.FEATURE_GROUPS
+    v2 = tuple(g for g in every if g != "angle_cov")
     old = ("stats", "descriptors")
-    s = MSR_SETTINGS
-    width = {"C": s["C"], "gamma_factor": s["gamma_factor"]}
-    tuned = {**width, "novelty_margin": s["novelty_margin"]}
+    s, prev = MSR_SETTINGS, MSR_PREVIOUS
+    width = {"C": prev["C"], "gamma_factor": prev["gamma_factor"]}
+    tuned = {"C": s["C"], "gamma_factor": s["gamma_factor"], "novelty_margin": s["novelty_margin"]}
     plain = {"gamma_factor": 1.0}
+    w, a = s["window"], s["augment"]
     return (
-        ("features before this change (statistics + descriptors), 1.5 s", 1.5, 0, False, old, {}, plain),
-        ("+ thirds and joint angles", 1.5, 0, False, every, {}, plain),
-        ("+ RBF width tuned by CV on odd subjects", 1.5, 0, False, every, {}, width),
-        (f"+ window {s['window']:g} s (whole action)", s["window"], 0, False, every, {}, width),
-        (f"+ time warp / trim / turn / size augmentation x{s['augment']}", s["window"], s["augment"], False,
-         every, {}, width),
-        (f"+ novelty margin {s['novelty_margin']:g} (final)", s["window"], s["augment"], False, every, {}, tuned),
-        ("final without size normalisation", s["window"], s["augment"], False, every, {"normalise_size": False},
-         tuned),
-        ("final without facing normalisation", s["window"], s["augment"], False, every,
-         {"normalise_facing": False}, tuned),
-        ("final + mirrored copies (left-handed performers)", s["window"], s["augment"], True, every, {}, tuned),
+        ("features of issue 9 (statistics + descriptors), 1.5 s", 1.5, 0, False, False, old, {}, plain),
+        ("+ thirds and joint angles", 1.5, 0, False, False, v2, {}, plain),
+        (f"+ RBF width tuned by CV on odd subjects (C {prev['C']:g}, gamma factor {prev['gamma_factor']:g})",
+         1.5, 0, False, False, v2, {}, width),
+        (f"+ window {w:g} s (whole action)", w, 0, False, False, v2, {}, width),
+        (f"+ time warp / trim / turn / size augmentation x{a}", w, a, False, False, v2, {}, width),
+        (f"+ novelty margin {prev['novelty_margin']:g} (the previous model)", w, a, False, False, v2, {}, prev),
+        ("+ angle covariance", w, a, False, False, every, {}, prev),
+        ("+ the whole file as one window", w, a, False, True, every, {}, prev),
+        (f"+ C {s['C']:g}, gamma factor {s['gamma_factor']:g} re-tuned by CV on odd subjects (final)",
+         w, a, False, True, every, {}, tuned),
+        ("final without size normalisation", w, a, False, True, every, {"normalise_size": False}, tuned),
+        ("final without facing normalisation", w, a, False, True, every, {"normalise_facing": False}, tuned),
+        ("final + mirrored copies (left-handed performers)", w, a, True, True, every, {}, tuned),
     )
 
 
@@ -292,11 +298,11 @@ def section_classifier_msr(ctx: EvalContext) -> SectionResult:
     rows = []
     cache: dict = {}
     final_rep = final_ds = None
-    for name, window, aug, mirror, groups, opts, svm in _msr_rows():
-        key = (window, aug, mirror, tuple(sorted(opts.items())))
+    for name, window, aug, mirror, whole, groups, opts, svm in _msr_rows():
+        key = (window, aug, mirror, whole, tuple(sorted(opts.items())))
         if key not in cache:
             cache[key] = build_dataset(entries, actions.WindowConfig(length=window), augment=aug, mirror=mirror,
-                                       feature_options=opts)
+                                       feature_options=opts, whole=whole)
         ds = cache[key]
         rep, _model = msr_split_accuracy(ds, MSR_TRAIN, MSR_TEST, groups=groups, **svm)
         odd = ds.subset(np.isin(ds.subjects, MSR_TRAIN))
@@ -315,7 +321,7 @@ def section_classifier_msr(ctx: EvalContext) -> SectionResult:
     config = actions.WindowConfig(length=s["window"])
     cv = cross_validate(final_ds, by="subject", folds=5, config=config, per="entry", C=s["C"],
                         gamma_factor=s["gamma_factor"], novelty_margin=s["novelty_margin"])
-    out = [f"odd subjects train, even test (final settings: {s['window']:g} s window, x{s['augment']} augmentation, "
+    out = [f"odd subjects train, even test (final settings: the whole file as one window, x{s['augment']} augmentation, "
            f"C {s['C']:g}, gamma factor {s['gamma_factor']:g}, novelty margin {s['novelty_margin']:g}): "
            f"{final_rep['accuracy'] * 100:.1f} % of "
            f"{final_rep['windows']} files ({final_rep['rejected']} rejected); plain SVM baseline 81.1 %",

@@ -14,7 +14,9 @@ gives the same layout. The vector holds
 * the mean pose in each third of the window against the whole window's (the
   order things happen in: bend then throw is not throw then bend);
 * joint angles and hand/foot offsets from their shoulder/hip (``ANGLE_SIGNALS``),
-  which do not depend on the performer's proportions: statistics and thirds;
+  which do not depend on the performer's proportions: statistics and thirds,
+  and their covariance over the window (which signals move together: a swing
+  turns the trunk while the arm sweeps, a bend folds hips and trunk at once);
 * the descriptors the paper takes from the Kinect SDK's gesture module: whole
   body or upper body, one hand or two, symmetric or not, hands involved; plus
   vertical pelvis range, airborne share, turning and torso twist.
@@ -46,7 +48,7 @@ from ..errors import ModelError
 from .skeleton import J, MIRROR, TRACKED
 
 MODEL_FORMAT = "kinect_retarget.actions"
-MODEL_VERSION = 2  # 2: per-second speeds, thirds, angle signals (509 features)
+MODEL_VERSION = 3  # 2: per-second speeds, thirds, angle signals (509 features); 3: + angle covariance (785)
 
 FEATURE_JOINTS = (
     "SpineBase", "SpineMid", "SpineShoulder", "Head",
@@ -124,7 +126,8 @@ ANGLE_SIGNALS = (
 """Per-frame signals that depend on the pose, not the performer's size: joint angles (radians) and the
 hands and feet relative to their shoulder and hip (torso lengths, body frame)."""
 PYRAMID = 3  # the window's thirds: where in the window a pose happens (order, not only spread)
-FEATURE_GROUPS = ("stats", "pyramid", "angles", "angle_pyramid", "descriptors")
+FEATURE_GROUPS = ("stats", "pyramid", "angles", "angle_pyramid", "angle_cov", "descriptors")
+_COV = np.triu_indices(len(ANGLE_SIGNALS))  # upper triangle (with the diagonal) of the signals' covariance
 
 
 def _angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -189,6 +192,8 @@ def window_features(times: np.ndarray, positions: np.ndarray, samples: int = 24,
     ang = angle_signals(body)
     angles = np.concatenate([ang.mean(0), ang.std(0), ang.min(0), ang.max(0)])
     angle_pyramid = np.concatenate([ang[k].mean(0) - ang.mean(0) for k in thirds])
+    centred = ang - ang.mean(0)
+    angle_cov = (centred.T @ centred / max(samples - 1, 1))[_COV]
 
     energy = speed.sum(0) / per_second  # per joint, torso lengths travelled
     total = energy.sum() + 1e-9
@@ -214,7 +219,7 @@ def window_features(times: np.ndarray, positions: np.ndarray, samples: int = 24,
         float(np.ptp(np.unwrap(sh_yaw - hip_yaw))),                    # torso twist
         float(np.log1p(total)),                                        # how much moves at all (last)
     ])
-    return np.concatenate([stats.ravel(), pyramid, angles, angle_pyramid, descriptors])
+    return np.concatenate([stats.ravel(), pyramid, angles, angle_pyramid, angle_cov, descriptors])
 
 
 def feature_names() -> list[str]:
@@ -223,12 +228,13 @@ def feature_names() -> list[str]:
     names += [f"{j}.third{k}.{axis}" for k in range(PYRAMID) for j in FEATURE_JOINTS for axis in "xyz"]
     names += [f"{a}.{stat}" for stat in ("mean", "std", "min", "max") for a in ANGLE_SIGNALS]
     names += [f"{a}.third{k}" for k in range(PYRAMID) for a in ANGLE_SIGNALS]
+    names += [f"cov.{ANGLE_SIGNALS[i]}.{ANGLE_SIGNALS[j]}" for i, j in zip(*_COV)]
     return names + list(DESCRIPTORS)
 
 
 NOVELTY_GROUPS = ("stats", "descriptors")
 """What the novelty gate compares: the per-joint statistics and descriptors, not the thirds and angles.
-Nearest-neighbour distances over all 509 features crowd together (every window is about as far from
+Nearest-neighbour distances over all the features crowd together (every window is about as far from
 every other), so the gate measured there rejected far fewer unknown motions (docs/EVALUATION.md §6)."""
 
 
@@ -242,6 +248,8 @@ def feature_group(name: str) -> str:
     if name in DESCRIPTORS:
         return "descriptors"
     head = name.split(".")[0]
+    if head == "cov":
+        return "angle_cov"
     if head in FEATURE_JOINTS:
         return "pyramid" if ".third" in name else "stats"
     return "angle_pyramid" if ".third" in name else "angles"

@@ -171,8 +171,11 @@ def select_subjects(entries: list[Entry], subjects: str | None) -> list[Entry]:
 
 def build_dataset(entries: list[Entry], config: actions.WindowConfig = actions.WindowConfig(), *,
                   augment: int = 0, seed: int = 0, mirror: bool | None = None,
-                  feature_options: dict | None = None) -> Dataset:
+                  feature_options: dict | None = None, whole: bool = False) -> Dataset:
     """Windows of every entry; an entry shorter than one window gives one window of its whole stretch.
+
+    With ``whole`` every entry is one window, its whole stretch (one label per
+    file, whatever its length: docs/EVALUATION.md §6 uses it for MSR Action3D).
 
     ``augment`` adds that many varied copies of every window (``core.actions.augment``:
     time warping, trimming, turning, size; mirrored for entries marked ``mirror``,
@@ -187,7 +190,8 @@ def build_dataset(entries: list[Entry], config: actions.WindowConfig = actions.W
         # A stretch given in source seconds is scaled with the playback speed.
         start = None if e.start is None else e.start / speed
         end = None if e.end is None else e.end / speed
-        for t0, _t1, wt, wp in actions.window_frames(t, p, config, start, end, whole_if_short=True):
+        cut = actions.WindowConfig(length=np.inf, hop=np.inf, samples=config.samples) if whole else config
+        for t0, _t1, wt, wp in actions.window_frames(t, p, cut, start, end, whole_if_short=True):
             flip = e.mirror if mirror is None else mirror
             copies = [(wt, wp)] + [actions.augment(wt, wp, rng, mirror=flip) for _ in range(augment)]
             for k, (ct, cp) in enumerate(copies):

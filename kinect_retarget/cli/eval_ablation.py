@@ -195,14 +195,32 @@ def section_actions(ctx: EvalContext) -> SectionResult:
                  f"({unknown['share'] * 100:.1f} %) rejected, five models each trained without three of the "
                  f"{len(set(ds.labels))} actions and shown those")
     rep["unknown"] = unknown
+    lines += ["", "trade-off of the novelty margin (the bundled model uses 1.5):",
+              "| novelty margin | unknown windows rejected | held-out windows correct | accepted windows correct |",
+              "|---|---|---|---|"]
+    curve = []
+    for margin in NOVELTY_CURVE:
+        r = rep if margin == 1.5 else cross_validate(ds, by="group", folds=2, novelty_margin=margin)
+        u = unknown if margin == 1.5 else unknown_rejection(ds, novelty_margin=margin)
+        acc = r["accepted_accuracy"]
+        curve.append({"margin": margin, "unknown_rejected": u["share"], "accuracy": r["accuracy"],
+                      "accepted_accuracy": acc})
+        lines.append(f"| {margin:g} | {u['share'] * 100:.1f} % | {r['accuracy'] * 100:.1f} % | "
+                     + (f"{acc * 100:.1f} % |" if acc is not None else "– |"))
+    rep["novelty_curve"] = curve
     return SectionResult("\n".join(lines), rep)
+
+
+NOVELTY_CURVE = (1.0, 1.25, 1.5, 1.75, 2.0, 2.5)
+"""Novelty margins the ``actions`` section measures (unknown motions rejected against known windows kept)."""
 
 
 def unknown_rejection(ds, **train_kwargs) -> dict:
     """Share of windows of actions a model was not trained on that it rejects.
 
     The actions (sorted by name) are dealt into five sets of three
-    (``labels[k::5]``); each model trains without one set and is shown its windows.
+    (``labels[k::5]``); each model trains on every window of the other actions
+    and is shown every window of its three (docs/EVALUATION.md §6).
     """
     from ..core import actions
 
@@ -240,9 +258,9 @@ def _msr_rows():
     v2 = tuple(g for g in every if g != "angle_cov")
     old = ("stats", "descriptors")
     s, prev = MSR_SETTINGS, MSR_PREVIOUS
-    width = {"C": prev["C"], "gamma_factor": prev["gamma_factor"]}
+    width = {"C": prev["C"], "gamma_factor": prev["gamma_factor"], "novelty_margin": 2.0}  # 2: the default then
     tuned = {"C": s["C"], "gamma_factor": s["gamma_factor"], "novelty_margin": s["novelty_margin"]}
-    plain = {"gamma_factor": 1.0}
+    plain = {"gamma_factor": 1.0, "novelty_margin": 2.0}
     w, a = s["window"], s["augment"]
     return (
         ("features of issue 9 (statistics + descriptors), 1.5 s", 1.5, 0, False, False, old, {}, plain),
@@ -262,6 +280,19 @@ def _msr_rows():
     )
 
 
+def _group_columns(groups) -> np.ndarray:
+    from ..core import actions
+
+    return np.array([i for i, n in enumerate(actions.feature_names()) if actions.feature_group(n) in groups])
+
+
+def _novelty_within(cols: np.ndarray) -> np.ndarray:
+    """Positions, within the column subset ``cols``, of the columns the full model's novelty gate measures."""
+    from ..core import actions
+
+    return np.flatnonzero(np.isin(cols, actions.novelty_columns()))
+
+
 def msr_split_accuracy(ds, train_subjects, test_subjects, groups=None, **train_kwargs):
     """``(report, model)``: one label per file of the test subjects from a model of the train subjects."""
     from ..core import actions
@@ -269,8 +300,8 @@ def msr_split_accuracy(ds, train_subjects, test_subjects, groups=None, **train_k
 
     cols = None
     if groups is not None:
-        names = actions.feature_names()
-        cols = np.array([i for i, n in enumerate(names) if actions.feature_group(n) in groups])
+        cols = _group_columns(groups)
+        train_kwargs.setdefault("novelty_cols", _novelty_within(cols))
     train_part = ds.subset(np.isin(ds.subjects, train_subjects))
     test_part = ds.subset(np.isin(ds.subjects, test_subjects) & ~ds.augmented)
     if cols is not None and len(cols) < ds.features.shape[1]:
@@ -306,11 +337,13 @@ def section_classifier_msr(ctx: EvalContext) -> SectionResult:
         ds = cache[key]
         rep, _model = msr_split_accuracy(ds, MSR_TRAIN, MSR_TEST, groups=groups, **svm)
         odd = ds.subset(np.isin(ds.subjects, MSR_TRAIN))
+        extra = {}
         if groups != actions.FEATURE_GROUPS:
-            names = actions.feature_names()
-            odd.features = odd.features[:, [i for i, n in enumerate(names) if actions.feature_group(n) in groups]]
+            cols = _group_columns(groups)
+            odd.features = odd.features[:, cols]
+            extra["novelty_cols"] = _novelty_within(cols)
         cv_odd = cross_validate(odd, by="subject", folds=5, config=actions.WindowConfig(length=window),
-                                per="entry", **svm)
+                                per="entry", **svm, **extra)
         rows.append({"change": name, "accuracy": rep["accuracy"], "rejected": rep["rejected"], "files": rep["windows"],
                      "cv_odd": cv_odd["accuracy"]})
         lines.append(f"| {name} | {rep['accuracy'] * 100:.1f} % of {rep['windows']} | {rep['rejected']} | "

@@ -529,15 +529,19 @@ class ActionModel:
 
 def train(features: np.ndarray, labels: Sequence[str], *, config: WindowConfig = WindowConfig(),
           C: float = 10.0, gamma_factor: float = 0.3, min_vote_share: float = 0.6,
-          novelty_quantile: float = 0.98, novelty_margin: float = 2.0, references: np.ndarray | None = None,
-          meta: dict | None = None) -> ActionModel:
+          novelty_quantile: float = 0.98, novelty_margin: float = 1.5, references: np.ndarray | None = None,
+          novelty_cols: np.ndarray | None = None, meta: dict | None = None) -> ActionModel:
     """Fit the scaler and the SVM on ``features (N, D)`` with string ``labels (N,)``.
 
     The RBF width is ``gamma_factor / D`` on standardised features
     (scikit-learn's ``gamma="scale"`` when 1). ``references (N,)`` bool marks
     the windows kept for the novelty gate and its radii (default: all);
     augmented copies train the SVM but are left out of it, so the gate measures
-    distances to real windows and the model stays small.
+    distances to real windows and the model stays small. ``novelty_cols`` are
+    the columns the gate measures (default: ``novelty_columns()``, or every
+    column of a column subset); the ablation passes the subset's own.
+    The novelty margin 1.5 was chosen on the committed takes' trade-off between
+    unknown motions rejected and known windows accepted (docs/EVALUATION.md §6).
     """
     from sklearn.preprocessing import StandardScaler
     from sklearn.svm import SVC
@@ -555,7 +559,10 @@ def train(features: np.ndarray, labels: Sequence[str], *, config: WindowConfig =
     svc = SVC(kernel="rbf", C=C, gamma=gamma, decision_function_shape="ovo").fit(x, labels)
     y = np.searchsorted(classes, labels)
     # A column subset (the ablation) measures novelty on all of its columns.
-    cols = novelty_columns() if x.shape[1] == len(feature_names()) else np.arange(x.shape[1])
+    if novelty_cols is not None:
+        cols = np.asarray(novelty_cols, dtype=np.intp)
+    else:
+        cols = novelty_columns() if x.shape[1] == len(feature_names()) else np.arange(x.shape[1])
     xn = x[:, cols]
     radius = np.empty(len(classes))
     for k in range(len(classes)):
@@ -567,9 +574,12 @@ def train(features: np.ndarray, labels: Sequence[str], *, config: WindowConfig =
         np.fill_diagonal(d, np.inf)
         radius[k] = np.quantile(d.min(1), novelty_quantile) * novelty_margin
     energy = features[:, -1]
+    dual, intercept = svc.dual_coef_.copy(), svc.intercept_.copy()
+    if len(classes) == 2:  # scikit-learn gives two classes the opposite sign (positive = the second class)
+        dual, intercept = -dual, -intercept
     return ActionModel(classes=classes, mean=scaler.mean_.copy(), scale=scale,
-                       support_vectors=svc.support_vectors_.copy(), dual_coef=svc.dual_coef_.copy(),
-                       intercept=svc.intercept_.copy(), n_support=svc.n_support_.astype(int),
+                       support_vectors=svc.support_vectors_.copy(), dual_coef=dual,
+                       intercept=intercept, n_support=svc.n_support_.astype(int),
                        gamma=float(svc._gamma), train_features=xn[refs], train_labels=y[refs], novelty_radius=radius,
                        novelty_columns=cols,
                        config=config, min_vote_share=min_vote_share,

@@ -54,6 +54,21 @@ def test_numpy_svm_matches_scikit_learn(rng):
     assert labels == list(svc.predict(probe))
 
 
+def test_two_class_model_predicts_as_scikit_learn(rng):
+    """Two classes: scikit-learn flips the sign of the one decision; the numpy model must not."""
+    from sklearn.svm import SVC
+
+    x = rng.normal(size=(60, 4))
+    y = np.array(["a", "b"])[rng.integers(0, 2, 60)]
+    x[y == "b"] += 2.0
+    m = actions.train(x, y, gamma_factor=1.0)
+    svc = SVC(kernel="rbf", C=10.0, gamma=m.gamma, decision_function_shape="ovo").fit((x - m.mean) / m.scale, y)
+    probe = rng.normal(size=(30, 4)) * 2.0 + 1.0
+    labels, _, _ = m.predict(probe, reject=False)
+    assert labels == list(svc.predict((probe - m.mean) / m.scale))
+    assert set(labels) == {"a", "b"}
+
+
 def test_features_ignore_position_facing_and_size(dataset):
     t, p, _s = world_arrays(_cmu_take(), 0)
     sel = slice(300, 346)  # 1.5 s of jumping jacks at 30 fps
@@ -280,3 +295,39 @@ def test_msr_eval_section_skips_with_a_note_without_shared(tmp_path):
     (tmp_path / "repo" / "samples").mkdir(parents=True)
     res = SECTIONS["classifier_msr"].run(EvalContext(samples=tmp_path / "repo" / "samples", out=tmp_path))
     assert res.skipped and "msr_action3d" in res.skipped and "not present" in res.skipped
+
+
+def test_angle_covariance_columns_are_named_in_order():
+    """``cov.A.A`` is the variance of angle signal A over the window (names and values in the same order)."""
+    t, p, _s = world_arrays(_cmu_take(), 0)
+    sel = slice(960, 1006)
+    f = actions.window_features(t[sel], p[sel])
+    names = actions.feature_names()
+    assert len(f) == len(names) and names[-1] == "motion_energy"
+    samples = actions.WindowConfig.samples
+    for a in ("trunk_lean", "Right.knee", "Left.hand_z"):
+        std = f[names.index(f"{a}.std")]
+        assert f[names.index(f"cov.{a}.{a}")] == pytest.approx(std ** 2 * samples / (samples - 1), rel=1e-9)
+    knee = f[names.index("cov.Left.knee.Right.knee")]  # a squat bends both knees together
+    assert knee > 0.5 * np.sqrt(f[names.index("cov.Left.knee.Left.knee")] * f[names.index("cov.Right.knee.Right.knee")])
+
+
+def test_whole_stretch_is_one_window_per_entry_and_the_model_remembers_it(tmp_path):
+    from kinect_retarget.cli import main
+
+    entries = [e for e in read_manifest(MANIFEST) if e.label in ("squat", "kick")]
+    ds = build_dataset(entries, whole=True, augment=1)
+    assert sorted(ds.entries[~ds.augmented].tolist()) == sorted(e.index for e in entries)
+    assert ds.augmented.sum() == len(entries)
+    small = [{k: v for k, v in (("file", str(e.file.resolve())), ("label", e.label), ("start", e.start),
+                                ("end", e.end), ("simulate", e.simulate)) if v is not None} for e in entries]
+    man = tmp_path / "m.json"
+    man.write_text(json.dumps(small))
+    model = tmp_path / "model.npz"
+    assert main(["classify", "train", "--data", str(man), "--out", str(model), "--whole"]) == 0
+    assert actions.ActionModel.load(model).meta["whole"] is True
+    out = tmp_path / "eval.json"
+    assert main(["classify", "eval", "--model", str(model), "--data", str(man), "--per", "entry",
+                 "--json", str(out)]) == 0
+    rep = json.loads(out.read_text())
+    assert rep["windows"] == len(entries) and rep["accuracy"] > 0.8

@@ -277,7 +277,7 @@ def test_msr_manifest_cross_subject_cli(tmp_path):
     """`classify cv --by subject --folds 5` on the MSR manifest; odd subjects train, even subjects are labelled."""
     out = tmp_path / "cv.json"
     r = subprocess.run([sys.executable, "-m", "kinect_retarget", "classify", "cv", "--data", str(MSR_MANIFEST),
-                        "--by", "subject", "--folds", "5", "--per", "entry", "--window", "4", "--json", str(out)],
+                        "--by", "subject", "--folds", "5", "--per", "entry", "--whole", "--json", str(out)],
                        cwd=REPO, capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stderr
     rep = json.loads(out.read_text())

@@ -16,6 +16,7 @@ from kinect_retarget.blender.capture import session as live  # noqa: E402
 from kinect_retarget.blender.coach.trainer import trainer_exercises  # noqa: E402
 from kinect_retarget.blender.ui import selftest  # noqa: E402
 from kinect_retarget.coach_report import bundled_references  # noqa: E402
+from kinect_retarget.core.actions import ActionModel, feature_names  # noqa: E402
 from kinect_retarget.errors import ConfigError  # noqa: E402
 
 
@@ -65,8 +66,10 @@ def test_retraining_uses_the_bundled_samples(tmp_path):
     features, labels = teach.bundled_samples()
     bundled = set(actions_model.bundled_labels())
     assert set(labels.tolist()) == bundled and len(features) > 100
+    assert features.shape[1] == len(feature_names())  # made by this version's features (tools/make_bundled_data.py)
     model = teach.train_model(None, tmp_path / "m.npz", include_bundled=True)
     assert set(map(str, model.classes)) == bundled
+    assert set(map(str, ActionModel.load(tmp_path / "m.npz").classes)) == bundled
     with pytest.raises(Exception, match="nothing to train on"):
         teach.train_model(None, tmp_path / "n.npz", include_bundled=False)
 

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ...core.actions import ActionModel, WindowConfig, train
+from ...core.actions import ActionModel, WindowConfig, feature_names, train
 from ...errors import ConfigError, ModelError
 from ...io.manifest import build_dataset, read_manifest
 from .model import BUNDLED_SAMPLES
@@ -67,7 +67,11 @@ def bundled_samples(config: WindowConfig = WindowConfig()) -> tuple[np.ndarray, 
         if made_for != [f"{k}={v}" for k, v in asdict(config).items()]:
             raise ConfigError(f"the bundled action samples were made for windows {', '.join(made_for)}; "
                               "retrain without them for other windows")
-        return z["features"].astype(np.float64), z["labels"].astype(str)
+        features = z["features"].astype(np.float64)
+        if features.ndim != 2 or features.shape[1] != len(feature_names()):
+            raise ConfigError(f"the bundled action samples have {features.shape[-1]} features, this version "
+                              f"computes {len(feature_names())}; reinstall the extension or retrain without them")
+        return features, z["labels"].astype(str)
 
 
 def train_model(manifest: Path | None, out: Path, *, include_bundled: bool = True,

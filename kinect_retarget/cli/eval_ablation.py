@@ -211,14 +211,32 @@ def section_actions(ctx: EvalContext) -> SectionResult:
                  f"({unknown['share'] * 100:.1f} %) rejected, five models each trained without three of the "
                  f"{len(set(ds.labels))} actions and shown those")
     rep["unknown"] = unknown
+    lines += ["", "trade-off of the novelty margin (the bundled model uses 1.5):",
+              "| novelty margin | unknown windows rejected | held-out windows correct | accepted windows correct |",
+              "|---|---|---|---|"]
+    curve = []
+    for margin in NOVELTY_CURVE:
+        r = rep if margin == 1.5 else cross_validate(ds, by="group", folds=2, novelty_margin=margin)
+        u = unknown if margin == 1.5 else unknown_rejection(ds, novelty_margin=margin)
+        acc = r["accepted_accuracy"]
+        curve.append({"margin": margin, "unknown_rejected": u["share"], "accuracy": r["accuracy"],
+                      "accepted_accuracy": acc})
+        lines.append(f"| {margin:g} | {u['share'] * 100:.1f} % | {r['accuracy'] * 100:.1f} % | "
+                     + (f"{acc * 100:.1f} % |" if acc is not None else "– |"))
+    rep["novelty_curve"] = curve
     return SectionResult("\n".join(lines), rep)
+
+
+NOVELTY_CURVE = (1.0, 1.25, 1.5, 1.75, 2.0, 2.5)
+"""Novelty margins the ``actions`` section measures (unknown motions rejected against known windows kept)."""
 
 
 def unknown_rejection(ds, **train_kwargs) -> dict:
     """Share of windows of actions a model was not trained on that it rejects.
 
     The actions (sorted by name) are dealt into five sets of three
-    (``labels[k::5]``); each model trains without one set and is shown its windows.
+    (``labels[k::5]``); each model trains on every window of the other actions
+    and is shown every window of its three (docs/EVALUATION.md §6).
     """
     from ..core import actions
 
@@ -240,36 +258,55 @@ def unknown_rejection(ds, **train_kwargs) -> dict:
 MSR_FOLDER = "msr_action3d"
 MSR_MANIFEST = "actions/msr_action3d.json"
 MSR_TRAIN, MSR_TEST = ("s01", "s03", "s05", "s07", "s09"), ("s02", "s04", "s06", "s08", "s10")
-MSR_SETTINGS = {"window": 4.0, "augment": 4, "C": 10.0, "gamma_factor": 0.1, "novelty_margin": 3.0}
-"""Window, augmentation, SVM and rejection settings for MSR Action3D, chosen by 5-fold cross-validation over
-the odd (training) subjects only (window 2.5/3/4 s, C 10/30, gamma factor 0.1/0.3, novelty margin 2/3/4, vote
-share 0.4/0.5/0.6); the even subjects never took part in the choice."""
+MSR_SETTINGS = {"window": 4.0, "augment": 4, "C": 30.0, "gamma_factor": 0.03, "novelty_margin": 3.0, "whole": True}
+"""Settings for MSR Action3D, chosen by 5-fold cross-validation over the odd (training) subjects only; the even
+subjects never took part in the choice. Window 2.5/3/4/6 s or the whole file, augmentation x4/x8, C 3/10/30,
+gamma factor 0.03/0.1/0.3, novelty margin 2/3/4, vote share 0.4/0.5/0.6 (docs/EVALUATION.md §6)."""
+MSR_PREVIOUS = {"C": 10.0, "gamma_factor": 0.1, "novelty_margin": 3.0}
+"""The SVM settings the same cross-validation chose before the angle covariance and whole-file windows."""
 
 
 def _msr_rows():
-    """(name, window s, augment copies, mirror, feature groups, feature options, svm kwargs) of the ablation."""
+    """(name, window s, augment copies, mirror, whole, feature groups, feature options, svm kwargs) of the ablation."""
     from ..core import actions
 
     every = actions.FEATURE_GROUPS
+    v2 = tuple(g for g in every if g != "angle_cov")
     old = ("stats", "descriptors")
-    s = MSR_SETTINGS
-    width = {"C": s["C"], "gamma_factor": s["gamma_factor"]}
-    tuned = {**width, "novelty_margin": s["novelty_margin"]}
-    plain = {"gamma_factor": 1.0}
+    s, prev = MSR_SETTINGS, MSR_PREVIOUS
+    width = {"C": prev["C"], "gamma_factor": prev["gamma_factor"], "novelty_margin": 2.0}  # 2: the default then
+    tuned = {"C": s["C"], "gamma_factor": s["gamma_factor"], "novelty_margin": s["novelty_margin"]}
+    plain = {"gamma_factor": 1.0, "novelty_margin": 2.0}
+    w, a = s["window"], s["augment"]
     return (
-        ("features before this change (statistics + descriptors), 1.5 s", 1.5, 0, False, old, {}, plain),
-        ("+ thirds and joint angles", 1.5, 0, False, every, {}, plain),
-        ("+ RBF width tuned by CV on odd subjects", 1.5, 0, False, every, {}, width),
-        (f"+ window {s['window']:g} s (whole action)", s["window"], 0, False, every, {}, width),
-        (f"+ time warp / trim / turn / size augmentation x{s['augment']}", s["window"], s["augment"], False,
-         every, {}, width),
-        (f"+ novelty margin {s['novelty_margin']:g} (final)", s["window"], s["augment"], False, every, {}, tuned),
-        ("final without size normalisation", s["window"], s["augment"], False, every, {"normalise_size": False},
-         tuned),
-        ("final without facing normalisation", s["window"], s["augment"], False, every,
-         {"normalise_facing": False}, tuned),
-        ("final + mirrored copies (left-handed performers)", s["window"], s["augment"], True, every, {}, tuned),
+        ("features of issue 9 (statistics + descriptors), 1.5 s", 1.5, 0, False, False, old, {}, plain),
+        ("+ thirds and joint angles", 1.5, 0, False, False, v2, {}, plain),
+        (f"+ RBF width tuned by CV on odd subjects (C {prev['C']:g}, gamma factor {prev['gamma_factor']:g})",
+         1.5, 0, False, False, v2, {}, width),
+        (f"+ window {w:g} s (whole action)", w, 0, False, False, v2, {}, width),
+        (f"+ time warp / trim / turn / size augmentation x{a}", w, a, False, False, v2, {}, width),
+        (f"+ novelty margin {prev['novelty_margin']:g} (the previous model)", w, a, False, False, v2, {}, prev),
+        ("+ angle covariance", w, a, False, False, every, {}, prev),
+        ("+ the whole file as one window", w, a, False, True, every, {}, prev),
+        (f"+ C {s['C']:g}, gamma factor {s['gamma_factor']:g} re-tuned by CV on odd subjects (final)",
+         w, a, False, True, every, {}, tuned),
+        ("final without size normalisation", w, a, False, True, every, {"normalise_size": False}, tuned),
+        ("final without facing normalisation", w, a, False, True, every, {"normalise_facing": False}, tuned),
+        ("final + mirrored copies (left-handed performers)", w, a, True, True, every, {}, tuned),
     )
+
+
+def _group_columns(groups) -> np.ndarray:
+    from ..core import actions
+
+    return np.array([i for i, n in enumerate(actions.feature_names()) if actions.feature_group(n) in groups])
+
+
+def _novelty_within(cols: np.ndarray) -> np.ndarray:
+    """Positions, within the column subset ``cols``, of the columns the full model's novelty gate measures."""
+    from ..core import actions
+
+    return np.flatnonzero(np.isin(cols, actions.novelty_columns()))
 
 
 def msr_split_accuracy(ds, train_subjects, test_subjects, groups=None, **train_kwargs):
@@ -279,8 +316,8 @@ def msr_split_accuracy(ds, train_subjects, test_subjects, groups=None, **train_k
 
     cols = None
     if groups is not None:
-        names = actions.feature_names()
-        cols = np.array([i for i, n in enumerate(names) if actions.feature_group(n) in groups])
+        cols = _group_columns(groups)
+        train_kwargs.setdefault("novelty_cols", _novelty_within(cols))
     train_part = ds.subset(np.isin(ds.subjects, train_subjects))
     test_part = ds.subset(np.isin(ds.subjects, test_subjects) & ~ds.augmented)
     if cols is not None and len(cols) < ds.features.shape[1]:
@@ -308,19 +345,21 @@ def section_classifier_msr(ctx: EvalContext) -> SectionResult:
     rows = []
     cache: dict = {}
     final_rep = final_ds = None
-    for name, window, aug, mirror, groups, opts, svm in _msr_rows():
-        key = (window, aug, mirror, tuple(sorted(opts.items())))
+    for name, window, aug, mirror, whole, groups, opts, svm in _msr_rows():
+        key = (window, aug, mirror, whole, tuple(sorted(opts.items())))
         if key not in cache:
             cache[key] = build_dataset(entries, actions.WindowConfig(length=window), augment=aug, mirror=mirror,
-                                       feature_options=opts)
+                                       feature_options=opts, whole=whole)
         ds = cache[key]
         rep, _model = msr_split_accuracy(ds, MSR_TRAIN, MSR_TEST, groups=groups, **svm)
         odd = ds.subset(np.isin(ds.subjects, MSR_TRAIN))
+        extra = {}
         if groups != actions.FEATURE_GROUPS:
-            names = actions.feature_names()
-            odd.features = odd.features[:, [i for i, n in enumerate(names) if actions.feature_group(n) in groups]]
+            cols = _group_columns(groups)
+            odd.features = odd.features[:, cols]
+            extra["novelty_cols"] = _novelty_within(cols)
         cv_odd = cross_validate(odd, by="subject", folds=5, config=actions.WindowConfig(length=window),
-                                per="entry", **svm)
+                                per="entry", **svm, **extra)
         rows.append({"change": name, "accuracy": rep["accuracy"], "rejected": rep["rejected"], "files": rep["windows"],
                      "cv_odd": cv_odd["accuracy"]})
         lines.append(f"| {name} | {rep['accuracy'] * 100:.1f} % of {rep['windows']} | {rep['rejected']} | "
@@ -331,7 +370,7 @@ def section_classifier_msr(ctx: EvalContext) -> SectionResult:
     config = actions.WindowConfig(length=s["window"])
     cv = cross_validate(final_ds, by="subject", folds=5, config=config, per="entry", C=s["C"],
                         gamma_factor=s["gamma_factor"], novelty_margin=s["novelty_margin"])
-    out = [f"odd subjects train, even test (final settings: {s['window']:g} s window, x{s['augment']} augmentation, "
+    out = [f"odd subjects train, even test (final settings: the whole file as one window, x{s['augment']} augmentation, "
            f"C {s['C']:g}, gamma factor {s['gamma_factor']:g}, novelty margin {s['novelty_margin']:g}): "
            f"{final_rep['accuracy'] * 100:.1f} % of "
            f"{final_rep['windows']} files ({final_rep['rejected']} rejected); plain SVM baseline 81.1 %",

@@ -77,6 +77,8 @@ SEGMENTS = (
     ("SpineBase", "HipRight"), ("HipRight", "KneeRight"), ("KneeRight", "AnkleRight"), ("AnkleRight", "FootRight"),
 )
 _SEG = np.array([[J[a], J[b]] for a, b in SEGMENTS])
+_THIGHS = [SEGMENTS.index(s) for s in (("HipLeft", "KneeLeft"), ("HipRight", "KneeRight"))]
+_SHINS = [SEGMENTS.index(s) for s in (("KneeLeft", "AnkleLeft"), ("KneeRight", "AnkleRight"))]
 LEG_SEGMENT_RANGE_M = {("HipLeft", "KneeLeft"): (0.15, 0.7), ("KneeLeft", "AnkleLeft"): (0.15, 0.7),
                        ("HipRight", "KneeRight"): (0.15, 0.7), ("KneeRight", "AnkleRight"): (0.15, 0.7)}
 """Thigh and shin lengths outside these are not a person's, whatever the first frames say."""
@@ -207,6 +209,7 @@ class PlausibilityGate:
         self._last_t = np.full(NUM_JOINTS, np.nan)
         self._samples: list[np.ndarray] = []
         self.reference: np.ndarray | None = None  # per SEGMENTS, metres (NaN: unknown)
+        self._legs_of: tuple[np.ndarray | None, tuple[float, float] | None] = (None, None)  # leg_lengths' last answer
         self.counts = {r: 0 for r in RULES}
         self.rejected = 0
         self.last_rejection: str | None = None
@@ -298,15 +301,16 @@ class PlausibilityGate:
     @property
     def leg_lengths(self) -> tuple[float, float] | None:
         """The performer's measured (thigh, shin) lengths, mean of both sides (None until measured)."""
-        if self.reference is None:
-            return None
-        idx = [SEGMENTS.index(s) for s in (("HipLeft", "KneeLeft"), ("HipRight", "KneeRight"))]
-        jdx = [SEGMENTS.index(s) for s in (("KneeLeft", "AnkleLeft"), ("KneeRight", "AnkleRight"))]
         ref = self.reference
-        if not (np.isfinite(ref[idx]).any() and np.isfinite(ref[jdx]).any()):
+        if ref is None:
             return None
-        thigh, shin = np.nanmean(ref[idx]), np.nanmean(ref[jdx])
-        return float(thigh), float(shin)
+        if self._legs_of[0] is ref:  # asked several times a frame; the reference changes far less often
+            return self._legs_of[1]
+        legs = None
+        if np.isfinite(ref[_THIGHS]).any() and np.isfinite(ref[_SHINS]).any():
+            legs = float(np.nanmean(ref[_THIGHS])), float(np.nanmean(ref[_SHINS]))
+        self._legs_of = (ref, legs)
+        return legs
 
     # ------------------------------------------------------------ rules
 
@@ -410,9 +414,24 @@ class PlausibilityGate:
             rows = np.array(self._samples)
             enough = np.isfinite(rows).sum(0) >= MIN_REFERENCE_FRAMES
             with np.errstate(all="ignore"):
-                med = np.nanmedian(np.where(enough, rows, 0.0), axis=0) if enough.any() else None
+                med = nanmedian_columns(np.where(enough, rows, 0.0)) if enough.any() else None
             if med is not None:
                 self.reference = np.where(enough, med, np.nan)
+
+
+def nanmedian_columns(rows: np.ndarray) -> np.ndarray:
+    """``np.nanmedian(rows, axis=0)`` of a 2-D array, bit for bit, without its masked-array detour.
+
+    Each column's finite values sorted (NaN sorts last), the mean of its two middle ones (the
+    same one twice for an odd count); NaN for a column with none.
+    """
+    s = np.sort(rows, axis=0)
+    n = np.isfinite(rows).sum(axis=0)
+    cols = np.arange(rows.shape[1])
+    lo, hi = np.maximum(n - 1, 0) // 2, n // 2
+    with np.errstate(invalid="ignore"):
+        med = (s[lo, cols] + s[hi, cols]) / 2.0
+    return np.where(n > 0, med, np.nan)
 
 
 SWAP_MIN_M = 0.3

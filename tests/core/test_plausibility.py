@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -214,3 +216,16 @@ def test_a_take_with_a_flat_frame_bakes_and_holds(rig):
     res = PerformerPipeline(rig).run(np.arange(20) / 30, bodies)
     assert np.isfinite(res.root_location).all() and np.isfinite(res.quats).all()
     assert np.allclose(res.root_location[10], res.root_location[9])
+
+
+def test_the_reference_median_is_numpys_nanmedian_bit_for_bit():
+    rng = np.random.default_rng(7)
+    for _ in range(500):
+        rows = rng.random((int(rng.integers(1, 61)), 24)) * 0.6
+        rows[rng.random(rows.shape) < rng.random()] = np.nan
+        rows[:, int(rng.integers(24))] = 0.0  # a column the gate zeroes (too few samples)
+        rows[:, int(rng.integers(24))] = np.nan  # a column never measured
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # "All-NaN slice"
+            expected = np.nanmedian(rows, axis=0)
+        assert np.array_equal(G.nanmedian_columns(rows), expected, equal_nan=True)

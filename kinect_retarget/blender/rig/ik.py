@@ -774,7 +774,7 @@ def run_take(ik: IKRig, writer, result, *, hands=None, clamp: bool = True, progr
                         dtype=bool).reshape(len(targets), 2)
     fingers = _FingerTrack(ik, curls)
     order = np.array([ik.rest.bone_names.index(pb.name) for pb in ik.obj.pose.bones])
-    with _meshes_off(ik.obj), _EvaluationCopies(ik, writer, min(batch, len(targets))) as copies:
+    with meshes_off(ik.obj), _EvaluationCopies(ik, writer, min(batch, len(targets))) as copies:
         placements = _Placements(ik, targets, bases, lifts, copies.effectors)
         written, matrices = _evaluate_in_batches(copies, quats, roots, placements, fingers, progress)
         evaluated = order[copies.bones]
@@ -836,7 +836,7 @@ def run_take_frames(ik: IKRig, writer, result, *, hands=None, clamp: bool = True
     pose_all = np.empty((F, len(order), 4, 4))
     contacts = np.zeros((F, 2), dtype=bool)
     ik.targets.reset()
-    with _meshes_off(obj):
+    with meshes_off(obj):
         for f in range(F):
             # The targets come from numpy FK (``bases``), not from the Blender pose: compute them first,
             # then write the pose once, with the root where the planted feet want it.
@@ -1140,11 +1140,14 @@ class _EvaluationCopies:
 
     def remove(self) -> None:
         """Delete every copy, empty and the collection (safe to call twice)."""
-        for ob in reversed(self._created):
+        alive = []
+        for ob in self._created:
             try:
-                bpy.data.objects.remove(ob, do_unlink=True)
+                ob.name  # noqa: B018 - raises ReferenceError for an object already gone
+                alive.append(ob)
             except ReferenceError:
                 pass
+        bpy.data.batch_remove(alive)  # one relations update for all of them, not one per object
         self._created.clear()
         for data in self._data:
             try:
@@ -1182,16 +1185,16 @@ def _leave_like_frames(ik: IKRig, writer, quats: np.ndarray, roots, targets: lis
     bpy.context.view_layer.update()
 
 
-class _meshes_off:
-    """Context manager: the armature's deformed meshes are not evaluated while a take is baked.
+class meshes_off:
+    """Context manager: the meshes the armatures ``objs`` deform are not evaluated while a take is baked.
 
     Their Armature modifiers are switched off in the viewport (the pose does not
     depend on them) and switched back afterwards, even on error.
     """
 
-    def __init__(self, obj):
+    def __init__(self, *objs):
         self.mods = [m for o in bpy.data.objects if o.type == "MESH" for m in o.modifiers
-                     if m.type == "ARMATURE" and m.object == obj and m.show_viewport]
+                     if m.type == "ARMATURE" and m.object in objs and m.show_viewport]
 
     def __enter__(self):
         for m in self.mods:
@@ -1204,4 +1207,4 @@ class _meshes_off:
 
 
 __all__ = ["IKRig", "remove_ik", "has_ik", "run_take", "run_take_frames", "take_inputs", "local_from_pose",
-           "constrained_bones", "BATCH_FRAMES", "finger_bones", "CHAINS"]
+           "constrained_bones", "BATCH_FRAMES", "finger_bones", "CHAINS", "meshes_off"]

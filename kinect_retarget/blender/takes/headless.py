@@ -324,13 +324,14 @@ def _write_dump(path, times, frames, rigs, results: list[TakeResult]) -> None:
     B = len(names)
     heads = np.full((P, F, B, 3), np.nan)
     tails = np.full((P, F, B, 3), np.nan)
-    for f in range(F):
-        whole = int(np.floor(frames[f]))
-        scene.frame_set(whole, subframe=float(frames[f] - whole))
-        depsgraph = bpy.context.evaluated_depsgraph_get()
-        for k, r in enumerate(rigs):
-            h, t, _ = evaluated_heads_tails(r, depsgraph)
-            heads[k, f], tails[k, f] = h, t
+    with IK.meshes_off(*rigs):  # the bones do not depend on the skin: no mesh is deformed per frame
+        for f in range(F):
+            whole = int(np.floor(frames[f]))
+            scene.frame_set(whole, subframe=float(frames[f] - whole))
+            depsgraph = bpy.context.evaluated_depsgraph_get()
+            for k, r in enumerate(rigs):
+                h, t, _ = evaluated_heads_tails(r, depsgraph)
+                heads[k, f], tails[k, f] = h, t
     present = np.stack([(res.input_states > 0).any(axis=-1) for res in results])  # (P, F)
     heads[~present] = np.nan
     tails[~present] = np.nan

@@ -207,6 +207,17 @@ def table_rows(f: dict, fmt) -> list[tuple[str, str, str, str]]:
          s("batch_take_s_75_steady"), "—"),
         ("  persistent, `--no-ik` (FK keys only): wall / CPU seconds per take", "batch_take_s_75_fk / batch_take_cpu_s_75_fk",
          f"{s('batch_take_s_75_fk')} / {s('batch_take_cpu_s_75_fk')}", "—"),
+        (f"  where a persistent worker's CPU seconds go, per {fmt(f.get('batch_profile_frames'))}-frame take "
+         f"({fmt(f.get('batch_profile_takes'))} takes): read take / reopen rig / bind preset / pipeline (of which "
+         "plausibility gate, turning filter) / IK (of which depsgraph solve) / keys / dump / rest (saving the "
+         "`.blend`) = total",
+         "batch_profile_cpu_s_*",
+         " / ".join(fmt(f.get(f"batch_profile_cpu_s_{k}"), "", 3) for k in ("read", "reload", "bind"))
+         + f" / {fmt(f.get('batch_profile_cpu_s_pipeline'), '', 3)} ({fmt(f.get('batch_profile_cpu_s_gate'), '', 3)}, "
+         f"{fmt(f.get('batch_profile_cpu_s_turning'), '', 3)}) / {fmt(f.get('batch_profile_cpu_s_ik'), '', 3)} "
+         f"({fmt(f.get('batch_profile_cpu_s_ik_eval'), '', 3)}) / "
+         + " / ".join(fmt(f.get(f"batch_profile_cpu_s_{k}"), "", 3) for k in ("keys", "dump", "rest"))
+         + f" = {fmt(f.get('batch_profile_cpu_s_total'), ' s', 3)}", "—"),
         (f"  1-frame takes: persistent ({fmt(f.get('batch_takes_1'))}) / process per take "
          f"({fmt(f.get('batch_takes_1_process'))})", "batch_take_s_1 / _process",
          f"{s('batch_take_s_1')} / {s('batch_take_s_1_process')}", "—"),
@@ -250,7 +261,12 @@ def method_note(f: dict, fmt) -> str:
         "dump and `.blend` written for every take. Per-take cost is a run's wall seconds ÷ its takes, worker "
         "start-up included. Persistent workers (`kinect_retarget.batch_worker`) start Blender and load the rig "
         "once and reopen the pristine rig between takes; one process per take is `--process-per-take` (a fresh "
-        "`bake` process each, what batches did before). The 1-frame persistent figure is the long run "
+        "`bake` process each, what batches did before). The profile row is `bench/batch_profile.py` (the "
+        "`batch_profile` part): one worker in a bpy process bakes "
+        f"{fmt(f.get('batch_profile_takes'))} such takes after a first, uncounted one, and each stage's CPU seconds "
+        "(`time.process_time`, Blender's threads included) are summed by wrapping the functions doing it; "
+        "pipeline, IK and dump are the bake's own work, which no worker design removes. "
+        "The 1-frame persistent figure is the long run "
         f"({fmt(f.get('batch_takes_1'))} takes on one worker, never recycled) whose resident memory after the first "
         "and the last take is the memory row. `--jobs 2` ÷ `--jobs 1` is wall time; beside it the Blenders' CPU "
         "seconds ÷ wall seconds: on 2 cores whatever one worker already keeps above 1 core busy (Blender's own "

@@ -2,7 +2,7 @@
 
 Run one part per process so scenes and memory never leak between parts::
 
-    python -m bench.blender_bench live|latency|bake --json OUT.json [--quick]
+    python -m bench.blender_bench live|latency|bake|batch_profile --json OUT.json [--quick]
 
 Every part opens the bundled test character (``test_blend/mixamo.blend``:
 the Mixamo Y Bot skeleton, 65 bones) fresh and writes a JSON object of
@@ -35,6 +35,7 @@ from kinect_retarget.core.pipeline import PerformerPipeline, PipelineSettings, p
 from kinect_retarget.core.retarget import bind_preset
 from kinect_retarget.errors import RigError
 from kinect_retarget.reader.client import ReaderClient
+from .batch_profile import batch_profile
 from .synthetic import synthetic_bodies
 from .takes import BENCH_RIG, synthetic_take
 
@@ -548,7 +549,11 @@ def part_bake(quick: bool) -> dict:
     return bake_comparison(60 if quick else 10_000)
 
 
-PARTS = {"live": part_live, "latency": part_latency, "bake": part_bake}
+def part_batch_profile(quick: bool) -> dict:
+    return batch_profile(1 if quick else 10)
+
+
+PARTS = {"live": part_live, "latency": part_latency, "bake": part_bake, "batch_profile": part_batch_profile}
 
 
 def main(argv: list[str] | None = None) -> int:

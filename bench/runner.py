@@ -114,7 +114,7 @@ def run_all(out: str | os.PathLike, table: str | os.PathLike | None = None, *, q
         step("receive latency", lambda: receive_latency(
             synthetic_take(tmp / "recv.krec", 1, int(sizes.recv_seconds * 30))))
         step("osc latency", lambda: osc_frame_latency(30 if quick else 90))
-        for part in ("live", "latency", "bake"):
+        for part in ("live", "latency", "bake", "batch_profile"):
             step(part, lambda part=part: run_blender_part(part, quick, tmp))
         step("batch", lambda: batch_speedup(sizes.batch_takes, check_alone=sizes.batch_check_alone))
     figures.update(_live_budget(figures))

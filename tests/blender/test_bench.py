@@ -43,6 +43,10 @@ def test_every_key_present_and_finite(quick_bench):
     assert figures["latency6_ms_p95"] >= figures["latency6_ms_p50"]
     assert figures["ik_cost_ratio_1"] == pytest.approx(figures["blender_fps_1"] / figures["blender_fps_1_ik"])
     assert figures["quick"] is True
+    # the batch worker's profile: the stages a take runs through add up to no more than the take
+    top = sum(figures[f"batch_profile_cpu_s_{k}"] for k in ("read", "reload", "bind", "pipeline", "ik", "keys", "dump"))
+    assert figures["batch_profile_cpu_s_pipeline"] > 0 and figures["batch_profile_cpu_s_ik"] > 0
+    assert top <= figures["batch_profile_cpu_s_total"] + 1e-9 and figures["batch_profile_frames"] == 75
 
 
 def test_bakes_agree_and_batch_outputs_identical(quick_bench):

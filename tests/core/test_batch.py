@@ -44,20 +44,13 @@ def _options(**kw) -> BakeOptions:
     return BakeOptions(rig=str(RIG), **kw)
 
 
-def _bake_alone(take: Path, out: Path) -> Path:
-    proc = subprocess.run([sys.executable, "-m", "kinect_retarget", "bake", str(take), "--rig", str(RIG),
-                           "--out", str(out / "alone.blend"), "--dump", str(out / "alone.npz")],
-                          cwd=REPO, capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 0, proc.stderr
-    return out / "alone.npz"
-
-
 def test_pool_bakes_every_take_and_reports_the_broken_one(takes, tmp_path):
     import shutil
 
     takes = Path(shutil.copytree(takes, tmp_path / "takes"))  # this test edits a take: work on a copy
     out = tmp_path / "out"
-    results = run_batch(str(takes / "*.krec"), out, _options(), jobs=2, progress=False)
+    # FK keys only: this is about the pool; the outputs against single bakes, IK on, are the next tests'.
+    results = run_batch(str(takes / "*.krec"), out, _options(no_ik=True), jobs=2, progress=False)
     by_name = {r["name"]: r for r in results}
     assert {by_name[f"take{k}"]["status"] for k in range(4)} == {"ok"}
     assert by_name["broken"]["status"] == "failed" and "broken.krec" in by_name["broken"]["error"]
@@ -68,17 +61,13 @@ def test_pool_bakes_every_take_and_reports_the_broken_one(takes, tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["counts"] == {"ok": 4, "failed": 1}
     assert (out / "summary.csv").read_text().splitlines()[0] == "take,frames,seconds,status,error"
-    # The same outputs as the bake command run by itself.
-    alone = np.load(_bake_alone(takes / "take2.krec", tmp_path))
-    batched = np.load(out / "take2" / "take2.npz")
-    for key in ("heads", "tails", "yaw_deg", "input_joints", "input_states", "time"):
-        assert np.array_equal(alone[key], batched[key], equal_nan=True), key
     # Run again: nothing is baked twice; a changed take is.
-    again = run_batch(str(takes / "*.krec"), out, _options(), jobs=2, progress=False)
+    again = run_batch(str(takes / "*.krec"), out, _options(no_ik=True), jobs=2, progress=False)
     assert {r["name"]: r["status"] for r in again if r["name"] != "broken"} == {f"take{k}": "skipped" for k in range(4)}
     take0 = read_take(takes / "take0.krec")
     write_krec(takes / "take0.krec", Take(take0.header, take0.frames[:40]))
-    third = {r["name"]: r for r in run_batch(str(takes / "*.krec"), out, _options(), jobs=2, progress=False)}
+    third = {r["name"]: r for r in run_batch(str(takes / "*.krec"), out, _options(no_ik=True), jobs=2,
+                                             progress=False)}
     assert third["take0"]["status"] == "ok" and third["take0"]["frames"] == 40
     assert third["take1"]["status"] == "skipped"
 
@@ -164,10 +153,18 @@ def test_persistent_worker_gives_the_outputs_of_single_bakes_in_any_order(mixed_
     forward.write_text("\n".join(str(mixed_takes / files[n]) for n in names))
     backward.write_text("\n".join(str(mixed_takes / files[n]) for n in reversed(names)))
     opts = _options(bvh=True)
+    alone_bakes = {}  # every take baked by a `bake` command of its own, running beside the batches
+    for n in names:
+        alone = tmp_path / "alone" / n
+        alone.mkdir(parents=True)
+        alone_bakes[n] = subprocess.Popen(
+            [sys.executable, "-m", "kinect_retarget", "bake", str(mixed_takes / files[n]), "--rig", str(RIG),
+             "--out", str(alone / f"{n}.blend"), "--dump", str(alone / f"{n}.npz"), "--bvh", str(alone / f"{n}.bvh")],
+            cwd=REPO, stdout=subprocess.DEVNULL, stderr=open(alone / "stderr.txt", "w"))
     runs = {}
-    for label, manifest, kw in (("forward", forward, {}), ("backward", backward, {}),
-                                ("process", forward, {"persistent": False})):
-        results = run_batch(str(manifest), tmp_path / label, opts, jobs=1, progress=False, root=mixed_takes, **kw)
+    for label, manifest, kw in (("forward", forward, {"jobs": 1}), ("backward", backward, {"jobs": 1}),
+                                ("process", forward, {"jobs": 2, "persistent": False})):
+        results = run_batch(str(manifest), tmp_path / label, opts, progress=False, root=mixed_takes, **kw)
         assert {r["status"] for r in results} == {"ok"}, results
         runs[label] = results
     # One loaded Blender baked every take of a persistent run, in the manifest's order.
@@ -176,12 +173,7 @@ def test_persistent_worker_gives_the_outputs_of_single_bakes_in_any_order(mixed_
     assert len({r["worker"] for r in runs["process"]}) == 4
     for n in names:
         alone = tmp_path / "alone" / n
-        alone.mkdir(parents=True)
-        proc = subprocess.run([sys.executable, "-m", "kinect_retarget", "bake", str(mixed_takes / files[n]),
-                               "--rig", str(RIG), "--out", str(alone / f"{n}.blend"), "--dump", str(alone / f"{n}.npz"),
-                               "--bvh", str(alone / f"{n}.bvh")], cwd=REPO, capture_output=True, text=True,
-                              timeout=600)
-        assert proc.returncode == 0, proc.stderr
+        assert alone_bakes[n].wait(timeout=600) == 0, (alone / "stderr.txt").read_text()
         bvhs = sorted(p.name for p in alone.glob("*.bvh"))
         assert len(bvhs) == (2 if n == "two_bodies" else 1)
         for label in runs:

@@ -67,6 +67,13 @@ def venv(tmp_path_factory) -> Path:
     where = subprocess.run([str(python), "-c", "import kinect_retarget; print(kinect_retarget.__file__)"],
                            capture_output=True, text=True, check=True, cwd=top, env=_clean_env()).stdout.strip()
     assert Path(where).is_relative_to(env_dir) and not Path(where).is_relative_to(REPO)
+    # The guide's worker line is `pip install "…/kinect_retarget[blender,dask]"`: the installed package offers
+    # those extras (installed here with --no-deps: this machine has no index; the venv sees bpy and Dask).
+    extras = subprocess.run([str(python), "-c", "import importlib.metadata as m; "
+                             "print(chr(10).join(m.requires('kinect-retarget') or []))"],
+                            capture_output=True, text=True, check=True, cwd=top, env=_clean_env()).stdout
+    assert any(r.startswith("bpy") and 'extra == "blender"' in r for r in extras.splitlines()), extras
+    assert any(r.startswith("distributed") and 'extra == "dask"' in r for r in extras.splitlines()), extras
     return env_dir
 
 
@@ -107,7 +114,7 @@ def test_a_plain_scheduler_and_two_installed_workers_run_the_batch(venv, takes, 
             except OSError:
                 assert time.monotonic() < deadline and procs[0].poll() is None, "the scheduler did not start"
                 time.sleep(0.5)
-        for k in range(2):
+        for k in range(2):  # `dask worker ADDRESS --nthreads 1` of the workers' venv (Dask is in the site it sees)
             procs.append(subprocess.Popen([str(venv / "bin" / "python"), "-m", "dask", "worker", address,
                                            "--nthreads", "1", "--no-dashboard", "--name", f"w{k}"],
                                           cwd=outside, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))

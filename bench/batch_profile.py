@@ -74,11 +74,12 @@ class _Timers:
             setattr(owner, name, fn)
 
 
-def batch_profile(n_takes: int) -> dict:
-    """``batch_profile_cpu_s_<stage>`` per take (and ``_total``, ``_wall``) over ``n_takes`` counted takes."""
+def batch_profile(n_takes: int, seconds: float = 2.5) -> dict:
+    """``batch_profile_cpu_s_<stage>`` per take (and ``_total``, ``_wall``) over ``n_takes`` counted takes of
+    ``seconds`` each."""
     with tempfile.TemporaryDirectory(prefix="kr-bench-profile-") as tmp:
         tmp = Path(tmp)
-        takes = simulated_takes(tmp / "takes", n_takes + 1, seconds=2.5)
+        takes = simulated_takes(tmp / "takes", n_takes + 1, seconds=seconds)
         options = asdict(BakeOptions(rig=str(BENCH_RIG)))
         worker = batch_worker.Worker(str(BENCH_RIG))
         timers = _Timers()

@@ -550,7 +550,7 @@ def part_bake(quick: bool) -> dict:
 
 
 def part_batch_profile(quick: bool) -> dict:
-    return batch_profile(1 if quick else 10)
+    return batch_profile(1, seconds=0.5) if quick else batch_profile(10)
 
 
 PARTS = {"live": part_live, "latency": part_latency, "bake": part_bake, "batch_profile": part_batch_profile}

@@ -46,7 +46,7 @@ def test_every_key_present_and_finite(quick_bench):
     # the batch worker's profile: the stages a take runs through add up to no more than the take
     top = sum(figures[f"batch_profile_cpu_s_{k}"] for k in ("read", "reload", "bind", "pipeline", "ik", "keys", "dump"))
     assert figures["batch_profile_cpu_s_pipeline"] > 0 and figures["batch_profile_cpu_s_ik"] > 0
-    assert top <= figures["batch_profile_cpu_s_total"] + 1e-9 and figures["batch_profile_frames"] == 75
+    assert top <= figures["batch_profile_cpu_s_total"] + 1e-9 and figures["batch_profile_frames"] == 15
 
 
 def test_bakes_agree_and_batch_outputs_identical(quick_bench):

@@ -58,7 +58,7 @@ class BenchRig:
         return [self.obj] + [copy_rig(self.obj, f".{k:03d}") for k in range(1, n)]
 
     def writer(self, obj) -> PoseWriter:
-        return PoseWriter(obj, self.rig.rest.bone_names, driven=self.rig.mapped_names, root_bone=self.root_bone)
+        return PoseWriter(obj, self.rig.rest.bone_names, driven=self.rig.driven_names, root_bone=self.root_bone)
 
 
 def _peak_rss_mb() -> float:

@@ -95,7 +95,7 @@ def _run_configs(obj, rig, take, truth):
             IK.remove_ik(obj)
             ikr = IK.IKRig(obj, rig)
             ikr.setup()
-            writer = PoseWriter(obj, rig.rest.bone_names, driven=rig.mapped_names,
+            writer = PoseWriter(obj, rig.rest.bone_names, driven=rig.driven_names,
                                 root_bone=rig.bone_map.get(rig.preset.root_bone) if rig.preset.root_bone else None)
             local, root, contacts = IK.run_take(ikr, writer, res)
             IK.remove_ik(obj)

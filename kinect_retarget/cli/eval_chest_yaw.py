@@ -1,6 +1,12 @@
-"""``eval all --sections chest_yaw``: the chest-yaw estimator (core.chest_yaw) against truth, beside the raw line.
+"""``eval all --sections chest_yaw``: the chest yaw against truth — the estimator (core.chest_yaw) and the character.
 
-This scores the estimator itself, not the character (the character's spine is not driven by it yet).
+Two tables per source: the estimates themselves (raw shoulder line, turning filter chest, estimator),
+and the CHARACTER: the yaw of the line between the world heads of the two upper-arm bones of the
+Mixamo preset on YBot's measured rest skeleton (``test_blend/data/ybot_rest.json``, what ``bake --dump``
+evaluates in Blender), retargeted through ``core.pipeline`` as ``bake`` does (turning filter, one-euro
+smoothing) with ``torso_drive="pelvis"`` (before: the Kinect shoulders give the chest its twist) and
+``"chest"`` (the chest-yaw estimate places the shoulders; the spine chain shares the twist). On the
+simulator the character's pelvis (the line between the thigh bones' heads) is scored too.
 
 * KERAAL C-0 CTK/ELK/RTK: the yaw of the Kinect shoulder line (raw), of the turning filter's chest
   and of the estimator against the line between the Vicon LeftShoulder and RightShoulder markers,
@@ -17,14 +23,34 @@ import numpy as np
 from ..core import simulator
 from ..core.chest_yaw import aligned_error, run_chest_yaw
 from ..core.coords import line_yaw_deg
+from ..core.pipeline import PerformerPipeline, PipelineSettings
+from ..core.retarget import forward_kinematics
 from ..core.evaluation import format_table, score_yaw
 from ..core.turning import SHOULDERS, TurningSettings
 from ..io import bvh
 from ..io.keraal import read_keraal_kinect, read_keraal_vicon
+from . import from_checkout
 from .eval import KERAAL_EXERCISES, EvalContext, SectionResult, _sampled, register_section, world_bodies
 
 SIM_CLIP = "bvh/131_03.bvh"
 ROWS = ("raw shoulder line", "turning filter chest", "chest-yaw estimator")
+CHARACTER_ROWS = {"character, pelvis drive (before)": "pelvis", "character, chest drive": "chest"}
+LINES = {"chest": ("LeftArm", "RightArm"), "pelvis": ("LeftUpLeg", "RightUpLeg")}
+
+
+def character_yaws(rig, t, p, s, swaps, drive: str) -> dict[str, np.ndarray]:
+    """The character's shoulder-line and hip-line yaw ``(F,)`` (world, degrees) for one take and torso drive."""
+    pipe = PerformerPipeline(rig, PipelineSettings(smoothing="one_euro", use_root=False, swaps_when_back_facing=swaps,
+                                                   torso_drive=drive))
+    res = pipe.run(t, p, s)
+    rest = rig.rest
+    om = rest.object_matrix
+    heads = forward_kinematics(rest, res.quats)[..., :3, 3] @ om[:3, :3].T + om[:3, 3]
+    out = {}
+    for region, (left, right) in LINES.items():
+        li, ri = (rest.bone_names.index(rig.bone_map.get(n, n)) for n in (left, right))
+        out[region] = line_yaw_deg(heads[:, li], heads[:, ri])
+    return out
 
 
 def _estimates(t, p, s, swaps):
@@ -43,6 +69,7 @@ def _format(title: str, rows: dict, columns) -> str:
 def section_chest_yaw(ctx: EvalContext) -> SectionResult:
 
     lines, data = [], {"keraal": {}, "sim": {}}
+    rig = from_checkout("bench.synthetic").default_benchmark_rig()
     folder = ctx.samples / "keraal"
     cols = [("median", "median°", ".1f"), ("p95", "p95°", ".1f"), ("lag_s", "lag s", "+.2f")]
     for e in KERAAL_EXERCISES:
@@ -53,20 +80,30 @@ def section_chest_yaw(ctx: EvalContext) -> SectionResult:
         vicon = read_keraal_vicon(vic)
         truth = vicon.line_yaw_deg("LeftShoulder", "RightShoulder")
         rows = {}
-        for row, est in _estimates(t, p, s, swaps).items():
+        ests = _estimates(t, p, s, swaps)
+        for row, drive in CHARACTER_ROWS.items():
+            ests[row] = character_yaws(rig, t, p, s, swaps, drive)["chest"]
+        for row, est in ests.items():
             r = aligned_error(t, est, vicon.time, truth)
             rows[row] = {k: r[k] for k in ("median", "p95", "lag_s", "offset_deg")}
         data["keraal"][e] = rows
         lines.append(_format(f"KERAAL {e} C-0: shoulder-line yaw vs Vicon shoulder markers", rows, cols))
     if (ctx.samples / SIM_CLIP).is_file():
-        takes = {row: [] for row in ROWS}
+        sim_rows = ROWS + tuple(CHARACTER_ROWS) + tuple(f"{r} — pelvis" for r in CHARACTER_ROWS)
+        takes = {row: [] for row in sim_rows}
         for cam in ctx.camera_yaws:
             for seed in ctx.seeds:
                 take, truth = bvh.simulate_bvh(ctx.samples / SIM_CLIP, camera_yaw_deg=cam, seed=seed, noise=ctx.noise)
                 t, p, s, swaps = world_bodies(take)
                 g = _sampled(truth["time"], truth["chest_yaw_deg"], t)
+                g_pelvis = _sampled(truth["time"], truth["yaw_deg"], t)
                 off = simulator.truth_yaw_offset(truth)
-                for row, est in _estimates(t, p, s, swaps).items():
+                ests = {row: (est, g) for row, est in _estimates(t, p, s, swaps).items()}
+                for row, drive in CHARACTER_ROWS.items():
+                    ch = character_yaws(rig, t, p, s, swaps, drive)
+                    ests[row] = (ch["chest"], g)
+                    ests[f"{row} — pelvis"] = (ch["pelvis"], g_pelvis)
+                for row, (est, g) in ests.items():
                     ok = np.isfinite(est) & np.isfinite(g)
                     r = score_yaw(t[ok], est[ok], g[ok], offset_deg=off)
                     takes[row].append({"camera_yaw_deg": cam, "seed": seed, "median": r["median"], "p95": r["p95"],

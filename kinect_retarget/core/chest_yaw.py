@@ -23,7 +23,8 @@ when it turns), so a still performer's chest does not drift and a turn is follow
 The frontal width is the turning filter's (``TurningFilter.frontal_widths()[0]``: calibrated, given
 in ``TurningSettings.frontal_widths``, or measured over recent near-frontal frames);
 :func:`run_chest_yaw` runs the filter for the relabel and the width and this estimator beside it.
-This module only estimates; it does not drive a character.
+:func:`place_shoulders` puts a body's shoulders on a chest frame at a given yaw: what
+``core.pipeline`` gives the retarget with ``torso_drive="chest"`` (docs/DESIGN.md#torso-drive).
 """
 
 from __future__ import annotations
@@ -168,6 +169,28 @@ class ChestYawEstimator:
         return self._out
 
 
+def place_shoulders(positions, yaw_deg: float, width: float) -> np.ndarray:
+    """A copy of ``positions (25, 3)`` (world) with the shoulders on the chest frame at ``yaw_deg``.
+
+    The shoulders keep their measured midpoint (image x and height are the Kinect's good
+    measurements) and their height difference; across the body they sit ``width`` metres apart
+    along ``(cos ψ, sin ψ)``, so the shoulder line's yaw is ``yaw_deg`` and the depth the sensor
+    measured for them no longer reaches the spine or the arms. A body without both shoulders, or a
+    width that is not positive, comes back unchanged.
+    """
+    p = np.array(positions, dtype=np.float64, copy=True)
+    left, right = p[SHOULDERS[0]], p[SHOULDERS[1]]
+    if not (np.isfinite(left).all() and np.isfinite(right).all()) or not (width > 1e-3) or not math.isfinite(yaw_deg):
+        return p
+    mid = 0.5 * (left + right)
+    half_dz = 0.5 * float(left[2] - right[2])
+    a = math.radians(yaw_deg)
+    half = np.array([0.5 * width * math.cos(a), 0.5 * width * math.sin(a), half_dz])
+    p[SHOULDERS[0]] = mid + half
+    p[SHOULDERS[1]] = mid - half
+    return p
+
+
 def run_chest_yaw(times, positions, states=None, turning: TurningSettings | None = None,
                   settings: ChestYawSettings | None = None) -> dict[str, np.ndarray]:
     """Run the turning filter (relabel, frontal width) and the estimator over one performer's take.
@@ -231,4 +254,4 @@ def aligned_error(times, estimate_deg, truth_times, truth_deg, *, max_lag_s: flo
             "offset_deg": offset, "errors": err}
 
 
-__all__ = ["ChestYawSettings", "ChestYawEstimator", "run_chest_yaw", "aligned_error"]
+__all__ = ["ChestYawSettings", "ChestYawEstimator", "place_shoulders", "run_chest_yaw", "aligned_error"]

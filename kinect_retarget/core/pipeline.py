@@ -16,7 +16,11 @@ in front of it costs yaw accuracy); ``PipelineSettings.turning_on_smoothed``
 feeds it the smoothed body as docs/DESIGN.md#the-chain draws it (trade-off measured in
 docs/EVALUATION.md "Order of the chain"). docs/DESIGN.md#yaw: captured
 directions are turned by ``filtered − raw`` pelvis yaw (raw = the smoothed
-body's hip line) into character space.
+body's hip line) into character space. With ``torso_drive="chest"`` the chest
+(shoulder-region) yaw of ``core.chest_yaw`` drives the upper body: the shoulders
+are placed by the corrected chest frame before the retarget, so the spine
+(``core.retarget``: the twist spread over the spine chain) and the arms start
+from them (docs/DESIGN.md#torso-drive).
 """
 
 from __future__ import annotations
@@ -33,7 +37,14 @@ from .retarget import RetargetRig, retarget_frames
 from .rootmotion import FootGround, RootMotion, RootMotionSettings, root_rig_for
 from .skeleton import J, NUM_JOINTS, TRACKED
 from .smoothing import make_smoother
+from .chest_yaw import ChestYawEstimator, ChestYawSettings, place_shoulders
 from .turning import TurningFilter, TurningSettings
+
+TORSO_DRIVES = ("chest", "pelvis")
+"""``PipelineSettings.torso_drive``: ``"chest"`` — the filtered pelvis yaw turns the body and the chest-yaw
+estimate places the shoulders (the spine chain shares the chest-minus-pelvis twist, the arms start from
+those shoulders); ``"pelvis"`` — the pelvis yaw turns everything and the chest's twist comes from the
+Kinect shoulders as measured."""
 
 HIPS = (J["HipLeft"], J["HipRight"])
 
@@ -62,6 +73,8 @@ class PipelineSettings:
     of the unsmoothed relabelled one (the default: the smoother's lag cannot delay the yaw, which
     is 2-4x more accurate on the simulated turning takes; the price is a slightly noisier root on
     one real take; both measured in docs/EVALUATION.md "Order of the chain").
+    ``torso_drive``: which region drives the upper body (:data:`TORSO_DRIVES`; needs ``use_filter``;
+    docs/EVALUATION.md §2a measures both); ``chest_yaw``: the chest-yaw estimator's settings.
     """
 
     use_filter: bool = True
@@ -76,6 +89,12 @@ class PipelineSettings:
     calibration_frames: int = 30
     turning_on_smoothed: bool = False
     plausibility: bool = True
+    torso_drive: str = "chest"
+    chest_yaw: ChestYawSettings | None = None
+
+    def __post_init__(self):
+        if self.torso_drive not in TORSO_DRIVES:
+            raise ConfigError(f"torso drive must be one of {', '.join(TORSO_DRIVES)}, got {self.torso_drive!r}")
 
 
 @dataclass
@@ -85,7 +104,8 @@ class FrameResult:
     ``states (25,)`` the canonical body in Blender world before smoothing/filtering;
     ``filtered_joints``/``filtered_states`` after relabel and smoothing, and
     ``yaw_correction_deg`` the turn into character space (what IK targets use); ``rejected``: why
-    the body was malformed (it was treated as absent), else None."""
+    the body was malformed (it was treated as absent), else None; ``chest_yaw_deg`` the chest yaw
+    the character's shoulders were placed at (character space; None without the chest drive)."""
 
     quats: np.ndarray
     root_location: np.ndarray | None
@@ -96,6 +116,7 @@ class FrameResult:
     filtered_states: np.ndarray | None = None
     yaw_correction_deg: float = 0.0
     rejected: str | None = None
+    chest_yaw_deg: float | None = None
 
 
 @dataclass
@@ -105,7 +126,9 @@ class TakeResult:
     smoothing/filtering), ``valid (F, M)`` mapped bones driven per frame, ``yaw_correction_deg (F,)``
     the filtered − raw yaw that turned captured directions into character space,
     ``filtered_joints (F, 25, 3)`` / ``filtered_states (F, 25)`` the body after relabel and
-    smoothing (world, before the turn into character space: what IK targets are made from)."""
+    smoothing (world, before the turn into character space: what IK targets are made from; with the chest
+    drive the shoulders are where it placed them), ``chest_yaw_deg (F,)`` the chest yaw the character's
+    shoulders were placed at (character space; NaN where the chest drive did not place them)."""
 
     time: np.ndarray
     quats: np.ndarray
@@ -117,6 +140,7 @@ class TakeResult:
     yaw_correction_deg: np.ndarray | None = None
     filtered_joints: np.ndarray | None = None
     filtered_states: np.ndarray | None = None
+    chest_yaw_deg: np.ndarray | None = None
 
 
 class PerformerPipeline:
@@ -147,6 +171,8 @@ class PerformerPipeline:
         if s.use_filter:
             base = s.turning or TurningSettings()
             self.turning = TurningFilter(replace(base, swaps=bool(s.swaps_when_back_facing)))
+        self.chest = ChestYawEstimator(s.chest_yaw) if s.use_filter and s.torso_drive == "chest" else None
+        self.chest_yaw_deg: float | None = None  # the last chest yaw given to the character (world)
         self.smoother = make_smoother(s.smoothing, **dict(s.smoothing_params))
         self._last_basis: np.ndarray | None = None
         self._calib: list[tuple[np.ndarray, np.ndarray]] = []
@@ -194,13 +220,18 @@ class PerformerPipeline:
         Returns ``(smoothed positions, states, yaw_deg, correction_deg)``.
         """
         res = None
+        chest = None
         if self.turning is not None:
             p, st = self.turning.relabel(t, p, st)
             if not self.settings.turning_on_smoothed:
                 res = self.turning.update(t, p, st)
+                if self.chest is not None:
+                    chest = self.chest.update(p, st, self.turning.frontal_widths()[0], res.chest_yaw_deg)
         p = np.asarray(self.smoother.update(t, p, st), dtype=np.float64)
         if self.turning is not None and res is None:
             res = self.turning.update(t, p, st)
+            if self.chest is not None:
+                chest = self.chest.update(p, st, self.turning.frontal_widths()[0], res.chest_yaw_deg)
         raw = float(hip_line_yaw_deg(p))
         if np.isfinite(raw):
             ref = self._raw_unwrapped
@@ -209,7 +240,11 @@ class PerformerPipeline:
         if res is None:
             return p, st, raw_u, 0.0
         yaw = float(res.yaw_deg)
-        return p, st, yaw, float(wrap_deg(yaw - raw_u))
+        corr = float(wrap_deg(yaw - raw_u))
+        self.chest_yaw_deg = chest
+        if chest is not None:  # the shoulders at the chest yaw in character space, i.e. chest − corr here
+            p = place_shoulders(p, chest - corr, self.turning.frontal_widths()[0])
+        return p, st, yaw, corr
 
     # ------------------------------------------------------------ live
     def step(self, t: float, positions: np.ndarray, states: np.ndarray | None = None) -> FrameResult:
@@ -228,7 +263,7 @@ class PerformerPipeline:
         loc = None
         if self.root is not None:
             loc = self._root_live(p, st, res.local[0, 0])
-        return FrameResult(res.local[0, 0], loc, yaw, world, wst, p, st, corr, rejected)
+        return FrameResult(res.local[0, 0], loc, yaw, world, wst, p, st, corr, rejected, self.chest_yaw_deg)
 
     def _world_or_absent(self, positions, states) -> tuple[np.ndarray, np.ndarray, str | None]:
         """``to_world`` for one frame, or an absent body and the reason when the input is malformed."""
@@ -286,16 +321,19 @@ class PerformerPipeline:
         fst = np.empty_like(wst)
         yaw = np.zeros(F)
         corr = np.zeros(F)
+        chest = np.full(F, np.nan)
         for i in range(F):
             g, gst, _ = self.gate_frame(t[i], world[i], wst[i])
             filt[i], fst[i], yaw[i], corr[i] = self._filter_one(t[i], g, gst)
+            if self.chest_yaw_deg is not None:
+                chest[i] = self.chest_yaw_deg
         res = retarget_frames(self.rig, filt[None], fst[None], yaw_correction=np.radians(corr)[None],
                               missing=self.settings.missing, min_state=self.settings.min_state)
         loc = None
         if self.root is not None:
             self.root.calibrate(filt, fst, origin=origin)
             loc = self.root.locations(filt, fst, res.local[0])
-        return TakeResult(t, res.local[0], loc, yaw, world, wst, res.valid[0], corr, filt, fst)
+        return TakeResult(t, res.local[0], loc, yaw, world, wst, res.valid[0], corr, filt, fst, chest)
 
 
 def process_many(pipelines: Sequence[PerformerPipeline], t: float, positions: np.ndarray,
@@ -313,7 +351,7 @@ def process_many(pipelines: Sequence[PerformerPipeline], t: float, positions: np
         world, wst, rejected = pl._world_or_absent(positions[k], None if states is None else states[k])
         g, gst, reason = pl.gate_frame(float(t), world, wst)
         p, st, yaw, corr = pl._filter_one(float(t), g, gst)
-        prepared.append((world, wst, p, st, yaw, corr, rejected or reason))
+        prepared.append((world, wst, p, st, yaw, corr, rejected or reason, pl.chest_yaw_deg))
     results: list[FrameResult | None] = [None] * len(pipelines)
     groups: dict[int, list[int]] = {}
     for k, pl in enumerate(pipelines):
@@ -331,9 +369,9 @@ def process_many(pipelines: Sequence[PerformerPipeline], t: float, positions: np
         for row, k in enumerate(members):
             pl = pipelines[k]
             pl._last_basis = res.local[row:row + 1, 0][:, rig.mapped]
-            world, wst, p, st, yaw, corr_k, rejected = prepared[k]
+            world, wst, p, st, yaw, corr_k, rejected, chest = prepared[k]
             loc = pl._root_live(p, st, res.local[row, 0]) if pl.root is not None else None
-            results[k] = FrameResult(res.local[row, 0], loc, yaw, world, wst, p, st, corr_k, rejected)
+            results[k] = FrameResult(res.local[row, 0], loc, yaw, world, wst, p, st, corr_k, rejected, chest)
     return results  # type: ignore[return-value]
 
 

@@ -48,6 +48,11 @@ HINGE_FADE_DEG = (10.0, 20.0)
 """A hinge limb bent less than the first angle has no usable bend plane; full twist from the second."""
 LINE_FADE = (0.2, 0.4)
 """A twist line whose part perpendicular to the bone is below the first fraction of its length is ignored."""
+SPINE_TWIST_PROFILE = ((0.0, 0.0), (0.4, 0.2), (1.0, 1.0))
+"""Share of the pelvis-to-chest twist reached at a height along the spine chain (0 = its base, 1 = its top):
+the lumbar part (the lower 40 %) turns about a fifth of it, the thoracic part the rest (axial rotation
+about 2° per lumbar and 3° per thoracic level, White & Panjabi, *Clinical Biomechanics of the Spine*;
+docs/DESIGN.md#retargeting)."""
 
 # ---------------------------------------------------------------- binding a preset to a rig
 
@@ -82,6 +87,9 @@ class RetargetRig:
     world_to_armature: np.ndarray
     warnings: list[str] = field(default_factory=list)
     sandwich: np.ndarray | None = None
+    spine_chain: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.intp))
+    spine_share: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    spine_ends: tuple[int, int] = (-1, -1)
 
     levels: list = field(default_factory=list)
 
@@ -97,6 +105,12 @@ class RetargetRig:
     @property
     def mapped_names(self) -> list[str]:
         return [self.rest.bone_names[i] for i in self.mapped]
+
+    @property
+    def driven_names(self) -> list[str]:
+        """The bones a pose writes: the mapped ones and the unmapped spine bones that share the chest twist."""
+        mapped = set(self.mapped.tolist())
+        return self.mapped_names + [self.rest.bone_names[b] for b in self.spine_chain if b not in mapped]
 
     def lead_bone_name(self, rig_bone: str) -> str | None:
         """The bone whose head stands for ``rig_bone``'s lead joint (None: its own tail)."""
@@ -224,6 +238,54 @@ def _rest_twist(rest: RestData, e, b: int, d: np.ndarray, bone_map, index, facin
     return kind, sec / np.linalg.norm(sec), tuple(J[j] for j in tw.joints)
 
 
+def _spine_chain(rest: RestData, entries, mapped: np.ndarray, mapped_parent: np.ndarray, warnings):
+    """``(chain bone indices bottom → top, cumulative twist shares, (pelvis m, chest m))`` or an empty chain.
+
+    The pelvis is the mapped bone twisted by the hip line, the chest the one twisted by the shoulder
+    line; the chain runs from the pelvis's child on the way to the chest up to the bone the neck and
+    shoulder bones hang from (the chest itself or an unmapped bone above it). Each chain bone's share
+    is :data:`SPINE_TWIST_PROFILE` at the height of its tail.
+    """
+    empty = (np.zeros(0, dtype=np.intp), np.zeros(0), (-1, -1))
+    lines = {m: e.twist.joints for m, e in enumerate(entries) if e.twist is not None and e.twist.kind == "line"}
+    pel = next((m for m, j in lines.items() if j == ("HipRight", "HipLeft")), None)
+    che = next((m for m, j in lines.items() if j == ("ShoulderRight", "ShoulderLeft")), None)
+    if pel is None or che is None or not _is_descendant(rest.parents, int(mapped[che]), int(mapped[pel])):
+        return empty
+    top = int(mapped[che])
+    tops = {int(rest.parents[mapped[k]]) for k in range(len(mapped)) if mapped_parent[k] == che}
+    if len(tops) == 1:
+        t = tops.pop()
+        if t == top or _is_descendant(rest.parents, t, top):
+            top = t
+    chain, b = [], top
+    while b >= 0 and b != mapped[pel]:
+        chain.append(b)
+        b = int(rest.parents[b])
+    chain = chain[::-1]
+    mapped_set = set(mapped.tolist())
+    if any(c in mapped_set and c != mapped[che] for c in chain) or len(chain) < 2:
+        return empty
+    chain_set = set(chain) - {top}
+    for k in range(len(mapped)):  # another mapped bone hanging off a lower chain bone would be carried off
+        p = int(rest.parents[mapped[k]])
+        while p >= 0 and p not in mapped_set and p not in chain_set and p != top:
+            p = int(rest.parents[p])
+        if p in chain_set and k != che:
+            warnings.append(f"{rest.bone_names[mapped[k]]}: hangs off the spine chain; the chest twist is not spread")
+            return empty
+    up = np.linalg.inv(rest.object_matrix[:3, :3]) @ np.array([0.0, 0.0, 1.0])
+    up /= np.linalg.norm(up)
+    z0 = float(rest.heads[chain[0]] @ up)
+    z1 = float(rest.tails[top] @ up)
+    if z1 - z0 <= 1e-9:
+        return empty
+    xs, ys = zip(*SPINE_TWIST_PROFILE)
+    share = np.interp([(float(rest.tails[c] @ up) - z0) / (z1 - z0) for c in chain], xs, ys)
+    share[-1] = 1.0
+    return np.array(chain, dtype=np.intp), share, (pel, che)
+
+
 def bind(rest: RestData, preset: Preset, bone_map: Mapping[str, str] | None = None) -> RetargetRig:
     """Resolve ``preset`` onto ``rest`` (``bone_map`` preset name → rig name; detected when None).
 
@@ -281,6 +343,7 @@ def bind(rest: RestData, preset: Preset, bone_map: Mapping[str, str] | None = No
         twist_kind.append(kind)
         twist_joints.append(tj)
         transform.append(tr)
+    chain, share, ends = _spine_chain(rest, entries, mapped, mapped_parent, warnings)
     return RetargetRig(
         rest=rest, preset=preset, bone_map=bone_map, mapped=mapped, entries=entries,
         base_joints=[tuple(J[j] for j in e.base) for e in entries],
@@ -288,7 +351,7 @@ def bind(rest: RestData, preset: Preset, bone_map: Mapping[str, str] | None = No
         lead_bones=lead_bones, mapped_parent=mapped_parent, rest_quat=rest_quat,
         rest_dir=np.array(rest_dir), twist_kind=np.array(twist_kind, dtype=np.int8), twist_joints=twist_joints,
         rest_secondary=np.array(rest_sec), transform=transform, facing=facing, world_to_armature=world_to_arm,
-        warnings=warnings,
+        warnings=warnings, spine_chain=chain, spine_share=share, spine_ends=ends,
     )
 
 
@@ -432,6 +495,34 @@ def _prepare(rig: RetargetRig, joints, states, yaw_correction, missing: str, min
     return joints, usable, (P, F), lead_shape
 
 
+def _spine_twist(rig: RetargetRig, Qw: np.ndarray) -> np.ndarray:
+    """Locals ``(N, C, 4)`` of the spine chain that spread the chest's twist from the pelvis (about the
+    world vertical) over it by ``rig.spine_share``. Each chain bone turns about its own axis (head →
+    tail), so every head stays where the solve put it, and the chain's top keeps the chest's solved
+    rotation: the neck, the shoulders and the arms are exactly as without the spread."""
+    pel, che = rig.spine_ends
+    rest = rig.rest
+    up = rig.world_to_armature @ np.array([0.0, 0.0, 1.0])
+    up = up / np.linalg.norm(up)
+    qp, qc = Qw[:, pel], Qw[:, che]
+    rel = quat_multiply(qc, quat_conjugate(qp))
+    delta = 2.0 * np.arctan2(rel[:, 1:] @ up, rel[:, 0])
+    delta = (delta + np.pi) % (2.0 * np.pi) - np.pi
+    chest = int(rig.mapped[che])
+    above = False
+    prev = qp
+    out = np.zeros((len(Qw), len(rig.spine_chain), 4))
+    for c, (b, f) in enumerate(zip(rig.spine_chain, rig.spine_share)):
+        above = above or b == chest
+        base = qc if above else qp
+        axis, _ = unit_and_norm(quat_rotate(base, rest.tails[b] - rest.heads[b]))
+        q = quat_multiply(quat_from_axis_angle(axis, (f - 1.0) * delta if above else f * delta), base)
+        r = rig.rest_quat[b]
+        out[:, c] = quat_multiply(quat_multiply(quat_conjugate(r), quat_multiply(quat_conjugate(prev), q)), r)
+        prev = q
+    return out
+
+
 def _result(rig: RetargetRig, Qw, basis, valid, pf, lead_shape, initial) -> RetargetResult:
     P, F = pf
     M, B = len(rig.mapped), len(rig.rest.bone_names)
@@ -439,6 +530,9 @@ def _result(rig: RetargetRig, Qw, basis, valid, pf, lead_shape, initial) -> Reta
     local = np.zeros((P, F, B, 4))
     local[..., 0] = 1.0
     local[:, :, rig.mapped] = basis
+    if len(rig.spine_chain):
+        chain = hemisphere_continuous(_spine_twist(rig, Qw).reshape(P, F, -1, 4), None, axis=1)
+        local[:, :, rig.spine_chain] = chain
     return RetargetResult(local.reshape(*lead_shape, B, 4), Qw.reshape(*lead_shape, M, 4),
                           valid.reshape(*lead_shape, M))
 
@@ -612,6 +706,29 @@ class Retargeter:
         return res.local[0, 0] if single else res.local[:, 0]
 
 
+def mapped_world(rig: RetargetRig, local: np.ndarray) -> np.ndarray:
+    """Each mapped bone's rotation from rest in armature space ``(M, 4)`` that locals ``local (B, 4)`` mean:
+    mapped bones chained through their mapped parents with unmapped bones between at rest, except the
+    chest, whose rotation is that of the top of its spine chain (the chain shares its twist; the bones
+    above it follow the top)."""
+    local = np.asarray(local, dtype=np.float64)
+    r = rig.rest_quat[rig.mapped]
+    own = quat_multiply(quat_multiply(r, local[rig.mapped]), quat_conjugate(r))  # rotation from rest, own
+    M = len(rig.mapped)
+    Q = np.zeros((M + 1, 4))
+    Q[M, 0] = 1.0
+    pel, che = rig.spine_ends
+    for lv in rig.levels:
+        Q[lv.index] = quat_multiply(Q[lv.parent_slot], own[lv.index])
+        if che >= 0 and len(rig.spine_chain) and che in lv.index:
+            q = Q[pel]
+            for b in rig.spine_chain:
+                rb = rig.rest_quat[b]
+                q = quat_multiply(q, quat_multiply(quat_multiply(rb, local[b]), quat_conjugate(rb)))
+            Q[che] = q
+    return Q[:M]
+
+
 def forward_kinematics(rest: RestData, local: np.ndarray, root_location: np.ndarray | None = None,
                        root_index: int | None = None) -> np.ndarray:
     """Pose matrices in armature space ``(..., B, 4, 4)`` from local quaternions ``(..., B, 4)`` (numpy FK).
@@ -639,4 +756,5 @@ def forward_kinematics(rest: RestData, local: np.ndarray, root_location: np.ndar
 
 __all__ = [
     "RetargetRig", "bind", "bind_preset", "RetargetResult", "retarget_frames", "Retargeter", "forward_kinematics", "MIN_SEGMENT",
+    "mapped_world", "SPINE_TWIST_PROFILE",
 ]

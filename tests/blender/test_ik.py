@@ -57,7 +57,7 @@ def cmu_run():
     t, p, s = take.arrays()
     pipe = PerformerPipeline(rig, PipelineSettings(swaps_when_back_facing=True), camera=pose_from_floor(take.header.floor))
     res = pipe.run(t, p, s)
-    writer = PoseWriter(obj, rest.bone_names, driven=rig.mapped_names, root_bone=bone_map["Hips"])
+    writer = PoseWriter(obj, rest.bone_names, driven=rig.driven_names, root_bone=bone_map["Hips"])
     ikr = IK.IKRig(obj, rig)
     ikr.setup()
     local, roots, contacts = IK.run_take(ikr, writer, res)
@@ -229,7 +229,7 @@ def test_real_takes_never_bend_knees_or_elbows_past_their_limits(path):
     res = PerformerPipeline(rig, PipelineSettings(smoothing="one_euro"), camera=camera_pose_for(take)).run(t, p, s)
     ikr = IK.IKRig(obj, rig)
     ikr.setup()
-    writer = PoseWriter(obj, rest.bone_names, driven=rig.mapped_names, root_bone=bone_map["Hips"])
+    writer = PoseWriter(obj, rest.bone_names, driven=rig.driven_names, root_bone=bone_map["Hips"])
     local, _roots, _ = IK.run_take(ikr, writer, res)
     hinge = {k: v for k, v in ikr.limits.items() if k.endswith(("Leg", "ForeArm")) and "Up" not in k}
     assert violations(local, rest.bone_names, hinge, tolerance_deg=2.0) == {}

@@ -52,7 +52,7 @@ def _scene(frames: int = 140):
     result = pipe.run(t, p, s)
     hands = np.full((len(t), 2), HAND_OPEN)
     hands[20:60] = (HAND_CLOSED, HAND_LASSO)
-    writer = PoseWriter(obj, rest.bone_names, driven=rig.mapped_names, root_bone=bone_map["Hips"])
+    writer = PoseWriter(obj, rest.bone_names, driven=rig.driven_names, root_bone=bone_map["Hips"])
     ikr = IK.IKRig(obj, rig)
     ikr.setup()
     return obj, ikr, writer, result, hands

@@ -59,7 +59,7 @@ def _drive_and_measure(obj, take, *, step=1, use_root=True):
     pipe = PerformerPipeline(rig, PipelineSettings(use_filter=False, use_root=use_root), camera=camera)
     res = pipe.run(t, p, s)
     root = pipe.root.root.name if pipe.root is not None else None
-    writer = PoseWriter(obj, rest.bone_names, driven=rig.mapped_names, root_bone=root)
+    writer = PoseWriter(obj, rest.bone_names, driven=rig.driven_names, root_bone=root)
     direction: dict[str, float] = {}
     twist: dict[str, float] = {}
     for f in range(0, len(t), step):
@@ -133,7 +133,7 @@ def test_rigify_preset_drives_fk_controls_and_the_deform_bones_follow():
     assert "upper_arm_fk.L" in rig.mapped_names and not any(n.startswith(("DEF-", "ORG-")) for n in rig.mapped_names)
     t, p, s, camera = take
     res = PerformerPipeline(rig, PipelineSettings(use_filter=False), camera=camera).run(t, p, s)
-    writer = PoseWriter(obj, rest.bone_names, driven=rig.mapped_names, root_bone="torso")
+    writer = PoseWriter(obj, rest.bone_names, driven=rig.driven_names, root_bone="torso")
     f = int(np.argmax(np.abs(res.input_joints[:, J["WristRight"], 2] - res.input_joints[0, J["WristRight"], 2])))
     writer.write(res.quats[f], res.root_location[f])
     bpy.context.view_layer.update()
@@ -176,7 +176,7 @@ def test_butterfly_wings_follow_the_arms():
         body[k, J["WristRight"]] = (-0.70, 0, arm_z)
     pipe = PerformerPipeline(rig, PipelineSettings(use_filter=False, use_root=False))
     res = pipe.run(np.array([0.0, 1 / 30]), body, np.where(np.isfinite(body).all(-1), 2, 0))
-    writer = PoseWriter(obj, rest.bone_names, driven=rig.mapped_names)
+    writer = PoseWriter(obj, rest.bone_names, driven=rig.driven_names)
     tips = []
     for f in range(2):
         writer.write(res.quats[f])
@@ -236,3 +236,47 @@ def test_direction_fidelity_after_a_real_gltf_import(tmp_path):
     assert rig.preset.name == "mixamo" and len(direction) == 18
     assert max(direction.values()) <= 1.0, direction
     assert max(twist.values()) <= 5.0, twist
+
+
+@pytest.mark.parametrize("fixture, chain, arms", [
+    ("mixamo", ["mixamorig:Spine", "mixamorig:Spine1", "mixamorig:Spine2"], ("mixamorig:LeftArm", "mixamorig:RightArm")),
+    ("rigify", ["spine_fk.001", "spine_fk.002", "spine_fk.003"], ("upper_arm_fk.L", "upper_arm_fk.R")),
+])
+def test_the_spine_chain_shares_the_chest_twist_in_blender(fixture, chain, arms):
+    """A real take's frame with the upper body turned 40° about the spine: in the evaluated rig the shoulder
+    line turns 40° and each spine bone its growing share (docs/DESIGN.md#torso-drive)."""
+    from kinect_retarget.blender.rig.pose import writer_for
+    from kinect_retarget.core.coords import line_yaw_deg
+
+    t, p, s, camera = _take("labanotation")
+    obj = make_fixtures.make_fixture(fixture, with_mesh=False)
+    rest = rest_data(obj)
+    preset, bone_map, _ = P.auto_detect(rest.bone_names)
+    rig = bind(rest, preset, bone_map)
+    assert [rest.bone_names[b] for b in rig.spine_chain] == chain
+    body, st = camera.apply(p[:1], s[:1])
+    body, st = body[0], st[0]
+    upper = [J[n] for n in J if not n.startswith(("Hip", "Knee", "Ankle", "Foot")) and n not in ("SpineBase", "SpineMid")]
+    a = np.radians(40.0)
+    rot = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+    twisted = body.copy()
+    centre = body[J["SpineMid"]]
+    twisted[upper] = (body[upper] - centre) @ rot.T + centre
+    writer = writer_for(obj, rig)
+    yaws = []
+    for b in (body, twisted):
+        res = PerformerPipeline(rig, PipelineSettings(use_filter=False, use_root=False)).run(np.zeros(1), b[None],
+                                                                                              st[None])
+        writer.write(res.quats[0], None)
+        bpy.context.view_layer.update()
+        heads, tails, names = evaluated_heads_tails(obj)
+        at = {n: i for i, n in enumerate(names)}
+        shoulder = float(line_yaw_deg(heads[at[arms[0]]], heads[at[arms[1]]]))
+        om = obj.matrix_world.to_3x3()
+        xs = [(om @ obj.pose.bones[n].matrix.to_3x3()).col[0] for n in chain]  # each bone's X axis in world
+        bones = [float(np.degrees(np.arctan2(x[1], x[0]))) for x in xs]
+        yaws.append((shoulder, bones))
+    turned = [(b1 - b0 + 180.0) % 360.0 - 180.0 for b0, b1 in zip(yaws[0][1], yaws[1][1])]
+    assert yaws[1][0] - yaws[0][0] == pytest.approx(40.0, abs=1.5)
+    assert turned == pytest.approx(list(40.0 * rig.spine_share), abs=3.0), turned
+    assert 0.0 < turned[0] < turned[1] < turned[2]

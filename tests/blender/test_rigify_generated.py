@@ -259,7 +259,7 @@ def test_without_the_correction_the_chest_and_arms_drift(rig_obj, take):
     obj = rig_obj
     rigify.apply_capture_setup(obj)
     rig, res, root = _bind(obj, take)
-    plain = PoseWriter(obj, rig.bone_names, driven=rig.mapped_names, root_bone=root)
+    plain = PoseWriter(obj, rig.bone_names, driven=rig.driven_names, root_bone=root)
     direction, _, intended = measure_deform(obj, res, _live_frames(obj, plain, res, step=STEP * 3), rig)
     assert max(direction.values()) > 3.0, direction
     assert max(intended.values()) > 3.0, intended
@@ -430,7 +430,7 @@ def main() -> None:
         if mode == "set-up + correction":
             writer = writer_for(obj, rig, root_bone=root)
         else:
-            writer = PoseWriter(obj, rig.bone_names, driven=rig.mapped_names, root_bone=root)
+            writer = PoseWriter(obj, rig.bone_names, driven=rig.driven_names, root_bone=root)
         direction, twist, intended = measure_deform(obj, res, _live_frames(obj, writer, res, step=3), rig)
         print(f"{mode}:\n  chords  " + " ".join(f"{k[4:]}={v:.4f}" for k, v in direction.items()))
         print("  twist   " + " ".join(f"{k}={v:.4f}" for k, v in twist.items()))
@@ -442,7 +442,7 @@ def main() -> None:
         writer.write(res.quats[f], res.root_location[f])
         bpy.context.view_layer.update()
     corrected = (time.perf_counter() - start) / n
-    plain = PoseWriter(obj, rig.bone_names, driven=rig.mapped_names, root_bone=root)
+    plain = PoseWriter(obj, rig.bone_names, driven=rig.driven_names, root_bone=root)
     start = time.perf_counter()
     for f in range(n):
         plain.write(res.quats[f], res.root_location[f])

@@ -106,17 +106,21 @@ def test_aligned_error_finds_the_lag_and_removes_the_offset():
     assert r["p95"] < 1.0
 
 
-def test_the_chest_yaw_section_scores_the_estimator_beside_the_raw_line(tmp_path):
+def test_the_chest_yaw_section_scores_the_estimator_and_the_character_beside_the_raw_line(tmp_path):
     from kinect_retarget.cli import eval as ev
 
     ev._load_extra_sections()
     res = ev.SECTIONS["chest_yaw"].run(ev.EvalContext(out=tmp_path, seeds=(1,), camera_yaws=(90.0,)))
     assert res.skipped is None
     rtk = res.data["keraal"]["RTK"]
-    assert set(rtk) == {"raw shoulder line", "turning filter chest", "chest-yaw estimator"}
-    # Tuned on this take: the estimator must beat the raw shoulder line's p95 against the Vicon shoulders.
+    assert set(rtk) == {"raw shoulder line", "turning filter chest", "chest-yaw estimator",
+                        "character, pelvis drive (before)", "character, chest drive"}
+    # Tuned on this take: the estimator must beat the raw shoulder line's p95 against the Vicon shoulders,
+    # and the character driven by it must beat the character whose chest follows the Kinect shoulders.
     assert rtk["chest-yaw estimator"]["p95"] < rtk["raw shoulder line"]["p95"]
+    assert rtk["character, chest drive"]["p95"] < rtk["character, pelvis drive (before)"]["p95"]
     assert all(abs(r["lag_s"]) <= 0.5 + 1e-9 for r in rtk.values())
     sim = res.data["sim"]["pooled"]
     assert sim["chest-yaw estimator"]["flips"] == 0
+    assert sim["character, chest drive"]["flips"] == 0
     assert "KERAAL RTK" in res.text and "chest-yaw estimator" in res.text

@@ -147,13 +147,18 @@ def test_batched_performers_equal_one_at_a_time(mixamo, rng):
 
 
 def test_hierarchy_solve_matches_numpy_forward_kinematics(mixamo, rng):
-    """The pose matrices of the solved local rotations equal each mapped bone's rotation from rest."""
+    """The pose matrices of the solved local rotations equal each mapped bone's rotation from rest (the
+    chest's is that of the top of its spine chain, Spine2: the chain shares the chest's twist)."""
     joints = _posed_bodies(mixamo.rest, rng, 30)
     res = R.retarget_frames(mixamo, joints)
     pose = R.forward_kinematics(mixamo.rest, res.local)
-    rest_rot = mixamo.rest.rest_matrices[mixamo.mapped, :3, :3]
+    bones = mixamo.mapped.copy()
+    bones[mixamo.spine_ends[1]] = mixamo.spine_chain[-1]
+    assert mixamo.rest.bone_names[bones[mixamo.spine_ends[1]]] == "mixamorig:Spine2"
+    rest_rot = mixamo.rest.rest_matrices[bones, :3, :3]
     want = Q.matrix_from_quat(res.world) @ rest_rot
-    assert np.allclose(pose[:, mixamo.mapped, :3, :3], want, atol=1e-6)  # rest matrices are float32 measurements
+    assert np.allclose(pose[:, bones, :3, :3], want, atol=1e-6)  # rest matrices are float32 measurements
+    assert np.allclose(np.abs((R.mapped_world(mixamo, res.local[0]) * res.world[0]).sum(-1)), 1.0, atol=1e-9)
 
 
 @pytest.mark.parametrize("variant", ["gltf_like", "rotated_object", "rolled_bones", "metres"])
@@ -249,7 +254,8 @@ def test_round_trip_bvh_through_noise_free_simulator_recovers_directions():
     rig = R.bind(ybot_rest(), P.load_preset("mixamo"))
     camera = simulator.world_pose(truth)
     # Only tracked joints: even without noise the simulator moves occluded joints (state 1) like a Kinect does.
-    pipe = PerformerPipeline(rig, PipelineSettings(use_filter=True, use_root=False, min_state=2,
+    # The pelvis drive: the captured shoulders as they are (the chest drive replaces them by its estimate).
+    pipe = PerformerPipeline(rig, PipelineSettings(use_filter=True, use_root=False, min_state=2, torso_drive="pelvis",
                                                    swaps_when_back_facing=take.header.swaps), camera=camera)
     res = pipe.run(t, p, s)
     truth_joints = np.asarray(truth["joints"])

@@ -65,7 +65,7 @@ def test_process_many_batches_performers_like_separate_pipelines(rig):
 
 def test_filtered_yaw_defines_character_space(rig, real_take):
     t, p, s, cam = real_take
-    res = PerformerPipeline(rig, PipelineSettings(use_filter=True), camera=cam).run(t, p, s)
+    res = PerformerPipeline(rig, PipelineSettings(use_filter=True, torso_drive="pelvis"), camera=cam).run(t, p, s)
     raw = hip_line_yaw_deg(res.input_joints)
     ok = np.isfinite(raw)
     # The correction is the filtered yaw minus the raw hip-line yaw the retarget saw, wrapped.

@@ -52,13 +52,13 @@ class Driver:
         self.pipeline = PerformerPipeline(self.rig, pipeline_settings(config, header),
                                           camera=replace(camera, mirror=bool(config.mirror)))
         self.bone_names = list(self.rig.bone_names)
-        self.mapped_names = list(self.rig.mapped_names)
+        self.mapped_names = list(self.rig.driven_names)
         root = root_rig_for(self.rig) if config.use_root else None
         self.root_bone = None if root is None else self.rest.bone_names[root.index]
         self.unit_scale = self.rest.unit_scale()
         self.writer = writer_for(obj, self.rig, root_bone=self.root_bone)
         if self.writer.correction is not None:  # bones turned to follow their mapped bone are keyed too
-            self.mapped_names += self.writer.correction.followers
+            self.mapped_names += [n for n in self.writer.correction.followers if n not in self.mapped_names]
 
 
 def pipeline_settings(config, header: TakeHeader):

@@ -16,6 +16,7 @@ import bpy
 import numpy as np
 
 from ...core.quat import quat_conjugate, quat_from_matrix, quat_multiply
+from ...core.retarget import mapped_world
 from ...core.takeplan import reduce_keys
 from ...errors import RigError
 from . import anim
@@ -279,16 +280,8 @@ class EvaluatedCorrection:
 
     def mapped_world(self, quats: np.ndarray) -> np.ndarray:
         """Each mapped bone's rotation from rest in armature space ``(M, 4)``, by the rest-chain model, for
-        locals ``quats (B, 4)``: what the retarget means the pose to be."""
-        rig = self.rig
-        r = rig.rest_quat[rig.mapped]
-        local = quat_multiply(quat_multiply(r, quats[rig.mapped]), quat_conjugate(r))  # rotation from rest, own
-        M = len(rig.mapped)
-        Q = np.zeros((M + 1, 4))
-        Q[M, 0] = 1.0
-        for lv in rig.levels:
-            Q[lv.index] = quat_multiply(Q[lv.parent_slot], local[lv.index])
-        return Q[:M]
+        locals ``quats (B, 4)``: what the retarget means the pose to be (``core.retarget.mapped_world``)."""
+        return mapped_world(self.rig, quats)
 
     def _evaluated_parents(self, ks: np.ndarray) -> np.ndarray:
         """Evaluated armature-space rotations ``(K, 4)`` of the parents of corrected bones ``ks``."""
@@ -342,7 +335,7 @@ def writer_for(obj: bpy.types.Object, rig, *, root_bone: str | None = None) -> P
     """The ``PoseWriter`` for a bound rig (``core.retarget.RetargetRig``): with an ``EvaluatedCorrection``
     only when some mapped bone hangs off a constraint-driven bone, else today's single write."""
     correction = EvaluatedCorrection(obj, rig)
-    return PoseWriter(obj, rig.bone_names, driven=rig.mapped_names, root_bone=root_bone,
+    return PoseWriter(obj, rig.bone_names, driven=rig.driven_names, root_bone=root_bone,
                       correction=correction if correction.needed else None)
 
 

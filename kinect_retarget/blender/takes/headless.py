@@ -214,11 +214,11 @@ def bake_results(input_path, rig_path, *, armature: str | None = None, preset: s
     root_name = None
     if use_root and chosen.root_bone:
         root_name = bone_map.get(chosen.root_bone, chosen.root_bone)
-    keyed = list(rig.mapped_names)
+    keyed = list(rig.driven_names)
     wants_ik = bool(use_ik and chosen.ik_chains)
     followers = _evaluated_keys(obj, rig, results, root_name, report, skipping_ik=wants_ik)
     if followers is not None:  # the rig needed the evaluated correction: FK keys only
-        keyed += followers
+        keyed += [n for n in followers if n not in keyed]
     elif wants_ik:
         keyed += _apply_ik(obj, rig, take, bodies, results, root_name)
     return BakedTake(obj, rig, chosen, match, take, bodies, results, sigmas, keyed, root_name, messages)
@@ -296,7 +296,7 @@ def _apply_ik(obj, rig, take: Take, bodies: list[str], results: list[TakeResult]
     reproduce the IK pose (what exporters need). Returns the finger bones the
     hand states curled, to be keyed as well.
     """
-    writer = PoseWriter(obj, rig.rest.bone_names, driven=rig.mapped_names, root_bone=root_name)
+    writer = PoseWriter(obj, rig.rest.bone_names, driven=rig.driven_names, root_bone=root_name)
     fingers: list[str] = []
     for k, body_id in enumerate(bodies):
         ikr = IK.IKRig(obj, rig)

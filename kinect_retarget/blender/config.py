@@ -37,6 +37,7 @@ class SlotConfig:
     smoothing: str = "one_euro"
     smoothing_strength: float = 0.5
     use_turning: bool = True
+    torso_drive: str = "chest"  # core.pipeline.TORSO_DRIVES: which filtered region drives the upper body
     use_root: bool = True
     root_scale: float = 0.0
     lock_horizontal: bool = False

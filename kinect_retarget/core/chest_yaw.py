@@ -20,6 +20,15 @@ strong and the depth order decides the sign only once it is clear of the sensor'
 chosen reading is smoothed causally with an adaptive gain (heavy when the chest is still, light
 when it turns), so a still performer's chest does not drift and a turn is followed with little lag.
 
+Raised arms: the Kinect moves its shoulder joints with a raised arm, so with one arm up and the other
+down, or with an arm above the head, the shoulder line reads a turn the chest does not make (on
+KERAAL C-0 ELK the Kinect line turns one way while the Vicon shoulders turn the other). There the
+output is pulled toward an anchor (the turning filter's root yaw, given by the caller) by a weight
+fading with the elevation difference of the two upper arms (``arm_asymmetry_deg``) and with the
+higher arm's elevation (``arm_raised_deg``); both arms held out level, as in a trunk rotation, keep
+the full estimate. The estimator's own state is never pulled, so the estimate is back at once when
+the arms come down.
+
 The frontal width is the turning filter's (``TurningFilter.frontal_widths()[0]``: calibrated, given
 in ``TurningSettings.frontal_widths``, or measured over recent near-frontal frames);
 :func:`run_chest_yaw` runs the filter for the relabel and the width and this estimator beside it.
@@ -36,7 +45,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from .coords import wrap_deg
-from .skeleton import INFERRED, TRACKED
+from .skeleton import INFERRED, TRACKED, J
 from .turning import SHOULDERS, TurningFilter, TurningSettings
 
 
@@ -50,7 +59,10 @@ class ChestYawSettings:
     degrees of penalty per metre of depth/across span for contradicting the depth order/facing half.
     ``depth_noise_m``: depth spans below this carry no sign evidence. ``gain_still``/``gain_scale_deg``:
     the adaptive smoothing gain is ``clip(|innovation| / gain_scale_deg, gain_still, 1)``.
-    ``max_step_deg``: the prediction's per-frame step is clipped to this. ``reference_weight``:
+    ``max_step_deg``: the prediction's per-frame step is clipped to this. ``arm_asymmetry_deg``/``arm_raised_deg``:
+    (full, none) — the estimate keeps its full weight against the anchor up to the first angle of upper-arm
+    elevation difference / higher upper-arm elevation (0° = hanging down) and none from the second
+    (module doc). ``reference_weight``:
     degrees of penalty per degree a reading lies from the reference (the turning filter's chest, which
     knows the front/back region and the feet). ``across_only``: the projected width is the horizontal
     image width alone (a tilted shoulder line's height difference never shortens to zero side-on);
@@ -63,12 +75,14 @@ class ChestYawSettings:
     depth_weight: float = 600.0
     across_weight: float = 600.0
     depth_noise_m: float = 0.03
-    gain_still: float = 0.4
-    gain_scale_deg: float = 6.0
+    gain_still: float = 0.2
+    gain_scale_deg: float = 10.0
     max_step_deg: float = 15.0
     inferred_weight: float = 0.3
     reference_weight: float = 1.0
     across_only: bool = True
+    arm_asymmetry_deg: tuple[float, float] = (40.0, 80.0)
+    arm_raised_deg: tuple[float, float] = (110.0, 150.0)
 
     def __post_init__(self):
         if not 0.0 <= self.line_share <= 1.0:
@@ -76,6 +90,10 @@ class ChestYawSettings:
         if not 0.0 <= self.width_from_deg < self.width_full_deg <= 90.0:
             raise ConfigError(f"chest yaw width_from_deg/width_full_deg = {self.width_from_deg}/"
                               f"{self.width_full_deg}: need 0 <= from < full <= 90")
+        for name in ("arm_asymmetry_deg", "arm_raised_deg"):
+            lo, hi = getattr(self, name)
+            if not 0.0 <= lo < hi:
+                raise ConfigError(f"chest yaw {name} = {lo}/{hi}: need 0 <= full < none")
         if not 0.0 < self.gain_still <= 1.0 or self.gain_scale_deg <= 0.0:
             raise ConfigError(f"chest yaw gain_still = {self.gain_still}, gain_scale_deg = {self.gain_scale_deg}: "
                               "need 0 < gain_still <= 1 and gain_scale_deg > 0")
@@ -83,6 +101,28 @@ class ChestYawSettings:
 
 def _weight(state: int, inferred_weight: float) -> float:
     return 1.0 if state >= TRACKED else (inferred_weight if state == INFERRED else 0.0)
+
+
+def _elevation_deg(p: np.ndarray, shoulder: int, elbow: int) -> float:
+    """Angle (degrees) of the upper arm from hanging straight down; NaN without both joints."""
+    d = p[elbow] - p[shoulder]
+    n = float(np.linalg.norm(d))
+    if not (np.isfinite(n) and n > 1e-6):
+        return math.nan
+    return math.degrees(math.acos(min(max(-float(d[2]) / n, -1.0), 1.0)))
+
+
+def arm_weight(positions, settings: "ChestYawSettings") -> float:
+    """Weight (0..1) of the shoulder line's own chest yaw given the arms of ``positions (25, 3)`` (module doc)."""
+    p = np.asarray(positions, dtype=np.float64)
+    left = _elevation_deg(p, J["ShoulderLeft"], J["ElbowLeft"])
+    right = _elevation_deg(p, J["ShoulderRight"], J["ElbowRight"])
+    if not (math.isfinite(left) and math.isfinite(right)):
+        return 1.0
+    w = 1.0
+    for x, (lo, hi) in ((abs(left - right), settings.arm_asymmetry_deg), (max(left, right), settings.arm_raised_deg)):
+        w *= min(max((hi - x) / (hi - lo), 0.0), 1.0)
+    return w
 
 
 class ChestYawEstimator:
@@ -153,20 +193,25 @@ class ChestYawEstimator:
         return best
 
     def update(self, positions, states=None, frontal_width: float = 0.35,
-               reference_deg: float | None = None) -> float | None:
-        """Fuse one relabelled body (``(25, 3)`` world metres, ``(25,)`` states or None) with the frontal width (m)."""
+               reference_deg: float | None = None, anchor_deg: float | None = None) -> float | None:
+        """Fuse one relabelled body (``(25, 3)`` world metres, ``(25,)`` states or None) with the frontal width (m).
+
+        ``anchor_deg``: where the output is pulled when raised arms make the shoulder line unreliable
+        (module doc; None: never pulled)."""
         s = self.settings
         raw = self.reading(positions, states, frontal_width, self._predicted(), reference_deg)
-        if raw is None:
+        if raw is not None:
+            self._raw_before, self._raw_prev = self._raw_prev, raw
+            if self._out is None:
+                self._out = raw
+            else:
+                innovation = raw - self._out
+                gain = min(max(abs(innovation) / s.gain_scale_deg, s.gain_still), 1.0)
+                self._out += gain * innovation
+        if self._out is None or anchor_deg is None or not math.isfinite(anchor_deg):
             return self._out
-        self._raw_before, self._raw_prev = self._raw_prev, raw
-        if self._out is None:
-            self._out = raw
-        else:
-            innovation = raw - self._out
-            gain = min(max(abs(innovation) / s.gain_scale_deg, s.gain_still), 1.0)
-            self._out += gain * innovation
-        return self._out
+        w = arm_weight(positions, s)
+        return self._out if w >= 1.0 else float(anchor_deg + w * wrap_deg(self._out - anchor_deg))
 
 
 def place_shoulders(positions, yaw_deg: float, width: float) -> np.ndarray:
@@ -213,7 +258,7 @@ def run_chest_yaw(times, positions, states=None, turning: TurningSettings | None
         rel[i], rel_st[i] = q, s_i
         res = filt.update(t[i], q, s_i)
         fw = filt.frontal_widths()[0]
-        y = est.update(q, s_i, fw, res.chest_yaw_deg)
+        y = est.update(q, s_i, fw, res.chest_yaw_deg, res.yaw_deg)
         out["chest_yaw_deg"][i] = np.nan if y is None else y
         out["filter_chest_yaw_deg"][i] = res.chest_yaw_deg
         out["frontal_width_m"][i] = fw
@@ -254,4 +299,4 @@ def aligned_error(times, estimate_deg, truth_times, truth_deg, *, max_lag_s: flo
             "offset_deg": offset, "errors": err}
 
 
-__all__ = ["ChestYawSettings", "ChestYawEstimator", "place_shoulders", "run_chest_yaw", "aligned_error"]
+__all__ = ["ChestYawSettings", "ChestYawEstimator", "arm_weight", "place_shoulders", "run_chest_yaw", "aligned_error"]

@@ -226,12 +226,12 @@ class PerformerPipeline:
             if not self.settings.turning_on_smoothed:
                 res = self.turning.update(t, p, st)
                 if self.chest is not None:
-                    chest = self.chest.update(p, st, self.turning.frontal_widths()[0], res.chest_yaw_deg)
+                    chest = self.chest.update(p, st, self.turning.frontal_widths()[0], res.chest_yaw_deg, res.yaw_deg)
         p = np.asarray(self.smoother.update(t, p, st), dtype=np.float64)
         if self.turning is not None and res is None:
             res = self.turning.update(t, p, st)
             if self.chest is not None:
-                chest = self.chest.update(p, st, self.turning.frontal_widths()[0], res.chest_yaw_deg)
+                chest = self.chest.update(p, st, self.turning.frontal_widths()[0], res.chest_yaw_deg, res.yaw_deg)
         raw = float(hip_line_yaw_deg(p))
         if np.isfinite(raw):
             ref = self._raw_unwrapped

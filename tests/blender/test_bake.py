@@ -109,7 +109,8 @@ def test_bake_command_writes_blend_and_dump(tmp_path, rig_files):
     bpy.ops.wm.open_mainfile(filepath=str(out))
     arm = bpy.data.objects["Armature"]
     action, slot = anim.active(arm)
-    assert action is not None and len(anim.fcurves(action, slot)) == 18 * 4 + 3
+    # 18 mapped bones and the two unmapped spine bones that share the chest twist (Spine, Spine2), + root location.
+    assert action is not None and len(anim.fcurves(action, slot)) == 20 * 4 + 3
 
 
 def test_every_performer_gets_a_rig_copy_or_one_body_alone(tmp_path, rig_files, two_body_take):

@@ -84,6 +84,7 @@ def pipeline_settings(config, header: TakeHeader):
                               lock_x=config.lock_horizontal, lock_y=config.lock_horizontal,
                               hip_height=hip if hip and hip > 0.2 else None)
     return PipelineSettings(use_filter=config.use_turning, turning=turning, smoothing=smoothing,
+                            torso_drive=config.torso_drive,
                             smoothing_params=params, use_root=config.use_root, root=root,
                             swaps_when_back_facing=header.swaps)
 

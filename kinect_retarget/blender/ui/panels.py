@@ -154,6 +154,9 @@ class VIEW3D_PT_kinect_performers(_KinectPanel, bpy.types.Panel):
         sub.prop(slot, "smoothing")
         sub.prop(slot, "smoothing_strength")
         layout.prop(slot, "use_turning")
+        sub = layout.column()
+        sub.active = slot.use_turning
+        sub.prop(slot, "torso_drive")
         col = layout.column(heading="Root")
         col.prop(slot, "use_root")
         sub = col.column()

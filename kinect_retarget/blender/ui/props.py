@@ -35,6 +35,12 @@ SMOOTHING = (
     ("none", "None", "Raw joints, no smoothing"),
 )
 
+TORSO_DRIVES = (
+    ("chest", "Chest", "The pelvis turns by the filtered pelvis yaw; the filtered chest yaw places the shoulders "
+                       "and the spine shares the twist (the Kinect's shoulder depth does not reach the arms)"),
+    ("pelvis", "Pelvis Only", "The pelvis yaw turns the whole body; the chest twists as the Kinect shoulders say"),
+)
+
 BAKE_MODES = (
     ("fk", "FK keys", "Rotation and root keys for every mapped bone, from the retargeted pose"),
     ("visual", "Visual (IK applied)", "Plain FK keys of the pose as evaluated with the IK constraints (for export)"),
@@ -107,6 +113,8 @@ class KinectSlot(bpy.types.PropertyGroup):
     use_turning: BoolProperty(name="Turning Filter", default=True,
                               description="Estimate the facing from shoulder and hip widths so side-on and "
                                           "back-facing poses do not flip")
+    torso_drive: EnumProperty(name="Torso", items=TORSO_DRIVES, default="chest",
+                              description="Which filtered region drives the upper body (needs the turning filter)")
     use_root: BoolProperty(name="Root Motion", default=True,
                            description="Move the Hips with the performer's pelvis, scaled by σ")
     root_scale: FloatProperty(name="σ", default=0.0, min=0.0, soft_max=5.0,

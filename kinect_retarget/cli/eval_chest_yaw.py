@@ -6,7 +6,8 @@ Mixamo preset on YBot's measured rest skeleton (``test_blend/data/ybot_rest.json
 evaluates in Blender), retargeted through ``core.pipeline`` as ``bake`` does (turning filter, one-euro
 smoothing) with ``torso_drive="pelvis"`` (before: the Kinect shoulders give the chest its twist) and
 ``"chest"`` (the chest-yaw estimate places the shoulders; the spine chain shares the twist). On the
-simulator the character's pelvis (the line between the thigh bones' heads) is scored too.
+simulator the character's pelvis (the line between the thigh bones' heads) is scored too, and "settle s"
+is the worst take's time from its start after which the yaw stays within 45° of the truth.
 
 * KERAAL C-0 CTK/ELK/RTK: the yaw of the Kinect shoulder line (raw), of the turning filter's chest
   and of the estimator against the line between the Vicon LeftShoulder and RightShoulder markers,
@@ -60,12 +61,22 @@ def _estimates(t, p, s, swaps):
                            out["chest_yaw_deg"])))
 
 
+def _settle_s(t, est, truth, offset) -> float:
+    """Seconds from the take's start after which the estimate stays within 45° of the truth (the right
+    region; ``inf`` when it ends outside)."""
+    err = np.abs((np.asarray(est) - offset - np.asarray(truth) + 180.0) % 360.0 - 180.0)
+    bad = np.flatnonzero(err >= 45.0)
+    if not len(bad):
+        return 0.0
+    return float(t[bad[-1] + 1] - t[0]) if bad[-1] + 1 < len(t) else float("inf")
+
+
 def _format(title: str, rows: dict, columns) -> str:
     return format_table(title, rows, columns)
 
 
-@register_section("chest_yaw", "chest-yaw estimator (the estimate, not the character) against the Vicon shoulder "
-                               "markers on KERAAL C-0 and the simulator's shoulder line")
+@register_section("chest_yaw", "chest yaw of the estimator and of the character (pelvis and chest torso drive) "
+                               "against the Vicon shoulder markers on KERAAL C-0 and the simulator's shoulder line")
 def section_chest_yaw(ctx: EvalContext) -> SectionResult:
 
     lines, data = [], {"keraal": {}, "sim": {}}
@@ -107,16 +118,18 @@ def section_chest_yaw(ctx: EvalContext) -> SectionResult:
                     ok = np.isfinite(est) & np.isfinite(g)
                     r = score_yaw(t[ok], est[ok], g[ok], offset_deg=off)
                     takes[row].append({"camera_yaw_deg": cam, "seed": seed, "median": r["median"], "p95": r["p95"],
-                                       "flips": r["flips"]})
+                                       "flips": r["flips"], "settle_s": _settle_s(t[ok], est[ok], g[ok], r["offset"])})
         pooled = {row: {"median": float(np.median([r["median"] for r in rs])),
-                        "p95": float(np.max([r["p95"] for r in rs])), "flips": int(sum(r["flips"] for r in rs))}
+                        "p95": float(np.max([r["p95"] for r in rs])), "flips": int(sum(r["flips"] for r in rs)),
+                        "settle_s": float(np.max([r["settle_s"] for r in rs]))}
                   for row, rs in takes.items()}
         data["sim"] = {"pooled": pooled, "takes": takes, "seeds": list(ctx.seeds),
                        "cameras": list(ctx.camera_yaws), "simulator_version": simulator.SIMULATOR_VERSION}
         lines.append(_format(f"{SIM_CLIP}: {len(takes[ROWS[0]])} simulated takes, seeds {ctx.seeds[0]}–{ctx.seeds[-1]}, "
                              f"cameras {', '.join(f'{c:g}' for c in ctx.camera_yaws)} (median of medians, worst "
                              f"per-take p95, total flips)", pooled,
-                             [("median", "median°", ".1f"), ("p95", "worst p95°", ".1f"), ("flips", "flips", "d")]))
+                             [("median", "median°", ".1f"), ("p95", "worst p95°", ".1f"), ("flips", "flips", "d"),
+                              ("settle_s", "worst settle s", ".2f")]))
     if not lines:
         return SectionResult("", skipped=f"neither KERAAL C-0 pairs nor {SIM_CLIP} under {ctx.samples}")
     return SectionResult("\n\n".join(lines), data)

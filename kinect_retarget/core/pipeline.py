@@ -243,7 +243,10 @@ class PerformerPipeline:
         corr = float(wrap_deg(yaw - raw_u))
         self.chest_yaw_deg = chest
         if chest is not None:  # the shoulders at the chest yaw in character space, i.e. chest − corr here
-            p = place_shoulders(p, chest - corr, self.turning.frontal_widths()[0])
+            # The measured horizontal width (not the calibrated frontal one): the upper arms keep their
+            # direction within 1° of the unplaced ones (docs/EVALUATION.md §2a).
+            width = float(np.hypot(*(p[J["ShoulderLeft"]] - p[J["ShoulderRight"]])[:2]))
+            p = place_shoulders(p, chest - corr, width)
         return p, st, yaw, corr
 
     # ------------------------------------------------------------ live

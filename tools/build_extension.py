@@ -79,19 +79,42 @@ def run(cmd: list[str], *, retries: int = 0, **kw) -> subprocess.CompletedProces
     sys.exit(f"command failed ({proc.returncode}): {' '.join(cmd)}\n" + "\n".join(tail))
 
 
-def download_wheels(cache: Path) -> list[Path]:
-    """Every wheel for every (platform, Python); pure-Python wheels once."""
+def wheel_fits(name: str, plat: str, py: str | None = None) -> bool:
+    """Whether a wheel file name (``dist-ver-pytag-abitag-plattag.whl``) installs on ``plat`` (and ``py``)."""
+    pytag, abitag, plattag = name[:-len(".whl")].split("-")[-3:]
+    if not (plattag == "any" or any(t in PLATFORMS[plat] for t in plattag.split("."))):
+        return False
+    if py is None:
+        return True
+    cp = "cp" + py.replace(".", "")
+    return any(t in ("py3", cp) for t in pytag.split(".")) or abitag == "abi3"
+
+
+def cached_wheel(cache: Path, req: str, plat: str, py: str) -> Path | None:
+    """The cache's wheel for a pinned ``name==version`` on ``plat`` and ``py``, or None."""
+    dist, _, version = req.partition("==")
+    prefix = f"{dist.replace('-', '_').lower()}-{version}-"
+    hits = [w for w in cache.glob("*.whl") if w.name.lower().startswith(prefix) and wheel_fits(w.name, plat, py)]
+    return hits[0] if hits and version else None
+
+
+def download_wheels(cache: Path, platforms: list[str]) -> list[Path]:
+    """Every wheel for every (platform, Python) of ``platforms``; pure-Python wheels once. A pinned wheel
+    already in the cache is not asked for again (the index is only contacted for what is missing)."""
     cache.mkdir(parents=True, exist_ok=True)
-    for plat, tags in PLATFORMS.items():
+    for plat in platforms:
+        tags = PLATFORMS[plat]
         for py in PYTHONS:
             cmd = [sys.executable, "-m", "pip", "download", "--quiet", "--no-deps", "--only-binary", ":all:",
                    "--implementation", "cp", "--python-version", py, "--dest", str(cache)]
             for t in tags:
                 cmd += ["--platform", t]
             for req in requirements():
+                if cached_wheel(cache, req, plat, py) is not None:
+                    continue
                 log(f"  {plat} cp{py.replace('.', '')}: {req}")
                 run(cmd + [req], retries=3)
-    return sorted(cache.glob("*.whl"))
+    return sorted(w for w in cache.glob("*.whl") if any(wheel_fits(w.name, p) for p in platforms))
 
 
 def manifest_wheels() -> list[str]:
@@ -107,12 +130,18 @@ def sync_manifest(wheels: list[Path]) -> None:
     MANIFEST.write_text(new)
 
 
-def stage(root: Path, wheels: list[Path]) -> Path:
+def stage(root: Path, wheels: list[Path], platforms: list[str]) -> Path:
     if root.exists():
         shutil.rmtree(root)
     shutil.copytree(REPO / "kinect_retarget", root,
                     ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
-    shutil.copy2(MANIFEST, root / "blender_manifest.toml")
+    text = MANIFEST.read_text()
+    if set(platforms) != set(PLATFORMS):  # a subset: the staged manifest names only its platforms and wheels
+        entries = "".join(f'  "./wheels/{w.name}",\n' for w in wheels)
+        text = re.sub(r"^wheels\s*=\s*\[.*?\]", f"wheels = [\n{entries}]", text, flags=re.S | re.M)
+        listed = ", ".join(f'"{p}"' for p in platforms)
+        text = re.sub(r"^platforms\s*=\s*\[.*?\]", f"platforms = [{listed}]", text, flags=re.S | re.M)
+    (root / "blender_manifest.toml").write_text(text)
     shutil.copy2(REPO / "LICENSE", root / "LICENSE")
     (root / "wheels").mkdir()
     for w in wheels:
@@ -127,15 +156,20 @@ def main(argv=None) -> int:
     ap.add_argument("--sync-manifest", action="store_true", help="rewrite the manifest's wheels list")
     ap.add_argument("--install", metavar="BLENDER", help="install this machine's zip into that Blender")
     ap.add_argument("--quiet", action="store_true", help="print only errors")
+    ap.add_argument("--platform", action="append", choices=sorted(PLATFORMS), dest="platforms",
+                    help="build only this platform's zip (repeat for more; default: all four)")
     args = ap.parse_args(argv)
+    platforms = args.platforms or list(PLATFORMS)
     global VERBOSE
     VERBOSE = not args.quiet
 
     log("downloading wheels")
-    wheels = download_wheels(args.cache)
+    wheels = download_wheels(args.cache, platforms)
     names = {f"./wheels/{w.name}" for w in wheels}
-    listed = set(manifest_wheels())
+    listed = {w for w in manifest_wheels() if any(wheel_fits(w, p) for p in platforms)}
     if args.sync_manifest:
+        if set(platforms) != set(PLATFORMS):
+            sys.exit("--sync-manifest needs every platform's wheels: leave out --platform")
         sync_manifest(wheels)
         listed = names
     missing, extra = sorted(listed - names), sorted(names - listed)
@@ -145,7 +179,7 @@ def main(argv=None) -> int:
                  + "".join(f"  downloaded, not listed: {e}\n" for e in extra))
     wanted = [w for w in wheels if f"./wheels/{w.name}" in listed]
 
-    root = stage(REPO / "build" / "extension", wanted)
+    root = stage(REPO / "build" / "extension", wanted, platforms)
     args.dist.mkdir(parents=True, exist_ok=True)
     for old in args.dist.glob("*.zip"):
         old.unlink()
@@ -154,8 +188,8 @@ def main(argv=None) -> int:
     run([sys.executable, str(tool), "build", "--source-dir", str(root), "--output-dir", str(args.dist),
          "--split-platforms"])
     zips = sorted(args.dist.glob("*.zip"))
-    if len(zips) != len(PLATFORMS):
-        sys.exit(f"expected {len(PLATFORMS)} zips, got {[z.name for z in zips]}")
+    if len(zips) != len(platforms):
+        sys.exit(f"expected {len(platforms)} zips, got {[z.name for z in zips]}")
     report = []
     for z in zips:
         run([sys.executable, str(tool), "validate", str(z)])

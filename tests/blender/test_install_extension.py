@@ -37,7 +37,7 @@ def linux_zip() -> Path:
         zips = list(dist.glob("*linux_x64.zip"))
         if not zips or zips[0].stat().st_mtime < _newest_source_mtime():
             proc = subprocess.run([str(BUILD_PY), str(REPO / "tools" / "build_extension.py"), "--dist", str(dist),
-                                   "--quiet"], capture_output=True, text=True, timeout=1800)
+                                   "--platform", "linux-x64", "--quiet"], capture_output=True, text=True, timeout=1800)
             assert proc.returncode == 0, proc.stdout + proc.stderr
             zips = list(dist.glob("*linux_x64.zip"))
     assert len(zips) == 1

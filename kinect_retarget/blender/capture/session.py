@@ -453,6 +453,7 @@ class CaptureSession:
                 self._record(frame)
             for slot, body_id in live.items():
                 newest[slot] = (frame, by_id[body_id])
+                self._remember(slot, by_id[body_id])
             if self.hands_free:
                 self._gesture(frame, live, by_id)
             for ext in self.extensions:
@@ -467,6 +468,15 @@ class CaptureSession:
         self.stats.fps_in = self._rate_in.value(now)
         self.stats.fps_applied = self._rate_applied.value(now)
         return posed
+
+    def _remember(self, slot: int, body) -> None:
+        """Every received frame of a slot's body goes into its history (the T-pose calibration reads it),
+        not only the newest of each tick: a slow tick must not leave calibration one frame."""
+        try:
+            positions, states = canonical_from_joint_set(body.positions, body.states, self.header.joint_set)
+        except Exception:  # a body the pose maths cannot take: _apply_safely skips and counts it
+            return
+        self.performers[slot].history.append((positions, states))
 
     def _untangle(self, update, by_id: dict) -> dict[int, str]:
         """The body each live slot shows this frame: its bound id's, unless two people's ids swapped
@@ -604,7 +614,6 @@ class CaptureSession:
             sent = newest[slot][0].sent
             if sent is not None:
                 self.latency_ms.append((written - sent) * 1000.0)
-            perf.history.append((positions[k], states[k]))
             perf.raw_world, perf.raw_states = self.camera.apply(positions[k], states[k])
             hint = framing_feedback(positions[k], states[k], clipped=newest[slot][1].clipped,
                                     space=self.header.space)

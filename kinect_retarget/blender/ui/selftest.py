@@ -89,6 +89,9 @@ def add_mannequin(scene) -> bpy.types.Object:
             arm = obj
     if arm is None:
         raise FileNotFoundError(f"{MANNEQUIN_BLEND} holds no armature; reinstall the extension")
+    # An appended object's world matrix is only evaluated by the next depsgraph update: without it the
+    # rig's rest data would read an identity matrix (its 90° X rotation and 0.01 scale left out).
+    bpy.context.view_layer.update()
     return arm
 
 

@@ -448,12 +448,14 @@ class CaptureSession:
         for frame in frames:
             update = self.binder.update(frame.t, [(b.id, lateral_position(b, self.header)) for b in frame.bodies])
             by_id = {b.id: b for b in frame.bodies}
-            live = self._untangle(update, by_id)
+            canonical = self._canonical(update.live.values(), by_id)
+            live = self._untangle(update, canonical)
             if self.writer is not None:
                 self._record(frame)
             for slot, body_id in live.items():
                 newest[slot] = (frame, by_id[body_id])
-                self._remember(slot, by_id[body_id])
+                if body_id in canonical:  # every received frame, not only a tick's newest: calibration reads it
+                    self.performers[slot].history.append(canonical[body_id])
             if self.hands_free:
                 self._gesture(frame, live, by_id)
             for ext in self.extensions:
@@ -469,28 +471,27 @@ class CaptureSession:
         self.stats.fps_applied = self._rate_applied.value(now)
         return posed
 
-    def _remember(self, slot: int, body) -> None:
-        """Every received frame of a slot's body goes into its history (the T-pose calibration reads it),
-        not only the newest of each tick: a slow tick must not leave calibration one frame."""
-        try:
-            positions, states = canonical_from_joint_set(body.positions, body.states, self.header.joint_set)
-        except Exception:  # a body the pose maths cannot take: _apply_safely skips and counts it
-            return
-        self.performers[slot].history.append((positions, states))
+    def _canonical(self, body_ids, by_id: dict) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """The canonical camera-space ``(positions, states)`` of each named body, once per frame; a body the
+        pose maths cannot take is left out (``_apply_safely`` skips and counts it)."""
+        out = {}
+        for body_id in body_ids:
+            body = by_id[body_id]
+            try:
+                out[body_id] = canonical_from_joint_set(body.positions, body.states, self.header.joint_set)
+            except Exception:
+                continue
+        return out
 
-    def _untangle(self, update, by_id: dict) -> dict[int, str]:
+    def _untangle(self, update, canonical: dict) -> dict[int, str]:
         """The body each live slot shows this frame: its bound id's, unless two people's ids swapped
         (``core.plausibility.IdTracker`` on the slots' pelvises), when each slot keeps its performer."""
         for slot in (*update.bound, *update.released):
             self.ids.forget(slot)  # a new body on the slot: nothing to follow back
         pelvises = np.full((self.binder.n_slots, 3), np.nan)
         for slot, body_id in update.live.items():
-            body = by_id[body_id]
-            try:
-                positions, _ = canonical_from_joint_set(body.positions, body.states, self.header.joint_set)
-                pelvises[slot] = positions[J["SpineBase"]]
-            except Exception:  # a body the pose maths cannot take: _apply_safely skips and counts it
-                continue
+            if body_id in canonical:
+                pelvises[slot] = canonical[body_id][0][J["SpineBase"]]
         swaps = self.ids.swaps
         order = self.ids.update(pelvises)
         if self.ids.swaps > swaps:
@@ -560,20 +561,20 @@ class CaptureSession:
         return posed
 
     def _pose_failed(self, slot: int, error: Exception) -> None:
-        self.stats.pose_errors += 1
-        now = self.clock()
-        if now - self._pose_error_said >= 1.0:  # one sentence a second at most, however many frames
-            self._pose_error_said = now
-            self._fault(f"performer {slot + 1}: a frame could not be posed ({type(error).__name__}: {error}); "
-                        "skipped, the take keeps it")
+        self._pose_error(f"performer {slot + 1}: a frame could not be posed ({type(error).__name__}: {error}); "
+                         "skipped, the take keeps it")
 
     def _pose_rejected(self, slot: int, reason: str) -> None:
+        self._pose_error(f"performer {slot + 1}: a malformed body was rejected ({reason}); the pose holds, "
+                         "the take keeps it")
+
+    def _pose_error(self, sentence: str) -> None:
+        """Count a frame that was not posed; say so in one sentence a second at most, however many frames."""
         self.stats.pose_errors += 1
         now = self.clock()
-        if now - self._pose_error_said >= 1.0:  # one sentence a second at most, however many frames
+        if now - self._pose_error_said >= 1.0:
             self._pose_error_said = now
-            self._fault(f"performer {slot + 1}: a malformed body was rejected ({reason}); the pose holds, "
-                        "the take keeps it")
+            self._fault(sentence)
 
     def _apply(self, newest: dict[int, tuple[Frame, object]]) -> int:
         if not newest:

@@ -35,6 +35,7 @@ import sys
 import tempfile
 import time
 import traceback
+from functools import lru_cache
 from pathlib import Path
 
 from .batch import BakeOptions
@@ -63,11 +64,17 @@ def rss_mb() -> float:
         return peak / 2**20 if sys.platform == "darwin" else peak / 1024
 
 
+@lru_cache(maxsize=1)
+def _parser():
+    """The CLI's parser, built once per worker (building it costs more than parsing a take's arguments)."""
+    return build_parser()
+
+
 def bake_kwargs(request: dict) -> dict:
     """The ``headless.bake`` keyword arguments the ``bake`` command would pass for this request."""
     opts = BakeOptions(**request["options"])
     argv = opts.bake_args(Path(request["take"]), Path(request["out_dir"]), request["name"])
-    args = build_parser().parse_args(argv)
+    args = _parser().parse_args(argv)
     return dict(out=args.out, armature=args.armature, preset=args.preset, use_filter=not args.no_filter,
                 use_root=not args.no_root, use_ik=not args.no_ik, smoothing=args.smoothing, body=args.body,
                 bvh=args.bvh, fbx=args.fbx, dump=args.dump)

@@ -269,10 +269,10 @@ class PlausibilityGate:
         thigh, shin = self.leg_lengths or DEFAULT_LEG_M
         for side, sign in (("Left", 1.0), ("Right", -1.0)):
             knee, ankle, foot = _LEG_SIDES[side]
-            since = np.nanmin([self._last_t[knee], self._last_t[ankle]]) if np.isfinite(
-                self._last_t[[knee, ankle]]).all() else -np.inf
             if good[knee] and good[ankle]:
                 continue
+            since = np.nanmin([self._last_t[knee], self._last_t[ankle]]) if np.isfinite(
+                self._last_t[[knee, ankle]]).all() else -np.inf
             if t - since < STANCE_AFTER_S:
                 continue
             hip_j = J["Hip" + side]

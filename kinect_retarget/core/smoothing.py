@@ -195,6 +195,13 @@ class OneEuroSmoother:
         dt = self.fallback_dt if self._t is None or not (t > self._t) else float(t - self._t)
         self._t = t
         ok = _valid(p, states)
+        if ok.all() and self._seen.all():  # every joint followed on: the steps below on whole arrays
+            a_d = _alpha(self.d_cutoff, dt)
+            dx = a_d * ((p - self._x) / dt) + (1.0 - a_d) * self._dx
+            a = _alpha(self.min_cutoff + self.beta * np.linalg.norm(dx, axis=1), dt)[:, None]
+            self._x = a * p + (1.0 - a) * self._x
+            self._dx = dx
+            return self._x.copy()  # finite: p and the history are
         fresh = ok & ~self._seen
         cont = ok & self._seen
         x = self._x.copy()

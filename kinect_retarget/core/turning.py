@@ -344,7 +344,10 @@ def _confidence(states: np.ndarray, pair: tuple[int, int], inferred_weight: floa
 
 
 def _usable(positions: np.ndarray, states: np.ndarray, pair: tuple[int, int]) -> bool:
-    return bool(np.isfinite(positions[list(pair)]).all() and min(states[pair[0]], states[pair[1]]) > 0)
+    a, b = pair
+    if not min(states[a], states[b]) > 0:
+        return False
+    return all(map(math.isfinite, positions[a].tolist() + positions[b].tolist()))  # per frame: no numpy temporaries
 
 
 def _feet_forward(p: np.ndarray, st: np.ndarray) -> np.ndarray | None:

@@ -122,6 +122,10 @@ def header_from_dict(d: object, *, path=None, line: int | None = 1) -> TakeHeade
                       meta=meta if isinstance(meta, dict) else None)
 
 
+_PLAIN_COORDINATES = {float, int, type(None)}
+"""The JSON value types ``_finite_or_nan`` takes as they are (a bool is not a coordinate)."""
+
+
 def _finite_or_nan(v) -> float:
     if v is None:
         return math.nan
@@ -140,11 +144,15 @@ def body_from_dict(d: object, n_joints: int) -> Body:
     if not isinstance(p, list) or len(p) != n_joints:
         raise ValueError(f"body {d['id']}: 'p' must list {n_joints} joints, got "
                          f"{len(p) if isinstance(p, list) else type(p).__name__}")
-    pos = np.empty((n_joints, 3))
-    for i, row in enumerate(p):
-        if not isinstance(row, list) or len(row) != 3:
-            raise ValueError(f"body {d['id']}: joint {i} must be [x, y, z]")
-        pos[i] = [_finite_or_nan(c) for c in row]
+    if all(type(row) is list and len(row) == 3 for row in p) and {
+            type(c) for row in p for c in row} <= _PLAIN_COORDINATES:
+        pos = np.array(p, dtype=np.float64)  # what the checks below give, in one conversion (None → NaN)
+    else:
+        pos = np.empty((n_joints, 3))
+        for i, row in enumerate(p):
+            if not isinstance(row, list) or len(row) != 3:
+                raise ValueError(f"body {d['id']}: joint {i} must be [x, y, z]")
+            pos[i] = [_finite_or_nan(c) for c in row]
     if np.isinf(pos).any():
         raise ValueError(f"body {d['id']}: infinite coordinate")
     s = d.get("s")

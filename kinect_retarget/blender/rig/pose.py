@@ -401,10 +401,12 @@ def bake_fk(obj: bpy.types.Object, frames: np.ndarray, quats: np.ndarray, root_l
     return action
 
 
-def evaluated_heads_tails(obj: bpy.types.Object, depsgraph=None) -> tuple[np.ndarray, np.ndarray, list[str]]:
+def evaluated_heads_tails(obj: bpy.types.Object, depsgraph=None, *, names: bool = True
+                          ) -> tuple[np.ndarray, np.ndarray, list[str] | None]:
     """Every pose bone's head and tail in world metres as evaluated (after constraints): ``(B, 3)`` each.
 
-    Returns ``(heads, tails, names)`` in ``obj.pose.bones`` order.
+    Returns ``(heads, tails, names)`` in ``obj.pose.bones`` order (``names=False``: None, for a caller
+    reading every frame of a take).
     """
     depsgraph = depsgraph or bpy.context.evaluated_depsgraph_get()
     ev = obj.evaluated_get(depsgraph)
@@ -417,7 +419,7 @@ def evaluated_heads_tails(obj: bpy.types.Object, depsgraph=None) -> tuple[np.nda
     m = np.array(ev.matrix_world, dtype=np.float64)
     h = h.reshape(n, 3).astype(np.float64) @ m[:3, :3].T + m[:3, 3]
     t = t.reshape(n, 3).astype(np.float64) @ m[:3, :3].T + m[:3, 3]
-    return h, t, [pb.name for pb in bones]
+    return h, t, [pb.name for pb in bones] if names else None
 
 
 __all__ = ["PoseWriter", "EvaluatedCorrection", "writer_for", "set_quaternion_mode",

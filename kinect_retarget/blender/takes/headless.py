@@ -330,8 +330,7 @@ def _write_dump(path, times, frames, rigs, results: list[TakeResult]) -> None:
             scene.frame_set(whole, subframe=float(frames[f] - whole))
             depsgraph = bpy.context.evaluated_depsgraph_get()
             for k, r in enumerate(rigs):
-                h, t, _ = evaluated_heads_tails(r, depsgraph)
-                heads[k, f], tails[k, f] = h, t
+                heads[k, f], tails[k, f] = evaluated_heads_tails(r, depsgraph, names=False)[:2]
     present = np.stack([(res.input_states > 0).any(axis=-1) for res in results])  # (P, F)
     heads[~present] = np.nan
     tails[~present] = np.nan
@@ -340,7 +339,7 @@ def _write_dump(path, times, frames, rigs, results: list[TakeResult]) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez_compressed(
+    np.savez(  # not compressed: deflating float64 bones saves ~10 % of the file for ~0.03 CPU-s a take
         tmp, time=times - times[0], bone_names=np.array(names), heads=heads, tails=tails, yaw_deg=yaw,
         input_joints=np.stack([res.input_joints for res in results]),
         input_states=np.stack([res.input_states for res in results]).astype(np.int8),

@@ -14,6 +14,7 @@ import json
 import os
 from collections import Counter
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
 from typing import Iterable, Mapping, Sequence
 
@@ -395,6 +396,7 @@ def user_preset(base: Preset, bone_map: Mapping[str, str], *, name: str) -> Pres
 # ---------------------------------------------------------------- matching onto a rig
 
 
+@lru_cache(maxsize=4096)  # every preset normalises every bone of the rig: the same few hundred names
 def _normalise(name: str) -> str:
     """Lower case without separators, for alias matching: ``Upper_Arm.L`` → ``upperarml``."""
     return "".join(ch for ch in name.lower() if ch.isalnum())

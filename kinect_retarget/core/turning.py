@@ -424,6 +424,8 @@ class TurningFilter:
         self._mirror_votes: dict = {}
         self._jumps: dict = {}
         self._lengths = {SHOULDERS: deque(maxlen=90), HIPS: deque(maxlen=90)}
+        self._lengths_added = {SHOULDERS: 0, HIPS: 0}  # appends so far: ``frontal_widths``' percentile is
+        self._percentile_of: dict = {}  # computed once per change of ``_lengths`` (pair: (appends, value))
         self._twist = None  # robust: slow estimate of chest − pelvis yaw (degrees)
         self._phi_prev = 0.0
         self._eps = 1
@@ -474,8 +476,11 @@ class TurningFilter:
             if cal is not None:
                 out.append(cal)
             elif self.variant.provisional_frontal and len(seen) >= 5:
-                out.append(max(float(np.percentile(seen, s.frontal_length_percentile)),
-                               s.frontal_floor * published))
+                added, value = self._percentile_of.get(pair, (None, None))
+                if added != self._lengths_added[pair]:
+                    value = float(np.percentile(seen, s.frontal_length_percentile))
+                    self._percentile_of[pair] = (self._lengths_added[pair], value)
+                out.append(max(value, s.frontal_floor * published))
             else:
                 out.append(published)
         return out[0], out[1]
@@ -686,10 +691,11 @@ class RobustVariant:
 
     def _observe_lengths(self, f, p: np.ndarray, st: np.ndarray) -> None:
         for pair in (SHOULDERS, HIPS):
-            if _confidence(st, pair, 0.0) >= 1.0 and np.isfinite(p[list(pair)]).all():
+            if _confidence(st, pair, 0.0) >= 1.0 and all(map(math.isfinite, p[pair[0]].tolist() + p[pair[1]].tolist())):
                 d = p[pair[0]] - p[pair[1]]
                 if _fold(math.degrees(math.atan2(d[1], d[0]))) < 30.0:
                     f._lengths[pair].append(math.hypot(d[0], d[1]))
+                    f._lengths_added[pair] += 1
 
     def _region_swaps(self, f, t: float, p: np.ndarray, st: np.ndarray) -> None:
         """Our region rule: a sensor's label swap shows as every left/right pair of joints trading

@@ -159,8 +159,9 @@ def body_from_dict(d: object, n_joints: int) -> Body:
     if s is None:
         states = np.full(n_joints, 2, dtype=np.int8)
     else:
-        if not isinstance(s, list) or len(s) != n_joints or not all(
-                isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= 2 for v in s):
+        if not isinstance(s, list) or len(s) != n_joints or not (
+                {type(v) for v in s} <= {int} and 0 <= min(s) and max(s) <= 2 or all(
+                isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= 2 for v in s)):
             raise ValueError(f"body {d['id']}: 's' must list {n_joints} states in 0..2")
         states = np.array(s, dtype=np.int8)
     # A NaN position cannot be tracked, whatever the source said.

@@ -858,7 +858,8 @@ def run_take_steps(ik: IKRig, writer, result, *, hands=None, clamp: bool = True,
                         dtype=bool).reshape(len(targets), 2)
     fingers = _FingerTrack(ik, curls)
     order = np.array([ik.rest.bone_names.index(pb.name) for pb in ik.obj.pose.bones])
-    with meshes_off(ik.obj), _EvaluationCopies(ik, writer, min(batch, len(targets))) as copies:
+    updates = -(-len(targets) // batch)  # as many depsgraph updates as ``batch`` frames each need ...
+    with meshes_off(ik.obj), _EvaluationCopies(ik, writer, -(-len(targets) // updates)) as copies:  # ... no copy more
         placements = _Placements(ik, targets, bases, lifts, copies.effectors)
         written, matrices = yield from _evaluate_in_batches(copies, quats, roots, placements, fingers)
         evaluated = order[copies.bones]

@@ -147,23 +147,27 @@ def clamp_rotations(quats: np.ndarray, bone_names, table) -> np.ndarray:
     The range's X and Z bound the swing about those axes, Y bounds the twist.
     """
     q = np.array(quats, dtype=np.float64, copy=True)
-    for b, name in enumerate(bone_names):
-        lim = table.get(name)
-        if lim is None:
-            continue
-        flat = q[..., b, :].reshape(-1, 4)
-        swing, twist = swing_twist(flat)
-        cs = swing.copy()
-        cs[:, 0] = np.clip(swing[:, 0], lim[0][0], lim[1][0])
-        cs[:, 2] = np.clip(swing[:, 2], lim[0][2], lim[1][2])
-        ct = np.clip(twist, lim[0][1], lim[1][1])
-        changed = (np.abs(cs - swing).max(axis=1) > 1e-9) | (np.abs(ct - twist) > 1e-9)
-        if changed.any():
-            new = _from_swing_twist(cs[changed], ct[changed])
-            # Keep each quaternion in the hemisphere it came from (no q/−q flips between frames).
-            new *= np.where((new * flat[changed]).sum(axis=1) < 0, -1.0, 1.0)[:, None]
-            flat[changed] = new
-            q[..., b, :] = flat.reshape(q[..., b, :].shape)
+    limited = [(b, table[name]) for b, name in enumerate(bone_names) if table.get(name) is not None]
+    if not limited or q.size == 0:
+        return q
+    # Every limited bone of every frame in one stack (rows are independent: the same numbers as bone by bone).
+    cols = np.array([b for b, _ in limited], dtype=np.intp)
+    flat = np.moveaxis(q[..., cols, :], -2, 0).reshape(-1, 4)  # (bones · frames, 4), bone-major
+    per_row = flat.shape[0] // len(limited)
+    lo = np.repeat(np.array([lim[0] for _, lim in limited], dtype=np.float64), per_row, axis=0)
+    hi = np.repeat(np.array([lim[1] for _, lim in limited], dtype=np.float64), per_row, axis=0)
+    swing, twist = swing_twist(flat)
+    cs = swing.copy()
+    cs[:, 0] = np.clip(swing[:, 0], lo[:, 0], hi[:, 0])
+    cs[:, 2] = np.clip(swing[:, 2], lo[:, 2], hi[:, 2])
+    ct = np.clip(twist, lo[:, 1], hi[:, 1])
+    changed = (np.abs(cs - swing).max(axis=1) > 1e-9) | (np.abs(ct - twist) > 1e-9)
+    if changed.any():
+        new = _from_swing_twist(cs[changed], ct[changed])
+        # Keep each quaternion in the hemisphere it came from (no q/−q flips between frames).
+        new *= np.where((new * flat[changed]).sum(axis=1) < 0, -1.0, 1.0)[:, None]
+        flat[changed] = new
+        q[..., cols, :] = np.moveaxis(flat.reshape(len(limited), *q.shape[:-2], 4), 0, -2)
     return q
 
 

@@ -308,7 +308,7 @@ class PlausibilityGate:
             return self._legs_of[1]
         legs = None
         if np.isfinite(ref[_THIGHS]).any() and np.isfinite(ref[_SHINS]).any():
-            legs = float(np.nanmean(ref[_THIGHS])), float(np.nanmean(ref[_SHINS]))
+            legs = _nanmean(ref[_THIGHS]), _nanmean(ref[_SHINS])
         self._legs_of = (ref, legs)
         return legs
 
@@ -417,6 +417,15 @@ class PlausibilityGate:
                 med = nanmedian_columns(np.where(enough, rows, 0.0)) if enough.any() else None
             if med is not None:
                 self.reference = np.where(enough, med, np.nan)
+
+
+def _nanmean(values: np.ndarray) -> float:
+    """``np.nanmean`` of a few values (at least one not NaN), bit for bit: their sum in order over their count."""
+    total, count = 0.0, 0
+    for v in values.tolist():
+        if v == v:
+            total, count = total + v, count + 1
+    return total / count
 
 
 def nanmedian_columns(rows: np.ndarray) -> np.ndarray:

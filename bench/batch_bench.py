@@ -209,13 +209,14 @@ def table_rows(f: dict, fmt) -> list[tuple[str, str, str, str]]:
          f"{s('batch_take_s_75_fk')} / {s('batch_take_cpu_s_75_fk')}", "—"),
         (f"  where a persistent worker's CPU seconds go, per {fmt(f.get('batch_profile_frames'))}-frame take "
          f"({fmt(f.get('batch_profile_takes'))} takes): read take / reopen rig / bind preset / pipeline (of which "
-         "plausibility gate, turning filter) / IK (of which depsgraph solve) / keys / dump / rest (saving the "
-         "`.blend`) = total",
+         "plausibility gate, turning filter) / IK (of which set-up, rig copies, depsgraph solve) / keys / dump / "
+         "rest (saving the `.blend`) = total",
          "batch_profile_cpu_s_*",
          " / ".join(fmt(f.get(f"batch_profile_cpu_s_{k}"), "", 3) for k in ("read", "reload", "bind"))
          + f" / {fmt(f.get('batch_profile_cpu_s_pipeline'), '', 3)} ({fmt(f.get('batch_profile_cpu_s_gate'), '', 3)}, "
          f"{fmt(f.get('batch_profile_cpu_s_turning'), '', 3)}) / {fmt(f.get('batch_profile_cpu_s_ik'), '', 3)} "
-         f"({fmt(f.get('batch_profile_cpu_s_ik_eval'), '', 3)}) / "
+         f"({fmt(f.get('batch_profile_cpu_s_ik_setup'), '', 3)}, {fmt(f.get('batch_profile_cpu_s_ik_copies'), '', 3)}, "
+         f"{fmt(f.get('batch_profile_cpu_s_ik_eval'), '', 3)}) / "
          + " / ".join(fmt(f.get(f"batch_profile_cpu_s_{k}"), "", 3) for k in ("keys", "dump", "rest"))
          + f" = {fmt(f.get('batch_profile_cpu_s_total'), ' s', 3)}", "—"),
         (f"  1-frame takes: persistent ({fmt(f.get('batch_takes_1'))}) / process per take "

@@ -12,13 +12,15 @@ take runs through them:
   ``bind``: picking the armature, its rest data and preset;
 * ``pipeline``: the numpy pipeline per performer (of which ``gate``: the
   plausibility gate, ``turning``: the turning filter);
-* ``ik``: the IK pass (of which ``ik_eval``: the depsgraph updates that solve it);
+* ``ik``: the IK pass (of which ``ik_setup``: adding the constraints and targets, ``ik_copies``: building
+  the temporary rig copies, ``ik_eval``: the depsgraph updates that solve it);
 * ``keys``: the keyer; ``dump``: evaluating every frame's bones and writing the
   ``.npz``; ``rest``: the rest of the take (mostly saving the ``.blend``).
 """
 
 from __future__ import annotations
 
+import inspect
 import tempfile
 import time
 from dataclasses import asdict
@@ -40,6 +42,8 @@ STAGES = {  # stage: the (owner, attribute) whose calls it sums
     "gate": [(plausibility.PlausibilityGate, "update")],
     "turning": [(turning.TurningFilter, "update"), (turning.TurningFilter, "relabel")],
     "ik": [(headless, "_apply_ik")],
+    "ik_setup": [(IK.IKRig, "setup")],
+    "ik_copies": [(IK._EvaluationCopies, "_build")],
     "ik_eval": [(IK, "_evaluate_in_batches")],
     "keys": [(headless, "bake_fk")],
     "dump": [(headless, "_write_dump")],
@@ -60,6 +64,16 @@ class _Timers:
                 setattr(owner, name, self._timed(stage, fn))
 
     def _timed(self, stage, fn):
+        if inspect.isgeneratorfunction(fn):  # a step generator: its time is spent while it is iterated
+            def timed_steps(*args, **kwargs):
+                c = time.process_time()
+                try:
+                    return (yield from fn(*args, **kwargs))
+                finally:
+                    self.cpu[stage] += time.process_time() - c
+
+            return timed_steps
+
         def timed(*args, **kwargs):
             c = time.process_time()
             try:

@@ -43,7 +43,8 @@ exercise is judged on the joints it exercises.
 *Pose*: a reference made from a take also keeps the body's pose along the
 repetition (``body_pose``: 18 joints from the pelvis, metres). A repetition's
 overall score is then its pose distance to the reference along a symmetric
-DTW of the whole repetition (``pose_deviation``), over how far a correct
+DTW of the whole repetition (``pose_deviation``; a joint's distance counts
+softly within a depth camera's error), over how far a correct
 repetition strays (``POSE_NOISE_M`` plus the reference's own mean motion),
 times a timing factor: ``100·exp(−D / POSE_SCALE)``. So every joint counts,
 also one the exercise holds still (a leaning trunk, a bent knee in a leg
@@ -127,10 +128,14 @@ POSE_PARTS = {
     "right hip": ("HipRight", "KneeRight"), "right knee": ("AnkleRight", "FootRight"),
 }
 """Which part places each pose joint (the elbow is where the shoulder puts it, the ankle where the knee does)."""
-POSE_NOISE_M = 0.03
+POSE_NOISE_M = 0.02
 """How far a correct repetition's pose strays from the reference, beyond a share of the reference's own
-motion: one depth camera's noise on a joint plus a person's repeat-to-repeat difference (m). Chosen on
-UI-PRMD subjects s01–s05 (docs/EVALUATION.md §7)."""
+motion: a person's repeat-to-repeat difference (m). Chosen on UI-PRMD subjects s01–s05 (docs/EVALUATION.md §7)."""
+POSE_JOINT_ERROR_M = 0.04
+"""A joint's distance counts *softly* below about this (m): ``√(d² + e²) − e``, nearly ``d²/2e`` for a small
+``d``, ``d − e`` for a large one. One depth camera misplaces a joint by a few centimetres, and by how much
+depends on where it stands (the far side, a limb in front of the trunk); a limb done wrongly is off by more.
+Chosen on UI-PRMD s01–s05 together with the simulated exercises' view ranges (docs/EVALUATION.md §7)."""
 POSE_SHARE = 1.0
 """The share of the reference's mean joint motion (each joint's mean distance from its mean place) a correct
 repetition may stray besides ``POSE_NOISE_M``."""
@@ -146,9 +151,16 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.where(n > 1e-9, n, 1.0)
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a × b`` of vectors ``(..., 3)`` (``np.cross`` without its axis handling, which dominates a single frame)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 def _angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Angle in degrees between vectors ``(..., 3)``, by atan2 (exact near 0° and 180°)."""
-    cross = np.linalg.norm(np.cross(a, b), axis=-1)
+    cross = np.linalg.norm(_cross(a, b), axis=-1)
     return np.degrees(np.arctan2(cross, (a * b).sum(-1)))
 
 
@@ -168,7 +180,13 @@ def _frame(yaw_deg: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     r = np.radians(yaw_deg)
     x = np.stack([np.cos(r), np.sin(r), np.zeros_like(r)], axis=-1)
     x = _unit(x - (x * z).sum(-1, keepdims=True) * z)
-    return x, np.cross(x, z)
+    return x, _cross(x, z)
+
+
+_SIDE_JOINTS = {n: [J[n + "Left"], J[n + "Right"]] for n in ("Hip", "Knee", "Ankle", "Shoulder", "Elbow", "Wrist")}
+_SIDE_IDX = {k: [_IDX[f"{k}_left"], _IDX[f"{k}_right"]] for k in ("knee_flexion", "hip_flexion", "elbow_flexion",
+                                                                  "shoulder_elevation", "shoulder_forward",
+                                                                  "shoulder_outward")}
 
 
 def joint_angles(positions: np.ndarray, pelvis_yaw_deg=None, chest_yaw_deg=None) -> np.ndarray:
@@ -194,19 +212,18 @@ def joint_angles(positions: np.ndarray, pelvis_yaw_deg=None, chest_yaw_deg=None)
     z = _unit(trunk)
     x_chest, fwd_chest = _frame(chest, z)
     out = np.empty(p.shape[:-2] + (len(ANGLES),))
-    for side, s in (("Left", 1.0), ("Right", -1.0)):
-        suffix = side.lower()
-        thigh = g(f"Knee{side}") - g(f"Hip{side}")
-        shank = g(f"Ankle{side}") - g(f"Knee{side}")
-        upper = g(f"Elbow{side}") - g(f"Shoulder{side}")
-        fore = g(f"Wrist{side}") - g(f"Elbow{side}")
-        out[..., _IDX[f"knee_flexion_{suffix}"]] = _angle(thigh, shank)
-        out[..., _IDX[f"hip_flexion_{suffix}"]] = _angle(-z, thigh)
-        out[..., _IDX[f"elbow_flexion_{suffix}"]] = _angle(upper, fore)
-        u = _unit(upper)
-        out[..., _IDX[f"shoulder_elevation_{suffix}"]] = _angle(-z, upper)
-        out[..., _IDX[f"shoulder_forward_{suffix}"]] = np.degrees(np.arcsin(np.clip((u * fwd_chest).sum(-1), -1, 1)))
-        out[..., _IDX[f"shoulder_outward_{suffix}"]] = np.degrees(np.arcsin(np.clip((u * x_chest).sum(-1) * s, -1, 1)))
+    # Both sides at once: axis −2 of these is (left, right).
+    seg = lambda a, b: p[..., _SIDE_JOINTS[b], :] - p[..., _SIDE_JOINTS[a], :]
+    thigh, shank, upper, fore = seg("Hip", "Knee"), seg("Knee", "Ankle"), seg("Shoulder", "Elbow"), seg("Elbow", "Wrist")
+    down = -z[..., None, :]
+    u = _unit(upper)
+    out[..., _SIDE_IDX["knee_flexion"]] = _angle(thigh, shank)
+    out[..., _SIDE_IDX["hip_flexion"]] = _angle(down, thigh)
+    out[..., _SIDE_IDX["elbow_flexion"]] = _angle(upper, fore)
+    out[..., _SIDE_IDX["shoulder_elevation"]] = _angle(down, upper)
+    out[..., _SIDE_IDX["shoulder_forward"]] = np.degrees(np.arcsin(np.clip((u * fwd_chest[..., None, :]).sum(-1), -1, 1)))
+    outward = (u * x_chest[..., None, :]).sum(-1) * np.array([1.0, -1.0])
+    out[..., _SIDE_IDX["shoulder_outward"]] = np.degrees(np.arcsin(np.clip(outward, -1, 1)))
     out[..., _IDX["trunk_rotation"]] = wrap_deg(chest - pelvis)
     # The trunk's lean against the vertical, measured in the pelvis's horizontal directions.
     r = np.radians(pelvis)
@@ -291,6 +308,17 @@ def joint_confidence(states: np.ndarray, visibility: np.ndarray | None = None) -
     return w if visibility is None else w * visibility
 
 
+def _angle_joint_index() -> np.ndarray:
+    """``(15, 4)`` the joints of each angle (``ANGLE_JOINTS``), padded with its first (a minimum ignores repeats)."""
+    rows = [[J[n] for n in ANGLE_JOINTS[a]] for a in ANGLES]
+    width = max(len(r) for r in rows)
+    return np.array([r + r[:1] * (width - len(r)) for r in rows])
+
+
+_ANGLE_JOINT_IDX = _angle_joint_index()
+_CHEST_FRAME_IDX = np.array([_IDX[a] for a in _CHEST_FRAME])
+
+
 def angle_confidence(joint_conf: np.ndarray, chest_conf: np.ndarray | None = None) -> np.ndarray:
     """Per-angle confidence ``(..., 15)`` in [0, 1]: the least confident of its joints (``ANGLE_JOINTS``).
 
@@ -301,12 +329,9 @@ def angle_confidence(joint_conf: np.ndarray, chest_conf: np.ndarray | None = Non
     turning filter's chest − pelvis yaw, carried through side-on by design.
     """
     w = np.asarray(joint_conf, float)
-    out = np.empty(w.shape[:-1] + (len(ANGLES),))
-    for a, names in ANGLE_JOINTS.items():
-        out[..., _IDX[a]] = w[..., [J[n] for n in names]].min(-1)
+    out = w[..., _ANGLE_JOINT_IDX].min(-1)
     if chest_conf is not None:
-        for a in _CHEST_FRAME:
-            out[..., _IDX[a]] = np.minimum(out[..., _IDX[a]], chest_conf)
+        out[..., _CHEST_FRAME_IDX] = np.minimum(out[..., _CHEST_FRAME_IDX], np.asarray(chest_conf)[..., None])
     return out
 
 
@@ -350,21 +375,26 @@ def smooth(a: np.ndarray, width: int) -> np.ndarray:
 
 
 def frame_angles(positions: np.ndarray, states: np.ndarray, pelvis_yaw_deg, chest_yaw_deg, *,
-                 single_camera: bool = True, frontal=None) -> tuple[np.ndarray, np.ndarray]:
+                 single_camera: bool = True, frontal=None, with_pose_confidence: bool = False
+                 ) -> tuple[np.ndarray, ...]:
     """``(angles (..., 15), confidence (..., 15))`` of true-labelled bodies and their yaws (``body_yaws``).
 
     ``single_camera``: seen by one depth camera at the world origin, so the
     far side of a turned body counts less (``camera_visibility``, with the
     performance's ``frontal`` separations); False for mocap. Angles of lost
-    joints are NaN with confidence 0.
+    joints are NaN with confidence 0. ``with_pose_confidence``: a third array,
+    ``pose_confidence`` from the same visibility (computed once).
     """
     angles = joint_angles(positions, pelvis_yaw_deg, chest_yaw_deg)
     if single_camera:
         seen, chest_seen = camera_visibility(positions, pelvis_yaw_deg, chest_yaw_deg, frontal)
-        conf = angle_confidence(joint_confidence(states, seen), chest_seen)
+        joint_conf = joint_confidence(states, seen)
+        conf = angle_confidence(joint_conf, chest_seen)
     else:
-        conf = angle_confidence(joint_confidence(states))
-    return angles, np.where(np.isfinite(angles), conf, 0.0)
+        joint_conf = joint_confidence(states)
+        conf = angle_confidence(joint_conf)
+    out = (angles, np.where(np.isfinite(angles), conf, 0.0))
+    return out + (_pose_confidence(positions, joint_conf),) if with_pose_confidence else out
 
 
 _POSE_IDX = np.array([J[n] for n in POSE_JOINTS])
@@ -426,8 +456,12 @@ def pose_confidence(positions: np.ndarray, states: np.ndarray, pelvis_yaw_deg, c
     from. Lost joints 0.
     """
     seen = camera_visibility(positions, pelvis_yaw_deg, chest_yaw_deg, frontal)[0] if single_camera else None
-    w = joint_confidence(states, seen)
-    conf = np.minimum(w[..., _POSE_IDX], w[..., J["SpineBase"]:J["SpineBase"] + 1])
+    return _pose_confidence(positions, joint_confidence(states, seen))
+
+
+def _pose_confidence(positions: np.ndarray, joint_conf: np.ndarray) -> np.ndarray:
+    """``pose_confidence`` from the joints' confidence ``(..., 25)`` (``joint_confidence``)."""
+    conf = np.minimum(joint_conf[..., _POSE_IDX], joint_conf[..., J["SpineBase"]:J["SpineBase"] + 1])
     return np.where(np.isfinite(np.asarray(positions, float)[..., _POSE_IDX, :]).all(-1), conf, 0.0)
 
 
@@ -860,7 +894,7 @@ class PoseDeviation:
     """One repetition's pose against the reference's (``pose_deviation``).
 
     ``value``: the normalised pose distance times the timing factor; ``distance``
-    the DTW distance (m, mean joint distance per path step); ``joints (18,)``
+    the DTW distance (m, mean soft joint distance per path step); ``joints (18,)``
     each pose joint's mean distance along the path (m); ``path (K, 2)`` user
     and reference frames matched.
     """
@@ -875,7 +909,8 @@ def pose_deviation(ref: Reference, pose: np.ndarray, confidence: np.ndarray | No
     """Compare a whole repetition's pose ``(N, 18, 3)`` with the reference's along a symmetric DTW.
 
     The repetition is first turned about the vertical onto the reference (so
-    where the camera stands does not count). The DTW distance is divided by
+    where the camera stands does not count). A joint's distance counts softly
+    within a camera's error (``POSE_JOINT_ERROR_M``). The DTW distance is divided by
     how far a correct repetition strays (``POSE_NOISE_M`` + ``POSE_SHARE`` ×
     the reference's mean joint motion) and multiplied by
     ``max(N / L, L / N) ** TIMING_EXPONENT`` for a repetition much slower or
@@ -885,11 +920,12 @@ def pose_deviation(ref: Reference, pose: np.ndarray, confidence: np.ndarray | No
     sees counts little.
     """
     pose = _turned_onto(np.asarray(pose, float), ref.pose)
-    cost = np.linalg.norm(pose[:, None] - ref.pose[None], axis=-1)  # (N, L, 18)
+    d = np.linalg.norm(pose[:, None] - ref.pose[None], axis=-1)  # (N, L, 18)
+    cost = np.sqrt(d ** 2 + POSE_JOINT_ERROR_M ** 2) - POSE_JOINT_ERROR_M
     w = np.ones(pose.shape[:2]) if confidence is None else confidence_weight(confidence) + 1e-6
     distance, path = dtw((cost * w[:, None]).sum(-1) / w.sum(-1)[:, None])
     wp = w[path[:, 0]]
-    joints = (cost[path[:, 0], path[:, 1]] * wp).sum(0) / wp.sum(0)
+    joints = (d[path[:, 0], path[:, 1]] * wp).sum(0) / wp.sum(0)
     stretch = max(len(pose) / ref.length, ref.length / len(pose))
     value = distance / (POSE_NOISE_M + POSE_SHARE * float(ref.pose_motion.mean())) * stretch ** TIMING_EXPONENT
     return PoseDeviation(float(value), distance, joints, path)
@@ -998,6 +1034,11 @@ def session_summary(ref: Reference, reps: list[RepScore]) -> dict:
     }
 
 
+FRONTAL_REFRESH = 8
+"""The online coach re-reads the frontal separations (a percentile over the last minute) every this many samples
+(every sample in its first two seconds)."""
+
+
 class OnlineCoach:
     """Live coaching of one performer: push frames, read the repetition count, last score and hint.
 
@@ -1011,6 +1052,7 @@ class OnlineCoach:
         self.single_camera = single_camera
         # Across-image separations (m) of the shoulder and hip lines over the last minute of samples.
         self._across = (deque(maxlen=int(60 * ref.fps)), deque(maxlen=int(60 * ref.fps)))
+        self._frontal: tuple[float, float] | None = None
         self.aligner = CyclicAligner(ref)
         self.turning = TurningFilter(TurningSettings(swaps=swaps))
         self._wraps = 0
@@ -1041,9 +1083,12 @@ class OnlineCoach:
         for seen, d in zip(self._across, across_image(p)):
             if np.isfinite(d):
                 seen.append(float(d))
-        frontal = tuple(float(np.percentile(d, FRONTAL_PERCENTILE)) if d else float("nan") for d in self._across)
-        ang, conf = frame_angles(p, st, yaw.pelvis_yaw_deg, yaw.chest_yaw_deg, single_camera=self.single_camera,
-                                 frontal=frontal)
+        if len(self._t) < 2 * self.ref.fps or len(self._t) % FRONTAL_REFRESH == 0:
+            self._frontal = tuple(float(np.percentile(d, FRONTAL_PERCENTILE)) if d else float("nan")
+                                  for d in self._across)
+        ang, conf, pose_conf = frame_angles(p, st, yaw.pelvis_yaw_deg, yaw.chest_yaw_deg,
+                                            single_camera=self.single_camera, frontal=self._frontal,
+                                            with_pose_confidence=True)
         if not np.isfinite(ang).all():
             ang = np.where(np.isfinite(ang), ang, self._a[-1] if self._a else 0.0)
         self._t.append(t)
@@ -1052,8 +1097,7 @@ class OnlineCoach:
         if self.ref.pose is not None:
             pose = body_pose(p)
             self._pose.append(np.where(np.isfinite(pose), pose, self._pose[-1] if self._pose else 0.0))
-            self._pose_conf.append(pose_confidence(p, st, yaw.pelvis_yaw_deg, yaw.chest_yaw_deg,
-                                                   single_camera=self.single_camera, frontal=frontal))
+            self._pose_conf.append(pose_conf)
         j, wraps = self.aligner.step(ang, conf)
         self._idx.append(j)
         self._rep.append(wraps)

@@ -17,7 +17,8 @@ figures reported are those of s06–s10 (``REPORTED``).
   (``HINT_CHECKS``), the part the coach names first for each incorrect episode
   is compared with the part whose pose joints differ most from the correct
   episodes of that subject (``Subject.part_differing_most``); the share that
-  agree, and the share naming a part of the limb the movement exercises.
+  agree, and the share naming a part of the limb the movement exercises (the
+  side the subject's correct e01 moves: ``exercised_parts``).
 
 The command for one movement: ``python -m kinect_retarget.evaluation.coach_uiprmd
 --movements 7`` (``--subjects 1-5`` for the tuning half).
@@ -49,10 +50,19 @@ INCORRECT_EPISODES = tuple(range(1, 11))
 BASELINE_JOINTS = ("SpineBase", "SpineMid", "SpineShoulder", "Neck", "Head", "ShoulderLeft", "ElbowLeft",
                    "WristLeft", "ShoulderRight", "ElbowRight", "WristRight", "HipLeft", "KneeLeft", "AnkleLeft",
                    "FootLeft", "HipRight", "KneeRight", "AnkleRight", "FootRight")
-# Movements whose incorrect form is one limb moving wrongly, and the parts of that limb (the subjects do
-# these with the right side: the right leg is raised, the right arm abducted / scapted).
-HINT_CHECKS = {6: ("right hip", "right knee"), 7: ("right shoulder", "right elbow"),
-               10: ("right shoulder", "right elbow")}
+# Movements whose incorrect form is one limb moving wrongly: the limb (leg or arm) and its parts. Most
+# subjects exercise the right side, but s07 and s10 raise the left leg and the left arm (in the sensor's
+# labels), so the side is the one whose limb moves more in the subject's correct e01 (``exercised_parts``).
+HINT_CHECKS = {6: "leg", 7: "arm", 10: "arm"}
+_LIMB = {"leg": ("AnkleLeft", "AnkleRight", ("hip", "knee")), "arm": ("WristLeft", "WristRight", ("shoulder", "elbow"))}
+
+
+def exercised_parts(ref: coach.Reference, limb: str) -> tuple[str, str]:
+    """The coach parts of the exercised ``limb`` ("leg" / "arm"): the side whose end moves more in ``ref``."""
+    left, right, parts = _LIMB[limb]
+    motion = dict(zip(coach.POSE_JOINTS, ref.pose_motion))
+    side = "left" if motion[left] > motion[right] else "right"
+    return tuple(f"{side} {p}" for p in parts)
 
 
 def episode_path(root: Path, movement: int, subject: int, episode: int, incorrect: bool) -> Path:
@@ -151,7 +161,7 @@ def run(root: str | Path, subjects=REPORTED, *, movements=tuple(MOVEMENTS), hint
                     named = hint_part(summary)
                     checked += 1
                     agree += named == subj.part_differing_most(take)
-                    limb += named in HINT_CHECKS[m]
+                    limb += named in exercised_parts(subj.ref, HINT_CHECKS[m])
             progress(f"coach_uiprmd: m{m:02d} s{s:02d} done")
         pooled_pos += coach_marks[False]
         pooled_neg += coach_marks[True]

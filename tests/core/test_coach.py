@@ -213,12 +213,23 @@ def test_twist_cut_short_scores_worse_and_says_rotate_further(twist, mocap):
     assert hi - lo > 70 and np.ptp(bad[0].rom["trunk_rotation"]) < 0.7 * (hi - lo)
 
 
-def test_twist_scores_the_same_from_any_camera_angle(twist, mocap):
+@pytest.fixture(scope="module")
+def three_views(mocap):
+    """The whole mocap seen by the simulated Kinect from 0°, 30° and 60°, seeds 3–5: ``angle_series`` with pose."""
     _, truth, _, _ = mocap
-    ref, stretch, _ = twist
+    return {(yaw, seed): coach.angle_series(*coach_eval.seen_by_kinect(truth, yaw, seed), with_pose=True)
+            for yaw in coach_eval.VIEWS for seed in (3, 4, 5)}
+
+
+@pytest.mark.parametrize("name", ["twist", "toe_touch"])
+def test_turning_exercises_score_the_same_from_any_camera_angle(mocap, three_views, name):
+    """The exercises that turn the body side-on (twist) or hide one arm (toe touch) from the front."""
+    _, _, t0, p0 = mocap
+    ex = coach_eval.EXERCISES[name]
+    ref = coach.make_reference(name, t0, p0, *ex["reference"], swaps=False)
     means = [np.mean([r.score for seed in (3, 4, 5)
-                      for r in coach_eval._score(ref, *coach_eval.seen_by_kinect(truth, yaw, seed), stretch)])
-             for yaw in (0.0, 30.0, 60.0)]
+                      for r in coach_eval._score_series(ref, three_views[yaw, seed], ex["performance"])])
+             for yaw in coach_eval.VIEWS]
     assert max(means) - min(means) <= 5.0
 
 

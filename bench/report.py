@@ -147,6 +147,11 @@ def render(f: dict) -> str:
         f"(`models/actions_default.npz`) on {_fmt(f.get('classifier_decisions'))} decisions; `live_frame_ms_N` "
         "adds it (per performer) to the IK live step, against the 33.3 ms a 30 fps sensor allows; "
         f"with all six deciding on the same frame: {_fmt(f.get('live_frame_ms_6_all_deciding'), ' ms', 2)}.",
+        "* **Online coach** (`coach_ms_*`): `bench.core_bench.coach_cost` — `core.coach.OnlineCoach.push` with "
+        "the bundled `squat` reference (angles and pose) on the deterministic moving body of `synthetic_bodies` "
+        f"at 30 fps, {_fmt(f.get('coach_frames'))} pushes; every push runs the coach's own turning filter, every "
+        "second one (the coach samples at 15 Hz) also the angles, their confidence, the pose and one column of "
+        "the cyclic alignment; a push that closes a repetition scores it.",
         "* **Receive latency** (`latency_recv_ms_*`): `reader.bench.receive_latency` — the real reader "
         "subprocess replaying a 1-performer take at 30 fps (its own clock pacing) into a `ReaderClient`; "
         "from the reader's `sent` stamp to the client's I/O thread having parsed the line "

@@ -205,7 +205,7 @@ def joint_angles(positions: np.ndarray, pelvis_yaw_deg=None, chest_yaw_deg=None)
     """
     p = np.asarray(positions, float)
     g = lambda n: p[..., J[n], :]
-    lines = line_yaws(p)
+    lines = line_yaws(p) if pelvis_yaw_deg is None or chest_yaw_deg is None else None
     pelvis = lines[0] if pelvis_yaw_deg is None else np.asarray(pelvis_yaw_deg, float)
     chest = lines[1] if chest_yaw_deg is None else np.asarray(chest_yaw_deg, float)
     trunk = g("SpineShoulder") - g("SpineBase")

@@ -80,6 +80,19 @@ def test_pose_deviation_ignores_where_the_body_faces_and_grows_with_a_wrong_limb
     assert 100 * np.exp(-wrong.value / coach.POSE_SCALE) + 20 < 100 * np.exp(-turned.value / coach.POSE_SCALE)
 
 
+def test_a_camera_sized_error_counts_little_and_a_wrong_limb_nearly_fully():
+    """Every joint moved up by d throughout: the path's cost per joint is √(d² + e²) − e (e the camera's error)."""
+    ref = _reference_with_pose(np.random.default_rng(2))
+    e = coach.POSE_JOINT_ERROR_M
+    for d in (0.01, 0.3):
+        dev = coach.pose_deviation(ref, ref.pose + (0.0, 0.0, d))
+        assert np.allclose(dev.joints, d, atol=0.005)  # the joints' own distances stay in metres
+        path_cost = dev.distance * 2 * len(ref.pose) / len(dev.path)  # the mean cost of a path step
+        assert path_cost == pytest.approx(np.sqrt(d ** 2 + e ** 2) - e, rel=0.1)
+    small = coach.pose_deviation(ref, ref.pose + (0.0, 0.0, 0.01))
+    assert small.distance < 0.15 * 0.01  # 1 cm, within the camera's error, costs an eighth of its size
+
+
 def test_a_reference_keeps_its_pose_through_a_file_and_a_bad_pose_is_refused(tmp_path):
     ref = _reference_with_pose(np.random.default_rng(2))
     back = coach.Reference.load(ref.save(tmp_path / "r.npz"))
@@ -98,6 +111,22 @@ def _score(path, reference, out) -> dict:
                         "--json", str(out)], cwd=REPO, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     return json.loads(out.read_text())
+
+
+@needs_shared
+@pytest.mark.skipif(not (UIPRMD / "kinect_pos").is_dir(), reason="UI-PRMD is not in ../shared/data")
+def test_the_hint_check_takes_the_exercised_side_from_the_subjects_correct_take():
+    """s07 abducts the left arm (in the sensor's labels), s01 the right one."""
+    from kinect_retarget import coach_report
+    from kinect_retarget.evaluation import coach_uiprmd
+    from kinect_retarget.io import read_take
+    from kinect_retarget.io.manifest import world_arrays
+
+    for subject, side in ((1, "right"), (7, "left")):
+        take = read_take(coach_uiprmd.episode_path(UIPRMD, 7, subject, 1, False))
+        t, p, s = world_arrays(take)
+        ref = coach.make_reference("m07", t, p, states=s, swaps=coach_report.sensor_flags(take)["swaps"])
+        assert coach_uiprmd.exercised_parts(ref, "arm") == (f"{side} shoulder", f"{side} elbow")
 
 
 @needs_shared

@@ -214,15 +214,17 @@ def joint_angles(positions: np.ndarray, pelvis_yaw_deg=None, chest_yaw_deg=None)
     out = np.empty(p.shape[:-2] + (len(ANGLES),))
     # Both sides at once: axis −2 of these is (left, right).
     seg = lambda a, b: p[..., _SIDE_JOINTS[b], :] - p[..., _SIDE_JOINTS[a], :]
-    thigh, shank, upper, fore = seg("Hip", "Knee"), seg("Knee", "Ankle"), seg("Shoulder", "Elbow"), seg("Elbow", "Wrist")
+    thigh, shank = seg("Hip", "Knee"), seg("Knee", "Ankle")
+    upper, fore = seg("Shoulder", "Elbow"), seg("Elbow", "Wrist")
     down = -z[..., None, :]
     u = _unit(upper)
     out[..., _SIDE_IDX["knee_flexion"]] = _angle(thigh, shank)
     out[..., _SIDE_IDX["hip_flexion"]] = _angle(down, thigh)
     out[..., _SIDE_IDX["elbow_flexion"]] = _angle(upper, fore)
     out[..., _SIDE_IDX["shoulder_elevation"]] = _angle(down, upper)
-    out[..., _SIDE_IDX["shoulder_forward"]] = np.degrees(np.arcsin(np.clip((u * fwd_chest[..., None, :]).sum(-1), -1, 1)))
+    ahead = (u * fwd_chest[..., None, :]).sum(-1)
     outward = (u * x_chest[..., None, :]).sum(-1) * np.array([1.0, -1.0])
+    out[..., _SIDE_IDX["shoulder_forward"]] = np.degrees(np.arcsin(np.clip(ahead, -1, 1)))
     out[..., _SIDE_IDX["shoulder_outward"]] = np.degrees(np.arcsin(np.clip(outward, -1, 1)))
     out[..., _IDX["trunk_rotation"]] = wrap_deg(chest - pelvis)
     # The trunk's lean against the vertical, measured in the pelvis's horizontal directions.

@@ -81,7 +81,7 @@ def test_pose_deviation_ignores_where_the_body_faces_and_grows_with_a_wrong_limb
 
 
 def test_a_camera_sized_error_counts_little_and_a_wrong_limb_nearly_fully():
-    """Every joint moved up by d throughout: the path's cost per joint is √(d² + e²) − e (e the camera's error)."""
+    """Every joint moved up by d: the path's cost per joint is √(d² + e²) − e (e the camera's error)."""
     ref = _reference_with_pose(np.random.default_rng(2))
     e = coach.POSE_JOINT_ERROR_M
     for d in (0.01, 0.3):

@@ -62,7 +62,7 @@ def _training_options(p: argparse.ArgumentParser) -> None:
                         "a model trained so is evaluated so")
     p.add_argument("--min-vote-share", type=float, default=0.6,
                    help="share of one-vs-one votes the winner needs, else 'none of these'")
-    p.add_argument("--novelty-margin", type=float, default=1.5,
+    p.add_argument("--novelty-margin", type=float, default=actions.NOVELTY_MARGIN,
                    help="how much farther than its own class's spread a window may be before it is 'none of these'")
 
 

@@ -191,6 +191,8 @@ def section_coach_uiprmd(ctx: EvalContext) -> SectionResult:
 
 @register_section("actions", "action classifier: cross-validation by source stretch on the committed manifest")
 def section_actions(ctx: EvalContext) -> SectionResult:
+    from ..core import actions
+
     manifest = ctx.samples / "actions" / "manifest.json"
     if not manifest.is_file():
         return SectionResult("", skipped=f"{manifest} is missing")
@@ -211,13 +213,13 @@ def section_actions(ctx: EvalContext) -> SectionResult:
                  f"({unknown['share'] * 100:.1f} %) rejected, five models each trained without three of the "
                  f"{len(set(ds.labels))} actions and shown those")
     rep["unknown"] = unknown
-    lines += ["", "trade-off of the novelty margin (the bundled model uses 1.5):",
+    lines += ["", f"trade-off of the novelty margin (the bundled model uses {actions.NOVELTY_MARGIN:g}):",
               "| novelty margin | unknown windows rejected | held-out windows correct | accepted windows correct |",
               "|---|---|---|---|"]
     curve = []
     for margin in NOVELTY_CURVE:
-        r = rep if margin == 1.5 else cross_validate(ds, by="group", folds=2, novelty_margin=margin)
-        u = unknown if margin == 1.5 else unknown_rejection(ds, novelty_margin=margin)
+        r = rep if margin == actions.NOVELTY_MARGIN else cross_validate(ds, by="group", folds=2, novelty_margin=margin)
+        u = unknown if margin == actions.NOVELTY_MARGIN else unknown_rejection(ds, novelty_margin=margin)
         acc = r["accepted_accuracy"]
         curve.append({"margin": margin, "unknown_rejected": u["share"], "accuracy": r["accuracy"],
                       "accepted_accuracy": acc})
@@ -227,7 +229,7 @@ def section_actions(ctx: EvalContext) -> SectionResult:
     return SectionResult("\n".join(lines), rep)
 
 
-NOVELTY_CURVE = (1.0, 1.25, 1.5, 1.75, 2.0, 2.5)
+NOVELTY_CURVE = (1.0, 1.25, 1.5, 1.6, 1.75, 2.0, 2.5)
 """Novelty margins the ``actions`` section measures (unknown motions rejected against known windows kept)."""
 
 
@@ -258,10 +260,12 @@ def unknown_rejection(ds, **train_kwargs) -> dict:
 MSR_FOLDER = "msr_action3d"
 MSR_MANIFEST = "actions/msr_action3d.json"
 MSR_TRAIN, MSR_TEST = ("s01", "s03", "s05", "s07", "s09"), ("s02", "s04", "s06", "s08", "s10")
-MSR_SETTINGS = {"window": 4.0, "augment": 4, "C": 30.0, "gamma_factor": 0.03, "novelty_margin": 3.0, "whole": True}
+MSR_SETTINGS = {"window": 4.0, "augment": 4, "C": 30.0, "gamma_factor": 0.03, "novelty_margin": 5.0, "whole": True}
 """Settings for MSR Action3D, chosen by 5-fold cross-validation over the odd (training) subjects only; the even
-subjects never took part in the choice. Window 2.5/3/4/6 s or the whole file, augmentation x4/x8, C 3/10/30,
-gamma factor 0.03/0.1/0.3, novelty margin 2/3/4, vote share 0.4/0.5/0.6 (docs/EVALUATION.md §6)."""
+subjects never took part in the choice. Window 2.5/3/4/6 s or the whole file, augmentation x4/x8, C 3/10/30/100,
+gamma factor 0.03/0.1/0.3, novelty margin 2/3/4/5/6, vote share 0.4/0.5/0.6 (docs/EVALUATION.md §6)."""
+MSR_TORSO = {"normalise_size": "torso"}
+"""Feature option of the rows before the limb-bone body size: the previous size measure (the torso line)."""
 MSR_PREVIOUS = {"C": 10.0, "gamma_factor": 0.1, "novelty_margin": 3.0}
 """The SVM settings the same cross-validation chose before the angle covariance and whole-file windows."""
 
@@ -278,17 +282,22 @@ def _msr_rows():
     tuned = {"C": s["C"], "gamma_factor": s["gamma_factor"], "novelty_margin": s["novelty_margin"]}
     plain = {"gamma_factor": 1.0, "novelty_margin": 2.0}
     w, a = s["window"], s["augment"]
+    t = MSR_TORSO
+    before = {"C": s["C"], "gamma_factor": s["gamma_factor"], "novelty_margin": 3.0}
     return (
-        ("features of issue 9 (statistics + descriptors), 1.5 s", 1.5, 0, False, False, old, {}, plain),
-        ("+ thirds and joint angles", 1.5, 0, False, False, v2, {}, plain),
+        ("features of issue 9 (statistics + descriptors), 1.5 s", 1.5, 0, False, False, old, t, plain),
+        ("+ thirds and joint angles", 1.5, 0, False, False, v2, t, plain),
         (f"+ RBF width tuned by CV on odd subjects (C {prev['C']:g}, gamma factor {prev['gamma_factor']:g})",
-         1.5, 0, False, False, v2, {}, width),
-        (f"+ window {w:g} s (whole action)", w, 0, False, False, v2, {}, width),
-        (f"+ time warp / trim / turn / size augmentation x{a}", w, a, False, False, v2, {}, width),
-        (f"+ novelty margin {prev['novelty_margin']:g} (the previous model)", w, a, False, False, v2, {}, prev),
-        ("+ angle covariance", w, a, False, False, every, {}, prev),
-        ("+ the whole file as one window", w, a, False, True, every, {}, prev),
-        (f"+ C {s['C']:g}, gamma factor {s['gamma_factor']:g} re-tuned by CV on odd subjects (final)",
+         1.5, 0, False, False, v2, t, width),
+        (f"+ window {w:g} s (whole action)", w, 0, False, False, v2, t, width),
+        (f"+ time warp / trim / turn / size augmentation x{a}", w, a, False, False, v2, t, width),
+        (f"+ novelty margin {prev['novelty_margin']:g} (the previous model)", w, a, False, False, v2, t, prev),
+        ("+ angle covariance", w, a, False, False, every, t, prev),
+        ("+ the whole file as one window", w, a, False, True, every, t, prev),
+        (f"+ C {s['C']:g}, gamma factor {s['gamma_factor']:g} re-tuned by CV on odd subjects (the previous final)",
+         w, a, False, True, every, t, before),
+        ("+ body size from the eight limb bones instead of the torso line", w, a, False, True, every, {}, before),
+        (f"+ novelty margin {s['novelty_margin']:g} re-tuned by CV on odd subjects (final)",
          w, a, False, True, every, {}, tuned),
         ("final without size normalisation", w, a, False, True, every, {"normalise_size": False}, tuned),
         ("final without facing normalisation", w, a, False, True, every, {"normalise_facing": False}, tuned),

@@ -2,7 +2,7 @@
 
 A window of the canonical body (Blender world, metres) becomes one feature
 vector, normalised for position (pelvis), facing (the window's median hip and
-shoulder yaw) and body size (median torso length), so the same action scores
+shoulder yaw) and body size (its limb bones: ``body_size``), so the same action scores
 alike wherever the performer stands, however they face the sensor and however
 tall they are. The window is resampled to a fixed number of instants over its
 own duration (speeds are per second), so a stretch shorter than the window
@@ -48,7 +48,11 @@ from ..errors import ModelError
 from .skeleton import J, MIRROR, TRACKED
 
 MODEL_FORMAT = "kinect_retarget.actions"
-MODEL_VERSION = 3  # 2: per-second speeds, thirds, angle signals (509 features); 3: + angle covariance (785)
+MODEL_VERSION = 4  # 2: per-second speeds, thirds, angle signals (509 features); 3: + angle covariance (785);
+# 4: body size from the limb bones instead of the torso line (same 785 columns, other values)
+NOVELTY_MARGIN = 1.6
+"""Default novelty margin (``train``, ``classify train``): chosen on the committed takes' trade-off between
+unknown motions rejected and known windows accepted (docs/EVALUATION.md §6)."""
 
 FEATURE_JOINTS = (
     "SpineBase", "SpineMid", "SpineShoulder", "Head",
@@ -151,8 +155,52 @@ def angle_signals(body: np.ndarray) -> np.ndarray:
     return np.stack(out, axis=1)
 
 
+LIMB_BONES = tuple((f"{a}{side}", f"{b}{side}") for side in ("Left", "Right")
+                   for a, b in (("Shoulder", "Elbow"), ("Elbow", "Wrist"), ("Hip", "Knee"), ("Knee", "Ankle")))
+"""The bones whose lengths measure a performer's size: upper arms, forearms, thighs and shins."""
+LIMB_TO_TORSO = 4.8
+"""Limb bones' sum per unit of size: about the sum over the torso line (SpineBase to SpineShoulder) on the
+committed Kinect v2 takes (4.2–5.8), so sizes stay near the units of the previous torso measure and fixed
+thresholds (the airborne foot height) keep their meaning. The ratio is 8.5 on the simulated CMU body and
+6.9 on MSR's Kinect v1: the torso line is what differs between joint sets (docs/EVALUATION.md §6)."""
+_BONE_A = np.array([J[a] for a, _ in LIMB_BONES])
+_BONE_B = np.array([J[b] for _, b in LIMB_BONES])
+_BONE_B_FB = np.array([J[b.replace("Wrist", "Hand").replace("Ankle", "Foot")] for _, b in LIMB_BONES])
+
+
+def body_size(positions: np.ndarray, fallback: np.ndarray | None = None) -> float:
+    """A performer's size in metres from ``positions (F, 25, 3)``: the median length of each limb bone over
+    the frames, summed, over ``LIMB_TO_TORSO``.
+
+    Limb bones are rigid, so their lengths hardly depend on the pose, where the
+    torso line (SpineBase to SpineShoulder, the previous measure) bends and is
+    tracked loosely on Kinect v1; the sum over eight bones averages out the
+    noise of each. A joint set without wrists or ankles (OpenNI) measures to
+    the hands and feet. Without any limb, the torso of ``fallback (S, 16, 3)``
+    feature joints (or 0.5 m) stands in.
+    """
+    a = positions[:, _BONE_A]
+    b = positions[:, _BONE_B]
+    miss = ~np.isfinite(b).all(-1)
+    b = np.where(miss[..., None], positions[:, _BONE_B_FB], b)
+    length = np.linalg.norm(b - a, axis=-1)  # (F, 8)
+    total, found = 0.0, 0
+    for k in range(length.shape[1]):
+        ok = np.isfinite(length[:, k]) & (length[:, k] > 1e-3)
+        if ok.any():
+            total += float(np.median(length[ok, k]))
+            found += 1
+    if found >= len(LIMB_BONES) // 2:
+        return total * len(LIMB_BONES) / found / LIMB_TO_TORSO
+    if fallback is not None:
+        torso = float(np.median(np.linalg.norm(fallback[:, 2] - fallback[:, 0], axis=-1)))
+        if torso > 1e-3:
+            return torso
+    return 0.5
+
+
 def window_features(times: np.ndarray, positions: np.ndarray, samples: int = 24, *,
-                    normalise_size: bool = True, normalise_facing: bool | str = True) -> np.ndarray:
+                    normalise_size: bool | str = True, normalise_facing: bool | str = True) -> np.ndarray:
     """Feature vector ``(D,)`` of one window: ``times (F,)`` s, canonical ``positions (F, 25, 3)`` world metres.
 
     The window is resampled to ``samples`` instants over its own duration, so a
@@ -176,8 +224,10 @@ def window_features(times: np.ndarray, positions: np.ndarray, samples: int = 24,
     c, s = np.cos(-facing), np.sin(-facing)
     rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
     pelvis = p[:, 0, :]
-    torso = np.linalg.norm(p[:, 2] - p[:, 0], axis=-1)
-    size = float(np.median(torso)) if np.median(torso) > 1e-3 and normalise_size else 0.5
+    size = body_size(np.asarray(positions, float), p) if normalise_size else 0.5
+    if normalise_size == "torso":  # the previous measure (the ablation)
+        torso = float(np.median(np.linalg.norm(p[:, 2] - p[:, 0], axis=-1)))
+        size = torso if torso > 1e-3 else 0.5
     floor = float(np.min(p[:, :, 2]))
     origin = np.array([pelvis[:, 0].mean(), pelvis[:, 1].mean(), floor])
     body = ((p - origin) @ rot.T) / size  # window frame: facing −Y, floor at 0, torso lengths
@@ -529,8 +579,9 @@ class ActionModel:
 
 def train(features: np.ndarray, labels: Sequence[str], *, config: WindowConfig = WindowConfig(),
           C: float = 10.0, gamma_factor: float = 0.3, min_vote_share: float = 0.6,
-          novelty_quantile: float = 0.98, novelty_margin: float = 1.5, references: np.ndarray | None = None,
-          novelty_cols: np.ndarray | None = None, meta: dict | None = None) -> ActionModel:
+          novelty_quantile: float = 0.98, novelty_margin: float = NOVELTY_MARGIN,
+          references: np.ndarray | None = None, novelty_cols: np.ndarray | None = None,
+          meta: dict | None = None) -> ActionModel:
     """Fit the scaler and the SVM on ``features (N, D)`` with string ``labels (N,)``.
 
     The RBF width is ``gamma_factor / D`` on standardised features
@@ -540,8 +591,7 @@ def train(features: np.ndarray, labels: Sequence[str], *, config: WindowConfig =
     distances to real windows and the model stays small. ``novelty_cols`` are
     the columns the gate measures (default: ``novelty_columns()``, or every
     column of a column subset); the ablation passes the subset's own.
-    The novelty margin 1.5 was chosen on the committed takes' trade-off between
-    unknown motions rejected and known windows accepted (docs/EVALUATION.md §6).
+    The default novelty margin is ``NOVELTY_MARGIN``.
     """
     from sklearn.preprocessing import StandardScaler
     from sklearn.svm import SVC

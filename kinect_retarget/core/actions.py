@@ -184,16 +184,18 @@ def body_size(positions: np.ndarray, fallback: np.ndarray | None = None) -> floa
     miss = ~np.isfinite(b).all(-1)
     b = np.where(miss[..., None], positions[:, _BONE_B_FB], b)
     length = np.linalg.norm(b - a, axis=-1)  # (F, 8)
-    total, found = 0.0, 0
-    for k in range(length.shape[1]):
-        ok = np.isfinite(length[:, k]) & (length[:, k] > 1e-3)
-        if ok.any():
-            total += float(np.median(length[ok, k]))
-            found += 1
-    if found >= len(LIMB_BONES) // 2:
-        return total * len(LIMB_BONES) / found / LIMB_TO_TORSO
+    with np.errstate(invalid="ignore"):
+        length[~(length > 1e-3)] = np.nan  # lost joints (NaN) and joints on top of each other
+    n = np.isfinite(length).sum(0)
+    measured = n > 0
+    if measured.sum() >= len(LIMB_BONES) // 2:
+        ordered = np.sort(length[:, measured], axis=0)  # NaN sort last: the median of the first n of each bone
+        n, cols = n[measured], np.arange(int(measured.sum()))
+        bones = 0.5 * (ordered[(n - 1) // 2, cols] + ordered[n // 2, cols])
+        return float(bones.sum()) * len(LIMB_BONES) / int(measured.sum()) / LIMB_TO_TORSO
     if fallback is not None:
-        torso = float(np.median(np.linalg.norm(fallback[:, 2] - fallback[:, 0], axis=-1)))
+        torso = np.linalg.norm(fallback[:, 2] - fallback[:, 0], axis=-1)
+        torso = float(np.median(torso[np.isfinite(torso)])) if np.isfinite(torso).any() else 0.0
         if torso > 1e-3:
             return torso
     return 0.5

@@ -331,3 +331,36 @@ def test_whole_stretch_is_one_window_per_entry_and_the_model_remembers_it(tmp_pa
                  "--json", str(out)]) == 0
     rep = json.loads(out.read_text())
     assert rep["windows"] == len(entries) and rep["accuracy"] > 0.8
+
+
+def test_body_size_comes_from_the_limbs_whatever_the_pose_and_the_torso_line():
+    t, p, _s = world_arrays(_cmu_take(), 0)
+    jumping, squatting = p[300:346], p[960:1006]
+    size = actions.body_size(jumping)
+    assert 0.3 < size < 0.9
+    assert actions.body_size(squatting) == pytest.approx(size, rel=0.02)  # folded legs: the same bones
+    assert actions.body_size(jumping * 1.3) == pytest.approx(size * 1.3, rel=1e-9)
+    # Joint sets put SpineShoulder differently (the torso line was the previous measure): the size stays.
+    raised = jumping.copy()
+    raised[:, J["SpineShoulder"], 2] += 0.1
+    assert actions.body_size(raised) == size
+    base = actions.window_features(t[300:346], jumping)
+    assert np.allclose(actions.window_features(t[300:346], raised)[:16 * 12][_no_spine_columns()],
+                       base[:16 * 12][_no_spine_columns()])
+    # No wrists or ankles (OpenNI): measured to the hands and feet instead, a little longer.
+    openni = jumping.copy()
+    openni[:, [J[n] for n in ("WristLeft", "WristRight", "AnkleLeft", "AnkleRight")]] = np.nan
+    assert size < actions.body_size(openni) < size * 1.25
+    # No limbs at all: the feature joints' torso, else half a metre.
+    bare = np.full_like(jumping, np.nan)
+    bare[:, J["SpineBase"]], bare[:, J["SpineShoulder"]] = jumping[:, J["SpineBase"]], jumping[:, J["SpineShoulder"]]
+    assert actions.body_size(bare) == 0.5
+    torso = np.stack([bare[:, J["SpineBase"]], bare[:, J["SpineBase"]], bare[:, J["SpineShoulder"]]], axis=1)
+    assert actions.body_size(bare, torso) == pytest.approx(
+        np.nanmedian(np.linalg.norm(jumping[:, J["SpineShoulder"]] - jumping[:, J["SpineBase"]], axis=-1)))
+
+
+def _no_spine_columns():
+    """Columns of the per-joint statistics that do not belong to SpineShoulder."""
+    names = actions.feature_names()[:16 * 12]
+    return np.array([not n.startswith("SpineShoulder.") for n in names])

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import atexit
 import csv
+import ctypes
 import glob
 import hashlib
 import json
@@ -38,6 +39,7 @@ import queue
 import secrets
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -318,8 +320,6 @@ def _unlock_file(fh) -> None:
 
 
 def _hostname() -> str:
-    import socket
-
     return socket.gethostname()
 
 
@@ -344,8 +344,6 @@ def clean_temporaries(out_dir: Path, run_id: str | None = None) -> None:
 def _child_setup():  # pragma: no cover - runs in the child
     """Linux: the bake dies with the batch, even on SIGKILL (no orphaned Blender)."""
     try:
-        import ctypes
-
         ctypes.CDLL("libc.so.6").prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
     except (OSError, AttributeError):
         pass

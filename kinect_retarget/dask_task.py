@@ -8,9 +8,9 @@ resolves the name in its own installation of the package. No bpy here.
 
 from __future__ import annotations
 
+from .batch import dask_bake
+
 
 def run_take(job: dict) -> dict:
     """Bake one take (``batch.BatchJob`` as a dict) on this worker's persistent Blender; a ``TakeResult`` dict."""
-    from .batch import dask_bake
-
     return dask_bake(job)

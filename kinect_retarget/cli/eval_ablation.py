@@ -24,19 +24,19 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..core import metrics
+from ..core import actions, metrics
 from ..core.coords import camera_pose_for
 from ..core.pipeline import PerformerPipeline, PipelineSettings
 from ..core.retarget import bind_preset, forward_kinematics
 from ..core.simulator import truth_yaw_offset
 from ..core.skeleton import J
 from ..errors import ConfigError
-from ..evaluation import coach_eval
+from ..evaluation import coach_eval, coach_uiprmd
 from ..io import read_take
 from ..io.bvh import simulate_bvh
 from ..io.manifest import build_dataset, read_manifest
 from . import from_checkout
-from .classify import cross_validate
+from .classify import cross_validate, entry_predictions, report
 from .eval import EvalContext, SectionResult, register_section
 
 # (label, turning filter, IK, jitter smoothing): the filter stage includes the jitter smoother (docs/DESIGN.md#the-chain).
@@ -179,7 +179,6 @@ def section_coach(ctx: EvalContext) -> SectionResult:
 @register_section("coach_uiprmd", "coach mode on UI-PRMD: correct vs incorrect per movement, coach and plain DTW "
                                   "(ROC AUC, s06-s10), hint agreement; needs ../shared/data/ui_prmd")
 def section_coach_uiprmd(ctx: EvalContext) -> SectionResult:
-    from ..evaluation import coach_uiprmd
 
     root = ctx.samples.parent.parent / "shared" / "data" / "ui_prmd"
     if not (root / "kinect_pos").is_dir():
@@ -191,7 +190,6 @@ def section_coach_uiprmd(ctx: EvalContext) -> SectionResult:
 
 @register_section("actions", "action classifier: cross-validation by source stretch on the committed manifest")
 def section_actions(ctx: EvalContext) -> SectionResult:
-    from ..core import actions
 
     manifest = ctx.samples / "actions" / "manifest.json"
     if not manifest.is_file():
@@ -240,7 +238,6 @@ def unknown_rejection(ds, **train_kwargs) -> dict:
     (``labels[k::5]``); each model trains on every window of the other actions
     and is shown every window of its three (docs/EVALUATION.md §6).
     """
-    from ..core import actions
 
     labels = sorted(set(map(str, ds.labels)))
     rejected = total = 0
@@ -272,7 +269,6 @@ MSR_PREVIOUS = {"C": 10.0, "gamma_factor": 0.1, "novelty_margin": 3.0}
 
 def _msr_rows():
     """(name, window s, augment copies, mirror, whole, feature groups, feature options, svm kwargs) of the ablation."""
-    from ..core import actions
 
     every = actions.FEATURE_GROUPS
     v2 = tuple(g for g in every if g != "angle_cov")
@@ -306,22 +302,18 @@ def _msr_rows():
 
 
 def _group_columns(groups) -> np.ndarray:
-    from ..core import actions
 
     return np.array([i for i, n in enumerate(actions.feature_names()) if actions.feature_group(n) in groups])
 
 
 def _novelty_within(cols: np.ndarray) -> np.ndarray:
     """Positions, within the column subset ``cols``, of the columns the full model's novelty gate measures."""
-    from ..core import actions
 
     return np.flatnonzero(np.isin(cols, actions.novelty_columns()))
 
 
 def msr_split_accuracy(ds, train_subjects, test_subjects, groups=None, **train_kwargs):
     """``(report, model)``: one label per file of the test subjects from a model of the train subjects."""
-    from ..core import actions
-    from .classify import entry_predictions, report
 
     cols = None
     if groups is not None:
@@ -340,9 +332,6 @@ def msr_split_accuracy(ds, train_subjects, test_subjects, groups=None, **train_k
 @register_section("classifier_msr", "action classifier across people: MSR Action3D (real Kinect v1), odd subjects "
                                     "train, even test; 5-fold by subject; ablation")
 def section_classifier_msr(ctx: EvalContext) -> SectionResult:
-    from ..core import actions
-    from ..io.manifest import build_dataset, read_manifest
-    from .classify import cross_validate
 
     folder = ctx.samples.parent.parent / "shared" / "data" / MSR_FOLDER
     manifest = ctx.samples / MSR_MANIFEST

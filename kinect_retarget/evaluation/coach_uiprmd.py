@@ -29,6 +29,8 @@ nothing of it (nor anything learned from it) is stored in the project.
 
 from __future__ import annotations
 
+import argparse
+import json
 from pathlib import Path
 
 import numpy as np
@@ -205,8 +207,6 @@ def _numbers(text: str) -> tuple[int, ...]:
 
 
 def main(argv=None) -> int:
-    import argparse
-    import json
 
     parser = argparse.ArgumentParser(prog="python -m kinect_retarget.evaluation.coach_uiprmd",
                                      description="coach against plain DTW on UI-PRMD correct vs incorrect")

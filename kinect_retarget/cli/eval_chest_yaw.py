@@ -27,6 +27,7 @@ from ..core.coords import line_yaw_deg
 from ..core.pipeline import PerformerPipeline, PipelineSettings
 from ..core.retarget import forward_kinematics
 from ..core.evaluation import format_table, score_yaw
+from ..core.skeleton import J
 from ..core.turning import SHOULDERS, TurningSettings
 from ..io import bvh
 from ..io.keraal import read_keraal_kinect, read_keraal_vicon
@@ -37,20 +38,45 @@ SIM_CLIP = "bvh/131_03.bvh"
 ROWS = ("raw shoulder line", "turning filter chest", "chest-yaw estimator")
 CHARACTER_ROWS = {"character, pelvis drive (before)": "pelvis", "character, chest drive": "chest"}
 LINES = {"chest": ("LeftArm", "RightArm"), "pelvis": ("LeftUpLeg", "RightUpLeg")}
+LIMBS = {"arms": (("LeftArm", "LeftForeArm", "ShoulderLeft", "ElbowLeft"),
+                  ("RightArm", "RightForeArm", "ShoulderRight", "ElbowRight"),
+                  ("LeftForeArm", "LeftHand", "ElbowLeft", "WristLeft"),
+                  ("RightForeArm", "RightHand", "ElbowRight", "WristRight")),
+         "legs": (("LeftUpLeg", "LeftLeg", "HipLeft", "KneeLeft"), ("RightUpLeg", "RightLeg", "HipRight", "KneeRight"),
+                  ("LeftLeg", "LeftFoot", "KneeLeft", "AnkleLeft"), ("RightLeg", "RightFoot", "KneeRight", "AnkleRight"))}
+"""Limb bones (preset names: the bone, the bone whose head ends it) and the truth joints of the same segment."""
 
 
-def character_yaws(rig, t, p, s, swaps, drive: str) -> dict[str, np.ndarray]:
-    """The character's shoulder-line and hip-line yaw ``(F,)`` (world, degrees) for one take and torso drive."""
+def character_yaws(rig, t, p, s, swaps, drive: str, truth_joints=None) -> dict[str, np.ndarray]:
+    """The character's shoulder-line and hip-line yaw ``(F,)`` (world, degrees) for one take and torso drive.
+
+    With ``truth_joints (F, 25, 3)`` (the simulator's, at the take's frames) also ``"arms"``/``"legs"``: the
+    median angle (degrees, one number) of the character's upper-arm and forearm / thigh and shin directions
+    to the true segments, both taken relative to their own hip line's yaw (the body's turn is scored by the
+    yaw rows; this is the limbs' direction in the body)."""
     pipe = PerformerPipeline(rig, PipelineSettings(smoothing="one_euro", use_root=False, swaps_when_back_facing=swaps,
                                                    torso_drive=drive))
     res = pipe.run(t, p, s)
     rest = rig.rest
     om = rest.object_matrix
     heads = forward_kinematics(rest, res.quats)[..., :3, 3] @ om[:3, :3].T + om[:3, 3]
+    bone = lambda n: rest.bone_names.index(rig.bone_map.get(n, n))  # noqa: E731
     out = {}
     for region, (left, right) in LINES.items():
-        li, ri = (rest.bone_names.index(rig.bone_map.get(n, n)) for n in (left, right))
-        out[region] = line_yaw_deg(heads[:, li], heads[:, ri])
+        out[region] = line_yaw_deg(heads[:, bone(left)], heads[:, bone(right)])
+    if truth_joints is not None:
+        g = np.asarray(truth_joints, dtype=np.float64)
+        turn = np.radians(out["pelvis"] - line_yaw_deg(g[:, J["HipLeft"]], g[:, J["HipRight"]]))
+        c, s_ = np.cos(turn), np.sin(turn)
+        for group, limbs in LIMBS.items():
+            angles = []
+            for b0, b1, j0, j1 in limbs:
+                d = heads[:, bone(b1)] - heads[:, bone(b0)]
+                v = g[:, J[j1]] - g[:, J[j0]]
+                v = np.stack([c * v[:, 0] - s_ * v[:, 1], s_ * v[:, 0] + c * v[:, 1], v[:, 2]], axis=-1)
+                cos = (d * v).sum(-1) / (np.linalg.norm(d, axis=-1) * np.linalg.norm(v, axis=-1))
+                angles.append(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
+            out[group] = float(np.nanmedian(np.concatenate(angles)))
     return out
 
 
@@ -102,6 +128,7 @@ def section_chest_yaw(ctx: EvalContext) -> SectionResult:
     if (ctx.samples / SIM_CLIP).is_file():
         sim_rows = ROWS + tuple(CHARACTER_ROWS) + tuple(f"{r} — pelvis" for r in CHARACTER_ROWS)
         takes = {row: [] for row in sim_rows}
+        limbs = {row: [] for row in CHARACTER_ROWS}
         for cam in ctx.camera_yaws:
             for seed in ctx.seeds:
                 take, truth = bvh.simulate_bvh(ctx.samples / SIM_CLIP, camera_yaw_deg=cam, seed=seed, noise=ctx.noise)
@@ -110,10 +137,12 @@ def section_chest_yaw(ctx: EvalContext) -> SectionResult:
                 g_pelvis = _sampled(truth["time"], truth["yaw_deg"], t)
                 off = simulator.truth_yaw_offset(truth)
                 ests = {row: (est, g) for row, est in _estimates(t, p, s, swaps).items()}
+                at = np.clip(np.searchsorted(truth["time"], t - 1e-9), 0, len(truth["time"]) - 1)
                 for row, drive in CHARACTER_ROWS.items():
-                    ch = character_yaws(rig, t, p, s, swaps, drive)
+                    ch = character_yaws(rig, t, p, s, swaps, drive, truth_joints=truth["joints"][at])
                     ests[row] = (ch["chest"], g)
                     ests[f"{row} — pelvis"] = (ch["pelvis"], g_pelvis)
+                    limbs[row].append({"camera_yaw_deg": cam, "seed": seed, **{k: ch[k] for k in LIMBS}})
                 for row, (est, g) in ests.items():
                     ok = np.isfinite(est) & np.isfinite(g)
                     r = score_yaw(t[ok], est[ok], g[ok], offset_deg=off)
@@ -123,13 +152,19 @@ def section_chest_yaw(ctx: EvalContext) -> SectionResult:
                         "p95": float(np.max([r["p95"] for r in rs])), "flips": int(sum(r["flips"] for r in rs)),
                         "settle_s": float(np.max([r["settle_s"] for r in rs]))}
                   for row, rs in takes.items()}
-        data["sim"] = {"pooled": pooled, "takes": takes, "seeds": list(ctx.seeds),
+        limb_rows = {row: {k: float(np.median([r[k] for r in rs])) for k in LIMBS} for row, rs in limbs.items()}
+        before, after = (limbs[r] for r in CHARACTER_ROWS)
+        limb_rows["change, worst take"] = {k: float(max(a[k] - b[k] for a, b in zip(after, before))) for k in LIMBS}
+        data["sim"] = {"pooled": pooled, "takes": takes, "limbs": limb_rows, "limb_takes": limbs, "seeds": list(ctx.seeds),
                        "cameras": list(ctx.camera_yaws), "simulator_version": simulator.SIMULATOR_VERSION}
         lines.append(_format(f"{SIM_CLIP}: {len(takes[ROWS[0]])} simulated takes, seeds {ctx.seeds[0]}–{ctx.seeds[-1]}, "
                              f"cameras {', '.join(f'{c:g}' for c in ctx.camera_yaws)} (median of medians, worst "
                              f"per-take p95, total flips)", pooled,
                              [("median", "median°", ".1f"), ("p95", "worst p95°", ".1f"), ("flips", "flips", "d"),
                               ("settle_s", "worst settle s", ".2f")]))
+        lines.append(_format("the character's limb directions against the true segments, relative to each one's hip "
+                             "line (median of per-take medians, degrees; last row: chest − pelvis drive, worst take)",
+                             limb_rows, [(k, f"{k}°", ".2f") for k in LIMBS]))
     if not lines:
         return SectionResult("", skipped=f"neither KERAAL C-0 pairs nor {SIM_CLIP} under {ctx.samples}")
     return SectionResult("\n\n".join(lines), data)

@@ -69,14 +69,14 @@ class ChestYawSettings:
     False uses the full image-plane length as core.turning does.
     """
 
-    line_share: float = 0.8
+    line_share: float = 1.0
     width_from_deg: float = 15.0
     width_full_deg: float = 45.0
     depth_weight: float = 600.0
     across_weight: float = 600.0
     depth_noise_m: float = 0.03
     gain_still: float = 0.2
-    gain_scale_deg: float = 10.0
+    gain_scale_deg: float = 6.0
     max_step_deg: float = 15.0
     inferred_weight: float = 0.3
     reference_weight: float = 1.0
@@ -214,26 +214,57 @@ class ChestYawEstimator:
         return self._out if w >= 1.0 else float(anchor_deg + w * wrap_deg(self._out - anchor_deg))
 
 
-def place_shoulders(positions, yaw_deg: float, width: float) -> np.ndarray:
+def place_shoulders(positions, yaw_deg: float, width: float, *, leaned: bool = True,
+                    carry_arms: bool = True) -> np.ndarray:
     """A copy of ``positions (25, 3)`` (world) with the shoulders on the chest frame at ``yaw_deg``.
 
     The shoulders keep their measured midpoint (image x and height are the Kinect's good
     measurements) and their height difference; across the body they sit ``width`` metres apart
     along ``(cos ψ, sin ψ)``, so the shoulder line's yaw is ``yaw_deg`` and the depth the sensor
-    measured for them no longer reaches the spine or the arms. A body without both shoulders, or a
-    width that is not positive, comes back unchanged.
+    measured for them no longer reaches the spine or the arms.
+
+    ``leaned``: the retarget twists the chest bone (``SpineMid → SpineShoulder``) by the shoulder line
+    projected square to it, and a leaning chest with a tilted shoulder line turns that projection off
+    the line's own yaw (KERAAL C-0 RTK leans 15°: up to 7° at p95). So the line is given the small
+    forward component that brings its projection square to the chest axis back onto ``yaw_deg``
+    (docs/DESIGN.md#torso-drive).
+
+    ``carry_arms``: each arm's joints move with their shoulder, so the character's upper arms start from
+    the placed shoulders but keep the Kinect's own arm segments' directions (on the simulator the arms
+    placed shoulder → measured elbow lost 0.6–2.6° of direction against the truth; carried, none).
+    A body without both shoulders, or a width that is not positive, comes back unchanged.
     """
     p = np.array(positions, dtype=np.float64, copy=True)
     left, right = p[SHOULDERS[0]], p[SHOULDERS[1]]
     if not (np.isfinite(left).all() and np.isfinite(right).all()) or not (width > 1e-3) or not math.isfinite(yaw_deg):
         return p
     mid = 0.5 * (left + right)
-    half_dz = 0.5 * float(left[2] - right[2])
     a = math.radians(yaw_deg)
-    half = np.array([0.5 * width * math.cos(a), 0.5 * width * math.sin(a), half_dz])
-    p[SHOULDERS[0]] = mid + half
-    p[SHOULDERS[1]] = mid - half
+    u = np.array([math.cos(a), math.sin(a), 0.0])
+    line = width * u + np.array([0.0, 0.0, float(left[2] - right[2])])
+    axis = p[J["SpineShoulder"]] - p[J["SpineMid"]]
+    n_axis = float(np.linalg.norm(axis))
+    if leaned and np.isfinite(n_axis) and n_axis > 1e-6:
+        # Horizontal part of line − (line·â)â parallel to u: solve for the forward component β·n.
+        ax = axis / n_axis
+        fwd = np.array([-u[1], u[0], 0.0])
+        an = float(ax @ fwd)
+        if 1.0 - an * an > 1e-3:
+            line = line + (float(line @ ax) * an / (1.0 - an * an)) * fwd
+    for k, (shoulder, sign) in enumerate(((SHOULDERS[0], 1.0), (SHOULDERS[1], -1.0))):
+        moved = mid + sign * 0.5 * line
+        step = moved - p[shoulder]
+        p[shoulder] = moved
+        if carry_arms:
+            arm = ARM_JOINTS[k]
+            ok = np.isfinite(p[arm]).all(axis=1)
+            p[arm[ok]] += step
     return p
+
+
+ARM_JOINTS = tuple(np.array([J[f"{n}{side}"] for n in ("Elbow", "Wrist", "Hand", "HandTip", "Thumb")])
+                   for side in ("Left", "Right"))
+"""The joints of each arm below the shoulder (left, right): what ``place_shoulders`` carries with it."""
 
 
 def run_chest_yaw(times, positions, states=None, turning: TurningSettings | None = None,

@@ -78,16 +78,55 @@ def test_the_mixamo_spine_chain_shares_the_chest_twist_in_spine_proportions(mixa
 def test_place_shoulders_puts_the_line_at_the_yaw_and_keeps_midpoint_and_heights(mixamo):
     body = _rest_body(mixamo)
     body[J["ShoulderLeft"], 2] += 0.02
-    out = place_shoulders(body, 30.0, 0.36)
+    out = place_shoulders(body, 30.0, 0.36, leaned=False)
     left, right = out[J["ShoulderLeft"]], out[J["ShoulderRight"]]
     assert float(line_yaw_deg(left, right)) == pytest.approx(30.0, abs=1e-9)
     assert np.allclose(0.5 * (left + right), 0.5 * (body[J["ShoulderLeft"]] + body[J["ShoulderRight"]]))
     assert np.hypot(*(left - right)[:2]) == pytest.approx(0.36)
     assert left[2] - right[2] == pytest.approx(body[J["ShoulderLeft"], 2] - body[J["ShoulderRight"], 2])
-    others = [j for j in range(NUM_JOINTS) if j not in (J["ShoulderLeft"], J["ShoulderRight"])]
+    # Each arm moves with its shoulder: its segments keep the measured directions and lengths.
+    for side in ("Left", "Right"):
+        arm = [J[f"{n}{side}"] for n in ("Elbow", "Wrist", "Hand", "HandTip", "Thumb")]
+        step = out[J[f"Shoulder{side}"]] - body[J[f"Shoulder{side}"]]
+        assert np.linalg.norm(step) > 0.01
+        assert np.allclose(out[arm] - body[arm], step)
+    moved = {J[f"{n}{side}"] for n in ("Shoulder", "Elbow", "Wrist", "Hand", "HandTip", "Thumb")
+             for side in ("Left", "Right")}
+    others = [j for j in range(NUM_JOINTS) if j not in moved]
     assert np.array_equal(out[others], body[others])
+    uncarried = place_shoulders(body, 30.0, 0.36, leaned=False, carry_arms=False)
+    assert np.array_equal(uncarried[J["ElbowLeft"]], body[J["ElbowLeft"]])
     body[J["ShoulderRight"]] = np.nan
     assert np.array_equal(place_shoulders(body, 30.0, 0.36), body, equal_nan=True)
+
+
+def test_a_leaning_chest_gets_its_twist_at_the_placed_yaw(mixamo):
+    """Leaned forward 20° and tilted: the chest bone's frame (the retarget twists it by the shoulder line
+    square to SpineMid → SpineShoulder) turns to the placed yaw; without the lean correction it misses."""
+    rest = mixamo.rest
+    body = _rest_body(mixamo)
+    upper = [j for j in UPPER if j != J["SpineMid"]]
+    a = np.radians(20.0)
+    pitch = np.array([[1.0, 0.0, 0.0], [0.0, np.cos(a), -np.sin(a)], [0.0, np.sin(a), np.cos(a)]])
+    centre = body[J["SpineMid"]]
+    leaning = body.copy()
+    leaning[upper] = (body[upper] - centre) @ pitch.T + centre
+    leaning[J["ShoulderLeft"], 2] += 0.05  # a tilted shoulder line, as a real Kinect gives
+    rest_pose = R.forward_kinematics(rest, R.retarget_frames(mixamo, body).local)
+    om = rest.object_matrix[:3, :3]
+    chest = rest.index("mixamorig:Spine2")
+    x0 = om @ rest_pose[chest, :3, 0]
+
+    def frame_yaw(p):
+        x = om @ R.forward_kinematics(rest, R.retarget_frames(mixamo, p).local)[chest, :3, 0]
+        return float(np.degrees(np.arctan2(x0[0] * x[1] - x0[1] * x[0], x0[0] * x[0] + x0[1] * x[1])))
+
+    rest_yaw = float(line_yaw_deg(body[J["ShoulderLeft"]], body[J["ShoulderRight"]]))
+    for target in (-35.0, 35.0):
+        placed = place_shoulders(leaning, rest_yaw + target, 0.36)
+        assert frame_yaw(placed) == pytest.approx(target, abs=0.05)
+    plain = place_shoulders(leaning, rest_yaw + 35.0, 0.36, leaned=False)
+    assert abs(frame_yaw(plain) - 35.0) > 0.5
 
 
 def _turning_take(rig, yaws_deg, rate=30.0, depth_noise=0.0, seed=0):

@@ -1,0 +1,77 @@
+"""Live capture with the chest torso drive gives what ``bake`` gives (docs/DESIGN.md#torso-drive).
+
+The real reader subprocess replays a real KERAAL torso-rotation take (RTK, C-0) onto the Mixamo fixture
+after Blender's FBX export, glTF export and glTF import; the session poses every frame in order
+(``live_drive``: deterministic, however busy the machine). The character's shoulder line (the world
+heads of the two upper-arm bones) and every bone head agree with the bake's frame by frame, and the
+shoulder line follows the chest yaw the drive placed, which turns through the exercise.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from kinect_retarget.blender.config import SlotConfig  # noqa: E402
+from kinect_retarget.blender.takes.headless import bake_results  # noqa: E402
+from kinect_retarget.cli.eval_root import baked_heads  # noqa: E402
+from kinect_retarget.core.coords import line_yaw_deg  # noqa: E402
+from kinect_retarget.core.rootmotion import root_rig_for  # noqa: E402
+from kinect_retarget.core.skeleton import Take  # noqa: E402
+from kinect_retarget.io import read_take  # noqa: E402
+from kinect_retarget.io.krec import write_krec  # noqa: E402
+from tests.blender.live_drive import capture  # noqa: E402
+from tests.conftest import SAMPLES  # noqa: E402
+
+variants = pytest.importorskip("test_blend.variants")
+
+TAKE = SAMPLES / "keraal" / "G3-Kinect-RTK-P1T1-Unknown-C-0.txt"
+FRAMES = 120  # 4 s: the trunk turns one way and back
+SAME_M = 1e-4
+"""Live and baked bone heads: the same chain on the same frames, so only the float32 of Blender's evaluated
+heads separates them (test_root_live measures under 1e-7 m on the Hips)."""
+
+
+@pytest.fixture(scope="module")
+def gltf_rig(tmp_path_factory):
+    """The Mixamo fixture through Blender's FBX export, glTF export and glTF import (scale 0.01, Y-up bones)."""
+    return variants.build_variant("gltf", tmp_path_factory.mktemp("rigs"), source="mixamo")
+
+
+def _unwrap(deg):
+    return np.degrees(np.unwrap(np.radians(np.asarray(deg, dtype=np.float64))))
+
+
+def test_live_capture_with_the_chest_drive_gives_the_bake_s_shoulder_line(gltf_rig, tmp_path):
+    if not TAKE.is_file():
+        pytest.skip(f"{TAKE} not in samples/")
+    full = read_take(TAKE)
+    krec = tmp_path / "rtk.krec"
+    write_krec(krec, Take(full.header, full.frames[:FRAMES]))
+    baked = bake_results(krec, gltf_rig, use_ik=False, report=lambda _m: None)
+    res = baked.results[0]
+    assert np.isfinite(res.chest_yaw_deg[10:]).all()  # the chest drive placed the shoulders (the default)
+    bake_heads = baked_heads(baked)[0]
+    hip = root_rig_for(baked.rig).hip_height / baked.sigmas[0]  # as test_root_live: the same measurement
+    bpy.ops.wm.open_mainfile(filepath=str(gltf_rig))
+    name = next(o for o in bpy.context.scene.objects if o.type == "ARMATURE").name
+    run = capture([SlotConfig(name, use_ik=False, calibration={"performer_hip_height": hip})], krec)
+    assert run.frames == FRAMES
+    assert run.session.performers[0].driver.pipeline.chest is not None  # live runs the chest drive too
+    live_heads = run.heads[0]
+    rest = baked.rig.rest
+    driven = [rest.index(n) for n in baked.rig.driven_names]
+    gap = np.linalg.norm(live_heads[:, driven] - bake_heads[:, driven], axis=-1)
+    assert np.isfinite(gap).all() and gap.max() <= SAME_M, (gap.max(), np.unravel_index(int(gap.argmax()), gap.shape))
+    arms = [rest.index(baked.rig.bone_map[n]) for n in ("LeftArm", "RightArm")]
+    live = _unwrap(line_yaw_deg(live_heads[:, arms[0]], live_heads[:, arms[1]]))
+    bake = _unwrap(line_yaw_deg(bake_heads[:, arms[0]], bake_heads[:, arms[1]]))
+    assert np.abs(live - bake).max() < 0.01
+    # The trunk rotation is really there, and the character's shoulder line is where the drive put it
+    # (character space: the placed chest yaw plus nothing; the offset is the rig's rest line).
+    placed = _unwrap(res.chest_yaw_deg[10:])
+    assert np.ptp(placed) > 30.0, np.ptp(placed)
+    diff = live[10:] - placed
+    assert np.percentile(np.abs(diff - np.median(diff)), 95) < 6.0

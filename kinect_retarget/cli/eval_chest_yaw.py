@@ -21,10 +21,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..core import simulator
+from ..core import coords, simulator
 from ..core.chest_yaw import aligned_error, run_chest_yaw
 from ..core.coords import line_yaw_deg
 from ..core.pipeline import PerformerPipeline, PipelineSettings
+from ..core.quat import matrix_from_quat
 from ..core.retarget import forward_kinematics
 from ..core.evaluation import format_table, score_yaw
 from ..core.skeleton import J
@@ -36,6 +37,7 @@ from .eval import KERAAL_EXERCISES, EvalContext, SectionResult, _sampled, regist
 
 SIM_CLIP = "bvh/131_03.bvh"
 ROWS = ("raw shoulder line", "turning filter chest", "chest-yaw estimator")
+SDK_ROW = "Kinect SDK SpineShoulder orientation (not fused)"
 CHARACTER_ROWS = {"character, pelvis drive (before)": "pelvis", "character, chest drive": "chest"}
 LINES = {"chest": ("LeftArm", "RightArm"), "pelvis": ("LeftUpLeg", "RightUpLeg")}
 LIMBS = {"arms": (("LeftArm", "LeftForeArm", "ShoulderLeft", "ElbowLeft"),
@@ -80,6 +82,19 @@ def character_yaws(rig, t, p, s, swaps, drive: str, truth_joints=None) -> dict[s
     return out
 
 
+def sdk_joint_yaw(take, joint: str) -> np.ndarray:
+    """``(F,)`` yaw (world, degrees) of the X axis of the Kinect SDK's own orientation of ``joint`` (the first
+    body; NaN where the source gives none). Measured beside the estimates, not fused (docs/EVALUATION.md §2a)."""
+    t, p, s = take.arrays()
+    pose = coords.camera_pose_for(take.header, p, s)
+    q = np.array([np.full(4, np.nan) if not f.bodies or f.bodies[0].orientations is None
+                  else f.bodies[0].orientations[J[joint]] for f in take.frames])
+    x = matrix_from_quat(np.nan_to_num(q, nan=0.0) + np.isnan(q).any(-1, keepdims=True) * [1.0, 0, 0, 0])[:, :, 0]
+    x = x @ pose.rotation.T
+    out = np.degrees(np.arctan2(x[:, 1], x[:, 0]))
+    return np.where(np.isnan(q).any(-1), np.nan, out)
+
+
 def _estimates(t, p, s, swaps):
 
     out = run_chest_yaw(t, p, s, TurningSettings(swaps=swaps))
@@ -113,11 +128,13 @@ def section_chest_yaw(ctx: EvalContext) -> SectionResult:
         kin, vic = folder / f"G3-Kinect-{e}-P1T1-Unknown-C-0.txt", folder / f"G3-Vicon-{e}-P1T1-Unknown-C-0.txt"
         if not (kin.is_file() and vic.is_file()):
             continue
-        t, p, s, swaps = world_bodies(read_keraal_kinect(kin))
+        take = read_keraal_kinect(kin)
+        t, p, s, swaps = world_bodies(take)
         vicon = read_keraal_vicon(vic)
         truth = vicon.line_yaw_deg("LeftShoulder", "RightShoulder")
         rows = {}
         ests = _estimates(t, p, s, swaps)
+        ests[SDK_ROW] = sdk_joint_yaw(take, "SpineShoulder")
         for row, drive in CHARACTER_ROWS.items():
             ests[row] = character_yaws(rig, t, p, s, swaps, drive)["chest"]
         for row, est in ests.items():

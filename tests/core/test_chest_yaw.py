@@ -114,7 +114,8 @@ def test_the_chest_yaw_section_scores_the_estimator_and_the_character_beside_the
     assert res.skipped is None
     rtk = res.data["keraal"]["RTK"]
     assert set(rtk) == {"raw shoulder line", "turning filter chest", "chest-yaw estimator",
-                        "character, pelvis drive (before)", "character, chest drive"}
+                        "character, pelvis drive (before)", "character, chest drive",
+                        "Kinect SDK SpineShoulder orientation (not fused)"}
     # Tuned on this take: the estimator must beat the raw shoulder line's p95 against the Vicon shoulders,
     # and the character driven by it must beat the character whose chest follows the Kinect shoulders.
     assert rtk["chest-yaw estimator"]["p95"] < rtk["raw shoulder line"]["p95"]
@@ -124,3 +125,7 @@ def test_the_chest_yaw_section_scores_the_estimator_and_the_character_beside_the
     assert sim["chest-yaw estimator"]["flips"] == 0
     assert sim["character, chest drive"]["flips"] == 0
     assert "KERAAL RTK" in res.text and "chest-yaw estimator" in res.text
+    # The limbs: carried with their shoulders, the arms point exactly as with the pelvis drive.
+    limbs = res.data["sim"]["limbs"]
+    assert abs(limbs["change, worst take"]["arms"]) < 1e-6 and abs(limbs["change, worst take"]["legs"]) < 1e-6
+    assert 0.0 < limbs["character, chest drive"]["arms"] < 30.0

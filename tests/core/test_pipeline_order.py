@@ -7,9 +7,10 @@ import pytest
 
 from kinect_retarget.core import presets as P
 from kinect_retarget.core import retarget as R
+from kinect_retarget.core.chest_yaw import ARM_JOINTS
 from kinect_retarget.core.pipeline import PerformerPipeline, PipelineSettings
 from kinect_retarget.core.skeleton import J
-from kinect_retarget.core.turning import TurningSettings, run_filter
+from kinect_retarget.core.turning import SHOULDERS, TurningSettings, run_filter
 from tests.core._retarget_rigs import ybot_rest
 from tests.core.turning_bodies import sensed, turn_profile, turned
 
@@ -38,8 +39,11 @@ def test_the_smoother_does_not_change_the_turning_decision(rig, turning_take, sm
     assert np.array_equal(plain.yaw_deg, smooth.yaw_deg)
     assert np.allclose(smooth.yaw_deg, alone["yaw_deg"])
     # ... while the positions given to retargeting are smoothed (less jitter than the relabelled input).
-    second = np.diff(smooth.filtered_joints, 2, axis=0)
-    raw_second = np.diff(alone["positions"], 2, axis=0)
+    # The shoulders and the arms carried with them are placed by the chest drive (its own smoothing,
+    # tests/core/test_torso_drive.py), not by this smoother: they are left out here.
+    own = [j for j in range(p.shape[1]) if j not in set(SHOULDERS) | {int(a) for arm in ARM_JOINTS for a in arm}]
+    second = np.diff(smooth.filtered_joints[:, own], 2, axis=0)
+    raw_second = np.diff(alone["positions"][:, own], 2, axis=0)
     assert np.sqrt(np.nanmean(second ** 2)) < 0.7 * np.sqrt(np.nanmean(raw_second ** 2))
 
 

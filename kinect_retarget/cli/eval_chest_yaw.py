@@ -23,7 +23,7 @@ import numpy as np
 
 from ..core import coords, simulator
 from ..core.chest_yaw import aligned_error, run_chest_yaw
-from ..core.coords import line_yaw_deg
+from ..core.coords import line_yaw_deg, wrap_deg
 from ..core.pipeline import PerformerPipeline, PipelineSettings
 from ..core.quat import matrix_from_quat
 from ..core.retarget import forward_kinematics
@@ -105,7 +105,7 @@ def _estimates(t, p, s, swaps):
 def _settle_s(t, est, truth, offset) -> float:
     """Seconds from the take's start after which the estimate stays within 45° of the truth (the right
     region; ``inf`` when it ends outside)."""
-    err = np.abs((np.asarray(est) - offset - np.asarray(truth) + 180.0) % 360.0 - 180.0)
+    err = np.abs(wrap_deg(np.asarray(est) - offset - np.asarray(truth)))
     bad = np.flatnonzero(err >= 45.0)
     if not len(bad):
         return 0.0

@@ -49,6 +49,7 @@ import numpy as np
 
 from ...core.skeleton import NOT_TRACKED, Body, Frame, TakeHeader
 from ...errors import ConfigError, DeviceError
+from .. import devices
 from . import _native
 from ._native import HRESULT
 from ._options import add_first_frame_timeout, add_lib_option
@@ -143,9 +144,7 @@ class Kinect1Motor:
     def find(cls, index: int = 0) -> "Kinect1Motor | Kinect1AudioMotor":
         """The ``index``-th Kinect v1 motor: the motor device 045e:02b0 of a model 1414, else the audio device
         of a model 1473 or Kinect for Windows; ``DeviceError`` naming the model and what to do otherwise."""
-        from ..devices import _usb_backend
-
-        backend, _, problem = _usb_backend()
+        backend, _, problem = devices._usb_backend()
         if backend is None:
             raise DeviceError(f"cannot reach the Kinect v1 motor: {problem}")
         import usb.core

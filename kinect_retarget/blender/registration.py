@@ -8,6 +8,8 @@ load handler, so enabling and disabling twice leaves nothing behind.
 
 from __future__ import annotations
 
+import atexit
+
 import bpy
 from bpy.app.handlers import persistent
 
@@ -56,15 +58,37 @@ def registered_classes() -> list[type]:
     return [cls for module in MODULES for cls in module.classes]
 
 
+_registered = False
+_exit_hook = False
+
+
+def _unregister_at_exit():
+    """Blender as a Python module (``bpy``) never frees the add-on itself, and Blender 4.5's module then hangs
+    for ever at interpreter exit while a Python handler or property callback is still registered (a script
+    or test that enables the add-on and just ends would never return). Leave as a disabled add-on does."""
+    if _registered:
+        try:
+            unregister()
+        except Exception as e:  # at exit: say it, never keep the process from ending
+            print(f"Kinect Retarget: could not unregister at exit: {type(e).__name__}: {e}")
+
+
 def register():
+    global _registered, _exit_hook
     for module in MODULES:
         module.register()
     for handler_list, fn in HANDLERS:
         if fn not in handler_list:
             handler_list.append(fn)
+    _registered = True
+    if not bpy.app.binary_path and not _exit_hook:  # the bpy module (Blender itself frees add-ons on quit)
+        atexit.register(_unregister_at_exit)
+        _exit_hook = True
 
 
 def unregister():
+    global _registered
+    _registered = False
     live.stop_active("the add-on was disabled")
     overlay.remove()
     for handler_list, fn in HANDLERS:

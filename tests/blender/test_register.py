@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import threading
 
 import pytest
@@ -14,6 +16,7 @@ from kinect_retarget.blender.ui import overlay  # noqa: E402
 from kinect_retarget.blender import registration  # noqa: E402
 from kinect_retarget.blender.capture import session as live  # noqa: E402
 from kinect_retarget.blender.capture.extensions import live_session  # noqa: E402
+from tests.conftest import REPO  # noqa: E402
 
 
 def _handler_names():
@@ -113,3 +116,19 @@ def test_overlay_geometry_colours_by_state():
     yellow = np.array(overlay.STATE_COLOURS[1], dtype=np.float32)
     # The bones ShoulderLeft-ElbowLeft and ElbowLeft-WristLeft take the inferred elbow's colour.
     assert (np.all(line_col == yellow, axis=1)).sum() == 2 * 2
+
+
+def test_a_script_that_enables_the_add_on_and_just_ends_exits():
+    """Blender 4.5 as a module hangs at interpreter exit while a Python handler is registered: the add-on
+    unregisters itself at exit. The timeout only stops a hung process (it was hung for ever before)."""
+    code = ("import bpy, kinect_retarget\n"
+            "kinect_retarget.register()\n"
+            "assert bpy.types.Scene.kinect is not None\n"
+            "print('enabled', flush=True)\n")
+    try:
+        proc = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=300)
+    except subprocess.TimeoutExpired:
+        pytest.fail("the process never ended after enabling the add-on")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "enabled" in proc.stdout
+    assert "could not unregister" not in proc.stdout

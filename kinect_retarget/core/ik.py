@@ -226,8 +226,13 @@ def _min_reaches(lengths: np.ndarray) -> np.ndarray:
 _MIN_REACH_TABLES: dict = {}
 
 
+BEND_PRIOR_WEIGHT = 0.1
+"""How much of the performer's upper segment the pole's bend prior weighs (``reach_targets``): 4 cm on a
+0.4 m thigh, twice the off-line noise of a straight Kinect v2 knee; a knee bent 20° is off the line by 7 cm."""
+
+
 def reach_targets(char_base: np.ndarray, char_lengths, base: np.ndarray, mid: np.ndarray, tip: np.ndarray,
-                  performer_length=None) -> tuple[np.ndarray, np.ndarray]:
+                  performer_length=None, bend_prior: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """``reach_target`` for many frames (and limbs) at once: positions ``(..., 3)`` world metres.
 
     ``char_lengths``: ``(upper, lower)`` or an array ``(..., 2)`` broadcasting against
@@ -236,6 +241,13 @@ def reach_targets(char_base: np.ndarray, char_lengths, base: np.ndarray, mid: np
     number or an array like the leading axes, NaN or None where not calibrated —
     there each frame's own segment lengths are summed, which shrink when a joint is
     inferred or noisy and make the reach jump.
+
+    ``bend_prior``: unit directions ``(..., 3)`` the middle joint bends toward when the capture
+    cannot say (a knee: the performer's front), zero rows where there is none. A nearly straight
+    captured limb's middle joint is off the base→tip line by no more than the sensor's noise
+    (Kinect v2 standing knees: 1–2 cm, pointing anywhere, often sideways), so the pole follows
+    the captured offset plus ``BEND_PRIOR_WEIGHT`` × the performer's upper segment along the prior:
+    a limb bent by more than about 20° keeps its own bend direction.
     """
     lengths = np.asarray(char_lengths, dtype=np.float64)
     upper_len, lower_len = lengths[..., 0], lengths[..., 1]
@@ -250,7 +262,12 @@ def reach_targets(char_base: np.ndarray, char_lengths, base: np.ndarray, mid: np
     low = _min_reaches(lengths)
     target = char_base + direction * np.maximum(reach * (upper_len + lower_len), low)[..., None]
     along_len = (upper * direction).sum(-1)
-    bend = _vunit(upper - along_len[..., None] * direction)
+    offset = upper - along_len[..., None] * direction
+    if bend_prior is not None:
+        prior = np.asarray(bend_prior, dtype=np.float64)
+        prior = _vunit(prior - (prior * direction).sum(-1)[..., None] * direction)
+        offset = offset + prior * (BEND_PRIOR_WEIGHT * _vnorm(upper))[..., None]
+    bend = _vunit(offset)
     straight = ~bend.any(-1)
     bend[straight] = (0.0, -1.0, 0.0)  # straight limb: any pole in front keeps the plane stable
     along = along_len / np.maximum(_vnorm(upper), 1e-6)
@@ -471,6 +488,14 @@ class RawTargets:
         return out
 
 
+def _performer_front(joints: np.ndarray) -> np.ndarray:
+    """The performer's horizontal front ``(F, 3)`` from the hips (right → left hip, turned a quarter about
+    up), zero where a hip is missing or the hips are level with each other in plan."""
+    left = joints[:, J["HipLeft"]] - joints[:, J["HipRight"]]
+    front = np.stack([left[:, 1], -left[:, 0], np.zeros(len(left))], axis=-1)  # left × up
+    return np.where(np.isfinite(front).all(-1, keepdims=True), _vunit(np.nan_to_num(front)), 0.0)
+
+
 class IKTargets:
     """One performer's IK targets, frame after frame (state: holds, foot locks, curls).
 
@@ -533,7 +558,12 @@ class IKTargets:
             lengths = np.array([self.lengths[c] for c in chains], dtype=np.float64)  # (L, 2)
             calibrated = np.array([self._performer_length(c) or np.nan for c in chains])
             char_base = np.stack([char_bases[c] for c in chains], axis=1)
-            target, pole = reach_targets(char_base, lengths, base_j, mid_j, tip_j, performer_length=calibrated)
+            prior = np.zeros_like(base_j)  # knees bend toward the performer's front; elbows: no prior
+            legs = [k for k, c in enumerate(chains) if c.startswith("leg")]
+            if legs:
+                prior[:, legs] = _performer_front(joints)[:, None]
+            target, pole = reach_targets(char_base, lengths, base_j, mid_j, tip_j, performer_length=calibrated,
+                                         bend_prior=prior)
             measured = _vnorm(mid_j - base_j) + _vnorm(tip_j - mid_j)
             performer_leg = np.where(np.isfinite(calibrated), calibrated, measured)
             gain = lengths.sum(-1) / np.maximum(performer_leg, 1e-6)

@@ -78,7 +78,7 @@ def test_setup_and_removal_leave_the_rig_as_it_was():
         pb = obj.pose.bones
         return (len(bpy.data.objects), len(bpy.data.collections), sorted(obj.keys()),
                 [(b.name, len(b.constraints), b.use_ik_limit_x, b.use_ik_limit_z, round(b.ik_min_x, 6),
-                  round(b.ik_max_z, 6)) for b in pb])
+                  round(b.ik_max_z, 6), b.lock_ik_x, b.lock_ik_z) for b in pb])
     before = snapshot()
     ikr = IK.IKRig(obj, rig)
     assert set(ikr.setup()) == {"spine", "arm.L", "arm.R", "leg.L", "leg.R"}
@@ -233,3 +233,24 @@ def test_real_takes_never_bend_knees_or_elbows_past_their_limits(path):
     local, _roots, _ = IK.run_take(ikr, writer, res)
     hinge = {k: v for k, v in ikr.limits.items() if k.endswith(("Leg", "ForeArm")) and "Up" not in k}
     assert violations(local, rest.bone_names, hinge, tolerance_deg=2.0) == {}
+
+
+def test_knees_are_hinges_so_planted_feet_reach_the_floor_not_below_it():
+    """Kinect v2 reads a standing performer's straight knees 1–2 cm off the hip–ankle line, sideways (Labanotation
+    Ges02): Blender's IK bent the knee about its side axis into the limit instead of flexing it, and the
+    ankle stopped up to 3 cm past its target, the toes under the floor. The knees' side axis is locked
+    in the IK (``hinge_side_axis``): the feet reach their targets, no foot point under the floor."""
+    from kinect_retarget.cli.eval_root import score_bake
+
+    obj, _rest, rig, _ = _rig()
+    ikr = IK.IKRig(obj, rig)
+    ikr.setup()
+    knees = [obj.pose.bones[n] for n in ("mixamorig:LeftLeg", "mixamorig:RightLeg")]
+    assert all(b.lock_ik_z and not b.lock_ik_x for b in knees)  # the fixture's knees flex about X
+    assert not any(b.lock_ik_x or b.lock_ik_z for b in (obj.pose.bones["mixamorig:LeftUpLeg"],))
+    IK.remove_ik(obj)
+    assert not any(b.lock_ik_z for b in knees)
+    result = score_bake(REPO / "test_blend" / "mixamo.blend", SAMPLES / "labanotation" / "Ges02_balancinghands.csv",
+                        use_ik=True)
+    assert result["bad_frames"] == 0, result
+    assert result["sink"] <= 0.005, result  # was 2.6 cm

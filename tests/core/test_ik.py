@@ -153,3 +153,32 @@ def test_swing_twist_clamp_respects_the_range_and_keeps_what_is_inside(rng):
     sw, tw = limits.swing_twist(q[:, 0])
     back = limits._from_swing_twist(sw, tw)
     assert np.allclose(np.abs((back * q[:, 0]).sum(1)), 1.0, atol=1e-9)
+
+
+def _knee_azimuth(tgt, base) -> float:
+    """Degrees from the front (−Y) toward +X of the pole's offset from the hip base."""
+    off = np.asarray(tgt.pole) - base
+    return float(np.degrees(np.arctan2(off[0], -off[1])))
+
+
+def test_a_nearly_straight_knee_bends_toward_the_front_not_where_the_sensor_noise_points():
+    """Standing knees Kinect v2 reads 1.5 cm off the hip–ankle line, pointing 65° outward (Labanotation Ges02):
+    the pole follows the performer's front; a really bent knee keeps its own direction."""
+    body = _body()
+    body[J["KneeLeft"]] = (0.1 + 0.0135, -0.006, 0.55)  # 1.5 cm off the line, 65° outward
+    targets = ik.IKTargets(LENGTHS)
+    out = targets.update(0.0, body, np.full(25, TRACKED), _bases())
+    assert abs(_knee_azimuth(out["leg.L"], _bases()["leg.L"])) < 25.0  # was 65°
+    bent = _body()
+    bent[J["KneeLeft"]] = (0.1 + 0.10, -0.10, 0.55)  # knee 14 cm off the line, 45° outward (a squat, knees out)
+    out = ik.IKTargets(LENGTHS).update(0.0, bent, np.full(25, TRACKED), _bases())
+    assert 30.0 < _knee_azimuth(out["leg.L"], _bases()["leg.L"]) < 45.0  # mostly its own
+    turned = _body()  # the performer turned to face +X: the front follows the hips
+    for side, y in (("Left", 0.1), ("Right", -0.1)):
+        for joint in ("Hip", "Knee", "Ankle"):
+            p = turned[J[joint + side]]
+            turned[J[joint + side]] = (0.0, y, p[2])
+    turned[J["KneeLeft"]] = (0.0, 0.1 + 0.015, 0.55)  # 1.5 cm off the line, outward for that performer
+    out = ik.IKTargets(LENGTHS).update(0.0, turned, np.full(25, TRACKED), _bases())
+    off = np.asarray(out["leg.L"].pole) - _bases()["leg.L"]
+    assert off[0] > 3 * abs(off[1])  # toward +X, the way she faces

@@ -50,6 +50,27 @@ _SIDE = {"left": re.compile(r"(^|[^a-z])(left|l)([^a-z]|$)|\.l$|_l$", re.I),
          "right": re.compile(r"(^|[^a-z])(right|r)([^a-z]|$)|\.r$|_r$", re.I)}
 
 
+HINGE_SIDE_DEG = 10.0
+"""A chain tip whose side swing the range-of-motion table keeps within ± this (knees, elbows: 10°) is a hinge."""
+
+
+def hinge_side_axis(limits) -> int | None:
+    """The local axis (0 = X, 2 = Z) a hinge's IK locks, from its ``(min (3,), max (3,))`` limits in degrees:
+    the swing axis other than the flexion one (the larger range), when its range is at most
+    ±``HINGE_SIDE_DEG``; None for a ball joint.
+
+    Blender's IK treats a knee as a ball joint and, from a captured knee that bends a little sideways
+    (Kinect v2 reads straight legs bow-legged), keeps bending it about the side axis into the limit
+    instead of flexing it: measured on Labanotation Ges02, the ankle stopped 3 cm short of its target,
+    under the floor. Locked, the knee flexes in the plane of its pole, as the pole says.
+    """
+    lo, hi = np.asarray(limits[0], dtype=np.float64), np.asarray(limits[1], dtype=np.float64)
+    span = {k: hi[k] - lo[k] for k in (0, 2)}
+    flexion = max(span, key=span.get)
+    side = 2 - flexion
+    return side if span[side] <= 2.0 * HINGE_SIDE_DEG + 1e-6 < span[flexion] else None
+
+
 def collection_name(obj: bpy.types.Object) -> str:
     return f"Kinect IK {obj.name}"
 
@@ -409,17 +430,23 @@ class IKRig:
         return ob
 
     def _set_limits(self, pb: bpy.types.PoseBone, state) -> None:
+        """The range-of-motion table as Blender's IK limits on ``pb``; a hinge (``hinge_side_axis``) also gets
+        its side axis locked (docs/DESIGN.md#ik). What it changes is saved in ``state`` for ``remove_ik``."""
         lim = self.limits.get(pb.name)
         if lim is None or pb.name in state["limits"]:
             return
         saved = {}
+        side = hinge_side_axis(lim)
         for k, axis in enumerate("xyz"):
             saved[axis] = [bool(getattr(pb, f"use_ik_limit_{axis}")),
-                           getattr(pb, f"ik_min_{axis}"), getattr(pb, f"ik_max_{axis}")]
+                           getattr(pb, f"ik_min_{axis}"), getattr(pb, f"ik_max_{axis}"),
+                           bool(getattr(pb, f"lock_ik_{axis}"))]
             lo, hi = np.radians(lim[0][k]), np.radians(lim[1][k])
             setattr(pb, f"use_ik_limit_{axis}", True)
             setattr(pb, f"ik_min_{axis}", float(np.clip(lo, -np.pi, 0.0)))
             setattr(pb, f"ik_max_{axis}", float(np.clip(hi, 0.0, np.pi)))
+            if k == side:
+                setattr(pb, f"lock_ik_{axis}", True)
         state["limits"][pb.name] = saved
 
     def place_at_rest(self) -> None:
@@ -711,10 +738,12 @@ def remove_ik(obj: bpy.types.Object) -> bool:
         pb = pose.get(bone)
         if pb is None:
             continue
-        for axis, (use, lo, hi) in axes.items():
+        for axis, (use, lo, hi, *locked) in axes.items():  # states saved before the hinge lock have no lock
             setattr(pb, f"use_ik_limit_{axis}", bool(use))
             setattr(pb, f"ik_min_{axis}", lo)
             setattr(pb, f"ik_max_{axis}", hi)
+            if locked:
+                setattr(pb, f"lock_ik_{axis}", bool(locked[0]))
     for name in state.get("objects", []):
         ob = bpy.data.objects.get(name)
         if ob is not None:

@@ -137,6 +137,11 @@ class IKSettings:
     # tracking faults").
     max_root_correction: float = 0.35
     max_root_speed: float = 1.5
+    # A leg the sensor has not tracked for this long stops holding its last tracked target and glides to
+    # the captured (inferred) leg, kept on the floor as any foot target: a take recorded too near the
+    # sensor infers the legs for minutes, and a hold from its last tracked frame left the feet hovering
+    # 0.4 m up (docs/EVALUATION.md §8). A guess all the same: it never moves the root.
+    hold_s: float = 1.0
 
 
 @dataclass
@@ -338,17 +343,20 @@ def _keep_reachable(base: np.ndarray, target: np.ndarray, lengths: tuple[float, 
     return out
 
 
-def flat_on_floor(rotation: np.ndarray, ankle: np.ndarray, points: np.ndarray, floor_z: float) -> np.ndarray:
+def flat_on_floor(rotation: np.ndarray, ankle: np.ndarray, points: np.ndarray, floor_z) -> np.ndarray:
     """A foot orientation like ``rotation (3, 3)`` but pitched up about the ankle until no point is under the floor.
 
     ``points (K, 3)``: the foot's extremities (toe tips…) relative to the ankle in the foot's own
-    frame, metres. A few pitch steps about the horizontal axis across the lowest point's direction.
+    frame, metres; ``floor_z``: the floor's height, or per point ``(K,)`` the lowest each may go (a
+    joint no lower than the lowest joint at rest, a bone's tail no lower than the lowest tail). A few
+    pitch steps about the horizontal axis across the deepest point's direction.
     """
     r = np.array(rotation, dtype=np.float64)
+    floor = np.broadcast_to(np.asarray(floor_z, dtype=np.float64), (len(points),))
     for _ in range(4):
         tips = ankle + points @ r.T
-        low = int(np.argmin(tips[:, 2]))
-        dip = floor_z - tips[low, 2]
+        low = int(np.argmax(floor - tips[:, 2]))
+        dip = floor[low] - tips[low, 2]
         d = tips[low] - ankle
         reach = _norm(d[:2])
         if dip <= 1e-4 or reach < 1e-3:
@@ -358,7 +366,7 @@ def flat_on_floor(rotation: np.ndarray, ankle: np.ndarray, points: np.ndarray, f
     return r
 
 
-def flat_on_floor_many(rotations: np.ndarray, ankles: np.ndarray, points: np.ndarray, floor_z: float) -> np.ndarray:
+def flat_on_floor_many(rotations: np.ndarray, ankles: np.ndarray, points: np.ndarray, floor_z) -> np.ndarray:
     """``flat_on_floor`` for ``rotations (F, 3, 3)`` at ``ankles (F, 3)`` at once: ``(F, 3, 3)``.
 
     The same pitch steps; a frame whose foot is clear (or nearly vertical) stops changing, as in the scalar loop.
@@ -366,12 +374,14 @@ def flat_on_floor_many(rotations: np.ndarray, ankles: np.ndarray, points: np.nda
     r = np.array(rotations, dtype=np.float64)
     ankles = np.asarray(ankles, dtype=np.float64)
     points = np.asarray(points, dtype=np.float64)
+    floor = np.broadcast_to(np.asarray(floor_z, dtype=np.float64), (len(points),))
     active = np.ones(len(r), dtype=bool)
     rows = np.arange(len(r))
     for _ in range(4):
         tips = ankles[:, None, :] + np.einsum("kj,fij->fki", points, r)  # (F, K, 3)
-        low = tips[rows, np.argmin(tips[..., 2], axis=1)]
-        dip = floor_z - low[:, 2]
+        deepest = np.argmax(floor - tips[..., 2], axis=1)
+        low = tips[rows, deepest]
+        dip = floor[deepest] - low[:, 2]
         d = low - ankles
         reach = _vnorm(d[:, :2])
         active &= (dip > 1e-4) & (reach >= 1e-3)
@@ -527,6 +537,7 @@ class IKTargets:
         self._release: dict[str, _Blend | None] = {"leg.L": None, "leg.R": None}
         self._held: dict[str, ChainTarget | None] = {c: None for c in CHAINS}
         self._glide: dict[str, _Blend | None] = {c: None for c in CHAINS}
+        self._untracked_s: dict[str, float] = {c: 0.0 for c in CHAINS}
         self._ankle_floor: dict[str, float | None] = {"leg.L": None, "leg.R": None}
         self.curl = {"left": _Blend(np.zeros(5)), "right": _Blend(np.zeros(5))}
 
@@ -771,10 +782,16 @@ class IKTargets:
 
     def _hold_or_follow(self, chain, tgt: ChainTarget, tracked: bool, dt) -> ChainTarget:
         held = self._held[chain]
-        if not tracked and held is not None:
+        self._untracked_s[chain] = 0.0 if tracked else self._untracked_s[chain] + dt
+        stale = chain.startswith("leg") and self._untracked_s[chain] > self.s.hold_s
+        if not tracked and held is not None and not stale:
             self._glide[chain] = None
             return ChainTarget(held.target.copy(), None if held.pole is None else held.pole.copy(),
                                held.influence, held=True)
+        if stale:
+            tgt.held = True  # the captured leg is inferred: follow it, but never let it move the root
+            if held is not None and not held.held:  # the hold ends: glide from it
+                self._glide[chain] = _Blend(held.target)
         # Tracked (again): glide from where the target was held toward the live one.
         g = self._glide[chain]
         if g is None and held is not None and dt > 0 and getattr(held, "held", False):

@@ -22,6 +22,7 @@ import numpy as np
 from ..errors import ConfigError, RigError
 from .retarget import forward_kinematics
 from .rig import RestData
+from .rootbounds import foot_joints
 from .skeleton import J, NUM_JOINTS, TRACKED
 
 PELVIS = J["SpineBase"]
@@ -34,6 +35,11 @@ tall adult. σ is therefore always within character hip height ÷ 1.3 … ÷ 0.4
 "Root motion under tracking faults"); a measurement outside is replaced by the most plausible evidence."""
 FOOT_STEP_M = 0.1
 """The lowest ankle moves at most this much a frame for root motion (3 m/s at 30 fps: a jump's take-off)."""
+ROOT_STEP_M = 0.4
+"""The root moves at most σ × this much between two frames the body is in (6 m/s, the gate's trunk speed,
+at 15 fps, the slowest sensor read: MSR Action3D's Kinect v1). A pelvis the plausibility gate held
+and then lets go far away (Kinect v1 losing a bending body: 0.7 m in a frame) glides there instead of
+jumping; a body that left and comes back starts where it is."""
 DEFAULT_HIP_HEIGHT = 0.85
 """Assumed when no evidence is plausible (an adult's Kinect pelvis above the ankles)."""
 ANKLE_Z_RANGE = (-0.1, 0.25)
@@ -133,7 +139,7 @@ class FootGround:
     def __init__(self, retarget_rig, root: RootRig):
         rest = retarget_rig.rest
         preset = retarget_rig.preset
-        feet = rest.below([retarget_rig.bone_map.get(b, b) for b in preset.foot_bones.values()])
+        feet = foot_joints(rest, [retarget_rig.bone_map.get(b, b) for b in preset.foot_bones.values()])
         self.enabled = bool(feet)
         keep: set[int] = set()
         for b in feet + [root.index]:
@@ -148,18 +154,24 @@ class FootGround:
         self.root = position[root.index]
         self.feet = np.array([position[b] for b in feet], dtype=np.intp)
         self.rest_low = float(rest.world_heads()[feet, 2].min()) if feet else 0.0
-        self.rest_low_tails = float(rest.world_tails()[feet, 2].min()) if feet else 0.0
-        self.lengths = np.linalg.norm(rest.tails[feet] - rest.heads[feet], axis=-1)
+        # Tails only of bones with a child among the joints: an end bone's tail (Toe_End's) is no joint, its
+        # length is whatever the file or the importer made up (``rootbounds.foot_joints``).
+        parents = set(int(rest.parents[b]) for b in feet)
+        inner = [k for k, b in enumerate(feet) if b in parents]
+        self.tailed = self.feet[inner]
+        self.rest_low_tails = float(rest.world_tails()[[feet[k] for k in inner], 2].min()) if inner else self.rest_low
+        self.lengths = np.linalg.norm(rest.tails[feet] - rest.heads[feet], axis=-1)[inner]
 
     def lowest(self, quats: np.ndarray, locations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World heights ``(F,)`` of the lowest foot head and of the lowest foot tail (toe ends) for local
         ``quats (F, B, 4)`` and root ``locations (F, 3)``."""
         pose = forward_kinematics(self.rest, np.asarray(quats)[:, self.bones], locations, self.root)
-        feet = pose[:, self.feet]
-        heads = feet[..., :3, 3]
-        tails = heads + feet[..., :3, 1] * self.lengths[:, None]
+        heads = pose[:, self.feet][..., :3, 3]
+        tailed = pose[:, self.tailed]
+        tails = tailed[..., :3, 3] + tailed[..., :3, 1] * self.lengths[:, None]
         row = self.rest.object_matrix[2]
-        return (heads @ row[:3] + row[3]).min(axis=-1), (tails @ row[:3] + row[3]).min(axis=-1)
+        low_tails = (tails @ row[:3] + row[3]).min(axis=-1) if len(self.tailed) else np.full(len(heads), np.inf)
+        return (heads @ row[:3] + row[3]).min(axis=-1), low_tails
 
     def sink(self, quats: np.ndarray, locations: np.ndarray) -> np.ndarray:
         """How far ``(F,)`` the feet go under the floor (0 when they do not): no foot head lower than the
@@ -373,6 +385,8 @@ class RootMotion:
         self.origin: np.ndarray | None = None
         self._last: np.ndarray | None = None
         self._last_low: float | None = None
+        self._last_target: np.ndarray | None = None  # the last usable root target (world), held while untracked
+        self._last_world: np.ndarray | None = None  # the last root head placed (world), for the step cap
         self.measurement: PerformerMeasure | None = None
 
     @property
@@ -462,10 +476,60 @@ class RootMotion:
 
         With the frames' retarget ``quats (F, B, 4)`` and a ``FootGround``, the root rises where the
         character's own feet would go under the floor (``FootGround``)."""
+        joints = np.asarray(joints, dtype=np.float64).reshape(-1, NUM_JOINTS, 3)
+        if self._last is None:  # nothing placed yet (or the pipeline was reset): no hold, no step to cap
+            self._last_target = self._last_world = None
         world = self.world_targets(joints, states, follow=True)
+        present = np.isfinite(joints[:, PELVIS]).all(-1)  # the body is there (its pelvis maybe untracked)
+        world = self._held(world, present)
+        floor = None  # per frame the lowest root height that keeps the feet on the floor
         if quats is not None and self.ground is not None:
-            world = self._grounded(world, quats)
-        return self.locations_from_world(world)
+            floor = self._grounded(world, quats)[:, 2]
+        return self.locations_from_world(self._capped(world, present, floor))
+
+    def _held(self, world: np.ndarray, present: np.ndarray) -> np.ndarray:
+        """Root targets ``(F, 3)`` with the frames whose pelvis is untracked but whose body is ``present``
+        holding the last usable target, so the feet are grounded there too (held rows used to skip
+        ``FootGround``: a held root under FK legs that straighten put the feet 27 cm under the floor)."""
+        out = world.copy()
+        last = self._last_target
+        for i in range(len(out)):
+            if np.isfinite(out[i]).all():
+                last = out[i].copy()
+            elif present[i] and last is not None:
+                out[i] = last
+            elif not present[i]:
+                last = None  # a body that left and came back starts afresh
+        self._last_target = last
+        return out
+
+    def _capped(self, world: np.ndarray, present: np.ndarray, floor: np.ndarray | None = None) -> np.ndarray:
+        """``world (F, 3)`` with every step between consecutive frames of a present body at most
+        σ × ``ROOT_STEP_M`` (``ROOT_STEP_M``); the root glides the rest over the next frames. ``floor (F,)``:
+        the lowest root height per frame that keeps the feet on the floor (``FootGround``), which wins."""
+        limit = ROOT_STEP_M * self.sigma
+        out = world.copy()
+        prev = self._last_world
+        for i in range(len(out)):
+            if not present[i] or not np.isfinite(out[i]).all():
+                prev = None if not present[i] else prev
+                continue
+            if prev is not None:
+                step = out[i] - prev
+                n = float(np.linalg.norm(step))
+                if n > limit:
+                    out[i] = prev + step * (limit / n)
+            if floor is not None and np.isfinite(floor[i]) and floor[i] > out[i, 2]:
+                out[i, 2] = floor[i]
+                if prev is not None:  # the lift spends the step: the root glides less far across
+                    across = out[i, :2] - prev[:2]
+                    n = float(np.linalg.norm(across))
+                    budget = float(np.sqrt(max(limit * limit - (out[i, 2] - prev[2]) ** 2, 0.0)))
+                    if n > budget:
+                        out[i, :2] = prev[:2] + across * (budget / n)
+            prev = out[i].copy()
+        self._last_world = prev
+        return out
 
     def _grounded(self, world: np.ndarray, quats: np.ndarray) -> np.ndarray:
         ok = np.isfinite(world).all(-1)

@@ -69,7 +69,7 @@ def cmu_run():
     lowest = np.min([v[:, 2] for v in low.values()], axis=0)
     return {"t": t, "truth": truth, "fk": fk, "ik": ikp, "lowest": lowest, "contacts": contacts,
             "floor": float(min(rest.world_heads()[:, 2].min(), ikr.floor_z)), "local": local,
-            "bones": rest.bone_names, "limits": ikr.limits, "standing": ikr.floor_z + ikr.ankle_height}
+            "bones": rest.bone_names, "limits": ikr.anatomy, "standing": ikr.floor_z + ikr.ankle_height}
 
 
 def test_setup_and_removal_leave_the_rig_as_it_was():

@@ -163,3 +163,34 @@ def test_folded_legs_take_keeps_the_hips_up_and_the_feet_on_the_floor(rig, rig_d
         assert result["bad_frames"] == 0, (ik, result)
         assert result["low"] >= FULL_CROUCH * 2, (ik, result)  # she stands all take: no crouch at all
         assert result["sink"] <= 0.02, (ik, result)
+
+
+SEATED = SAMPLES / "keraal" / "G3-Kinect-CTK-P1T1-Unknown-C-0.txt"
+"""A seated take: the feet at the floor, where each import's own foot bones decide the root's grounding."""
+
+
+@pytest.mark.parametrize("name", ["fbx", "gltf"])
+def test_a_seated_take_agrees_on_the_fixtures_round_trips(name, rig_dir):
+    """Blender's FBX exporter adds a leaf bone past each end bone (``Toe_End_end``, a phantom toe 10 cm past
+    the toes): the feet's joints leave it out (``core.rootbounds.foot_joints``), so the round trips stand
+    where the plain fixture stands (they were 3.1 % of the hip height higher)."""
+    from kinect_retarget.blender.takes.headless import bake_results
+    from test_blend.make_fixtures import make_fixture
+
+    if not SEATED.is_file():
+        pytest.skip(f"{SEATED} not in samples/")
+    reference = rig_dir / "mixamo_seated_reference.blend"
+    if not reference.is_file():
+        bpy.ops.wm.read_factory_settings(use_empty=True)
+        make_fixture("mixamo")
+        bpy.ops.wm.save_as_mainfile(filepath=str(reference), check_existing=False)
+    path = variants.build_variant(name, rig_dir, source="mixamo")
+    for ik in (False, True):
+        placed = []
+        for rig in (reference, path):
+            baked = bake_results(SEATED, rig, use_ik=ik, report=lambda _m: None)
+            feet = tuple(baked.rig.bone_map.get(b, b) for b in baked.preset.foot_bones.values())
+            frame = RigFrame.from_rest(baked.rig.rest, baked.root_name, feet)
+            placed.append(frame.placement(baked_heads(baked)[0][:, frame.root]))
+        err = np.nanmax(np.linalg.norm(placed[1] - placed[0], axis=-1))
+        assert err <= 0.01, f"{name} IK {ik}: Hips {err * 100:.2f} % of the hip height off the plain fixture's"

@@ -182,3 +182,25 @@ def test_a_nearly_straight_knee_bends_toward_the_front_not_where_the_sensor_nois
     out = ik.IKTargets(LENGTHS).update(0.0, turned, np.full(25, TRACKED), _bases())
     off = np.asarray(out["leg.L"].pole) - _bases()["leg.L"]
     assert off[0] > 3 * abs(off[1])  # toward +X, the way she faces
+
+
+def test_a_leg_inferred_for_long_stops_holding_its_last_tracked_target():
+    """A take recorded too near the sensor infers the legs for minutes: the leg holds its last tracked target
+    for ``hold_s``, then glides to the captured (inferred) leg, still on the floor and never moving the root."""
+    targets = ik.IKTargets(LENGTHS)
+    states = np.full(25, TRACKED)
+    body = _body()
+    dt = 1 / 30
+    targets.update(0.0, body, states, _bases())
+    held = targets._held["leg.L"].target.copy()
+    moved = _body()
+    moved[J["KneeLeft"]] += (0.0, -0.15, 0.0)
+    moved[J["AnkleLeft"]] += (0.0, -0.3, 0.0)  # the inferred foot is 0.3 m forward of where it was tracked
+    inferred = states.copy()
+    inferred[[J["KneeLeft"], J["AnkleLeft"]]] = INFERRED
+    out = [targets.update((k + 1) * dt, moved, inferred, _bases()) for k in range(90)]
+    early, late = out[10]["leg.L"], out[-1]["leg.L"]
+    assert early.held and np.allclose(early.target, held)  # held at first (a short occlusion)
+    assert late.held and late.target[1] < held[1] - 0.2  # then follows the inferred leg...
+    assert late.target[2] >= 0.08 - 1e-9  # ...with the foot on the floor (ankle height 0.08 above 0)
+    assert ik.IKSettings().hold_s == pytest.approx(1.0)

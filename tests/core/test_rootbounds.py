@@ -104,3 +104,21 @@ def test_floor_is_under_the_feet_not_under_a_root_bone():
     assert rest.floor_z(feet) > rest.floor_z() - 1e-9
     assert rest.floor_z(feet) == pytest.approx(min(rest.world_heads()[rest.below(feet), 2].min(),
                                                    rest.world_tails()[rest.below(feet), 2].min()))
+
+
+def test_feet_floating_over_a_planted_input_foot_are_counted_not_failed(ybot):
+    """``hover``: the character's feet 0.3 m up while the performer's ankles stay on the floor (IK holding a
+    stale target) are floating frames; a real step (an input ankle lifted) is not; no ankles given: 0."""
+    rest, frame = ybot
+    heads, pelvis = _standing(rest)
+    ankles = np.full((60, 2), 0.08)
+    feet = list(frame.feet)
+    heads[10:30, feet, 2] += 0.3  # both feet 0.3 m up while the performer stands
+    r = RB.check_root(frame, heads, pelvis, 1.0, ankles)
+    assert r.hover == pytest.approx(0.3) and r.hover_frames == 20 and r.ok  # shown, not a bound
+    stepping = ankles.copy()
+    stepping[10:30] = 0.4  # the performer lifts both feet (a jump): the character's are up too
+    r = RB.check_root(frame, heads, pelvis, 1.0, stepping)
+    assert r.hover_frames == 0
+    assert RB.check_root(frame, heads, pelvis, 1.0).hover_frames == 0
+    assert RB.check_root(frame, heads, pelvis, 1.0).as_dict()["hover"] == 0.0

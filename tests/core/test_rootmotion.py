@@ -7,7 +7,8 @@ import pytest
 
 from kinect_retarget.core import presets as P
 from kinect_retarget.core import retarget as R
-from kinect_retarget.core.rootmotion import RootMotion, RootMotionSettings, measure_performer, root_rig_for
+from kinect_retarget.core.rootmotion import (FootGround, RootMotion, RootMotionSettings, measure_performer,
+                                             root_rig_for)
 from kinect_retarget.core.skeleton import J
 from kinect_retarget.errors import ConfigError
 from tests.conftest import SAMPLES
@@ -57,6 +58,8 @@ def test_standing_still_keeps_the_rest_position_in_centimetres(rig):
     moved[:, :, 0] += 0.5  # the performer steps 0.5 m to their right (world +X)
     world = motion.world_targets(moved)
     assert np.allclose(world[:, 0], root_rig_for(rig).head_world[0] + 0.5 * motion.sigma)
+    motion = RootMotion(root_rig_for(rig))  # a take of its own: the first call's root does not glide over
+    motion.calibrate(body)
     loc = motion.locations(moved)
     # FBX import at scale 0.01: the bone's location is in centimetres; the Hips' local X is world X.
     assert np.allclose(np.abs(loc[:, 0]), 50.0 * motion.sigma, atol=1e-6)
@@ -181,3 +184,63 @@ def test_standing_takes_keep_the_plain_measure():
         _t, p, s = take.arrays(take.body_ids[0])
         m = measure_hip_height(*take_camera_pose(take).apply(p, s))
         assert m.source == "ankles" and "seated" not in m.message, (path.name, m)
+
+
+def _knees_bent(rig, frames: int, degrees: float) -> np.ndarray:
+    """Local rotations ``(frames, B, 4)``: rest, both knees (Mixamo ``Leg``) bent ``degrees`` about local X."""
+    names = rig.rest.bone_names
+    quats = np.zeros((frames, len(names), 4))
+    quats[..., 0] = 1.0
+    half = np.radians(degrees) / 2
+    for knee in ("mixamorig:LeftLeg", "mixamorig:RightLeg"):
+        quats[:, names.index(knee)] = (np.cos(half), np.sin(half), 0.0, 0.0)
+    return quats
+
+
+def test_a_held_pelvis_still_keeps_the_feet_on_the_floor(rig):
+    """The gate holds a pelvis (state 0, position kept) while the legs straighten: the held root is grounded
+    too (it used to skip FootGround: MSR Action3D a13, feet 27 cm under the floor with IK off)."""
+    root = root_rig_for(rig)
+    ground = FootGround(rig, root)
+    body = _standing(10, hip=0.55)  # a deep crouch on bent knees...
+    states = np.full((10, 25), 2)
+    states[3:6, J["SpineBase"]] = 0  # ...then the pelvis is held while the legs straighten
+    quats = np.concatenate([_knees_bent(rig, 3, 90.0), _knees_bent(rig, 7, 0.0)])
+    motion = RootMotion(root, ground=ground)
+    motion.calibrate(_standing(30), np.full((30, 25), 2))
+    loc = motion.locations(body, states, quats)
+    assert np.isfinite(loc).all()
+    assert ground.sink(quats, loc).max() <= 1e-6
+    unheld = RootMotion(root, ground=ground)  # the same frames without the hold: the same heights
+    unheld.calibrate(_standing(30), np.full((30, 25), 2))
+    assert np.allclose(_hips_world_z(rig, motion, loc)[3:], _hips_world_z(rig, unheld, unheld.locations(body, None, quats))[3:],
+                       atol=1e-6)
+
+
+def test_the_root_glides_where_the_pelvis_jumps_but_starts_afresh_after_the_body_left(rig):
+    """A pelvis 0.7 m away from one frame to the next (Kinect v1 letting go of a bending body) moves the
+    root at most σ × ROOT_STEP_M a frame; a body that left and came back elsewhere is placed at once."""
+    from kinect_retarget.core.rootmotion import ROOT_STEP_M
+
+    root = root_rig_for(rig)
+    motion = RootMotion(root)
+    body = _standing(12)
+    body[6:, :, 1] += 0.7
+    motion.calibrate(body)
+    loc = motion.locations(body)
+    heads = _hips_world(rig, loc)
+    steps = np.linalg.norm(np.diff(heads, axis=0), axis=-1)
+    assert steps.max() <= ROOT_STEP_M * motion.sigma + 1e-9
+    assert heads[-1, 1] - heads[0, 1] == pytest.approx(0.7 * motion.sigma, abs=1e-6)  # it gets there
+    again = RootMotion(root)
+    away = body.copy()
+    away[5] = np.nan  # the body leaves for a frame and comes back 0.7 m away
+    again.calibrate(away)
+    heads = _hips_world(rig, again.locations(away))
+    assert heads[6, 1] - heads[4, 1] == pytest.approx(0.7 * again.sigma, abs=1e-6)
+
+
+def _hips_world(rig, loc):
+    local = np.zeros((len(loc), len(rig.rest.bone_names), 4))
+    local[..., 0] = 1
+    return world_heads(rig.rest, local, loc)[:, 0]

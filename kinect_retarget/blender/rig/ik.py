@@ -71,6 +71,28 @@ def hinge_side_axis(limits) -> int | None:
     return side if span[side] <= 2.0 * HINGE_SIDE_DEG + 1e-6 < span[flexion] else None
 
 
+PREBEND_DEG = 2.0
+"""Least flexion of a hinge under IK (and in the FK pose IK starts from): Blender's IK bends a straight
+joint whichever way the start pose leans, and a knee starting at its 5° extension kept extending into the
+limit, 1 cm short of its target (Labanotation Ges01). Two degrees shorten a leg by 0.02 %."""
+
+
+def prebent(table: dict) -> dict:
+    """The range-of-motion ``table`` with every hinge (``hinge_side_axis``) flexed at least ``PREBEND_DEG``."""
+    out = {}
+    for name, (lo, hi) in table.items():
+        lo, hi = np.array(lo, dtype=np.float64), np.array(hi, dtype=np.float64)
+        side = hinge_side_axis((lo, hi))
+        if side is not None:
+            flex = 2 - side
+            if -lo[flex] >= hi[flex]:  # flexion is the negative rotation
+                hi[flex] = min(hi[flex], -PREBEND_DEG)
+            else:
+                lo[flex] = max(lo[flex], PREBEND_DEG)
+        out[name] = (lo, hi)
+    return out
+
+
 def collection_name(obj: bpy.types.Object) -> str:
     return f"Kinect IK {obj.name}"
 
@@ -129,7 +151,8 @@ class IKRig:
         self._curls_applied: dict = {}
         self._base_rest_cache = None
         self.fingers = {s: finger_bones(self.rest.bone_names, s) for s in ("left", "right")}
-        self.limits = limit_table(rig)
+        self.anatomy = limit_table(rig)  # the range of motion IK keeps (docs/DESIGN.md#ik)
+        self.limits = prebent(self.anatomy)  # ...with the hinges' least flexion IK starts from
         self._unit = scale
         self.root_bone, self.lift_per_metre = self._root_lift_axis()
         self.feet = self._resolve_feet()
@@ -190,10 +213,14 @@ class IKRig:
     def _resolve_feet(self) -> dict[str, tuple[int, np.ndarray]]:
         """Per leg chain: the foot bone's index and its extremities relative to its head (foot frame, metres).
 
-        The extremities are the tails of the foot and of every bone below it at rest (toes).
+        The extremities are the heads of the bones below the foot (toe joints) and the tails of the foot and
+        of every bone below it at rest (toe ends); ``foot_floors`` says how low each may go.
         """
         index = {n: i for i, n in enumerate(self.rest.bone_names)}
         out = {}
+        self.foot_floors: dict[str, np.ndarray] = {}
+        feet = self.rest.below([self.rig.bone_map.get(b, b) for b in self.rig.preset.foot_bones.values()])
+        lowest_head = float(self.rest.world_heads()[feet, 2].min()) if feet else self.floor_z
         for side, foot_name in self.rig.preset.foot_bones.items():
             chain = "leg.L" if side.lower().startswith("l") else "leg.R"
             foot = index.get(self.rig.bone_map.get(foot_name, foot_name))
@@ -201,8 +228,14 @@ class IKRig:
                 continue
             rest = self.rest.rest_matrices[foot]
             below = [b for b in range(len(self.rest.parents)) if _descends(self.rest.parents, b, foot)]
-            tails = self.rest.tails[below] - rest[:3, 3]
-            out[chain] = (foot, tails @ rest[:3, :3] * self._unit)  # rest rotation is orthonormal: inverse = T
+            joints = [b for b in below if b != foot]
+            points = np.vstack([self.rest.heads[joints], self.rest.tails[below]]) - rest[:3, 3]
+            out[chain] = (foot, points @ rest[:3, :3] * self._unit)  # rest rotation is orthonormal: inverse = T
+            # A toe joint no lower than the lowest foot joint at rest (what stands on the floor), a tail no
+            # lower than the floor (the lowest head or tail): pitching only to the tails let the toe-end
+            # joint go 1 cm under where it stands at rest.
+            self.foot_floors[chain] = np.r_[np.full(len(joints), max(lowest_head, self.floor_z)),
+                                            np.full(len(below), self.floor_z)]
         return out
 
     def effectors_for(self, data: bpy.types.Armature) -> dict[str, tuple[float, float]]:
@@ -539,7 +572,7 @@ class IKRig:
             tgt = targets.get(chain_name)
             rot = bases.get(f"{chain_name} foot")
             if tgt is not None and rot is not None:
-                tgt.rotation = flat_on_floor(rot, tgt.target, points, self.floor_z)
+                tgt.rotation = flat_on_floor(rot, tgt.target, points, self.foot_floors[chain_name])
         return targets
 
     def compute_take(self, times: np.ndarray, joints: np.ndarray, states: np.ndarray, yaw_correction_deg: np.ndarray,
@@ -568,7 +601,7 @@ class IKRig:
             if rot is None or not frames:
                 continue
             ankles = np.array([targets[f][chain_name].target for f in frames])
-            flat = flat_on_floor_many(rot[frames], ankles, points, self.floor_z)
+            flat = flat_on_floor_many(rot[frames], ankles, points, self.foot_floors[chain_name])
             for k, f in enumerate(frames):
                 targets[f][chain_name].rotation = flat[k]
         return targets, lifts, curls

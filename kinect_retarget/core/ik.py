@@ -137,6 +137,11 @@ class IKSettings:
     # tracking faults").
     max_root_correction: float = 0.35
     max_root_speed: float = 1.5
+    # A leg the sensor has not tracked for this long stops holding its last tracked target and glides to
+    # the captured (inferred) leg, kept on the floor as any foot target: a take recorded too near the
+    # sensor infers the legs for minutes, and a hold from its last tracked frame left the feet hovering
+    # 0.4 m up (docs/EVALUATION.md §8). A guess all the same: it never moves the root.
+    hold_s: float = 1.0
 
 
 @dataclass
@@ -226,8 +231,13 @@ def _min_reaches(lengths: np.ndarray) -> np.ndarray:
 _MIN_REACH_TABLES: dict = {}
 
 
+BEND_PRIOR_WEIGHT = 0.1
+"""How much of the performer's upper segment the pole's bend prior weighs (``reach_targets``): 4 cm on a
+0.4 m thigh, twice the off-line noise of a straight Kinect v2 knee; a knee bent 20° is off the line by 7 cm."""
+
+
 def reach_targets(char_base: np.ndarray, char_lengths, base: np.ndarray, mid: np.ndarray, tip: np.ndarray,
-                  performer_length=None) -> tuple[np.ndarray, np.ndarray]:
+                  performer_length=None, bend_prior: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """``reach_target`` for many frames (and limbs) at once: positions ``(..., 3)`` world metres.
 
     ``char_lengths``: ``(upper, lower)`` or an array ``(..., 2)`` broadcasting against
@@ -236,6 +246,13 @@ def reach_targets(char_base: np.ndarray, char_lengths, base: np.ndarray, mid: np
     number or an array like the leading axes, NaN or None where not calibrated —
     there each frame's own segment lengths are summed, which shrink when a joint is
     inferred or noisy and make the reach jump.
+
+    ``bend_prior``: unit directions ``(..., 3)`` the middle joint bends toward when the capture
+    cannot say (a knee: the performer's front), zero rows where there is none. A nearly straight
+    captured limb's middle joint is off the base→tip line by no more than the sensor's noise
+    (Kinect v2 standing knees: 1–2 cm, pointing anywhere, often sideways), so the pole follows
+    the captured offset plus ``BEND_PRIOR_WEIGHT`` × the performer's upper segment along the prior:
+    a limb bent by more than about 20° keeps its own bend direction.
     """
     lengths = np.asarray(char_lengths, dtype=np.float64)
     upper_len, lower_len = lengths[..., 0], lengths[..., 1]
@@ -250,7 +267,12 @@ def reach_targets(char_base: np.ndarray, char_lengths, base: np.ndarray, mid: np
     low = _min_reaches(lengths)
     target = char_base + direction * np.maximum(reach * (upper_len + lower_len), low)[..., None]
     along_len = (upper * direction).sum(-1)
-    bend = _vunit(upper - along_len[..., None] * direction)
+    offset = upper - along_len[..., None] * direction
+    if bend_prior is not None:
+        prior = np.asarray(bend_prior, dtype=np.float64)
+        prior = _vunit(prior - (prior * direction).sum(-1)[..., None] * direction)
+        offset = offset + prior * (BEND_PRIOR_WEIGHT * _vnorm(upper))[..., None]
+    bend = _vunit(offset)
     straight = ~bend.any(-1)
     bend[straight] = (0.0, -1.0, 0.0)  # straight limb: any pole in front keeps the plane stable
     along = along_len / np.maximum(_vnorm(upper), 1e-6)
@@ -321,17 +343,20 @@ def _keep_reachable(base: np.ndarray, target: np.ndarray, lengths: tuple[float, 
     return out
 
 
-def flat_on_floor(rotation: np.ndarray, ankle: np.ndarray, points: np.ndarray, floor_z: float) -> np.ndarray:
+def flat_on_floor(rotation: np.ndarray, ankle: np.ndarray, points: np.ndarray, floor_z) -> np.ndarray:
     """A foot orientation like ``rotation (3, 3)`` but pitched up about the ankle until no point is under the floor.
 
     ``points (K, 3)``: the foot's extremities (toe tips…) relative to the ankle in the foot's own
-    frame, metres. A few pitch steps about the horizontal axis across the lowest point's direction.
+    frame, metres; ``floor_z``: the floor's height, or per point ``(K,)`` the lowest each may go (a
+    joint no lower than the lowest joint at rest, a bone's tail no lower than the lowest tail). A few
+    pitch steps about the horizontal axis across the deepest point's direction.
     """
     r = np.array(rotation, dtype=np.float64)
+    floor = np.broadcast_to(np.asarray(floor_z, dtype=np.float64), (len(points),))
     for _ in range(4):
         tips = ankle + points @ r.T
-        low = int(np.argmin(tips[:, 2]))
-        dip = floor_z - tips[low, 2]
+        low = int(np.argmax(floor - tips[:, 2]))
+        dip = floor[low] - tips[low, 2]
         d = tips[low] - ankle
         reach = _norm(d[:2])
         if dip <= 1e-4 or reach < 1e-3:
@@ -341,7 +366,7 @@ def flat_on_floor(rotation: np.ndarray, ankle: np.ndarray, points: np.ndarray, f
     return r
 
 
-def flat_on_floor_many(rotations: np.ndarray, ankles: np.ndarray, points: np.ndarray, floor_z: float) -> np.ndarray:
+def flat_on_floor_many(rotations: np.ndarray, ankles: np.ndarray, points: np.ndarray, floor_z) -> np.ndarray:
     """``flat_on_floor`` for ``rotations (F, 3, 3)`` at ``ankles (F, 3)`` at once: ``(F, 3, 3)``.
 
     The same pitch steps; a frame whose foot is clear (or nearly vertical) stops changing, as in the scalar loop.
@@ -349,12 +374,14 @@ def flat_on_floor_many(rotations: np.ndarray, ankles: np.ndarray, points: np.nda
     r = np.array(rotations, dtype=np.float64)
     ankles = np.asarray(ankles, dtype=np.float64)
     points = np.asarray(points, dtype=np.float64)
+    floor = np.broadcast_to(np.asarray(floor_z, dtype=np.float64), (len(points),))
     active = np.ones(len(r), dtype=bool)
     rows = np.arange(len(r))
     for _ in range(4):
         tips = ankles[:, None, :] + np.einsum("kj,fij->fki", points, r)  # (F, K, 3)
-        low = tips[rows, np.argmin(tips[..., 2], axis=1)]
-        dip = floor_z - low[:, 2]
+        deepest = np.argmax(floor - tips[..., 2], axis=1)
+        low = tips[rows, deepest]
+        dip = floor[deepest] - low[:, 2]
         d = low - ankles
         reach = _vnorm(d[:, :2])
         active &= (dip > 1e-4) & (reach >= 1e-3)
@@ -471,6 +498,14 @@ class RawTargets:
         return out
 
 
+def _performer_front(joints: np.ndarray) -> np.ndarray:
+    """The performer's horizontal front ``(F, 3)`` from the hips (right → left hip, turned a quarter about
+    up), zero where a hip is missing or the hips are level with each other in plan."""
+    left = joints[:, J["HipLeft"]] - joints[:, J["HipRight"]]
+    front = np.stack([left[:, 1], -left[:, 0], np.zeros(len(left))], axis=-1)  # left × up
+    return np.where(np.isfinite(front).all(-1, keepdims=True), _vunit(np.nan_to_num(front)), 0.0)
+
+
 class IKTargets:
     """One performer's IK targets, frame after frame (state: holds, foot locks, curls).
 
@@ -502,6 +537,7 @@ class IKTargets:
         self._release: dict[str, _Blend | None] = {"leg.L": None, "leg.R": None}
         self._held: dict[str, ChainTarget | None] = {c: None for c in CHAINS}
         self._glide: dict[str, _Blend | None] = {c: None for c in CHAINS}
+        self._untracked_s: dict[str, float] = {c: 0.0 for c in CHAINS}
         self._ankle_floor: dict[str, float | None] = {"leg.L": None, "leg.R": None}
         self.curl = {"left": _Blend(np.zeros(5)), "right": _Blend(np.zeros(5))}
 
@@ -533,7 +569,12 @@ class IKTargets:
             lengths = np.array([self.lengths[c] for c in chains], dtype=np.float64)  # (L, 2)
             calibrated = np.array([self._performer_length(c) or np.nan for c in chains])
             char_base = np.stack([char_bases[c] for c in chains], axis=1)
-            target, pole = reach_targets(char_base, lengths, base_j, mid_j, tip_j, performer_length=calibrated)
+            prior = np.zeros_like(base_j)  # knees bend toward the performer's front; elbows: no prior
+            legs = [k for k, c in enumerate(chains) if c.startswith("leg")]
+            if legs:
+                prior[:, legs] = _performer_front(joints)[:, None]
+            target, pole = reach_targets(char_base, lengths, base_j, mid_j, tip_j, performer_length=calibrated,
+                                         bend_prior=prior)
             measured = _vnorm(mid_j - base_j) + _vnorm(tip_j - mid_j)
             performer_leg = np.where(np.isfinite(calibrated), calibrated, measured)
             gain = lengths.sum(-1) / np.maximum(performer_leg, 1e-6)
@@ -741,10 +782,16 @@ class IKTargets:
 
     def _hold_or_follow(self, chain, tgt: ChainTarget, tracked: bool, dt) -> ChainTarget:
         held = self._held[chain]
-        if not tracked and held is not None:
+        self._untracked_s[chain] = 0.0 if tracked else self._untracked_s[chain] + dt
+        stale = chain.startswith("leg") and self._untracked_s[chain] > self.s.hold_s
+        if not tracked and held is not None and not stale:
             self._glide[chain] = None
             return ChainTarget(held.target.copy(), None if held.pole is None else held.pole.copy(),
                                held.influence, held=True)
+        if stale:
+            tgt.held = True  # the captured leg is inferred: follow it, but never let it move the root
+            if held is not None and not held.held:  # the hold ends: glide from it
+                self._glide[chain] = _Blend(held.target)
         # Tracked (again): glide from where the target was held toward the live one.
         g = self._glide[chain]
         if g is None and held is not None and dt > 0 and getattr(held, "held", False):

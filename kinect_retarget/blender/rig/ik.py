@@ -50,6 +50,49 @@ _SIDE = {"left": re.compile(r"(^|[^a-z])(left|l)([^a-z]|$)|\.l$|_l$", re.I),
          "right": re.compile(r"(^|[^a-z])(right|r)([^a-z]|$)|\.r$|_r$", re.I)}
 
 
+HINGE_SIDE_DEG = 10.0
+"""A chain tip whose side swing the range-of-motion table keeps within ± this (knees, elbows: 10°) is a hinge."""
+
+
+def hinge_side_axis(limits) -> int | None:
+    """The local axis (0 = X, 2 = Z) a hinge's IK locks, from its ``(min (3,), max (3,))`` limits in degrees:
+    the swing axis other than the flexion one (the larger range), when its range is at most
+    ±``HINGE_SIDE_DEG``; None for a ball joint.
+
+    Blender's IK treats a knee as a ball joint and, from a captured knee that bends a little sideways
+    (Kinect v2 reads straight legs bow-legged), keeps bending it about the side axis into the limit
+    instead of flexing it: measured on Labanotation Ges02, the ankle stopped 3 cm short of its target,
+    under the floor. Locked, the knee flexes in the plane of its pole, as the pole says.
+    """
+    lo, hi = np.asarray(limits[0], dtype=np.float64), np.asarray(limits[1], dtype=np.float64)
+    span = {k: hi[k] - lo[k] for k in (0, 2)}
+    flexion = max(span, key=span.get)
+    side = 2 - flexion
+    return side if span[side] <= 2.0 * HINGE_SIDE_DEG + 1e-6 < span[flexion] else None
+
+
+PREBEND_DEG = 2.0
+"""Least flexion of a hinge under IK (and in the FK pose IK starts from): Blender's IK bends a straight
+joint whichever way the start pose leans, and a knee starting at its 5° extension kept extending into the
+limit, 1 cm short of its target (Labanotation Ges01). Two degrees shorten a leg by 0.02 %."""
+
+
+def prebent(table: dict) -> dict:
+    """The range-of-motion ``table`` with every hinge (``hinge_side_axis``) flexed at least ``PREBEND_DEG``."""
+    out = {}
+    for name, (lo, hi) in table.items():
+        lo, hi = np.array(lo, dtype=np.float64), np.array(hi, dtype=np.float64)
+        side = hinge_side_axis((lo, hi))
+        if side is not None:
+            flex = 2 - side
+            if -lo[flex] >= hi[flex]:  # flexion is the negative rotation
+                hi[flex] = min(hi[flex], -PREBEND_DEG)
+            else:
+                lo[flex] = max(lo[flex], PREBEND_DEG)
+        out[name] = (lo, hi)
+    return out
+
+
 def collection_name(obj: bpy.types.Object) -> str:
     return f"Kinect IK {obj.name}"
 
@@ -108,7 +151,8 @@ class IKRig:
         self._curls_applied: dict = {}
         self._base_rest_cache = None
         self.fingers = {s: finger_bones(self.rest.bone_names, s) for s in ("left", "right")}
-        self.limits = limit_table(rig)
+        self.anatomy = limit_table(rig)  # the range of motion IK keeps (docs/DESIGN.md#ik)
+        self.limits = prebent(self.anatomy)  # ...with the hinges' least flexion IK starts from
         self._unit = scale
         self.root_bone, self.lift_per_metre = self._root_lift_axis()
         self.feet = self._resolve_feet()
@@ -169,10 +213,14 @@ class IKRig:
     def _resolve_feet(self) -> dict[str, tuple[int, np.ndarray]]:
         """Per leg chain: the foot bone's index and its extremities relative to its head (foot frame, metres).
 
-        The extremities are the tails of the foot and of every bone below it at rest (toes).
+        The extremities are the heads of the bones below the foot (toe joints) and the tails of the foot and
+        of every bone below it at rest (toe ends); ``foot_floors`` says how low each may go.
         """
         index = {n: i for i, n in enumerate(self.rest.bone_names)}
         out = {}
+        self.foot_floors: dict[str, np.ndarray] = {}
+        feet = self.rest.below([self.rig.bone_map.get(b, b) for b in self.rig.preset.foot_bones.values()])
+        lowest_head = float(self.rest.world_heads()[feet, 2].min()) if feet else self.floor_z
         for side, foot_name in self.rig.preset.foot_bones.items():
             chain = "leg.L" if side.lower().startswith("l") else "leg.R"
             foot = index.get(self.rig.bone_map.get(foot_name, foot_name))
@@ -180,8 +228,14 @@ class IKRig:
                 continue
             rest = self.rest.rest_matrices[foot]
             below = [b for b in range(len(self.rest.parents)) if _descends(self.rest.parents, b, foot)]
-            tails = self.rest.tails[below] - rest[:3, 3]
-            out[chain] = (foot, tails @ rest[:3, :3] * self._unit)  # rest rotation is orthonormal: inverse = T
+            joints = [b for b in below if b != foot]
+            points = np.vstack([self.rest.heads[joints], self.rest.tails[below]]) - rest[:3, 3]
+            out[chain] = (foot, points @ rest[:3, :3] * self._unit)  # rest rotation is orthonormal: inverse = T
+            # A toe joint no lower than the lowest foot joint at rest (what stands on the floor), a tail no
+            # lower than the floor (the lowest head or tail): pitching only to the tails let the toe-end
+            # joint go 1 cm under where it stands at rest.
+            self.foot_floors[chain] = np.r_[np.full(len(joints), max(lowest_head, self.floor_z)),
+                                            np.full(len(below), self.floor_z)]
         return out
 
     def effectors_for(self, data: bpy.types.Armature) -> dict[str, tuple[float, float]]:
@@ -409,17 +463,23 @@ class IKRig:
         return ob
 
     def _set_limits(self, pb: bpy.types.PoseBone, state) -> None:
+        """The range-of-motion table as Blender's IK limits on ``pb``; a hinge (``hinge_side_axis``) also gets
+        its side axis locked (docs/DESIGN.md#ik). What it changes is saved in ``state`` for ``remove_ik``."""
         lim = self.limits.get(pb.name)
         if lim is None or pb.name in state["limits"]:
             return
         saved = {}
+        side = hinge_side_axis(lim)
         for k, axis in enumerate("xyz"):
             saved[axis] = [bool(getattr(pb, f"use_ik_limit_{axis}")),
-                           getattr(pb, f"ik_min_{axis}"), getattr(pb, f"ik_max_{axis}")]
+                           getattr(pb, f"ik_min_{axis}"), getattr(pb, f"ik_max_{axis}"),
+                           bool(getattr(pb, f"lock_ik_{axis}"))]
             lo, hi = np.radians(lim[0][k]), np.radians(lim[1][k])
             setattr(pb, f"use_ik_limit_{axis}", True)
             setattr(pb, f"ik_min_{axis}", float(np.clip(lo, -np.pi, 0.0)))
             setattr(pb, f"ik_max_{axis}", float(np.clip(hi, 0.0, np.pi)))
+            if k == side:
+                setattr(pb, f"lock_ik_{axis}", True)
         state["limits"][pb.name] = saved
 
     def place_at_rest(self) -> None:
@@ -512,7 +572,7 @@ class IKRig:
             tgt = targets.get(chain_name)
             rot = bases.get(f"{chain_name} foot")
             if tgt is not None and rot is not None:
-                tgt.rotation = flat_on_floor(rot, tgt.target, points, self.floor_z)
+                tgt.rotation = flat_on_floor(rot, tgt.target, points, self.foot_floors[chain_name])
         return targets
 
     def compute_take(self, times: np.ndarray, joints: np.ndarray, states: np.ndarray, yaw_correction_deg: np.ndarray,
@@ -541,7 +601,7 @@ class IKRig:
             if rot is None or not frames:
                 continue
             ankles = np.array([targets[f][chain_name].target for f in frames])
-            flat = flat_on_floor_many(rot[frames], ankles, points, self.floor_z)
+            flat = flat_on_floor_many(rot[frames], ankles, points, self.foot_floors[chain_name])
             for k, f in enumerate(frames):
                 targets[f][chain_name].rotation = flat[k]
         return targets, lifts, curls
@@ -711,10 +771,12 @@ def remove_ik(obj: bpy.types.Object) -> bool:
         pb = pose.get(bone)
         if pb is None:
             continue
-        for axis, (use, lo, hi) in axes.items():
+        for axis, (use, lo, hi, *locked) in axes.items():  # states saved before the hinge lock have no lock
             setattr(pb, f"use_ik_limit_{axis}", bool(use))
             setattr(pb, f"ik_min_{axis}", lo)
             setattr(pb, f"ik_max_{axis}", hi)
+            if locked:
+                setattr(pb, f"lock_ik_{axis}", bool(locked[0]))
     for name in state.get("objects", []):
         ob = bpy.data.objects.get(name)
         if ob is not None:

@@ -522,11 +522,15 @@ class BlenderWorker:
 
     def bake(self, job: BatchJob, tmp: Path) -> dict:
         """Send one take; the worker's ``done`` answer. ``WorkerLost`` when it dies or passes the take's limit."""
+        return self.ask({"take": job.take, "out_dir": str(tmp), "name": job.name, "options": job.options})
+
+    def ask(self, fields: dict) -> dict:
+        """Send one request (``fields`` and a fresh id: a bake, or ``kind`` and its fields, see
+        ``batch_worker``); the worker's ``done`` answer. ``WorkerLost`` when it dies or passes the take's limit."""
         if not self.alive:
             self.start()
         self._ids += 1
-        request = {"id": self._ids, "take": job.take, "out_dir": str(tmp), "name": job.name,
-                   "options": job.options}
+        request = {"id": self._ids, **fields}
         started = time.monotonic()
         try:
             self.proc.stdin.write(json.dumps(request) + "\n")

@@ -14,6 +14,10 @@ temporary object, constraint, pose and scene setting of take N is gone before
 take N+1 starts. A ``.fbx``/``.glb`` rig is imported once and saved as that
 pristine ``.blend`` in a private temporary folder.
 
+A request with ``"kind": "root_row"`` and a ``take`` scores that take on the rig instead of baking it:
+one row of the evaluation's root table (``cli.eval_root.score_row``: IK off and on, every frame checked),
+answered in ``done`` as ``"row"`` (``make eval`` runs its rows in these workers, docs/EVALUATION.md §8).
+
 Answers: ``{"event": "ready", "pid": …}`` once; per request ``{"event":
 "started", "id": …, "frames": F}`` when the take is read (the parent scales the
 take's time limit with F), then ``{"event": "done", "id": …, "ok": true|false,
@@ -123,6 +127,14 @@ class Worker:
                                      **kwargs)
         return {"frames": summary.frames}
 
+    def root_row(self, request: dict, answer) -> dict:
+        """One row of the root table for ``request["take"]`` on this rig (``cli.eval_root.score_row``)."""
+        from .cli.eval_root import score_row
+
+        take = read_take(request["take"])
+        answer({"event": "started", "id": request["id"], "frames": len(take.frames)})
+        return {"frames": len(take.frames), "row": score_row(self.pristine, request["take"], take=take)}
+
 
 def main(argv: list[str] | None = None) -> int:
     out = _protocol_stream()
@@ -153,7 +165,8 @@ def main(argv: list[str] | None = None) -> int:
             continue
         t0 = time.perf_counter()
         try:
-            result = worker.bake(request, answer)
+            run = worker.root_row if request.get("kind") == "root_row" else worker.bake
+            result = run(request, answer)
             reply = {"ok": True, **result}
         except Exception as e:  # one take's error is that take's result; the worker bakes on
             reply = {"ok": False, "error": error_line(e)}

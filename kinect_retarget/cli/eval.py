@@ -62,6 +62,8 @@ class EvalContext:
     seeds: tuple[int, ...] = SIM_SEEDS
     camera_yaws: tuple[float, ...] = SIM_CAMERA_YAWS
     noise: bool = True
+    cached_only: bool = False
+    """Sections that cache their rows (``root_bounds``) print the cached ones and bake nothing."""
 
 
 @dataclass
@@ -365,6 +367,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a.add_argument("--cameras", metavar="DEG,DEG", help="simulated camera yaws in degrees (default 0,45,90; "
                    "135 and 180 start the performer back-facing)")
     a.add_argument("--no-noise", action="store_true", help="simulate without jitter, noise or dropouts")
+    a.add_argument("--cached-only", action="store_true",
+                   help="root_bounds: print the rows already cached in DIR/root_rows (of this code) and bake "
+                        "nothing; the others are listed as not run")
     sub.add_parser("list", help="list the sections of 'eval all'")
 
 
@@ -431,7 +436,7 @@ def run_all(args: argparse.Namespace) -> int:
         unknown = [n for n in names if n not in SECTIONS]
         if unknown:
             raise ConfigError(f"unknown section(s) {', '.join(unknown)}; known: {', '.join(SECTIONS)}")
-    ctx = EvalContext(out=out, noise=not args.no_noise)
+    ctx = EvalContext(out=out, noise=not args.no_noise, cached_only=args.cached_only)
     if args.seeds is not None or args.first_seed != SIM_SEEDS[0]:
         n = len(SIM_SEEDS) if args.seeds is None else args.seeds
         if n < 1:

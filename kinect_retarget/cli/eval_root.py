@@ -11,12 +11,23 @@ The take list is a registry: ``TAKE_SOURCES`` holds functions ``(context) -> [(l
 one to add takes and they get rows like every other take. The fault-injected simulator takes
 (``cli/eval_faults.py``) are one such source: a take with a truth beside it (``truth_take_path``) also
 gets its Hips error against the truth baked the same way, so the simulator rows are rows of the same table.
+
+Speed: a row's two bakes share one pipeline run (``score_row``: the pipeline does not depend on IK, so the
+IK-off bake is the IK-on bake before its IK); the rows run in ``JOBS`` persistent Blender workers
+(``batch_worker``, one rig loaded for a chunk of its takes); and every scored row is cached in
+``out/eval/root_rows/`` (``RowCache``: rig file, take and code hashes), so a re-run bakes only what changed
+and an interrupted run resumes. ``score_bake`` is the plain one-bake path (the tests compare the two).
 """
 
 from __future__ import annotations
 
 import hashlib
+import json
+import os
+import queue
 import tempfile
+import threading
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -192,7 +203,32 @@ def check_bake(rig_path: Path, take_path: Path, *, use_ik: bool) -> CheckedBake 
     """Bake ``take_path`` onto ``rig_path`` (IK on or off) and check every frame (None: no root bone)."""
     from ..blender.takes.headless import bake_results
 
-    baked = bake_results(take_path, rig_path, use_ik=use_ik, report=lambda _msg: None)
+    return checked_bake(bake_results(take_path, rig_path, use_ik=use_ik, report=lambda _msg: None))
+
+
+def check_bakes(rig_path: Path, take_path: Path, *, take=None) -> list:
+    """``[check_bake(use_ik=False), check_bake(use_ik=True)]`` from one pipeline run (``bake_results``'s
+    ``before_ik``); an item is the exception where that bake raised (``take``: ``take_path`` already read)."""
+    from ..blender.takes.headless import bake_results
+
+    out: list = []
+
+    def before_ik(baked) -> None:
+        try:
+            out.append(checked_bake(baked))
+        except Exception as e:  # noqa: BLE001 - this bake's failure is its cell; IK on goes ahead
+            out.append(e)
+
+    try:
+        out.append(checked_bake(bake_results(take_path, rig_path, use_ik=True, report=lambda _msg: None,
+                                             take=take, before_ik=before_ik)))
+    except Exception as e:  # noqa: BLE001 - both bakes (or IK on only, after the IK-off check) failed
+        out += [e] * (2 - len(out))
+    return out
+
+
+def checked_bake(baked) -> CheckedBake | None:
+    """A ``bake_results`` result with every frame of every performer checked (None: no root bone)."""
     if baked.root_name is None:
         return None
     feet = tuple(baked.rig.bone_map.get(b, b) for b in baked.preset.foot_bones.values())
@@ -226,6 +262,12 @@ def score_bake(rig_path: Path, take_path: Path, *, use_ik: bool) -> dict:
     checked = check_bake(rig_path, take_path, use_ik=use_ik)
     if checked is None:
         return {"skipped": "no root bone"}
+    truth = truth_take_path(take_path)
+    return scored(checked, check_bake(rig_path, truth, use_ik=use_ik) if truth.is_file() else None)
+
+
+def scored(checked: CheckedBake, reference: CheckedBake | None = None) -> dict:
+    """``score_bake``'s cell from a checked bake and, for a simulated take, its truth's checked bake."""
     checks, lows, highs = checked.checks, [], []  # Hips heights in world metres, as a user reads them
     for hips in checked.hips:
         z = hips[:, 2]
@@ -240,12 +282,50 @@ def score_bake(rig_path: Path, take_path: Path, *, use_ik: bool) -> dict:
         "hips_min_m": min(lows) if lows else None, "hips_max_m": max(highs) if highs else None,
         "hip_height_m": checked.frame.hip_height, "performers": len(checks), "notes": checked.notes,
     }
-    truth = truth_take_path(take_path)
-    if truth.is_file():
-        reference = check_bake(rig_path, truth, use_ik=use_ik)
+    if reference is not None:
         worst.update(truth_error(checked, reference))
         worst["ok"] = passes(worst)
     return worst
+
+
+def _skipped(e: BaseException) -> dict:
+    return {"skipped": f"{type(e).__name__}: {e}"}
+
+
+def plain(value):
+    """``value`` with numpy scalars and arrays as plain Python (JSON as it is cached and sent)."""
+    if isinstance(value, dict):
+        return {k: plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return [plain(v) for v in value]
+    if isinstance(value, np.bool_):
+        return bool(value)
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.floating):
+        return float(value)
+    return value
+
+
+def score_row(rig_path: Path, take_path: Path, *, take=None) -> dict:
+    """One row of the table: ``{"ik_off": score_bake(use_ik=False), "ik_on": score_bake(use_ik=True)}`` (a
+    bake that raised: ``{"skipped": its error}``), from one pipeline run per take (``check_bakes``)."""
+    truth = truth_take_path(take_path)
+    pair = check_bakes(rig_path, take_path, take=take)
+    references = [None, None]
+    if truth.is_file() and any(isinstance(c, CheckedBake) for c in pair):
+        references = check_bakes(rig_path, truth)
+    row = {}
+    for key, checked, reference in zip(("ik_off", "ik_on"), pair, references):
+        if isinstance(checked, BaseException):
+            row[key] = _skipped(checked)
+        elif checked is None:
+            row[key] = {"skipped": "no root bone"}
+        elif isinstance(reference, BaseException):
+            row[key] = _skipped(reference)
+        else:
+            row[key] = scored(checked, reference)
+    return plain(row)
 
 
 def _cell(r: dict) -> str:
@@ -278,6 +358,8 @@ def root_table(rows: list[dict]) -> str:
 
         lines.append(f"| {row['rig']} | {row['take']} | {metres(off)} | {metres(on)} | {_cell(off)} | {_cell(on)} "
                      f"| {_error(off)} | {_error(on)} |")
+    not_run = [row for row in rows if row["ik_off"].get("skipped") == NOT_RUN]
+    rows = [row for row in rows if row["ik_off"].get("skipped") != NOT_RUN]
     bakes = [row[k] for row in rows for k in ("ik_off", "ik_on")]
     bad = sum(1 for r in bakes if r.get("bad_frames"))
     skipped = sum(1 for r in bakes if "skipped" in r)
@@ -287,28 +369,210 @@ def root_table(rows: list[dict]) -> str:
                  f"input moved as far × σ, sink ≤ 2 cm); {skipped} did not bake"
                  + (f"; {sum(1 for r in scored if not r['ok'])} of {len(scored)} simulated bakes miss the "
                     "truth (median ≤ 5 cm, p95 ≤ 15 cm after σ, no frame out)" if scored else ""))
+    reasons = [f"* {row['rig']} × {row['take']}, IK {'off' if k == 'ik_off' else 'on'}: {row[k]['skipped']}"
+               for row in rows for k in ("ik_off", "ik_on") if "skipped" in row[k]]
+    if reasons:
+        lines += ["", "Did not bake:"] + reasons
+    if not_run:
+        per_rig: dict[str, list[str]] = {}
+        for row in not_run:
+            per_rig.setdefault(row["rig"], []).append(row["take"])
+        lines += ["", f"Not run (not in the row cache): {len(not_run)} rows: " + "; ".join(
+            f"{rig} × {len(t)} takes" + (f" ({', '.join(t)})" if len(t) <= 3 else "") for rig, t in per_rig.items())]
     return "\n".join(lines)
 
 
-def bounds_rows(rigs: list[tuple[str, Path]], takes: list[tuple[str, Path]]) -> list[dict]:
-    """``score_bake`` with IK off and on for every rig × take the table has (``runs_on``), printed as it goes."""
-    long_takes = {label for label, path in takes
-                  if not label.startswith(SIM_PREFIX) and len(read_take(path).frames) > LONG_TAKE_FRAMES}
-    rows = []
-    for rig_label, rig_path in rigs:
-        for take_label, take_path in takes:
-            if not runs_on(rig_label, take_label, long_takes):
-                continue
-            row = {"rig": rig_label, "take": take_label}
-            for key, ik in (("ik_off", False), ("ik_on", True)):
+ROW_CODE = ("core", "io", "presets", "blender/rig", "blender/takes", "evaluation/root_faults.py", "errors.py",
+            "cli/eval_root.py", "cli/eval_faults.py", "batch_worker.py")
+"""The package's files a row's figures depend on (``row_key``): the pipeline, readers, presets, the bake, the
+checker. A change anywhere else (the UI, capture, other sections) keeps the cached rows."""
+JOBS = 2
+"""Workers baking rows in parallel (``batch_worker``, one persistent Blender each)."""
+CHUNK = 20
+"""Takes a worker scores on one rig before the rig's next takes go back in the queue (so both workers share
+the last rig's takes)."""
+ROW_LIMITS = dict(timeout=1200.0, timeout_per_frame=2.0, start_timeout=600.0)
+"""``batch.Limits`` of one row: two bakes (four with a truth), the long BVH clips minutes each when loaded."""
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def code_hash() -> str:
+    """Hash of ``ROW_CODE`` (every file under those folders, by path and bytes) and the Blender version."""
+    import bpy
+
+    package = Path(__file__).resolve().parent.parent
+    digest = hashlib.sha256(bpy.app.version_string.encode())
+    for item in ROW_CODE:
+        base = package / item
+        files = sorted(p for p in base.rglob("*") if p.is_file() and "__pycache__" not in p.parts) \
+            if base.is_dir() else [base]
+        for path in files:
+            digest.update(str(path.relative_to(package)).encode() + b"\0" + path.read_bytes() + b"\0")
+    return digest.hexdigest()
+
+
+class RowCache:
+    """Rows already scored, one JSON file each under ``folder``, keyed by ``row_key``: a re-run bakes only the
+    rows whose rig, take or code changed, and an interrupted run resumes where it stopped."""
+
+    def __init__(self, folder: Path):
+        self.folder = Path(folder)
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self.code = code_hash()
+        self._files: dict[Path, str] = {}
+
+    def _file_hash(self, path: Path) -> str:
+        path = Path(path).resolve()
+        if path not in self._files:
+            self._files[path] = _sha256(path)
+        return self._files[path]
+
+    def key(self, rig_path: Path, take_path: Path) -> str:
+        """Rig file hash + take hash (+ its truth's) + ``code_hash``."""
+        truth = truth_take_path(take_path)
+        parts = [self._file_hash(rig_path), self._file_hash(take_path),
+                 self._file_hash(truth) if truth.is_file() else "", self.code]
+        return hashlib.sha256("/".join(parts).encode()).hexdigest()[:32]
+
+    def get(self, key: str) -> dict | None:
+        try:
+            return json.loads((self.folder / f"{key}.json").read_text())["row"]
+        except (OSError, ValueError, KeyError):
+            return None
+
+    def put(self, key: str, rig_label: str, take_label: str, row: dict) -> None:
+        tmp = self.folder / f".{key}.{os.getpid()}.tmp"
+        tmp.write_text(json.dumps({"rig": rig_label, "take": take_label, "row": row}))
+        tmp.replace(self.folder / f"{key}.json")
+
+
+def table_tasks(rigs: list[tuple[str, Path]], takes: list[tuple[str, Path]]) -> list[tuple[str, Path, str, Path]]:
+    """``(rig label, rig, take label, take)`` of every row the table has (``runs_on``), in table order."""
+    long_takes = {label for label, path in takes if not label.startswith(SIM_PREFIX) and _frames(path) > LONG_TAKE_FRAMES}
+    return [(rl, rp, tl, tp) for rl, rp in rigs for tl, tp in takes if runs_on(rl, tl, long_takes)]
+
+
+def _frames(path: Path) -> int:
+    try:
+        return len(read_take(path).frames)
+    except Exception:  # noqa: BLE001 - a take that does not read gets a row saying why (from its bake)
+        return 0
+
+
+def _is_bulk(take_label: str) -> bool:
+    return any(take_label.startswith(prefix) for prefix in BULK_TAKES)
+
+
+def _chunks(tasks: list) -> list[list]:
+    """The tasks to bake, by rig, ``CHUNK`` takes at a time: every rig's own takes first, the bulk folders
+    (hundreds of short clips on one rig) last, so an interrupted run has every rig's rows."""
+    order = [t for t in tasks if not _is_bulk(t[2])] + [t for t in tasks if _is_bulk(t[2])]
+    chunks: list[list] = []
+    for task in order:
+        if chunks and chunks[-1][0][1] == task[1] and len(chunks[-1]) < CHUNK \
+                and _is_bulk(chunks[-1][0][2]) == _is_bulk(task[2]):
+            chunks[-1].append(task)
+        else:
+            chunks.append([task])
+    return chunks
+
+
+NOT_RUN = "not run (--cached-only: not in the row cache)"
+
+
+def _row_line(row: dict) -> str:
+    return (f"{row['rig']} × {row['take']}: IK off {_cell(row['ik_off'])} {_error(row['ik_off'])}"
+            f" | IK on {_cell(row['ik_on'])} {_error(row['ik_on'])}")
+
+
+def _lane(queue_: "queue.Queue", done: Callable[[tuple, dict, bool], None]) -> None:
+    """One worker's loop: take a chunk, (re)start the persistent Blender on its rig, score its takes."""
+    from ..batch import BlenderWorker, Limits, WorkerLost
+
+    worker = None
+    try:
+        while True:
+            try:
+                chunk = queue_.get_nowait()
+            except queue.Empty:
+                return
+            rig_path = str(chunk[0][1])
+            if worker is None or worker.rig != rig_path:
+                if worker is not None:
+                    worker.stop()
+                worker = BlenderWorker(rig_path, Limits(**ROW_LIMITS))
+            for task in chunk:
                 try:
-                    row[key] = score_bake(rig_path, take_path, use_ik=ik)
-                except Exception as e:  # a take that does not bake on this rig is a row saying so
-                    row[key] = {"skipped": f"{type(e).__name__}: {e}"}
-            rows.append(row)
-            print(f"root_bounds: {rig_label} × {take_label}: IK off {_cell(row['ik_off'])} {_error(row['ik_off'])}"
-                  f" | IK on {_cell(row['ik_on'])} {_error(row['ik_on'])}", flush=True)
-    return rows
+                    reply = worker.ask({"kind": "root_row", "take": str(task[3])})
+                except WorkerLost as e:  # a crash or a timeout: said in the row, not cached, next take restarts it
+                    done(task, {"ik_off": {"skipped": str(e)}, "ik_on": {"skipped": str(e)}}, False)
+                    continue
+                if worker.worn_out():  # batch's own rule: a fresh Blender after so many takes or so much memory
+                    worker.stop()
+                if reply.get("ok"):
+                    done(task, reply["row"], True)
+                else:
+                    error = reply.get("error") or "the worker could not score this take"
+                    done(task, {"ik_off": {"skipped": error}, "ik_on": {"skipped": error}}, True)
+    finally:
+        if worker is not None:
+            worker.stop()
+
+
+def bounds_rows(rigs: list[tuple[str, Path]], takes: list[tuple[str, Path]], *, cache: RowCache | None = None,
+                jobs: int = JOBS, cached_only: bool = False) -> list[dict]:
+    """``score_row`` for every rig × take the table has (``runs_on``), printed as each finishes, in table order.
+
+    Rows in ``cache`` are not baked again. The others run in ``jobs`` persistent Blender workers
+    (``batch_worker``: one rig loaded once for its takes; the scene reset between takes), or in this
+    process when ``jobs`` is 0. ``cached_only``: bake nothing; the rows not in ``cache`` say "not run"."""
+    tasks = table_tasks(rigs, takes)
+    rows: dict[tuple, dict] = {}
+    keys = {task: cache.key(task[1], task[3]) for task in tasks} if cache is not None else {}
+    todo = []
+    for task in tasks:
+        row = cache.get(keys[task]) if cache is not None else None
+        if row is None:
+            todo.append(task)
+        else:
+            rows[task] = {"rig": task[0], "take": task[2], **row}
+    print(f"root_bounds: {len(tasks)} rows, {len(tasks) - len(todo)} cached, {len(todo)} to bake "
+          f"({jobs or 'no'} workers)", flush=True)
+    lock = threading.Lock()
+    started = time.monotonic()
+
+    def done(task: tuple, row: dict, keep: bool) -> None:
+        with lock:
+            rows[task] = {"rig": task[0], "take": task[2], **row}
+            if cache is not None and keep:
+                cache.put(keys[task], task[0], task[2], row)
+            n = len(rows) - (len(tasks) - len(todo))
+            rate = n / max(1e-9, time.monotonic() - started) * 60
+            print(f"root_bounds [{n}/{len(todo)}, {rate:.1f} rows/min]: {_row_line(rows[task])}", flush=True)
+
+    if cached_only:
+        for task in todo:
+            rows[task] = {"rig": task[0], "take": task[2], "ik_off": {"skipped": NOT_RUN}, "ik_on": {"skipped": NOT_RUN}}
+    elif jobs <= 0:
+        for task in todo:
+            done(task, score_row(task[1], task[3]), True)
+    elif todo:
+        chunks: queue.Queue = queue.Queue()
+        for chunk in _chunks(todo):
+            chunks.put(chunk)
+        lanes = [threading.Thread(target=_lane, args=(chunks, done), daemon=True) for _ in range(min(jobs, len(todo)))]
+        for lane in lanes:
+            lane.start()
+        for lane in lanes:
+            lane.join()
+    return [rows[task] for task in tasks if task in rows]
 
 
 def work_dir(ctx: EvalContext, name: str) -> Path:
@@ -332,9 +596,10 @@ def section_root_bounds(ctx: EvalContext) -> SectionResult:
     except ConfigError:
         return SectionResult("", skipped="test_blend/ (the fixture rigs) is not importable")
     rigs = root_rigs(ctx, work_dir(ctx, "root_rigs"))
-    rows = bounds_rows(rigs, root_takes(ctx))
+    rows = bounds_rows(rigs, root_takes(ctx), cache=RowCache(work_dir(ctx, "root_rows")),
+                       cached_only=ctx.cached_only)
     return SectionResult(root_table(rows), {"rows": rows})
 
 
-__all__ = ["TAKE_SOURCES", "root_takes", "root_rigs", "score_bake", "check_bake", "CheckedBake", "truth_error",
-           "truth_take_path", "baked_heads", "root_table", "bounds_rows"]
+__all__ = ["TAKE_SOURCES", "root_takes", "root_rigs", "score_bake", "score_row", "check_bake", "check_bakes",
+           "CheckedBake", "RowCache", "truth_error", "truth_take_path", "baked_heads", "root_table", "bounds_rows"]

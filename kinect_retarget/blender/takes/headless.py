@@ -12,6 +12,7 @@ conversion of docs/DESIGN.md, before smoothing or filtering), ``input_states (P,
 
 from __future__ import annotations
 
+import copy
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -170,11 +171,13 @@ class BakedTake:
 def bake_results(input_path, rig_path, *, armature: str | None = None, preset: str = "auto",
                  use_filter: bool = True, use_root: bool = True, use_ik: bool = True, smoothing: str = "one_euro",
                  body: str | None = None, report: Callable[[str], None] = print,
-                 take: Take | None = None) -> BakedTake:
+                 take: Take | None = None, before_ik: Callable[[BakedTake], None] | None = None) -> BakedTake:
     """Load the rig and run every performer's pipeline (and IK) on ``input_path``: ``bake`` without the keys
     and files. The evaluation of root motion on real rigs scores exactly this.
 
     ``take``: ``input_path`` already read (a batch worker reads it first to scale the take's time limit).
+    ``before_ik``: called with the bake as ``use_ik=False`` returns it (its own copy of the results), before
+    IK runs: one pipeline run gives both bakes (the pipeline does not depend on IK).
     """
     take = read_take(input_path) if take is None else take
     if not take.frames:
@@ -219,7 +222,10 @@ def bake_results(input_path, rig_path, *, armature: str | None = None, preset: s
     followers = _evaluated_keys(obj, rig, results, root_name, report, skipping_ik=wants_ik)
     if followers is not None:  # the rig needed the evaluated correction: FK keys only
         keyed += [n for n in followers if n not in keyed]
-    elif wants_ik:
+    if before_ik is not None:
+        before_ik(BakedTake(obj, rig, chosen, match, take, bodies, copy.deepcopy(results), list(sigmas),
+                            list(keyed), root_name, list(messages)))
+    if followers is None and wants_ik:
         keyed += _apply_ik(obj, rig, take, bodies, results, root_name)
     return BakedTake(obj, rig, chosen, match, take, bodies, results, sigmas, keyed, root_name, messages)
 

@@ -54,9 +54,10 @@ LONG_TAKE_RIGS = ("mixamo", "YBot fbx", "YBot gltf")
 SIM_PREFIX = "sim/"
 """Labels of the fault-injected simulator takes (``cli/eval_faults.py``): they run on ``SIM_RIGS`` only."""
 SIM_RIGS = ("mixamo", "YBot fbx")
-BULK_TAKES = {"shared/msr_action3d/": ("YBot fbx",)}
-"""Folders of many short takes (MSR Action3D: 287 clips of Kinect v1) that run on these rigs only: on every
-rig they would make the section hours long, and the importer variants are checked on the other takes."""
+BULK_TAKES = {"shared/msr_action3d/": ("YBot fbx",), "shared/ui_prmd/": ("YBot fbx",)}
+"""Folders of many short takes (MSR Action3D: 287 clips of Kinect v1; UI-PRMD: ``UIPRMD_EPISODES``) that run
+on these rigs only: on every rig they would make the section hours long, and the importer variants are
+checked on the other takes."""
 TRUTH_SUFFIX = ".truth.krec"
 
 
@@ -76,18 +77,26 @@ def runs_on(rig_label: str, take_label: str, long_takes: set[str]) -> bool:
     return take_label not in long_takes or rig_label in LONG_TAKE_RIGS
 
 
-def _readable_takes(folder: Path) -> list[Path]:
+UNREAD: dict[str, str] = {}
+"""Files with a take's suffix under ``samples/`` and ``../shared/data`` that do not read (label → why): the
+section lists them under the table (a readme, a Vicon marker file)."""
 
+
+def _readable_takes(folder: Path, prefix: str = "") -> list[Path]:
     out = []
     for path in sorted(folder.rglob("*")):
         if not path.is_file() or path.suffix.lower() not in TAKE_SUFFIXES:
             continue
         try:
             take = read_take(path)
-        except Exception:  # not a take (a readme, a Vicon file, an unsupported format): it does not bake
+        except Exception as e:  # noqa: BLE001 - not a take (a readme, a Vicon file): listed, it does not bake
+            why = str(e).splitlines()[0].replace(str(path), path.name) if str(e) else type(e).__name__
+            UNREAD[prefix + str(path.relative_to(folder))] = why
             continue
         if take.frames:
             out.append(path)
+        else:
+            UNREAD[prefix + str(path.relative_to(folder))] = "no frames"
     return out
 
 
@@ -96,15 +105,38 @@ def committed_takes(ctx: EvalContext) -> list[tuple[str, Path]]:
     return [(str(p.relative_to(ctx.samples)), p) for p in _readable_takes(ctx.samples)]
 
 
+def _shared(ctx: EvalContext) -> Path:
+    return ctx.samples.parent.parent / "shared" / "data"
+
+
 def shared_takes(ctx: EvalContext) -> list[tuple[str, Path]]:
-    """Every take under ``../shared/data`` that reads (MSR Action3D and UI-PRMD files do not: no reader)."""
-    shared = ctx.samples.parent.parent / "shared" / "data"
+    """Every take under ``../shared/data`` that reads (``TAKE_SUFFIXES``; the gzipped UI-PRMD episodes are
+    ``uiprmd_takes``)."""
+    shared = _shared(ctx)
     if not shared.is_dir():
         return []
-    return [("shared/" + str(p.relative_to(shared)), p) for p in _readable_takes(shared)]
+    return [("shared/" + str(p.relative_to(shared)), p) for p in _readable_takes(shared, "shared/")]
 
 
-TAKE_SOURCES: list[Callable[[EvalContext], list[tuple[str, Path]]]] = [committed_takes, shared_takes]
+UIPRMD_EPISODES = ("e01",)
+"""The UI-PRMD episodes of ``../shared`` in the table (``uiprmd_takes``): 1800 episodes (9 movements × 10
+subjects × 10 repetitions, correct and incorrect) would be 128,000 frames, more than the rest of the table;
+the first repetition of every movement, subject and way (180 takes) runs. None: every episode."""
+
+
+def uiprmd_takes(ctx: EvalContext) -> list[tuple[str, Path]]:
+    """The UI-PRMD episodes in ``../shared/data/ui_prmd`` (``UIPRMD_EPISODES``), by their positions file (its
+    angles file is the same episode: the reader builds the same take from either)."""
+    folder = _shared(ctx) / "ui_prmd"
+    if not folder.is_dir():
+        return []
+    paths = sorted(folder.glob("kinect_pos*/m*_s*_e*_positions*.txt.gz"))
+    if UIPRMD_EPISODES is not None:
+        paths = [p for p in paths if p.name.split("_")[2] in UIPRMD_EPISODES]
+    return [("shared/" + str(p.relative_to(_shared(ctx))), p) for p in paths]
+
+
+TAKE_SOURCES: list[Callable[[EvalContext], list[tuple[str, Path]]]] = [committed_takes, shared_takes, uiprmd_takes]
 """Where the section's takes come from, in order; a take whose bytes an earlier one had is skipped."""
 
 
@@ -453,9 +485,16 @@ class RowCache:
         tmp.replace(self.folder / f"{key}.json")
 
 
-def table_tasks(rigs: list[tuple[str, Path]], takes: list[tuple[str, Path]]) -> list[tuple[str, Path, str, Path]]:
+def long_take_labels(takes: list[tuple[str, Path]]) -> set[str]:
+    """The takes longer than ``LONG_TAKE_FRAMES`` (simulated and bulk takes are not counted)."""
+    return {label for label, path in takes
+            if not label.startswith(SIM_PREFIX) and not _is_bulk(label) and _frames(path) > LONG_TAKE_FRAMES}
+
+
+def table_tasks(rigs: list[tuple[str, Path]], takes: list[tuple[str, Path]],
+                long_takes: set[str] | None = None) -> list[tuple[str, Path, str, Path]]:
     """``(rig label, rig, take label, take)`` of every row the table has (``runs_on``), in table order."""
-    long_takes = {label for label, path in takes if not label.startswith(SIM_PREFIX) and _frames(path) > LONG_TAKE_FRAMES}
+    long_takes = long_take_labels(takes) if long_takes is None else long_takes
     return [(rl, rp, tl, tp) for rl, rp in rigs for tl, tp in takes if runs_on(rl, tl, long_takes)]
 
 
@@ -470,15 +509,23 @@ def _is_bulk(take_label: str) -> bool:
     return any(take_label.startswith(prefix) for prefix in BULK_TAKES)
 
 
-def _chunks(tasks: list) -> list[list]:
-    """The tasks to bake, by rig, ``CHUNK`` takes at a time: every rig's own takes first, the bulk folders
-    (hundreds of short clips on one rig) last, so an interrupted run has every rig's rows."""
-    order = [t for t in tasks if not _is_bulk(t[2])] + [t for t in tasks if _is_bulk(t[2])]
+def _chunks(tasks: list, long_takes: set[str]) -> list[list]:
+    """The tasks to bake in the order an interrupted run would want them, ``CHUNK`` takes of one rig at a time:
+    every rig's ordinary takes (the real imports of YBot first), then the simulated takes, the long clips
+    and last the bulk folders (hundreds of short clips on one rig)."""
+    def tier(take_label: str) -> int:
+        if take_label.startswith(SIM_PREFIX):
+            return 1
+        return 2 if take_label in long_takes else 3 if _is_bulk(take_label) else 0
+
+    rigs = list(dict.fromkeys(t[0] for t in tasks))
+    rank = {r: (not r.startswith("YBot"), i) for i, r in enumerate(rigs)}
+    order = sorted(tasks, key=lambda t: (tier(t[2]), rank[t[0]]))  # stable: takes keep their order
     chunks: list[list] = []
     for task in order:
-        if chunks and chunks[-1][0][1] == task[1] and len(chunks[-1]) < CHUNK \
-                and _is_bulk(chunks[-1][0][2]) == _is_bulk(task[2]):
-            chunks[-1].append(task)
+        last = chunks[-1] if chunks else None
+        if last and last[0][0] == task[0] and tier(last[0][2]) == tier(task[2]) and len(last) < CHUNK:
+            last.append(task)
         else:
             chunks.append([task])
     return chunks
@@ -533,7 +580,8 @@ def bounds_rows(rigs: list[tuple[str, Path]], takes: list[tuple[str, Path]], *, 
     Rows in ``cache`` are not baked again. The others run in ``jobs`` persistent Blender workers
     (``batch_worker``: one rig loaded once for its takes; the scene reset between takes), or in this
     process when ``jobs`` is 0. ``cached_only``: bake nothing; the rows not in ``cache`` say "not run"."""
-    tasks = table_tasks(rigs, takes)
+    long_takes = long_take_labels(takes)
+    tasks = table_tasks(rigs, takes, long_takes)
     rows: dict[tuple, dict] = {}
     keys = {task: cache.key(task[1], task[3]) for task in tasks} if cache is not None else {}
     todo = []
@@ -565,7 +613,7 @@ def bounds_rows(rigs: list[tuple[str, Path]], takes: list[tuple[str, Path]], *, 
             done(task, score_row(task[1], task[3]), True)
     elif todo:
         chunks: queue.Queue = queue.Queue()
-        for chunk in _chunks(todo):
+        for chunk in _chunks(todo, long_takes):
             chunks.put(chunk)
         lanes = [threading.Thread(target=_lane, args=(chunks, done), daemon=True) for _ in range(min(jobs, len(todo)))]
         for lane in lanes:
@@ -596,9 +644,14 @@ def section_root_bounds(ctx: EvalContext) -> SectionResult:
     except ConfigError:
         return SectionResult("", skipped="test_blend/ (the fixture rigs) is not importable")
     rigs = root_rigs(ctx, work_dir(ctx, "root_rigs"))
+    UNREAD.clear()
     rows = bounds_rows(rigs, root_takes(ctx), cache=RowCache(work_dir(ctx, "root_rows")),
                        cached_only=ctx.cached_only)
-    return SectionResult(root_table(rows), {"rows": rows})
+    text = root_table(rows)
+    if UNREAD:
+        text += "\n\nNot takes (they do not read, so they have no row):\n" + "\n".join(
+            f"* {label}: {why}" for label, why in sorted(UNREAD.items()))
+    return SectionResult(text, {"rows": rows, "not_takes": dict(UNREAD)})
 
 
 __all__ = ["TAKE_SOURCES", "root_takes", "root_rigs", "score_bake", "score_row", "check_bake", "check_bakes",

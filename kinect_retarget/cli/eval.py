@@ -39,7 +39,7 @@ from ..io.labanotation import read_labanotation_csv
 SAMPLES = Path("samples").absolute()
 """The repository's samples, relative to the working directory: ``eval`` runs in the repository root."""
 
-SECTION_MODULES = ("kinect_retarget.cli.eval_ablation", "kinect_retarget.cli.eval_root",
+SECTION_MODULES = ("kinect_retarget.cli.eval_ablation", "kinect_retarget.cli.eval_rows",
                    "kinect_retarget.cli.eval_faults", "kinect_retarget.cli.eval_chest_yaw")
 """Modules that register more sections (IK ablation, root motion, chest yaw); skipped if absent."""
 

@@ -92,8 +92,10 @@ def section_root_faults(ctx: EvalContext) -> SectionResult:
     except ConfigError:
         return SectionResult("", skipped="test_blend/ (the fixture rigs) is not importable")
     rigs = eval_root.root_rigs(ctx, eval_root.work_dir(ctx, "root_rigs"), only=eval_root.SIM_RIGS)
-    cache = eval_root.RowCache(eval_root.work_dir(ctx, "root_rows"))
-    rows = eval_root.bounds_rows(rigs, fault_takes(ctx), cache=cache, cached_only=ctx.cached_only)
+    from .eval_rows import RowCache, bounds_rows
+
+    cache = RowCache(eval_root.work_dir(ctx, "root_rows"))
+    rows = bounds_rows(rigs, fault_takes(ctx), cache=cache, cached_only=ctx.cached_only)
     return SectionResult(eval_root.root_table(rows), {"rows": rows})
 
 

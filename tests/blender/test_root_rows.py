@@ -15,7 +15,7 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from kinect_retarget.cli import eval_root  # noqa: E402
+from kinect_retarget.cli import eval_root, eval_rows  # noqa: E402
 from kinect_retarget.core.skeleton import Take  # noqa: E402
 from kinect_retarget.io import read_take  # noqa: E402
 from kinect_retarget.io.krec import write_krec  # noqa: E402
@@ -57,8 +57,8 @@ def setup(tmp_path_factory):
 
 def test_worker_rows_are_the_plain_rows_and_a_rerun_bakes_nothing(setup, capsys):
     work, rigs, takes = setup
-    cache = eval_root.RowCache(work / "rows")
-    rows = eval_root.bounds_rows(rigs, takes, cache=cache, jobs=2)
+    cache = eval_rows.RowCache(work / "rows")
+    rows = eval_rows.bounds_rows(rigs, takes, cache=cache, jobs=2)
     assert [(r["rig"], r["take"]) for r in rows] == [("mixamo", t) for t, _ in takes]
     for row, (_, path) in zip(rows[:2], takes[:2]):
         plain = {"ik_off": eval_root.plain(eval_root.score_bake(rigs[0][1], path, use_ik=False)),
@@ -70,16 +70,16 @@ def test_worker_rows_are_the_plain_rows_and_a_rerun_bakes_nothing(setup, capsys)
     assert "Did not bake:" in eval_root.root_table(rows)
     capsys.readouterr()
 
-    again = eval_root.bounds_rows(rigs, takes, cache=eval_root.RowCache(work / "rows"), jobs=2)
+    again = eval_rows.bounds_rows(rigs, takes, cache=eval_rows.RowCache(work / "rows"), jobs=2)
     assert "3 cached, 0 to bake" in capsys.readouterr().out
     assert _same(again, rows)
 
 
 def test_the_row_key_follows_the_rig_the_take_and_its_truth(setup):
     work, rigs, takes = setup
-    cache = eval_root.RowCache(work / "keys")
+    cache = eval_rows.RowCache(work / "keys")
     rig, (take, sim) = rigs[0][1], (takes[0][1], takes[1][1])
-    assert cache.key(rig, take) == eval_root.RowCache(work / "keys").key(rig, take)
+    assert cache.key(rig, take) == eval_rows.RowCache(work / "keys").key(rig, take)
     assert cache.key(rig, take) != cache.key(rig, sim)  # same bytes, but one has a truth beside it
     other = work / "other.blend"
     shutil.copyfile(rig, other)

@@ -38,6 +38,9 @@ from .eval import EvalContext
 TAKE_SUFFIXES = (".txt", ".csv", ".skeleton", ".bvh", ".krec")
 HUMANOID_FIXTURES = ("mixamo", "mixamo_short", "mixamo_tall", "mixamo_long_arms", "mixamo_gltf", "unreal",
                      "generic_humanoid", "rigify")
+OTHER_FIXTURES = ("rigify_metarig", "deer")
+"""The other test rigs with a root bone and feet (a Rigify metarig; a quadruped, its hind feet on the floor).
+The butterfly (no feet) and the plant (no root bone) have no standing body to bound."""
 FIXTURE_ROUND_TRIPS = ("fbx", "gltf")
 """Round trips of the ``mixamo`` fixture in the table (every variant is in the tests)."""
 LONG_TAKE_FRAMES = 1000
@@ -156,7 +159,7 @@ def root_rigs(ctx: EvalContext, work: Path, only: tuple[str, ...] | None = None)
     work.mkdir(parents=True, exist_ok=True)
     rigs = []
     wanted = (lambda label: True) if only is None else (lambda label: label in only)
-    for name in HUMANOID_FIXTURES:
+    for name in HUMANOID_FIXTURES + OTHER_FIXTURES:
         if not wanted(name):
             continue
         path = work / f"fixture_{name}.blend"

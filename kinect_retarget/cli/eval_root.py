@@ -265,7 +265,9 @@ def checked_bake(baked) -> CheckedBake | None:
     for heads, res, sigma in zip(baked_heads(baked), baked.results, sigmas):
         pelvis = np.where((res.input_states[:, J["SpineBase"]] > 0)[:, None], res.input_joints[:, J["SpineBase"]],
                           np.nan)
-        checks.append(check_root(frame, heads, pelvis, sigma))
+        ankles = [J["AnkleLeft"], J["AnkleRight"]]
+        ankle_z = np.where(res.input_states[:, ankles] > 0, res.input_joints[:, ankles, 2], np.nan)
+        checks.append(check_root(frame, heads, pelvis, sigma, ankle_z))
         hips.append(heads[:, frame.root])
     return CheckedBake(frame, checks, hips, sigmas, list(baked.messages))
 
@@ -306,6 +308,7 @@ def scored(checked: CheckedBake, reference: CheckedBake | None = None) -> dict:
         "high": max(c.high for c in checks), "step": max(c.step for c in checks),
         "step_input": max(c.step_input for c in checks), "sink": max(c.sink for c in checks),
         "frames": sum(c.frames for c in checks), "bad_frames": sum(c.bad_frames for c in checks),
+        "hover": max(c.hover for c in checks), "hover_frames": sum(c.hover_frames for c in checks),
         "hips_min_m": min(lows) if lows else None, "hips_max_m": max(highs) if highs else None,
         "hip_height_m": checked.frame.hip_height, "performers": len(checks), "notes": checked.notes,
     }
@@ -359,7 +362,8 @@ def _cell(r: dict) -> str:
     if "skipped" in r:
         return "—"
     flag = "" if r["bad_frames"] == 0 else f" **{r['bad_frames']} bad**"
-    return (f"{r['low']:.2f}–{r['high']:.2f} · {r['step']:.2f} m · {r['sink'] * 100:.1f} cm{flag}")
+    floats = f" · floats {r['hover'] * 100:.0f} cm ×{r['hover_frames']}" if r.get("hover_frames") else ""
+    return (f"{r['low']:.2f}–{r['high']:.2f} · {r['step']:.2f} m · {r['sink'] * 100:.1f} cm{flag}{floats}")
 
 
 def _error(r: dict) -> str:
@@ -393,10 +397,12 @@ def root_table(rows: list[dict]) -> str:
     bakes = [row[k] for row in rows for k in ("ik_off", "ik_on")]
     bad = sum(1 for r in bakes if r.get("bad_frames"))
     skipped = sum(1 for r in bakes if "skipped" in r)
+    floating = sum(1 for r in bakes if r.get("hover_frames"))
     scored = [r for r in bakes if "median_m" in r]
     lines.append(f"\n{len(rows)} rig × take rows; {bad} of {len(bakes)} bakes break a bound "
                  "(low ≥ full crouch 0.30 or the input pelvis × σ, high ≤ 1.70, step ≤ 0.50 m unless the "
-                 f"input moved as far × σ, sink ≤ 2 cm); {skipped} did not bake"
+                 f"input moved as far × σ, sink ≤ 2 cm); {skipped} did not bake; in {floating} the feet float "
+                 "(more than 10 cm up while the performer's foot is planted: shown, not a bound)"
                  + (f"; {sum(1 for r in scored if not r['ok'])} of {len(scored)} simulated bakes miss the "
                     "truth (median ≤ 5 cm, p95 ≤ 15 cm after σ, no frame out)" if scored else ""))
     reasons = [f"* {row['rig']} × {row['take']}, IK {'off' if k == 'ik_off' else 'on'}: {row[k]['skipped']}"

@@ -11,6 +11,10 @@ The take list is a registry: ``TAKE_SOURCES`` holds functions ``(context) -> [(l
 one to add takes and they get rows like every other take. The fault-injected simulator takes
 (``cli/eval_faults.py``) are one such source: a take with a truth beside it (``truth_take_path``) also
 gets its Hips error against the truth baked the same way, so the simulator rows are rows of the same table.
+
+Speed: a row's two bakes share one pipeline run (``score_row``: the pipeline does not depend on IK, so the
+IK-off bake is the IK-on bake before its IK); ``cli/eval_rows.py`` runs the rows in persistent Blender
+workers and caches them. ``score_bake`` is the plain one-bake path (the tests compare the two).
 """
 
 from __future__ import annotations
@@ -28,13 +32,15 @@ from ..core.rootbounds import RigFrame, RootCheck, check_root
 from ..core.skeleton import J
 from ..evaluation.root_faults import hips_error, normalised, passes
 from ..io import read_take
-from ..errors import ConfigError
 from . import from_checkout
-from .eval import EvalContext, SectionResult, register_section
+from .eval import EvalContext
 
 TAKE_SUFFIXES = (".txt", ".csv", ".skeleton", ".bvh", ".krec")
 HUMANOID_FIXTURES = ("mixamo", "mixamo_short", "mixamo_tall", "mixamo_long_arms", "mixamo_gltf", "unreal",
                      "generic_humanoid", "rigify")
+OTHER_FIXTURES = ("rigify_metarig", "deer")
+"""The other test rigs with a root bone and feet (a Rigify metarig; a quadruped, its hind feet on the floor).
+The butterfly (no feet) and the plant (no root bone) have no standing body to bound."""
 FIXTURE_ROUND_TRIPS = ("fbx", "gltf")
 """Round trips of the ``mixamo`` fixture in the table (every variant is in the tests)."""
 LONG_TAKE_FRAMES = 1000
@@ -43,9 +49,10 @@ LONG_TAKE_RIGS = ("mixamo", "YBot fbx", "YBot gltf")
 SIM_PREFIX = "sim/"
 """Labels of the fault-injected simulator takes (``cli/eval_faults.py``): they run on ``SIM_RIGS`` only."""
 SIM_RIGS = ("mixamo", "YBot fbx")
-BULK_TAKES = {"shared/msr_action3d/": ("YBot fbx",)}
-"""Folders of many short takes (MSR Action3D: 287 clips of Kinect v1) that run on these rigs only: on every
-rig they would make the section hours long, and the importer variants are checked on the other takes."""
+BULK_TAKES = {"shared/msr_action3d/": ("YBot fbx",), "shared/ui_prmd/": ("YBot fbx",)}
+"""Folders of many short takes (MSR Action3D: 287 clips of Kinect v1; UI-PRMD: ``UIPRMD_EPISODES``) that run
+on these rigs only: on every rig they would make the section hours long, and the importer variants are
+checked on the other takes."""
 TRUTH_SUFFIX = ".truth.krec"
 
 
@@ -65,18 +72,26 @@ def runs_on(rig_label: str, take_label: str, long_takes: set[str]) -> bool:
     return take_label not in long_takes or rig_label in LONG_TAKE_RIGS
 
 
-def _readable_takes(folder: Path) -> list[Path]:
+UNREAD: dict[str, str] = {}
+"""Files with a take's suffix under ``samples/`` and ``../shared/data`` that do not read (label → why): the
+section lists them under the table (a readme, a Vicon marker file)."""
 
+
+def _readable_takes(folder: Path, prefix: str = "") -> list[Path]:
     out = []
     for path in sorted(folder.rglob("*")):
         if not path.is_file() or path.suffix.lower() not in TAKE_SUFFIXES:
             continue
         try:
             take = read_take(path)
-        except Exception:  # not a take (a readme, a Vicon file, an unsupported format): it does not bake
+        except Exception as e:  # noqa: BLE001 - not a take (a readme, a Vicon file): listed, it does not bake
+            why = str(e).splitlines()[0].replace(str(path), path.name) if str(e) else type(e).__name__
+            UNREAD[prefix + str(path.relative_to(folder))] = why
             continue
         if take.frames:
             out.append(path)
+        else:
+            UNREAD[prefix + str(path.relative_to(folder))] = "no frames"
     return out
 
 
@@ -85,15 +100,38 @@ def committed_takes(ctx: EvalContext) -> list[tuple[str, Path]]:
     return [(str(p.relative_to(ctx.samples)), p) for p in _readable_takes(ctx.samples)]
 
 
+def _shared(ctx: EvalContext) -> Path:
+    return ctx.samples.parent.parent / "shared" / "data"
+
+
 def shared_takes(ctx: EvalContext) -> list[tuple[str, Path]]:
-    """Every take under ``../shared/data`` that reads (MSR Action3D and UI-PRMD files do not: no reader)."""
-    shared = ctx.samples.parent.parent / "shared" / "data"
+    """Every take under ``../shared/data`` that reads (``TAKE_SUFFIXES``; the gzipped UI-PRMD episodes are
+    ``uiprmd_takes``)."""
+    shared = _shared(ctx)
     if not shared.is_dir():
         return []
-    return [("shared/" + str(p.relative_to(shared)), p) for p in _readable_takes(shared)]
+    return [("shared/" + str(p.relative_to(shared)), p) for p in _readable_takes(shared, "shared/")]
 
 
-TAKE_SOURCES: list[Callable[[EvalContext], list[tuple[str, Path]]]] = [committed_takes, shared_takes]
+UIPRMD_EPISODES = ("e01",)
+"""The UI-PRMD episodes of ``../shared`` in the table (``uiprmd_takes``): 1800 episodes (9 movements × 10
+subjects × 10 repetitions, correct and incorrect) would be 128,000 frames, more than the rest of the table;
+the first repetition of every movement, subject and way (180 takes) runs. None: every episode."""
+
+
+def uiprmd_takes(ctx: EvalContext) -> list[tuple[str, Path]]:
+    """The UI-PRMD episodes in ``../shared/data/ui_prmd`` (``UIPRMD_EPISODES``), by their positions file (its
+    angles file is the same episode: the reader builds the same take from either)."""
+    folder = _shared(ctx) / "ui_prmd"
+    if not folder.is_dir():
+        return []
+    paths = sorted(folder.glob("kinect_pos*/m*_s*_e*_positions*.txt.gz"))
+    if UIPRMD_EPISODES is not None:
+        paths = [p for p in paths if p.name.split("_")[2] in UIPRMD_EPISODES]
+    return [("shared/" + str(p.relative_to(_shared(ctx))), p) for p in paths]
+
+
+TAKE_SOURCES: list[Callable[[EvalContext], list[tuple[str, Path]]]] = [committed_takes, shared_takes, uiprmd_takes]
 """Where the section's takes come from, in order; a take whose bytes an earlier one had is skipped."""
 
 
@@ -121,7 +159,7 @@ def root_rigs(ctx: EvalContext, work: Path, only: tuple[str, ...] | None = None)
     work.mkdir(parents=True, exist_ok=True)
     rigs = []
     wanted = (lambda label: True) if only is None else (lambda label: label in only)
-    for name in HUMANOID_FIXTURES:
+    for name in HUMANOID_FIXTURES + OTHER_FIXTURES:
         if not wanted(name):
             continue
         path = work / f"fixture_{name}.blend"
@@ -192,7 +230,32 @@ def check_bake(rig_path: Path, take_path: Path, *, use_ik: bool) -> CheckedBake 
     """Bake ``take_path`` onto ``rig_path`` (IK on or off) and check every frame (None: no root bone)."""
     from ..blender.takes.headless import bake_results
 
-    baked = bake_results(take_path, rig_path, use_ik=use_ik, report=lambda _msg: None)
+    return checked_bake(bake_results(take_path, rig_path, use_ik=use_ik, report=lambda _msg: None))
+
+
+def check_bakes(rig_path: Path, take_path: Path, *, take=None) -> list:
+    """``[check_bake(use_ik=False), check_bake(use_ik=True)]`` from one pipeline run (``bake_results``'s
+    ``before_ik``); an item is the exception where that bake raised (``take``: ``take_path`` already read)."""
+    from ..blender.takes.headless import bake_results
+
+    out: list = []
+
+    def before_ik(baked) -> None:
+        try:
+            out.append(checked_bake(baked))
+        except Exception as e:  # noqa: BLE001 - this bake's failure is its cell; IK on goes ahead
+            out.append(e)
+
+    try:
+        out.append(checked_bake(bake_results(take_path, rig_path, use_ik=True, report=lambda _msg: None,
+                                             take=take, before_ik=before_ik)))
+    except Exception as e:  # noqa: BLE001 - both bakes (or IK on only, after the IK-off check) failed
+        out += [e] * (2 - len(out))
+    return out
+
+
+def checked_bake(baked) -> CheckedBake | None:
+    """A ``bake_results`` result with every frame of every performer checked (None: no root bone)."""
     if baked.root_name is None:
         return None
     feet = tuple(baked.rig.bone_map.get(b, b) for b in baked.preset.foot_bones.values())
@@ -202,7 +265,9 @@ def check_bake(rig_path: Path, take_path: Path, *, use_ik: bool) -> CheckedBake 
     for heads, res, sigma in zip(baked_heads(baked), baked.results, sigmas):
         pelvis = np.where((res.input_states[:, J["SpineBase"]] > 0)[:, None], res.input_joints[:, J["SpineBase"]],
                           np.nan)
-        checks.append(check_root(frame, heads, pelvis, sigma))
+        ankles = [J["AnkleLeft"], J["AnkleRight"]]
+        ankle_z = np.where(res.input_states[:, ankles] > 0, res.input_joints[:, ankles, 2], np.nan)
+        checks.append(check_root(frame, heads, pelvis, sigma, ankle_z))
         hips.append(heads[:, frame.root])
     return CheckedBake(frame, checks, hips, sigmas, list(baked.messages))
 
@@ -226,6 +291,12 @@ def score_bake(rig_path: Path, take_path: Path, *, use_ik: bool) -> dict:
     checked = check_bake(rig_path, take_path, use_ik=use_ik)
     if checked is None:
         return {"skipped": "no root bone"}
+    truth = truth_take_path(take_path)
+    return scored(checked, check_bake(rig_path, truth, use_ik=use_ik) if truth.is_file() else None)
+
+
+def scored(checked: CheckedBake, reference: CheckedBake | None = None) -> dict:
+    """``score_bake``'s cell from a checked bake and, for a simulated take, its truth's checked bake."""
     checks, lows, highs = checked.checks, [], []  # Hips heights in world metres, as a user reads them
     for hips in checked.hips:
         z = hips[:, 2]
@@ -237,22 +308,62 @@ def score_bake(rig_path: Path, take_path: Path, *, use_ik: bool) -> dict:
         "high": max(c.high for c in checks), "step": max(c.step for c in checks),
         "step_input": max(c.step_input for c in checks), "sink": max(c.sink for c in checks),
         "frames": sum(c.frames for c in checks), "bad_frames": sum(c.bad_frames for c in checks),
+        "hover": max(c.hover for c in checks), "hover_frames": sum(c.hover_frames for c in checks),
         "hips_min_m": min(lows) if lows else None, "hips_max_m": max(highs) if highs else None,
         "hip_height_m": checked.frame.hip_height, "performers": len(checks), "notes": checked.notes,
     }
-    truth = truth_take_path(take_path)
-    if truth.is_file():
-        reference = check_bake(rig_path, truth, use_ik=use_ik)
+    if reference is not None:
         worst.update(truth_error(checked, reference))
         worst["ok"] = passes(worst)
     return worst
+
+
+def _skipped(e: BaseException) -> dict:
+    return {"skipped": f"{type(e).__name__}: {e}"}
+
+
+def plain(value):
+    """``value`` with numpy scalars and arrays as plain Python (JSON as it is cached and sent)."""
+    if isinstance(value, dict):
+        return {k: plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return [plain(v) for v in value]
+    if isinstance(value, np.bool_):
+        return bool(value)
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.floating):
+        return float(value)
+    return value
+
+
+def score_row(rig_path: Path, take_path: Path, *, take=None) -> dict:
+    """One row of the table: ``{"ik_off": score_bake(use_ik=False), "ik_on": score_bake(use_ik=True)}`` (a
+    bake that raised: ``{"skipped": its error}``), from one pipeline run per take (``check_bakes``)."""
+    truth = truth_take_path(take_path)
+    pair = check_bakes(rig_path, take_path, take=take)
+    references = [None, None]
+    if truth.is_file() and any(isinstance(c, CheckedBake) for c in pair):
+        references = check_bakes(rig_path, truth)
+    row = {}
+    for key, checked, reference in zip(("ik_off", "ik_on"), pair, references):
+        if isinstance(checked, BaseException):
+            row[key] = _skipped(checked)
+        elif checked is None:
+            row[key] = {"skipped": "no root bone"}
+        elif isinstance(reference, BaseException):
+            row[key] = _skipped(reference)
+        else:
+            row[key] = scored(checked, reference)
+    return plain(row)
 
 
 def _cell(r: dict) -> str:
     if "skipped" in r:
         return "—"
     flag = "" if r["bad_frames"] == 0 else f" **{r['bad_frames']} bad**"
-    return (f"{r['low']:.2f}–{r['high']:.2f} · {r['step']:.2f} m · {r['sink'] * 100:.1f} cm{flag}")
+    floats = f" · floats {r['hover'] * 100:.0f} cm ×{r['hover_frames']}" if r.get("hover_frames") else ""
+    return (f"{r['low']:.2f}–{r['high']:.2f} · {r['step']:.2f} m · {r['sink'] * 100:.1f} cm{flag}{floats}")
 
 
 def _error(r: dict) -> str:
@@ -260,6 +371,9 @@ def _error(r: dict) -> str:
         return "—"
     flag = "" if r.get("ok") else " **fails**"
     return f"{100 * r['median_m']:.1f} / {100 * r['p95_m']:.1f} ({r['sigma'] / r['sigma_true']:.3f}){flag}"
+
+
+NOT_RUN = "not run (--cached-only: not in the row cache)"
 
 
 def root_table(rows: list[dict]) -> str:
@@ -278,37 +392,30 @@ def root_table(rows: list[dict]) -> str:
 
         lines.append(f"| {row['rig']} | {row['take']} | {metres(off)} | {metres(on)} | {_cell(off)} | {_cell(on)} "
                      f"| {_error(off)} | {_error(on)} |")
+    not_run = [row for row in rows if row["ik_off"].get("skipped") == NOT_RUN]
+    rows = [row for row in rows if row["ik_off"].get("skipped") != NOT_RUN]
     bakes = [row[k] for row in rows for k in ("ik_off", "ik_on")]
     bad = sum(1 for r in bakes if r.get("bad_frames"))
     skipped = sum(1 for r in bakes if "skipped" in r)
+    floating = sum(1 for r in bakes if r.get("hover_frames"))
     scored = [r for r in bakes if "median_m" in r]
     lines.append(f"\n{len(rows)} rig × take rows; {bad} of {len(bakes)} bakes break a bound "
                  "(low ≥ full crouch 0.30 or the input pelvis × σ, high ≤ 1.70, step ≤ 0.50 m unless the "
-                 f"input moved as far × σ, sink ≤ 2 cm); {skipped} did not bake"
+                 f"input moved as far × σ, sink ≤ 2 cm); {skipped} did not bake; in {floating} the feet float "
+                 "(more than 10 cm up while the performer's foot is planted: shown, not a bound)"
                  + (f"; {sum(1 for r in scored if not r['ok'])} of {len(scored)} simulated bakes miss the "
                     "truth (median ≤ 5 cm, p95 ≤ 15 cm after σ, no frame out)" if scored else ""))
+    reasons = [f"* {row['rig']} × {row['take']}, IK {'off' if k == 'ik_off' else 'on'}: {row[k]['skipped']}"
+               for row in rows for k in ("ik_off", "ik_on") if "skipped" in row[k]]
+    if reasons:
+        lines += ["", "Did not bake:"] + reasons
+    if not_run:
+        per_rig: dict[str, list[str]] = {}
+        for row in not_run:
+            per_rig.setdefault(row["rig"], []).append(row["take"])
+        lines += ["", f"Not run (not in the row cache): {len(not_run)} rows: " + "; ".join(
+            f"{rig} × {len(t)} takes" + (f" ({', '.join(t)})" if len(t) <= 3 else "") for rig, t in per_rig.items())]
     return "\n".join(lines)
-
-
-def bounds_rows(rigs: list[tuple[str, Path]], takes: list[tuple[str, Path]]) -> list[dict]:
-    """``score_bake`` with IK off and on for every rig × take the table has (``runs_on``), printed as it goes."""
-    long_takes = {label for label, path in takes
-                  if not label.startswith(SIM_PREFIX) and len(read_take(path).frames) > LONG_TAKE_FRAMES}
-    rows = []
-    for rig_label, rig_path in rigs:
-        for take_label, take_path in takes:
-            if not runs_on(rig_label, take_label, long_takes):
-                continue
-            row = {"rig": rig_label, "take": take_label}
-            for key, ik in (("ik_off", False), ("ik_on", True)):
-                try:
-                    row[key] = score_bake(rig_path, take_path, use_ik=ik)
-                except Exception as e:  # a take that does not bake on this rig is a row saying so
-                    row[key] = {"skipped": f"{type(e).__name__}: {e}"}
-            rows.append(row)
-            print(f"root_bounds: {rig_label} × {take_label}: IK off {_cell(row['ik_off'])} {_error(row['ik_off'])}"
-                  f" | IK on {_cell(row['ik_on'])} {_error(row['ik_on'])}", flush=True)
-    return rows
 
 
 def work_dir(ctx: EvalContext, name: str) -> Path:
@@ -320,21 +427,5 @@ def work_dir(ctx: EvalContext, name: str) -> Path:
     return Path(tempfile.mkdtemp(prefix=f"kr_{name}_"))
 
 
-@register_section("root_bounds", "Hips height, steps and feet on real rigs and importer variants, every take, "
-                                 "IK on and off")
-def section_root_bounds(ctx: EvalContext) -> SectionResult:
-    try:
-        import bpy  # noqa: F401
-    except ImportError:
-        return SectionResult("", skipped="needs the bpy module (run with a bpy venv: make eval)")
-    try:  # the repository's test rigs: importable when eval runs in the repository root
-        from_checkout("test_blend.variants")
-    except ConfigError:
-        return SectionResult("", skipped="test_blend/ (the fixture rigs) is not importable")
-    rigs = root_rigs(ctx, work_dir(ctx, "root_rigs"))
-    rows = bounds_rows(rigs, root_takes(ctx))
-    return SectionResult(root_table(rows), {"rows": rows})
-
-
-__all__ = ["TAKE_SOURCES", "root_takes", "root_rigs", "score_bake", "check_bake", "CheckedBake", "truth_error",
-           "truth_take_path", "baked_heads", "root_table", "bounds_rows"]
+__all__ = ["TAKE_SOURCES", "root_takes", "root_rigs", "score_bake", "score_row", "check_bake", "check_bakes",
+           "CheckedBake", "truth_error", "truth_take_path", "baked_heads", "root_table", "NOT_RUN"]

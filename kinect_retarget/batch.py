@@ -215,7 +215,8 @@ def output_names(takes: list[Path]) -> list[str]:
     return names
 
 
-def _sha256(path: Path) -> str:
+def file_sha256(path: Path) -> str:
+    """SHA-256 of a file's bytes, hex."""
     h = hashlib.sha256()
     with open(path, "rb") as fh:
         for chunk in iter(lambda: fh.read(1 << 20), b""):
@@ -226,9 +227,9 @@ def _sha256(path: Path) -> str:
 def fingerprint(take: Path, options: BakeOptions) -> str:
     """What the outputs depend on: the take's bytes, the rig's bytes and the options."""
     h = hashlib.sha256()
-    h.update(_sha256(take).encode())
+    h.update(file_sha256(take).encode())
     rig = Path(options.rig)
-    h.update(_sha256(rig).encode() if rig.is_file() else options.rig.encode())
+    h.update(file_sha256(rig).encode() if rig.is_file() else options.rig.encode())
     h.update(json.dumps(asdict(options), sort_keys=True).encode())
     return h.hexdigest()
 

@@ -44,6 +44,7 @@ from pathlib import Path
 
 from .batch import BakeOptions
 from .cli import build_parser
+from .cli.eval_root import score_row
 from .errors import ConfigError, FormatError, KinectRetargetError
 from .io import read_take
 
@@ -136,8 +137,6 @@ class Worker:
 
     def root_row(self, request: dict, answer) -> dict:
         """One row of the root table for ``request["take"]`` on this rig (``cli.eval_root.score_row``)."""
-        from .cli.eval_root import score_row
-
         take = read_take(request["take"])
         answer({"event": "started", "id": request["id"], "frames": len(take.frames)})
         return {"frames": len(take.frames), "row": score_row(self.pristine, request["take"], take=take)}

@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 from typing import Callable
 
+from ..batch import BlenderWorker, Limits, WorkerLost, file_sha256
 from ..errors import ConfigError
 from . import eval_root, from_checkout
 from .eval import EvalContext, SectionResult, register_section
@@ -38,14 +39,6 @@ CHUNK = 20
 the last rig's takes)."""
 ROW_LIMITS = dict(timeout=1200.0, timeout_per_frame=2.0, start_timeout=600.0)
 """``batch.Limits`` of one row: two bakes (four with a truth), the long BVH clips minutes each when loaded."""
-
-
-def _sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def code_hash() -> str:
@@ -76,7 +69,7 @@ class RowCache:
     def _file_hash(self, path: Path) -> str:
         path = Path(path).resolve()
         if path not in self._files:
-            self._files[path] = _sha256(path)
+            self._files[path] = file_sha256(path)
         return self._files[path]
 
     def key(self, rig_path: Path, take_path: Path) -> str:
@@ -153,7 +146,6 @@ def _row_line(row: dict) -> str:
 
 def _lane(queue_: "queue.Queue", done: Callable[[tuple, dict, bool], None]) -> None:
     """One worker's loop: take a chunk, (re)start the persistent Blender on its rig, score its takes."""
-    from ..batch import BlenderWorker, Limits, WorkerLost
 
     worker = None
     try:

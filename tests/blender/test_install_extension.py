@@ -7,7 +7,6 @@ import json
 import os
 import subprocess
 import sys
-import tempfile
 import textwrap
 from pathlib import Path
 
@@ -133,6 +132,10 @@ def test_installed_zip_passes_its_own_check_and_plays_the_sample(linux_zip, tmp_
     elsewhere.mkdir()
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     env["BLENDER_USER_RESOURCES"] = str(user)
+    # A temporary folder of its own: the other Blender version's suite runs the same check at the same time.
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    env["TMPDIR"] = str(scratch)
     proc = subprocess.run([sys.executable, str(script), "--", str(linux_zip), str(user), str(REPO), str(report)],
                           capture_output=True, text=True, env=env, cwd=elsewhere, timeout=900)
     out = proc.stdout + proc.stderr
@@ -156,7 +159,7 @@ def test_installed_zip_passes_its_own_check_and_plays_the_sample(linux_zip, tmp_
     new = json.loads(next(line for line in proc.stdout.splitlines() if line.startswith("NEW-FILES "))[10:])
     gone = json.loads(next(line for line in proc.stdout.splitlines() if line.startswith("GONE-FILES "))[11:])
     assert set(new) <= set(README_USER_FILES) and gone == [], (new, gone)
-    assert not list(Path(tempfile.gettempdir()).glob("kinect_selftest_*")), "the check left its temporary folder"
+    assert not list(scratch.glob("kinect_selftest_*")), "the check left its temporary folder"
 
 
 def test_preferences_belong_to_the_add_on_module():

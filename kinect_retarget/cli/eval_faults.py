@@ -23,6 +23,7 @@ from ..io.bvh import simulate_bvh
 from ..io.krec import write_krec
 from . import eval_root, from_checkout
 from .eval import EvalContext, SectionResult, register_section
+from .eval_rows import RowCache, bounds_rows
 
 HOP = "bvh/scaled_131_03.bvh"
 SQUATS = "bvh/CMU_13_29.bvh"
@@ -92,8 +93,6 @@ def section_root_faults(ctx: EvalContext) -> SectionResult:
     except ConfigError:
         return SectionResult("", skipped="test_blend/ (the fixture rigs) is not importable")
     rigs = eval_root.root_rigs(ctx, eval_root.work_dir(ctx, "root_rigs"), only=eval_root.SIM_RIGS)
-    from .eval_rows import RowCache, bounds_rows
-
     cache = RowCache(eval_root.work_dir(ctx, "root_rows"))
     rows = bounds_rows(rigs, fault_takes(ctx), cache=cache, cached_only=ctx.cached_only)
     return SectionResult(eval_root.root_table(rows), {"rows": rows})

@@ -51,7 +51,7 @@ def test_every_key_present_and_finite(quick_bench):
 
 def test_bakes_agree_and_batch_outputs_identical(quick_bench):
     figures, _, _ = quick_bench
-    # both bake methods key the same poses: on a short take they agree far inside's 0.01°
+    # both bake methods key the same poses: on a short take they agree far inside the 0.01° the bake is held to
     assert figures["bake_fk_max_diff_deg"] < 0.01
     assert figures["bake_fk_bones_compared"] >= 10
     assert figures["bake_visual_bones_compared"] >= figures["bake_fk_bones_compared"]

@@ -67,16 +67,19 @@ def coach_cost(n_frames: int) -> dict:
 
     The bundled ``squat`` reference against the deterministic moving body of
     ``synthetic_bodies`` (knee bends, arm waves, turns). Returns
-    ``coach_ms_per_frame`` (mean over every push), ``coach_ms_p95`` and
-    ``coach_frames``.
+    ``coach_ms_per_frame`` (mean wall time over every push), ``coach_ms_p95``,
+    ``coach_cpu_ms_per_frame`` (this process's CPU time over all pushes / their
+    number: what the machine's other work inflates least) and ``coach_frames``.
     """
     coach = OnlineCoach(Reference.load(bundled_references()["squat"]))
     bodies = synthetic_bodies(1, n_frames, seed=5)[0]
     costs = np.empty(n_frames)
+    cpu = time.process_time()
     for f in range(n_frames):
         start = time.perf_counter()
         coach.push(f / 30.0, bodies[f])
         costs[f] = time.perf_counter() - start
+    cpu = time.process_time() - cpu
     ms = costs * 1000.0
     return {"coach_ms_per_frame": float(ms.mean()), "coach_ms_p95": float(np.percentile(ms, 95)),
-            "coach_frames": int(n_frames)}
+            "coach_cpu_ms_per_frame": 1000.0 * cpu / n_frames, "coach_frames": int(n_frames)}

@@ -146,22 +146,29 @@ POSE_SCALE = 1.0
 """A repetition whose pose deviation (normalised distance × timing) is this scores 100/e ≈ 37."""
 
 
+# The per-frame helpers below avoid numpy's conveniences (``np.linalg.norm``, ``np.cross``, ``np.stack``)
+# whose Python-side handling costs more than the arithmetic on one frame (the online coach's case).
+_YZX, _ZXY = np.array([1, 2, 0]), np.array([2, 0, 1])
+
+
+def _norm(v: np.ndarray) -> np.ndarray:
+    """``|v|`` ``(..., 1)`` of vectors ``(..., 3)``."""
+    return np.sqrt((v * v).sum(-1, keepdims=True))
+
+
 def _unit(v: np.ndarray) -> np.ndarray:
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    n = _norm(v)
     return v / np.where(n > 1e-9, n, 1.0)
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``a × b`` of vectors ``(..., 3)`` (``np.cross`` without its axis handling, which dominates a single frame)."""
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+    """``a × b`` of vectors ``(..., 3)``: component k is ``a[k+1]·b[k+2] − a[k+2]·b[k+1]``."""
+    return a[..., _YZX] * b[..., _ZXY] - a[..., _ZXY] * b[..., _YZX]
 
 
 def _angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Angle in degrees between vectors ``(..., 3)``, by atan2 (exact near 0° and 180°)."""
-    cross = np.linalg.norm(_cross(a, b), axis=-1)
-    return np.degrees(np.arctan2(cross, (a * b).sum(-1)))
+    return np.degrees(np.arctan2(_norm(_cross(a, b))[..., 0], (a * b).sum(-1)))
 
 
 def line_yaws(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -178,15 +185,30 @@ def line_yaws(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def _frame(yaw_deg: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``(x, forward)`` of a body frame whose left axis has horizontal direction ``yaw_deg``, made ⟂ to ``z``."""
     r = np.radians(yaw_deg)
-    x = np.stack([np.cos(r), np.sin(r), np.zeros_like(r)], axis=-1)
+    x = np.zeros(z.shape)
+    x[..., 0], x[..., 1] = np.cos(r), np.sin(r)
     x = _unit(x - (x * z).sum(-1, keepdims=True) * z)
     return x, _cross(x, z)
 
 
-_SIDE_JOINTS = {n: [J[n + "Left"], J[n + "Right"]] for n in ("Hip", "Knee", "Ankle", "Shoulder", "Elbow", "Wrist")}
-_SIDE_IDX = {k: [_IDX[f"{k}_left"], _IDX[f"{k}_right"]] for k in ("knee_flexion", "hip_flexion", "elbow_flexion",
-                                                                  "shoulder_elevation", "shoulder_forward",
-                                                                  "shoulder_outward")}
+def _pairs(*names: tuple[str, str]) -> tuple[np.ndarray, np.ndarray]:
+    """Index arrays ``(from, to)`` of joint pairs: the vectors ``p[to] − p[from]`` in one fancy index."""
+    return np.array([J[a] for a, _ in names]), np.array([J[b] for _, b in names])
+
+
+_SIDES = ("Left", "Right")
+# The two vectors of every flexion and of the elevation, both sides at once: the angle between
+# A = p[a1] − p[a0] and B = p[b1] − p[b0]. "Down" the trunk is SpineShoulder → SpineBase (an angle
+# does not depend on the vectors' lengths). Order: the angles ``_FLEX_IDX`` names.
+_FLEX = (("knee_flexion", ("Hip", "Knee"), ("Knee", "Ankle")), ("hip_flexion", None, ("Hip", "Knee")),
+         ("elbow_flexion", ("Shoulder", "Elbow"), ("Elbow", "Wrist")), ("shoulder_elevation", None, ("Shoulder", "Elbow")))
+_DOWN = ("SpineShoulder", "SpineBase")
+_FLEX_A = _pairs(*[(_DOWN if a is None else (a[0] + s, a[1] + s)) for _, a, _ in _FLEX for s in _SIDES])
+_FLEX_B = _pairs(*[(b[0] + s, b[1] + s) for _, _, b in _FLEX for s in _SIDES])
+_FLEX_IDX = np.array([_IDX[f"{k}_{s.lower()}"] for k, _, _ in _FLEX for s in _SIDES])
+_UPPER_ARM = _pairs(*[("Shoulder" + s, "Elbow" + s) for s in _SIDES])
+_ARM_DIRECTION_IDX = np.array([_IDX[f"shoulder_{k}_{s.lower()}"] for k in ("forward", "outward") for s in _SIDES])
+_OUTWARD_SIGN = np.array([1.0, -1.0])  # the left arm points out along the body's left, the right against it
 
 
 def joint_angles(positions: np.ndarray, pelvis_yaw_deg=None, chest_yaw_deg=None) -> np.ndarray:
@@ -204,41 +226,35 @@ def joint_angles(positions: np.ndarray, pelvis_yaw_deg=None, chest_yaw_deg=None)
     pelvis frame.
     """
     p = np.asarray(positions, float)
-    g = lambda n: p[..., J[n], :]
     lines = line_yaws(p) if pelvis_yaw_deg is None or chest_yaw_deg is None else None
     pelvis = lines[0] if pelvis_yaw_deg is None else np.asarray(pelvis_yaw_deg, float)
     chest = lines[1] if chest_yaw_deg is None else np.asarray(chest_yaw_deg, float)
-    trunk = g("SpineShoulder") - g("SpineBase")
-    z = _unit(trunk)
-    x_chest, fwd_chest = _frame(chest, z)
+    z = _unit(p[..., J["SpineShoulder"], :] - p[..., J["SpineBase"], :])
     out = np.empty(p.shape[:-2] + (len(ANGLES),))
-    # Both sides at once: axis −2 of these is (left, right).
-    seg = lambda a, b: p[..., _SIDE_JOINTS[b], :] - p[..., _SIDE_JOINTS[a], :]
-    thigh, shank = seg("Hip", "Knee"), seg("Knee", "Ankle")
-    upper, fore = seg("Shoulder", "Elbow"), seg("Elbow", "Wrist")
-    down = -z[..., None, :]
-    u = _unit(upper)
-    out[..., _SIDE_IDX["knee_flexion"]] = _angle(thigh, shank)
-    out[..., _SIDE_IDX["hip_flexion"]] = _angle(down, thigh)
-    out[..., _SIDE_IDX["elbow_flexion"]] = _angle(upper, fore)
-    out[..., _SIDE_IDX["shoulder_elevation"]] = _angle(down, upper)
+    # Every flexion and the elevation (both sides) by one angle call: a single frame costs its op count.
+    out[..., _FLEX_IDX] = _angle(p[..., _FLEX_A[1], :] - p[..., _FLEX_A[0], :],
+                                 p[..., _FLEX_B[1], :] - p[..., _FLEX_B[0], :])
+    # The upper arm's direction in the chest frame: forward (left, right), then outward (left, right).
+    x_chest, fwd_chest = _frame(chest, z)
+    u = _unit(p[..., _UPPER_ARM[1], :] - p[..., _UPPER_ARM[0], :])  # (..., 2, 3)
     ahead = (u * fwd_chest[..., None, :]).sum(-1)
-    outward = (u * x_chest[..., None, :]).sum(-1) * np.array([1.0, -1.0])
-    out[..., _SIDE_IDX["shoulder_forward"]] = np.degrees(np.arcsin(np.clip(ahead, -1, 1)))
-    out[..., _SIDE_IDX["shoulder_outward"]] = np.degrees(np.arcsin(np.clip(outward, -1, 1)))
+    outward = (u * x_chest[..., None, :]).sum(-1) * _OUTWARD_SIGN
+    out[..., _ARM_DIRECTION_IDX] = np.degrees(np.arcsin(np.clip(np.concatenate((ahead, outward), -1), -1, 1)))
     out[..., _IDX["trunk_rotation"]] = wrap_deg(chest - pelvis)
-    # The trunk's lean against the vertical, measured in the pelvis's horizontal directions.
+    # The trunk's lean against the vertical, measured in the pelvis's horizontal directions
+    # (left = (cos, sin, 0) of the pelvis yaw, forward = left × up = (sin, −cos, 0)).
     r = np.radians(pelvis)
-    left = np.stack([np.cos(r), np.sin(r), np.zeros_like(r)], axis=-1)
-    forward = np.stack([np.sin(r), -np.cos(r), np.zeros_like(r)], axis=-1)  # left × up
-    out[..., _IDX["trunk_flexion"]] = np.degrees(np.arctan2((z * forward).sum(-1), z[..., 2]))
-    out[..., _IDX["trunk_lateral"]] = np.degrees(np.arctan2(-(z * left).sum(-1), z[..., 2]))
+    c, s = np.cos(r), np.sin(r)
+    zx, zy, zz = z[..., 0], z[..., 1], z[..., 2]
+    out[..., _IDX["trunk_flexion"]] = np.degrees(np.arctan2(zx * s - zy * c, zz))
+    out[..., _IDX["trunk_lateral"]] = np.degrees(np.arctan2(-(zx * c + zy * s), zz))
     return out
 
 
 _CHEST_FRAME = tuple(f"shoulder_{k}_{s}" for k in ("forward", "outward") for s in ("left", "right"))
 _ARM = ("Shoulder", "Elbow", "Wrist", "Hand", "HandTip", "Thumb")
 _LEG = ("Hip", "Knee", "Ankle", "Foot")
+_ARM_CHAINS, _LEG_CHAINS = (tuple(np.array([J[n + side] for n in chain]) for side in _SIDES) for chain in (_ARM, _LEG))
 
 
 FRONTAL_PERCENTILE = 90.0
@@ -288,18 +304,19 @@ def camera_visibility(positions: np.ndarray, pelvis_yaw_deg, chest_yaw_deg, fron
     measured = across_image(p)
     joints = np.ones(p.shape[:-1])
     chest_seen = None
-    for line, (yaw, chain) in enumerate(((chest_yaw_deg, _ARM), (pelvis_yaw_deg, _LEG))):
+    for line, (yaw, (left_chain, right_chain)) in enumerate(((chest_yaw_deg, _ARM_CHAINS),
+                                                             (pelvis_yaw_deg, _LEG_CHAINS))):
         r = np.radians(np.asarray(yaw, float))
-        left = np.stack([np.cos(r), np.sin(r)], axis=-1)
-        forward = np.stack([np.sin(r), -np.cos(r)], axis=-1)
-        seen = np.abs((forward * to_camera).sum(-1))
+        c, s = np.cos(r), np.sin(r)
+        tx, ty = to_camera[..., 0], to_camera[..., 1]
+        seen = np.abs(s * tx - c * ty)  # the body's forward (sin, −cos) toward the camera
         if frontal is not None and np.isfinite(frontal[line]) and frontal[line] > 0:
             seen = np.minimum(seen, np.clip(measured[line] / frontal[line], 0.0, 1.0))
         chest_seen = seen if chest_seen is None else chest_seen
-        left_far = (left * to_camera).sum(-1) < 0.0  # the left side points away from the camera
-        for side, far in (("Left", left_far), ("Right", ~left_far)):
-            for name in chain:
-                joints[..., J[name + side]] = np.where(far, seen, 1.0)
+        left_far = (c * tx + s * ty)[..., None] < 0.0  # the body's left (cos, sin) points away from the camera
+        seen_ = seen[..., None]
+        joints[..., left_chain] = np.where(left_far, seen_, 1.0)
+        joints[..., right_chain] = np.where(left_far, 1.0, seen_)
     return np.where(np.isfinite(joints), joints, 0.0), np.where(np.isfinite(chest_seen), chest_seen, 0.0)
 
 
@@ -637,6 +654,10 @@ class CyclicAligner:
         self.wraps = None
         self.rep_start = None
         self.n = 0
+        # (steps, L): the reference frame each step comes from, and whether it wraps past the end.
+        self._cols = np.arange(ref.length)
+        self._src = (self._cols[None, :] - _STEPS[:, None]) % ref.length
+        self._crossed = self._cols[None, :] < _STEPS[:, None]
 
     def step(self, angles: np.ndarray, confidence: np.ndarray | None = None) -> tuple[int, int]:
         """Feed one user frame (``angles (15,)``, ``confidence (15,)``); returns ``(reference index, repetitions)``."""
@@ -648,21 +669,12 @@ class CyclicAligner:
             self.wraps = np.zeros(L, dtype=int)
             self.rep_start = np.zeros(L, dtype=int)
         else:
-            j = np.arange(L)
-            cand = np.empty((len(_STEPS), L))
-            wraps = np.empty((len(_STEPS), L), dtype=int)
-            starts = np.empty((len(_STEPS), L), dtype=int)
-            for k, s in enumerate(_STEPS):
-                src = j - s
-                crossed = src < 0
-                src = src % L
-                cand[k] = self.cost[src] + _STEP_COST[k] * c
-                wraps[k] = self.wraps[src] + crossed
-                starts[k] = np.where(crossed, self.n, self.rep_start[src])
+            cand = self.cost[self._src] + _STEP_COST[:, None] * c
             best = cand.argmin(0)
-            self.cost = cand[best, j]
-            self.wraps = wraps[best, j]
-            self.rep_start = starts[best, j]
+            src, crossed = self._src[best, self._cols], self._crossed[best, self._cols]
+            self.cost = cand[best, self._cols]
+            self.wraps = self.wraps[src] + crossed
+            self.rep_start = np.where(crossed, self.n, self.rep_start[src])
         self.n += 1
         jstar = int(np.argmin(self.cost))
         return jstar, int(self.wraps[jstar])

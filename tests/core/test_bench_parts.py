@@ -57,6 +57,7 @@ def test_online_coach_cost_is_measured_over_every_frame():
     c = coach_cost(40)
     assert c["coach_frames"] == 40
     assert 0 < c["coach_ms_per_frame"] < math.inf and c["coach_ms_p95"] > 0
+    assert 0 < c["coach_cpu_ms_per_frame"] < math.inf
 
 
 def test_machine_names_the_cpu_and_cores():

@@ -268,7 +268,8 @@ class StillCompensator:
         self.recent.append(value)
         if self.still and abs(self._diff(value, self.start)) > self.move_threshold:
             self.still, self.frames, self.loss_at_move = False, 0, self.loss
-        elif not self.still and len(self.recent) == self.recent.maxlen and np.ptp(self.recent) <= self.band:
+        elif not self.still and len(self.recent) == self.recent.maxlen \
+                and max(self.recent) - min(self.recent) <= self.band:  # np.ptp, without a deque → array per frame
             self.still, self.frames = True, 0
             self.start = float(np.mean(self.recent))
         self.frames += 1
@@ -350,14 +351,18 @@ def _usable(positions: np.ndarray, states: np.ndarray, pair: tuple[int, int]) ->
     return all(map(math.isfinite, positions[a].tolist() + positions[b].tolist()))  # per frame: no numpy temporaries
 
 
+_FEET = ((J["AnkleLeft"], J["FootLeft"]), (J["AnkleRight"], J["FootRight"]))
+
+
 def _feet_forward(p: np.ndarray, st: np.ndarray) -> np.ndarray | None:
     """Unit facing direction (XY) from the ankle→foot vectors, or None when the feet are not usable."""
-    total = np.zeros(2)
-    for ankle, foot in ((J["AnkleLeft"], J["FootLeft"]), (J["AnkleRight"], J["FootRight"])):
+    x = y = 0.0  # Python floats: per frame, two numpy temporaries per foot cost more than the sums
+    for ankle, foot in _FEET:
         if _usable(p, st, (ankle, foot)):
-            total += p[foot, :2] - p[ankle, :2]
-    n = math.hypot(total[0], total[1])
-    return None if n < 0.04 else total / n
+            x += float(p[foot, 0] - p[ankle, 0])
+            y += float(p[foot, 1] - p[ankle, 1])
+    n = math.hypot(x, y)
+    return None if n < 0.04 else np.array([x / n, y / n])
 
 
 def _occlusion_score(states: np.ndarray, left: np.ndarray, min_pairs: int) -> float | None:

@@ -57,8 +57,9 @@ def rows(f: dict) -> list[tuple[str, str, str, str]]:
          _fmt(f["classifier_ms_per_frame"], ms, 2), "—"),
         ("Action classifier, a frame that decides", "classifier_ms_per_decision",
          _fmt(f["classifier_ms_per_decision"], ms, 2), "—"),
-        ("Online coach, per frame (OnlineCoach.push, mean / p95)", "coach_ms_per_frame",
-         f"{_fmt(f.get('coach_ms_per_frame'), ms, 2)} / {_fmt(f.get('coach_ms_p95'), ms, 2)}", "—"),
+        ("Online coach, per frame (OnlineCoach.push, mean / p95 wall; mean CPU)", "coach_ms_per_frame",
+         f"{_fmt(f.get('coach_ms_per_frame'), ms, 2)} / {_fmt(f.get('coach_ms_p95'), ms, 2)}; "
+         f"{_fmt(f.get('coach_cpu_ms_per_frame'), ms, 2)} CPU", "≤ 1 ms (docs/EVALUATION.md §7)"),
         ("Live frame with IK + classifier, 1 performer (budget 33.3 ms)", "live_frame_ms_1",
          _fmt(f["live_frame_ms_1"], ms, 2), "—"),
         ("Live frame with IK + classifier, 6 performers", "live_frame_ms_6", _fmt(f["live_frame_ms_6"], ms, 2), "—"),
@@ -151,7 +152,8 @@ def render(f: dict) -> str:
         "the bundled `squat` reference (angles and pose) on the deterministic moving body of `synthetic_bodies` "
         f"at 30 fps, {_fmt(f.get('coach_frames'))} pushes; every push runs the coach's own turning filter, every "
         "second one (the coach samples at 15 Hz) also the angles, their confidence, the pose and one column of "
-        "the cyclic alignment; a push that closes a repetition scores it.",
+        "the cyclic alignment; a push that closes a repetition scores it. The CPU figure is this process's "
+        "CPU time over the pushes (`time.process_time`), which other work on the machine inflates least.",
         "* **Receive latency** (`latency_recv_ms_*`): `reader.bench.receive_latency` — the real reader "
         "subprocess replaying a 1-performer take at 30 fps (its own clock pacing) into a `ReaderClient`; "
         "from the reader's `sent` stamp to the client's I/O thread having parsed the line "

@@ -760,13 +760,14 @@ class RobustVariant:
         the line there) says nothing about the labels: such lines do not vote."""
         s = f.settings
         votes = []
+        lx, ly = float(left[0]), float(left[1])
         for pair in (SHOULDERS, HIPS):
             if _usable(p, st, pair):
-                d = p[pair[0], :2] - p[pair[1], :2]
-                n = math.hypot(d[0], d[1])
-                if n >= s.min_line_m and abs(d[0]) / n >= s.feet_min_across:
-                    votes.append(float(np.dot(d / n, left)))
-        return float(np.mean(votes)) if votes else None
+                dx, dy = float(p[pair[0], 0] - p[pair[1], 0]), float(p[pair[0], 1] - p[pair[1], 1])
+                n = math.hypot(dx, dy)
+                if n >= s.min_line_m and abs(dx) / n >= s.feet_min_across:
+                    votes.append(dx / n * lx + dy / n * ly)  # Python floats: per frame, cheaper than numpy
+        return sum(votes) / len(votes) if votes else None
 
     def _line_estimate(self, f, p: np.ndarray, st: np.ndarray, pair, frontal: float, ref: float | None,
                        feet: float | None):

@@ -201,7 +201,8 @@ _SIDES = ("Left", "Right")
 # A = p[a1] − p[a0] and B = p[b1] − p[b0]. "Down" the trunk is SpineShoulder → SpineBase (an angle
 # does not depend on the vectors' lengths). Order: the angles ``_FLEX_IDX`` names.
 _FLEX = (("knee_flexion", ("Hip", "Knee"), ("Knee", "Ankle")), ("hip_flexion", None, ("Hip", "Knee")),
-         ("elbow_flexion", ("Shoulder", "Elbow"), ("Elbow", "Wrist")), ("shoulder_elevation", None, ("Shoulder", "Elbow")))
+         ("elbow_flexion", ("Shoulder", "Elbow"), ("Elbow", "Wrist")),
+         ("shoulder_elevation", None, ("Shoulder", "Elbow")))
 _DOWN = ("SpineShoulder", "SpineBase")
 _FLEX_A = _pairs(*[(_DOWN if a is None else (a[0] + s, a[1] + s)) for _, a, _ in _FLEX for s in _SIDES])
 _FLEX_B = _pairs(*[(b[0] + s, b[1] + s) for _, _, b in _FLEX for s in _SIDES])

@@ -24,7 +24,9 @@ Raised arms: the Kinect moves its shoulder joints with a raised arm, so with one
 down, or with an arm above the head, the shoulder line reads a turn the chest does not make (on
 KERAAL C-0 ELK the Kinect line turns one way while the Vicon shoulders turn the other). There the
 output is pulled toward an anchor (the turning filter's root yaw, given by the caller) by a weight
-fading with the elevation difference of the two upper arms (``arm_asymmetry_deg``) and with the
+fading with the elevation difference of the two upper arms (``arm_asymmetry_deg``; from 60° to 110°,
+so one arm held out level with the other down is still read: on the simulator's hop-spin landing the
+chest really is twisted 15–18° from the pelvis there) and with the
 higher arm's elevation (``arm_raised_deg``); both arms held out level, as in a trunk rotation, keep
 the full estimate. The estimator's own state is never pulled, so the estimate is back at once when
 the arms come down.
@@ -81,7 +83,7 @@ class ChestYawSettings:
     inferred_weight: float = 0.3
     reference_weight: float = 1.0
     across_only: bool = True
-    arm_asymmetry_deg: tuple[float, float] = (40.0, 80.0)
+    arm_asymmetry_deg: tuple[float, float] = (60.0, 110.0)
     arm_raised_deg: tuple[float, float] = (110.0, 150.0)
 
     def __post_init__(self):
@@ -215,7 +217,7 @@ class ChestYawEstimator:
 
 
 def place_shoulders(positions, yaw_deg: float, width: float, *, leaned: bool = True,
-                    carry_arms: bool = True) -> np.ndarray:
+                    carry_arms: bool = True, centred: bool = True) -> np.ndarray:
     """A copy of ``positions (25, 3)`` (world) with the shoulders on the chest frame at ``yaw_deg``.
 
     The shoulders keep their measured midpoint (image x and height are the Kinect's good
@@ -229,6 +231,12 @@ def place_shoulders(positions, yaw_deg: float, width: float, *, leaned: bool = T
     forward component that brings its projection square to the chest axis back onto ``yaw_deg``
     (docs/DESIGN.md#torso-drive).
 
+    ``centred``: near side-on the far shoulder's depth error moves the measured midpoint across the
+    body, so the two clavicles (``SpineShoulder → Shoulder``) get unequal lengths and the character's
+    upper-arm heads turn off ``yaw_deg`` (simulator, camera 45°: up to 12°). The midpoint's offset from
+    SpineShoulder along the placed line is removed in proportion to the share of that line lying along
+    the sensor's depth (none facing, all side-on), so a frontal midpoint stays as measured.
+
     ``carry_arms``: each arm's joints move with their shoulder, so the character's upper arms start from
     the placed shoulders but keep the Kinect's own arm segments' directions (on the simulator the arms
     placed shoulder → measured elbow lost 0.6–2.6° of direction against the truth; carried, none).
@@ -241,6 +249,10 @@ def place_shoulders(positions, yaw_deg: float, width: float, *, leaned: bool = T
     mid = 0.5 * (left + right)
     a = math.radians(yaw_deg)
     u = np.array([math.cos(a), math.sin(a), 0.0])
+    neck = p[J["SpineShoulder"]]
+    if centred and np.isfinite(neck).all():
+        # u[1]² is the share of the shoulder line along the sensor's depth (0 facing, 1 side-on).
+        mid = mid - (u[1] * u[1]) * float((mid - neck) @ u) * u
     line = width * u + np.array([0.0, 0.0, float(left[2] - right[2])])
     axis = p[J["SpineShoulder"]] - p[J["SpineMid"]]
     n_axis = float(np.linalg.norm(axis))

@@ -78,7 +78,7 @@ def test_the_mixamo_spine_chain_shares_the_chest_twist_in_spine_proportions(mixa
 def test_place_shoulders_puts_the_line_at_the_yaw_and_keeps_midpoint_and_heights(mixamo):
     body = _rest_body(mixamo)
     body[J["ShoulderLeft"], 2] += 0.02
-    out = place_shoulders(body, 30.0, 0.36, leaned=False)
+    out = place_shoulders(body, 30.0, 0.36, leaned=False, centred=False)
     left, right = out[J["ShoulderLeft"]], out[J["ShoulderRight"]]
     assert float(line_yaw_deg(left, right)) == pytest.approx(30.0, abs=1e-9)
     assert np.allclose(0.5 * (left + right), 0.5 * (body[J["ShoulderLeft"]] + body[J["ShoulderRight"]]))
@@ -94,10 +94,37 @@ def test_place_shoulders_puts_the_line_at_the_yaw_and_keeps_midpoint_and_heights
              for side in ("Left", "Right")}
     others = [j for j in range(NUM_JOINTS) if j not in moved]
     assert np.array_equal(out[others], body[others])
-    uncarried = place_shoulders(body, 30.0, 0.36, leaned=False, carry_arms=False)
+    uncarried = place_shoulders(body, 30.0, 0.36, leaned=False, centred=False, carry_arms=False)
     assert np.array_equal(uncarried[J["ElbowLeft"]], body[J["ElbowLeft"]])
     body[J["ShoulderRight"]] = np.nan
     assert np.array_equal(place_shoulders(body, 30.0, 0.36), body, equal_nan=True)
+
+
+def test_a_side_on_midpoint_is_centred_so_the_upper_arm_heads_land_on_the_yaw(mixamo):
+    """Side-on, the far shoulder's depth error moves the measured midpoint across the body: uncentred, the
+    two clavicles get unequal lengths and the character's upper-arm heads turn off the placed yaw; centred on
+    SpineShoulder they land on it. Facing, the measured midpoint is kept."""
+    rest = mixamo.rest
+    body = _rest_body(mixamo)
+    centre = body[J["SpineBase"]]
+    side_on = _turn(body, 80.0, centre)
+    side_on[J["ShoulderLeft"], 1] += 0.16  # the far shoulder 16 cm off in depth (simulator, camera 45°)
+    rest_yaw = float(line_yaw_deg(body[J["ShoulderLeft"]], body[J["ShoulderRight"]]))
+    target = rest_yaw + 80.0
+
+    def arm_line_yaw(p):
+        heads = world_heads(rest, R.retarget_frames(mixamo, p).local)
+        return _yaw_of(rest, heads, "mixamorig:LeftArm", "mixamorig:RightArm") - rest_yaw
+
+    centred = place_shoulders(side_on, target, 0.36)
+    plain = place_shoulders(side_on, target, 0.36, centred=False)
+    assert arm_line_yaw(centred) == pytest.approx(80.0, abs=0.5)
+    assert abs(arm_line_yaw(plain) - 80.0) > 2.5
+    facing = body.copy()
+    facing[J["ShoulderLeft"], 0] += 0.03
+    kept = place_shoulders(facing, rest_yaw, 0.36)
+    mid = lambda p: 0.5 * (p[J["ShoulderLeft"]] + p[J["ShoulderRight"]])  # noqa: E731
+    assert np.allclose(mid(kept), mid(facing), atol=1e-3)
 
 
 def test_a_leaning_chest_gets_its_twist_at_the_placed_yaw(mixamo):

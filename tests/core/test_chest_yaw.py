@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from kinect_retarget.core import metrics
-from kinect_retarget.core.chest_yaw import ChestYawEstimator, ChestYawSettings, aligned_error, run_chest_yaw
+from kinect_retarget.core.chest_yaw import ChestYawEstimator, ChestYawSettings, aligned_error, arm_weight, run_chest_yaw
 from kinect_retarget.core.skeleton import J, TRACKED
 from kinect_retarget.core.turning import TurningSettings
 from kinect_retarget.errors import ConfigError
@@ -86,6 +86,26 @@ def test_degenerate_shoulders_give_no_exception():
     wide = p.copy()
     wide[J["ShoulderLeft"], 0] += 0.5  # wider than frontal: facing, clipped
     assert np.isfinite(est.update(wide, st, FRONTAL))
+
+
+def _arms(left_deg, right_deg):
+    """Shoulders 0.34 m apart, each upper arm (0.3 m) at its elevation from hanging down, out to its side."""
+    p = np.zeros((25, 3))
+    for side, x, deg in (("Left", 0.17, left_deg), ("Right", -0.17, right_deg)):
+        a = np.radians(deg)
+        p[J[f"Shoulder{side}"]] = (x, 0.0, 1.4)
+        p[J[f"Elbow{side}"]] = (x + np.sign(x) * 0.3 * np.sin(a), 0.0, 1.4 - 0.3 * np.cos(a))
+    return p
+
+
+def test_the_raised_arm_pull_reads_a_level_arm_and_pulls_a_one_sided_or_overhead_raise():
+    s = ChestYawSettings()
+    assert arm_weight(_arms(10.0, 10.0), s) == 1.0
+    assert arm_weight(_arms(90.0, 90.0), s) == 1.0  # both arms out level, as in a trunk rotation
+    assert arm_weight(_arms(90.0, 10.0), s) == pytest.approx(0.6)  # one arm level, the other down: still read
+    assert arm_weight(_arms(150.0, 10.0), s) == 0.0  # an arm above the head, the other down
+    assert arm_weight(_arms(150.0, 150.0), s) == 0.0  # both above the head
+    assert arm_weight(_arms(130.0, 130.0), s) == pytest.approx(0.5)
 
 
 def test_settings_are_checked():

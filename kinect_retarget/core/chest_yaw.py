@@ -234,25 +234,30 @@ def place_shoulders(positions, yaw_deg: float, width: float, *, leaned: bool = T
     placed shoulder → measured elbow lost 0.6–2.6° of direction against the truth; carried, none).
     A body without both shoulders, or a width that is not positive, comes back unchanged.
     """
+    # Per frame on two joints: Python floats, each sum in numpy's own order (the output is numpy's to the bit).
     p = np.array(positions, dtype=np.float64, copy=True)
-    left, right = p[SHOULDERS[0]], p[SHOULDERS[1]]
-    if not (np.isfinite(left).all() and np.isfinite(right).all()) or not (width > 1e-3) or not math.isfinite(yaw_deg):
+    lx, ly, lz = p[SHOULDERS[0]].tolist()
+    rx, ry, rz = p[SHOULDERS[1]].tolist()
+    if not all(map(math.isfinite, (lx, ly, lz, rx, ry, rz))) or not (width > 1e-3) or not math.isfinite(yaw_deg):
         return p
-    mid = 0.5 * (left + right)
+    mid = (0.5 * (lx + rx), 0.5 * (ly + ry), 0.5 * (lz + rz))
     a = math.radians(yaw_deg)
-    u = np.array([math.cos(a), math.sin(a), 0.0])
-    line = width * u + np.array([0.0, 0.0, float(left[2] - right[2])])
-    axis = p[J["SpineShoulder"]] - p[J["SpineMid"]]
-    n_axis = float(np.linalg.norm(axis))
-    if leaned and np.isfinite(n_axis) and n_axis > 1e-6:
+    ux, uy = math.cos(a), math.sin(a)
+    line = [width * ux, width * uy, lz - rz]
+    sx, sy, sz = (p[J["SpineShoulder"]] - p[J["SpineMid"]]).tolist()
+    n_axis = math.sqrt(sx * sx + sy * sy + sz * sz)
+    if leaned and math.isfinite(n_axis) and n_axis > 1e-6:
         # Horizontal part of line − (line·â)â parallel to u: solve for the forward component β·n.
-        ax = axis / n_axis
-        fwd = np.array([-u[1], u[0], 0.0])
-        an = float(ax @ fwd)
+        ax = (sx / n_axis, sy / n_axis, sz / n_axis)
+        fwd = (-uy, ux)
+        an = ax[0] * fwd[0] + ax[1] * fwd[1]
         if 1.0 - an * an > 1e-3:
-            line = line + (float(line @ ax) * an / (1.0 - an * an)) * fwd
+            beta = (line[0] * ax[0] + line[1] * ax[1] + line[2] * ax[2]) * an / (1.0 - an * an)
+            line[0] += beta * fwd[0]
+            line[1] += beta * fwd[1]
     for k, (shoulder, sign) in enumerate(((SHOULDERS[0], 1.0), (SHOULDERS[1], -1.0))):
-        moved = mid + sign * 0.5 * line
+        half = sign * 0.5
+        moved = np.array([mid[0] + half * line[0], mid[1] + half * line[1], mid[2] + half * line[2]])
         step = moved - p[shoulder]
         p[shoulder] = moved
         if carry_arms:

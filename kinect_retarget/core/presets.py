@@ -13,7 +13,7 @@ from __future__ import annotations
 import json
 import os
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from pathlib import Path
 from typing import Iterable, Mapping, Sequence
@@ -339,12 +339,30 @@ def load_preset(name_or_path: str | os.PathLike) -> Preset:
             raise ConfigError(f"unknown preset {str(name_or_path)!r}; bundled presets: {', '.join(bundled_names())}"
                               " (or give the path of a preset .json)")
     try:
-        d = json.loads(path.read_text(encoding="utf-8"))
+        stat = path.stat()
+    except FileNotFoundError:
+        raise ConfigError(f"preset file {path} does not exist") from None
+    return _copied(_parsed_preset(str(path), stat.st_mtime_ns, stat.st_size))
+
+
+@lru_cache(maxsize=64)
+def _parsed_preset(path: str, mtime_ns: int, size: int) -> Preset:
+    """The preset file at ``path`` as it is at ``mtime_ns``/``size`` (those make the cache key: an edited
+    file is read again). A batch worker binds a preset every take; parsing the bundled ones cost ~10 ms."""
+    try:
+        d = json.loads(Path(path).read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ConfigError(f"preset file {path} does not exist") from None
     except (UnicodeDecodeError, json.JSONDecodeError) as e:
         raise ConfigError(f"preset file {path}: not valid JSON ({e})") from None
-    return preset_from_dict(d, source=str(path))
+    return preset_from_dict(d, source=path)
+
+
+def _copied(p: Preset) -> Preset:
+    """A copy of ``p`` that shares nothing mutable with it (its bone maps and IK chains are frozen), so
+    whoever gets a cached preset cannot change the next caller's."""
+    return replace(p, bones=list(p.bones), foot_bones=dict(p.foot_bones), ik_chains=dict(p.ik_chains),
+                   limits={b: dict(v) for b, v in p.limits.items()})
 
 
 def save_preset(preset: Preset, path: str | os.PathLike) -> Path:

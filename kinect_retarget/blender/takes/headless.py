@@ -32,7 +32,7 @@ from ...io import read_take
 from ..rig import ik as IK
 from ..rig import rigify
 from ..rig.driver import IK_UNSUPPORTED, evaluated_take
-from ..rig.pose import PoseWriter, bake_fk, evaluated_heads_tails, reset_to_rest, writer_for
+from ..rig.pose import PoseWriter, bake_fk, reset_to_rest, writer_for
 from ..rig.rest import find_armatures, rest_data
 
 RIG_EXTENSIONS = (".blend", ".fbx", ".glb", ".gltf")
@@ -328,15 +328,23 @@ def _write_dump(path, times, frames, rigs, results: list[TakeResult]) -> None:
     P, F = len(rigs), len(times)
     names = [pb.name for pb in rigs[0].pose.bones]
     B = len(names)
-    heads = np.full((P, F, B, 3), np.nan)
-    tails = np.full((P, F, B, 3), np.nan)
+    # Blender's float32 heads and tails and each rig's world matrix are read per frame, and put in
+    # world metres once for the whole take (what ``evaluated_heads_tails`` does to one frame).
+    local = np.empty((2, P, F, B * 3), dtype=np.float32)
+    world = np.empty((P, F, 4, 4))
+    depsgraph = bpy.context.evaluated_depsgraph_get()
     with IK.meshes_off(*rigs):  # the bones do not depend on the skin: no mesh is deformed per frame
         for f in range(F):
             whole = int(np.floor(frames[f]))
             scene.frame_set(whole, subframe=float(frames[f] - whole))
-            depsgraph = bpy.context.evaluated_depsgraph_get()
             for k, r in enumerate(rigs):
-                heads[k, f], tails[k, f] = evaluated_heads_tails(r, depsgraph, names=False)[:2]
+                ev = r.evaluated_get(depsgraph)
+                ev.pose.bones.foreach_get("head", local[0, k, f])
+                ev.pose.bones.foreach_get("tail", local[1, k, f])
+                world[k, f] = ev.matrix_world
+    ends = local.reshape(2, P, F, B, 3).astype(np.float64)
+    ends = np.einsum("pfij,spfbj->spfbi", world[..., :3, :3], ends) + world[None, :, :, None, :3, 3]
+    heads, tails = ends[0], ends[1]
     present = np.stack([(res.input_states > 0).any(axis=-1) for res in results])  # (P, F)
     heads[~present] = np.nan
     tails[~present] = np.nan

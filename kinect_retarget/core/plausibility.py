@@ -123,6 +123,17 @@ _LEG_SIDES = {
 }
 
 
+def _far_from_planar(centred: np.ndarray) -> bool:
+    """True when the smallest singular value of ``centred (N, 3)`` is surely at least √2 · ``PLANAR_M`` · √N,
+    without the SVD: for the eigenvalues λ1 ≥ λ2 ≥ λ3 of ``C = centredᵀ centred``, λ1 λ2 ≤ (trace / 2)²,
+    so λ3 = det / (λ1 λ2) ≥ 4 det / trace². False leaves the decision to the SVD (a real body is
+    centimetres thick; the bound is loose by the body's proportions, nowhere near a factor of 2)."""
+    (a, b, c), (_, d, e), (_, _, f) = (centred.T @ centred).tolist()
+    trace = a + d + f
+    det = a * (d * f - e * e) - b * (b * f - e * c) + c * (b * e - d * c)
+    return trace > 0.0 and 4.0 * det / (trace * trace) >= 2.0 * PLANAR_M * PLANAR_M * len(centred)
+
+
 def malformed_reason(positions, states=None, *, up_axis: int | None = None) -> str | None:
     """Why ``positions (25, 3)`` is not a usable body, or None (see the module doc). ``states (25,)``
     optional; ``up_axis`` 0/1/2 when the frame has a known up (2 in Blender world, 1 in Kinect camera)."""
@@ -143,22 +154,26 @@ def malformed_reason(positions, states=None, *, up_axis: int | None = None) -> s
         if st.shape != (NUM_JOINTS,):
             return f"expected {NUM_JOINTS} joint states, got {st.shape[0]}"
         reported = st > NOT_TRACKED
-    if np.isinf(p).any():
-        return "infinite joint coordinates"
-    finite = np.isfinite(p).all(-1)
-    if (reported & ~finite).any():
-        if not finite.any():
-            return None if states is not None else "every joint is NaN"
-        return f"NaN coordinates on {int((reported & ~finite).sum())} reported joint(s)"
-    use = finite & reported if reported.any() else finite
-    if not use.any():
-        return None  # absent body
-    q = p[use]
-    if np.abs(q).max() > MAX_COORDINATE_M:
+    if np.isfinite(p).all():  # the usual frame: nothing to look for but its shape
+        q = p[reported] if reported.any() and not reported.all() else p
+    else:
+        if np.isinf(p).any():
+            return "infinite joint coordinates"
+        finite = np.isfinite(p).all(-1)
+        if (reported & ~finite).any():
+            if not finite.any():
+                return None if states is not None else "every joint is NaN"
+            return f"NaN coordinates on {int((reported & ~finite).sum())} reported joint(s)"
+        use = finite & reported if reported.any() else finite
+        if not use.any():
+            return None  # absent body
+        q = p[use]
+    top, bottom = q.max(0), q.min(0)
+    if max(float(top.max()), -float(bottom.min())) > MAX_COORDINATE_M:  # the largest |coordinate|
         return f"coordinates beyond {MAX_COORDINATE_M:.0f} m (absurd)"
     if len(q) < 3:
         return None  # too few joints to judge its shape; the gate decides per joint
-    extent = q.max(0) - q.min(0)
+    extent = top - bottom
     if extent.max() > MAX_EXTENT_M:
         return f"the body spans {extent.max():.1f} m (more than {MAX_EXTENT_M:.0f} m: not a person)"
     if extent.max() < MIN_EXTENT_M:
@@ -167,9 +182,10 @@ def malformed_reason(positions, states=None, *, up_axis: int | None = None) -> s
         return "flat body: every joint at the same height"
     if len(q) >= 4:
         centred = q - q.mean(0)
-        smallest = np.linalg.svd(centred, compute_uv=False)[-1] / np.sqrt(len(q))
-        if smallest < PLANAR_M:
-            return "flat body: every joint on one plane"
+        if not _far_from_planar(centred):
+            smallest = np.linalg.svd(centred, compute_uv=False)[-1] / np.sqrt(len(q))
+            if smallest < PLANAR_M:
+                return "flat body: every joint on one plane"
     return None
 
 

@@ -41,11 +41,22 @@ from ...core.skeleton import J
 from ...core.steps import drain
 from ...errors import RigError
 
+@dataclass(frozen=True)
+class _PoleFound:
+    """What the pole-angle search of one chain found: the ``angle`` (radians) and where it left the IK
+    ``target`` and the ``pole`` (the empties' locations, Blender's own floats)."""
+
+    angle: float
+    target: tuple[float, float, float]
+    pole: tuple[float, float, float]
+
+
 CONSTRAINT_NAME = "KR IK"
 STATE_KEY = "KR_IK_STATE"
-# Pole angles found by ``IKRig.setup``, by everything the search depends on (``IKRig._setup_key``): a
-# process that bakes the same rig many times (a batch worker) searches once per rig state.
-_POLE_ANGLES: dict[str, dict[str, float]] = {}
+# What ``IKRig.setup``'s pole-angle search found, by everything it depends on (``IKRig._setup_key``): per
+# chain the angle and where the search left the target and the pole. A process that bakes the same rig many
+# times (a batch worker) searches once per rig state.
+_POLE_ANGLES: dict[str, dict[str, "_PoleFound"]] = {}
 _SIDE = {"left": re.compile(r"(^|[^a-z])(left|l)([^a-z]|$)|\.l$|_l$", re.I),
          "right": re.compile(r"(^|[^a-z])(right|r)([^a-z]|$)|\.r$|_r$", re.I)}
 
@@ -363,7 +374,7 @@ class IKRig:
             con = pose[chain.bones[-1]].constraints[f"{CONSTRAINT_NAME} {cname}"]
             if con.pole_target is not None:
                 found[cname] = self._calibrate_pole_angle(chain, con, known=known.get(cname))
-                con.pole_angle = found[cname]
+                con.pole_angle = found[cname].angle
         _POLE_ANGLES[key] = found
         self.place_at_rest()
         return list(self.chains)
@@ -390,17 +401,27 @@ class IKRig:
         h.update(repr(sorted((k, np.asarray(v).tolist()) for k, v in self.limits.items())).encode())
         return h.hexdigest()
 
-    def _calibrate_pole_angle(self, chain: ChainBones, con, known: float | None = None) -> float:
+    def _calibrate_pole_angle(self, chain: ChainBones, con, known: "_PoleFound | None" = None) -> "_PoleFound":
         """The pole angle under which the IK reproduces a bent FK pose of the chain (searched, not guessed).
 
         The rig's bone rolls decide how Blender's pole angle relates to the bend
         plane; rather than trusting a formula, the chain is bent in FK by 60°
         about its flexion axis, the target and pole are put where that pose has
         them, and the angle whose solution best matches the FK middle joint wins.
-        ``known``: the angle an earlier search from this very state found; every
-        step but the search itself runs, so the scene ends as it would.
+        Returns the angle and where the target and pole were left.
+        ``known``: what an earlier search from this very state found. When the chain's bones are in
+        quaternion mode and the armature uses Blender's stateless (legacy) IK solver, the search leaves
+        the data as it found it but for the target, the pole and the angle, so those are set and nothing
+        is evaluated (the next depsgraph update evaluates the same data); otherwise every step but the
+        search itself runs, so the scene ends as it would.
         """
         pose = self.obj.pose.bones
+        if known is not None and self.obj.pose.ik_solver == "LEGACY" and all(
+                pose[n].rotation_mode == "QUATERNION" for n in chain.bones):
+            con.target.location = known.target
+            con.pole_target.location = known.pole
+            con.pole_angle = known.angle
+            return known
         tip = pose[chain.bones[-1]]
         lim = self.limits.get(tip.name)
         saved = {n: (pose[n].rotation_mode, tuple(pose[n].rotation_quaternion)) for n in chain.bones}
@@ -445,14 +466,15 @@ class IKRig:
             fine = best + np.radians(np.arange(-7.0, 7.5, 1.0))
             best = float(min(fine, key=error))
         else:
-            error(known)  # the scene as the search leaves it: the last angle tried, evaluated
-            best = known
+            error(known.angle)  # the scene as the search leaves it: the last angle tried, evaluated
+            best = known.angle
         con.influence = influence
         for n, (mode, quat) in saved.items():
             pose[n].rotation_quaternion = quat
             pose[n].rotation_mode = mode
         view_layer.update()
-        return best if known is not None else (best + np.pi) % (2 * np.pi) - np.pi
+        angle = best if known is not None else (best + np.pi) % (2 * np.pi) - np.pi
+        return _PoleFound(angle, tuple(con.target.location), tuple(con.pole_target.location))
 
     def _empty(self, coll, name, shape, state) -> bpy.types.Object:
         ob = bpy.data.objects.new(name, None)

@@ -28,6 +28,7 @@ import hashlib
 import json
 import re
 from dataclasses import dataclass
+from functools import lru_cache
 
 import bpy
 import numpy as np
@@ -40,6 +41,16 @@ from ...core.retarget import forward_kinematics
 from ...core.skeleton import J
 from ...core.steps import drain
 from ...errors import RigError
+
+_BONE_KEY_PROPS = (("use_connect", bool, 1), ("use_inherit_rotation", bool, 1), ("head_local", np.float32, 3),
+                   ("tail_local", np.float32, 3), ("matrix_local", np.float32, 16))
+_POSE_KEY_PROPS = tuple((f"{a}_{x}", dtype, 1) for a, dtype in (("lock_ik", bool), ("use_ik_limit", bool),
+                        ("ik_min", np.float32), ("ik_max", np.float32), ("ik_stiffness", np.float32))
+                        for x in "xyz") + (("ik_stretch", np.float32, 1), ("matrix_basis", np.float32, 16),
+                                           ("rotation_quaternion", np.float32, 4), ("rotation_euler", np.float32, 3),
+                                           ("rotation_axis_angle", np.float32, 4))
+"""What ``IKRig._setup_key`` reads of every bone and pose bone in bulk: (property, dtype, values per item)."""
+
 
 @dataclass(frozen=True)
 class _PoleFound:
@@ -384,19 +395,18 @@ class IKRig:
         matrix, every pose bone's transform, IK settings and constraints, the chains and their limits."""
         h = hashlib.sha256()
         h.update(np.array(self.obj.matrix_world, dtype=np.float64).tobytes())
-        for b in self.obj.data.bones:
-            h.update(f"{b.name}|{b.parent.name if b.parent else ''}|{b.use_connect}|{b.use_inherit_rotation}|"
-                     f"{b.inherit_scale}".encode())
-            h.update(np.array([*b.head_local, *b.tail_local, *np.ravel(b.matrix_local)], dtype=np.float64).tobytes())
-        for pb in self.obj.pose.bones:
-            ik = [getattr(pb, f"{a}_{x}") for a in ("lock_ik", "use_ik_limit", "ik_min", "ik_max", "ik_stiffness")
-                  for x in "xyz"]
-            h.update(f"{pb.name}|{pb.rotation_mode}|{ik}|{pb.ik_stretch}".encode())
-            h.update(np.array([*np.ravel(pb.matrix_basis), *pb.rotation_quaternion, *pb.rotation_euler,
-                               *pb.rotation_axis_angle], dtype=np.float64).tobytes())
-            for c in pb.constraints:
-                h.update(f"{c.type}|{c.name}|{c.influence}|{c.mute}|{getattr(c, 'target', None)}|"
-                         f"{getattr(c, 'subtarget', '')}".encode())
+        bones, pose = self.obj.data.bones, self.obj.pose.bones
+        # Bulk reads (``foreach_get``) for what every bone has; a loop only for names, enums and constraints.
+        for coll, props in ((bones, _BONE_KEY_PROPS), (pose, _POSE_KEY_PROPS)):
+            for prop, dtype, width in props:
+                values = np.empty(len(coll) * width, dtype=dtype)
+                coll.foreach_get(prop, values)
+                h.update(prop.encode() + values.tobytes())
+        h.update(repr([(b.name, b.parent.name if b.parent else "", b.inherit_scale) for b in bones]).encode())
+        h.update(repr([(pb.name, pb.rotation_mode) for pb in pose]).encode())
+        h.update(repr([(pb.name, c.type, c.name, c.influence, c.mute, getattr(c, "target", None),
+                        getattr(c, "subtarget", "")) for pb in pose for c in pb.constraints]).encode())
+        h.update(self.obj.pose.ik_solver.encode())
         h.update(repr(sorted((c.name, c.bones, c.upper, c.lower) for c in self.chains.values())).encode())
         h.update(repr(sorted((k, np.asarray(v).tolist()) for k, v in self.limits.items())).encode())
         return h.hexdigest()
@@ -741,6 +751,7 @@ class IKRig:
         self._curls_applied = applied
 
 
+@lru_cache(maxsize=4096)  # per copy and frame while a hand is curled; a hand state gives a few curls only
 def finger_rotation(finger: str, curl: float, max_angle_deg: float = 80.0) -> tuple[float, float, float, float]:
     """A finger bone's local rotation (w, x, y, z) for ``curl`` 0…1: about its X axis, the thumb 0.6 as far."""
     a = np.radians(max_angle_deg * curl * (0.6 if finger == "thumb" else 1.0))

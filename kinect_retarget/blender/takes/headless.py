@@ -36,6 +36,10 @@ from ..rig.pose import PoseWriter, bake_fk, reset_to_rest, writer_for
 from ..rig.rest import find_armatures, rest_data
 
 RIG_EXTENSIONS = (".blend", ".fbx", ".glb", ".gltf")
+BAKE_BATCH_FRAMES = 8
+"""Frames per depsgraph update of a bake's IK pass (``ik.run_take``'s ``batch``): a bake builds the rig copies
+for every take, and for takes of seconds, half of ``ik.BATCH_FRAMES``' copies cost less CPU than the
+updates they save (docs/BENCHMARKS.md, "Batch"). The outputs do not depend on it."""
 
 
 def load_rig_file(path: str | os.PathLike) -> None:
@@ -312,7 +316,8 @@ def _apply_ik(obj, rig, take: Take, bodies: list[str], results: list[TakeResult]
             for b in f.bodies:
                 if b.id == body_id and b.hands is not None:
                     hands[i] = b.hands
-        local, roots, _ = IK.run_take(ikr, writer, results[k], hands=hands if hands.any() else None)
+        local, roots, _ = IK.run_take(ikr, writer, results[k], hands=hands if hands.any() else None,
+                                      batch=BAKE_BATCH_FRAMES)
         results[k].quats = local
         if roots is not None:
             results[k].root_location = roots

@@ -254,3 +254,32 @@ def test_knees_are_hinges_so_planted_feet_reach_the_floor_not_below_it():
                         use_ik=True)
     assert result["bad_frames"] == 0, result
     assert result["sink"] <= 0.005, result  # was 2.6 cm
+
+
+def test_a_set_up_that_knows_its_pole_angles_leaves_the_rig_as_the_search_does():
+    # The second set-up of one rig state (a batch worker's next take) sets the angles, targets and poles
+    # the first one's search found, without evaluating the search's end state again.
+    obj, rest, rig, _ = _rig()
+    IK._POLE_ANGLES.clear()
+
+    def set_up():
+        ikr = IK.IKRig(obj, rig)
+        ikr.setup()
+        bpy.context.view_layer.update()
+        ev = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+        n = len(ev.pose.bones)
+        matrices = np.empty(16 * n, dtype=np.float32)
+        ev.pose.bones.foreach_get("matrix", matrices)
+        cons = {c.name: (c.pole_angle, tuple(c.target.location), tuple(c.pole_target.location))
+                for pb in obj.pose.bones for c in pb.constraints if c.type == "IK" and c.pole_target}
+        IK.remove_ik(obj)
+        return matrices, cons
+
+    searched, cons = set_up()
+    assert len(IK._POLE_ANGLES) == 1 and len(cons) == 4  # the arms and legs have poles
+    known, cons_known = set_up()
+    assert cons_known == cons
+    assert np.array_equal(known, searched)
+    IK._POLE_ANGLES.clear()
+    again, cons_again = set_up()  # searched again from the same state: the same
+    assert cons_again == cons and np.array_equal(again, searched)

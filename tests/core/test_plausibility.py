@@ -247,3 +247,23 @@ def test_the_reference_median_is_numpys_nanmedian_bit_for_bit():
             warnings.simplefilter("ignore", RuntimeWarning)  # "All-NaN slice"
             expected = np.nanmedian(rows, axis=0)
         assert np.array_equal(G.nanmedian_columns(rows), expected, equal_nan=True)
+
+
+def test_the_planar_bound_only_ever_spares_the_svd_of_solid_bodies():
+    # malformed_reason skips the SVD when 4·det/trace² of the scatter matrix already puts the smallest
+    # singular value far above PLANAR_M; whenever it does, the SVD agrees; a real body takes the shortcut.
+    rng = np.random.default_rng(7)
+    spared = 0
+    for thickness in (0.0, 1e-6, 1e-5, 1e-4, 3e-4, 1e-3, 0.01, 0.1):
+        for _ in range(200):
+            q = standing() + rng.normal(size=(25, 3)) * 0.01
+            q[:, 1] = 2.5 + rng.normal(size=25) * thickness
+            centred = q - q.mean(0)
+            smallest = np.linalg.svd(centred, compute_uv=False)[-1] / np.sqrt(len(q))
+            if G._far_from_planar(centred):
+                spared += 1
+                assert smallest >= np.sqrt(2.0) * G.PLANAR_M
+            assert (G.malformed_reason(q) == "flat body: every joint on one plane") == (smallest < G.PLANAR_M)
+    assert spared >= 600
+    body = standing()
+    assert G._far_from_planar(body - body.mean(0))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 
 import pytest
 
@@ -130,3 +131,23 @@ def test_save_and_load_a_users_own_map(tmp_path):
     found, again, report = P.auto_detect(names, [loaded])
     assert report.prefix == "" and again["rig_LeftForeArm"] == "rig_LeftForeArm"
     assert loaded.entry("rig_LeftArm").twist.kind == "hinge"
+
+
+def test_a_loaded_preset_is_the_callers_own_and_an_edited_file_is_read_again(tmp_path):
+    # load_preset parses a file once per version of it (a batch worker binds a preset every take).
+    path = tmp_path / "mine.json"
+    path.write_text((P.PRESET_DIR / "mixamo.json").read_text())
+    loaded = P.load_preset(path)
+    loaded.bones.clear()
+    loaded.limits.clear()
+    loaded.ik_chains.clear()
+    loaded.foot_bones["left"] = "nothing"
+    again = P.load_preset(path)
+    assert again.bones and again.limits and again.ik_chains and again.foot_bones["left"] != "nothing"
+    assert again.name == "mixamo" and again.source == str(path)
+    stamp = path.stat().st_mtime_ns
+    text = json.loads(path.read_text())
+    text["name"] = "second"
+    path.write_text(json.dumps(text))
+    os.utime(path, ns=(stamp + 10**9, stamp + 10**9))
+    assert P.load_preset(path).name == "second"

@@ -28,6 +28,7 @@ import hashlib
 import json
 import re
 from dataclasses import dataclass
+from functools import lru_cache
 
 import bpy
 import numpy as np
@@ -41,11 +42,32 @@ from ...core.skeleton import J
 from ...core.steps import drain
 from ...errors import RigError
 
+_BONE_KEY_PROPS = (("use_connect", bool, 1), ("use_inherit_rotation", bool, 1), ("head_local", np.float32, 3),
+                   ("tail_local", np.float32, 3), ("matrix_local", np.float32, 16))
+_POSE_KEY_PROPS = tuple((f"{a}_{x}", dtype, 1) for a, dtype in (("lock_ik", bool), ("use_ik_limit", bool),
+                        ("ik_min", np.float32), ("ik_max", np.float32), ("ik_stiffness", np.float32))
+                        for x in "xyz") + (("ik_stretch", np.float32, 1), ("matrix_basis", np.float32, 16),
+                                           ("rotation_quaternion", np.float32, 4), ("rotation_euler", np.float32, 3),
+                                           ("rotation_axis_angle", np.float32, 4))
+"""What ``IKRig._setup_key`` reads of every bone and pose bone in bulk: (property, dtype, values per item)."""
+
+
+@dataclass(frozen=True)
+class _PoleFound:
+    """What the pole-angle search of one chain found: the ``angle`` (radians) and where it left the IK
+    ``target`` and the ``pole`` (the empties' locations, Blender's own floats)."""
+
+    angle: float
+    target: tuple[float, float, float]
+    pole: tuple[float, float, float]
+
+
 CONSTRAINT_NAME = "KR IK"
 STATE_KEY = "KR_IK_STATE"
-# Pole angles found by ``IKRig.setup``, by everything the search depends on (``IKRig._setup_key``): a
-# process that bakes the same rig many times (a batch worker) searches once per rig state.
-_POLE_ANGLES: dict[str, dict[str, float]] = {}
+# What ``IKRig.setup``'s pole-angle search found, by everything it depends on (``IKRig._setup_key``): per
+# chain the angle and where the search left the target and the pole. A process that bakes the same rig many
+# times (a batch worker) searches once per rig state.
+_POLE_ANGLES: dict[str, dict[str, "_PoleFound"]] = {}
 _SIDE = {"left": re.compile(r"(^|[^a-z])(left|l)([^a-z]|$)|\.l$|_l$", re.I),
          "right": re.compile(r"(^|[^a-z])(right|r)([^a-z]|$)|\.r$|_r$", re.I)}
 
@@ -363,7 +385,7 @@ class IKRig:
             con = pose[chain.bones[-1]].constraints[f"{CONSTRAINT_NAME} {cname}"]
             if con.pole_target is not None:
                 found[cname] = self._calibrate_pole_angle(chain, con, known=known.get(cname))
-                con.pole_angle = found[cname]
+                con.pole_angle = found[cname].angle
         _POLE_ANGLES[key] = found
         self.place_at_rest()
         return list(self.chains)
@@ -373,34 +395,43 @@ class IKRig:
         matrix, every pose bone's transform, IK settings and constraints, the chains and their limits."""
         h = hashlib.sha256()
         h.update(np.array(self.obj.matrix_world, dtype=np.float64).tobytes())
-        for b in self.obj.data.bones:
-            h.update(f"{b.name}|{b.parent.name if b.parent else ''}|{b.use_connect}|{b.use_inherit_rotation}|"
-                     f"{b.inherit_scale}".encode())
-            h.update(np.array([*b.head_local, *b.tail_local, *np.ravel(b.matrix_local)], dtype=np.float64).tobytes())
-        for pb in self.obj.pose.bones:
-            ik = [getattr(pb, f"{a}_{x}") for a in ("lock_ik", "use_ik_limit", "ik_min", "ik_max", "ik_stiffness")
-                  for x in "xyz"]
-            h.update(f"{pb.name}|{pb.rotation_mode}|{ik}|{pb.ik_stretch}".encode())
-            h.update(np.array([*np.ravel(pb.matrix_basis), *pb.rotation_quaternion, *pb.rotation_euler,
-                               *pb.rotation_axis_angle], dtype=np.float64).tobytes())
-            for c in pb.constraints:
-                h.update(f"{c.type}|{c.name}|{c.influence}|{c.mute}|{getattr(c, 'target', None)}|"
-                         f"{getattr(c, 'subtarget', '')}".encode())
+        bones, pose = self.obj.data.bones, self.obj.pose.bones
+        # Bulk reads (``foreach_get``) for what every bone has; a loop only for names, enums and constraints.
+        for coll, props in ((bones, _BONE_KEY_PROPS), (pose, _POSE_KEY_PROPS)):
+            for prop, dtype, width in props:
+                values = np.empty(len(coll) * width, dtype=dtype)
+                coll.foreach_get(prop, values)
+                h.update(prop.encode() + values.tobytes())
+        h.update(repr([(b.name, b.parent.name if b.parent else "", b.inherit_scale) for b in bones]).encode())
+        h.update(repr([(pb.name, pb.rotation_mode) for pb in pose]).encode())
+        h.update(repr([(pb.name, c.type, c.name, c.influence, c.mute, getattr(c, "target", None),
+                        getattr(c, "subtarget", "")) for pb in pose for c in pb.constraints]).encode())
+        h.update(self.obj.pose.ik_solver.encode())
         h.update(repr(sorted((c.name, c.bones, c.upper, c.lower) for c in self.chains.values())).encode())
         h.update(repr(sorted((k, np.asarray(v).tolist()) for k, v in self.limits.items())).encode())
         return h.hexdigest()
 
-    def _calibrate_pole_angle(self, chain: ChainBones, con, known: float | None = None) -> float:
+    def _calibrate_pole_angle(self, chain: ChainBones, con, known: "_PoleFound | None" = None) -> "_PoleFound":
         """The pole angle under which the IK reproduces a bent FK pose of the chain (searched, not guessed).
 
         The rig's bone rolls decide how Blender's pole angle relates to the bend
         plane; rather than trusting a formula, the chain is bent in FK by 60°
         about its flexion axis, the target and pole are put where that pose has
         them, and the angle whose solution best matches the FK middle joint wins.
-        ``known``: the angle an earlier search from this very state found; every
-        step but the search itself runs, so the scene ends as it would.
+        Returns the angle and where the target and pole were left.
+        ``known``: what an earlier search from this very state found. When the chain's bones are in
+        quaternion mode and the armature uses Blender's stateless (legacy) IK solver, the search leaves
+        the data as it found it but for the target, the pole and the angle, so those are set and nothing
+        is evaluated (the next depsgraph update evaluates the same data); otherwise every step but the
+        search itself runs, so the scene ends as it would.
         """
         pose = self.obj.pose.bones
+        if known is not None and self.obj.pose.ik_solver == "LEGACY" and all(
+                pose[n].rotation_mode == "QUATERNION" for n in chain.bones):
+            con.target.location = known.target
+            con.pole_target.location = known.pole
+            con.pole_angle = known.angle
+            return known
         tip = pose[chain.bones[-1]]
         lim = self.limits.get(tip.name)
         saved = {n: (pose[n].rotation_mode, tuple(pose[n].rotation_quaternion)) for n in chain.bones}
@@ -445,14 +476,15 @@ class IKRig:
             fine = best + np.radians(np.arange(-7.0, 7.5, 1.0))
             best = float(min(fine, key=error))
         else:
-            error(known)  # the scene as the search leaves it: the last angle tried, evaluated
-            best = known
+            error(known.angle)  # the scene as the search leaves it: the last angle tried, evaluated
+            best = known.angle
         con.influence = influence
         for n, (mode, quat) in saved.items():
             pose[n].rotation_quaternion = quat
             pose[n].rotation_mode = mode
         view_layer.update()
-        return best if known is not None else (best + np.pi) % (2 * np.pi) - np.pi
+        angle = best if known is not None else (best + np.pi) % (2 * np.pi) - np.pi
+        return _PoleFound(angle, tuple(con.target.location), tuple(con.pole_target.location))
 
     def _empty(self, coll, name, shape, state) -> bpy.types.Object:
         ob = bpy.data.objects.new(name, None)
@@ -719,6 +751,7 @@ class IKRig:
         self._curls_applied = applied
 
 
+@lru_cache(maxsize=4096)  # per copy and frame while a hand is curled; a hand state gives a few curls only
 def finger_rotation(finger: str, curl: float, max_angle_deg: float = 80.0) -> tuple[float, float, float, float]:
     """A finger bone's local rotation (w, x, y, z) for ``curl`` 0…1: about its X axis, the thumb 0.6 as far."""
     a = np.radians(max_angle_deg * curl * (0.6 if finger == "thumb" else 1.0))

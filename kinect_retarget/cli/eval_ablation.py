@@ -260,15 +260,19 @@ MSR_TRAIN, MSR_TEST = ("s01", "s03", "s05", "s07", "s09"), ("s02", "s04", "s06",
 MSR_SETTINGS = {"window": 4.0, "augment": 4, "C": 30.0, "gamma_factor": 0.03, "novelty_margin": 5.0, "whole": True}
 """Settings for MSR Action3D, chosen by 5-fold cross-validation over the odd (training) subjects only; the even
 subjects never took part in the choice. Window 2.5/3/4/6 s or the whole file, augmentation x4/x8, C 3/10/30/100,
-gamma factor 0.03/0.1/0.3, novelty margin 2/3/4/5/6, vote share 0.4/0.5/0.6 (docs/EVALUATION.md §6)."""
+gamma factor 0.03/0.1/0.3, novelty margin 2/3/4/5/6, vote share 0.4/0.5/0.6, camera tilt of the augmented
+copies 0/5/10/15/20° (``actions.TILT_DEG``; docs/EVALUATION.md §6)."""
 MSR_TORSO = {"normalise_size": "torso"}
 """Feature option of the rows before the limb-bone body size: the previous size measure (the torso line)."""
+MSR_NO_TILT = {"tilt_deg": 0.0}
+"""Augmentation option of the rows before the camera tilt was added to the augmented copies."""
 MSR_PREVIOUS = {"C": 10.0, "gamma_factor": 0.1, "novelty_margin": 3.0}
 """The SVM settings the same cross-validation chose before the angle covariance and whole-file windows."""
 
 
 def _msr_rows():
-    """(name, window s, augment copies, mirror, whole, feature groups, feature options, svm kwargs) of the ablation."""
+    """(name, window s, augment copies, augment options, mirror, whole, feature groups, feature options, svm
+    kwargs) of the ablation."""
 
     every = actions.FEATURE_GROUPS
     v2 = tuple(g for g in every if g != "angle_cov")
@@ -279,25 +283,28 @@ def _msr_rows():
     plain = {"gamma_factor": 1.0, "novelty_margin": 2.0}
     w, a = s["window"], s["augment"]
     t = MSR_TORSO
+    flat = MSR_NO_TILT
     before = {"C": s["C"], "gamma_factor": s["gamma_factor"], "novelty_margin": 3.0}
     return (
-        ("features of issue 9 (statistics + descriptors), 1.5 s", 1.5, 0, False, False, old, t, plain),
-        ("+ thirds and joint angles", 1.5, 0, False, False, v2, t, plain),
+        ("features of issue 9 (statistics + descriptors), 1.5 s", 1.5, 0, flat, False, False, old, t, plain),
+        ("+ thirds and joint angles", 1.5, 0, flat, False, False, v2, t, plain),
         (f"+ RBF width tuned by CV on odd subjects (C {prev['C']:g}, gamma factor {prev['gamma_factor']:g})",
-         1.5, 0, False, False, v2, t, width),
-        (f"+ window {w:g} s (whole action)", w, 0, False, False, v2, t, width),
-        (f"+ time warp / trim / turn / size augmentation x{a}", w, a, False, False, v2, t, width),
-        (f"+ novelty margin {prev['novelty_margin']:g} (the previous model)", w, a, False, False, v2, t, prev),
-        ("+ angle covariance", w, a, False, False, every, t, prev),
-        ("+ the whole file as one window", w, a, False, True, every, t, prev),
-        (f"+ C {s['C']:g}, gamma factor {s['gamma_factor']:g} re-tuned by CV on odd subjects (the previous final)",
-         w, a, False, True, every, t, before),
-        ("+ body size from the eight limb bones instead of the torso line", w, a, False, True, every, {}, before),
-        (f"+ novelty margin {s['novelty_margin']:g} re-tuned by CV on odd subjects (final)",
-         w, a, False, True, every, {}, tuned),
-        ("final without size normalisation", w, a, False, True, every, {"normalise_size": False}, tuned),
-        ("final without facing normalisation", w, a, False, True, every, {"normalise_facing": False}, tuned),
-        ("final + mirrored copies (left-handed performers)", w, a, True, True, every, {}, tuned),
+         1.5, 0, flat, False, False, v2, t, width),
+        (f"+ window {w:g} s (whole action)", w, 0, flat, False, False, v2, t, width),
+        (f"+ time warp / trim / turn / size augmentation x{a}", w, a, flat, False, False, v2, t, width),
+        (f"+ novelty margin {prev['novelty_margin']:g} (the previous model)", w, a, flat, False, False, v2, t, prev),
+        ("+ angle covariance", w, a, flat, False, False, every, t, prev),
+        ("+ the whole file as one window", w, a, flat, False, True, every, t, prev),
+        (f"+ C {s['C']:g}, gamma factor {s['gamma_factor']:g} re-tuned by CV on odd subjects (version 3)",
+         w, a, flat, False, True, every, t, before),
+        ("+ body size from the eight limb bones instead of the torso line", w, a, flat, False, True, every, {}, before),
+        (f"+ novelty margin {s['novelty_margin']:g} re-tuned by CV on odd subjects (version 4)",
+         w, a, flat, False, True, every, {}, tuned),
+        (f"+ camera tilt up to ±{actions.TILT_DEG:g}° in the augmented copies (final)",
+         w, a, {}, False, True, every, {}, tuned),
+        ("final without size normalisation", w, a, {}, False, True, every, {"normalise_size": False}, tuned),
+        ("final without facing normalisation", w, a, {}, False, True, every, {"normalise_facing": False}, tuned),
+        ("final + mirrored copies (left-handed performers)", w, a, {}, True, True, every, {}, tuned),
     )
 
 
@@ -343,11 +350,11 @@ def section_classifier_msr(ctx: EvalContext) -> SectionResult:
     rows = []
     cache: dict = {}
     final_rep = final_ds = None
-    for name, window, aug, mirror, whole, groups, opts, svm in _msr_rows():
-        key = (window, aug, mirror, whole, tuple(sorted(opts.items())))
+    for name, window, aug, aug_opts, mirror, whole, groups, opts, svm in _msr_rows():
+        key = (window, aug, tuple(sorted(aug_opts.items())), mirror, whole, tuple(sorted(opts.items())))
         if key not in cache:
             cache[key] = build_dataset(entries, actions.WindowConfig(length=window), augment=aug, mirror=mirror,
-                                       feature_options=opts, whole=whole)
+                                       feature_options=opts, augment_options=aug_opts, whole=whole)
         ds = cache[key]
         rep, _model = msr_split_accuracy(ds, MSR_TRAIN, MSR_TEST, groups=groups, **svm)
         odd = ds.subset(np.isin(ds.subjects, MSR_TRAIN))
@@ -368,8 +375,8 @@ def section_classifier_msr(ctx: EvalContext) -> SectionResult:
     config = actions.WindowConfig(length=s["window"])
     cv = cross_validate(final_ds, by="subject", folds=5, config=config, per="entry", C=s["C"],
                         gamma_factor=s["gamma_factor"], novelty_margin=s["novelty_margin"])
-    out = [f"odd subjects train, even test (final settings: the whole file as one window, x{s['augment']} augmentation, "
-           f"C {s['C']:g}, gamma factor {s['gamma_factor']:g}, novelty margin {s['novelty_margin']:g}): "
+    out = [f"odd subjects train, even test (final settings: the whole file as one window, x{s['augment']} augmentation "
+           f"tilted up to ±{actions.TILT_DEG:g}°, C {s['C']:g}, gamma factor {s['gamma_factor']:g}, novelty margin {s['novelty_margin']:g}): "
            f"{final_rep['accuracy'] * 100:.1f} % of "
            f"{final_rep['windows']} files ({final_rep['rejected']} rejected); plain SVM baseline 81.1 %",
            "recall: " + ", ".join(f"{k} {v * 100:.0f} %" for k, v in final_rep["recall"].items()),

@@ -23,8 +23,8 @@ gives the same layout. The vector holds
 
 The classifier is scikit-learn's ``SVC`` (RBF, one-vs-one) behind a
 ``StandardScaler``. Training may add varied copies of every window
-(``augment``: time warped, trimmed, turned, resized, mirrored where the action
-allows it). The trained model is kept as plain arrays and evaluated here in
+(``augment``: time warped, trimmed, turned, tilted, resized, mirrored where the
+action allows it). The trained model is kept as plain arrays and evaluated here in
 numpy (no scikit-learn needed to predict), and it is saved as ``.npz`` with a
 format version and ``allow_pickle=False`` — loading a model never executes
 code. Rejection ("none of these", the rig waits) has three gates: too little
@@ -362,14 +362,23 @@ def vote(labels: Sequence[str | None]) -> str | None:
     return max(counts, key=lambda lab: (counts[lab], -accepted.index(lab)))
 
 
-def augment(times: np.ndarray, positions: np.ndarray, rng: np.random.Generator, *, mirror: bool = False):
+TILT_DEG = 10.0
+"""Largest camera tilt ``augment`` adds (degrees): how far a sensor's floor estimate or mounting leans
+differs from one setting to the next (MSR Action3D's skeletons lean 19–28° per subject; docs/EVALUATION.md §6)."""
+
+
+def augment(times: np.ndarray, positions: np.ndarray, rng: np.random.Generator, *, mirror: bool = False,
+            tilt_deg: float = TILT_DEG):
     """One randomly varied copy ``(times, positions)`` of a window, for training (speed and people vary).
 
     Time is warped monotonically (the motion runs up to 15 % faster in one part
     and slower in another, so the speed profile changes while the start and end
     stay), up to 8 % is cut from either end, the body turns by up to ±20° about
-    the vertical and its size changes by ±10 %. With ``mirror`` the copy is done
-    with the other side (a left-handed performer) half of the time.
+    the vertical, tilts by up to ±``tilt_deg`` about the world X axis through
+    the pelvis (a sensor pitched differently: for a performer facing the sensor,
+    a lean towards or away from it) and its size changes by ±10 %. With
+    ``mirror`` the copy is done with the other side (a left-handed performer)
+    half of the time.
     """
     times, positions = np.asarray(times, float), np.asarray(positions, float)
     span = times[-1] - times[0]
@@ -385,6 +394,11 @@ def augment(times: np.ndarray, positions: np.ndarray, rng: np.random.Generator, 
     positions = ((positions - centre) @ rot.T) * rng.uniform(0.9, 1.1) + centre
     if mirror and rng.random() < 0.5:
         positions = mirror_positions(positions)
+    if tilt_deg > 0:
+        b = np.radians(rng.uniform(-tilt_deg, tilt_deg))
+        tilt = np.array([[1.0, 0.0, 0.0], [0.0, np.cos(b), -np.sin(b)], [0.0, np.sin(b), np.cos(b)]])
+        pivot = np.nanmean(positions[:, J["SpineBase"]], axis=0)
+        positions = (positions - pivot) @ tilt.T + pivot
     return times, positions
 
 

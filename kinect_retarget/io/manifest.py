@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import math
+import zlib
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -55,6 +56,13 @@ class Entry:
     def group(self) -> str:
         """The source stretch: the same mocap stretch seen from two cameras is one group."""
         return f"{self.file.name}[{self.start}:{self.end}]"
+
+    @property
+    def seed_key(self) -> int:
+        """A number of the entry's own (its file's name, stretch and simulator options) that seeds its
+        augmented copies, so they do not depend on which other entries are read or where the data lives."""
+        sim = json.dumps(self.simulate, sort_keys=True) if self.simulate else ""
+        return zlib.crc32(f"{self.file.name}[{self.start}:{self.end}]{sim}".encode())
 
     @property
     def take_key(self) -> str:
@@ -171,29 +179,35 @@ def select_subjects(entries: list[Entry], subjects: str | None) -> list[Entry]:
 
 def build_dataset(entries: list[Entry], config: actions.WindowConfig = actions.WindowConfig(), *,
                   augment: int = 0, seed: int = 0, mirror: bool | None = None,
-                  feature_options: dict | None = None, whole: bool = False) -> Dataset:
+                  feature_options: dict | None = None, augment_options: dict | None = None,
+                  whole: bool = False) -> Dataset:
     """Windows of every entry; an entry shorter than one window gives one window of its whole stretch.
 
     With ``whole`` every entry is one window, its whole stretch (one label per
     file, whatever its length: docs/EVALUATION.md §6 uses it for MSR Action3D).
 
     ``augment`` adds that many varied copies of every window (``core.actions.augment``:
-    time warping, trimming, turning, size; mirrored for entries marked ``mirror``,
-    or for every entry when ``mirror`` is True). ``feature_options`` go to
-    ``window_features`` (the ablation switches normalisations off with them).
+    time warping, trimming, turning, tilting, size; mirrored for entries marked ``mirror``,
+    or for every entry when ``mirror`` is True); each entry's copies come from a
+    generator seeded by ``seed`` and the entry itself (``Entry.seed_key``), so an
+    entry gets the same copies whichever other entries are read (a subset by
+    ``--subjects`` trains on the copies the whole manifest would have made).
+    ``feature_options`` go to ``window_features`` and ``augment_options`` to
+    ``augment`` (the ablation switches normalisations and the tilt off with them).
     """
     opts = dict(feature_options or {})
-    rng = np.random.default_rng(seed)
+    aug_opts = dict(augment_options or {})
     feats, labels, groups, subjects, starts, index, aug = [], [], [], [], [], [], []
     for e in entries:
         t, p, _s, speed = entry_arrays(e)
+        rng = np.random.default_rng([seed, e.seed_key])
         # A stretch given in source seconds is scaled with the playback speed.
         start = None if e.start is None else e.start / speed
         end = None if e.end is None else e.end / speed
         cut = actions.WindowConfig(length=np.inf, hop=np.inf, samples=config.samples) if whole else config
         for t0, _t1, wt, wp in actions.window_frames(t, p, cut, start, end, whole_if_short=True):
             flip = e.mirror if mirror is None else mirror
-            copies = [(wt, wp)] + [actions.augment(wt, wp, rng, mirror=flip) for _ in range(augment)]
+            copies = [(wt, wp)] + [actions.augment(wt, wp, rng, mirror=flip, **aug_opts) for _ in range(augment)]
             for k, (ct, cp) in enumerate(copies):
                 feats.append(actions.window_features(ct, cp, config.samples, **opts))
                 labels.append(e.label)

@@ -261,6 +261,43 @@ def test_augmented_copies_change_speed_and_pose_but_not_the_action(dataset):
     assert 0 < np.median(np.abs(base - varied) / scale) < 0.05
 
 
+def _lean_deg(positions):
+    spine = positions[:, J["SpineShoulder"]] - positions[:, J["SpineBase"]]
+    return np.degrees(np.arccos(spine[:, 2] / np.linalg.norm(spine, axis=-1)))
+
+
+def test_augmented_copies_tilt_the_body_as_another_sensor_pitch_would():
+    """A still body from a real take: the copy leans by at most ``TILT_DEG`` more or less; without tilt not at all."""
+    t, p, _s = world_arrays(_cmu_take(), 0)
+    times = np.arange(30) / 30.0
+    still = np.repeat(p[960:961], 30, axis=0)  # one real pose held: trimming and time warping change nothing
+    lean = _lean_deg(still)[0]
+    changes = []
+    for seed in range(20):
+        _ta, flat = actions.augment(times, still, np.random.default_rng(seed), tilt_deg=0.0)
+        assert np.allclose(_lean_deg(flat), lean, atol=1e-6)  # the turn about the vertical keeps the lean
+        _ta, tilted = actions.augment(times, still, np.random.default_rng(seed))
+        changes.append(abs(_lean_deg(tilted)[0] - lean))
+        bones = np.linalg.norm(tilted[:, J["KneeLeft"]] - tilted[:, J["HipLeft"]], axis=-1)
+        flat_bones = np.linalg.norm(flat[:, J["KneeLeft"]] - flat[:, J["HipLeft"]], axis=-1)
+        assert np.allclose(bones, flat_bones)  # a rotation: the same size as the untilted copy
+    assert max(changes) <= actions.TILT_DEG + 1e-6
+    assert max(changes) > actions.TILT_DEG / 2
+
+
+def test_an_entrys_augmented_copies_do_not_depend_on_the_other_entries():
+    """``classify train --subjects`` trains on the copies the whole manifest would have made."""
+    entries = [e for e in read_manifest(MANIFEST) if e.label in ("squat", "kick")]
+    kicks = [e for e in entries if e.label == "kick"]
+    both = build_dataset(entries, augment=2)
+    alone = build_dataset(kicks, augment=2)
+    sel = both.labels == "kick"
+    assert np.array_equal(both.features[sel], alone.features)
+    assert alone.augmented.any()
+    other = build_dataset(kicks, augment=2, seed=1)
+    assert not np.allclose(other.features[other.augmented], alone.features[alone.augmented])
+
+
 def test_augmented_windows_train_but_are_never_tested():
     entries = [e for e in read_manifest(MANIFEST) if e.label in ("squat", "kick")]
     ds = build_dataset(entries, augment=1)

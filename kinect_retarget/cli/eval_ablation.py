@@ -257,7 +257,7 @@ def unknown_rejection(ds, **train_kwargs) -> dict:
 MSR_FOLDER = "msr_action3d"
 MSR_MANIFEST = "actions/msr_action3d.json"
 MSR_TRAIN, MSR_TEST = ("s01", "s03", "s05", "s07", "s09"), ("s02", "s04", "s06", "s08", "s10")
-MSR_SETTINGS = {"window": 4.0, "augment": 4, "C": 30.0, "gamma_factor": 0.03, "novelty_margin": 5.0, "whole": True}
+MSR_SETTINGS = {"window": 4.0, "augment": 8, "C": 30.0, "gamma_factor": 0.03, "novelty_margin": 5.0, "whole": True}
 """Settings for MSR Action3D, chosen by 5-fold cross-validation over the odd (training) subjects only; the even
 subjects never took part in the choice. Window 2.5/3/4/6 s or the whole file, augmentation x4/x8, C 3/10/30/100,
 gamma factor 0.03/0.1/0.3, novelty margin 2/3/4/5/6, vote share 0.4/0.5/0.6, camera tilt of the augmented
@@ -266,6 +266,11 @@ MSR_TORSO = {"normalise_size": "torso"}
 """Feature option of the rows before the limb-bone body size: the previous size measure (the torso line)."""
 MSR_NO_TILT = {"tilt_deg": 0.0}
 """Augmentation option of the rows before the camera tilt was added to the augmented copies."""
+MSR_BEFORE_COPIES = 4
+"""Augmented copies per file of the rows before eight were chosen."""
+MSR_DRAWS = (0, 1, 2, 3, 4)
+"""Augmentation seeds the last changes are measured over: one draw of the random copies moves the odd→even
+figure by up to three files, more than the changes themselves (docs/EVALUATION.md §6)."""
 MSR_PREVIOUS = {"C": 10.0, "gamma_factor": 0.1, "novelty_margin": 3.0}
 """The SVM settings the same cross-validation chose before the angle covariance and whole-file windows."""
 
@@ -281,7 +286,7 @@ def _msr_rows():
     width = {"C": prev["C"], "gamma_factor": prev["gamma_factor"], "novelty_margin": 2.0}  # 2: the default then
     tuned = {"C": s["C"], "gamma_factor": s["gamma_factor"], "novelty_margin": s["novelty_margin"]}
     plain = {"gamma_factor": 1.0, "novelty_margin": 2.0}
-    w, a = s["window"], s["augment"]
+    w, a, a4 = s["window"], s["augment"], MSR_BEFORE_COPIES
     t = MSR_TORSO
     flat = MSR_NO_TILT
     before = {"C": s["C"], "gamma_factor": s["gamma_factor"], "novelty_margin": 3.0}
@@ -291,17 +296,18 @@ def _msr_rows():
         (f"+ RBF width tuned by CV on odd subjects (C {prev['C']:g}, gamma factor {prev['gamma_factor']:g})",
          1.5, 0, flat, False, False, v2, t, width),
         (f"+ window {w:g} s (whole action)", w, 0, flat, False, False, v2, t, width),
-        (f"+ time warp / trim / turn / size augmentation x{a}", w, a, flat, False, False, v2, t, width),
-        (f"+ novelty margin {prev['novelty_margin']:g} (the previous model)", w, a, flat, False, False, v2, t, prev),
-        ("+ angle covariance", w, a, flat, False, False, every, t, prev),
-        ("+ the whole file as one window", w, a, flat, False, True, every, t, prev),
+        (f"+ time warp / trim / turn / size augmentation x{a4}", w, a4, flat, False, False, v2, t, width),
+        (f"+ novelty margin {prev['novelty_margin']:g} (the previous model)", w, a4, flat, False, False, v2, t, prev),
+        ("+ angle covariance", w, a4, flat, False, False, every, t, prev),
+        ("+ the whole file as one window", w, a4, flat, False, True, every, t, prev),
         (f"+ C {s['C']:g}, gamma factor {s['gamma_factor']:g} re-tuned by CV on odd subjects (version 3)",
-         w, a, flat, False, True, every, t, before),
-        ("+ body size from the eight limb bones instead of the torso line", w, a, flat, False, True, every, {}, before),
+         w, a4, flat, False, True, every, t, before),
+        ("+ body size from the eight limb bones instead of the torso line", w, a4, flat, False, True, every, {}, before),
         (f"+ novelty margin {s['novelty_margin']:g} re-tuned by CV on odd subjects (version 4)",
-         w, a, flat, False, True, every, {}, tuned),
-        (f"+ camera tilt up to ±{actions.TILT_DEG:g}° in the augmented copies (final)",
-         w, a, {}, False, True, every, {}, tuned),
+         w, a4, flat, False, True, every, {}, tuned),
+        (f"+ camera tilt up to ±{actions.TILT_DEG:g}° in the augmented copies",
+         w, a4, {}, False, True, every, {}, tuned),
+        (f"+ {a} augmented copies instead of {a4} (final)", w, a, {}, False, True, every, {}, tuned),
         ("final without size normalisation", w, a, {}, False, True, every, {"normalise_size": False}, tuned),
         ("final without facing normalisation", w, a, {}, False, True, every, {"normalise_facing": False}, tuned),
         ("final + mirrored copies (left-handed performers)", w, a, {}, True, True, every, {}, tuned),
@@ -334,6 +340,37 @@ def msr_split_accuracy(ds, train_subjects, test_subjects, groups=None, **train_k
     model = actions.train(train_part.features, train_part.labels, references=~train_part.augmented, **train_kwargs)
     _ids, true, pred = entry_predictions(model, test_part)
     return report(true, pred, sorted(set(true)), unit="files"), model
+
+
+def _msr_draws(entries, cache: dict) -> tuple[list[dict], list[str]]:
+    """The last changes of the ablation over the augmentation seeds ``MSR_DRAWS``: odd-subject CV and odd→even."""
+
+    s = MSR_SETTINGS
+    svm = {"C": s["C"], "gamma_factor": s["gamma_factor"], "novelty_margin": s["novelty_margin"]}
+    config = actions.WindowConfig(length=s["window"])
+    variants = (("version 4 (x4, no tilt)", MSR_BEFORE_COPIES, MSR_NO_TILT),
+                (f"+ tilt ±{actions.TILT_DEG:g}° (x4)", MSR_BEFORE_COPIES, {}),
+                (f"+ x{s['augment']} copies (final)", s["augment"], {}))
+    rows, lines = [], [f"| over augmentation seeds {', '.join(map(str, MSR_DRAWS))} | 5-fold CV on the odd subjects: "
+                       "mean (files per seed) | odd→even: mean (files per seed) |", "|---|---|---|"]
+    for name, copies, aug_opts in variants:
+        cv_files, test_files = [], []
+        for seed in MSR_DRAWS:
+            key = (s["window"], copies, tuple(sorted(aug_opts.items())), False, True, ())
+            ds = cache[key] if seed == 0 and key in cache else build_dataset(
+                entries, config, augment=copies, seed=seed, augment_options=aug_opts, whole=True)
+            odd = ds.subset(np.isin(ds.subjects, MSR_TRAIN))
+            cv = cross_validate(odd, by="subject", folds=5, config=config, per="entry", **svm)
+            rep, _model = msr_split_accuracy(ds, MSR_TRAIN, MSR_TEST, **svm)
+            cv_files.append(round(cv["accuracy"] * cv["windows"]))
+            test_files.append(round(rep["accuracy"] * rep["windows"]))
+            n_cv, n_test = cv["windows"], rep["windows"]
+        rows.append({"change": name, "cv_odd_files": cv_files, "odd_even_files": test_files, "cv_of": n_cv,
+                     "odd_even_of": n_test, "cv_odd": float(np.mean(cv_files)) / n_cv,
+                     "odd_even": float(np.mean(test_files)) / n_test})
+        lines.append(f"| {name} | {rows[-1]['cv_odd'] * 100:.2f} % ({' '.join(map(str, cv_files))} of {n_cv}) | "
+                     f"{rows[-1]['odd_even'] * 100:.2f} % ({' '.join(map(str, test_files))} of {n_test}) |")
+    return rows, lines
 
 
 @register_section("classifier_msr", "action classifier across people: MSR Action3D (real Kinect v1), odd subjects "
@@ -382,5 +419,7 @@ def section_classifier_msr(ctx: EvalContext) -> SectionResult:
            "recall: " + ", ".join(f"{k} {v * 100:.0f} %" for k, v in final_rep["recall"].items()),
            f"5-fold by subject (all ten): {cv['accuracy'] * 100:.1f} % of {cv['windows']} files "
            f"({cv['rejected']} rejected)", "", *lines]
+    draws, draw_lines = _msr_draws(entries, cache)
+    out += ["", *draw_lines]
     return SectionResult("\n".join(out), {"odd_even": final_rep, "cv_by_subject": cv, "ablation": rows,
-                                          "settings": s})
+                                          "draws": draws, "settings": s})

@@ -55,7 +55,7 @@ def _training_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gamma-factor", type=float, default=0.3,
                    help="RBF width: gamma = factor / features on standardised features (1 = scikit-learn 'scale')")
     p.add_argument("--augment", type=int, default=0, metavar="N",
-                   help="N varied copies of every training window (time warp, trim, turn, size; mirror where "
+                   help="N varied copies of every training window (time warp, trim, turn, tilt, size; mirror where "
                         "the manifest entry allows it)")
     p.add_argument("--whole", action="store_true",
                    help="one window per manifest entry, its whole stretch (one label per file, e.g. MSR Action3D); "

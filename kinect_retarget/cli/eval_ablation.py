@@ -297,7 +297,7 @@ def _msr_rows():
          1.5, 0, flat, False, False, v2, t, width),
         (f"+ window {w:g} s (whole action)", w, 0, flat, False, False, v2, t, width),
         (f"+ time warp / trim / turn / size augmentation x{a4}", w, a4, flat, False, False, v2, t, width),
-        (f"+ novelty margin {prev['novelty_margin']:g} (the previous model)", w, a4, flat, False, False, v2, t, prev),
+        (f"+ novelty margin {prev['novelty_margin']:g} (version 2)", w, a4, flat, False, False, v2, t, prev),
         ("+ angle covariance", w, a4, flat, False, False, every, t, prev),
         ("+ the whole file as one window", w, a4, flat, False, True, every, t, prev),
         (f"+ C {s['C']:g}, gamma factor {s['gamma_factor']:g} re-tuned by CV on odd subjects (version 3)",

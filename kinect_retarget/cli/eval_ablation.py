@@ -302,7 +302,8 @@ def _msr_rows():
         ("+ the whole file as one window", w, a4, flat, False, True, every, t, prev),
         (f"+ C {s['C']:g}, gamma factor {s['gamma_factor']:g} re-tuned by CV on odd subjects (version 3)",
          w, a4, flat, False, True, every, t, before),
-        ("+ body size from the eight limb bones instead of the torso line", w, a4, flat, False, True, every, {}, before),
+        ("+ body size from the eight limb bones instead of the torso line",
+         w, a4, flat, False, True, every, {}, before),
         (f"+ novelty margin {s['novelty_margin']:g} re-tuned by CV on odd subjects (version 4)",
          w, a4, flat, False, True, every, {}, tuned),
         (f"+ camera tilt up to ±{actions.TILT_DEG:g}° in the augmented copies",
@@ -413,7 +414,8 @@ def section_classifier_msr(ctx: EvalContext) -> SectionResult:
     cv = cross_validate(final_ds, by="subject", folds=5, config=config, per="entry", C=s["C"],
                         gamma_factor=s["gamma_factor"], novelty_margin=s["novelty_margin"])
     out = [f"odd subjects train, even test (final settings: the whole file as one window, x{s['augment']} augmentation "
-           f"tilted up to ±{actions.TILT_DEG:g}°, C {s['C']:g}, gamma factor {s['gamma_factor']:g}, novelty margin {s['novelty_margin']:g}): "
+           f"tilted up to ±{actions.TILT_DEG:g}°, C {s['C']:g}, gamma factor {s['gamma_factor']:g}, "
+           f"novelty margin {s['novelty_margin']:g}): "
            f"{final_rep['accuracy'] * 100:.1f} % of "
            f"{final_rep['windows']} files ({final_rep['rejected']} rejected); plain SVM baseline 81.1 %",
            "recall: " + ", ".join(f"{k} {v * 100:.0f} %" for k, v in final_rep["recall"].items()),

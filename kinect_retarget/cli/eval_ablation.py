@@ -291,7 +291,7 @@ def _msr_rows():
     flat = MSR_NO_TILT
     before = {"C": s["C"], "gamma_factor": s["gamma_factor"], "novelty_margin": 3.0}
     return (
-        ("features of issue 9 (statistics + descriptors), 1.5 s", 1.5, 0, flat, False, False, old, t, plain),
+        ("version 1 features (statistics + descriptors), 1.5 s", 1.5, 0, flat, False, False, old, t, plain),
         ("+ thirds and joint angles", 1.5, 0, flat, False, False, v2, t, plain),
         (f"+ RBF width tuned by CV on odd subjects (C {prev['C']:g}, gamma factor {prev['gamma_factor']:g})",
          1.5, 0, flat, False, False, v2, t, width),

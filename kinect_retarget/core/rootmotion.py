@@ -173,11 +173,15 @@ class FootGround:
         low_tails = (tails @ row[:3] + row[3]).min(axis=-1) if len(self.tailed) else np.full(len(heads), np.inf)
         return (heads @ row[:3] + row[3]).min(axis=-1), low_tails
 
-    def sink(self, quats: np.ndarray, locations: np.ndarray) -> np.ndarray:
-        """How far ``(F,)`` the feet go under the floor (0 when they do not): no foot head lower than the
-        lowest one at rest, no toe end lower than the lowest one at rest."""
+    def clearance(self, quats: np.ndarray, locations: np.ndarray) -> np.ndarray:
+        """How far ``(F,)`` the feet stand above the floor (negative: under it): the lowest foot head above
+        the lowest one at rest, or the lowest toe end above the lowest one at rest, whichever is less."""
         heads, tails = self.lowest(quats, locations)
-        return np.maximum(np.maximum(self.rest_low - heads, self.rest_low_tails - tails), 0.0)
+        return np.minimum(heads - self.rest_low, tails - self.rest_low_tails)
+
+    def sink(self, quats: np.ndarray, locations: np.ndarray) -> np.ndarray:
+        """How far ``(F,)`` the feet go under the floor (0 when they do not)."""
+        return np.maximum(-self.clearance(quats, locations), 0.0)
 
 
 def root_rig_for(retarget_rig) -> RootRig | None:
@@ -368,6 +372,19 @@ SOURCE_WORDS = {"ankles": "pelvis above the ankles", "legs": "straight legs", "b
                 "calibration": "the calibration", "default": "the default"}
 
 
+def _rising_ahead(floor: np.ndarray, present: np.ndarray, limit: float) -> np.ndarray:
+    """``floor (F,)`` (lowest root heights, NaN where unknown) raised so that no frame's floor is more than
+    ``limit`` above the one before it within a run of frames the body is in: the root rises ahead of a lift
+    it will need. Kinect v1 losing a bending body leaves the root low under folded legs; when the legs
+    come back straight the feet need a lift of 0.40 m in one frame (MSR Action3D a13_s08_e01), more than
+    the step cap. Frame by frame (live) there is nothing ahead and the lift wins over the cap alone."""
+    out = np.array(floor, dtype=np.float64)
+    for i in range(len(out) - 2, -1, -1):
+        if present[i] and present[i + 1] and np.isfinite(out[i + 1]) and np.isfinite(out[i]):
+            out[i] = max(out[i], out[i + 1] - limit)
+    return out
+
+
 class RootMotion:
     """Root-bone locations for one performer on one rig.
 
@@ -484,7 +501,7 @@ class RootMotion:
         world = self._held(world, present)
         floor = None  # per frame the lowest root height that keeps the feet on the floor
         if quats is not None and self.ground is not None:
-            floor = self._grounded(world, quats)[:, 2]
+            floor = self._lowest_root(world, quats)
         return self.locations_from_world(self._capped(world, present, floor))
 
     def _held(self, world: np.ndarray, present: np.ndarray) -> np.ndarray:
@@ -506,8 +523,12 @@ class RootMotion:
     def _capped(self, world: np.ndarray, present: np.ndarray, floor: np.ndarray | None = None) -> np.ndarray:
         """``world (F, 3)`` with every step between consecutive frames of a present body at most
         σ × ``ROOT_STEP_M`` (``ROOT_STEP_M``); the root glides the rest over the next frames. ``floor (F,)``:
-        the lowest root height per frame that keeps the feet on the floor (``FootGround``), which wins."""
+        the lowest root height per frame that keeps the feet on the floor (``FootGround``), which wins; the
+        root starts rising ahead of a lift larger than the cap (``_rising_ahead``), so within the frames
+        given together (a whole take in ``bake``) the lift wins without breaking the cap."""
         limit = ROOT_STEP_M * self.sigma
+        if floor is not None:
+            floor = _rising_ahead(floor, present, limit)
         out = world.copy()
         prev = self._last_world
         for i in range(len(out)):
@@ -531,16 +552,21 @@ class RootMotion:
         self._last_world = prev
         return out
 
-    def _grounded(self, world: np.ndarray, quats: np.ndarray) -> np.ndarray:
+    def _lowest_root(self, world: np.ndarray, quats: np.ndarray) -> np.ndarray:
+        """The lowest root height ``(F,)`` (world z, NaN where ``world`` is) at which the FK feet of ``quats``
+        stay on the floor: the target's height less the feet's clearance there. A foot's height moves with the
+        root's height one for one, so this holds wherever the root glides across. Not just the target's
+        height where the feet are above the floor: a root the step cap holds below its target may rise
+        only as far as the cap lets it while its feet are clear (a floor at the target itself let a root
+        jump 0.53 m, MSR Action3D a13_s01_e03)."""
+        out = np.full(len(world), np.nan)
         ok = np.isfinite(world).all(-1)
         if not ok.any():
-            return world
+            return out
         inv_obj = self.root.inverse_object_matrix
         rest = self.root.rest_matrix
         loc = ((world[ok] @ inv_obj[:3, :3].T + inv_obj[:3, 3]) - rest[:3, 3]) @ rest[:3, :3]
-        lift = self.ground.sink(np.asarray(quats)[ok], loc)
-        out = world.copy()
-        out[ok, 2] += lift
+        out[ok] = world[ok, 2] - self.ground.clearance(np.asarray(quats)[ok], loc)
         return out
 
     def locations_from_world(self, world: np.ndarray) -> np.ndarray:

@@ -244,3 +244,29 @@ def _hips_world(rig, loc):
     local = np.zeros((len(loc), len(rig.rest.bone_names), 4))
     local[..., 0] = 1
     return world_heads(rig.rest, local, loc)[:, 0]
+
+
+def test_legs_lost_then_found_under_a_low_root_lift_it_within_the_step_cap(rig):
+    """Kinect v1 loses a bending body (MSR Action3D a13_s01_e03, a13_s08_e01): the pelvis drops to a deep
+    crouch on folded legs and is held there, then the body is found again in one frame, standing 0.45 m
+    away on straight legs. The root glides there at most σ × ROOT_STEP_M a frame and the feet never go under
+    the floor: it starts rising ahead of the lift the straight legs need (the lift used to win over the cap,
+    and the feet's floor was the target itself wherever they were clear of it: a 0.51–0.53 m step)."""
+    from kinect_retarget.core.rootmotion import ROOT_STEP_M
+
+    root = root_rig_for(rig)
+    ground = FootGround(rig, root)
+    body = np.concatenate([_standing(3), _standing(5, hip=0.3), _standing(8, hip=0.92, x=0.2, y=2.9)])
+    states = np.full((16, 25), 2)
+    states[5:8, J["SpineBase"]] = 0  # the gate holds the lost pelvis low...
+    quats = np.concatenate([_knees_bent(rig, 3, 0.0), _knees_bent(rig, 5, 150.0), _knees_bent(rig, 8, 0.0)])
+    motion = RootMotion(root, ground=ground)
+    motion.calibrate(_standing(30), np.full((30, 25), 2))
+    loc = motion.locations(body, states, quats)  # ...and the straight legs come back at frame 8
+    heads = _hips_world(rig, loc)
+    limit = ROOT_STEP_M * motion.sigma
+    assert heads[8, 2] - heads[7, 2] > 0.1 * limit  # the legs do lift the root
+    assert (heads[3:8, 2] < heads[0, 2] - 0.3).all()  # from a root that was low
+    assert np.linalg.norm(np.diff(heads, axis=0), axis=-1).max() <= limit + 1e-6
+    assert ground.sink(quats, loc).max() <= 1e-6
+    assert heads[-1] == pytest.approx(heads[0] + motion.sigma * np.array([0.2, 0.4, 0.0]), abs=1e-6)

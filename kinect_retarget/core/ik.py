@@ -142,6 +142,11 @@ class IKSettings:
     # sensor infers the legs for minutes, and a hold from its last tracked frame left the feet hovering
     # 0.4 m up (docs/EVALUATION.md §8). A guess all the same: it never moves the root.
     hold_s: float = 1.0
+    # A held leg's target comes down to the floor over this time constant (it keeps its place across):
+    # the last tracked frame before a leg is lost is often one the sensor already got wrong, the foot
+    # pulled up to the knee, and holding it there left the feet hovering up to 0.43 m for the whole hold
+    # (docs/EVALUATION.md §8). A foot really lost in the air is on the floor a moment later.
+    held_foot_down_s: float = 0.2
 
 
 @dataclass
@@ -465,6 +470,14 @@ def keep_reachable_many(base: np.ndarray, target: np.ndarray, lengths: tuple[flo
     return out
 
 
+ANKLE_FLOOR_DROP = 0.01
+"""The lowest recent ankle height a leg's target is grounded on goes down at most this much a frame (m; it
+rises 1 mm a frame). One wild frame (an ankle 12 cm under the floor in the simulated squats' first frame)
+used to set it at once, and the feet stood 12–19 cm up for the seconds it took to creep back."""
+ANKLE_UNDER_FLOOR = 0.05
+"""An ankle joint more than this far under the character's floor (m) is the sensor's error, not a lower floor:
+it does not lower the height the feet are grounded on (an ankle's centre is 5–10 cm above the sole)."""
+
 SPINE_JOINTS = ("SpineBase", "SpineShoulder")
 _UP = np.array([0.0, 0.0, 1.0])
 
@@ -692,7 +705,7 @@ class IKTargets:
                 tgt = ChainTarget(held.target.copy(), None if held.pole is None else held.pole.copy(),
                                   held.influence, held=True)
             else:
-                tgt = self._hold_or_follow(chain, tgt, tracked[chain], dt)
+                tgt = self._hold_or_follow(chain, tgt, tracked[chain], dt, floor_z + ankle_height)
             if chain.startswith("leg") and not self.s.seated:
                 tgt = self._foot_lock(chain, t, tgt, dt, floor_z, ankle_height)
                 # Only a foot the sensor sees this frame moves the root: a held one is a guess.
@@ -775,17 +788,22 @@ class IKTargets:
             # Feet are grounded: their height above the floor is the performer's ankle height above
             # its lowest recent value, scaled to the character's legs, whatever the root does.
             low = self._ankle_floor[chain]
-            low = tip_z if low is None else min(low + 0.001, tip_z)
-            self._ankle_floor[chain] = low
+            if tip_z >= floor_z - ANKLE_UNDER_FLOOR:  # an ankle joint deeper under the floor lowers nothing
+                low = tip_z if low is None else min(low + 0.001, max(tip_z, low - ANKLE_FLOOR_DROP))
+                self._ankle_floor[chain] = low
+            low = tip_z if low is None else low
             target[2] = floor_z + ankle_height + gain * max(0.0, tip_z - low)
         return ChainTarget(target, pole, 1.0)
 
-    def _hold_or_follow(self, chain, tgt: ChainTarget, tracked: bool, dt) -> ChainTarget:
+    def _hold_or_follow(self, chain, tgt: ChainTarget, tracked: bool, dt, standing: float) -> ChainTarget:
         held = self._held[chain]
         self._untracked_s[chain] = 0.0 if tracked else self._untracked_s[chain] + dt
         stale = chain.startswith("leg") and self._untracked_s[chain] > self.s.hold_s
         if not tracked and held is not None and not stale:
             self._glide[chain] = None
+            if chain.startswith("leg") and not self.s.seated and held.target[2] > standing:
+                a = 1.0 if self.s.held_foot_down_s <= 0 else min(1.0, dt / self.s.held_foot_down_s)
+                held.target[2] -= a * (held.target[2] - standing)  # the held foot comes down (held_foot_down_s)
             return ChainTarget(held.target.copy(), None if held.pole is None else held.pole.copy(),
                                held.influence, held=True)
         if stale:

@@ -40,6 +40,11 @@ ROOT_STEP_M = 0.4
 at 15 fps, the slowest sensor read: MSR Action3D's Kinect v1). A pelvis the plausibility gate held
 and then lets go far away (Kinect v1 losing a bending body: 0.7 m in a frame) glides there instead of
 jumping; a body that left and comes back starts where it is."""
+SETTLE = 0.25
+"""The root sinks at most this fraction of the character's hip height to put FK feet that float above the
+floor under a planted performer foot back on it (``FootGround``)."""
+SETTLE_STEP = 0.02
+"""That sinking changes by at most this fraction of the hip height a frame (2 cm on YBot), either way."""
 DEFAULT_HIP_HEIGHT = 0.85
 """Assumed when no evidence is plausible (an adult's Kinect pelvis above the ankles)."""
 ANKLE_Z_RANGE = (-0.1, 0.25)
@@ -404,6 +409,7 @@ class RootMotion:
         self._last_low: float | None = None
         self._last_target: np.ndarray | None = None  # the last usable root target (world), held while untracked
         self._last_world: np.ndarray | None = None  # the last root head placed (world), for the step cap
+        self._last_settle: float | None = None  # the last frame's sinking onto planted feet (m), for its rate
         self.measurement: PerformerMeasure | None = None
 
     @property
@@ -450,6 +456,12 @@ class RootMotion:
 
         ``follow``: these frames continue the ones given before (live, frame by frame): the planted
         feet and the foot-speed limit carry over."""
+        return self._targets(joints, states, follow=follow)[0]
+
+    def _targets(self, joints: np.ndarray, states: np.ndarray | None, *, follow: bool
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        """``world_targets`` and ``(F,)`` whether a foot the sensor sees this frame is planted (the lowest
+        usable ankle within the contact margin of its standing height; never with ``foot_contact`` off)."""
         s = self.settings
         joints = np.asarray(joints, dtype=np.float64).reshape(-1, NUM_JOINTS, 3)
         usable = np.isfinite(joints).all(-1)
@@ -468,6 +480,7 @@ class RootMotion:
         carried = self._last_low if follow else None
         if carried is not None:
             first = carried
+        planted = seen & (low <= f0 + s.contact_margin) & s.foot_contact
         low = np.where(last >= 0, low[np.maximum(last, 0)], first)
         # A foot moves at most FOOT_STEP_M a frame: an inferred ankle that jumps cannot throw the root.
         prev = carried
@@ -485,7 +498,7 @@ class RootMotion:
             if locked:
                 out[:, axis] = self.root.head_world[axis]
         out[~usable[:, PELVIS]] = np.nan
-        return out
+        return out, planted & usable[:, PELVIS]
 
     def locations(self, joints: np.ndarray, states: np.ndarray | None = None, quats: np.ndarray | None = None
                   ) -> np.ndarray:
@@ -495,14 +508,37 @@ class RootMotion:
         character's own feet would go under the floor (``FootGround``)."""
         joints = np.asarray(joints, dtype=np.float64).reshape(-1, NUM_JOINTS, 3)
         if self._last is None:  # nothing placed yet (or the pipeline was reset): no hold, no step to cap
-            self._last_target = self._last_world = None
-        world = self.world_targets(joints, states, follow=True)
+            self._last_target = self._last_world = self._last_settle = None
+        world, planted = self._targets(joints, states, follow=True)
         present = np.isfinite(joints[:, PELVIS]).all(-1)  # the body is there (its pelvis maybe untracked)
         world = self._held(world, present)
         floor = None  # per frame the lowest root height that keeps the feet on the floor
         if quats is not None and self.ground is not None:
             floor = self._lowest_root(world, quats)
+            world = self._settled(world, floor, planted)
         return self.locations_from_world(self._capped(world, present, floor))
+
+    def _settled(self, world: np.ndarray, floor: np.ndarray, planted: np.ndarray) -> np.ndarray:
+        """Root targets ``(F, 3)`` sunk onto the character's own feet where they float above the floor while
+        the performer's foot is planted: at most ``SETTLE`` × the hip height, changing by at most
+        ``SETTLE_STEP`` × it a frame (``floor (F,)``: ``_lowest_root``). The root height from the pelvis
+        assumes the performer's hip height is the height of straight legs; legs bent at the knee (a
+        performer standing on soft knees, the sensor folding a knee) give the character FK legs shorter
+        than that, and its feet float (131_03: 11 cm in every frame of a standing performer, IK off).
+        Legs the gate holds or the sensor lost are not planted, so they never pull the root down."""
+        H = self.root.hip_height
+        want = np.where(planted & np.isfinite(floor), np.clip(world[:, 2] - floor, 0.0, SETTLE * H), 0.0)
+        step = SETTLE_STEP * H
+        prev = self._last_settle
+        settle = np.empty(len(want))
+        for i in range(len(want)):
+            settle[i] = want[i] if prev is None else min(max(want[i], prev - step), prev + step)
+            prev = settle[i]
+        if len(want):
+            self._last_settle = prev
+        out = world.copy()
+        out[:, 2] -= settle
+        return out
 
     def _held(self, world: np.ndarray, present: np.ndarray) -> np.ndarray:
         """Root targets ``(F, 3)`` with the frames whose pelvis is untracked but whose body is ``present``

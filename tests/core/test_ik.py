@@ -204,3 +204,41 @@ def test_a_leg_inferred_for_long_stops_holding_its_last_tracked_target():
     assert late.held and late.target[1] < held[1] - 0.2  # then follows the inferred leg...
     assert late.target[2] >= 0.08 - 1e-9  # ...with the foot on the floor (ankle height 0.08 above 0)
     assert ik.IKSettings().hold_s == pytest.approx(1.0)
+
+
+def test_a_leg_lost_with_its_foot_pulled_up_comes_down_to_the_floor_while_it_is_held():
+    """The last tracked frame before a leg is lost is often one the sensor already got wrong (the ankle pulled
+    up to the knee): the held target keeps its place across but comes down to the floor within a fraction of
+    a second (``held_foot_down_s``) instead of hovering for the whole hold (KinectReader_Data_joints.csv:
+    0.43 m for a second)."""
+    targets = ik.IKTargets(LENGTHS)
+    states = np.full(25, TRACKED)
+    dt = 1 / 30
+    targets.update(0.0, _body(), states, _bases())
+    folded = _body()
+    folded[J["AnkleLeft"]] = (0.1, 0.05, 0.45)  # the last tracked frame: the foot pulled up to the knee
+    targets.update(dt, folded, states, _bases())
+    up = targets._held["leg.L"].target.copy()
+    lost = states.copy()
+    lost[[J["KneeLeft"], J["AnkleLeft"]]] = INFERRED
+    out = [targets.update((k + 2) * dt, folded, lost, _bases())["leg.L"] for k in range(20)]
+    assert up[2] > 0.3 and all(o.held for o in out)
+    assert out[0].target[2] < up[2]  # it starts down at once...
+    assert out[-1].target[2] == pytest.approx(0.08, abs=0.01)  # ...and stands on the floor (ankle height 0.08)
+    assert np.allclose(out[-1].target[:2], up[:2])  # where it was across
+
+
+def test_one_wild_ankle_frame_does_not_lift_the_feet_for_the_rest_of_the_take():
+    """The feet's targets are grounded on the lowest recent ankle height: one frame with the ankles 12 cm
+    under the floor (the simulated squats' first frame) set it at once, and the feet stood 12–19 cm up for
+    seconds. An ankle deep under the floor lowers nothing, and the height goes down at most ``ANKLE_FLOOR_DROP`` a
+    frame."""
+    targets = ik.IKTargets(LENGTHS)
+    states = np.full(25, TRACKED)
+    dt = 1 / 30
+    wild = _body()
+    wild[[J["AnkleLeft"], J["AnkleRight"]], 2] = -0.12
+    targets.update(0.0, wild, states, _bases())
+    out = [targets.update((k + 1) * dt, _body(), states, _bases()) for k in range(5)]
+    for chain in ("leg.L", "leg.R"):
+        assert out[-1][chain].target[2] == pytest.approx(0.08, abs=0.005)  # standing: on the floor

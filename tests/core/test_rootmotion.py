@@ -270,3 +270,29 @@ def test_legs_lost_then_found_under_a_low_root_lift_it_within_the_step_cap(rig):
     assert np.linalg.norm(np.diff(heads, axis=0), axis=-1).max() <= limit + 1e-6
     assert ground.sink(quats, loc).max() <= 1e-6
     assert heads[-1] == pytest.approx(heads[0] + motion.sigma * np.array([0.2, 0.4, 0.0]), abs=1e-6)
+
+
+def test_fk_legs_bent_under_a_planted_foot_settle_the_root_onto_them_by_a_bounded_amount(rig):
+    """A performer standing on soft knees: the root height from the pelvis assumes straight legs, the FK legs
+    bend, and the feet floated (131_03: 11 cm in every frame, IK off). While the performer's foot is planted
+    the root sinks onto the character's own feet, at most SETTLE × the hip height and SETTLE_STEP × it a
+    frame; a foot off the floor (a hop) does not pull it down."""
+    from kinect_retarget.core.rootmotion import SETTLE, SETTLE_STEP
+
+    root = root_rig_for(rig)
+    ground = FootGround(rig, root)
+    H = root.hip_height
+    body = _standing(30)
+    body[10:, [J["AnkleLeft"], J["AnkleRight"]], 2] = 0.35  # both feet up from frame 10: a hop
+    quats = np.concatenate([_knees_bent(rig, 5, 30.0), _knees_bent(rig, 25, 60.0)])
+    motion = RootMotion(root, ground=ground)
+    motion.calibrate(_standing(30), np.full((30, 25), 2))
+    loc = motion.locations(body, None, quats)
+    clear = ground.clearance(quats, loc)
+    target = motion.world_targets(body)[:, 2]
+    z = _hips_world_z(rig, motion, loc)
+    assert ground.clearance(quats[:1], motion.locations_from_world(motion.world_targets(body[:1])))[0] > 0.01
+    assert np.abs(clear[:5]).max() < 1e-6  # the feet stand on the floor, not above it
+    assert clear.min() > -1e-6 and (target - z).max() <= SETTLE * H + 1e-9
+    assert np.abs(np.diff(target - z)).max() <= SETTLE_STEP * H + 1e-9
+    assert z[-1] == pytest.approx(target[-1], abs=1e-9)  # in the hop the root follows the pelvis again

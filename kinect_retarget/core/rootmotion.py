@@ -136,9 +136,10 @@ class FootGround:
     proportions, a knee the sensor reads straighter than it is. So, with the retargeted rotations of
     a frame, the feet (the preset's foot bones and every bone below them) are posed by numpy FK under
     the root's target, and where the lowest foot head or toe end would be under its rest height (under the
-    floor) the root rises by the difference. It never pulls the root down: legs the sensor folds
-    (ankles pulled up towards the pelvis) would drag a standing character into a crouch; feet above
-    the floor are IK's to plant.
+    floor) the root rises by the difference (``clearance``: how far the feet stand above the floor).
+    Pulling the root down onto feet that float is ``RootMotion``'s, bounded and only over a planted
+    performer foot: legs the sensor folds (ankles pulled up towards the pelvis) would otherwise drag a
+    standing character into a crouch.
     """
 
     def __init__(self, retarget_rig, root: RootRig):

@@ -40,6 +40,11 @@ ROOT_STEP_M = 0.4
 at 15 fps, the slowest sensor read: MSR Action3D's Kinect v1). A pelvis the plausibility gate held
 and then lets go far away (Kinect v1 losing a bending body: 0.7 m in a frame) glides there instead of
 jumping; a body that left and comes back starts where it is."""
+SETTLE = 0.25
+"""The root sinks at most this fraction of the character's hip height to put FK feet that float above the
+floor under a planted performer foot back on it (``FootGround``)."""
+SETTLE_STEP = 0.02
+"""That sinking changes by at most this fraction of the hip height a frame (2 cm on YBot), either way."""
 DEFAULT_HIP_HEIGHT = 0.85
 """Assumed when no evidence is plausible (an adult's Kinect pelvis above the ankles)."""
 ANKLE_Z_RANGE = (-0.1, 0.25)
@@ -131,9 +136,10 @@ class FootGround:
     proportions, a knee the sensor reads straighter than it is. So, with the retargeted rotations of
     a frame, the feet (the preset's foot bones and every bone below them) are posed by numpy FK under
     the root's target, and where the lowest foot head or toe end would be under its rest height (under the
-    floor) the root rises by the difference. It never pulls the root down: legs the sensor folds
-    (ankles pulled up towards the pelvis) would drag a standing character into a crouch; feet above
-    the floor are IK's to plant.
+    floor) the root rises by the difference (``clearance``: how far the feet stand above the floor).
+    Pulling the root down onto feet that float is ``RootMotion``'s, bounded and only over a planted
+    performer foot: legs the sensor folds (ankles pulled up towards the pelvis) would otherwise drag a
+    standing character into a crouch.
     """
 
     def __init__(self, retarget_rig, root: RootRig):
@@ -173,11 +179,15 @@ class FootGround:
         low_tails = (tails @ row[:3] + row[3]).min(axis=-1) if len(self.tailed) else np.full(len(heads), np.inf)
         return (heads @ row[:3] + row[3]).min(axis=-1), low_tails
 
-    def sink(self, quats: np.ndarray, locations: np.ndarray) -> np.ndarray:
-        """How far ``(F,)`` the feet go under the floor (0 when they do not): no foot head lower than the
-        lowest one at rest, no toe end lower than the lowest one at rest."""
+    def clearance(self, quats: np.ndarray, locations: np.ndarray) -> np.ndarray:
+        """How far ``(F,)`` the feet stand above the floor (negative: under it): the lowest foot head above
+        the lowest one at rest, or the lowest toe end above the lowest one at rest, whichever is less."""
         heads, tails = self.lowest(quats, locations)
-        return np.maximum(np.maximum(self.rest_low - heads, self.rest_low_tails - tails), 0.0)
+        return np.minimum(heads - self.rest_low, tails - self.rest_low_tails)
+
+    def sink(self, quats: np.ndarray, locations: np.ndarray) -> np.ndarray:
+        """How far ``(F,)`` the feet go under the floor (0 when they do not)."""
+        return np.maximum(-self.clearance(quats, locations), 0.0)
 
 
 def root_rig_for(retarget_rig) -> RootRig | None:
@@ -368,6 +378,19 @@ SOURCE_WORDS = {"ankles": "pelvis above the ankles", "legs": "straight legs", "b
                 "calibration": "the calibration", "default": "the default"}
 
 
+def _rising_ahead(floor: np.ndarray, present: np.ndarray, limit: float) -> np.ndarray:
+    """``floor (F,)`` (lowest root heights, NaN where unknown) raised so that no frame's floor is more than
+    ``limit`` above the one before it within a run of frames the body is in: the root rises ahead of a lift
+    it will need. Kinect v1 losing a bending body leaves the root low under folded legs; when the legs
+    come back straight the feet need a lift of 0.40 m in one frame (MSR Action3D a13_s08_e01), more than
+    the step cap. Frame by frame (live) there is nothing ahead and the lift wins over the cap alone."""
+    out = np.array(floor, dtype=np.float64)
+    for i in range(len(out) - 2, -1, -1):
+        if present[i] and present[i + 1] and np.isfinite(out[i + 1]) and np.isfinite(out[i]):
+            out[i] = max(out[i], out[i + 1] - limit)
+    return out
+
+
 class RootMotion:
     """Root-bone locations for one performer on one rig.
 
@@ -387,6 +410,7 @@ class RootMotion:
         self._last_low: float | None = None
         self._last_target: np.ndarray | None = None  # the last usable root target (world), held while untracked
         self._last_world: np.ndarray | None = None  # the last root head placed (world), for the step cap
+        self._last_settle: float | None = None  # the last frame's sinking onto planted feet (m), for its rate
         self.measurement: PerformerMeasure | None = None
 
     @property
@@ -433,6 +457,12 @@ class RootMotion:
 
         ``follow``: these frames continue the ones given before (live, frame by frame): the planted
         feet and the foot-speed limit carry over."""
+        return self._targets(joints, states, follow=follow)[0]
+
+    def _targets(self, joints: np.ndarray, states: np.ndarray | None, *, follow: bool
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        """``world_targets`` and ``(F,)`` whether a foot the sensor sees this frame is planted (the lowest
+        usable ankle within the contact margin of its standing height; never with ``foot_contact`` off)."""
         s = self.settings
         joints = np.asarray(joints, dtype=np.float64).reshape(-1, NUM_JOINTS, 3)
         usable = np.isfinite(joints).all(-1)
@@ -451,6 +481,7 @@ class RootMotion:
         carried = self._last_low if follow else None
         if carried is not None:
             first = carried
+        planted = seen & (low <= f0 + s.contact_margin) & s.foot_contact
         low = np.where(last >= 0, low[np.maximum(last, 0)], first)
         # A foot moves at most FOOT_STEP_M a frame: an inferred ankle that jumps cannot throw the root.
         prev = carried
@@ -468,7 +499,7 @@ class RootMotion:
             if locked:
                 out[:, axis] = self.root.head_world[axis]
         out[~usable[:, PELVIS]] = np.nan
-        return out
+        return out, planted & usable[:, PELVIS]
 
     def locations(self, joints: np.ndarray, states: np.ndarray | None = None, quats: np.ndarray | None = None
                   ) -> np.ndarray:
@@ -478,14 +509,37 @@ class RootMotion:
         character's own feet would go under the floor (``FootGround``)."""
         joints = np.asarray(joints, dtype=np.float64).reshape(-1, NUM_JOINTS, 3)
         if self._last is None:  # nothing placed yet (or the pipeline was reset): no hold, no step to cap
-            self._last_target = self._last_world = None
-        world = self.world_targets(joints, states, follow=True)
+            self._last_target = self._last_world = self._last_settle = None
+        world, planted = self._targets(joints, states, follow=True)
         present = np.isfinite(joints[:, PELVIS]).all(-1)  # the body is there (its pelvis maybe untracked)
         world = self._held(world, present)
         floor = None  # per frame the lowest root height that keeps the feet on the floor
         if quats is not None and self.ground is not None:
-            floor = self._grounded(world, quats)[:, 2]
+            floor = self._lowest_root(world, quats)
+            world = self._settled(world, floor, planted)
         return self.locations_from_world(self._capped(world, present, floor))
+
+    def _settled(self, world: np.ndarray, floor: np.ndarray, planted: np.ndarray) -> np.ndarray:
+        """Root targets ``(F, 3)`` sunk onto the character's own feet where they float above the floor while
+        the performer's foot is planted: at most ``SETTLE`` × the hip height, changing by at most
+        ``SETTLE_STEP`` × it a frame (``floor (F,)``: ``_lowest_root``). The root height from the pelvis
+        assumes the performer's hip height is the height of straight legs; legs bent at the knee (a
+        performer standing on soft knees, the sensor folding a knee) give the character FK legs shorter
+        than that, and its feet float (131_03: 11 cm in every frame of a standing performer, IK off).
+        Legs the gate holds or the sensor lost are not planted, so they never pull the root down."""
+        H = self.root.hip_height
+        want = np.where(planted & np.isfinite(floor), np.clip(world[:, 2] - floor, 0.0, SETTLE * H), 0.0)
+        step = SETTLE_STEP * H
+        prev = self._last_settle
+        settle = np.empty(len(want))
+        for i in range(len(want)):
+            settle[i] = want[i] if prev is None else min(max(want[i], prev - step), prev + step)
+            prev = settle[i]
+        if len(want):
+            self._last_settle = prev
+        out = world.copy()
+        out[:, 2] -= settle
+        return out
 
     def _held(self, world: np.ndarray, present: np.ndarray) -> np.ndarray:
         """Root targets ``(F, 3)`` with the frames whose pelvis is untracked but whose body is ``present``
@@ -506,8 +560,12 @@ class RootMotion:
     def _capped(self, world: np.ndarray, present: np.ndarray, floor: np.ndarray | None = None) -> np.ndarray:
         """``world (F, 3)`` with every step between consecutive frames of a present body at most
         σ × ``ROOT_STEP_M`` (``ROOT_STEP_M``); the root glides the rest over the next frames. ``floor (F,)``:
-        the lowest root height per frame that keeps the feet on the floor (``FootGround``), which wins."""
+        the lowest root height per frame that keeps the feet on the floor (``FootGround``), which wins; the
+        root starts rising ahead of a lift larger than the cap (``_rising_ahead``), so within the frames
+        given together (a whole take in ``bake``) the lift wins without breaking the cap."""
         limit = ROOT_STEP_M * self.sigma
+        if floor is not None:
+            floor = _rising_ahead(floor, present, limit)
         out = world.copy()
         prev = self._last_world
         for i in range(len(out)):
@@ -531,16 +589,21 @@ class RootMotion:
         self._last_world = prev
         return out
 
-    def _grounded(self, world: np.ndarray, quats: np.ndarray) -> np.ndarray:
+    def _lowest_root(self, world: np.ndarray, quats: np.ndarray) -> np.ndarray:
+        """The lowest root height ``(F,)`` (world z, NaN where ``world`` is) at which the FK feet of ``quats``
+        stay on the floor: the target's height less the feet's clearance there. A foot's height moves with the
+        root's height one for one, so this holds wherever the root glides across. Not just the target's
+        height where the feet are above the floor: a root the step cap holds below its target may rise
+        only as far as the cap lets it while its feet are clear (a floor at the target itself let a root
+        jump 0.53 m, MSR Action3D a13_s01_e03)."""
+        out = np.full(len(world), np.nan)
         ok = np.isfinite(world).all(-1)
         if not ok.any():
-            return world
+            return out
         inv_obj = self.root.inverse_object_matrix
         rest = self.root.rest_matrix
         loc = ((world[ok] @ inv_obj[:3, :3].T + inv_obj[:3, 3]) - rest[:3, 3]) @ rest[:3, :3]
-        lift = self.ground.sink(np.asarray(quats)[ok], loc)
-        out = world.copy()
-        out[ok, 2] += lift
+        out[ok] = world[ok, 2] - self.ground.clearance(np.asarray(quats)[ok], loc)
         return out
 
     def locations_from_world(self, world: np.ndarray) -> np.ndarray:

@@ -244,3 +244,55 @@ def _hips_world(rig, loc):
     local = np.zeros((len(loc), len(rig.rest.bone_names), 4))
     local[..., 0] = 1
     return world_heads(rig.rest, local, loc)[:, 0]
+
+
+def test_legs_lost_then_found_under_a_low_root_lift_it_within_the_step_cap(rig):
+    """Kinect v1 loses a bending body (MSR Action3D a13_s01_e03, a13_s08_e01): the pelvis drops to a deep
+    crouch on folded legs and is held there, then the body is found again in one frame, standing 0.45 m
+    away on straight legs. The root glides there at most σ × ROOT_STEP_M a frame and the feet never go under
+    the floor: it starts rising ahead of the lift the straight legs need (the lift used to win over the cap,
+    and the feet's floor was the target itself wherever they were clear of it: a 0.51–0.53 m step)."""
+    from kinect_retarget.core.rootmotion import ROOT_STEP_M
+
+    root = root_rig_for(rig)
+    ground = FootGround(rig, root)
+    body = np.concatenate([_standing(3), _standing(5, hip=0.3), _standing(8, hip=0.92, x=0.2, y=2.9)])
+    states = np.full((16, 25), 2)
+    states[5:8, J["SpineBase"]] = 0  # the gate holds the lost pelvis low...
+    quats = np.concatenate([_knees_bent(rig, 3, 0.0), _knees_bent(rig, 5, 150.0), _knees_bent(rig, 8, 0.0)])
+    motion = RootMotion(root, ground=ground)
+    motion.calibrate(_standing(30), np.full((30, 25), 2))
+    loc = motion.locations(body, states, quats)  # ...and the straight legs come back at frame 8
+    heads = _hips_world(rig, loc)
+    limit = ROOT_STEP_M * motion.sigma
+    assert heads[8, 2] - heads[7, 2] > 0.1 * limit  # the legs do lift the root
+    assert (heads[3:8, 2] < heads[0, 2] - 0.3).all()  # from a root that was low
+    assert np.linalg.norm(np.diff(heads, axis=0), axis=-1).max() <= limit + 1e-6
+    assert ground.sink(quats, loc).max() <= 1e-6
+    assert heads[-1] == pytest.approx(heads[0] + motion.sigma * np.array([0.2, 0.4, 0.0]), abs=1e-6)
+
+
+def test_fk_legs_bent_under_a_planted_foot_settle_the_root_onto_them_by_a_bounded_amount(rig):
+    """A performer standing on soft knees: the root height from the pelvis assumes straight legs, the FK legs
+    bend, and the feet floated (131_03: 11 cm in every frame, IK off). While the performer's foot is planted
+    the root sinks onto the character's own feet, at most SETTLE × the hip height and SETTLE_STEP × it a
+    frame; a foot off the floor (a hop) does not pull it down."""
+    from kinect_retarget.core.rootmotion import SETTLE, SETTLE_STEP
+
+    root = root_rig_for(rig)
+    ground = FootGround(rig, root)
+    H = root.hip_height
+    body = _standing(30)
+    body[10:, [J["AnkleLeft"], J["AnkleRight"]], 2] = 0.35  # both feet up from frame 10: a hop
+    quats = np.concatenate([_knees_bent(rig, 5, 30.0), _knees_bent(rig, 25, 60.0)])
+    motion = RootMotion(root, ground=ground)
+    motion.calibrate(_standing(30), np.full((30, 25), 2))
+    loc = motion.locations(body, None, quats)
+    clear = ground.clearance(quats, loc)
+    target = motion.world_targets(body)[:, 2]
+    z = _hips_world_z(rig, motion, loc)
+    assert ground.clearance(quats[:1], motion.locations_from_world(motion.world_targets(body[:1])))[0] > 0.01
+    assert np.abs(clear[:5]).max() < 1e-6  # the feet stand on the floor, not above it
+    assert clear.min() > -1e-6 and (target - z).max() <= SETTLE * H + 1e-9
+    assert np.abs(np.diff(target - z)).max() <= SETTLE_STEP * H + 1e-9
+    assert z[-1] == pytest.approx(target[-1], abs=1e-9)  # in the hop the root follows the pelvis again

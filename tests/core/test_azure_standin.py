@@ -222,3 +222,56 @@ def test_close_from_another_thread_stops_a_waiting_stream(lib, tmp_path, monkeyp
     assert done.wait(10.0), "frames() did not end after close()"  # a hang guard, not a speed check
     assert len(got) == len(scene)
     assert lib.standin_live_objects() == live_before
+
+
+def _face_scene(rng, turns_deg, ear_confidence):
+    """``azure_scene`` with the face joints placed on a head turned by each of ``turns_deg`` (degrees, to the
+    performer's left) about the vertical, in k4abt's own axes (mm, +X right, +Y down, +Z forward)."""
+    from kinect_retarget.core.skeleton import AZURE_KINECT
+
+    scene = azure_scene(rng, limit=len(turns_deg))
+    ix = {n: AZURE_KINECT.index(n) for n in ("HEAD", "NOSE", "EAR_LEFT", "EAR_RIGHT", "EYE_LEFT", "EYE_RIGHT")}
+    for frame, turn, conf in zip(scene, turns_deg, ear_confidence):
+        body = frame["bodies"][0]
+        head = body["p"][ix["HEAD"]].copy()
+        a = np.radians(turn)
+        # Facing the sensor the left ear is at the sensor's image right (+X) and the nose toward it (−Z);
+        # turning left (counter-clockwise seen from above, k4abt's +Y down) takes the left ear away (+Z).
+        side = np.array([np.cos(a), 0.0, np.sin(a)])
+        front = np.array([np.sin(a), 0.0, -np.cos(a)])
+        p, c = body["p"].copy(), body["c"].copy()
+        p[ix["EAR_LEFT"]], p[ix["EAR_RIGHT"]] = head + 75.0 * side, head - 75.0 * side
+        p[ix["NOSE"]] = head + 95.0 * front + [0.0, 20.0, 0.0]
+        p[ix["EYE_LEFT"]], p[ix["EYE_RIGHT"]] = head + 80 * front + 30 * side, head + 80 * front - 30 * side
+        c[[ix["NOSE"], ix["EYE_LEFT"], ix["EYE_RIGHT"]]] = 2
+        c[[ix["EAR_LEFT"], ix["EAR_RIGHT"]]] = conf
+        body["p"], body["c"] = p, c
+    return scene
+
+
+def test_face_yaw_from_confident_face_joints_through_the_real_reader(standin, tmp_path, rng):
+    from tests.standins.build import run_reader
+
+    turns = [0.0, 40.0, -40.0, 75.0, 40.0, 40.0]
+    conf = [2, 2, 2, 3, 1, 0]  # MEDIUM, MEDIUM, MEDIUM, HIGH, then LOW (predicted) and NONE: no face yaw
+    frames_file = write_k4a_frames(tmp_path / "f.txt", _face_scene(rng, turns, conf))
+    messages, code, err = run_reader(
+        ["--source", "azure", "--lib", str(standin), "--k4abt-lib", str(standin), "--processing-mode", "cpu"],
+        {"K4A_STANDIN_FRAMES": str(frames_file)}, until_frames=len(turns))
+    assert code == 0, err
+    frames = [m for m in messages if m["type"] == "frame"]
+    got = [f["bodies"][0].get("face_yaw") for f in frames]
+    assert got[:4] == pytest.approx(turns[:4], abs=1e-3)  # a head turned 40° left gives +40 (docs/DESIGN.md#yaw)
+    assert got[4:] == [None, None]
+
+
+def test_face_yaw_needs_the_nose_and_an_ear_span():
+    p = np.zeros((32, 3))
+    c = np.full(32, 2)
+    p[azure.JOINT_EAR_LEFT], p[azure.JOINT_EAR_RIGHT] = [-0.075, 0.0, 2.0], [0.075, 0.0, 2.0]  # Kinect camera
+    assert azure.face_yaw_deg(p, c) == pytest.approx(0.0)
+    c[azure.JOINT_NOSE] = 1
+    assert azure.face_yaw_deg(p, c) is None
+    c[azure.JOINT_NOSE] = 2
+    p[azure.JOINT_EAR_LEFT], p[azure.JOINT_EAR_RIGHT] = [0.0, 0.0, 2.02], [0.0, 0.0, 1.99]  # 3 cm: side-on fit
+    assert azure.face_yaw_deg(p, c) is None

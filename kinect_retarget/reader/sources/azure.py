@@ -26,6 +26,13 @@ the same joint frame, expressed in Kinect camera axes. The joint-local axes stay
 k4abt's own convention (they differ from Kinect v2's); the retargeting uses positions.
 Confidence → tracking state: NONE → 0 (not tracked, position NaN), LOW (occluded,
 predicted) → 1 (inferred), MEDIUM and HIGH → 2 (tracked).
+
+Face yaw (``Body.face_yaw``, docs/DESIGN.md#torso-drive): the canonical 25-joint body drops k4abt's
+face joints, so the source reads the head's turn from them first: the yaw (docs/DESIGN.md#yaw) of the
+ear line ``EAR_LEFT − EAR_RIGHT`` in the sensor's own level frame (0 facing the sensor, positive
+turned to the performer's left), only when NOSE and both ears are at MEDIUM confidence or above
+(k4abttypes.h: MEDIUM is the highest the SDK reports; LOW is "not observed, predicted") and the ears
+are at least ``FACE_MIN_EAR_SPAN`` apart horizontally; else None.
 """
 
 from __future__ import annotations
@@ -40,7 +47,7 @@ from typing import Iterator
 
 import numpy as np
 
-from ...core.coords import azure_to_kinect_camera
+from ...core.coords import CAMERA_TO_BLENDER, azure_to_kinect_camera, line_yaw_deg
 from ...core.skeleton import NOT_TRACKED, Body, Frame, TakeHeader
 from ...errors import ConfigError, DeviceError
 from . import _native
@@ -65,6 +72,11 @@ PROCESSING_MODES = {"gpu": 0, "cpu": 1, "cuda": 2, "tensorrt": 3, "directml": 4}
 SENSOR_ORIENTATIONS = {"default": 0, "clockwise90": 1, "counterclockwise90": 2, "flip180": 3}
 # k4abt_joint_confidence_level_t -> our tracking state
 CONFIDENCE_TO_STATE = np.array([0, 1, 2, 2], dtype=np.int8)
+CONFIDENCE_MEDIUM = 2  # K4ABT_JOINT_CONFIDENCE_MEDIUM
+# k4abttypes.h k4abt_joint_id_t: the face joints the face yaw is read from
+JOINT_NOSE, JOINT_EAR_LEFT, JOINT_EAR_RIGHT = 27, 29, 31
+FACE_MIN_EAR_SPAN = 0.05
+"""Metres: ears closer than this on the floor plane (a head seen side-on or a collapsed fit) give no face yaw."""
 
 
 class K4aDeviceConfiguration(ctypes.Structure):
@@ -142,15 +154,28 @@ def orientations_to_kinect_camera(q_wxyz: np.ndarray) -> np.ndarray:
     return np.stack([-q[..., 3], -q[..., 2], q[..., 1], q[..., 0]], axis=-1)
 
 
+def face_yaw_deg(positions: np.ndarray, confidence: np.ndarray) -> float | None:
+    """The face's yaw (degrees, sensor level frame) from k4abt joints ``positions (32, 3)`` Kinect camera
+    metres and raw ``confidence (32,)`` levels; None unless the nose and both ears are confidently seen."""
+    if (confidence[[JOINT_NOSE, JOINT_EAR_LEFT, JOINT_EAR_RIGHT]] < CONFIDENCE_MEDIUM).any():
+        return None
+    left, right = positions[[JOINT_EAR_LEFT, JOINT_EAR_RIGHT]] @ CAMERA_TO_BLENDER.T
+    if np.hypot(*(left - right)[:2]) < FACE_MIN_EAR_SPAN:
+        return None
+    return round(float(line_yaw_deg(left, right)), 4)
+
+
 def body_from_skeleton(body_id: int, skeleton: K4abtSkeleton) -> Body:
-    """A ``Body`` (joint set azure_kinect, Kinect camera space, metres) from one ``k4abt_skeleton_t``."""
+    """A ``Body`` (joint set azure_kinect, Kinect camera space, metres) from one ``k4abt_skeleton_t``,
+    with its face yaw when the face joints are confidently tracked (``face_yaw_deg``)."""
     raw = np.frombuffer(skeleton, dtype=SKELETON_DTYPE, count=JOINT_COUNT)
     states = CONFIDENCE_TO_STATE[np.clip(raw["c"], 0, 3)]
     # float32 millimetres from the SDK; metres rounded to a micrometre (no float32 noise digits in the JSON)
     positions = np.round(azure_to_kinect_camera(raw["p"].astype(np.float64)), 6)
     positions[states == NOT_TRACKED] = np.nan
     return Body(id=str(body_id), positions=positions, states=states,
-                orientations=np.round(orientations_to_kinect_camera(raw["q"]), 7))
+                orientations=np.round(orientations_to_kinect_camera(raw["q"]), 7),
+                face_yaw=face_yaw_deg(positions, raw["c"]))
 
 
 class _K4a:

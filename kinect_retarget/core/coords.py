@@ -99,6 +99,21 @@ class CameraPose:
                 states = np.asarray(states)[..., MIRROR]
         return p if states is None else (p, states)
 
+    def world_yaw_deg(self, yaw_deg):
+        """A yaw the sensor saw (degrees, docs/DESIGN.md#yaw of a horizontal line as projected on the camera's
+        own X–Z plane, such as ``Body.face_yaw``) as a world yaw: the world-horizontal direction whose
+        projection that is, so a tilted sensor's foreshortening is undone; a mirror (x negated, left and
+        right swapped) turns it the other way. NaN stays NaN; arrays broadcast."""
+        a = np.radians(np.asarray(yaw_deg, dtype=np.float64))
+        if not self.is_identity:
+            seen = np.stack([np.cos(a), np.sin(a), np.zeros_like(a)], axis=-1) @ CAMERA_TO_BLENDER  # camera axes
+            normal = np.cross(seen, [0.0, 1.0, 0.0])  # of the plane of camera directions with that projection
+            d = np.cross(normal, self.rotation.T @ np.array([0.0, 0.0, 1.0]))  # ... meeting the world horizontal
+            d = np.where((np.sum(d * seen, axis=-1) < 0.0)[..., None], -d, d) @ self.rotation.T
+            a = np.arctan2(d[..., 1], d[..., 0])
+        out = np.degrees(-a if self.mirror else a)
+        return float(out) if np.ndim(out) == 0 else out
+
     @property
     def is_identity(self) -> bool:
         return not np.any(self.offset) and np.array_equal(self.rotation, np.eye(3))

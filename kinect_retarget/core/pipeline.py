@@ -20,7 +20,9 @@ body's hip line) into character space. With ``torso_drive="chest"`` the chest
 (shoulder-region) yaw of ``core.chest_yaw`` drives the upper body: the shoulders
 are placed by the corrected chest frame before the retarget, so the spine
 (``core.retarget``: the twist spread over the spine chain) and the arms start
-from them (docs/DESIGN.md#torso-drive).
+from them (docs/DESIGN.md#torso-drive). With ``face_drive`` and a source that gives
+a face yaw, the neck and head twist by the face yaw relative to the chest
+(``core.face_drive``); without one nothing changes.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ import numpy as np
 from ..errors import ConfigError
 from .chest_yaw import ChestYawEstimator, ChestYawSettings, place_shoulders
 from .coords import CameraPose, line_yaw_deg, wrap_deg
+from .face_drive import FaceDrive
 from .plausibility import PlausibilityGate, malformed_reason
 from .retarget import RetargetRig, retarget_frames
 from .rootmotion import FootGround, RootMotion, RootMotionSettings, root_rig_for
@@ -76,6 +79,8 @@ class PipelineSettings:
     one real take; both measured in docs/EVALUATION.md "Order of the chain").
     ``torso_drive``: which region drives the upper body (:data:`TORSO_DRIVES`; needs ``use_filter``;
     docs/EVALUATION.md §2a measures both); ``chest_yaw``: the chest-yaw estimator's settings.
+    ``face_drive``: when the source gives a face yaw (``Body.face_yaw``), the neck and head twist by it
+    relative to the chest (``core.face_drive``; no effect on a source without one).
     """
 
     use_filter: bool = True
@@ -92,6 +97,7 @@ class PipelineSettings:
     plausibility: bool = True
     torso_drive: str = "chest"
     chest_yaw: ChestYawSettings | None = None
+    face_drive: bool = True
 
     def __post_init__(self):
         if self.torso_drive not in TORSO_DRIVES:
@@ -106,7 +112,8 @@ class FrameResult:
     ``filtered_joints``/``filtered_states`` after relabel and smoothing, and
     ``yaw_correction_deg`` the turn into character space (what IK targets use); ``rejected``: why
     the body was malformed (it was treated as absent), else None; ``chest_yaw_deg`` the chest yaw
-    the character's shoulders were placed at (character space; None without the chest drive)."""
+    the character's shoulders were placed at (character space; None without the chest drive);
+    ``head_twist_deg`` the twist the face gave the neck and head relative to the chest (0 without a face yaw)."""
 
     quats: np.ndarray
     root_location: np.ndarray | None
@@ -118,6 +125,7 @@ class FrameResult:
     yaw_correction_deg: float = 0.0
     rejected: str | None = None
     chest_yaw_deg: float | None = None
+    head_twist_deg: float = 0.0
 
 
 @dataclass
@@ -129,7 +137,8 @@ class TakeResult:
     ``filtered_joints (F, 25, 3)`` / ``filtered_states (F, 25)`` the body after relabel and
     smoothing (world, before the turn into character space: what IK targets are made from; with the chest
     drive the shoulders are where it placed them), ``chest_yaw_deg (F,)`` the chest yaw the character's
-    shoulders were placed at (character space; NaN where the chest drive did not place them)."""
+    shoulders were placed at (character space; NaN where the chest drive did not place them),
+    ``head_twist_deg (F,)`` the face's twist of the neck and head relative to the chest (0 without a face yaw)."""
 
     time: np.ndarray
     quats: np.ndarray
@@ -142,6 +151,7 @@ class TakeResult:
     filtered_joints: np.ndarray | None = None
     filtered_states: np.ndarray | None = None
     chest_yaw_deg: np.ndarray | None = None
+    head_twist_deg: np.ndarray | None = None
 
 
 class PerformerPipeline:
@@ -174,6 +184,8 @@ class PerformerPipeline:
             self.turning = TurningFilter(replace(base, swaps=bool(s.swaps_when_back_facing)))
         self.chest = ChestYawEstimator(s.chest_yaw) if s.use_filter and s.torso_drive == "chest" else None
         self.chest_yaw_deg: float | None = None  # the last chest yaw given to the character (world)
+        self.face = FaceDrive() if s.face_drive else None
+        self.head_twist_deg = 0.0  # the last twist the face gave the neck and head
         self.smoother = make_smoother(s.smoothing, **dict(s.smoothing_params))
         self._last_basis: np.ndarray | None = None
         self._calib: list[tuple[np.ndarray, np.ndarray]] = []
@@ -211,13 +223,16 @@ class PerformerPipeline:
             return p.copy(), st.copy()
         return self.camera.apply(p, st)
 
-    def _filter_one(self, t: float, p: np.ndarray, st: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float]:
+    def _filter_one(self, t: float, p: np.ndarray, st: np.ndarray,
+                    face_deg: float | None = None) -> tuple[np.ndarray, np.ndarray, float, float]:
         """Relabel → turning filter, and relabel → smooth, for one world frame.
 
         The relabel decides on the unsmoothed body; the jitter smoother runs on the relabelled
         positions (per anatomical joint, docs/DESIGN.md#the-chain); the turning filter reads the unsmoothed
         relabelled body, or the smoothed one with ``turning_on_smoothed=True``. The correction into
-        character space is measured on the smoothed body it is applied to.
+        character space is measured on the smoothed body it is applied to. ``face_deg`` the face yaw
+        in world (None: none) sets ``head_twist_deg`` against the chest yaw in character space (the
+        chest drive's, else the body's shoulder line).
         Returns ``(smoothed positions, states, yaw_deg, correction_deg)``.
         """
         res = None
@@ -239,6 +254,7 @@ class PerformerPipeline:
             self._raw_unwrapped = raw if ref is None else ref + float(wrap_deg(raw - ref))
         raw_u = self._raw_unwrapped if self._raw_unwrapped is not None else 0.0
         if res is None:
+            self._face_one(t, face_deg, None, p, 0.0)
             return p, st, raw_u, 0.0
         yaw = float(res.yaw_deg)
         corr = float(wrap_deg(yaw - raw_u))
@@ -248,26 +264,51 @@ class PerformerPipeline:
             # direction within 1° of the unplaced ones (docs/EVALUATION.md §2a).
             width = float(np.hypot(*(p[J["ShoulderLeft"]] - p[J["ShoulderRight"]])[:2]))
             p = place_shoulders(p, chest - corr, width)
+        self._face_one(t, face_deg, chest, p, corr)
         return p, st, yaw, corr
 
+    def _face_one(self, t: float, face_deg: float | None, chest: float | None, p: np.ndarray, corr: float) -> None:
+        """``head_twist_deg`` for this frame: the face yaw turned into character space (``+ corr``) against the
+        chest yaw there (``chest``, else the shoulder line of ``p`` turned by ``corr``)."""
+        if self.face is None:
+            return
+        if chest is None and face_deg is not None:
+            chest = float(line_yaw_deg(p[J["ShoulderLeft"]], p[J["ShoulderRight"]])) + corr
+        self.head_twist_deg = self.face.update(t, None if face_deg is None else face_deg + corr, chest)
+
+    def face_world(self, face_yaw) -> np.ndarray | float | None:
+        """The source's face yaw (degrees, the sensor's frame; None/NaN: none) in world, by the camera pose."""
+        if face_yaw is None:
+            return None
+        return face_yaw if self.camera is None else self.camera.world_yaw_deg(face_yaw)
+
     # ------------------------------------------------------------ live
-    def step(self, t: float, positions: np.ndarray, states: np.ndarray | None = None) -> FrameResult:
-        """One frame ``positions (25, 3)`` (the take's space), ``states (25,)`` → the pose.
+    def step(self, t: float, positions: np.ndarray, states: np.ndarray | None = None, *,
+             face_yaw: float | None = None) -> FrameResult:
+        """One frame ``positions (25, 3)`` (the take's space), ``states (25,)``, ``face_yaw`` (degrees, the
+        sensor's frame, ``Body.face_yaw``; None: none) → the pose.
 
         A malformed body (``core.plausibility.malformed_reason``) never reaches the maths: it is
         handled as an absent body (the pose holds) and ``FrameResult.rejected`` says why."""
         world, wst, rejected = self._world_or_absent(positions, states)
         g, gst, reason = self.gate_frame(float(t), world, wst)
         rejected = rejected or reason
-        p, st, yaw, corr = self._filter_one(float(t), g, gst)
+        p, st, yaw, corr = self._filter_one(float(t), g, gst, self.face_world(face_yaw))
         res = retarget_frames(self.rig, p[None, None], st[None, None], yaw_correction=np.radians([[corr]]),
                               missing=self.settings.missing, min_state=self.settings.min_state,
-                              initial=self._last_basis)
+                              initial=self._last_basis, head_twist=self._head_twist([self.head_twist_deg]))
         self._last_basis = res.local[:, 0][:, self.rig.mapped]
         loc = None
         if self.root is not None:
             loc = self._root_live(p, st, res.local[0, 0])
-        return FrameResult(res.local[0, 0], loc, yaw, world, wst, p, st, corr, rejected, self.chest_yaw_deg)
+        return FrameResult(res.local[0, 0], loc, yaw, world, wst, p, st, corr, rejected, self.chest_yaw_deg,
+                           self.head_twist_deg)
+
+    @staticmethod
+    def _head_twist(twist_deg) -> np.ndarray | None:
+        """``retarget_frames``' ``head_twist`` (radians) from degrees; None when all are 0 (nothing to turn)."""
+        twist = np.asarray(twist_deg, dtype=np.float64)
+        return np.radians(twist) if np.any(twist != 0.0) else None
 
     def _world_or_absent(self, positions, states) -> tuple[np.ndarray, np.ndarray, str | None]:
         """``to_world`` for one frame, or an absent body and the reason when the input is malformed."""
@@ -307,18 +348,19 @@ class PerformerPipeline:
 
     # ------------------------------------------------------------ offline
     def run(self, times: np.ndarray, positions: np.ndarray, states: np.ndarray | None = None, *,
-            origin: np.ndarray | None = None) -> TakeResult:
+            origin: np.ndarray | None = None, face_yaw: np.ndarray | None = None) -> TakeResult:
         """A whole take: ``times (F,)``, ``positions (F, 25, 3)`` (the take's space), ``states (F, 25)``.
 
         Filters run frame by frame (they are causal); retargeting and root
         motion run batched over all frames. ``origin (3,)`` world point for
-        root displacement (default: this performer's first pelvis).
+        root displacement (default: this performer's first pelvis). ``face_yaw (F,)`` degrees in the
+        sensor's frame (``Take.face_yaws``; NaN where none, None: no face at all).
         Frames where the body is absent (NaN) hold the last pose.
         """
-        return drain(self.run_steps(times, positions, states, origin=origin))
+        return drain(self.run_steps(times, positions, states, origin=origin, face_yaw=face_yaw))
 
     def run_steps(self, times: np.ndarray, positions: np.ndarray, states: np.ndarray | None = None, *,
-                  origin: np.ndarray | None = None, chunk: int = 64):
+                  origin: np.ndarray | None = None, chunk: int = 64, face_yaw: np.ndarray | None = None):
         """``run`` as a step generator (``core.steps``): yields ``(frames done, frames)`` after each
         ``chunk`` frames of the frame-by-frame filters; the batched part is the last piece."""
         self.reset()
@@ -332,25 +374,34 @@ class PerformerPipeline:
         yaw = np.zeros(F)
         corr = np.zeros(F)
         chest = np.full(F, np.nan)
+        head = np.zeros(F)
+        face = None if face_yaw is None else self.face_world(np.asarray(face_yaw, dtype=np.float64))
+        if face is not None and np.shape(face) != (F,):
+            raise ConfigError(f"pipeline.run: face_yaw {np.shape(face)} and times {t.shape} disagree")
         for i in range(F):
             g, gst, _ = self.gate_frame(t[i], world[i], wst[i])
-            filt[i], fst[i], yaw[i], corr[i] = self._filter_one(t[i], g, gst)
+            filt[i], fst[i], yaw[i], corr[i] = self._filter_one(t[i], g, gst, None if face is None else face[i])
             if self.chest_yaw_deg is not None:
                 chest[i] = self.chest_yaw_deg
+            head[i] = self.head_twist_deg
             if (i + 1) % chunk == 0 and i + 1 < F:
                 yield i + 1, F
+        twist = self._head_twist(head)
         res = retarget_frames(self.rig, filt[None], fst[None], yaw_correction=np.radians(corr)[None],
-                              missing=self.settings.missing, min_state=self.settings.min_state)
+                              missing=self.settings.missing, min_state=self.settings.min_state,
+                              head_twist=None if twist is None else twist[None])
         loc = None
         if self.root is not None:
             self.root.calibrate(filt, fst, origin=origin)
             loc = self.root.locations(filt, fst, res.local[0])
-        return TakeResult(t, res.local[0], loc, yaw, world, wst, res.valid[0], corr, filt, fst, chest)
+        return TakeResult(t, res.local[0], loc, yaw, world, wst, res.valid[0], corr, filt, fst, chest, head)
 
 
 def process_many(pipelines: Sequence[PerformerPipeline], t: float, positions: np.ndarray,
-                 states: np.ndarray | None = None) -> list[FrameResult]:
-    """One frame for several performers ``positions (P, 25, 3)``, ``states (P, 25)``.
+                 states: np.ndarray | None = None, face_yaw: Sequence[float | None] | None = None
+                 ) -> list[FrameResult]:
+    """One frame for several performers ``positions (P, 25, 3)``, ``states (P, 25)``, ``face_yaw`` (P,)
+    degrees in the sensor's frame or None per performer (None: none at all).
 
     Pipelines that share a rig are retargeted in one batched call (the
     benchmark's multi-performer path); each keeps its own filter state.
@@ -362,8 +413,9 @@ def process_many(pipelines: Sequence[PerformerPipeline], t: float, positions: np
     for k, pl in enumerate(pipelines):
         world, wst, rejected = pl._world_or_absent(positions[k], None if states is None else states[k])
         g, gst, reason = pl.gate_frame(float(t), world, wst)
-        p, st, yaw, corr = pl._filter_one(float(t), g, gst)
-        prepared.append((world, wst, p, st, yaw, corr, rejected or reason, pl.chest_yaw_deg))
+        face = None if face_yaw is None or face_yaw[k] is None else pl.face_world(face_yaw[k])
+        p, st, yaw, corr = pl._filter_one(float(t), g, gst, face)
+        prepared.append((world, wst, p, st, yaw, corr, rejected or reason, pl.chest_yaw_deg, pl.head_twist_deg))
     results: list[FrameResult | None] = [None] * len(pipelines)
     groups: dict[int, list[int]] = {}
     for k, pl in enumerate(pipelines):
@@ -376,14 +428,15 @@ def process_many(pipelines: Sequence[PerformerPipeline], t: float, positions: np
         lasts = [pipelines[k]._last_basis for k in members]
         initial = None if any(x is None for x in lasts) else np.concatenate(lasts)
         first = pipelines[members[0]].settings
+        twist = PerformerPipeline._head_twist([[prepared[k][8]] for k in members])
         res = retarget_frames(rig, joints, sts, yaw_correction=corr, missing=first.missing,
-                              min_state=first.min_state, initial=initial)
+                              min_state=first.min_state, initial=initial, head_twist=twist)
         for row, k in enumerate(members):
             pl = pipelines[k]
             pl._last_basis = res.local[row:row + 1, 0][:, rig.mapped]
-            world, wst, p, st, yaw, corr_k, rejected, chest = prepared[k]
+            world, wst, p, st, yaw, corr_k, rejected, chest, head = prepared[k]
             loc = pl._root_live(p, st, res.local[row, 0]) if pl.root is not None else None
-            results[k] = FrameResult(res.local[row, 0], loc, yaw, world, wst, p, st, corr_k, rejected, chest)
+            results[k] = FrameResult(res.local[row, 0], loc, yaw, world, wst, p, st, corr_k, rejected, chest, head)
     return results  # type: ignore[return-value]
 
 

@@ -53,6 +53,13 @@ SPINE_TWIST_PROFILE = ((0.0, 0.0), (0.4, 0.2), (1.0, 1.0))
 the lumbar part (the lower 40 %) turns about a fifth of it, the thoracic part the rest (axial rotation
 about 2° per lumbar and 3° per thoracic level, White & Panjabi, *Clinical Biomechanics of the Spine*;
 docs/DESIGN.md#retargeting)."""
+HEAD_TWIST_PROFILE = ((0.0, 0.0), (0.4, 0.45), (1.0, 1.0))
+"""Share of the head twist (``retarget_frames(head_twist=…)``, the face yaw relative to the chest) reached at a
+height along the neck–head chain (0 = the neck bone's head, 1 = the head bone's tail), spread the way
+:data:`SPINE_TWIST_PROFILE` spreads the chest's: the lower cervical spine (C2–C7) turns a little under half,
+the atlanto-axial joint under the head (C1–C2) the rest (White & Panjabi; docs/DESIGN.md#torso-drive)."""
+HEAD_LEADS = ("Neck", "Head")
+"""The lead joints of the bones that make the neck–head chain (Mixamo ``Neck``/``Head``, Rigify ``neck``/``head``)."""
 
 # ---------------------------------------------------------------- binding a preset to a rig
 
@@ -66,6 +73,8 @@ class RetargetRig:
     ``rest_quat (B, 4)`` every bone's rest orientation (armature space);
     ``facing (3, 3)`` the rig's facing frame in world (columns: its left,
     its back, up); ``world_to_armature (3, 3)`` for directions.
+    ``head_chain (H,)`` the mapped bones (positions in ``mapped``) of the neck–head chain, bottom → top, and
+    ``head_share (H,)`` the share of a head twist each reaches about its own axis (the last 1).
     """
 
     rest: RestData
@@ -90,6 +99,8 @@ class RetargetRig:
     spine_chain: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.intp))
     spine_share: np.ndarray = field(default_factory=lambda: np.zeros(0))
     spine_ends: tuple[int, int] = (-1, -1)
+    head_chain: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.intp))
+    head_share: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     levels: list = field(default_factory=list)
 
@@ -134,6 +145,7 @@ class _Level:
     sandwich: np.ndarray       # (K, 4, 4)
     transforms: list           # [(k, transform)] for non-humanoid entries
     twisted: bool
+    head_share: np.ndarray     # (K,) share of the head twist each bone reaches (0 off the neck–head chain)
 
 
 def _levels(rig: "RetargetRig") -> list[_Level]:
@@ -150,6 +162,9 @@ def _levels(rig: "RetargetRig") -> list[_Level]:
     out = []
     for d in range(int(depth.max()) + 1 if M else 0):
         idx = np.flatnonzero(depth == d)
+        head = np.zeros(len(idx))
+        for h, m in enumerate(rig.head_chain):
+            head[idx == m] = rig.head_share[h]
         tj = np.array([list(rig.twist_joints[m]) + [rig.twist_joints[m][-1]] * (3 - len(rig.twist_joints[m]))
                        if rig.twist_joints[m] else [NUM_JOINTS] * 3 for m in idx], dtype=np.intp)
         out.append(_Level(
@@ -158,7 +173,7 @@ def _levels(rig: "RetargetRig") -> list[_Level]:
             rest_dir=rig.rest_dir[idx], rest_secondary=rig.rest_secondary[idx], twist_kind=rig.twist_kind[idx],
             twist_joints=tj, sandwich=rig.sandwich[idx],
             transforms=[(k, rig.transform[m]) for k, m in enumerate(idx) if rig.transform[m] is not None],
-            twisted=bool(rig.twist_kind[idx].any()),
+            twisted=bool(rig.twist_kind[idx].any()), head_share=head,
         ))
     return out
 
@@ -274,16 +289,39 @@ def _spine_chain(rest: RestData, entries, mapped: np.ndarray, mapped_parent: np.
         if p in chain_set and k != che:
             warnings.append(f"{rest.bone_names[mapped[k]]}: hangs off the spine chain; the chest twist is not spread")
             return empty
+    share = _height_shares(rest, chain, SPINE_TWIST_PROFILE)
+    if share is None:
+        return empty
+    return np.array(chain, dtype=np.intp), share, (pel, che)
+
+
+def _height_shares(rest: RestData, chain, profile) -> np.ndarray | None:
+    """Cumulative twist shares ``(C,)`` of ``chain`` (rig bones bottom → top): ``profile`` at the height of each
+    bone's tail between the first bone's head and the last one's tail (the last is 1); None when flat."""
     up = np.linalg.inv(rest.object_matrix[:3, :3]) @ np.array([0.0, 0.0, 1.0])
     up /= np.linalg.norm(up)
     z0 = float(rest.heads[chain[0]] @ up)
-    z1 = float(rest.tails[top] @ up)
+    z1 = float(rest.tails[chain[-1]] @ up)
     if z1 - z0 <= 1e-9:
-        return empty
-    xs, ys = zip(*SPINE_TWIST_PROFILE)
+        return None
+    xs, ys = zip(*profile)
     share = np.interp([(float(rest.tails[c] @ up) - z0) / (z1 - z0) for c in chain], xs, ys)
     share[-1] = 1.0
-    return np.array(chain, dtype=np.intp), share, (pel, che)
+    return share
+
+
+def _head_chain(rest: RestData, entries, mapped: np.ndarray, mapped_parent: np.ndarray):
+    """``(mapped positions bottom → top, the share of the head twist each reaches)`` of the neck–head chain: the
+    mapped bones led by :data:`HEAD_LEADS` joints, each the mapped child of the one before; empty without."""
+    empty = (np.zeros(0, dtype=np.intp), np.zeros(0))
+    chain = [m for m, e in enumerate(entries) if e.lead and e.lead[0] in HEAD_LEADS]
+    if not chain or any(mapped_parent[b] != a for a, b in zip(chain, chain[1:])):
+        return empty
+    cum = np.ones(1) if len(chain) == 1 else _height_shares(rest, [int(mapped[m]) for m in chain],
+                                                            HEAD_TWIST_PROFILE)
+    if cum is None:
+        return empty
+    return np.array(chain, dtype=np.intp), cum
 
 
 def bind(rest: RestData, preset: Preset, bone_map: Mapping[str, str] | None = None) -> RetargetRig:
@@ -344,6 +382,7 @@ def bind(rest: RestData, preset: Preset, bone_map: Mapping[str, str] | None = No
         twist_joints.append(tj)
         transform.append(tr)
     chain, share, ends = _spine_chain(rest, entries, mapped, mapped_parent, warnings)
+    head_chain, head_share = _head_chain(rest, entries, mapped, mapped_parent)
     return RetargetRig(
         rest=rest, preset=preset, bone_map=bone_map, mapped=mapped, entries=entries,
         base_joints=[tuple(J[j] for j in e.base) for e in entries],
@@ -352,6 +391,7 @@ def bind(rest: RestData, preset: Preset, bone_map: Mapping[str, str] | None = No
         rest_dir=np.array(rest_dir), twist_kind=np.array(twist_kind, dtype=np.int8), twist_joints=twist_joints,
         rest_secondary=np.array(rest_sec), transform=transform, facing=facing, world_to_armature=world_to_arm,
         warnings=warnings, spine_chain=chain, spine_share=share, spine_ends=ends,
+        head_chain=head_chain, head_share=head_share,
     )
 
 
@@ -539,7 +579,7 @@ def _result(rig: RetargetRig, Qw, basis, valid, pf, lead_shape, initial) -> Reta
 
 def retarget_frames(rig: RetargetRig, joints: np.ndarray, states: np.ndarray | None = None, *,
                     yaw_correction: np.ndarray | None = None, missing: str = "hold", min_state: int = 1,
-                    initial: np.ndarray | None = None) -> RetargetResult:
+                    initial: np.ndarray | None = None, head_twist: np.ndarray | None = None) -> RetargetResult:
     """Retarget canonical bodies ``joints (P, F, 25, 3)`` (Blender world, metres) onto ``rig``.
 
     ``states (P, F, 25)`` (None: all tracked); joints below ``min_state`` or
@@ -549,7 +589,11 @@ def retarget_frames(rig: RetargetRig, joints: np.ndarray, states: np.ndarray | N
     last local rotation along the frames (``missing="hold"``; ``initial
     (P, M, 4)`` is the rotation before the first frame) or returns to rest
     (``missing="rest"``). Leading shapes ``(F, 25, 3)`` and ``(25, 3)`` are
-    accepted too and come back without the missing axes.
+    accepted too and come back without the missing axes. ``head_twist (P, F)``
+    radians (None: none) turns the neck–head chain on top of what the captured
+    directions give, shared over it by ``rig.head_share``, each bone about its own
+    axis so far that its line square to the axis yaws by its share (seen from
+    above; docs/DESIGN.md#torso-drive).
 
     Bones are solved level by level of the mapped hierarchy (every bone of
     a level at once); ``_retarget_frames_per_bone`` is the same bone by bone,
@@ -558,18 +602,25 @@ def retarget_frames(rig: RetargetRig, joints: np.ndarray, states: np.ndarray | N
     joints, usable, pf, lead_shape = _prepare(rig, joints, states, yaw_correction, missing, min_state)
     P, F = pf
     N, M = P * F, len(rig.mapped)
+    head = None
+    if head_twist is not None and len(rig.head_chain):
+        head = np.broadcast_to(np.asarray(head_twist, dtype=np.float64), lead_shape).reshape(N)
     if initial is not None:
         initial = np.asarray(initial, dtype=np.float64).reshape(P, M, 4)
     # A dummy joint (index 25, never usable) pads candidate lists of different lengths.
     joints = np.concatenate([joints, np.full((N, 1, 3), np.nan)], axis=1)
     usable = np.concatenate([usable, np.zeros((N, 1), dtype=bool)], axis=1)
     A = rig.world_to_armature
+    up, _ = unit_and_norm(A @ np.array([0.0, 0.0, 1.0]))
     Qw = np.zeros((N, M + 1, 4))
     Qw[:, M, 0] = 1.0  # slot M: the identity, "parent" of root bones
     basis = np.zeros((N, M, 4))
     valid = np.zeros((N, M), dtype=bool)
+    plain = None if head is None else Qw.copy()  # the rotations without the head twist (its chain swings from them)
     for lv in rig.levels:
         qp = Qw[:, lv.parent_slot]                       # (N, K, 4)
+        headed = head is not None and lv.head_share.any()
+        qs = np.where((lv.head_share > 0)[:, None], plain[:, lv.parent_slot], qp) if headed else qp
         base, ok_b = _pick_level(joints, usable, lv.base)
         lead, ok_l = _pick_level(joints, usable, lv.lead)
         seg = lead - base
@@ -578,9 +629,12 @@ def retarget_frames(rig: RetargetRig, joints: np.ndarray, states: np.ndarray | N
         t, _ = unit_and_norm(seg @ A.T)
         ok = ok_b & ok_l & (np.linalg.norm(lead - base, axis=-1) > MIN_SEGMENT)
         t = np.where(ok[..., None], t, lv.rest_dir)
-        q = quat_multiply(quat_between(quat_rotate(qp, lv.rest_dir), t), qp)
+        q = quat_multiply(quat_between(quat_rotate(qs, lv.rest_dir), t), qs)
         if lv.twisted:
             q = _apply_twist_level(rig, lv, joints, usable, t, ok, q)
+        if headed:  # each bone of the chain reaches its share of the head twist about its own axis
+            plain[:, lv.index] = q
+            q = quat_multiply(quat_from_axis_angle(t, _yaw_about_axis(head[:, None] * lv.head_share, t @ up)), q)
         # basis = r⁻¹ ⊗ Qp⁻¹ ⊗ Q ⊗ r, the outer sandwich as one orthogonal 4×4 matrix per bone.
         bas = np.einsum("nkj,kij->nki", quat_multiply(quat_conjugate(qp), q), lv.sandwich)
         if not ok.all():
@@ -588,9 +642,19 @@ def retarget_frames(rig: RetargetRig, joints: np.ndarray, states: np.ndarray | N
             bas = _hold_or_rest(bas, ok, pf, missing, start)
             q = np.where(ok[..., None], q, quat_multiply(qp, np.einsum("nkj,kji->nki", bas, lv.sandwich)))
         Qw[:, lv.index] = q
+        if plain is not None and not headed:
+            plain[:, lv.index] = q
         basis[:, lv.index] = bas
         valid[:, lv.index] = ok
     return _result(rig, Qw[:, :M], basis, valid, pf, lead_shape, initial)
+
+
+def _yaw_about_axis(yaw: np.ndarray, cos_tilt: np.ndarray) -> np.ndarray:
+    """The turn (radians) about an axis tilted from the vertical (``cos_tilt`` of the angle) that turns the
+    horizontal line square to it by ``yaw`` as seen from above: ``tan θ = tan yaw / cos tilt`` (a head leaning
+    20° forward turns 31° about its own axis for its ear line to yaw 30°). The tilt counts up to 60°."""
+    c = np.maximum(cos_tilt, 0.5)
+    return np.arctan2(np.sin(yaw), np.cos(yaw) * c)
 
 
 def _pick_level(joints: np.ndarray, usable: np.ndarray, candidates: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -756,5 +820,5 @@ def forward_kinematics(rest: RestData, local: np.ndarray, root_location: np.ndar
 
 __all__ = [
     "RetargetRig", "bind", "bind_preset", "RetargetResult", "retarget_frames", "Retargeter", "forward_kinematics", "MIN_SEGMENT",
-    "mapped_world", "SPINE_TWIST_PROFILE",
+    "mapped_world", "SPINE_TWIST_PROFILE", "HEAD_TWIST_PROFILE",
 ]

@@ -345,3 +345,17 @@ class Take:
                         pos[i], st[i] = b.positions, b.states
                     break
         return t, pos, st
+
+    def face_yaws(self, body_id: str | None = None) -> np.ndarray | None:
+        """``(F,)`` face yaw (degrees, the sensor's frame) of one body (the first by default) per frame, NaN
+        where it has none; None when no frame of it has one (the source gives no face yaw)."""
+        ids = self.body_ids
+        body_id = body_id if body_id is not None else (ids[0] if ids else None)
+        out = np.full(len(self.frames), np.nan)
+        for i, f in enumerate(self.frames):
+            for b in f.bodies:
+                if b.id == body_id:
+                    if b.face_yaw is not None:
+                        out[i] = b.face_yaw
+                    break
+        return None if np.isnan(out).all() else out

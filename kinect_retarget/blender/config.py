@@ -38,6 +38,7 @@ class SlotConfig:
     smoothing_strength: float = 0.5
     use_turning: bool = True
     torso_drive: str = "chest"  # core.pipeline.TORSO_DRIVES: which filtered region drives the upper body
+    face_drive: bool = True  # core.pipeline.PipelineSettings.face_drive: a source's face yaw turns the neck and head
     use_root: bool = True
     root_scale: float = 0.0
     lock_horizontal: bool = False

@@ -53,6 +53,16 @@ Kinect shoulders as measured."""
 HIPS = (J["HipLeft"], J["HipRight"])
 
 
+def region_drives(torso_drive: str, face_drive: bool) -> tuple[str, ...]:
+    """Which body region drives which bones, one line each, for the sidebar (docs/DESIGN.md#torso-drive)."""
+    if torso_drive == "chest":
+        lines = ["pelvis: hips", "chest: spine"]
+    else:
+        lines = ["pelvis: hips and spine", "chest: as the shoulders measure"]
+    lines.append("face: neck + head (when the sensor gives it)" if face_drive else "face: off (head follows chest)")
+    return tuple(lines)
+
+
 def hip_line_yaw_deg(positions: np.ndarray, pair: tuple[int, int] = HIPS) -> np.ndarray:
     """Yaw (degrees, docs/DESIGN.md#yaw) of the hip line ``HipLeft − HipRight`` of ``positions (..., 25, 3)`` world.
 
@@ -443,4 +453,4 @@ def process_many(pipelines: Sequence[PerformerPipeline], t: float, positions: np
 
 
 __all__ = ["PipelineSettings", "PerformerPipeline", "FrameResult", "TakeResult", "process_many",
-           "hip_line_yaw_deg"]
+           "hip_line_yaw_deg", "region_drives"]

@@ -27,8 +27,10 @@ def lateral_position(body, header: TakeHeader) -> float:
     return x if header.space == "blender_world" else -x  # camera +x is the viewer's left
 
 
-def slot_tracks(take: Take, n_slots: int, *, release_after: float = DEFAULT_RELEASE_AFTER):
-    """Per slot: ``(present (F,) bool, positions (F, 25, 3), states (F, 25))`` canonical camera-space arrays.
+def slot_tracks(take: Take, n_slots: int, *, release_after: float = DEFAULT_RELEASE_AFTER, faces: bool = False):
+    """Per slot: ``(present (F,) bool, positions (F, 25, 3), states (F, 25))`` canonical camera-space arrays;
+    with ``faces=True`` a fourth, ``face_yaw (F,)`` degrees (NaN where none), or None when the slot's bodies
+    never have one (``Body.face_yaw``).
 
     Uses the bindings recorded in the frames' ``meta["slots"]`` when the take has
     them (so a re-bake matches what was seen live), else re-runs the slot rules.
@@ -37,6 +39,7 @@ def slot_tracks(take: Take, n_slots: int, *, release_after: float = DEFAULT_RELE
     present = np.zeros((n_slots, n), dtype=bool)
     positions = np.full((n_slots, n, 25, 3), np.nan)
     states = np.zeros((n_slots, n, 25), dtype=np.int8)
+    face = np.full((n_slots, n), np.nan)
     recorded = any(f.meta and isinstance(f.meta.get("slots"), dict) for f in take.frames)
     binder = SlotBinder(n_slots, release_after=release_after)
     bindings: dict[int, str] = {}
@@ -53,6 +56,11 @@ def slot_tracks(take: Take, n_slots: int, *, release_after: float = DEFAULT_RELE
             body = by_id[body_id]
             positions[slot, i], states[slot, i] = canonical_from_joint_set(body.positions, body.states, js)
             present[slot, i] = True
+            if body.face_yaw is not None:
+                face[slot, i] = body.face_yaw
+    if faces:
+        return [(present[s], positions[s], states[s], None if np.isnan(face[s]).all() else face[s])
+                for s in range(n_slots)]
     return [(present[s], positions[s], states[s]) for s in range(n_slots)]
 
 

@@ -584,16 +584,18 @@ class CaptureSession:
         positions = np.empty((len(slots), 25, 3))
         states = np.empty((len(slots), 25), dtype=np.int8)
         times = np.empty(len(slots))
+        faces: list[float | None] = []
         for k, slot in enumerate(slots):
             frame, body = newest[slot]
             positions[k], states[k] = canonical_from_joint_set(body.positions, body.states, js)
             times[k] = frame.t
+            faces.append(body.face_yaw)
         claimed = {slot for ext in self.extensions for slot in ext.claimed_slots()}  # e.g. slots playing Actions
         posed = [k for k, s in enumerate(slots) if s not in claimed]
         results = [None] * len(slots)
         if posed:
             out = backends.run_drivers([self.performers[slots[k]].driver for k in posed], times[posed],
-                                       positions[posed], states[posed])
+                                       positions[posed], states[posed], [faces[k] for k in posed])
             for k, r in zip(posed, out):
                 results[k] = r
                 if getattr(r, "rejected", None):  # a malformed body: the pipeline held the pose

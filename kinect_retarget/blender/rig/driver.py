@@ -85,7 +85,7 @@ def pipeline_settings(config, header: TakeHeader):
                               lock_x=config.lock_horizontal, lock_y=config.lock_horizontal,
                               hip_height=hip if hip and hip > 0.2 else None)
     return PipelineSettings(use_filter=config.use_turning, turning=turning, smoothing=smoothing,
-                            torso_drive=config.torso_drive,
+                            torso_drive=config.torso_drive, face_drive=bool(getattr(config, "face_drive", True)),
                             smoothing_params=params, use_root=config.use_root, root=root,
                             swaps_when_back_facing=header.swaps)
 
@@ -94,30 +94,35 @@ def make_driver(obj, config, header: TakeHeader, camera) -> Driver:
     return Driver(obj, config, header, camera)
 
 
-def run_drivers(drivers: Sequence[Driver], times: np.ndarray, positions: np.ndarray, states: np.ndarray) -> list:
-    """One live step for several performers: ``positions (P, 25, 3)`` canonical camera space at ``times (P,)``.
+def run_drivers(drivers: Sequence[Driver], times: np.ndarray, positions: np.ndarray, states: np.ndarray,
+                face_yaws: Sequence[float | None] | None = None) -> list:
+    """One live step for several performers: ``positions (P, 25, 3)`` canonical camera space at ``times (P,)``,
+    ``face_yaws (P,)`` each body's ``Body.face_yaw`` (None: none).
 
     Performers whose newest frame is the same are batched in one ``process_many`` call.
     """
     results: list = [None] * len(drivers)
     for t in np.unique(times):
         members = np.flatnonzero(times == t)
-        out = process_many([drivers[k].pipeline for k in members], float(t), positions[members], states[members])
+        out = process_many([drivers[k].pipeline for k in members], float(t), positions[members], states[members],
+                           None if face_yaws is None else [face_yaws[k] for k in members])
         for k, r in zip(members, out):
             results[k] = r
     return results
 
 
-def run_take(driver: Driver, times: np.ndarray, positions: np.ndarray, states: np.ndarray):
-    """A whole take for one performer: ``(quats (N, B, 4), root (N, 3) armature units or None)``."""
-    return drain(run_take_steps(driver, times, positions, states))
+def run_take(driver: Driver, times: np.ndarray, positions: np.ndarray, states: np.ndarray, *,
+             face_yaw: np.ndarray | None = None):
+    """A whole take for one performer: ``(quats (N, B, 4), root (N, 3) armature units or None)``;
+    ``face_yaw (N,)`` degrees or None as ``PerformerPipeline.run`` takes it."""
+    return drain(run_take_steps(driver, times, positions, states, face_yaw=face_yaw))
 
 
 def run_take_steps(driver: Driver, times: np.ndarray, positions: np.ndarray, states: np.ndarray,
-                   chunk: int = ik.BATCH_FRAMES):
+                   chunk: int = ik.BATCH_FRAMES, *, face_yaw: np.ndarray | None = None):
     """``run_take`` as a step generator (``core.steps``): the pipeline's filters, then, for a rig whose
     constraints need it, the evaluated writes, ``chunk`` frames a piece."""
-    result = yield from driver.pipeline.run_steps(times, positions, states, chunk=chunk)
+    result = yield from driver.pipeline.run_steps(times, positions, states, chunk=chunk, face_yaw=face_yaw)
     root = result.root_location if driver.root_bone is not None else None
     quats = np.asarray(result.quats)
     if driver.writer.correction is not None:
@@ -240,11 +245,11 @@ def run_take_visual(obj, driver: Driver, config, times: np.ndarray, positions: n
 
 
 def run_take_visual_steps(obj, driver: Driver, config, times: np.ndarray, positions: np.ndarray,
-                          states: np.ndarray, chunk: int = ik.BATCH_FRAMES):
+                          states: np.ndarray, chunk: int = ik.BATCH_FRAMES, *, face_yaw: np.ndarray | None = None):
     """``run_take_visual`` as a generator: yields ``(frames done, frames)`` after each depsgraph update
     of at most ``chunk`` frames (the IK is removed also when the generator is closed early)."""
     _refuse_ik_bake(obj, driver, "the IK result (visual bake)")
-    result = yield from driver.pipeline.run_steps(times, positions, states, chunk=chunk)
+    result = yield from driver.pipeline.run_steps(times, positions, states, chunk=chunk, face_yaw=face_yaw)
     live = LiveIK(obj, driver, config)
     try:
         quats, roots, _contacts = yield from ik.run_take_steps(live.rig, driver.writer, result, batch=chunk)
@@ -255,7 +260,8 @@ def run_take_visual_steps(obj, driver: Driver, config, times: np.ndarray, positi
     return np.asarray(quats), None if roots is None else np.asarray(roots)
 
 
-def run_take_targets(obj, driver: Driver, config, times: np.ndarray, positions: np.ndarray, states: np.ndarray):
+def run_take_targets(obj, driver: Driver, config, times: np.ndarray, positions: np.ndarray, states: np.ndarray, *,
+                     face_yaw: np.ndarray | None = None):
     """FK plus the IK targets for keeping IK live on the baked rig.
 
     Sets IK up on ``obj`` (it stays). Returns ``(quats (N, B, 4), root (N, 3)
@@ -263,7 +269,7 @@ def run_take_targets(obj, driver: Driver, config, times: np.ndarray, positions: 
     world locations ``(N, 3)``; a chain without a target in a frame holds its last one.
     """
     _refuse_ik_bake(obj, driver, "with IK kept live")
-    result = driver.pipeline.run(times, positions, states)
+    result = driver.pipeline.run(times, positions, states, face_yaw=face_yaw)
     live = LiveIK(obj, driver, config)
     ik_rig = live.rig
     quats = clamp_rotations(np.asarray(result.quats), ik_rig.rest.bone_names, ik_rig.limits)

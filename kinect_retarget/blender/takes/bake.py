@@ -56,10 +56,10 @@ def compute_take_steps(take: Take, slots, *, release_after: float = DEFAULT_RELE
     if not take.frames:
         raise FormatError("the take has no frames; nothing to bake")
     camera = take_camera_pose(take)  # the one camera policy: floor, sensor height, else the feet
-    tracks = slot_tracks(take, len(slots), release_after=release_after)
+    tracks = slot_tracks(take, len(slots), release_after=release_after, faces=True)
     times = np.array([f.t for f in take.frames])
     out = []
-    for config, (present, positions, states) in zip(slots, tracks):
+    for config, (present, positions, states, face) in zip(slots, tracks):
         if not present.any() or getattr(config, "mode", "pose") == "actions":  # action slots: bake_take places strips
             out.append(None)
             continue
@@ -68,13 +68,15 @@ def compute_take_steps(take: Take, slots, *, release_after: float = DEFAULT_RELE
             raise RigError(f"armature {config.armature!r} is not in this file; pick it again in the Kinect sidebar")
         driver = backends.make_driver(obj, config, take.header, camera)
         args = (times[present], positions[present], states[present])
+        face_yaw = None if face is None else face[present]
         tracks = {}
         if mode == "visual":
-            quats, root = yield from backends.run_take_visual_steps(obj, driver, config, *args, chunk=chunk)
+            quats, root = yield from backends.run_take_visual_steps(obj, driver, config, *args, chunk=chunk,
+                                                                    face_yaw=face_yaw)
         elif mode == "keep_ik":
-            quats, root, tracks = backends.run_take_targets(obj, driver, config, *args)
+            quats, root, tracks = backends.run_take_targets(obj, driver, config, *args, face_yaw=face_yaw)
         else:
-            quats, root = yield from backends.run_take_steps(driver, *args, chunk=chunk)
+            quats, root = yield from backends.run_take_steps(driver, *args, chunk=chunk, face_yaw=face_yaw)
         out.append((driver, times, present, quats, root, tracks))
     return out
 

@@ -206,7 +206,7 @@ def bake_results(input_path, rig_path, *, armature: str | None = None, preset: s
             report(f"warning: tracking ids swapped between performers {swaps} time(s); followed each body instead")
     for body_id, (p, s) in zip(bodies, arrays):
         pipe = PerformerPipeline(rig, settings, camera=camera)
-        res = pipe.run(times, p, s, origin=origin)
+        res = pipe.run(times, p, s, origin=origin, face_yaw=take.face_yaws(body_id))
         if pipe.root is not None and origin is None:
             origin = pipe.root.origin  # later performers keep their distance from the first
         if pipe.message:

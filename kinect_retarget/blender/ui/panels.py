@@ -11,6 +11,7 @@ from pathlib import Path
 
 import bpy
 
+from ...core.pipeline import region_drives
 from ..capture import session as live
 from ..capture.extensions import action_players, coach_of
 from . import prefs
@@ -157,6 +158,11 @@ class VIEW3D_PT_kinect_performers(_KinectPanel, bpy.types.Panel):
         sub = layout.column()
         sub.active = slot.use_turning
         sub.prop(slot, "torso_drive")
+        layout.prop(slot, "face_drive")
+        col = layout.column(align=True)
+        col.scale_y = 0.8
+        for line in region_drives(slot.torso_drive if slot.use_turning else "pelvis", slot.face_drive):
+            col.label(text=line)
         col = layout.column(heading="Root")
         col.prop(slot, "use_root")
         sub = col.column()

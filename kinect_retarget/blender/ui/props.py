@@ -115,6 +115,9 @@ class KinectSlot(bpy.types.PropertyGroup):
                                           "back-facing poses do not flip")
     torso_drive: EnumProperty(name="Torso", items=TORSO_DRIVES, default="chest",
                               description="Which filtered region drives the upper body (needs the turning filter)")
+    face_drive: BoolProperty(name="Face Turns Head", default=True,
+                             description="When the sensor gives a face yaw (Azure Kinect, Orbbec Femto), the neck "
+                                         "and head turn by it relative to the chest; other sensors: no effect")
     use_root: BoolProperty(name="Root Motion", default=True,
                            description="Move the Hips with the performer's pelvis, scaled by σ")
     root_scale: FloatProperty(name="σ", default=0.0, min=0.0, soft_max=5.0,

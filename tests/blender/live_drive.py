@@ -40,7 +40,8 @@ class LiveRun:
     """Per slot ``heads (F, B, 3)`` world bone heads after each frame (``rest_data`` order; NaN where the
     slot was not posed by that frame), ``pelvis (F, 3)`` its input pelvis (Blender world, NaN: not
     tracked), ``sigma`` its root-motion σ at the end, ``frame`` its ``RigFrame``; ``frames`` ticked;
-    ``session`` the stopped session (its faults and ids); ``take`` the recorded take's path (or None)."""
+    ``session`` the stopped session (its faults and ids); ``take`` the recorded take's path (or None);
+    ``x_axes`` per slot ``(F, B, 3)`` each pose bone's X axis in world after each frame (NaN: not posed)."""
 
     heads: list[np.ndarray]
     pelvis: list[np.ndarray]
@@ -49,6 +50,7 @@ class LiveRun:
     frames: int
     session: CaptureSession
     take: object = None
+    x_axes: list | None = None
 
 
 def capture(slots, krec, *, speed: float = 4.0, take_dir=None) -> LiveRun:
@@ -63,6 +65,7 @@ def capture(slots, krec, *, speed: float = 4.0, take_dir=None) -> LiveRun:
     session.ik_hook = lambda perf, result: posed.__setitem__(perf.index, result)
     heads = [[] for _ in slots]
     pelvis = [[] for _ in slots]
+    axes = [[] for _ in slots]
     session.start()
     if take_dir is not None:
         session.start_recording()
@@ -82,10 +85,14 @@ def capture(slots, krec, *, speed: float = 4.0, take_dir=None) -> LiveRun:
                 if result is None:
                     heads[k].append(np.full((len(rest.bone_names), 3), np.nan))
                     pelvis[k].append(np.full(3, np.nan))
+                    axes[k].append(np.full((len(rest.bone_names), 3), np.nan))
                     continue
                 h, _t, names = evaluated_heads_tails(obj)
                 at = {n: i for i, n in enumerate(names)}
                 heads[k].append(h[[at[n] for n in rest.bone_names]])
+                om = np.array(obj.matrix_world.to_3x3())
+                axes[k].append(np.array([om @ np.array(obj.pose.bones[n].matrix.to_3x3().col[0])
+                                         for n in rest.bone_names]))
                 tracked = result.states[J["SpineBase"]] > 0
                 pelvis[k].append(result.joints[J["SpineBase"]] if tracked else np.full(3, np.nan))
         assert client.status == "ended", client.stats()
@@ -98,4 +105,4 @@ def capture(slots, krec, *, speed: float = 4.0, take_dir=None) -> LiveRun:
     finally:
         take = session.stop()
     return LiveRun([np.array(h) for h in heads], [np.array(p) for p in pelvis], sigmas, frames,
-                   len(heads[0]), session, take)
+                   len(heads[0]), session, take, [np.array(a) for a in axes])

@@ -280,3 +280,39 @@ def test_the_spine_chain_shares_the_chest_twist_in_blender(fixture, chain, arms)
     assert yaws[1][0] - yaws[0][0] == pytest.approx(40.0, abs=1.5)
     assert turned == pytest.approx(list(40.0 * rig.spine_share), abs=3.0), turned
     assert 0.0 < turned[0] < turned[1] < turned[2]
+
+
+@pytest.mark.parametrize("fixture, neck_head, chest", [
+    ("mixamo", ["mixamorig:Neck", "mixamorig:Head"], "mixamorig:Spine2"),
+    ("rigify", ["neck", "head"], "spine_fk.003"),
+])
+def test_the_face_yaw_turns_neck_and_head_relative_to_the_chest_in_blender(fixture, neck_head, chest):
+    """A real take's frame with a face yaw 35° left of the chest: in the evaluated rig the head's ear line
+    (its X axis) turns 35° further than the chest's and the neck its share; no face yaw, no turn
+    (docs/DESIGN.md#torso-drive)."""
+    from kinect_retarget.blender.rig.pose import writer_for
+    from kinect_retarget.core.coords import line_yaw_deg
+
+    t, p, s, camera = _take("labanotation")
+    obj = make_fixtures.make_fixture(fixture, with_mesh=False)
+    rest = rest_data(obj)
+    preset, bone_map, _ = P.auto_detect(rest.bone_names)
+    rig = bind(rest, preset, bone_map)
+    assert [rig.mapped_names[m] for m in rig.head_chain] == neck_head
+    body, st = camera.apply(p[:1], s[:1])
+    chest_yaw = float(line_yaw_deg(body[0, J["ShoulderLeft"]], body[0, J["ShoulderRight"]]))
+    writer = writer_for(obj, rig)
+    om = obj.matrix_world.to_3x3()
+    yaws = []
+    for face in (None, np.array([chest_yaw + 35.0])):
+        res = PerformerPipeline(rig, PipelineSettings(use_filter=False, use_root=False)).run(
+            np.zeros(1), body, st, face_yaw=face)
+        writer.write(res.quats[0], None)
+        bpy.context.view_layer.update()
+        xs = [(om @ obj.pose.bones[n].matrix.to_3x3()).col[0] for n in [chest] + neck_head]
+        yaws.append([float(np.degrees(np.arctan2(x[1], x[0]))) for x in xs])
+    (c0, n0, h0), (c1, n1, h1) = yaws
+    wrap = lambda a: (a + 180.0) % 360.0 - 180.0  # noqa: E731
+    assert wrap(c1 - c0) == pytest.approx(0.0, abs=0.01)  # the chest does not move
+    assert wrap((h1 - c1) - (h0 - c0)) == pytest.approx(35.0, abs=1.5)
+    assert wrap((n1 - c1) - (n0 - c0)) == pytest.approx(35.0 * rig.head_share[0], abs=2.0)

@@ -79,7 +79,7 @@ def test_every_branch_draws_with_slots_takes_devices_and_a_session(addon, tmp_pa
     for expected in ("armature", "preset", "mirror", "use_smoothing", "use_turning", "use_root", "use_ik",
                      "ik_influence", "show_overlay", "network_address", "replay_path", "bake_mode",
                      "bake_push_nla", "bake_reduce", "latency_offset_ms", "trim_start", "scrub_time",
-                     "shoulder_width", "turn_low"):
+                     "shoulder_width", "turn_low", "torso_drive", "face_drive"):
         assert expected in props, expected
     ops = _names(logs, "operator")
     for expected in ("kinect.stop_capture", "kinect.record", "kinect.bake", "kinect.calibrate", "kinect.reset_rest",
@@ -88,6 +88,7 @@ def test_every_branch_draws_with_slots_takes_devices_and_a_session(addon, tmp_pa
     labels = [e[1] for e in logs if e[0] == "label"]
     assert "    needs the Kinect SDK 2.0" in labels
     assert "performer 1: too near" in labels
+    assert "face: neck + head (when the sensor gives it)" in labels and "chest: spine" in labels  # who drives what
     assert "OSC sender: OSCeleton-KinectSDK2 (recognised from /osceleton2/joint)" in labels
     assert any(e[0] == "operator_prop" and e[2] == "mode" for e in logs)
 

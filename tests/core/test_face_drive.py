@@ -12,7 +12,7 @@ from kinect_retarget.core import presets as P
 from kinect_retarget.core import retarget as R
 from kinect_retarget.core.coords import default_pose
 from kinect_retarget.core.face_drive import FACE_FADE_S, FACE_HOLD_S, NECK_RANGE_DEG, FaceDrive
-from kinect_retarget.core.pipeline import PerformerPipeline, PipelineSettings, process_many
+from kinect_retarget.core.pipeline import PerformerPipeline, PipelineSettings, process_many, region_drives
 from kinect_retarget.core.skeleton import J, TRACKED
 from tests.core._retarget_rigs import body_from_heads, world_heads, ybot_rest
 
@@ -141,3 +141,10 @@ def test_live_steps_give_the_bake_result_with_a_face_and_the_camera_turns_it(mix
     world = camera.world_yaw_deg(face[seen])
     assert np.all(np.abs(world) >= np.abs(face[seen]) - 1e-9)
     assert np.allclose(baked.head_twist_deg[seen], world - baked.chest_yaw_deg[seen], atol=1e-9)
+
+
+def test_the_sidebar_says_which_region_drives_what():
+    assert region_drives("chest", True) == ("pelvis: hips", "chest: spine",
+                                            "face: neck + head (when the sensor gives it)")
+    assert region_drives("pelvis", False)[0] == "pelvis: hips and spine"
+    assert region_drives("pelvis", False)[-1].startswith("face: off")

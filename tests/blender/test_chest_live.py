@@ -1,4 +1,4 @@
-"""Live capture with the chest torso drive gives what ``bake`` gives (docs/DESIGN.md#torso-drive).
+"""Live capture with the chest torso drive, and with a face yaw, gives what ``bake`` gives (docs/DESIGN.md#torso-drive).
 
 The real reader subprocess replays a real KERAAL torso-rotation take (RTK, C-0) onto the Mixamo fixture
 after Blender's FBX export, glTF export and glTF import; the session poses every frame in order
@@ -9,6 +9,8 @@ shoulder line follows the chest yaw the drive placed, which turns through the ex
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -17,9 +19,10 @@ bpy = pytest.importorskip("bpy")
 from kinect_retarget.blender.config import SlotConfig  # noqa: E402
 from kinect_retarget.blender.takes.headless import bake_results  # noqa: E402
 from kinect_retarget.cli.eval_root import baked_heads  # noqa: E402
-from kinect_retarget.core.coords import line_yaw_deg  # noqa: E402
+from kinect_retarget.core.coords import CAMERA_TO_BLENDER, line_yaw_deg  # noqa: E402
+from kinect_retarget.core.retarget import forward_kinematics  # noqa: E402
 from kinect_retarget.core.rootmotion import root_rig_for  # noqa: E402
-from kinect_retarget.core.skeleton import Take  # noqa: E402
+from kinect_retarget.core.skeleton import J, Take  # noqa: E402
 from kinect_retarget.io import read_take  # noqa: E402
 from kinect_retarget.io.krec import write_krec  # noqa: E402
 from tests.blender.live_drive import capture  # noqa: E402
@@ -81,12 +84,6 @@ def test_live_capture_with_a_face_yaw_turns_the_head_as_the_bake_does(gltf_rig, 
     """A face yaw written into the real take (no recorded take here has one: the Azure source's face joints
     give it live) goes through the real reader: live, each bone's frame (its world X axis) is the bake's on
     every frame, and the head turns against the chest by the drive's twist, held and faded across a gap."""
-    import dataclasses
-
-    from kinect_retarget.core.coords import CAMERA_TO_BLENDER
-    from kinect_retarget.core.retarget import forward_kinematics
-    from kinect_retarget.core.skeleton import J
-
     if not TAKE.is_file():
         pytest.skip(f"{TAKE} not in samples/")
     full = read_take(TAKE)

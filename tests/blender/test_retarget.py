@@ -238,6 +238,14 @@ def test_direction_fidelity_after_a_real_gltf_import(tmp_path):
     assert max(twist.values()) <= 5.0, twist
 
 
+def _bound_fixture(fixture):
+    """A test rig built in Blender, its rest data and the auto-detected preset bound to it."""
+    obj = make_fixtures.make_fixture(fixture, with_mesh=False)
+    rest = rest_data(obj)
+    preset, bone_map, _ = P.auto_detect(rest.bone_names)
+    return obj, rest, bind(rest, preset, bone_map)
+
+
 @pytest.mark.parametrize("fixture, chain, arms", [
     ("mixamo", ["mixamorig:Spine", "mixamorig:Spine1", "mixamorig:Spine2"], ("mixamorig:LeftArm", "mixamorig:RightArm")),
     ("rigify", ["spine_fk.001", "spine_fk.002", "spine_fk.003"], ("upper_arm_fk.L", "upper_arm_fk.R")),
@@ -249,10 +257,7 @@ def test_the_spine_chain_shares_the_chest_twist_in_blender(fixture, chain, arms)
     from kinect_retarget.core.coords import line_yaw_deg
 
     t, p, s, camera = _take("labanotation")
-    obj = make_fixtures.make_fixture(fixture, with_mesh=False)
-    rest = rest_data(obj)
-    preset, bone_map, _ = P.auto_detect(rest.bone_names)
-    rig = bind(rest, preset, bone_map)
+    obj, rest, rig = _bound_fixture(fixture)
     assert [rest.bone_names[b] for b in rig.spine_chain] == chain
     body, st = camera.apply(p[:1], s[:1])
     body, st = body[0], st[0]
@@ -294,10 +299,7 @@ def test_the_face_yaw_turns_neck_and_head_relative_to_the_chest_in_blender(fixtu
     from kinect_retarget.core.coords import line_yaw_deg
 
     t, p, s, camera = _take("labanotation")
-    obj = make_fixtures.make_fixture(fixture, with_mesh=False)
-    rest = rest_data(obj)
-    preset, bone_map, _ = P.auto_detect(rest.bone_names)
-    rig = bind(rest, preset, bone_map)
+    obj, rest, rig = _bound_fixture(fixture)
     assert [rig.mapped_names[m] for m in rig.head_chain] == neck_head
     body, st = camera.apply(p[:1], s[:1])
     chest_yaw = float(line_yaw_deg(body[0, J["ShoulderLeft"]], body[0, J["ShoulderRight"]]))

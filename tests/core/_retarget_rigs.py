@@ -54,6 +54,13 @@ def world_heads(rest: RestData, local: np.ndarray, root_loc: np.ndarray | None =
     return h @ rest.object_matrix[:3, :3].T + rest.object_matrix[:3, 3]
 
 
+def rest_body(rig) -> np.ndarray:
+    """Canonical Kinect joints ``(25, 3)`` world metres at a bound rig's rest pose (``rig.rest`` bone heads)."""
+    local = np.zeros((len(rig.rest.bone_names), 4))
+    local[:, 0] = 1.0
+    return body_from_heads(rig.rest, world_heads(rig.rest, local))
+
+
 def body_from_heads(rest: RestData, heads: np.ndarray) -> np.ndarray:
     """Canonical Kinect joints ``(..., 25, 3)`` placed at YBot bone heads ``(..., B, 3)``."""
     prefix = rest.bone_names[0][: -len("Hips")]

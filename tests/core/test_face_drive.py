@@ -14,7 +14,7 @@ from kinect_retarget.core.coords import default_pose
 from kinect_retarget.core.face_drive import FACE_FADE_S, FACE_HOLD_S, NECK_RANGE_DEG, FaceDrive
 from kinect_retarget.core.pipeline import PerformerPipeline, PipelineSettings, process_many, region_drives
 from kinect_retarget.core.skeleton import J, TRACKED
-from tests.core._retarget_rigs import body_from_heads, world_heads, ybot_rest
+from tests.core._retarget_rigs import rest_body, world_heads, ybot_rest
 
 NECK, HEAD, CHEST = "mixamorig:Neck", "mixamorig:Head", "mixamorig:Spine2"
 
@@ -22,12 +22,6 @@ NECK, HEAD, CHEST = "mixamorig:Neck", "mixamorig:Head", "mixamorig:Spine2"
 @pytest.fixture(scope="module")
 def mixamo():
     return R.bind(ybot_rest(), P.load_preset("mixamo"))
-
-
-def _rest_body(rig):
-    local = np.zeros((len(rig.rest.bone_names), 4))
-    local[:, 0] = 1.0
-    return body_from_heads(rig.rest, world_heads(rig.rest, local))
 
 
 def _frame_yaw(rig, local, bone):
@@ -41,7 +35,7 @@ def _frame_yaw(rig, local, bone):
 
 
 def _take(rig, n=90, rate=30.0):
-    body = _rest_body(rig)
+    body = rest_body(rig)
     body = body - np.array([body[J["SpineBase"], 0], body[J["SpineBase"], 1], 0.0]) + np.array([0.0, 2.5, 0.0])
     p = np.repeat(body[None], n, axis=0)
     return np.arange(n) / rate, p, np.full(p.shape[:-1], TRACKED, dtype=np.int8)
@@ -52,7 +46,7 @@ def test_the_mixamo_neck_and_head_share_the_head_twist(mixamo):
     assert names == [NECK, HEAD]
     assert mixamo.head_share[-1] == 1.0
     assert 0.3 < mixamo.head_share[0] < 0.6  # the lower cervical spine turns a little under half
-    body = _rest_body(mixamo)
+    body = rest_body(mixamo)
     plain = R.retarget_frames(mixamo, body).local
     turned = R.retarget_frames(mixamo, body, head_twist=np.radians(30.0)).local
     head = _frame_yaw(mixamo, turned, HEAD) - _frame_yaw(mixamo, turned, CHEST)
@@ -70,7 +64,7 @@ def test_a_rig_without_a_neck_bone_puts_the_whole_twist_on_the_head(mixamo):
     rig = R.bind(ybot_rest(), dataclasses.replace(mixamo.preset, bones=[b for b in mixamo.preset.bones
                                                                           if b.bone != "Neck"]))
     assert [rig.mapped_names[m] for m in rig.head_chain] == [HEAD] and list(rig.head_share) == [1.0]
-    turned = R.retarget_frames(rig, _rest_body(rig), head_twist=np.radians(-25.0)).local
+    turned = R.retarget_frames(rig, rest_body(rig), head_twist=np.radians(-25.0)).local
     assert _frame_yaw(rig, turned, HEAD) - _frame_yaw(rig, turned, CHEST) == pytest.approx(-25.0, abs=1.0)
 
 

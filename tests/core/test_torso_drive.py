@@ -18,7 +18,7 @@ from kinect_retarget.core.coords import line_yaw_deg
 from kinect_retarget.core.pipeline import PerformerPipeline, PipelineSettings
 from kinect_retarget.core.skeleton import J, NUM_JOINTS, TRACKED
 from kinect_retarget.errors import ConfigError
-from tests.core._retarget_rigs import body_from_heads, world_heads, ybot_rest
+from tests.core._retarget_rigs import rest_body, world_heads, ybot_rest
 
 UPPER = [J[n] for n in J if not n.startswith(("Hip", "Knee", "Ankle", "Foot")) and n not in ("SpineBase", "SpineMid")]
 
@@ -26,12 +26,6 @@ UPPER = [J[n] for n in J if not n.startswith(("Hip", "Knee", "Ankle", "Foot")) a
 @pytest.fixture(scope="module")
 def mixamo():
     return R.bind(ybot_rest(), P.load_preset("mixamo"))
-
-
-def _rest_body(rig):
-    local = np.zeros((len(rig.rest.bone_names), 4))
-    local[:, 0] = 1.0
-    return body_from_heads(rig.rest, world_heads(rig.rest, local))
 
 
 def _turn(points, deg, centre):
@@ -51,7 +45,7 @@ def test_the_mixamo_spine_chain_shares_the_chest_twist_in_spine_proportions(mixa
     assert np.all(np.diff(mixamo.spine_share) > 0) and mixamo.spine_share[-1] == 1.0
     assert 0.1 < mixamo.spine_share[0] < 0.25  # the lumbar bone turns little
     assert "mixamorig:Spine" in mixamo.driven_names and "mixamorig:Spine2" in mixamo.driven_names
-    body = _rest_body(mixamo)
+    body = rest_body(mixamo)
     twisted = body.copy()
     twisted[UPPER] = _turn(body[UPPER], 40.0, body[J["SpineMid"]])
     res = R.retarget_frames(mixamo, twisted)
@@ -76,7 +70,7 @@ def test_the_mixamo_spine_chain_shares_the_chest_twist_in_spine_proportions(mixa
 
 
 def test_place_shoulders_puts_the_line_at_the_yaw_and_keeps_midpoint_and_heights(mixamo):
-    body = _rest_body(mixamo)
+    body = rest_body(mixamo)
     body[J["ShoulderLeft"], 2] += 0.02
     out = place_shoulders(body, 30.0, 0.36, leaned=False, centred=False)
     left, right = out[J["ShoulderLeft"]], out[J["ShoulderRight"]]
@@ -105,7 +99,7 @@ def test_a_side_on_midpoint_is_centred_so_the_upper_arm_heads_land_on_the_yaw(mi
     two clavicles get unequal lengths and the character's upper-arm heads turn off the placed yaw; centred on
     SpineShoulder they land on it. Facing, the measured midpoint is kept."""
     rest = mixamo.rest
-    body = _rest_body(mixamo)
+    body = rest_body(mixamo)
     centre = body[J["SpineBase"]]
     side_on = _turn(body, 80.0, centre)
     side_on[J["ShoulderLeft"], 1] += 0.16  # the far shoulder 16 cm off in depth (simulator, camera 45°)
@@ -131,7 +125,7 @@ def test_a_leaning_chest_gets_its_twist_at_the_placed_yaw(mixamo):
     """Leaned forward 20° and tilted: the chest bone's frame (the retarget twists it by the shoulder line
     square to SpineMid → SpineShoulder) turns to the placed yaw; without the lean correction it misses."""
     rest = mixamo.rest
-    body = _rest_body(mixamo)
+    body = rest_body(mixamo)
     upper = [j for j in UPPER if j != J["SpineMid"]]
     a = np.radians(20.0)
     pitch = np.array([[1.0, 0.0, 0.0], [0.0, np.cos(a), -np.sin(a)], [0.0, np.sin(a), np.cos(a)]])
@@ -159,7 +153,7 @@ def test_a_leaning_chest_gets_its_twist_at_the_placed_yaw(mixamo):
 def _turning_take(rig, yaws_deg, rate=30.0, depth_noise=0.0, seed=0):
     """The rest body standing 2.5 m in front of the sensor, the whole body turned to ``yaws_deg`` per frame."""
     rng = np.random.default_rng(seed)
-    body = _rest_body(rig)
+    body = rest_body(rig)
     body = body - np.array([body[J["SpineBase"], 0], body[J["SpineBase"], 1], 0.0]) + np.array([0.0, 2.5, 0.0])
     frames = np.stack([_turn(body, y, body[J["SpineBase"]]) for y in yaws_deg])
     frames[..., 1] += rng.normal(0.0, depth_noise, size=frames.shape[:-1])

@@ -72,7 +72,13 @@ def test_two_performers_move_live_and_bake_keys_every_frame(two_body_take, two_r
     try:
         take_path = session.start_recording()
         moved = []
-        assert _tick_until(session, lambda: session.stats.frames_received >= 75)
+        seen = set()  # bodies in the newest frame of each tick (the take has stretches of 1 and 0 bodies)
+
+        def enough():
+            seen.add(session.stats.bodies)
+            return session.stats.frames_received >= 75
+
+        assert _tick_until(session, enough)
         # Both rigs moved away from rest, each in its own way.
         for obj, rest in ((a, rest_a), (b, rest_b)):
             moved.append(np.abs(_quats(obj) - rest).max())
@@ -80,7 +86,9 @@ def test_two_performers_move_live_and_bake_keys_every_frame(two_body_take, two_r
         # Left to right: the NTU body further to the camera's +x is further left on screen → slot 0.
         ids = session.binder.body_ids()
         assert ids == ["72057594037931901", "72057594037931648"]
-        assert session.stats.fps_in > 5 and session.stats.bodies == 2
+        # Which frame is newest when the count is reached depends on the machine's load: frames 20–34 of
+        # the take hold one body. Every tick saw at most the take's two, and the two-body frames were seen.
+        assert session.stats.fps_in > 5 and max(seen) == 2, seen
         lat = session.latency_percentiles()
         assert 0 <= lat["latency_ms_p50"] <= lat["latency_ms_p95"]
         received = session.stats.frames_received

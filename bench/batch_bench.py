@@ -17,6 +17,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -90,10 +91,13 @@ def _timed_batch(spec: str, out: Path, jobs: int | None, *, persistent: bool = T
 
 
 def _one_frame_takes(sources: list[Path], folder: Path) -> None:
+    """A 1-frame take of each source: its first frame with a body (the simulator can lose the body in a
+    take's first frame: of 120 sources, ``sim_70`` has none there, and a take with no body does not bake)."""
     folder.mkdir(parents=True, exist_ok=True)
     for src in sources:
         take = read_take(src)
-        write_krec(folder / src.name, Take(take.header, take.frames[:1]))
+        first = next((f for f in take.frames if f.bodies), take.frames[0])
+        write_krec(folder / src.name, Take(take.header, [replace(first, t=0.0, seq=0)]))
 
 
 def _same(runs: list[tuple[Path, list[str]]]) -> bool:

@@ -395,7 +395,7 @@ def record_ik_inputs(ik: IKRig, writer: PoseWriter, result) -> tuple[dict, dict,
     if len(frames) != len(result.time):
         raise RigError(f"bake comparison: run_take placed IK targets {len(frames)} times for {len(result.time)} frames")
     quats = np.stack([f[0] for f in frames])
-    channels = _fk_channels(names, quats, ik.rig.mapped_names, None, None)
+    channels = _fk_channels(names, quats, ik.rig.driven_names, None, None)  # every bone a pose writes
     roots = None if frames[0][1] is None else np.stack([f[1] for f in frames])
     influence = np.array([f[2] for f in frames], dtype=np.float64).reshape(len(frames), len(constraints))
     for k, (bone, con) in enumerate(constraints):
@@ -479,7 +479,7 @@ def bake_comparison(n_frames: int) -> dict:
     result = PerformerPipeline(rig, PipelineSettings(swaps_when_back_facing=False)).run(
         times, synthetic_bodies(1, n_frames, seed=7)[0])
     frames = 1.0 + np.arange(n_frames)
-    mapped = list(rig.mapped_names)
+    mapped = list(rig.driven_names)  # what a bake keys: the mapped bones and the spine bones sharing the chest twist
     keyed = mapped + ([bench.root_bone] if bench.root_bone and bench.root_bone not in mapped else [])
 
     reset_to_rest(obj)

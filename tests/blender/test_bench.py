@@ -54,6 +54,10 @@ def test_bakes_agree_and_batch_outputs_identical(quick_bench):
     # both bake methods key the same poses: on a short take they agree far inside the 0.01° the bake is held to
     assert figures["bake_fk_max_diff_deg"] < 0.01
     assert figures["bake_fk_bones_compared"] >= 10
+    # and the visual (IK) bake keys what Blender evaluates with the constraints live (nla.bake): its reference
+    # must key every bone a pose writes, the spine bones that share the chest twist too (it once keyed only
+    # the mapped ones and read up to 7.9° off on the arms and spine)
+    assert figures["bake_visual_max_diff_deg"] < 0.01, figures.get("bake_visual_bones_over_0_01_deg")
     assert figures["bake_visual_bones_compared"] >= figures["bake_fk_bones_compared"]
     assert figures["batch_outputs_identical"] is True
     assert figures["batch_checked_one_by_one"] >= 1

@@ -185,10 +185,6 @@ class FootGround:
         heads, tails = self.lowest(quats, locations)
         return np.minimum(heads - self.rest_low, tails - self.rest_low_tails)
 
-    def sink(self, quats: np.ndarray, locations: np.ndarray) -> np.ndarray:
-        """How far ``(F,)`` the feet go under the floor (0 when they do not)."""
-        return np.maximum(-self.clearance(quats, locations), 0.0)
-
 
 def root_rig_for(retarget_rig) -> RootRig | None:
     """The ``RootRig`` of a ``core.retarget.RetargetRig`` (None when its preset names no root bone)."""

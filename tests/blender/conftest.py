@@ -14,6 +14,13 @@ def clean_blend():
     bpy.ops.wm.read_factory_settings(use_empty=True)
 
 
+@pytest.fixture(scope="module")
+def gltf_rig(tmp_path_factory):
+    """The Mixamo fixture through Blender's FBX export, glTF export and glTF import (scale 0.01, Y-up bones)."""
+    variants = pytest.importorskip("test_blend.variants")
+    return variants.build_variant("gltf", tmp_path_factory.mktemp("rigs"), source="mixamo")
+
+
 @pytest.fixture
 def addon():
     """The add-on registered for the test, unregistered afterwards with no session or device list left."""

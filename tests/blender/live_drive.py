@@ -20,11 +20,20 @@ from kinect_retarget.blender.capture.session import CaptureSession
 from kinect_retarget.blender.rig.pose import evaluated_heads_tails
 from kinect_retarget.blender.rig.rest import rest_data
 from kinect_retarget.core.rootbounds import RigFrame
-from kinect_retarget.core.skeleton import J
+from kinect_retarget.core.skeleton import J, Take
+from kinect_retarget.io import read_take
+from kinect_retarget.io.krec import write_krec
 from kinect_retarget.reader.client import ReaderClient
 
 HANG_S = 300.0
 """Only a hung reader fails on this: the run itself never depends on wall time."""
+
+
+def first_frames(take_path, n: int, out):
+    """The first ``n`` frames of the take at ``take_path`` written as ``.krec`` to ``out`` (returned)."""
+    full = read_take(take_path)
+    write_krec(out, Take(full.header, full.frames[:n]))
+    return out
 
 
 class OneFramePerTick(ReaderClient):

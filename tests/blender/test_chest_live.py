@@ -25,22 +25,15 @@ from kinect_retarget.core.rootmotion import root_rig_for  # noqa: E402
 from kinect_retarget.core.skeleton import J, Take  # noqa: E402
 from kinect_retarget.io import read_take  # noqa: E402
 from kinect_retarget.io.krec import write_krec  # noqa: E402
-from tests.blender.live_drive import capture  # noqa: E402
+from tests.blender.live_drive import capture, first_frames  # noqa: E402
 from tests.conftest import SAMPLES  # noqa: E402
 
-variants = pytest.importorskip("test_blend.variants")
 
 TAKE = SAMPLES / "keraal" / "G3-Kinect-RTK-P1T1-Unknown-C-0.txt"
 FRAMES = 120  # 4 s: the trunk turns one way and back
 SAME_M = 1e-4
 """Live and baked bone heads: the same chain on the same frames, so only the float32 of Blender's evaluated
 heads separates them (test_root_live measures under 1e-7 m on the Hips)."""
-
-
-@pytest.fixture(scope="module")
-def gltf_rig(tmp_path_factory):
-    """The Mixamo fixture through Blender's FBX export, glTF export and glTF import (scale 0.01, Y-up bones)."""
-    return variants.build_variant("gltf", tmp_path_factory.mktemp("rigs"), source="mixamo")
 
 
 def _unwrap(deg):
@@ -50,9 +43,7 @@ def _unwrap(deg):
 def test_live_capture_with_the_chest_drive_gives_the_bake_s_shoulder_line(gltf_rig, tmp_path):
     if not TAKE.is_file():
         pytest.skip(f"{TAKE} not in samples/")
-    full = read_take(TAKE)
-    krec = tmp_path / "rtk.krec"
-    write_krec(krec, Take(full.header, full.frames[:FRAMES]))
+    krec = first_frames(TAKE, FRAMES, tmp_path / "rtk.krec")
     baked = bake_results(krec, gltf_rig, use_ik=False, report=lambda _m: None)
     res = baked.results[0]
     assert np.isfinite(res.chest_yaw_deg[10:]).all()  # the chest drive placed the shoulders (the default)
@@ -97,8 +88,7 @@ def test_live_capture_with_a_face_yaw_turns_the_head_as_the_bake_does(gltf_rig, 
         frames.append(dataclasses.replace(f, bodies=bodies))
     krec = tmp_path / "rtk_face.krec"
     write_krec(krec, Take(full.header, frames))
-    krec_plain = tmp_path / "rtk.krec"
-    write_krec(krec_plain, Take(full.header, full.frames[:FRAMES]))
+    krec_plain = first_frames(TAKE, FRAMES, tmp_path / "rtk.krec")
     baked = bake_results(krec, gltf_rig, use_ik=False, report=lambda _m: None)
     res = baked.results[0]
     twist = res.head_twist_deg

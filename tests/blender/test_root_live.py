@@ -24,13 +24,12 @@ from kinect_retarget.core.rootbounds import check_root  # noqa: E402
 from kinect_retarget.core.rootmotion import root_rig_for  # noqa: E402
 from kinect_retarget.core.simulator import simulate_take  # noqa: E402
 from kinect_retarget.core.skeleton import J, Take  # noqa: E402
-from kinect_retarget.io import bvh, read_take  # noqa: E402
+from kinect_retarget.io import bvh  # noqa: E402
 from kinect_retarget.core.takeplan import slot_tracks  # noqa: E402
 from kinect_retarget.io.krec import read_krec, write_krec  # noqa: E402
-from tests.blender.live_drive import capture  # noqa: E402
+from tests.blender.live_drive import capture, first_frames  # noqa: E402
 from tests.conftest import SAMPLES  # noqa: E402
 
-variants = pytest.importorskip("test_blend.variants")
 
 TAKE = SAMPLES / "keraal" / "G3-Kinect-CTK-P1T1-Unknown-C-0.txt"
 HOP = SAMPLES / "bvh" / "scaled_131_03.bvh"
@@ -49,12 +48,6 @@ PLANTED_M = 0.03
 this much (measured: under 5 mm; the fault this guards against: 15 cm)."""
 
 
-@pytest.fixture(scope="module")
-def gltf_rig(tmp_path_factory):
-    """The Mixamo fixture through Blender's FBX export, glTF export and glTF import (scale 0.01, Y-up bones)."""
-    return variants.build_variant("gltf", tmp_path_factory.mktemp("rigs"), source="mixamo")
-
-
 def _open(rig_path, copies: int = 1) -> list[str]:
     """Open the rig file; ``copies`` armatures in it (copies share the armature data, as bake's do)."""
     bpy.ops.wm.open_mainfile(filepath=str(rig_path))
@@ -66,9 +59,7 @@ def _open(rig_path, copies: int = 1) -> list[str]:
 def test_live_capture_gives_the_hips_bake_gives_and_keeps_the_bounds(gltf_rig, use_ik, tmp_path):
     if not TAKE.is_file():
         pytest.skip(f"{TAKE} not in samples/")
-    full = read_take(TAKE)
-    krec = tmp_path / "ctk.krec"
-    write_krec(krec, Take(full.header, full.frames[:FRAMES]))
+    krec = first_frames(TAKE, FRAMES, tmp_path / "ctk.krec")
     baked = bake_results(krec, gltf_rig, use_ik=use_ik, report=lambda _m: None)
     bake_heads = baked_heads(baked)[0]
     sigma = baked.sigmas[0]

@@ -210,7 +210,7 @@ def test_a_held_pelvis_still_keeps_the_feet_on_the_floor(rig):
     motion.calibrate(_standing(30), np.full((30, 25), 2))
     loc = motion.locations(body, states, quats)
     assert np.isfinite(loc).all()
-    assert ground.sink(quats, loc).max() <= 1e-6
+    assert (-ground.clearance(quats, loc)).max() <= 1e-6  # no foot under the floor
     unheld = RootMotion(root, ground=ground)  # the same frames without the hold: the same heights
     unheld.calibrate(_standing(30), np.full((30, 25), 2))
     assert np.allclose(_hips_world_z(rig, motion, loc)[3:], _hips_world_z(rig, unheld, unheld.locations(body, None, quats))[3:],
@@ -268,7 +268,7 @@ def test_legs_lost_then_found_under_a_low_root_lift_it_within_the_step_cap(rig):
     assert heads[8, 2] - heads[7, 2] > 0.1 * limit  # the legs do lift the root
     assert (heads[3:8, 2] < heads[0, 2] - 0.3).all()  # from a root that was low
     assert np.linalg.norm(np.diff(heads, axis=0), axis=-1).max() <= limit + 1e-6
-    assert ground.sink(quats, loc).max() <= 1e-6
+    assert (-ground.clearance(quats, loc)).max() <= 1e-6  # no foot under the floor
     assert heads[-1] == pytest.approx(heads[0] + motion.sigma * np.array([0.2, 0.4, 0.0]), abs=1e-6)
 
 

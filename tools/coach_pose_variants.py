@@ -1,6 +1,6 @@
 """Variants of the coach's pose normaliser on UI-PRMD, for choosing them on subjects s01–s05 (docs/EVALUATION.md §7).
 
-    python tools/coach_pose_variants.py cache CACHE [--movements 2-10]          # angle_series of every episode
+    python tools/coach_pose_variants.py cache CACHE [--movements 2-10] [--subjects 1-5]  # angle_series of every episode
     python tools/coach_pose_variants.py auc CACHE --subjects 1-5 shipped joint:own=0.15 speed:speed=1
     python tools/coach_pose_variants.py features CACHE                          # what predicts a subject's spread
     python tools/coach_pose_variants.py angles CACHE --movements 4              # what an incorrect repetition changes
@@ -43,10 +43,10 @@ def _path(cache: Path, m: int, s: int) -> Path:
     return cache / f"m{m:02d}_s{s:02d}.pkl"
 
 
-def build_cache(root: Path, cache: Path, movements) -> None:
+def build_cache(root: Path, cache: Path, movements, subjects) -> None:
     cache.mkdir(parents=True, exist_ok=True)
     for m in movements:
-        for s in range(1, 11):
+        for s in subjects:
             if _path(cache, m, s).exists():
                 continue
             subj = coach_uiprmd.Subject(root, m, s)
@@ -158,7 +158,7 @@ def main(argv=None) -> int:
     args = ap.parse_intermixed_args(argv)
     movements, subjects = _range(args.movements), _range(args.subjects)
     if args.command == "cache":
-        build_cache(args.root, args.cache, movements)
+        build_cache(args.root, args.cache, movements, subjects)
     elif args.command == "auc":
         for spec in args.variants:
             print(aucs(args.cache, movements, subjects, spec), flush=True)

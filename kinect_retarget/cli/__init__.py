@@ -38,6 +38,7 @@ COMMANDS = {
     "eval": "evaluate the turning filter and the IK ablation",
     "classify": "train, evaluate and run the action classifier",
     "score": "coach mode, offline: score a take against a reference",
+    "coach-model": "train or cross-validate a learned model of correct repetitions for score --coach-model",
     "batch": "bake many takes with a process pool or a Dask cluster",
     "bench": "run the benchmarks and write out/bench.json",
     "demo": "the bundled demo: takes onto the bundled character -> out/",
@@ -56,6 +57,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _module(name: str):
+    name = name.replace("-", "_")  # a command's module: coach-model → cli/coach_model.py
     try:
         return importlib.import_module(f"{__name__}.{name}")
     except ModuleNotFoundError as e:

@@ -948,12 +948,15 @@ def pose_deviation(ref: Reference, pose: np.ndarray, confidence: np.ndarray | No
 
 def _rep_score(ref: Reference, times: np.ndarray, user: np.ndarray, idx: np.ndarray,
                conf: np.ndarray | None, pose: np.ndarray | None = None,
-               pose_conf: np.ndarray | None = None) -> RepScore:
-    """Score one repetition: the parts and hint on the angles; overall on the pose when both sides have one."""
+               pose_conf: np.ndarray | None = None, model=None) -> RepScore:
+    """Score one repetition: the parts and hint on the angles; overall on the pose when both sides have one.
+
+    ``model`` (a ``coach_model.ExerciseModel``, optional): its ``deviation`` replaces ``pose_deviation``.
+    """
     parts, devs, overall = part_scores(ref, user, idx, conf)
     dev = None
     if ref.pose is not None and pose is not None and len(pose) >= 2:
-        dev = pose_deviation(ref, pose, pose_conf)
+        dev = (pose_deviation if model is None else model.deviation)(ref, pose, pose_conf)
         overall = float(100.0 * np.exp(-dev.value / POSE_SCALE))
     return RepScore(float(times[0]), float(times[-1]), overall, parts, devs, range_of_motion(user, conf),
                     hint_for(ref, user, idx, parts, conf), None if dev is None else dev.value)
@@ -981,7 +984,7 @@ def _without_end_holds(idx: np.ndarray, sel: np.ndarray) -> np.ndarray:
 
 def score_repetitions(ref: Reference, times: np.ndarray, angles: np.ndarray,
                       confidence: np.ndarray | None = None, pose: np.ndarray | None = None,
-                      pose_conf: np.ndarray | None = None) -> list[RepScore]:
+                      pose_conf: np.ndarray | None = None, model=None) -> list[RepScore]:
     """Score every repetition of a performance (``angle_series`` output at the reference's rate).
 
     ``pose (N, 18, 3)`` and ``pose_conf (N, 18)`` (``angle_series(..., with_pose=True)``): each
@@ -991,7 +994,9 @@ def score_repetitions(ref: Reference, times: np.ndarray, angles: np.ndarray,
     the reference's pace), or up to 2.5 times when the alignment completes at
     most one, and its joints move at least 30 % as much as the reference's —
     it is scored whole as that one repetition, aligned by the pose's DTW: a
-    cyclic alignment that wraps early or late would cut it.
+    cyclic alignment that wraps early or late would cut it. ``model`` (a learned
+    ``coach_model.ExerciseModel``, optional) gives each repetition's overall score instead
+    of the pose deviation alone.
     """
     idx, rep = align_offline(ref, angles, confidence)
     out = []
@@ -1010,14 +1015,14 @@ def score_repetitions(ref: Reference, times: np.ndarray, angles: np.ndarray,
             continue
         out.append(_rep_score(ref, times[sel], user, covered, None if confidence is None else confidence[sel],
                               None if pose is None else pose[rep == r],
-                              None if pose_conf is None else pose_conf[rep == r]))
+                              None if pose_conf is None else pose_conf[rep == r], model))
     ratio = len(angles) / ref.length
     if (ratio <= 1.5 or len(out) <= 1) and 0.4 <= ratio <= 2.5 and ref.pose is not None and pose is not None \
             and np.linalg.norm(pose - pose.mean(0), axis=-1).mean() >= 0.3 * ref.pose_motion.mean():
         path = pose_deviation(ref, pose, pose_conf).path
         covered = np.zeros(len(angles), int)
         np.maximum.at(covered, path[:, 0], path[:, 1])  # each user frame's last matched reference frame
-        out = [_rep_score(ref, times, angles, covered, confidence, pose, pose_conf)]
+        out = [_rep_score(ref, times, angles, covered, confidence, pose, pose_conf, model)]
     return out
 
 

@@ -31,12 +31,13 @@ from __future__ import annotations
 
 import argparse
 import json
+from itertools import combinations
 from pathlib import Path
 
 import numpy as np
 
 from .. import coach_report
-from ..core import coach
+from ..core import coach, coach_model
 from ..core.skeleton import J
 from ..io import read_take
 from ..io.manifest import world_arrays
@@ -78,18 +79,35 @@ def _baseline_joints(take) -> np.ndarray:
     return cam[:, idx] - cam[:, [J["SpineBase"]]]
 
 
+def exercise_name(movement: int) -> str:
+    """A movement's name in a coach model (``m04``); the references here are named ``m04_s06_e01``."""
+    return f"m{movement:02d}"
+
+
+def _reference(take, movement: int, subject: int) -> coach.Reference:
+    t, p, s = world_arrays(take)
+    return coach.make_reference(f"{exercise_name(movement)}_s{subject:02d}_e01", t, p, states=s,
+                                swaps=coach_report.sensor_flags(take)["swaps"])
+
+
+def whole_pose(take, fps: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(pose (N, 18, 3), pose confidence (N, 18))`` of a whole take, as ``score`` computes them."""
+    t, p, s = world_arrays(take)
+    series = coach.angle_series(t, p, s, fps, with_pose=True, **coach_report.sensor_flags(take))
+    return series[3], series[4]
+
+
 class Subject:
     """One subject's episodes of one movement, read once: the reference and every scored take."""
 
-    def __init__(self, root: Path, movement: int, subject: int):
+    def __init__(self, root: Path, movement: int, subject: int, *, correct_only: bool = False):
         self.movement, self.subject = movement, subject
         self.takes = {}
-        for incorrect, episodes in ((False, (1,) + CORRECT_EPISODES), (True, INCORRECT_EPISODES)):
+        scored = ((False, (1,) + CORRECT_EPISODES),) + (() if correct_only else ((True, INCORRECT_EPISODES),))
+        for incorrect, episodes in scored:
             for e in episodes:
                 self.takes[(incorrect, e)] = read_take(episode_path(root, movement, subject, e, incorrect))
-        t, p, s = world_arrays(self.takes[(False, 1)])
-        self.ref = coach.make_reference(f"m{movement:02d}_s{subject:02d}_e01", t, p, states=s,
-                                        swaps=coach_report.sensor_flags(self.takes[(False, 1)])["swaps"])
+        self.ref = _reference(self.takes[(False, 1)], movement, subject)
 
     def scored(self):
         """``(incorrect, episode, take)`` of every scored episode."""
@@ -97,9 +115,11 @@ class Subject:
             if incorrect or e != 1:
                 yield incorrect, e, take
 
-    def coach_summary(self, take) -> dict:
+    def coach_summary(self, take, model: coach_model.CoachModel | None = None) -> dict:
         t, p, s = world_arrays(take)
-        summary, _, _ = coach_report.score_arrays(self.ref, t, p, s, **coach_report.sensor_flags(take))
+        exercise = None if model is None else model.select(exercise_name(self.movement), self.ref.name)
+        summary, _, _ = coach_report.score_arrays(self.ref, t, p, s, model=exercise,
+                                                  **coach_report.sensor_flags(take))
         return summary
 
     def baseline(self, take) -> float:
@@ -144,19 +164,28 @@ def hint_part(summary: dict) -> str | None:
 
 
 def run(root: str | Path, subjects=REPORTED, *, movements=tuple(MOVEMENTS), hints: bool = True,
-        progress=lambda line: None) -> dict:
-    """Per movement: AUCs of coach and baseline, the marks, and hint agreement; plus the pooled coach AUC."""
+        model: coach_model.CoachModel | None = None, progress=lambda line: None) -> dict:
+    """Per movement: AUCs of coach and baseline, the marks, and hint agreement; plus the pooled coach AUC.
+
+    With ``model`` (a coach model trained on other subjects, ``train``), the coach's marks are those
+    ``score --coach-model`` gives, and the result also holds ``model_auc`` and the model's means per movement
+    and ``pooled_model_auc``; the coach's own columns are unchanged.
+    """
     root = Path(root)
     out = {"subjects": list(subjects), "movements": {}}
     pooled_pos, pooled_neg = [], []
+    pooled_model = {False: [], True: []}
     for m in movements:
         coach_marks = {False: [], True: []}
         base_marks = {False: [], True: []}
+        model_marks = {False: [], True: []}
         agree = limb = checked = 0
         for s in subjects:
             subj = Subject(root, m, s)
             for incorrect, e, take in subj.scored():
                 summary = subj.coach_summary(take)
+                if model is not None:
+                    model_marks[incorrect].append(subj.coach_summary(take, model)["overall"])
                 coach_marks[incorrect].append(summary["overall"])
                 base_marks[incorrect].append(subj.baseline(take))
                 if hints and incorrect and m in HINT_CHECKS:
@@ -175,29 +204,113 @@ def run(root: str | Path, subjects=REPORTED, *, movements=tuple(MOVEMENTS), hint
         if checked:
             row.update(hint_checked=checked, hint_agrees_with_most_different=agree / checked,
                        hint_names_expected_limb=limb / checked)
+        if model is not None:
+            row.update(model_auc=auc(model_marks[False], model_marks[True]),
+                       model_correct_mean=float(np.mean(model_marks[False])),
+                       model_incorrect_mean=float(np.mean(model_marks[True])))
+            for k in model_marks:
+                pooled_model[k] += model_marks[k]
         out["movements"][f"m{m:02d}"] = row
     out["pooled_coach_auc"] = auc(pooled_pos, pooled_neg)
+    if model is not None:
+        out["pooled_model_auc"] = auc(pooled_model[False], pooled_model[True])
     return out
 
 
-def table(result: dict) -> str:
-    """The Markdown table of docs/EVALUATION.md §7 (UI-PRMD)."""
-    subjects = result["subjects"]
-    lines = [f"UI-PRMD, subjects s{subjects[0]:02d}-s{subjects[-1]:02d}: correct e02-e10 and incorrect e01-e10 "
-             "against the subject's correct e01", "",
-             "| movement | | plain DTW AUC | coach AUC | coach: correct / incorrect mean | hint = part differing most "
-             "| hint on the exercised limb |", "|---|---|---|---|---|---|---|"]
-    for key, r in result["movements"].items():
-        agree = f"{r['hint_agrees_with_most_different']:.0%} of {r['hint_checked']}" if "hint_checked" in r else "—"
-        limb = f"{r['hint_names_expected_limb']:.0%}" if "hint_checked" in r else "—"
-        lines.append(f"| {key} | {r['name']} | {r['baseline_auc']:.3f} | {r['coach_auc']:.3f} | "
-                     f"{r['coach_correct_mean']:.1f} / {r['coach_incorrect_mean']:.1f} | {agree} | {limb} |")
-    lines += ["", f"Pooled over the nine movements (one threshold on `overall`): coach AUC "
-                  f"{result['pooled_coach_auc']:.3f}."]
+def train(root: str | Path, subjects=TUNING, *, movements=tuple(MOVEMENTS),
+          progress=lambda line: None) -> coach_model.CoachModel:
+    """A coach model of every movement from ``subjects``' correct e02–e10, each against the subject's own e01."""
+    root = Path(root)
+    exercises = {}
+    for m in movements:
+        examples = []
+        for s in subjects:
+            subj = Subject(root, m, s, correct_only=True)
+            for _incorrect, _e, take in subj.scored():
+                examples.append((subj.ref,) + whole_pose(take, subj.ref.fps))
+            progress(f"coach-model: m{m:02d} s{s:02d} read")
+        exercises[exercise_name(m)] = coach_model.fit_exercise(exercise_name(m), examples)
+    return coach_model.CoachModel(exercises)
+
+
+def cross_validate(root: str | Path, subjects=TUNING, *, movements=tuple(MOVEMENTS), held_out: int = 1,
+                   progress=lambda line: None) -> dict:
+    """The model chosen by splits of ``subjects`` alone: train on all but ``held_out`` of them, score those.
+
+    Per split, each movement's model is trained on the other subjects' correct episodes; the held-out
+    subjects' correct and incorrect episodes are scored whole (as ``score`` scores these one-repetition
+    takes) without and with it. Per movement the mean over splits of the AUC, and the mean pooled AUC.
+    With ``held_out`` = 1 (leave one subject out) a movement's AUC ranks one person's repetitions; with 2
+    it also sees how two people's scores mix under one threshold.
+    """
+    root = Path(root)
+    episodes = {}  # (movement, subject) -> (reference, [(incorrect, pose, confidence)])
+    for m in movements:
+        for s in subjects:
+            subj = Subject(root, m, s)
+            episodes[(m, s)] = (subj.ref, [(inc, *whole_pose(take, subj.ref.fps)) for inc, _e, take in subj.scored()])
+            progress(f"coach-model cv: m{m:02d} s{s:02d} read")
+    per = {m: {"shipped": [], "model": []} for m in movements}
+    pooled = {"shipped": [], "model": []}
+    splits = list(combinations(subjects, held_out))
+    for held in splits:
+        marks = {k: {False: [], True: []} for k in pooled}
+        for m in movements:
+            examples = [(episodes[(m, s)][0], pose, conf) for s in subjects if s not in held
+                        for inc, pose, conf in episodes[(m, s)][1] if not inc]
+            model = coach_model.fit_exercise(exercise_name(m), examples)
+            mine = {k: {False: [], True: []} for k in pooled}
+            for s in held:
+                ref, scored = episodes[(m, s)]
+                for inc, pose, conf in scored:
+                    mine["shipped"][inc].append(-coach.pose_deviation(ref, pose, conf).value)
+                    mine["model"][inc].append(-model.deviation(ref, pose, conf).value)
+            for k in pooled:
+                per[m][k].append(auc(mine[k][False], mine[k][True]))
+                for inc in (False, True):
+                    marks[k][inc] += mine[k][inc]
+        for k in pooled:
+            pooled[k].append(auc(marks[k][False], marks[k][True]))
+    return {"subjects": list(subjects), "held_out": held_out, "splits": len(splits),
+            "movements": {exercise_name(m): {k: float(np.mean(v)) for k, v in per[m].items()} for m in movements},
+            "pooled": {k: float(np.mean(v)) for k, v in pooled.items()}}
+
+
+def cv_table(result: dict) -> str:
+    """One line per scorer: the mean AUC of each movement over the splits, and the mean pooled AUC."""
+    held = result["held_out"]
+    lines = [f"subjects {result['subjects']}: {result['splits']} splits, {held} held out "
+             f"({'leave one subject out' if held == 1 else 'the model scores people it was not trained on'})"]
+    for k in ("shipped", "model"):
+        cells = " ".join(f"{m} {r[k]:.3f}" for m, r in result["movements"].items())
+        lines.append(f"{k:8s} {cells} pooled {result['pooled'][k]:.3f}")
     return "\n".join(lines)
 
 
-def _numbers(text: str) -> tuple[int, ...]:
+def table(result: dict) -> str:
+    """The Markdown table of docs/EVALUATION.md §7 (UI-PRMD); with a model's columns when ``run`` had one."""
+    subjects = result["subjects"]
+    with_model = "pooled_model_auc" in result
+    extra = " coach + model AUC | coach + model: correct / incorrect mean |" if with_model else ""
+    lines = [f"UI-PRMD, subjects s{subjects[0]:02d}-s{subjects[-1]:02d}: correct e02-e10 and incorrect e01-e10 "
+             "against the subject's correct e01", "",
+             "| movement | | plain DTW AUC | coach AUC | coach: correct / incorrect mean |" + extra
+             + " hint = part differing most | hint on the exercised limb |",
+             "|---|---|---|---|---|" + "---|---|" * with_model + "---|---|"]
+    for key, r in result["movements"].items():
+        agree = f"{r['hint_agrees_with_most_different']:.0%} of {r['hint_checked']}" if "hint_checked" in r else "—"
+        limb = f"{r['hint_names_expected_limb']:.0%}" if "hint_checked" in r else "—"
+        model = (f" {r['model_auc']:.3f} | {r['model_correct_mean']:.1f} / {r['model_incorrect_mean']:.1f} |"
+                 if with_model else "")
+        lines.append(f"| {key} | {r['name']} | {r['baseline_auc']:.3f} | {r['coach_auc']:.3f} | "
+                     f"{r['coach_correct_mean']:.1f} / {r['coach_incorrect_mean']:.1f} |{model} {agree} | {limb} |")
+    lines += ["", f"Pooled over the nine movements (one threshold on `overall`): coach AUC "
+                  f"{result['pooled_coach_auc']:.3f}"
+              + (f", coach + model {result['pooled_model_auc']:.3f}." if with_model else ".")]
+    return "\n".join(lines)
+
+
+def numbers(text: str) -> tuple[int, ...]:
     """``"6-10"`` or ``"2,7"`` → the numbers."""
     out = []
     for piece in text.split(","):
@@ -215,9 +328,12 @@ def main(argv=None) -> int:
     parser.add_argument("--movements", default="2-10")
     parser.add_argument("--no-hints", action="store_true")
     parser.add_argument("--json", help="also write the result here")
+    parser.add_argument("--coach-model", type=Path, metavar="MODEL.npz",
+                        help="also score with this coach model (python -m kinect_retarget coach-model train)")
     args = parser.parse_args(argv)
-    result = run(args.root, _numbers(args.subjects), movements=_numbers(args.movements), hints=not args.no_hints,
-                 progress=lambda line: print(line, flush=True))
+    model = None if args.coach_model is None else coach_model.CoachModel.load(args.coach_model)
+    result = run(args.root, numbers(args.subjects), movements=numbers(args.movements), hints=not args.no_hints,
+                 model=model, progress=lambda line: print(line, flush=True))
     print(table(result))
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=1))

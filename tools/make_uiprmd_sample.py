@@ -10,6 +10,7 @@ the vertical (the Waist's Y angle). Run: ``python tools/make_uiprmd_sample.py``.
 
 from __future__ import annotations
 
+import gzip
 from pathlib import Path
 
 import numpy as np
@@ -27,27 +28,44 @@ OFFSETS = np.array([
 ARMS_DOWN = {7: -80.0, 11: 80.0}  # the upper arms' Z angles: hanging beside the body
 
 
-def tables() -> tuple[np.ndarray, np.ndarray]:
-    """``(positions, angles)`` each ``(FRAMES, 66)``."""
-    bend = 0.5 - 0.5 * np.cos(np.linspace(0.0, 2.0 * np.pi, FRAMES))  # 0 → 1 → 0
-    pos = np.repeat(OFFSETS[None], FRAMES, axis=0)
-    ang = np.zeros((FRAMES, 22, 3))
-    pos[:, 0, 1] -= 20.0 * bend
+def tables(frames: int = FRAMES, *, depth: float = 1.0, lean_deg: float = 0.0,
+           size: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """``(positions, angles)`` each ``(frames, 66)``.
+
+    The defaults are the committed sample. ``depth`` scales the bend, ``lean_deg`` leans the trunk to the side
+    (the Spine's Z angle) at the bottom of the bend, ``size`` scales the body's offsets (tests make people and
+    repetitions from these).
+    """
+    bend = 0.5 - 0.5 * np.cos(np.linspace(0.0, 2.0 * np.pi, frames))  # 0 → 1 → 0
+    pos = np.repeat(OFFSETS[None], frames, axis=0)
+    pos[:, 1:] *= size
+    ang = np.zeros((frames, 22, 3))
+    pos[:, 0, 1] -= 20.0 * depth * size * bend
     ang[:, 0, 1] = 10.0
+    ang[:, 1, 2] = lean_deg * bend
     for hip, knee in ((14, 15), (18, 19)):
-        ang[:, hip, 0] = -50.0 * bend  # thigh forward (toward the body's +z front)
-        ang[:, knee, 0] = 90.0 * bend  # shank back
+        ang[:, hip, 0] = -50.0 * depth * bend  # thigh forward (toward the body's +z front)
+        ang[:, knee, 0] = 90.0 * depth * bend  # shank back
     for joint, z in ARMS_DOWN.items():
         ang[:, joint, 2] = z
-    return pos.reshape(FRAMES, -1), ang.reshape(FRAMES, -1)
+    return pos.reshape(frames, -1), ang.reshape(frames, -1)
+
+
+def write_pair(stem: Path, positions: np.ndarray, angles: np.ndarray, *, suffix: str = ".txt") -> None:
+    """``<stem>_positions<suffix>`` and ``<stem>_angles<suffix>`` (``suffix`` ``.txt.gz``: gzipped)."""
+    for name, table in (("positions", positions), ("angles", angles)):
+        text = "\n".join(",".join(f"{v:.6f}" for v in row) for row in table) + "\n"
+        path = stem.parent / f"{stem.name}_{name}{suffix}"
+        if suffix.endswith(".gz"):
+            with gzip.open(path, "wt") as fh:
+                fh.write(text)
+        else:
+            path.write_text(text)
 
 
 def main() -> None:
     OUT.mkdir(parents=True, exist_ok=True)
-    pos, ang = tables()
-    for name, table in (("positions", pos), ("angles", ang)):
-        lines = [",".join(f"{v:.6f}" for v in row) for row in table]
-        (OUT / f"synthetic_m00_s00_e01_{name}.txt").write_text("\n".join(lines) + "\n")
+    write_pair(OUT / "synthetic_m00_s00_e01", *tables())
 
 
 if __name__ == "__main__":

@@ -64,6 +64,8 @@ class EvalContext:
     noise: bool = True
     cached_only: bool = False
     """Sections that cache their rows (``root_bounds``) print the cached ones and bake nothing."""
+    coach_model: Path | None = None
+    """``coach_uiprmd`` also scores with this learned coach model (``coach-model train``; never committed)."""
 
 
 @dataclass
@@ -370,6 +372,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a.add_argument("--cached-only", action="store_true",
                    help="root_bounds: print the rows already cached in DIR/root_rows (of this code) and bake "
                         "nothing; the others are listed as not run")
+    a.add_argument("--coach-model", type=Path, metavar="MODEL.npz",
+                   help="coach_uiprmd: also score with this coach model (python -m kinect_retarget coach-model train)")
     sub.add_parser("list", help="list the sections of 'eval all'")
 
 
@@ -436,7 +440,7 @@ def run_all(args: argparse.Namespace) -> int:
         unknown = [n for n in names if n not in SECTIONS]
         if unknown:
             raise ConfigError(f"unknown section(s) {', '.join(unknown)}; known: {', '.join(SECTIONS)}")
-    ctx = EvalContext(out=out, noise=not args.no_noise, cached_only=args.cached_only)
+    ctx = EvalContext(out=out, noise=not args.no_noise, cached_only=args.cached_only, coach_model=args.coach_model)
     if args.seeds is not None or args.first_seed != SIM_SEEDS[0]:
         n = len(SIM_SEEDS) if args.seeds is None else args.seeds
         if n < 1:

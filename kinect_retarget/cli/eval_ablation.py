@@ -10,7 +10,8 @@
   executions (``kinect_retarget.evaluation.coach_eval``).
 * ``coach_uiprmd`` — the coach against a plain DTW on real correct and incorrect
   clinical repetitions (UI-PRMD, ``../shared/data/ui_prmd``; skipped without
-  it), per movement on subjects s06–s10 (``kinect_retarget.evaluation.coach_uiprmd``).
+  it), per movement on subjects s06–s10 (``kinect_retarget.evaluation.coach_uiprmd``); with
+  ``--coach-model`` also the coach with that learned model.
 * ``actions`` — the classifier's cross-validation on the committed manifest,
   never splitting a take or a source stretch, and how many windows of motions
   it was not trained on it rejects.
@@ -24,7 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..core import actions, metrics
+from ..core import actions, coach_model, metrics
 from ..core.coords import camera_pose_for
 from ..core.pipeline import PerformerPipeline, PipelineSettings
 from ..core.retarget import bind_preset, forward_kinematics
@@ -184,7 +185,8 @@ def section_coach_uiprmd(ctx: EvalContext) -> SectionResult:
     if not (root / "kinect_pos").is_dir():
         return SectionResult("", skipped=f"UI-PRMD is not here ({root}): research-use data, kept outside the "
                                          "project; nothing to measure on a fresh clone")
-    result = coach_uiprmd.run(root)
+    model = None if ctx.coach_model is None else coach_model.CoachModel.load(ctx.coach_model)
+    result = coach_uiprmd.run(root, model=model)
     return SectionResult(coach_uiprmd.table(result), result)
 
 

@@ -72,7 +72,8 @@ def load_reference(spec: str, *, start: float | None = None, end: float | None =
 
 
 def score_arrays(ref: coach.Reference, times: np.ndarray, positions: np.ndarray, states: np.ndarray | None = None,
-                 *, swaps: bool = True, single_camera: bool = True, model=None) -> tuple[dict, np.ndarray, np.ndarray]:
+                 *, swaps: bool = True, single_camera: bool = True,
+                 model=None) -> tuple[dict, np.ndarray, np.ndarray]:
     """``(summary JSON, times (N,), angles (N, 15))`` of a performance: world ``positions (F, 25, 3)``, ``states``.
 
     ``swaps`` / ``single_camera`` as ``sensor_flags`` gives them for the take; ``model`` an optional

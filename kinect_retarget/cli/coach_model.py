@@ -42,7 +42,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"coach model of {', '.join(model.exercises)} from subjects {args.subjects}: {args.out}")
         return 0
     if not 1 <= args.held_out < len(subjects):
-        raise ConfigError(f"--held-out {args.held_out}: must leave at least one of {len(subjects)} subjects to train on")
+        raise ConfigError(f"--held-out {args.held_out}: must be at least 1 and leave one of the {len(subjects)} "
+                          "subjects to train on")
     result = coach_uiprmd.cross_validate(args.data, subjects, movements=movements, held_out=args.held_out)
     print(coach_uiprmd.cv_table(result))
     if args.json:

@@ -49,7 +49,9 @@ repetition strays (``POSE_NOISE_M`` plus the reference's own mean motion),
 times a timing factor: ``100·exp(−D / POSE_SCALE)``. So every joint counts,
 also one the exercise holds still (a leaning trunk, a bent knee in a leg
 raise, the other arm joining in: how clinical exercises usually go wrong),
-and the alignment is the whole repetition's, not the cyclic one's. The parts'
+and the alignment is the whole repetition's, not the cyclic one's. A learned
+model of correct variation (``core.coach_model``, optional) can give the
+overall score instead (``score_repetitions(..., model=)``). The parts'
 scores and the hint stay on the angles. Figures on real correct and incorrect
 repetitions (UI-PRMD) are in docs/EVALUATION.md §7. Angles in degrees, times
 in seconds.

@@ -20,6 +20,11 @@ figures reported are those of s06–s10 (``REPORTED``).
   agree, and the share naming a part of the limb the movement exercises (the
   side the subject's correct e01 moves: ``exercised_parts``).
 
+* **Coach + model** (with ``--coach-model``): the coach with a learned model of correct
+  variation (``core.coach_model``) trained on other subjects by ``train``
+  (``python -m kinect_retarget coach-model train``); ``cross_validate`` is how it
+  was chosen, on splits of s01–s05 alone.
+
 The command for one movement: ``python -m kinect_retarget.evaluation.coach_uiprmd
 --movements 7`` (``--subjects 1-5`` for the tuning half).
 

@@ -142,7 +142,8 @@ def test_coach_model_train_then_score_with_and_without_it(tmp_path):
                       ("bad", data / "kinect_pos_inc" / "m00_s03_e01_positions_inc.txt.gz")):
         for with_model in (False, True):
             js = tmp_path / f"{key}{with_model}.json"
-            _cli("score", take, "--reference", ref, "--json", js, *(("--coach-model", model_path) if with_model else ()))
+            model_args = ("--coach-model", model_path) if with_model else ()
+            _cli("score", take, "--reference", ref, "--json", js, *model_args)
             scores[key, with_model] = json.loads(js.read_text())
     # Absent model: the shipped score, as before (overall = 100·exp(−pose deviation)); no model named.
     assert "coach_model" not in scores["good", False]

@@ -26,6 +26,7 @@ from typing import Callable
 import numpy as np
 
 from ..core import coords, metrics, simulator
+from ..core.coach_model import CoachModel
 from ..core.evaluation import (format_table, smoothing_table, still_compensation, stillest_window, track_yaw_ar1,
                                turning_table)
 from ..core.skeleton import Frame, J, MIRROR, Take
@@ -64,7 +65,7 @@ class EvalContext:
     noise: bool = True
     cached_only: bool = False
     """Sections that cache their rows (``root_bounds``) print the cached ones and bake nothing."""
-    coach_model: Path | None = None
+    coach_model: CoachModel | None = None
     """``coach_uiprmd`` also scores with this learned coach model (``coach-model train``; never committed)."""
 
 
@@ -440,7 +441,8 @@ def run_all(args: argparse.Namespace) -> int:
         unknown = [n for n in names if n not in SECTIONS]
         if unknown:
             raise ConfigError(f"unknown section(s) {', '.join(unknown)}; known: {', '.join(SECTIONS)}")
-    ctx = EvalContext(out=out, noise=not args.no_noise, cached_only=args.cached_only, coach_model=args.coach_model)
+    model = None if args.coach_model is None else CoachModel.load(args.coach_model)  # refused before any section
+    ctx = EvalContext(out=out, noise=not args.no_noise, cached_only=args.cached_only, coach_model=model)
     if args.seeds is not None or args.first_seed != SIM_SEEDS[0]:
         n = len(SIM_SEEDS) if args.seeds is None else args.seeds
         if n < 1:

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..core import actions, coach_model, metrics
+from ..core import actions, metrics
 from ..core.coords import camera_pose_for
 from ..core.pipeline import PerformerPipeline, PipelineSettings
 from ..core.retarget import bind_preset, forward_kinematics
@@ -185,8 +185,7 @@ def section_coach_uiprmd(ctx: EvalContext) -> SectionResult:
     if not (root / "kinect_pos").is_dir():
         return SectionResult("", skipped=f"UI-PRMD is not here ({root}): research-use data, kept outside the "
                                          "project; nothing to measure on a fresh clone")
-    model = None if ctx.coach_model is None else coach_model.CoachModel.load(ctx.coach_model)
-    result = coach_uiprmd.run(root, model=model)
+    result = coach_uiprmd.run(root, model=ctx.coach_model)
     return SectionResult(coach_uiprmd.table(result), result)
 
 

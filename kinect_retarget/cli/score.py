@@ -39,6 +39,8 @@ def run(args: argparse.Namespace) -> int:
     model = None
     if args.coach_model is not None:
         model = coach_model.CoachModel.load(args.coach_model).select(args.exercise, ref.name)
+        if ref.pose is None:
+            raise ConfigError(f"reference {ref.name!r} has no pose: a coach model scores the pose")
     elif args.exercise is not None:
         raise ConfigError("--exercise names an exercise of --coach-model; give --coach-model too")
     take = read_take(args.take)

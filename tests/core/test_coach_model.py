@@ -154,6 +154,11 @@ def test_coach_model_train_then_score_with_and_without_it(tmp_path):
     assert scores["bad", True]["overall"] + 10 < scores["good", True]["overall"]
     # A malformed model file: one line, exit 2, and --exercise without a model is a usage error.
     (tmp_path / "bad.npz").write_bytes(b"PK\x03\x04 truncated")
-    for extra in (("--coach-model", tmp_path / "bad.npz"), ("--exercise", "m00")):
-        r = _cli("score", data / "kinect_pos" / "m00_s03_e02_positions.txt.gz", "--reference", ref, *extra, ok=False)
+    take = data / "kinect_pos" / "m00_s03_e02_positions.txt.gz"
+    for command in (("score", take, "--reference", ref, "--coach-model", tmp_path / "bad.npz"),
+                    ("score", take, "--reference", ref, "--exercise", "m00"),
+                    ("eval", "all", "--out", tmp_path / "eval", "--sections", "coach", "--coach-model",
+                     tmp_path / "bad.npz")):  # refused before any section runs
+        r = _cli(*command, ok=False)
         assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+    assert not (tmp_path / "eval" / "coach.json").exists()

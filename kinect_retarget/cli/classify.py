@@ -57,6 +57,9 @@ def _training_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--augment", type=int, default=0, metavar="N",
                    help="N varied copies of every training window (time warp, trim, turn, tilt, size; mirror where "
                         "the manifest entry allows it)")
+    p.add_argument("--bags", type=int, default=1, metavar="K",
+                   help="train K SVMs, each on the real windows and its own draw of --augment copies, and keep "
+                        "their average (one model of the same form; less variance from the random copies)")
     p.add_argument("--whole", action="store_true",
                    help="one window per manifest entry, its whole stretch (one label per file, e.g. MSR Action3D); "
                         "a model trained so is evaluated so")
@@ -71,6 +74,8 @@ def _config(args) -> actions.WindowConfig:
         raise ConfigError("--window and --hop must be positive seconds")
     if args.augment < 0:
         raise ConfigError("--augment must be 0 or more copies")
+    if args.bags < 1 or (args.bags > 1 and args.augment < 1):
+        raise ConfigError("--bags must be 1 or more, and more than 1 needs --augment copies to draw")
     return actions.WindowConfig(length=args.window, hop=args.hop)
 
 
@@ -91,14 +96,17 @@ def _dataset(path: Path, config: actions.WindowConfig, subjects: str | None = No
 def _train(args) -> int:
     config = _config(args)
     t0 = time.perf_counter()
-    ds = _dataset(args.data, config, args.subjects, args.augment, args.whole)
+    ds = _dataset(args.data, config, args.subjects, args.augment * args.bags, args.whole)
     real = ~ds.augmented
-    model = actions.train(ds.features, ds.labels, config=config, references=real, **_train_kwargs(args),
+    model = actions.train(ds.features, ds.labels, config=config, references=real, bags=ds.bags(args.bags),
+                          **_train_kwargs(args),
                           meta={"manifest": str(args.data), "windows": int(real.sum()), "augment": args.augment,
-                                "subjects": args.subjects, "whole": bool(args.whole)})
+                                "bags": args.bags, "subjects": args.subjects, "whole": bool(args.whole)})
     model.save(args.out)
     counts = {str(k): int(v) for k, v in zip(*np.unique(ds.labels[real], return_counts=True))}
     extra = f" (+{int(ds.augmented.sum())} augmented)" if args.augment else ""
+    if args.bags > 1:
+        extra += f", {args.bags} SVMs averaged ({len(model.support_vectors)} support vectors)"
     print(f"trained on {int(real.sum())} windows{extra} of {len(counts)} actions in "
           f"{time.perf_counter() - t0:.1f} s -> {args.out}")
     for k, v in counts.items():
@@ -204,11 +212,12 @@ def subject_fold_of(labels: np.ndarray, subjects: np.ndarray, folds: int) -> np.
 
 
 def cross_validate(ds, *, by: str = "group", folds: int = 2, config=actions.WindowConfig(), per: str = "window",
-                   **train_kwargs) -> dict:
+                   bags: int = 1, **train_kwargs) -> dict:
     """Held-out predictions of ``folds`` models, never putting one group (or subject) on both sides.
 
     Augmented windows of the training side train; only real windows are tested.
     ``per="entry"`` scores one label per manifest entry (the vote of its windows).
+    ``bags`` > 1 bags each model over that many draws of the copies (``Dataset.bags``).
     """
     if by == "group":
         fold = fold_of(ds.labels, ds.groups, folds)
@@ -221,7 +230,7 @@ def cross_validate(ds, *, by: str = "group", folds: int = 2, config=actions.Wind
             continue
         train_part = ds.subset(~test)
         model = actions.train(train_part.features, train_part.labels, config=config,
-                              references=~train_part.augmented, **train_kwargs)
+                              references=~train_part.augmented, bags=train_part.bags(bags), **train_kwargs)
         held = ds.subset(test & ~ds.augmented)
         if per == "entry":
             _ids, t, p = entry_predictions(model, held)
@@ -242,8 +251,9 @@ def _cv(args) -> int:
     if args.folds < 2:
         raise ConfigError("--folds must be at least 2")
     config = _config(args)
-    ds = _dataset(args.data, config, args.subjects, args.augment, args.whole)
-    rep = cross_validate(ds, by=args.by, folds=args.folds, config=config, per=args.per, **_train_kwargs(args))
+    ds = _dataset(args.data, config, args.subjects, args.augment * args.bags, args.whole)
+    rep = cross_validate(ds, by=args.by, folds=args.folds, config=config, per=args.per, bags=args.bags,
+                         **_train_kwargs(args))
     _print_report(rep)
     if rep["train_only"]:
         print("not evaluable (one independent take/stretch only, so never tested): " + ", ".join(rep["train_only"]))

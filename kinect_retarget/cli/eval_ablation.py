@@ -257,17 +257,21 @@ def unknown_rejection(ds, **train_kwargs) -> dict:
 MSR_FOLDER = "msr_action3d"
 MSR_MANIFEST = "actions/msr_action3d.json"
 MSR_TRAIN, MSR_TEST = ("s01", "s03", "s05", "s07", "s09"), ("s02", "s04", "s06", "s08", "s10")
-MSR_SETTINGS = {"window": 4.0, "augment": 8, "C": 30.0, "gamma_factor": 0.03, "novelty_margin": 5.0, "whole": True}
+MSR_SETTINGS = {"window": 4.0, "augment": 4, "bags": 20, "C": 30.0, "gamma_factor": 0.03, "novelty_margin": 5.0,
+                "whole": True}
 """Settings for MSR Action3D, chosen by 5-fold cross-validation over the odd (training) subjects only; the even
 subjects never took part in the choice. Window 2.5/3/4/6 s or the whole file, augmentation x4/x8, C 3/10/30/100,
 gamma factor 0.03/0.1/0.3, novelty margin 2/3/4/5/6, vote share 0.4/0.5/0.6, camera tilt of the augmented
-copies 0/5/10/15/20° (``actions.TILT_DEG``; docs/EVALUATION.md §6)."""
+copies 0/5/10/15/20° (``actions.TILT_DEG``), one model on x8/x16/x24/x40 copies or 5/10/20 SVMs averaged over
+draws of 2/4/8 copies (``bags``: the mean CV and its spread over ten augmentation seeds; docs/EVALUATION.md §6)."""
 MSR_TORSO = {"normalise_size": "torso"}
 """Feature option of the rows before the limb-bone body size: the previous size measure (the torso line)."""
 MSR_NO_TILT = {"tilt_deg": 0.0}
 """Augmentation option of the rows before the camera tilt was added to the augmented copies."""
 MSR_BEFORE_COPIES = 4
 """Augmented copies per file of the rows before eight were chosen."""
+MSR_SINGLE_COPIES = 8
+"""Augmented copies per file of the single model before the bagged one (issue 23's third round)."""
 MSR_DRAWS = (0, 1, 2, 3, 4)
 """Augmentation seeds the last changes are measured over: one draw of the random copies moves the odd→even
 figure by up to three files, more than the changes themselves (docs/EVALUATION.md §6)."""
@@ -286,7 +290,8 @@ def _msr_rows():
     width = {"C": prev["C"], "gamma_factor": prev["gamma_factor"], "novelty_margin": 2.0}  # 2: the default then
     tuned = {"C": s["C"], "gamma_factor": s["gamma_factor"], "novelty_margin": s["novelty_margin"]}
     plain = {"gamma_factor": 1.0, "novelty_margin": 2.0}
-    w, a, a4 = s["window"], s["augment"], MSR_BEFORE_COPIES
+    w, a, a4, a8 = s["window"], s["augment"], MSR_BEFORE_COPIES, MSR_SINGLE_COPIES
+    bagged = {**tuned, "bags": s["bags"]}
     t = MSR_TORSO
     flat = MSR_NO_TILT
     before = {"C": s["C"], "gamma_factor": s["gamma_factor"], "novelty_margin": 3.0}
@@ -308,10 +313,14 @@ def _msr_rows():
          w, a4, flat, False, True, every, {}, tuned),
         (f"+ camera tilt up to ±{actions.TILT_DEG:g}° in the augmented copies",
          w, a4, {}, False, True, every, {}, tuned),
-        (f"+ {a} augmented copies instead of {a4} (final)", w, a, {}, False, True, every, {}, tuned),
-        ("final without size normalisation", w, a, {}, False, True, every, {"normalise_size": False}, tuned),
-        ("final without facing normalisation", w, a, {}, False, True, every, {"normalise_facing": False}, tuned),
-        ("final + mirrored copies (left-handed performers)", w, a, {}, True, True, every, {}, tuned),
+        (f"+ {a8} augmented copies instead of {a4}", w, a8, {}, False, True, every, {}, tuned),
+        (f"+ {s['bags']} SVMs on {s['bags']} draws of {a} copies, averaged into one model (final)",
+         w, a * s["bags"], {}, False, True, every, {}, bagged),
+        ("final without size normalisation", w, a * s["bags"], {}, False, True, every, {"normalise_size": False},
+         bagged),
+        ("final without facing normalisation", w, a * s["bags"], {}, False, True, every,
+         {"normalise_facing": False}, bagged),
+        ("final + mirrored copies (left-handed performers)", w, a * s["bags"], {}, True, True, every, {}, bagged),
     )
 
 
@@ -327,8 +336,10 @@ def _novelty_within(cols: np.ndarray) -> np.ndarray:
 
 
 def msr_split_accuracy(ds, train_subjects, test_subjects, groups=None, **train_kwargs):
-    """``(report, model)``: one label per file of the test subjects from a model of the train subjects."""
+    """``(report, model)``: one label per file of the test subjects from a model of the train subjects
+    (``bags`` in ``train_kwargs``: that many SVMs averaged over draws of the copies)."""
 
+    bags = train_kwargs.pop("bags", 1)
     cols = None
     if groups is not None:
         cols = _group_columns(groups)
@@ -338,9 +349,27 @@ def msr_split_accuracy(ds, train_subjects, test_subjects, groups=None, **train_k
     if cols is not None and len(cols) < ds.features.shape[1]:
         train_part.features = train_part.features[:, cols]
         test_part.features = test_part.features[:, cols]
-    model = actions.train(train_part.features, train_part.labels, references=~train_part.augmented, **train_kwargs)
+    model = actions.train(train_part.features, train_part.labels, references=~train_part.augmented,
+                          bags=train_part.bags(bags), **train_kwargs)
     _ids, true, pred = entry_predictions(model, test_part)
     return report(true, pred, sorted(set(true)), unit="files"), model
+
+
+def _msr_dataset(entries, cache: dict, key: tuple, copies: int):
+    """The MSR dataset of ``key`` = (window s, augment options, mirror, whole, feature options, seed) with at
+    least ``copies`` augmented copies per file. With one window per file (``whole``) the first n copies of a
+    larger build are the n copies a build of n makes (each file's generator draws them in order), so rows that
+    differ only in the number of copies share one build and take ``ds.copy <= n``; windows of a longer file
+    draw one after the other, so without ``whole`` each number of copies is its own build."""
+
+    window, aug_opts, mirror, whole, opts, seed = key
+    if not whole:
+        key = (*key, copies)
+    if key not in cache or int(cache[key].copy.max(initial=0)) < copies:
+        cache[key] = build_dataset(entries, actions.WindowConfig(length=window), augment=copies, seed=seed,
+                                   mirror=mirror, feature_options=dict(opts), augment_options=dict(aug_opts),
+                                   whole=whole)
+    return cache[key]
 
 
 def _msr_draws(entries, cache: dict) -> tuple[list[dict], list[str]]:
@@ -349,20 +378,22 @@ def _msr_draws(entries, cache: dict) -> tuple[list[dict], list[str]]:
     s = MSR_SETTINGS
     svm = {"C": s["C"], "gamma_factor": s["gamma_factor"], "novelty_margin": s["novelty_margin"]}
     config = actions.WindowConfig(length=s["window"])
-    variants = (("version 4 (x4, no tilt)", MSR_BEFORE_COPIES, MSR_NO_TILT),
-                (f"+ tilt ±{actions.TILT_DEG:g}° (x4)", MSR_BEFORE_COPIES, {}),
-                (f"+ x{s['augment']} copies (final)", s["augment"], {}))
+    most = s["augment"] * s["bags"]
+    variants = (("version 4 (x4, no tilt)", MSR_BEFORE_COPIES, MSR_NO_TILT, 1),
+                (f"+ tilt ±{actions.TILT_DEG:g}° (x4)", MSR_BEFORE_COPIES, {}, 1),
+                (f"+ x{MSR_SINGLE_COPIES} copies", MSR_SINGLE_COPIES, {}, 1),
+                (f"+ {s['bags']} SVMs on draws of {s['augment']} copies, averaged (final)", most, {}, s["bags"]))
     rows, lines = [], [f"| over augmentation seeds {', '.join(map(str, MSR_DRAWS))} | 5-fold CV on the odd subjects: "
                        "mean (files per seed) | odd→even: mean (files per seed) |", "|---|---|---|"]
-    for name, copies, aug_opts in variants:
+    for name, copies, aug_opts, bags in variants:
         cv_files, test_files = [], []
         for seed in MSR_DRAWS:
-            key = (s["window"], copies, tuple(sorted(aug_opts.items())), False, True, ())
-            ds = cache[key] if seed == 0 and key in cache else build_dataset(
-                entries, config, augment=copies, seed=seed, augment_options=aug_opts, whole=True)
+            key = (s["window"], tuple(sorted(aug_opts.items())), False, True, (), seed)
+            ds = _msr_dataset(entries, cache, key, most if not aug_opts else copies)
+            ds = ds.subset(ds.copy <= copies)
             odd = ds.subset(np.isin(ds.subjects, MSR_TRAIN))
-            cv = cross_validate(odd, by="subject", folds=5, config=config, per="entry", **svm)
-            rep, _model = msr_split_accuracy(ds, MSR_TRAIN, MSR_TEST, **svm)
+            cv = cross_validate(odd, by="subject", folds=5, config=config, per="entry", bags=bags, **svm)
+            rep, _model = msr_split_accuracy(ds, MSR_TRAIN, MSR_TEST, bags=bags, **svm)
             cv_files.append(round(cv["accuracy"] * cv["windows"]))
             test_files.append(round(rep["accuracy"] * rep["windows"]))
             n_cv, n_test = cv["windows"], rep["windows"]
@@ -388,12 +419,18 @@ def section_classifier_msr(ctx: EvalContext) -> SectionResult:
     rows = []
     cache: dict = {}
     final_rep = final_ds = None
+
+    def key_of(window, aug_opts, mirror, whole, opts):
+        return window, tuple(sorted(aug_opts.items())), mirror, whole, tuple(sorted(opts.items())), 0
+
+    need: dict = {}
+    for _name, window, aug, aug_opts, mirror, whole, _groups, opts, _svm in _msr_rows():
+        key = key_of(window, aug_opts, mirror, whole, opts)
+        need[key] = max(need.get(key, 0), aug)
     for name, window, aug, aug_opts, mirror, whole, groups, opts, svm in _msr_rows():
-        key = (window, aug, tuple(sorted(aug_opts.items())), mirror, whole, tuple(sorted(opts.items())))
-        if key not in cache:
-            cache[key] = build_dataset(entries, actions.WindowConfig(length=window), augment=aug, mirror=mirror,
-                                       feature_options=opts, augment_options=aug_opts, whole=whole)
-        ds = cache[key]
+        key = key_of(window, aug_opts, mirror, whole, opts)
+        ds = _msr_dataset(entries, cache, key, need[key])
+        ds = ds.subset(ds.copy <= aug)
         rep, _model = msr_split_accuracy(ds, MSR_TRAIN, MSR_TEST, groups=groups, **svm)
         odd = ds.subset(np.isin(ds.subjects, MSR_TRAIN))
         extra = {}
@@ -412,9 +449,10 @@ def section_classifier_msr(ctx: EvalContext) -> SectionResult:
     s = MSR_SETTINGS
     config = actions.WindowConfig(length=s["window"])
     cv = cross_validate(final_ds, by="subject", folds=5, config=config, per="entry", C=s["C"],
-                        gamma_factor=s["gamma_factor"], novelty_margin=s["novelty_margin"])
-    out = [f"odd subjects train, even test (final settings: the whole file as one window, x{s['augment']} augmentation "
-           f"tilted up to ±{actions.TILT_DEG:g}°, C {s['C']:g}, gamma factor {s['gamma_factor']:g}, "
+                        gamma_factor=s["gamma_factor"], novelty_margin=s["novelty_margin"], bags=s["bags"])
+    out = [f"odd subjects train, even test (final settings: the whole file as one window, {s['bags']} SVMs averaged "
+           f"over draws of x{s['augment']} augmentation tilted up to ±{actions.TILT_DEG:g}°, C {s['C']:g}, "
+           f"gamma factor {s['gamma_factor']:g}, "
            f"novelty margin {s['novelty_margin']:g}): "
            f"{final_rep['accuracy'] * 100:.1f} % of "
            f"{final_rep['windows']} files ({final_rep['rejected']} rejected); plain SVM baseline 81.1 %",

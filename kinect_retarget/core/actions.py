@@ -597,7 +597,7 @@ def train(features: np.ndarray, labels: Sequence[str], *, config: WindowConfig =
           C: float = 10.0, gamma_factor: float = 0.3, min_vote_share: float = 0.6,
           novelty_quantile: float = 0.98, novelty_margin: float = NOVELTY_MARGIN,
           references: np.ndarray | None = None, novelty_cols: np.ndarray | None = None,
-          meta: dict | None = None) -> ActionModel:
+          bags: np.ndarray | None = None, meta: dict | None = None) -> ActionModel:
     """Fit the scaler and the SVM on ``features (N, D)`` with string ``labels (N,)``.
 
     The RBF width is ``gamma_factor / D`` on standardised features
@@ -608,6 +608,12 @@ def train(features: np.ndarray, labels: Sequence[str], *, config: WindowConfig =
     the columns the gate measures (default: ``novelty_columns()``, or every
     column of a column subset); the ablation passes the subset's own.
     The default novelty margin is ``NOVELTY_MARGIN``.
+
+    ``bags (N,)`` int bags over draws of the augmented copies: one SVM per draw
+    ``b``, trained on the rows marked ``b`` and those marked -1 (the real windows,
+    in every draw), all on the one scaler and RBF width; the model averages their
+    decision values. With one width and scaling the average of K RBF SVMs is one
+    RBF SVM (``_merge_svms``), so the model keeps the same arrays and runtime.
     """
     from sklearn.preprocessing import StandardScaler
     from sklearn.svm import SVC
@@ -622,8 +628,21 @@ def train(features: np.ndarray, labels: Sequence[str], *, config: WindowConfig =
     scale = np.where(scaler.scale_ > 1e-9, scaler.scale_, 1.0)
     x = (features - scaler.mean_) / scale
     gamma = gamma_factor / (x.shape[1] * max(float(x.var()), 1e-12))
-    svc = SVC(kernel="rbf", C=C, gamma=gamma, decision_function_shape="ovo").fit(x, labels)
     y = np.searchsorted(classes, labels)
+    if bags is None:
+        svc = SVC(kernel="rbf", C=C, gamma=gamma, decision_function_shape="ovo").fit(x, labels)
+        sv, dual, intercept, n_support = svc.support_vectors_, svc.dual_coef_, svc.intercept_, svc.n_support_
+    else:
+        bags = np.asarray(bags, int)
+        fits = []
+        for b in np.unique(bags[bags >= 0]):
+            rows = np.flatnonzero((bags == b) | (bags < 0))
+            svc = SVC(kernel="rbf", C=C, gamma=gamma, decision_function_shape="ovo").fit(x[rows], labels[rows])
+            if len(svc.classes_) != len(classes):
+                raise ModelError(f"draw {b} of the augmented copies lacks an action; every draw needs them all")
+            fits.append((rows[svc.support_], svc.dual_coef_, svc.intercept_))
+        sv_rows, dual, intercept = _merge_svms(fits, y)
+        sv, n_support = x[sv_rows], np.bincount(y[sv_rows], minlength=len(classes))
     # A column subset (the ablation) measures novelty on all of its columns.
     if novelty_cols is not None:
         cols = np.asarray(novelty_cols, dtype=np.intp)
@@ -640,16 +659,37 @@ def train(features: np.ndarray, labels: Sequence[str], *, config: WindowConfig =
         np.fill_diagonal(d, np.inf)
         radius[k] = np.quantile(d.min(1), novelty_quantile) * novelty_margin
     energy = features[:, -1]
-    dual, intercept = svc.dual_coef_.copy(), svc.intercept_.copy()
+    dual, intercept = np.array(dual, float), np.array(intercept, float)
     if len(classes) == 2:  # scikit-learn gives two classes the opposite sign (positive = the second class)
         dual, intercept = -dual, -intercept
     return ActionModel(classes=classes, mean=scaler.mean_.copy(), scale=scale,
-                       support_vectors=svc.support_vectors_.copy(), dual_coef=dual,
-                       intercept=intercept, n_support=svc.n_support_.astype(int),
-                       gamma=float(svc._gamma), train_features=xn[refs], train_labels=y[refs], novelty_radius=radius,
+                       support_vectors=np.array(sv, float), dual_coef=dual,
+                       intercept=intercept, n_support=np.asarray(n_support).astype(int),
+                       gamma=float(gamma), train_features=xn[refs], train_labels=y[refs], novelty_radius=radius,
                        novelty_columns=cols,
                        config=config, min_vote_share=min_vote_share,
                        min_energy=float(np.quantile(energy, 0.01) * 0.5), meta=dict(meta or {}))
+
+
+def _merge_svms(fits, y: np.ndarray):
+    """``(support rows, dual coefficients (C-1, S), intercepts)`` of the one SVM whose one-vs-one decisions are
+    the mean of ``fits``: ``(rows, dual_coef, intercept)`` per SVM, ``rows`` its support vectors' rows of the
+    training matrix (sorted by class, as scikit-learn orders them), ``y`` every row's class.
+
+    A one-vs-one decision is a sum over support vectors of coefficient × kernel + intercept; with one kernel
+    the mean of K such sums is one sum over the union of their support vectors, each coefficient the mean of
+    its coefficients (0 where a row is not a support vector of that SVM), and the mean intercept. A row that
+    is a support vector of several SVMs (a real window) is kept once, its coefficients added.
+    """
+    union = np.unique(np.concatenate([rows for rows, _d, _i in fits]))
+    union = union[np.argsort(y[union], kind="stable")]  # by class, then row: scikit-learn's layout
+    where = np.full(len(y), -1)
+    where[union] = np.arange(len(union))
+    dual = np.zeros((fits[0][1].shape[0], len(union)))
+    for rows, coef, _i in fits:
+        dual[:, where[rows]] += coef / len(fits)  # one SVM's rows are distinct
+    intercept = np.mean([i for _r, _d, i in fits], axis=0)
+    return union, dual, intercept
 
 
 class ActionRecognizer:

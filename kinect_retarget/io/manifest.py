@@ -149,7 +149,8 @@ class Dataset:
     """Window features with their labels, groups (source stretches), subjects and manifest entries.
 
     ``augmented`` marks the varied copies ``build_dataset(augment=N)`` adds for
-    training; evaluation uses only the other windows.
+    training; evaluation uses only the other windows. ``copy`` numbers them: 0 for
+    a real window, k for its k-th copy (``bags`` deals the copies into draws).
     """
 
     features: np.ndarray
@@ -159,10 +160,23 @@ class Dataset:
     starts: np.ndarray = field(default_factory=lambda: np.zeros(0))
     entries: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
     augmented: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    copy: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
 
     def subset(self, keep: np.ndarray) -> "Dataset":
         return Dataset(self.features[keep], self.labels[keep], self.groups[keep], self.subjects[keep],
-                       self.starts[keep], self.entries[keep], self.augmented[keep])
+                       self.starts[keep], self.entries[keep], self.augmented[keep], self.copy[keep])
+
+    def bags(self, count: int) -> np.ndarray | None:
+        """Which of ``count`` draws each window trains in, for ``actions.train(bags=...)``: the copies of
+        every real window dealt in order (copies 1..n to draw 0, n+1..2n to draw 1, …), real windows -1
+        (in every draw). None for one draw (a single model)."""
+        if count <= 1:
+            return None
+        per_draw = int(self.copy.max()) // count if len(self.copy) else 0
+        if per_draw < 1 or int(self.copy.max()) != per_draw * count:
+            raise ConfigError(f"{count} draws need a multiple of {count} augmented copies per window; "
+                              f"the dataset has {int(self.copy.max()) if len(self.copy) else 0}")
+        return np.where(self.copy > 0, (self.copy - 1) // per_draw, -1)
 
 
 def select_subjects(entries: list[Entry], subjects: str | None) -> list[Entry]:
@@ -197,7 +211,7 @@ def build_dataset(entries: list[Entry], config: actions.WindowConfig = actions.W
     """
     opts = dict(feature_options or {})
     aug_opts = dict(augment_options or {})
-    feats, labels, groups, subjects, starts, index, aug = [], [], [], [], [], [], []
+    feats, labels, groups, subjects, starts, index, copy = [], [], [], [], [], [], []
     for e in entries:
         t, p, _s, speed = entry_arrays(e)
         rng = np.random.default_rng([seed, e.seed_key])
@@ -215,9 +229,9 @@ def build_dataset(entries: list[Entry], config: actions.WindowConfig = actions.W
                 subjects.append(e.subject or e.group)
                 starts.append(t0)
                 index.append(e.index)
-                aug.append(k > 0)
+                copy.append(k)
     if not feats:
         raise ConfigError("the manifest gives no window; every stretch needs at least four frames with a body")
+    copy = np.array(copy, dtype=int)
     return Dataset(np.array(feats), np.array(labels, dtype=str), np.array(groups, dtype=str),
-                   np.array(subjects, dtype=str), np.array(starts), np.array(index, dtype=int),
-                   np.array(aug, dtype=bool))
+                   np.array(subjects, dtype=str), np.array(starts), np.array(index, dtype=int), copy > 0, copy)

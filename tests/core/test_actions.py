@@ -12,7 +12,7 @@ import pytest
 from kinect_retarget.cli.classify import cross_validate, fold_of, subject_fold_of
 from kinect_retarget.core import actions
 from kinect_retarget.core.skeleton import J, canonical_from_joint_set
-from kinect_retarget.errors import ModelError
+from kinect_retarget.errors import ConfigError, ModelError
 from kinect_retarget.io.manifest import build_dataset, read_manifest, world_arrays
 from tests.conftest import REPO, SAMPLES, SHARED_DATA, needs_shared
 
@@ -401,3 +401,95 @@ def _no_spine_columns():
     """Columns of the per-joint statistics that do not belong to SpineShoulder."""
     names = actions.feature_names()[:16 * 12]
     return np.array([not n.startswith("SpineShoulder.") for n in names])
+
+
+def _bagged_data():
+    """Real windows of four committed actions with four augmented copies each: two draws of two."""
+    entries = [e for e in read_manifest(MANIFEST) if e.label in ("squat", "kick", "twist", "toe_touch")]
+    return build_dataset(entries, augment=4)
+
+
+@pytest.mark.parametrize("labels", [("squat", "kick", "twist", "toe_touch"), ("squat", "kick")])
+def test_bagged_model_is_one_svm_whose_decisions_average_the_draws(tmp_path, labels):
+    """K SVMs on K draws of the copies, one scaler and width: the saved model's decisions are their mean."""
+    from sklearn.svm import SVC
+
+    ds = _bagged_data()
+    ds = ds.subset(np.isin(ds.labels, labels))
+    bags = ds.bags(2)
+    assert set(bags[ds.copy == 0]) == {-1} and set(bags[ds.copy <= 2][ds.copy[ds.copy <= 2] > 0]) == {0}
+    assert set(bags[ds.copy > 2]) == {1}
+    m = actions.train(ds.features, ds.labels, references=~ds.augmented, bags=bags)
+    x = (ds.features - m.mean) / m.scale
+    probe = x[~ds.augmented] + 0.3 * np.random.default_rng(2).normal(size=x[~ds.augmented].shape)
+    each, n_sv = [], 0
+    for b in (0, 1):
+        rows = (bags == b) | (bags < 0)
+        svc = SVC(kernel="rbf", C=10.0, gamma=m.gamma, decision_function_shape="ovo").fit(x[rows], ds.labels[rows])
+        d = svc.decision_function(probe)
+        each.append(-d[:, None] if len(labels) == 2 else d)  # two classes: scikit-learn's opposite sign
+        n_sv += len(svc.support_)
+    mean = np.mean(each, axis=0)
+    assert np.allclose(m.decision_ovo(probe), mean, atol=1e-9)
+    assert not np.allclose(each[0], each[1], atol=1e-3)  # the draws do differ
+    # Real windows that are support vectors of both SVMs are kept once.
+    assert len(m.support_vectors) < n_sv
+    row_of = [int(np.flatnonzero((x == sv).all(1))[0]) for sv in m.support_vectors]  # grouped by class, in order
+    assert ds.labels[row_of].tolist() == np.repeat(m.classes, m.n_support).tolist()
+    # Saved and read back it is the same numpy model, predicting as the averaged decisions vote.
+    back = actions.ActionModel.load(m.save(tmp_path / "bagged.npz"))
+    assert np.allclose(back.decision_ovo(probe), mean, atol=1e-9)
+    labels_out, _, _ = back.predict(probe * m.scale + m.mean, reject=False)
+    c = len(m.classes)
+    pairs = [(i, j) for i in range(c) for j in range(i + 1, c)]
+    votes = np.zeros((len(probe), c))
+    for p, (i, j) in enumerate(pairs):
+        votes[:, i] += mean[:, p] > 0
+        votes[:, j] += mean[:, p] <= 0
+    assert labels_out == [str(m.classes[k]) for k in votes.argmax(1)]
+
+
+def test_one_bag_is_the_single_model_and_draws_need_whole_copies():
+    ds = _bagged_data()
+    assert ds.bags(1) is None
+    single = actions.train(ds.features, ds.labels, references=~ds.augmented)
+    one = actions.train(ds.features, ds.labels, references=~ds.augmented, bags=np.where(ds.augmented, 0, -1))
+    assert np.allclose(single.decision_ovo(single.support_vectors), one.decision_ovo(single.support_vectors))
+    with pytest.raises(ConfigError, match="multiple of 3"):
+        ds.bags(3)
+
+
+def test_classify_cli_bags_train_and_cv(tmp_path):
+    from kinect_retarget.cli import main
+
+    entries = [e for e in read_manifest(MANIFEST) if e.label in ("squat", "kick")]
+    small = [{k: v for k, v in (("file", str(e.file.resolve())), ("label", e.label), ("start", e.start),
+                                ("end", e.end), ("simulate", e.simulate)) if v is not None} for e in entries]
+    man = tmp_path / "m.json"
+    man.write_text(json.dumps(small))
+    model = tmp_path / "model.npz"
+    assert main(["classify", "train", "--data", str(man), "--out", str(model), "--augment", "1", "--bags", "2"]) == 0
+    m = actions.ActionModel.load(model)
+    assert m.meta["bags"] == 2 and m.meta["augment"] == 1
+    single = tmp_path / "single.npz"
+    assert main(["classify", "train", "--data", str(man), "--out", str(single), "--augment", "1"]) == 0
+    assert len(m.support_vectors) > len(actions.ActionModel.load(single).support_vectors)  # two draws' union
+    out = tmp_path / "cv.json"
+    assert main(["classify", "cv", "--data", str(man), "--augment", "1", "--bags", "2", "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["windows"] == len(build_dataset(entries).labels)
+    r = subprocess.run([sys.executable, "-m", "kinect_retarget", "classify", "train", "--data", str(man), "--out",
+                        str(model), "--bags", "2"], cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2 and "--bags" in r.stderr and r.stderr.count("\n") == 1
+
+
+def test_the_first_copies_of_a_larger_whole_file_build_are_a_smaller_build():
+    """Each entry's generator draws its copies in order: with one window per entry, ``copy <= n`` of a build
+    of 4 is the build of 2 (the MSR section builds the most copies once and takes fewer from it). With several
+    windows an entry's later windows draw after the earlier ones' copies, so there it does not hold."""
+    entries = [e for e in read_manifest(MANIFEST) if e.label in ("squat", "kick")]
+    four, two = build_dataset(entries, augment=4, whole=True), build_dataset(entries, augment=2, whole=True)
+    assert sorted(set(four.copy.tolist())) == [0, 1, 2, 3, 4]
+    first = four.subset(four.copy <= 2)
+    assert np.array_equal(first.features, two.features) and np.array_equal(first.copy, two.copy)
+    windows_four, windows_two = build_dataset(entries, augment=4), build_dataset(entries, augment=2)
+    assert np.array_equal(windows_four.features[windows_four.copy == 0], windows_two.features[windows_two.copy == 0])

@@ -60,6 +60,8 @@ def _training_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--bags", type=int, default=1, metavar="K",
                    help="train K SVMs, each on the real windows and its own draw of --augment copies, and keep "
                         "their average (one model of the same form; less variance from the random copies)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="augmentation seed: with the file, it seeds each manifest entry's copies (default 0)")
     p.add_argument("--whole", action="store_true",
                    help="one window per manifest entry, its whole stretch (one label per file, e.g. MSR Action3D); "
                         "a model trained so is evaluated so")
@@ -89,19 +91,21 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _dataset(path: Path, config: actions.WindowConfig, subjects: str | None = None, augment: int = 0,
-             whole: bool = False):
-    return build_dataset(select_subjects(read_manifest(path), subjects), config, augment=augment, whole=whole)
+             whole: bool = False, seed: int = 0):
+    return build_dataset(select_subjects(read_manifest(path), subjects), config, augment=augment, seed=seed,
+                         whole=whole)
 
 
 def _train(args) -> int:
     config = _config(args)
     t0 = time.perf_counter()
-    ds = _dataset(args.data, config, args.subjects, args.augment * args.bags, args.whole)
+    ds = _dataset(args.data, config, args.subjects, args.augment * args.bags, args.whole, args.seed)
     real = ~ds.augmented
     model = actions.train(ds.features, ds.labels, config=config, references=real, bags=ds.bags(args.bags),
                           **_train_kwargs(args),
                           meta={"manifest": str(args.data), "windows": int(real.sum()), "augment": args.augment,
-                                "bags": args.bags, "subjects": args.subjects, "whole": bool(args.whole)})
+                                "bags": args.bags, "seed": args.seed, "subjects": args.subjects,
+                                "whole": bool(args.whole)})
     model.save(args.out)
     counts = {str(k): int(v) for k, v in zip(*np.unique(ds.labels[real], return_counts=True))}
     extra = f" (+{int(ds.augmented.sum())} augmented)" if args.augment else ""
@@ -251,7 +255,7 @@ def _cv(args) -> int:
     if args.folds < 2:
         raise ConfigError("--folds must be at least 2")
     config = _config(args)
-    ds = _dataset(args.data, config, args.subjects, args.augment * args.bags, args.whole)
+    ds = _dataset(args.data, config, args.subjects, args.augment * args.bags, args.whole, args.seed)
     rep = cross_validate(ds, by=args.by, folds=args.folds, config=config, per=args.per, bags=args.bags,
                          **_train_kwargs(args))
     _print_report(rep)

@@ -474,6 +474,13 @@ def test_classify_cli_bags_train_and_cv(tmp_path):
     single = tmp_path / "single.npz"
     assert main(["classify", "train", "--data", str(man), "--out", str(single), "--augment", "1"]) == 0
     assert len(m.support_vectors) > len(actions.ActionModel.load(single).support_vectors)  # two draws' union
+    reseeded = tmp_path / "seed1.npz"
+    assert main(["classify", "train", "--data", str(man), "--out", str(reseeded), "--augment", "1", "--bags", "2",
+                 "--seed", "1"]) == 0
+    other = actions.ActionModel.load(reseeded)
+    assert other.meta["seed"] == 1 and m.meta["seed"] == 0
+    assert other.support_vectors.shape != m.support_vectors.shape or not np.allclose(other.support_vectors,
+                                                                                      m.support_vectors)
     out = tmp_path / "cv.json"
     assert main(["classify", "cv", "--data", str(man), "--augment", "1", "--bags", "2", "--json", str(out)]) == 0
     assert json.loads(out.read_text())["windows"] == len(build_dataset(entries).labels)

@@ -609,7 +609,7 @@ def train(features: np.ndarray, labels: Sequence[str], *, config: WindowConfig =
     column of a column subset); the ablation passes the subset's own.
     The default novelty margin is ``NOVELTY_MARGIN``.
 
-    ``bags (N,)`` int bags over draws of the augmented copies: one SVM per draw
+    ``bags (N,)`` ints bag the SVM over draws of the augmented copies: one SVM per draw
     ``b``, trained on the rows marked ``b`` and those marked -1 (the real windows,
     in every draw), all on the one scaler and RBF width; the model averages their
     decision values. With one width and scaling the average of K RBF SVMs is one

@@ -13,25 +13,37 @@ import numpy as np
 
 from ..errors import ConfigError
 
+# ``a ⊗ b`` component k is ((a[A0]·b[B0] + S1·a[A1]·b[B1]) + S2·a[A2]·b[B2]) + S3·a[A3]·b[B3]: the
+# textbook formula term by term (a sign flip and x − y = x + (−y) are exact), in four gathers and a few
+# whole-array operations instead of some forty on single components (this dominates small batches).
+_MUL_A = np.array([0, 0, 0, 0, 1, 1, 1, 1, 2, 2, 2, 2, 3, 3, 3, 3])
+_MUL_B = np.array([0, 1, 2, 3, 1, 0, 3, 2, 2, 3, 0, 1, 3, 2, 1, 0])
+_MUL_SIGN = np.array([1.0, 1.0, 1.0, 1.0, -1.0, 1.0, -1.0, 1.0, -1.0, 1.0, 1.0, -1.0, -1.0, -1.0, 1.0, 1.0])
+_CROSS_1 = np.array([1, 2, 0])
+_CROSS_2 = np.array([2, 0, 1])
+
+
 def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product ``a ⊗ b`` (apply ``b`` first), broadcasting over ``(..., 4)``."""
-    aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
-    bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    out[..., 0] = aw * bw - ax * bx - ay * by - az * bz
-    out[..., 1] = aw * bx + ax * bw + ay * bz - az * by
-    out[..., 2] = aw * by - ax * bz + ay * bw + az * bx
-    out[..., 3] = aw * bz + ax * by - ay * bx + az * bw
+    """Hamilton product ``a ⊗ b`` (apply ``b`` first), broadcasting over ``(..., 4)``.
+
+    Component by component ``w = aw·bw − ax·bx − ay·by − az·bz``, ``x = aw·bx + ax·bw + ay·bz − az·by``,
+    ``y = aw·by − ax·bz + ay·bw + az·bx``, ``z = aw·bz + ax·by − ay·bx + az·bw``, summed left to right."""
+    t = a[..., _MUL_A] * _MUL_SIGN * b[..., _MUL_B]
+    out = np.add(t[..., 0:4], t[..., 4:8], out=np.empty(t.shape[:-1] + (4,)))  # C order, as callers expect
+    out += t[..., 8:12]
+    out += t[..., 12:16]
     return out
 
 
 def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``np.cross`` for ``(..., 3)`` without its axis shuffling (it dominates small batches)."""
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
-    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
-    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
-    return out
+    x = a[..., _CROSS_1] * b[..., _CROSS_2]
+    return np.subtract(x, a[..., _CROSS_2] * b[..., _CROSS_1], out=np.empty(x.shape))  # C order, as before
+
+
+def vector_norm(v: np.ndarray, keepdims: bool = False) -> np.ndarray:
+    """``np.linalg.norm(v, axis=-1)`` of real ``v (..., n)``, the same sum and root without its checks."""
+    return np.sqrt(np.add.reduce(v * v, axis=-1, keepdims=keepdims))
 
 
 def quat_conjugate(q: np.ndarray) -> np.ndarray:
@@ -54,7 +66,7 @@ def quat_from_axis_angle(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
 
 def unit_and_norm(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``(v / |v|, |v|)``; a zero vector stays zero (NaN stays NaN)."""
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    n = vector_norm(v, keepdims=True)
     return v / np.where(n > 0, n, 1.0), n[..., 0]
 
 
@@ -75,7 +87,7 @@ def quat_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """
     a, b = np.broadcast_arrays(a, b)
     cross = cross3(a, b)
-    s = np.linalg.norm(cross, axis=-1)
+    s = vector_norm(cross)
     c = (a * b).sum(axis=-1)
     theta = np.arctan2(s, c)
     axis = cross / np.where(s > 0, s, 1.0)[..., None]
@@ -186,4 +198,4 @@ def continuous_quaternions(q) -> np.ndarray:
             ref = chain[i]
     return flat.reshape(q.shape)
 
-__all__ = ["cross3", "unit_and_norm", "quat_multiply", "quat_conjugate", "quat_rotate", "quat_from_axis_angle", "any_perpendicular", "quat_between", "quat_from_matrix", "matrix_from_quat", "left_matrix", "right_matrix", "hemisphere_continuous", "rotate_about_z", "blend_quaternions", "continuous_quaternions"]
+__all__ = ["cross3", "vector_norm", "unit_and_norm", "quat_multiply", "quat_conjugate", "quat_rotate", "quat_from_axis_angle", "any_perpendicular", "quat_between", "quat_from_matrix", "matrix_from_quat", "left_matrix", "right_matrix", "hemisphere_continuous", "rotate_about_z", "blend_quaternions", "continuous_quaternions"]

@@ -541,26 +541,37 @@ def _spine_twist(rig: RetargetRig, Qw: np.ndarray) -> np.ndarray:
     tail), so every head stays where the solve put it, and the chain's top keeps the chest's solved
     rotation: the neck, the shoulders and the arms are exactly as without the spread."""
     pel, che = rig.spine_ends
-    rest = rig.rest
     up = rig.world_to_armature @ np.array([0.0, 0.0, 1.0])
     up = up / np.linalg.norm(up)
     qp, qc = Qw[:, pel], Qw[:, che]
     rel = quat_multiply(qc, quat_conjugate(qp))
     delta = 2.0 * np.arctan2(rel[:, 1:] @ up, rel[:, 0])
     delta = (delta + np.pi) % (2.0 * np.pi) - np.pi
-    chest = int(rig.mapped[che])
-    above = False
-    prev = qp
-    out = np.zeros((len(Qw), len(rig.spine_chain), 4))
-    for c, (b, f) in enumerate(zip(rig.spine_chain, rig.spine_share)):
-        above = above or b == chest
-        base = qc if above else qp
-        axis, _ = unit_and_norm(quat_rotate(base, rest.tails[b] - rest.heads[b]))
-        q = quat_multiply(quat_from_axis_angle(axis, (f - 1.0) * delta if above else f * delta), base)
-        r = rig.rest_quat[b]
-        out[:, c] = quat_multiply(quat_multiply(quat_conjugate(r), quat_multiply(quat_conjugate(prev), q)), r)
-        prev = q
-    return out
+    above, bone_axes, share_above, share_below, rest_conj, rest_q = _spine_constants(rig)
+    # Every chain bone at once: its base (the pelvis below the chest bone, the chest from it on) turned
+    # about its own axis by its share; its local rotation is relative to the chain bone below it.
+    base = np.where(above[:, None], qc[:, None], qp[:, None])                          # (N, C, 4)
+    axis, _ = unit_and_norm(quat_rotate(base, bone_axes))
+    angle = np.where(above, share_above * delta[:, None], share_below * delta[:, None])
+    q = quat_multiply(quat_from_axis_angle(axis, angle), base)
+    prev = np.concatenate([qp[:, None], q[:, :-1]], axis=1)
+    return quat_multiply(quat_multiply(rest_conj, quat_multiply(quat_conjugate(prev), q)), rest_q)
+
+
+def _spine_constants(rig: RetargetRig) -> tuple[np.ndarray, ...]:
+    """The spine chain's per-rig constants for ``_spine_twist``, computed once per rig: ``(above (C,) the bone
+    is the chest bone or above it, rest axes (C, 3) head → tail, share − 1 (C,), share (C,), conjugated rest
+    quaternions (C, 4), rest quaternions (C, 4))``."""
+    cached = rig.__dict__.get("_spine_constants")
+    if cached is None:
+        chain = rig.spine_chain
+        above = np.logical_or.accumulate(chain == int(rig.mapped[rig.spine_ends[1]]))
+        share = np.asarray(rig.spine_share, dtype=np.float64)
+        rest_q = rig.rest_quat[chain]
+        cached = (above, rig.rest.tails[chain] - rig.rest.heads[chain], share - 1.0, share,
+                  quat_conjugate(rest_q), rest_q)
+        rig.__dict__["_spine_constants"] = cached
+    return cached
 
 
 def _result(rig: RetargetRig, Qw, basis, valid, pf, lead_shape, initial) -> RetargetResult:
@@ -809,12 +820,10 @@ def forward_kinematics(rest: RestData, local: np.ndarray, root_location: np.ndar
     if root_location is not None and root_index is not None:
         basis[..., root_index, :3, 3] = root_location
     pose = np.zeros_like(basis)
-    inv_rest = np.linalg.inv(rest.rest_matrices)
-    for b in range(B):
-        p = rest.parents[b]
-        rel = rest.rest_matrices[b] if p < 0 else inv_rest[p] @ rest.rest_matrices[b]
+    relative = rest.parent_relative()
+    for b, p in enumerate(rest.parents.tolist()):
         parent = np.eye(4) if p < 0 else pose[..., p, :, :]
-        pose[..., b, :, :] = parent @ rel @ basis[..., b, :, :]
+        pose[..., b, :, :] = parent @ relative[b] @ basis[..., b, :, :]
     return pose
 
 

@@ -86,6 +86,20 @@ class RestData:
             if p >= i:
                 raise ValueError(f"rest data of {self.name}: bone {self.bone_names[i]!r} comes before its parent")
 
+    def parent_relative(self) -> np.ndarray:
+        """``(B, 4, 4)`` each bone's rest matrix relative to its parent's (``rest[parent]⁻¹ · rest[b]``; a root's
+        own rest matrix): what forward kinematics chains. Computed once per ``rest_matrices`` array (an
+        inverse per call cost more than the chaining, and wakes OpenBLAS's thread pool every time)."""
+        cached = self.__dict__.get("_parent_relative")
+        if cached is not None and cached[0] is self.rest_matrices:
+            return cached[1]
+        inv_rest = np.linalg.inv(self.rest_matrices)
+        rel = np.array([self.rest_matrices[b] if p < 0 else inv_rest[p] @ self.rest_matrices[b]
+                        for b, p in enumerate(self.parents)]).reshape(-1, 4, 4)
+        rel.flags.writeable = False
+        self.__dict__["_parent_relative"] = (self.rest_matrices, rel)
+        return rel
+
     @property
     def heads(self) -> np.ndarray:
         """Rest heads in armature space, ``(B, 3)``."""

@@ -28,7 +28,7 @@ def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
     Component by component ``w = aw·bw − ax·bx − ay·by − az·bz``, ``x = aw·bx + ax·bw + ay·bz − az·by``,
     ``y = aw·by − ax·bz + ay·bw + az·bx``, ``z = aw·bz + ax·by − ay·bx + az·bw``, summed left to right."""
-    t = a[..., _MUL_A] * _MUL_SIGN * b[..., _MUL_B]
+    t = a.take(_MUL_A, axis=-1) * _MUL_SIGN * b.take(_MUL_B, axis=-1)
     out = np.add(t[..., 0:4], t[..., 4:8], out=np.empty(t.shape[:-1] + (4,)))  # C order, as callers expect
     out += t[..., 8:12]
     out += t[..., 12:16]
@@ -37,8 +37,8 @@ def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``np.cross`` for ``(..., 3)`` without its axis shuffling (it dominates small batches)."""
-    x = a[..., _CROSS_1] * b[..., _CROSS_2]
-    return np.subtract(x, a[..., _CROSS_2] * b[..., _CROSS_1], out=np.empty(x.shape))  # C order, as before
+    x = a.take(_CROSS_1, axis=-1) * b.take(_CROSS_2, axis=-1)
+    return np.subtract(x, a.take(_CROSS_2, axis=-1) * b.take(_CROSS_1, axis=-1), out=np.empty(x.shape))  # C order
 
 
 def vector_norm(v: np.ndarray, keepdims: bool = False) -> np.ndarray:
@@ -60,8 +60,12 @@ def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 def quat_from_axis_angle(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
     """Unit ``axis (..., 3)`` and ``angle (...)`` radians to ``(..., 4)``."""
-    half = 0.5 * np.asarray(angle)[..., None]
-    return np.concatenate([np.cos(half), axis * np.sin(half)], axis=-1)
+    half = 0.5 * np.asarray(angle)
+    shape = np.broadcast_shapes(np.shape(axis), half.shape + (3,))
+    out = np.empty(shape[:-1] + (4,))
+    out[..., 0] = np.cos(half)
+    np.multiply(axis, np.sin(half)[..., None], out=out[..., 1:])
+    return out
 
 
 def unit_and_norm(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -85,14 +89,15 @@ def quat_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     where ``arccos`` loses digits). Parallel vectors give the identity;
     antiparallel ones a half turn about an axis perpendicular to ``a``.
     """
-    a, b = np.broadcast_arrays(a, b)
+    if np.shape(a) != np.shape(b):
+        a, b = np.broadcast_arrays(a, b)
     cross = cross3(a, b)
     s = vector_norm(cross)
-    c = (a * b).sum(axis=-1)
+    c = np.add.reduce(a * b, axis=-1)
     theta = np.arctan2(s, c)
     axis = cross / np.where(s > 0, s, 1.0)[..., None]
     degenerate = s < 1e-9
-    if np.any(degenerate):
+    if degenerate.any():
         axis = np.where(degenerate[..., None], any_perpendicular(a), axis)
     return quat_from_axis_angle(axis, theta)
 

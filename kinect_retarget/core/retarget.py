@@ -38,7 +38,7 @@ from ..errors import ConfigError, RigError
 from .presets import MatchReport, Preset, auto_detect, load_preset, resolve
 from .quat import (cross3, hemisphere_continuous, left_matrix, matrix_from_quat, quat_between, quat_conjugate,
                    quat_from_axis_angle, quat_from_matrix, quat_multiply, quat_rotate, right_matrix, rotate_about_z,
-                   unit_and_norm)
+                   unit_and_norm, vector_norm)
 from .rig import RestData
 from .skeleton import J, NUM_JOINTS
 
@@ -146,6 +146,19 @@ class _Level:
     transforms: list           # [(k, transform)] for non-humanoid entries
     twisted: bool
     head_share: np.ndarray     # (K,) share of the head twist each bone reaches (0 off the neck–head chain)
+    # Derived once per rig (``__post_init__``), so a frame's solve does no index arithmetic of its own:
+    columns: np.ndarray = field(init=False)      # (K,) 0, 1, … K−1
+    twist_line: np.ndarray = field(init=False)   # (K,) the twist is a line between two joints
+    twist_hinge: np.ndarray = field(init=False)  # (K,) the twist is a hinge's bend
+    remaps: list = field(init=False)             # [(k, facing, remap)] of the transforms that remap directions
+    headed: bool = field(init=False)             # a bone of the level reaches a share of the head twist
+
+    def __post_init__(self):
+        self.columns = np.arange(len(self.index))
+        self.twist_line = self.twist_kind == 1
+        self.twist_hinge = self.twist_kind == 2
+        self.remaps = [(k, tr[0], tr[1]) for k, tr in self.transforms if tr[1] is not None]
+        self.headed = bool(self.head_share.any())
 
 
 def _levels(rig: "RetargetRig") -> list[_Level]:
@@ -630,15 +643,16 @@ def retarget_frames(rig: RetargetRig, joints: np.ndarray, states: np.ndarray | N
     plain = None if head is None else Qw.copy()  # the rotations without the head twist (its chain swings from them)
     for lv in rig.levels:
         qp = Qw[:, lv.parent_slot]                       # (N, K, 4)
-        headed = head is not None and lv.head_share.any()
+        headed = head is not None and lv.headed
         qs = np.where((lv.head_share > 0)[:, None], plain[:, lv.parent_slot], qp) if headed else qp
-        base, ok_b = _pick_level(joints, usable, lv.base)
-        lead, ok_l = _pick_level(joints, usable, lv.lead)
+        base, ok_b = _pick_level(joints, usable, lv.base, lv.columns)
+        lead, ok_l = _pick_level(joints, usable, lv.lead, lv.columns)
         seg = lead - base
+        length = vector_norm(seg)
         for k, tr in lv.transforms:
             seg[:, k] = _apply_transform(tr, seg[:, k])
         t, _ = unit_and_norm(seg @ A.T)
-        ok = ok_b & ok_l & (np.linalg.norm(lead - base, axis=-1) > MIN_SEGMENT)
+        ok = ok_b & ok_l & (length > MIN_SEGMENT)
         t = np.where(ok[..., None], t, lv.rest_dir)
         q = quat_multiply(quat_between(quat_rotate(qs, lv.rest_dir), t), qs)
         if lv.twisted:
@@ -668,45 +682,47 @@ def _yaw_about_axis(yaw: np.ndarray, cos_tilt: np.ndarray) -> np.ndarray:
     return np.arctan2(np.sin(yaw), np.cos(yaw) * c)
 
 
-def _pick_level(joints: np.ndarray, usable: np.ndarray, candidates: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """First usable candidate per bone: ``candidates (K, C)`` → ``(positions (N, K, 3), ok (N, K))``."""
+def _pick_level(joints: np.ndarray, usable: np.ndarray, candidates: np.ndarray, columns: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """First usable candidate per bone: ``candidates (K, C)`` → ``(positions (N, K, 3), ok (N, K))``
+    (``columns``: ``0 … K−1``)."""
     if candidates.shape[1] == 1:
         c = candidates[:, 0]
         return joints[:, c], usable[:, c]
     cand_ok = usable[:, candidates]                      # (N, K, C)
     first = np.argmax(cand_ok, axis=-1)                  # (N, K)
-    chosen = np.take_along_axis(candidates[None], first[..., None], axis=-1)[..., 0]  # (N, K)
-    pos = np.take_along_axis(joints, chosen[..., None], axis=1)
+    chosen = candidates[columns, first]                  # (N, K)
+    pos = joints[np.arange(len(joints))[:, None], chosen]
     return pos, cand_ok.any(axis=-1)
 
 
 def _apply_twist_level(rig: RetargetRig, lv, joints, usable, t, ok, q) -> np.ndarray:
     """``_apply_twist`` for every bone of a level at once (bones without a twist get weight 0)."""
-    j0, j1, j2 = (joints[:, lv.twist_joints[:, i]] for i in range(3))
-    line = lv.twist_kind == 1
+    tj = lv.twist_joints
+    j0, j1, j2 = joints[:, tj[:, 0]], joints[:, tj[:, 1]], joints[:, tj[:, 2]]
+    line = lv.twist_line
     a = j1 - j0
     c = j2 - j1
     an, _ = unit_and_norm(a)
-    u = np.where(line[:, None], a, c - (c * an).sum(-1, keepdims=True) * an)
-    okt = usable[:, lv.twist_joints[:, 0]] & usable[:, lv.twist_joints[:, 1]] & (
-        usable[:, lv.twist_joints[:, 2]] | line)
-    for k, tr in lv.transforms:
-        if tr[1] is not None:
-            facing, remap = tr[0], tr[1]
-            u[:, k] = ((u[:, k] @ facing) @ remap.T) @ facing.T
+    u = np.where(line[:, None], a, c - np.add.reduce(c * an, axis=-1, keepdims=True) * an)
+    okt = usable[:, tj[:, 0]] & usable[:, tj[:, 1]] & (usable[:, tj[:, 2]] | line)
+    for k, facing, remap in lv.remaps:
+        u[:, k] = ((u[:, k] @ facing) @ remap.T) @ facing.T
     u = u @ rig.world_to_armature.T
-    u_perp = u - (u * t).sum(-1, keepdims=True) * t
-    upn = np.linalg.norm(u_perp, axis=-1)
-    un = np.linalg.norm(u, axis=-1)
-    w_line = _fade(upn / np.where(un > 0, un, 1.0), *LINE_FADE)
-    bend = np.arctan2(np.linalg.norm(cross3(a, c), axis=-1), (a * c).sum(-1))
-    w_hinge = _fade(np.degrees(bend), *HINGE_FADE_DEG)
-    w = np.where(line, w_line, np.where(lv.twist_kind == 2, w_hinge, 0.0))
+    u_perp = u - np.add.reduce(u * t, axis=-1, keepdims=True) * t
+    upn = vector_norm(u_perp)
+    w = 0.0
+    if lv.twist_hinge.any():
+        bend = np.arctan2(vector_norm(cross3(a, c)), np.add.reduce(a * c, axis=-1))
+        w = np.where(lv.twist_hinge, _fade(np.degrees(bend), *HINGE_FADE_DEG), 0.0)
+    if line.any():
+        un = vector_norm(u)
+        w = np.where(line, _fade(upn / np.where(un > 0, un, 1.0), *LINE_FADE), w)
     w = np.where(okt & ok & np.isfinite(w) & (upn > 1e-9), w, 0.0)
     s0 = quat_rotate(q, lv.rest_secondary)
-    s0 = s0 - (s0 * t).sum(-1, keepdims=True) * t
-    phi = np.arctan2((cross3(s0, u_perp) * t).sum(-1), (s0 * u_perp).sum(-1))  # atan2: exact near 0 and π
-    phi = np.where(np.isfinite(phi), phi, 0.0)
+    s0 = s0 - np.add.reduce(s0 * t, axis=-1, keepdims=True) * t
+    phi = np.arctan2(np.add.reduce(cross3(s0, u_perp) * t, axis=-1), np.add.reduce(s0 * u_perp, axis=-1))
+    phi = np.where(np.isfinite(phi), phi, 0.0)  # atan2: exact near 0 and π
     return quat_multiply(quat_from_axis_angle(t, w * phi), q)
 
 

@@ -54,6 +54,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .quat import vector_norm
 from .skeleton import INFERRED, J, MIRROR, NOT_TRACKED, NUM_JOINTS, TRACKED
 
 MAX_COORDINATE_M = 100.0
@@ -223,7 +224,10 @@ class PlausibilityGate:
     def reset(self) -> None:
         self._last_pos = np.full((NUM_JOINTS, 3), np.nan)
         self._last_t = np.full(NUM_JOINTS, np.nan)
-        self._samples: list[np.ndarray] = []
+        self._samples = np.empty((REFERENCE_FRAMES, len(SEGMENTS)))  # the first rows: segment lengths learnt
+        self._learnt = 0  # rows of ``_samples`` filled
+        self._finite = np.zeros(len(SEGMENTS), dtype=np.intp)  # per segment, the learnt rows that measure it
+        self._frame_lengths: np.ndarray | None = None  # this frame's segment lengths (``_bone_lengths``)
         self.reference: np.ndarray | None = None  # per SEGMENTS, metres (NaN: unknown)
         self._legs_of: tuple[np.ndarray | None, tuple[float, float] | None] = (None, None)  # leg_lengths' last answer
         self.counts = {r: 0 for r in RULES}
@@ -336,19 +340,19 @@ class PlausibilityGate:
             return
         dt = np.maximum(t - self._last_t, 1.0 / 30.0)
         allowed = _SPEED * dt + TELEPORT_SLACK_M
-        step = np.linalg.norm(p - self._last_pos, axis=-1)
+        step = vector_norm(p - self._last_pos)
         bad = known & (step > allowed)
         if bad.any():  # a Left/Right label swap (back-facing) moves names, not joints
-            twin = np.linalg.norm(p - self._last_pos[MIRROR], axis=-1)
+            twin = vector_norm(p - self._last_pos[MIRROR])
             bad &= ~(np.isfinite(twin) & (twin <= allowed[MIRROR]))
         for j in np.flatnonzero(bad):
             flags[int(j)] = "teleport"
 
     def _lengths(self, p: np.ndarray) -> np.ndarray:
-        return np.linalg.norm(p[_SEG[:, 1]] - p[_SEG[:, 0]], axis=-1)
+        return vector_norm(p[_SEG[:, 1]] - p[_SEG[:, 0]])
 
     def _bone_lengths(self, p: np.ndarray, ok: np.ndarray, flags: dict) -> None:
-        lengths = self._lengths(p)
+        lengths = self._frame_lengths = self._lengths(p)
         both = ok[_SEG[:, 0]] & ok[_SEG[:, 1]]
         broken = np.zeros(len(SEGMENTS), dtype=bool)
         if self.reference is not None:
@@ -419,16 +423,20 @@ class PlausibilityGate:
         return float(self.reference[SEGMENTS.index((a, b))])
 
     def _learn(self, p: np.ndarray, good: np.ndarray, st: np.ndarray) -> None:
-        if len(self._samples) >= REFERENCE_FRAMES:
+        if self._learnt >= REFERENCE_FRAMES:
             return
         tracked = good & (st >= TRACKED)
         both = tracked[_SEG[:, 0]] & tracked[_SEG[:, 1]]
         if not both.any():
             return
-        self._samples.append(np.where(both, self._lengths(p), np.nan))
-        if len(self._samples) >= MIN_REFERENCE_FRAMES:
-            rows = np.array(self._samples)
-            enough = np.isfinite(rows).sum(0) >= MIN_REFERENCE_FRAMES
+        # A segment with both ends good has the length ``_bone_lengths`` measured: holding moves no good joint.
+        row = self._samples[self._learnt]
+        row[:] = np.where(both, self._frame_lengths, np.nan)
+        self._learnt += 1
+        self._finite += np.isfinite(row)
+        if self._learnt >= MIN_REFERENCE_FRAMES:
+            rows = self._samples[:self._learnt]
+            enough = self._finite >= MIN_REFERENCE_FRAMES
             with np.errstate(all="ignore"):
                 med = nanmedian_columns(np.where(enough, rows, 0.0)) if enough.any() else None
             if med is not None:

@@ -836,10 +836,9 @@ def forward_kinematics(rest: RestData, local: np.ndarray, root_location: np.ndar
     if root_location is not None and root_index is not None:
         basis[..., root_index, :3, 3] = root_location
     pose = np.zeros_like(basis)
-    relative = rest.parent_relative()
+    relative = rest.parent_relative()  # a root's is I · rest[b] already
     for b, p in enumerate(rest.parents.tolist()):
-        parent = np.eye(4) if p < 0 else pose[..., p, :, :]
-        pose[..., b, :, :] = parent @ relative[b] @ basis[..., b, :, :]
+        pose[..., b, :, :] = (relative[b] if p < 0 else pose[..., p, :, :] @ relative[b]) @ basis[..., b, :, :]
     return pose
 
 

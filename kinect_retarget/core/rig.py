@@ -88,13 +88,14 @@ class RestData:
 
     def parent_relative(self) -> np.ndarray:
         """``(B, 4, 4)`` each bone's rest matrix relative to its parent's (``rest[parent]⁻¹ · rest[b]``; a root's
-        own rest matrix): what forward kinematics chains. Computed once per ``rest_matrices`` array (an
-        inverse per call cost more than the chaining, and wakes OpenBLAS's thread pool every time)."""
+        own rest matrix, as the product ``I · rest[b]`` forward kinematics took): what forward kinematics
+        chains. Computed once per ``rest_matrices`` array (an inverse per call cost more than the chaining,
+        and wakes OpenBLAS's thread pool every time)."""
         cached = self.__dict__.get("_parent_relative")
         if cached is not None and cached[0] is self.rest_matrices:
             return cached[1]
         inv_rest = np.linalg.inv(self.rest_matrices)
-        rel = np.array([self.rest_matrices[b] if p < 0 else inv_rest[p] @ self.rest_matrices[b]
+        rel = np.array([np.eye(4) @ self.rest_matrices[b] if p < 0 else inv_rest[p] @ self.rest_matrices[b]
                         for b, p in enumerate(self.parents)]).reshape(-1, 4, 4)
         rel.flags.writeable = False
         self.__dict__["_parent_relative"] = (self.rest_matrices, rel)

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ConfigError, RigError
+from .quat import vector_norm
 from .retarget import forward_kinematics
 from .rig import RestData
 from .rootbounds import foot_joints
@@ -287,10 +288,10 @@ def measure_hip_height(joints: np.ndarray, states: np.ndarray | None = None, *,
         ok = tracked[:, h] & tracked[:, k] & tracked[:, a]
         legs_ok &= ok
         with np.errstate(invalid="ignore"):
-            thigh = np.linalg.norm(joints[:, k] - joints[:, h], axis=-1)
-            shin = np.linalg.norm(joints[:, a] - joints[:, k], axis=-1)
+            thigh = vector_norm(joints[:, k] - joints[:, h])
+            shin = vector_norm(joints[:, a] - joints[:, k])
             reach = joints[:, h] - joints[:, a]
-            dist = np.linalg.norm(reach, axis=-1)
+            dist = vector_norm(reach)
             straight &= (dist >= STRAIGHT * (thigh + shin)) & (reach[:, 2] >= 0.9 * dist)
             # Seated (thigh level) or kneeling (shin level): one segment within 30° of horizontal.
             level = np.minimum(np.abs(joints[:, k, 2] - joints[:, h, 2]) / thigh,
@@ -315,7 +316,7 @@ def measure_hip_height(joints: np.ndarray, states: np.ndarray | None = None, *,
     chest = J["SpineShoulder"]
     trunk = joints[:, chest] - joints[:, PELVIS]
     with np.errstate(invalid="ignore"):
-        upright = usable[:, PELVIS] & usable[:, chest] & (trunk[:, 2] > 0.7 * np.linalg.norm(trunk, axis=-1))
+        upright = usable[:, PELVIS] & usable[:, chest] & (trunk[:, 2] > 0.7 * vector_norm(trunk))
     if upright.sum() >= 3:
         evidence["floor"] = float(np.median(joints[upright, PELVIS, 2])) - ankle_z
     if calibration is not None and np.isfinite(calibration) and calibration > 0:

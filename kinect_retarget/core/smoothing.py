@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ConfigError
+from .quat import vector_norm
 from .skeleton import INFERRED
 
 # Kinect SDK smoothing parameter sets (TransformSmoothParameters):
@@ -129,7 +130,7 @@ class HoltSmoother:
         if later.any():
             prev = self._level[later]
             raw = p[later]
-            dist = np.linalg.norm(raw - prev, axis=1)
+            dist = vector_norm(raw - prev)
             j = jitter[later]
             inside = dist <= j
             w = np.where(inside, dist / j, 1.0)[:, None]
@@ -139,7 +140,7 @@ class HoltSmoother:
             level[later] = new_level
 
         predicted = level + trend * pr.prediction
-        dev = np.linalg.norm(predicted - p, axis=1)
+        dev = vector_norm(predicted - p)
         over = ok & (dev > max_dev)
         if over.any():
             k = (max_dev[over] / dev[over])[:, None]
@@ -198,7 +199,7 @@ class OneEuroSmoother:
         if ok.all() and self._seen.all():  # every joint followed on: the steps below on whole arrays
             a_d = _alpha(self.d_cutoff, dt)
             dx = a_d * ((p - self._x) / dt) + (1.0 - a_d) * self._dx
-            a = _alpha(self.min_cutoff + self.beta * np.linalg.norm(dx, axis=1), dt)[:, None]
+            a = _alpha(self.min_cutoff + self.beta * vector_norm(dx), dt)[:, None]
             self._x = a * p + (1.0 - a) * self._x
             self._dx = dx
             return self._x.copy()  # finite: p and the history are
@@ -212,7 +213,7 @@ class OneEuroSmoother:
             raw_dx = (p[cont] - self._x[cont]) / dt
             a_d = _alpha(self.d_cutoff, dt)
             dx[cont] = a_d * raw_dx + (1.0 - a_d) * self._dx[cont]
-            speed = np.linalg.norm(dx[cont], axis=1)
+            speed = vector_norm(dx[cont])
             a = _alpha(self.min_cutoff + self.beta * speed, dt)[:, None]
             x[cont] = a * p[cont] + (1.0 - a) * self._x[cont]
         self._x = np.where(ok[:, None], x, self._x)

@@ -11,7 +11,8 @@ apart (NaN where NaN). The takes are the repository's ``samples/`` (labanotation
 CSV, NTU and MSR format, UI-PRMD positions, the BVH takes simulated as a Kinect would see them) and,
 when ``../shared/data`` is present, its real Kinect takes (labanotation, KeRaaL, NTU RGB+D, a share of
 MSR Action3D). Each runs with ``bake``'s settings (One Euro smoothing) and with the live default (no
-smoothing); one take runs again with a made-up face yaw so the neck–head twist is exercised.
+smoothing); one take runs again with a made-up face yaw so the neck–head twist is exercised, and is
+retargeted onto every fixture rig of ``test_blend/rigs.py`` (humanoid and not).
 """
 
 from __future__ import annotations
@@ -45,7 +46,7 @@ def take_paths() -> list[Path]:
 def dump(checkout: Path, out: Path) -> None:
     """Every take's pipeline outputs with ``checkout``'s code, into one ``.npz``."""
     sys.path.insert(0, str(checkout))
-    sys.path.insert(1, str(REPO))  # ``bench.synthetic`` (the benchmark rig) when the checkout predates it
+    sys.path.insert(1, str(REPO))  # ``bench`` and ``test_blend`` when the checkout lacks them
     from bench.synthetic import default_benchmark_rig
     from kinect_retarget.core.coords import take_camera_pose
     from kinect_retarget.core.pipeline import PerformerPipeline, PipelineSettings, process_many
@@ -104,7 +105,40 @@ def dump(checkout: Path, out: Path) -> None:
                         arrays[f"{key}_{k}_{name}"] = np.asarray(value)
                 arrays[f"{key}_{k}_sigma"] = np.array([np.nan if pipe.root is None else float(pipe.root.sigma)])
         print(f"{path.name}: {len(times)} frames, {len(ids)} bodies", file=sys.stderr)
+        if n == 0:
+            first = (times, bodies[0][0], bodies[0][1], camera)
+    arrays.update(fixture_retargets(*first))
     np.savez(out, **arrays)
+
+
+def fixture_retargets(times, positions, states, camera) -> dict[str, np.ndarray]:
+    """``retarget_frames`` of one take onto every fixture rig of ``test_blend/rigs.py`` (its preset found
+    as ``bake`` finds it; the non-humanoid ones remap directions), whole and a frame at a time, with every
+    fourth frame's left arm and right leg lost, and with a yaw correction and a head twist."""
+    from kinect_retarget.core.retarget import bind_preset, retarget_frames
+    from kinect_retarget.core.skeleton import J
+    from test_blend.rigs import FIXTURES, fixture_rest
+
+    world, wst = camera.apply(positions, states)
+    wst = wst.copy()
+    lost = [J[n] for n in ("ElbowLeft", "WristLeft", "KneeRight", "AnkleRight")]
+    wst[::4, lost] = 0
+    corr = np.radians(20.0 * np.sin(times))
+    head = np.radians(25.0 * np.cos(times * 0.7))
+    out = {}
+    for name in FIXTURES:
+        rig, _ = bind_preset(fixture_rest(name))
+        whole = retarget_frames(rig, world, wst, yaw_correction=corr, head_twist=head)
+        out[f"rig_{name}_local"], out[f"rig_{name}_world"] = whole.local, whole.world
+        out[f"rig_{name}_valid"] = whole.valid
+        frames, last = [], None
+        for i in range(len(times)):
+            res = retarget_frames(rig, world[i][None, None], wst[i][None, None], yaw_correction=corr[i:i + 1, None],
+                                  initial=last, head_twist=head[i:i + 1, None])
+            last = res.local[:, 0][:, rig.mapped]
+            frames.append(res.local[0, 0])
+        out[f"rig_{name}_live"] = np.stack(frames)
+    return out
 
 
 def compare(a: Path, b: Path) -> tuple[list[str], list[str]]:

@@ -175,14 +175,15 @@ def malformed_reason(positions, states=None, *, up_axis: int | None = None) -> s
     if len(q) < 3:
         return None  # too few joints to judge its shape; the gate decides per joint
     extent = top - bottom
-    if extent.max() > MAX_EXTENT_M:
-        return f"the body spans {extent.max():.1f} m (more than {MAX_EXTENT_M:.0f} m: not a person)"
-    if extent.max() < MIN_EXTENT_M:
-        return f"the body spans {extent.max() * 100:.1f} cm (collapsed to a point)"
+    widest = float(extent.max())
+    if widest > MAX_EXTENT_M:
+        return f"the body spans {widest:.1f} m (more than {MAX_EXTENT_M:.0f} m: not a person)"
+    if widest < MIN_EXTENT_M:
+        return f"the body spans {widest * 100:.1f} cm (collapsed to a point)"
     if up_axis is not None and extent[up_axis] < FLAT_M:
         return "flat body: every joint at the same height"
     if len(q) >= 4:
-        centred = q - q.mean(0)
+        centred = q - np.add.reduce(q, axis=0) / len(q)  # q.mean(0), without its wrapper
         if not _far_from_planar(centred):
             smallest = np.linalg.svd(centred, compute_uv=False)[-1] / np.sqrt(len(q))
             if smallest < PLANAR_M:

@@ -147,14 +147,12 @@ class _Level:
     twisted: bool
     head_share: np.ndarray     # (K,) share of the head twist each bone reaches (0 off the neck–head chain)
     # Derived once per rig (``__post_init__``), so a frame's solve does no index arithmetic of its own:
-    columns: np.ndarray = field(init=False)      # (K,) 0, 1, … K−1
     twist_line: np.ndarray = field(init=False)   # (K,) the twist is a line between two joints
     twist_hinge: np.ndarray = field(init=False)  # (K,) the twist is a hinge's bend
     remaps: list = field(init=False)             # [(k, facing, remap)] of the transforms that remap directions
     headed: bool = field(init=False)             # a bone of the level reaches a share of the head twist
 
     def __post_init__(self):
-        self.columns = np.arange(len(self.index))
         self.twist_line = self.twist_kind == 1
         self.twist_hinge = self.twist_kind == 2
         self.remaps = [(k, tr[0], tr[1]) for k, tr in self.transforms if tr[1] is not None]
@@ -634,32 +632,26 @@ def retarget_frames(rig: RetargetRig, joints: np.ndarray, states: np.ndarray | N
     # A dummy joint (index 25, never usable) pads candidate lists of different lengths.
     joints = np.concatenate([joints, np.full((N, 1, 3), np.nan)], axis=1)
     usable = np.concatenate([usable, np.zeros((N, 1), dtype=bool)], axis=1)
-    A = rig.world_to_armature
-    up, _ = unit_and_norm(A @ np.array([0.0, 0.0, 1.0]))
+    plan = _level_plan(rig)
+    up = plan.up
+    t_all, ok_all, twist = _directions(rig, plan, joints, usable)
     Qw = np.zeros((N, M + 1, 4))
     Qw[:, M, 0] = 1.0  # slot M: the identity, "parent" of root bones
     basis = np.zeros((N, M, 4))
     valid = np.zeros((N, M), dtype=bool)
     plain = None if head is None else Qw.copy()  # the rotations without the head twist (its chain swings from them)
-    for lv in rig.levels:
+    for lv, sl in zip(rig.levels, plan.slices):
         qp = Qw[:, lv.parent_slot]                       # (N, K, 4)
         headed = head is not None and lv.headed
         qs = np.where((lv.head_share > 0)[:, None], plain[:, lv.parent_slot], qp) if headed else qp
-        base, ok_b = _pick_level(joints, usable, lv.base, lv.columns)
-        lead, ok_l = _pick_level(joints, usable, lv.lead, lv.columns)
-        seg = lead - base
-        length = vector_norm(seg)
-        for k, tr in lv.transforms:
-            seg[:, k] = _apply_transform(tr, seg[:, k])
-        t, _ = unit_and_norm(seg @ A.T)
-        ok = ok_b & ok_l & (length > MIN_SEGMENT)
-        t = np.where(ok[..., None], t, lv.rest_dir)
+        t, ok = t_all[:, sl], ok_all[:, sl]
         q = quat_multiply(quat_between(quat_rotate(qs, lv.rest_dir), t), qs)
         if lv.twisted:
-            q = _apply_twist_level(rig, lv, joints, usable, t, ok, q)
+            q = _apply_twist_level(lv, t, q, twist[0][:, sl], twist[1][:, sl])
         if headed:  # each bone of the chain reaches its share of the head twist about its own axis
             plain[:, lv.index] = q
-            q = quat_multiply(quat_from_axis_angle(t, _yaw_about_axis(head[:, None] * lv.head_share, t @ up)), q)
+            tilt = np.ascontiguousarray(t) @ up
+            q = quat_multiply(quat_from_axis_angle(t, _yaw_about_axis(head[:, None] * lv.head_share, tilt)), q)
         # basis = r⁻¹ ⊗ Qp⁻¹ ⊗ Q ⊗ r, the outer sandwich as one orthogonal 4×4 matrix per bone.
         bas = np.einsum("nkj,kij->nki", quat_multiply(quat_conjugate(qp), q), lv.sandwich)
         if not ok.all():
@@ -682,6 +674,58 @@ def _yaw_about_axis(yaw: np.ndarray, cos_tilt: np.ndarray) -> np.ndarray:
     return np.arctan2(np.sin(yaw), np.cos(yaw) * c)
 
 
+@dataclass
+class _LevelPlan:
+    """Every mapped bone in level order (level after level, ``rig.levels``), for the parts of the solve that
+    do not depend on the parents' rotations: those run once over all bones, not level by level.
+    ``slices`` each level's bones in that order; ``up`` world +Z in armature space."""
+
+    slices: list
+    base: np.ndarray           # (M, C) candidate joints, padded with the dummy joint 25
+    lead: np.ndarray
+    columns: np.ndarray        # (M,) 0 … M−1
+    rest_dir: np.ndarray       # (M, 3)
+    twist_joints: np.ndarray   # (M, 3)
+    twist_line: np.ndarray     # (M,)
+    twist_hinge: np.ndarray    # (M,)
+    transforms: list           # [(position, transform)]
+    remaps: list               # [(position, facing, remap)]
+    twisted: list              # the slices of the levels with a twisted bone
+    up: np.ndarray
+
+
+def _level_plan(rig: RetargetRig) -> _LevelPlan:
+    """``rig``'s ``_LevelPlan``, built once per rig."""
+    plan = rig.__dict__.get("_level_plan")
+    if plan is not None:
+        return plan
+    levels = rig.levels
+    slices, at = [], 0
+    for lv in levels:
+        slices.append(slice(at, at + len(lv.index)))
+        at += len(lv.index)
+
+    def stacked(name):
+        return np.concatenate([getattr(lv, name) for lv in levels]) if levels else np.zeros(0)
+
+    def padded(name):
+        width = max(getattr(lv, name).shape[1] for lv in levels)
+        return np.concatenate([np.pad(getattr(lv, name), ((0, 0), (0, width - getattr(lv, name).shape[1])),
+                                      constant_values=NUM_JOINTS) for lv in levels])
+
+    A = rig.world_to_armature
+    up, _ = unit_and_norm(A @ np.array([0.0, 0.0, 1.0]))
+    plan = _LevelPlan(
+        slices=slices, base=padded("base"), lead=padded("lead"), columns=np.arange(at),
+        rest_dir=stacked("rest_dir"), twist_joints=stacked("twist_joints"), twist_line=stacked("twist_line"),
+        twist_hinge=stacked("twist_hinge"),
+        transforms=[(sl.start + k, tr) for lv, sl in zip(levels, slices) for k, tr in lv.transforms],
+        remaps=[(sl.start + k, f, r) for lv, sl in zip(levels, slices) for k, f, r in lv.remaps],
+        twisted=[sl for lv, sl in zip(levels, slices) if lv.twisted], up=up)
+    rig.__dict__["_level_plan"] = plan
+    return plan
+
+
 def _pick_level(joints: np.ndarray, usable: np.ndarray, candidates: np.ndarray, columns: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray]:
     """First usable candidate per bone: ``candidates (K, C)`` → ``(positions (N, K, 3), ok (N, K))``
@@ -696,29 +740,55 @@ def _pick_level(joints: np.ndarray, usable: np.ndarray, candidates: np.ndarray, 
     return pos, cand_ok.any(axis=-1)
 
 
-def _apply_twist_level(rig: RetargetRig, lv, joints, usable, t, ok, q) -> np.ndarray:
-    """``_apply_twist`` for every bone of a level at once (bones without a twist get weight 0)."""
-    tj = lv.twist_joints
+def _per_level(x: np.ndarray, slices, matrix: np.ndarray) -> np.ndarray:
+    """``x (N, M, 3) @ matrix`` one level at a time: each level's product is the one its own ``(N, K, 3)``
+    array gave when levels were solved one by one (a matrix product's last bits depend on its shape)."""
+    out = np.zeros(x.shape)  # bones of levels not in ``slices`` stay 0 (nothing reads them)
+    for sl in slices:
+        out[:, sl] = np.ascontiguousarray(x[:, sl]) @ matrix
+    return out
+
+
+def _directions(rig: RetargetRig, plan: _LevelPlan, joints, usable):
+    """What the solve needs of the captured body before any parent's rotation, every bone at once:
+    ``(t (N, M, 3) the unit target directions in armature space (rest where unusable), ok (N, M) the bone
+    is driven, (u_perp (N, M, 3), w (N, M)) the captured secondary direction square to t and its weight)``."""
+    base, ok_b = _pick_level(joints, usable, plan.base, plan.columns)
+    lead, ok_l = _pick_level(joints, usable, plan.lead, plan.columns)
+    seg = lead - base
+    length = vector_norm(seg)
+    for k, tr in plan.transforms:
+        seg[:, k] = _apply_transform(tr, seg[:, k])
+    t, _ = unit_and_norm(_per_level(seg, plan.slices, rig.world_to_armature.T))
+    ok = ok_b & ok_l & (length > MIN_SEGMENT)
+    t = np.where(ok[..., None], t, plan.rest_dir)
+    if not plan.twisted:
+        return t, ok, (None, None)
+    tj = plan.twist_joints
     j0, j1, j2 = joints[:, tj[:, 0]], joints[:, tj[:, 1]], joints[:, tj[:, 2]]
-    line = lv.twist_line
+    line, hinge = plan.twist_line, plan.twist_hinge
     a = j1 - j0
     c = j2 - j1
     an, _ = unit_and_norm(a)
     u = np.where(line[:, None], a, c - np.add.reduce(c * an, axis=-1, keepdims=True) * an)
     okt = usable[:, tj[:, 0]] & usable[:, tj[:, 1]] & (usable[:, tj[:, 2]] | line)
-    for k, facing, remap in lv.remaps:
+    for k, facing, remap in plan.remaps:
         u[:, k] = ((u[:, k] @ facing) @ remap.T) @ facing.T
-    u = u @ rig.world_to_armature.T
+    u = _per_level(u, plan.twisted, rig.world_to_armature.T)
     u_perp = u - np.add.reduce(u * t, axis=-1, keepdims=True) * t
     upn = vector_norm(u_perp)
-    w = 0.0
-    if lv.twist_hinge.any():
-        bend = np.arctan2(vector_norm(cross3(a, c)), np.add.reduce(a * c, axis=-1))
-        w = np.where(lv.twist_hinge, _fade(np.degrees(bend), *HINGE_FADE_DEG), 0.0)
-    if line.any():
-        un = vector_norm(u)
-        w = np.where(line, _fade(upn / np.where(un > 0, un, 1.0), *LINE_FADE), w)
+    un = vector_norm(u)
+    w_line = _fade(upn / np.where(un > 0, un, 1.0), *LINE_FADE)
+    bend = np.arctan2(vector_norm(cross3(a, c)), np.add.reduce(a * c, axis=-1))
+    w_hinge = _fade(np.degrees(bend), *HINGE_FADE_DEG)
+    w = np.where(line, w_line, np.where(hinge, w_hinge, 0.0))
     w = np.where(okt & ok & np.isfinite(w) & (upn > 1e-9), w, 0.0)
+    return t, ok, (u_perp, w)
+
+
+def _apply_twist_level(lv, t, q, u_perp, w) -> np.ndarray:
+    """``_apply_twist`` for every bone of a level at once (bones without a twist get weight 0), from the
+    captured secondary directions and weights ``_directions`` found."""
     s0 = quat_rotate(q, lv.rest_secondary)
     s0 = s0 - np.add.reduce(s0 * t, axis=-1, keepdims=True) * t
     phi = np.arctan2(np.add.reduce(cross3(s0, u_perp) * t, axis=-1), np.add.reduce(s0 * u_perp, axis=-1))

@@ -124,20 +124,24 @@ def quat_from_matrix(m: np.ndarray) -> np.ndarray:
     return np.where(q[..., :1] < 0, -q, q)
 
 
+# Rotation matrix entries row by row: 1 − 2·(yy + zz), 2·(xy − wz), 2·(xz + wy) / 2·(xy + wz), 1 − 2·(xx + zz),
+# 2·(yz − wx) / 2·(xz − wy), 2·(yz + wx), 1 − 2·(xx + yy): the two products of each sum (components w x y z =
+# 0 1 2 3), the sign of the second, and which entries are on the diagonal.
+_MAT_A = (np.array([2, 1, 1, 1, 1, 2, 1, 2, 1]), np.array([2, 2, 3, 2, 1, 3, 3, 3, 1]))
+_MAT_B = (np.array([3, 0, 0, 0, 3, 0, 0, 0, 2]), np.array([3, 3, 2, 3, 3, 1, 2, 1, 2]))
+_MAT_SIGN = np.array([1.0, -1.0, 1.0, 1.0, 1.0, -1.0, -1.0, 1.0, 1.0])
+_MAT_DIAGONAL = np.array([True, False, False, False, True, False, False, False, True])
+
+
 def matrix_from_quat(q: np.ndarray) -> np.ndarray:
-    """Unit quaternions ``(..., 4)`` to rotation matrices ``(..., 3, 3)``."""
-    w, x, y, z = np.moveaxis(q, -1, 0)
-    m = np.empty(np.shape(q)[:-1] + (3, 3))
-    m[..., 0, 0] = 1 - 2 * (y * y + z * z)
-    m[..., 0, 1] = 2 * (x * y - w * z)
-    m[..., 0, 2] = 2 * (x * z + w * y)
-    m[..., 1, 0] = 2 * (x * y + w * z)
-    m[..., 1, 1] = 1 - 2 * (x * x + z * z)
-    m[..., 1, 2] = 2 * (y * z - w * x)
-    m[..., 2, 0] = 2 * (x * z - w * y)
-    m[..., 2, 1] = 2 * (y * z + w * x)
-    m[..., 2, 2] = 1 - 2 * (x * x + y * y)
-    return m
+    """Unit quaternions ``(..., 4)`` to rotation matrices ``(..., 3, 3)``: row by row
+    ``1 − 2(y² + z²), 2(xy − wz), 2(xz + wy)``; ``2(xy + wz), 1 − 2(x² + z²), 2(yz − wx)``;
+    ``2(xz − wy), 2(yz + wx), 1 − 2(x² + y²)`` (a sign flip and x − y = x + (−y) are exact)."""
+    q = np.asarray(q)
+    first = q.take(_MAT_A[0], axis=-1) * q.take(_MAT_A[1], axis=-1)
+    second = q.take(_MAT_B[0], axis=-1) * q.take(_MAT_B[1], axis=-1)
+    twice = 2 * (first + second * _MAT_SIGN)
+    return np.where(_MAT_DIAGONAL, 1 - twice, twice).reshape(q.shape[:-1] + (3, 3))
 
 
 def left_matrix(q: np.ndarray) -> np.ndarray:

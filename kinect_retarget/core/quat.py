@@ -19,8 +19,9 @@ from ..errors import ConfigError
 _MUL_A = np.array([0, 0, 0, 0, 1, 1, 1, 1, 2, 2, 2, 2, 3, 3, 3, 3])
 _MUL_B = np.array([0, 1, 2, 3, 1, 0, 3, 2, 2, 3, 0, 1, 3, 2, 1, 0])
 _MUL_SIGN = np.array([1.0, 1.0, 1.0, 1.0, -1.0, 1.0, -1.0, 1.0, -1.0, 1.0, 1.0, -1.0, -1.0, -1.0, 1.0, 1.0])
-_CROSS_1 = np.array([1, 2, 0])
-_CROSS_2 = np.array([2, 0, 1])
+# ``a × b`` component k is a[i]·b[j] − a[j]·b[i] for (i, j) = (1, 2), (2, 0), (0, 1): both products gathered at once.
+_CROSS_A = np.array([1, 2, 0, 2, 0, 1])
+_CROSS_B = np.array([2, 0, 1, 1, 2, 0])
 
 
 def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -37,8 +38,8 @@ def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``np.cross`` for ``(..., 3)`` without its axis shuffling (it dominates small batches)."""
-    x = a.take(_CROSS_1, axis=-1) * b.take(_CROSS_2, axis=-1)
-    return np.subtract(x, a.take(_CROSS_2, axis=-1) * b.take(_CROSS_1, axis=-1), out=np.empty(x.shape))  # C order
+    t = a.take(_CROSS_A, axis=-1) * b.take(_CROSS_B, axis=-1)
+    return np.subtract(t[..., :3], t[..., 3:], out=np.empty(t.shape[:-1] + (3,)))  # C order, as callers expect
 
 
 def vector_norm(v: np.ndarray, keepdims: bool = False) -> np.ndarray:
@@ -61,7 +62,9 @@ def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
 def quat_from_axis_angle(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
     """Unit ``axis (..., 3)`` and ``angle (...)`` radians to ``(..., 4)``."""
     half = 0.5 * np.asarray(angle)
-    shape = np.broadcast_shapes(np.shape(axis), half.shape + (3,))
+    shape = np.shape(axis)
+    if shape[:-1] != half.shape:
+        shape = np.broadcast_shapes(shape, half.shape + (3,))
     out = np.empty(shape[:-1] + (4,))
     out[..., 0] = np.cos(half)
     np.multiply(axis, np.sin(half)[..., None], out=out[..., 1:])
@@ -164,13 +167,14 @@ def hemisphere_continuous(q: np.ndarray, previous: np.ndarray | None = None, *, 
     ``q (..., F, M, 4)`` with time at ``axis``; ``previous (..., M, 4)`` the
     frame before the first one (live use), or None.
     """
-    q = np.moveaxis(q, axis, 0).copy()
+    at = axis % q.ndim
+    q = (np.moveaxis(q, at, 0) if at else q).copy()
     if previous is not None:
         q[0] *= np.where((q[0] * previous).sum(-1, keepdims=True) < 0, -1.0, 1.0)
     if len(q) > 1:
         flips = np.where((q[1:] * q[:-1]).sum(-1, keepdims=True) < 0, -1.0, 1.0)
         q[1:] *= np.cumprod(flips, axis=0)
-    return np.moveaxis(q, 0, axis)
+    return np.moveaxis(q, 0, at) if at else q
 
 
 def rotate_about_z(v: np.ndarray, angle: np.ndarray) -> np.ndarray:

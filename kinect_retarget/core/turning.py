@@ -333,6 +333,23 @@ def otsu_two_thresholds(values: np.ndarray, *, bins: int = 64) -> tuple[float, f
     return float(edges[best_pair[0]]), float(edges[best_pair[1]])
 
 
+def percentile_linear(values, q: float) -> float:
+    """``float(np.percentile(values, q))`` of a few finite numbers, bit for bit, without its array machinery
+    (once per frame it cost more than the turning rules it feeds): the order statistics either side of
+    ``(n − 1)·q/100`` interpolated as numpy does (``a + (b − a)·γ``, from above ``b − (b − a)·(1 − γ)`` when
+    ``γ ≥ ½``)."""
+    ordered = sorted(values)
+    n = len(ordered)
+    at = (n - 1) * (q / 100.0)
+    if at >= n - 1:
+        return float(ordered[-1])
+    below = math.floor(at)
+    gamma = at - below
+    a, b = ordered[below], ordered[below + 1]
+    diff = b - a
+    return float(b - diff * (1.0 - gamma) if gamma >= 0.5 else a + diff * gamma)
+
+
 def _fold(deg: float) -> float:
     """Unsigned angle from facing, folded onto [0, 90]: 0 facing or back, 90 side-on."""
     a = abs(wrap_deg(deg))
@@ -483,7 +500,7 @@ class TurningFilter:
             elif self.variant.provisional_frontal and len(seen) >= 5:
                 added, value = self._percentile_of.get(pair, (None, None))
                 if added != self._lengths_added[pair]:
-                    value = float(np.percentile(seen, s.frontal_length_percentile))
+                    value = percentile_linear(seen, s.frontal_length_percentile)
                     self._percentile_of[pair] = (self._lengths_added[pair], value)
                 out.append(max(value, s.frontal_floor * published))
             else:
@@ -716,8 +733,9 @@ class RobustVariant:
             if both.sum() >= s.swap_min_pairs:
                 L, R = p[_LEFT][both], p[_RIGHT][both]
                 L0, R0 = p0[_LEFT][both], p0[_RIGHT][both]
-                kept = float(np.sum((L - L0) ** 2) + np.sum((R - R0) ** 2))
-                traded = float(np.sum((L - R0) ** 2) + np.sum((R - L0) ** 2))
+                total = np.add.reduce  # np.sum over every element, without its wrapper
+                kept = float(total((L - L0) ** 2, axis=None) + total((R - R0) ** 2, axis=None))
+                traded = float(total((L - R0) ** 2, axis=None) + total((R - L0) ** 2, axis=None))
                 if traded < s.swap_cost_ratio * kept and kept - traded > s.swap_min_evidence_m2:
                     f.region = -f.region
                     f._feet_disagree = 0.0

@@ -47,6 +47,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from .coords import wrap_deg
+from .quat import length
 from .skeleton import INFERRED, TRACKED, J
 from .turning import SHOULDERS, TurningFilter, TurningSettings
 
@@ -108,7 +109,7 @@ def _weight(state: int, inferred_weight: float) -> float:
 def _elevation_deg(p: np.ndarray, shoulder: int, elbow: int) -> float:
     """Angle (degrees) of the upper arm from hanging straight down; NaN without both joints."""
     d = p[elbow] - p[shoulder]
-    n = float(np.linalg.norm(d))
+    n = length(d)
     if not (np.isfinite(n) and n > 1e-6):
         return math.nan
     return math.degrees(math.acos(min(max(-float(d[2]) / n, -1.0), 1.0)))

@@ -54,7 +54,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .quat import vector_norm
+from .quat import length, vector_norm
 from .skeleton import INFERRED, J, MIRROR, NOT_TRACKED, NUM_JOINTS, TRACKED
 
 MAX_COORDINATE_M = 100.0
@@ -284,7 +284,7 @@ class PlausibilityGate:
         hips = (J["HipLeft"], J["HipRight"])
         line = p[hips[0]] - p[hips[1]] if good[hips[0]] and good[hips[1]] else np.array([1.0, 0.0, 0.0])
         line[2] = 0.0
-        n = float(np.linalg.norm(line))
+        n = length(line)
         line = line / n if n > 1e-6 else np.array([1.0, 0.0, 0.0])
         forward = np.array([line[1], -line[0], 0.0])  # hip line × z: the facing (−Y for a +X hip line)
         thigh, shin = self.leg_lengths or DEFAULT_LEG_M
@@ -400,7 +400,7 @@ class PlausibilityGate:
             return
         reach = (sum(legs) + (hip_offset if np.isfinite(hip_offset) else 0.1)) * (1.0 + LEFT_BEHIND_TOLERANCE)
         for side, (knee, ankle, foot) in _LEG_SIDES.items():
-            if ok[ankle] and ankle not in flags and np.linalg.norm(p[ankle] - p[pel]) > reach:
+            if ok[ankle] and ankle not in flags and length(p[ankle] - p[pel]) > reach:
                 for j in (knee, ankle, foot):
                     if ok[j]:
                         flags.setdefault(j, "leg_left_behind")
@@ -416,7 +416,7 @@ class PlausibilityGate:
         if not ok[chest]:
             return False
         trunk = p[chest] - p[pel]
-        return bool(trunk[2] > UPRIGHT_COS * max(float(np.linalg.norm(trunk)), 1e-6))
+        return bool(trunk[2] > UPRIGHT_COS * max(length(trunk), 1e-6))
 
     def _ref(self, a: str, b: str) -> float:
         if self.reference is None:

@@ -9,6 +9,8 @@ the same side).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..errors import ConfigError
@@ -40,6 +42,12 @@ def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``np.cross`` for ``(..., 3)`` without its axis shuffling (it dominates small batches)."""
     t = a.take(_CROSS_A, axis=-1) * b.take(_CROSS_B, axis=-1)
     return np.subtract(t[..., :3], t[..., 3:], out=np.empty(t.shape[:-1] + (3,)))  # C order, as callers expect
+
+
+def length(v: np.ndarray) -> float:
+    """``float(np.linalg.norm(v))`` of a contiguous real 1-D ``v``, the same dot product and root without its
+    checks (per frame, on one vector)."""
+    return math.sqrt(float(v.dot(v)))
 
 
 def vector_norm(v: np.ndarray, keepdims: bool = False) -> np.ndarray:
@@ -217,4 +225,4 @@ def continuous_quaternions(q) -> np.ndarray:
             ref = chain[i]
     return flat.reshape(q.shape)
 
-__all__ = ["cross3", "vector_norm", "unit_and_norm", "quat_multiply", "quat_conjugate", "quat_rotate", "quat_from_axis_angle", "any_perpendicular", "quat_between", "quat_from_matrix", "matrix_from_quat", "left_matrix", "right_matrix", "hemisphere_continuous", "rotate_about_z", "blend_quaternions", "continuous_quaternions"]
+__all__ = ["cross3", "length", "vector_norm", "unit_and_norm", "quat_multiply", "quat_conjugate", "quat_rotate", "quat_from_axis_angle", "any_perpendicular", "quat_between", "quat_from_matrix", "matrix_from_quat", "left_matrix", "right_matrix", "hemisphere_continuous", "rotate_about_z", "blend_quaternions", "continuous_quaternions"]

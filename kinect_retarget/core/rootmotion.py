@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ConfigError, RigError
-from .quat import vector_norm
+from .quat import length, vector_norm
 from .retarget import forward_kinematics
 from .rig import RestData
 from .rootbounds import foot_joints
@@ -571,14 +571,14 @@ class RootMotion:
                 continue
             if prev is not None:
                 step = out[i] - prev
-                n = float(np.linalg.norm(step))
+                n = length(step)
                 if n > limit:
                     out[i] = prev + step * (limit / n)
             if floor is not None and np.isfinite(floor[i]) and floor[i] > out[i, 2]:
                 out[i, 2] = floor[i]
                 if prev is not None:  # the lift spends the step: the root glides less far across
                     across = out[i, :2] - prev[:2]
-                    n = float(np.linalg.norm(across))
+                    n = length(across)
                     budget = float(np.sqrt(max(limit * limit - (out[i, 2] - prev[2]) ** 2, 0.0)))
                     if n > budget:
                         out[i, :2] = prev[:2] + across * (budget / n)

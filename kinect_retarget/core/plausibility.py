@@ -84,6 +84,8 @@ LEG_SEGMENT_RANGE_M = {("HipLeft", "KneeLeft"): (0.15, 0.7), ("KneeLeft", "Ankle
                        ("HipRight", "KneeRight"): (0.15, 0.7), ("KneeRight", "AnkleRight"): (0.15, 0.7)}
 """Thigh and shin lengths outside these are not a person's, whatever the first frames say."""
 _SPINE = (("SpineBase", "SpineMid"), ("SpineMid", "SpineShoulder"))
+_RANGED = [(k, *LEG_SEGMENT_RANGE_M[seg]) for k, seg in enumerate(SEGMENTS) if seg in LEG_SEGMENT_RANGE_M]
+"""``(segment index, shortest, longest)`` of every segment ``LEG_SEGMENT_RANGE_M`` bounds."""
 _RULE_SEGMENTS = np.array([seg in LEG_SEGMENT_RANGE_M or seg in _SPINE for seg in SEGMENTS])
 """The segments the ``bone_length`` rule judges: thighs, shins and the spine. Shoulder, hip and foot
 offsets are too short and arms too often foreshortened for a length test (they stay in the measured
@@ -360,9 +362,8 @@ class PlausibilityGate:
             ref = self.reference
             known = both & np.isfinite(ref)
             broken |= known & (np.abs(lengths - np.where(known, ref, 0.0)) > BONE_TOLERANCE * ref + BONE_SLACK_M)
-        for k, seg in enumerate(SEGMENTS):
-            lo_hi = LEG_SEGMENT_RANGE_M.get(seg)
-            if lo_hi is not None and both[k] and not lo_hi[0] <= lengths[k] <= lo_hi[1]:
+        for k, lo, hi in _RANGED:
+            if both[k] and not lo <= lengths[k] <= hi:
                 broken[k] = True
         broken &= _RULE_SEGMENTS
         # Greedy: the joint that explains the most broken segments is held (ties: the one farther from the trunk).

@@ -163,21 +163,17 @@ def compare(a: Path, b: Path) -> tuple[list[str], list[str]]:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    sub = ap.add_subparsers(dest="command", required=True)
-    d = sub.add_parser("dump")
-    d.add_argument("checkout", type=Path)
-    d.add_argument("out", type=Path)
-    c = sub.add_parser("compare")
-    c.add_argument("a", type=Path)
-    c.add_argument("b", type=Path)
+    ap.add_argument("command", choices=("dump", "compare"))
+    ap.add_argument("first", type=Path, help="dump: the checkout whose code runs; compare: dump A")
+    ap.add_argument("second", type=Path, help="dump: the .npz written; compare: dump B")
     args = ap.parse_args(argv)
     if args.command == "dump":
-        dump(args.checkout.resolve(), args.out)
+        dump(args.first.resolve(), args.second)
         return 0
-    problems, inexact = compare(args.a, args.b)
+    problems, inexact = compare(args.first, args.second)
     for line in problems + inexact:
         print(line)
-    n = len(np.load(args.a).files)
+    n = len(np.load(args.first).files)
     print(f"{n} arrays: {len(problems)} over {TOLERANCE:g}, {len(inexact)} within it but not bit for bit equal")
     return 1 if problems else 0
 

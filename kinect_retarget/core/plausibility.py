@@ -54,6 +54,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .quat import length, vector_norm
 from .skeleton import INFERRED, J, MIRROR, NOT_TRACKED, NUM_JOINTS, TRACKED
 
 MAX_COORDINATE_M = 100.0
@@ -83,6 +84,8 @@ LEG_SEGMENT_RANGE_M = {("HipLeft", "KneeLeft"): (0.15, 0.7), ("KneeLeft", "Ankle
                        ("HipRight", "KneeRight"): (0.15, 0.7), ("KneeRight", "AnkleRight"): (0.15, 0.7)}
 """Thigh and shin lengths outside these are not a person's, whatever the first frames say."""
 _SPINE = (("SpineBase", "SpineMid"), ("SpineMid", "SpineShoulder"))
+_RANGED = [(k, *LEG_SEGMENT_RANGE_M[seg]) for k, seg in enumerate(SEGMENTS) if seg in LEG_SEGMENT_RANGE_M]
+"""``(segment index, shortest, longest)`` of every segment ``LEG_SEGMENT_RANGE_M`` bounds."""
 _RULE_SEGMENTS = np.array([seg in LEG_SEGMENT_RANGE_M or seg in _SPINE for seg in SEGMENTS])
 """The segments the ``bone_length`` rule judges: thighs, shins and the spine. Shoulder, hip and foot
 offsets are too short and arms too often foreshortened for a length test (they stay in the measured
@@ -174,14 +177,15 @@ def malformed_reason(positions, states=None, *, up_axis: int | None = None) -> s
     if len(q) < 3:
         return None  # too few joints to judge its shape; the gate decides per joint
     extent = top - bottom
-    if extent.max() > MAX_EXTENT_M:
-        return f"the body spans {extent.max():.1f} m (more than {MAX_EXTENT_M:.0f} m: not a person)"
-    if extent.max() < MIN_EXTENT_M:
-        return f"the body spans {extent.max() * 100:.1f} cm (collapsed to a point)"
+    widest = float(extent.max())
+    if widest > MAX_EXTENT_M:
+        return f"the body spans {widest:.1f} m (more than {MAX_EXTENT_M:.0f} m: not a person)"
+    if widest < MIN_EXTENT_M:
+        return f"the body spans {widest * 100:.1f} cm (collapsed to a point)"
     if up_axis is not None and extent[up_axis] < FLAT_M:
         return "flat body: every joint at the same height"
     if len(q) >= 4:
-        centred = q - q.mean(0)
+        centred = q - np.add.reduce(q, axis=0) / len(q)  # q.mean(0), without its wrapper
         if not _far_from_planar(centred):
             smallest = np.linalg.svd(centred, compute_uv=False)[-1] / np.sqrt(len(q))
             if smallest < PLANAR_M:
@@ -223,7 +227,10 @@ class PlausibilityGate:
     def reset(self) -> None:
         self._last_pos = np.full((NUM_JOINTS, 3), np.nan)
         self._last_t = np.full(NUM_JOINTS, np.nan)
-        self._samples: list[np.ndarray] = []
+        self._samples = np.empty((REFERENCE_FRAMES, len(SEGMENTS)))  # the first rows: segment lengths learnt
+        self._learnt = 0  # rows of ``_samples`` filled
+        self._finite = np.zeros(len(SEGMENTS), dtype=np.intp)  # per segment, the learnt rows that measure it
+        self._frame_lengths: np.ndarray | None = None  # this frame's segment lengths (``_bone_lengths``)
         self.reference: np.ndarray | None = None  # per SEGMENTS, metres (NaN: unknown)
         self._legs_of: tuple[np.ndarray | None, tuple[float, float] | None] = (None, None)  # leg_lengths' last answer
         self.counts = {r: 0 for r in RULES}
@@ -279,7 +286,7 @@ class PlausibilityGate:
         hips = (J["HipLeft"], J["HipRight"])
         line = p[hips[0]] - p[hips[1]] if good[hips[0]] and good[hips[1]] else np.array([1.0, 0.0, 0.0])
         line[2] = 0.0
-        n = float(np.linalg.norm(line))
+        n = length(line)
         line = line / n if n > 1e-6 else np.array([1.0, 0.0, 0.0])
         forward = np.array([line[1], -line[0], 0.0])  # hip line × z: the facing (−Y for a +X hip line)
         thigh, shin = self.leg_lengths or DEFAULT_LEG_M
@@ -336,28 +343,27 @@ class PlausibilityGate:
             return
         dt = np.maximum(t - self._last_t, 1.0 / 30.0)
         allowed = _SPEED * dt + TELEPORT_SLACK_M
-        step = np.linalg.norm(p - self._last_pos, axis=-1)
+        step = vector_norm(p - self._last_pos)
         bad = known & (step > allowed)
         if bad.any():  # a Left/Right label swap (back-facing) moves names, not joints
-            twin = np.linalg.norm(p - self._last_pos[MIRROR], axis=-1)
+            twin = vector_norm(p - self._last_pos[MIRROR])
             bad &= ~(np.isfinite(twin) & (twin <= allowed[MIRROR]))
         for j in np.flatnonzero(bad):
             flags[int(j)] = "teleport"
 
     def _lengths(self, p: np.ndarray) -> np.ndarray:
-        return np.linalg.norm(p[_SEG[:, 1]] - p[_SEG[:, 0]], axis=-1)
+        return vector_norm(p[_SEG[:, 1]] - p[_SEG[:, 0]])
 
     def _bone_lengths(self, p: np.ndarray, ok: np.ndarray, flags: dict) -> None:
-        lengths = self._lengths(p)
+        lengths = self._frame_lengths = self._lengths(p)
         both = ok[_SEG[:, 0]] & ok[_SEG[:, 1]]
         broken = np.zeros(len(SEGMENTS), dtype=bool)
         if self.reference is not None:
             ref = self.reference
             known = both & np.isfinite(ref)
             broken |= known & (np.abs(lengths - np.where(known, ref, 0.0)) > BONE_TOLERANCE * ref + BONE_SLACK_M)
-        for k, seg in enumerate(SEGMENTS):
-            lo_hi = LEG_SEGMENT_RANGE_M.get(seg)
-            if lo_hi is not None and both[k] and not lo_hi[0] <= lengths[k] <= lo_hi[1]:
+        for k, lo, hi in _RANGED:
+            if both[k] and not lo <= lengths[k] <= hi:
                 broken[k] = True
         broken &= _RULE_SEGMENTS
         # Greedy: the joint that explains the most broken segments is held (ties: the one farther from the trunk).
@@ -395,7 +401,7 @@ class PlausibilityGate:
             return
         reach = (sum(legs) + (hip_offset if np.isfinite(hip_offset) else 0.1)) * (1.0 + LEFT_BEHIND_TOLERANCE)
         for side, (knee, ankle, foot) in _LEG_SIDES.items():
-            if ok[ankle] and ankle not in flags and np.linalg.norm(p[ankle] - p[pel]) > reach:
+            if ok[ankle] and ankle not in flags and length(p[ankle] - p[pel]) > reach:
                 for j in (knee, ankle, foot):
                     if ok[j]:
                         flags.setdefault(j, "leg_left_behind")
@@ -411,7 +417,7 @@ class PlausibilityGate:
         if not ok[chest]:
             return False
         trunk = p[chest] - p[pel]
-        return bool(trunk[2] > UPRIGHT_COS * max(float(np.linalg.norm(trunk)), 1e-6))
+        return bool(trunk[2] > UPRIGHT_COS * max(length(trunk), 1e-6))
 
     def _ref(self, a: str, b: str) -> float:
         if self.reference is None:
@@ -419,16 +425,20 @@ class PlausibilityGate:
         return float(self.reference[SEGMENTS.index((a, b))])
 
     def _learn(self, p: np.ndarray, good: np.ndarray, st: np.ndarray) -> None:
-        if len(self._samples) >= REFERENCE_FRAMES:
+        if self._learnt >= REFERENCE_FRAMES:
             return
         tracked = good & (st >= TRACKED)
         both = tracked[_SEG[:, 0]] & tracked[_SEG[:, 1]]
         if not both.any():
             return
-        self._samples.append(np.where(both, self._lengths(p), np.nan))
-        if len(self._samples) >= MIN_REFERENCE_FRAMES:
-            rows = np.array(self._samples)
-            enough = np.isfinite(rows).sum(0) >= MIN_REFERENCE_FRAMES
+        # A segment with both ends good has the length ``_bone_lengths`` measured: holding moves no good joint.
+        row = self._samples[self._learnt]
+        row[:] = np.where(both, self._frame_lengths, np.nan)
+        self._learnt += 1
+        self._finite += np.isfinite(row)
+        if self._learnt >= MIN_REFERENCE_FRAMES:
+            rows = self._samples[:self._learnt]
+            enough = self._finite >= MIN_REFERENCE_FRAMES
             with np.errstate(all="ignore"):
                 med = nanmedian_columns(np.where(enough, rows, 0.0)) if enough.any() else None
             if med is not None:

@@ -9,29 +9,50 @@ the same side).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..errors import ConfigError
 
+# ``a ⊗ b`` component k is ((a[A0]·b[B0] + S1·a[A1]·b[B1]) + S2·a[A2]·b[B2]) + S3·a[A3]·b[B3]: the
+# textbook formula term by term (a sign flip and x − y = x + (−y) are exact), in four gathers and a few
+# whole-array operations instead of some forty on single components (this dominates small batches).
+_MUL_A = np.array([0, 0, 0, 0, 1, 1, 1, 1, 2, 2, 2, 2, 3, 3, 3, 3])
+_MUL_B = np.array([0, 1, 2, 3, 1, 0, 3, 2, 2, 3, 0, 1, 3, 2, 1, 0])
+_MUL_SIGN = np.array([1.0, 1.0, 1.0, 1.0, -1.0, 1.0, -1.0, 1.0, -1.0, 1.0, 1.0, -1.0, -1.0, -1.0, 1.0, 1.0])
+# ``a × b`` component k is a[i]·b[j] − a[j]·b[i] for (i, j) = (1, 2), (2, 0), (0, 1): both products gathered at once.
+_CROSS_A = np.array([1, 2, 0, 2, 0, 1])
+_CROSS_B = np.array([2, 0, 1, 1, 2, 0])
+
+
 def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product ``a ⊗ b`` (apply ``b`` first), broadcasting over ``(..., 4)``."""
-    aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
-    bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    out[..., 0] = aw * bw - ax * bx - ay * by - az * bz
-    out[..., 1] = aw * bx + ax * bw + ay * bz - az * by
-    out[..., 2] = aw * by - ax * bz + ay * bw + az * bx
-    out[..., 3] = aw * bz + ax * by - ay * bx + az * bw
+    """Hamilton product ``a ⊗ b`` (apply ``b`` first), broadcasting over ``(..., 4)``.
+
+    Component by component ``w = aw·bw − ax·bx − ay·by − az·bz``, ``x = aw·bx + ax·bw + ay·bz − az·by``,
+    ``y = aw·by − ax·bz + ay·bw + az·bx``, ``z = aw·bz + ax·by − ay·bx + az·bw``, summed left to right."""
+    t = a.take(_MUL_A, axis=-1) * _MUL_SIGN * b.take(_MUL_B, axis=-1)
+    out = np.add(t[..., 0:4], t[..., 4:8], out=np.empty(t.shape[:-1] + (4,)))  # C order, as callers expect
+    out += t[..., 8:12]
+    out += t[..., 12:16]
     return out
 
 
 def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``np.cross`` for ``(..., 3)`` without its axis shuffling (it dominates small batches)."""
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
-    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
-    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
-    return out
+    t = a.take(_CROSS_A, axis=-1) * b.take(_CROSS_B, axis=-1)
+    return np.subtract(t[..., :3], t[..., 3:], out=np.empty(t.shape[:-1] + (3,)))  # C order, as callers expect
+
+
+def length(v: np.ndarray) -> float:
+    """``float(np.linalg.norm(v))`` of a contiguous real 1-D ``v``, the same dot product and root without its
+    checks (per frame, on one vector)."""
+    return math.sqrt(float(v.dot(v)))
+
+
+def vector_norm(v: np.ndarray, keepdims: bool = False) -> np.ndarray:
+    """``np.linalg.norm(v, axis=-1)`` of real ``v (..., n)``, the same sum and root without its checks."""
+    return np.sqrt(np.add.reduce(v * v, axis=-1, keepdims=keepdims))
 
 
 def quat_conjugate(q: np.ndarray) -> np.ndarray:
@@ -48,13 +69,19 @@ def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 def quat_from_axis_angle(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
     """Unit ``axis (..., 3)`` and ``angle (...)`` radians to ``(..., 4)``."""
-    half = 0.5 * np.asarray(angle)[..., None]
-    return np.concatenate([np.cos(half), axis * np.sin(half)], axis=-1)
+    half = 0.5 * np.asarray(angle)
+    shape = np.shape(axis)
+    if shape[:-1] != half.shape:
+        shape = np.broadcast_shapes(shape, half.shape + (3,))
+    out = np.empty(shape[:-1] + (4,))
+    out[..., 0] = np.cos(half)
+    np.multiply(axis, np.sin(half)[..., None], out=out[..., 1:])
+    return out
 
 
 def unit_and_norm(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``(v / |v|, |v|)``; a zero vector stays zero (NaN stays NaN)."""
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    n = vector_norm(v, keepdims=True)
     return v / np.where(n > 0, n, 1.0), n[..., 0]
 
 
@@ -73,14 +100,15 @@ def quat_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     where ``arccos`` loses digits). Parallel vectors give the identity;
     antiparallel ones a half turn about an axis perpendicular to ``a``.
     """
-    a, b = np.broadcast_arrays(a, b)
+    if np.shape(a) != np.shape(b):
+        a, b = np.broadcast_arrays(a, b)
     cross = cross3(a, b)
-    s = np.linalg.norm(cross, axis=-1)
-    c = (a * b).sum(axis=-1)
+    s = vector_norm(cross)
+    c = np.add.reduce(a * b, axis=-1)
     theta = np.arctan2(s, c)
     axis = cross / np.where(s > 0, s, 1.0)[..., None]
     degenerate = s < 1e-9
-    if np.any(degenerate):
+    if degenerate.any():
         axis = np.where(degenerate[..., None], any_perpendicular(a), axis)
     return quat_from_axis_angle(axis, theta)
 
@@ -107,14 +135,24 @@ def quat_from_matrix(m: np.ndarray) -> np.ndarray:
     return np.where(q[..., :1] < 0, -q, q)
 
 
+# Rotation matrix entries row by row: 1 − 2·(yy + zz), 2·(xy − wz), 2·(xz + wy) / 2·(xy + wz), 1 − 2·(xx + zz),
+# 2·(yz − wx) / 2·(xz − wy), 2·(yz + wx), 1 − 2·(xx + yy): the two products of each sum (components w x y z =
+# 0 1 2 3), the sign of the second, and which entries are on the diagonal.
+_MAT_A = (np.array([2, 1, 1, 1, 1, 2, 1, 2, 1]), np.array([2, 2, 3, 2, 1, 3, 3, 3, 1]))
+_MAT_B = (np.array([3, 0, 0, 0, 3, 0, 0, 0, 2]), np.array([3, 3, 2, 3, 3, 1, 2, 1, 2]))
+_MAT_SIGN = np.array([1.0, -1.0, 1.0, 1.0, 1.0, -1.0, -1.0, 1.0, 1.0])
+_MAT_DIAGONAL = np.array([True, False, False, False, True, False, False, False, True])
+
+
 def matrix_from_quat(q: np.ndarray) -> np.ndarray:
-    """Unit quaternions ``(..., 4)`` to rotation matrices ``(..., 3, 3)``."""
-    w, x, y, z = np.moveaxis(q, -1, 0)
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-    ], axis=-2)
+    """Unit quaternions ``(..., 4)`` to rotation matrices ``(..., 3, 3)``: row by row
+    ``1 − 2(y² + z²), 2(xy − wz), 2(xz + wy)``; ``2(xy + wz), 1 − 2(x² + z²), 2(yz − wx)``;
+    ``2(xz − wy), 2(yz + wx), 1 − 2(x² + y²)`` (a sign flip and x − y = x + (−y) are exact)."""
+    q = np.asarray(q)
+    first = q.take(_MAT_A[0], axis=-1) * q.take(_MAT_A[1], axis=-1)
+    second = q.take(_MAT_B[0], axis=-1) * q.take(_MAT_B[1], axis=-1)
+    twice = 2 * (first + second * _MAT_SIGN)
+    return np.where(_MAT_DIAGONAL, 1 - twice, twice).reshape(q.shape[:-1] + (3, 3))
 
 
 def left_matrix(q: np.ndarray) -> np.ndarray:
@@ -137,13 +175,14 @@ def hemisphere_continuous(q: np.ndarray, previous: np.ndarray | None = None, *, 
     ``q (..., F, M, 4)`` with time at ``axis``; ``previous (..., M, 4)`` the
     frame before the first one (live use), or None.
     """
-    q = np.moveaxis(q, axis, 0).copy()
+    at = axis % q.ndim
+    q = (np.moveaxis(q, at, 0) if at else q).copy()
     if previous is not None:
         q[0] *= np.where((q[0] * previous).sum(-1, keepdims=True) < 0, -1.0, 1.0)
     if len(q) > 1:
         flips = np.where((q[1:] * q[:-1]).sum(-1, keepdims=True) < 0, -1.0, 1.0)
         q[1:] *= np.cumprod(flips, axis=0)
-    return np.moveaxis(q, 0, axis)
+    return np.moveaxis(q, 0, at) if at else q
 
 
 def rotate_about_z(v: np.ndarray, angle: np.ndarray) -> np.ndarray:
@@ -186,4 +225,4 @@ def continuous_quaternions(q) -> np.ndarray:
             ref = chain[i]
     return flat.reshape(q.shape)
 
-__all__ = ["cross3", "unit_and_norm", "quat_multiply", "quat_conjugate", "quat_rotate", "quat_from_axis_angle", "any_perpendicular", "quat_between", "quat_from_matrix", "matrix_from_quat", "left_matrix", "right_matrix", "hemisphere_continuous", "rotate_about_z", "blend_quaternions", "continuous_quaternions"]
+__all__ = ["cross3", "length", "vector_norm", "unit_and_norm", "quat_multiply", "quat_conjugate", "quat_rotate", "quat_from_axis_angle", "any_perpendicular", "quat_between", "quat_from_matrix", "matrix_from_quat", "left_matrix", "right_matrix", "hemisphere_continuous", "rotate_about_z", "blend_quaternions", "continuous_quaternions"]

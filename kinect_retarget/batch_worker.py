@@ -9,10 +9,11 @@ received is executed or unpickled.
 
 Each take runs exactly the ``bake`` command's code (``blender.takes.headless.bake``)
 with the arguments ``bake`` would parse. Between takes the scene is reset by
-reopening the rig's pristine ``.blend`` (about 10 ms): every Action, slot,
+reopening the rig's pristine ``.blend`` (a few ms): every Action, slot,
 temporary object, constraint, pose and scene setting of take N is gone before
-take N+1 starts. A ``.fbx``/``.glb`` rig is imported once and saved as that
-pristine ``.blend`` in a private temporary folder.
+take N+1 starts. The rig is loaded once (a ``.fbx``/``.glb`` imported) and saved
+as that pristine ``.blend``, uncompressed, in a private temporary folder; it is
+reopened without its UI, and the takes' ``.blend`` files are saved uncompressed.
 
 A request with ``"kind": "root_row"`` and a ``take`` scores that take on the rig instead of baking it:
 one row of the evaluation's root table (``cli.eval_root.score_row``: IK off and on, every frame checked),
@@ -108,18 +109,18 @@ class Worker:
     def __init__(self, rig: str):
         from .blender.takes import headless  # bpy: only after main() has moved Blender's own prints off the answer stream
 
+        import bpy  # likewise
+
         self.headless = headless
         self.rig = str(rig)
-        self.pristine = self.rig
-        if Path(self.rig).suffix.lower() != ".blend":
-            import bpy
-
-            headless.load_rig_file(self.rig)
-            self._private = tempfile.TemporaryDirectory(prefix="kr-worker-")
-            os.chmod(self._private.name, 0o700)
-            self.pristine = str(Path(self._private.name) / "rig.blend")
-            bpy.ops.wm.save_as_mainfile(filepath=self.pristine, check_existing=False, copy=True)
-        self.headless.load_rig_file(self.pristine)
+        headless.load_rig_file(self.rig)
+        self._private = tempfile.TemporaryDirectory(prefix="kr-worker-")
+        os.chmod(self._private.name, 0o700)
+        self.pristine = str(Path(self._private.name) / "rig.blend")
+        # Uncompressed: reopening it skips the rig file's decompression, and every take's .blend, saved
+        # from it, skips compressing (docs/USER_GUIDE.md, "Batch": larger files, less time).
+        bpy.ops.wm.save_as_mainfile(filepath=self.pristine, check_existing=False, copy=True, compress=False)
+        self.headless.load_rig_file(self.pristine, load_ui=False)
 
     def bake(self, request: dict, answer) -> dict:
         kwargs = bake_kwargs(request)
@@ -132,7 +133,7 @@ class Worker:
             while True:
                 time.sleep(60)
         summary = self.headless.bake(request["take"], self.pristine, take=take, report=lambda line: None,
-                                     **kwargs)
+                                     load_ui=False, **kwargs)
         return {"frames": summary.frames}
 
     def root_row(self, request: dict, answer) -> dict:

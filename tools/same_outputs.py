@@ -1,5 +1,5 @@
 """Do two versions of the code bake the same outputs? Bake a fixed set of real takes with one persistent
-batch worker per rig, then compare two such output folders: every dump array by array (within 1e-9,
+batch worker per rig, then compare two such output folders: every dump array by array (bit for bit,
 NaN where NaN) and every BVH text exactly.
 
     .venv/bpy45/bin/python tools/same_outputs.py bake CHECKOUT OUT     # bake with CHECKOUT's code
@@ -76,8 +76,9 @@ def compare(a: Path, b: Path) -> list[str]:
                 if x.shape != y.shape:
                     problems.append(f"{fa.name} {key}: shape {x.shape} against {y.shape}")
                 elif x.dtype.kind in "fc":
-                    if not np.allclose(x, y, rtol=0.0, atol=1e-9, equal_nan=True):
-                        problems.append(f"{fa.name} {key}: up to {np.nanmax(np.abs(x - y)):.3g} apart")
+                    if not np.array_equal(x, y, equal_nan=True):
+                        gap = np.nanmax(np.abs(x - y), initial=0.0)
+                        problems.append(f"{fa.name} {key}: not bit for bit equal (up to {gap:.3g} apart)")
                 elif not np.array_equal(x, y):
                     problems.append(f"{fa.name} {key}: differs")
     if files == 0:

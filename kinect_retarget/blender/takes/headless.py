@@ -42,8 +42,11 @@ for every take, and for takes of seconds, half of ``ik.BATCH_FRAMES``' copies co
 updates they save (docs/BENCHMARKS.md, "Batch"). The outputs do not depend on it."""
 
 
-def load_rig_file(path: str | os.PathLike) -> None:
-    """Open a ``.blend`` or import an ``.fbx`` / ``.glb`` / ``.gltf`` into an empty file."""
+def load_rig_file(path: str | os.PathLike, *, load_ui: bool = True) -> None:
+    """Open a ``.blend`` or import an ``.fbx`` / ``.glb`` / ``.gltf`` into an empty file.
+
+    ``load_ui=False`` opens a ``.blend`` without its screens and workspaces (a headless Blender shows none;
+    a batch worker reopening its rig between takes saves the time)."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no such rig file: {path}")
@@ -51,7 +54,7 @@ def load_rig_file(path: str | os.PathLike) -> None:
     if ext not in RIG_EXTENSIONS:
         raise ConfigError(f"rig {path}: unsupported type {ext!r}; give a .blend, .fbx, .glb or .gltf")
     if ext == ".blend":
-        bpy.ops.wm.open_mainfile(filepath=str(path))
+        bpy.ops.wm.open_mainfile(filepath=str(path), load_ui=load_ui)
         return
     bpy.ops.wm.read_factory_settings(use_empty=True)
     if ext == ".fbx":
@@ -175,19 +178,21 @@ class BakedTake:
 def bake_results(input_path, rig_path, *, armature: str | None = None, preset: str = "auto",
                  use_filter: bool = True, use_root: bool = True, use_ik: bool = True, smoothing: str = "one_euro",
                  body: str | None = None, report: Callable[[str], None] = print,
-                 take: Take | None = None, before_ik: Callable[[BakedTake], None] | None = None) -> BakedTake:
+                 take: Take | None = None, before_ik: Callable[[BakedTake], None] | None = None,
+                 load_ui: bool = True) -> BakedTake:
     """Load the rig and run every performer's pipeline (and IK) on ``input_path``: ``bake`` without the keys
     and files. The evaluation of root motion on real rigs scores exactly this.
 
     ``take``: ``input_path`` already read (a batch worker reads it first to scale the take's time limit).
     ``before_ik``: called with the bake as ``use_ik=False`` returns it (its own copy of the results), before
     IK runs: one pipeline run gives both bakes (the pipeline does not depend on IK).
+    ``load_ui``: passed to ``load_rig_file``.
     """
     take = read_take(input_path) if take is None else take
     if not take.frames:
         raise ConfigError(f"{input_path}: the take has no frames")
     bodies = choose_bodies(take, body)
-    load_rig_file(rig_path)
+    load_rig_file(rig_path, load_ui=load_ui)
     obj = pick_armature(armature, preset)
     rest = rest_data(obj)
     rig, match = bind_preset(rest, preset)
@@ -236,15 +241,15 @@ def bake_results(input_path, rig_path, *, armature: str | None = None, preset: s
 
 def bake(input_path, rig_path, *, out, armature: str | None = None, preset: str = "auto", use_filter: bool = True,
          use_root: bool = True, use_ik: bool = True, smoothing: str = "one_euro", body: str | None = None,
-         bvh=None, fbx=None, dump=None, report: Callable[[str], None] = print, take: Take | None = None
-         ) -> BakeSummary:
+         bvh=None, fbx=None, dump=None, report: Callable[[str], None] = print, take: Take | None = None,
+         load_ui: bool = True) -> BakeSummary:
     """Retarget ``input_path`` (anything ``kinect_retarget.io.read_take`` reads) onto ``rig_path``; see module doc.
 
-    ``take``: ``input_path`` already read (see ``bake_results``).
+    ``take``, ``load_ui``: see ``bake_results``. The ``.blend`` is saved compressed when the rig file was.
     """
     baked = bake_results(input_path, rig_path, armature=armature, preset=preset, use_filter=use_filter,
                          use_root=use_root, use_ik=use_ik, smoothing=smoothing, body=body, report=report,
-                         take=take)
+                         take=take, load_ui=load_ui)
     obj, rig, chosen, match, take = baked.obj, baked.rig, baked.preset, baked.match, baked.take
     bodies, results, keyed, root_name = baked.bodies, baked.results, baked.keyed, baked.root_name
     rest = rig.rest

@@ -19,7 +19,7 @@ A request with ``"kind": "root_row"`` and a ``take`` scores that take on the rig
 one row of the evaluation's root table (``cli.eval_root.score_row``: IK off and on, every frame checked),
 answered in ``done`` as ``"row"`` (``make eval`` runs its rows in these workers, docs/EVALUATION.md §8).
 
-Answers: ``{"event": "ready", "pid": …}`` once; per request ``{"event":
+Answers: ``{"event": "ready", "pid": …, "cpus": [the CPUs it may run on]}`` once; per request ``{"event":
 "started", "id": …, "frames": F}`` when the take is read (the parent scales the
 take's time limit with F), then ``{"event": "done", "id": …, "ok": true|false,
 "frames": F, "rss_mb": …, "error": "one line"}``.
@@ -45,7 +45,6 @@ from pathlib import Path
 
 from .batch import BakeOptions
 from .cli import build_parser
-from .cli.eval_root import score_row
 from .errors import ConfigError, FormatError, KinectRetargetError
 from .io import read_take
 
@@ -72,8 +71,9 @@ def rss_mb() -> float:
 
 @lru_cache(maxsize=1)
 def _parser():
-    """The CLI's parser, built once per worker (building it costs more than parsing a take's arguments)."""
-    return build_parser()
+    """The ``bake`` command's parser, built once per worker (building it costs more than parsing a take's
+    arguments)."""
+    return build_parser("bake")
 
 
 def bake_kwargs(request: dict) -> dict:
@@ -138,6 +138,10 @@ class Worker:
 
     def root_row(self, request: dict, answer) -> dict:
         """One row of the root table for ``request["take"]`` on this rig (``cli.eval_root.score_row``)."""
+        # Imported here: only ``make eval``'s workers score rows, and the evaluation's modules are a tenth
+        # of a second of every batch worker's start-up.
+        from .cli.eval_root import score_row
+
         take = read_take(request["take"])
         answer({"event": "started", "id": request["id"], "frames": len(take.frames)})
         return {"frames": len(take.frames), "row": score_row(self.pristine, request["take"], take=take)}
@@ -159,8 +163,9 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as e:  # the parent fails the take with this line and does not retry forever
         answer({"event": "failed", "error": error_line(e)})
         return 2
+    cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
     answer({"event": "ready", "pid": os.getpid(), "seconds": round(time.perf_counter() - started, 3),
-            "rss_mb": round(rss_mb(), 1)})
+            "rss_mb": round(rss_mb(), 1), "cpus": cpus})
     for line in sys.stdin:
         if not line.strip():
             continue

@@ -64,12 +64,15 @@ def _module(name: str):
         raise
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """Every command's parser; with ``only`` (a command name) every command is listed but only that one's
+    module is imported and given its arguments (a ``bake`` process, a batch worker: the other commands'
+    imports cost a tenth of a second)."""
     parser = _Parser(prog="python -m kinect_retarget", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, help_text in COMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
-        mod = _module(name)
+        mod = _module(name) if only is None or name == only else None
         if mod is not None:
             mod.add_arguments(p)
         p.set_defaults(_module=mod)
@@ -77,7 +80,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else argv
+    parser = build_parser(argv[0] if argv and argv[0] in COMMANDS else None)
     try:
         args = parser.parse_args(argv)
     except UsageExit as e:

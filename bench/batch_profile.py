@@ -37,7 +37,7 @@ from .takes import BENCH_RIG, simulated_takes
 STAGES = {  # stage: the (owner, attribute) whose calls it sums
     "read": [(batch_worker, "read_take")],
     "reload": [(headless, "load_rig_file")],
-    "bind": [(headless, "pick_armature"), (headless, "rest_data"), (headless, "bind_preset")],
+    "bind": [(headless, "pick_armature"), (headless, "rest_data"), (headless, "bound_rig")],
     "pipeline": [(PerformerPipeline, "run")],
     "gate": [(plausibility.PlausibilityGate, "update")],
     "turning": [(turning.TurningFilter, "update"), (turning.TurningFilter, "relabel")],

@@ -330,14 +330,27 @@ def preset_to_dict(p: Preset) -> dict:
     return out
 
 
-def load_preset(name_or_path: str | os.PathLike) -> Preset:
-    """A bundled preset by name (``"mixamo"``) or any preset file by path."""
+def preset_path(name_or_path: str | os.PathLike) -> Path:
+    """The file of a bundled preset named ``name_or_path``, or ``name_or_path`` itself as a path."""
     path = Path(name_or_path)
     if path.suffix != ".json" and not path.exists():
         path = PRESET_DIR / f"{name_or_path}.json"
         if not path.exists():
             raise ConfigError(f"unknown preset {str(name_or_path)!r}; bundled presets: {', '.join(bundled_names())}"
                               " (or give the path of a preset .json)")
+    return path
+
+
+def preset_files(preset: str) -> list[Path]:
+    """The files ``retarget.bind_preset(rest, preset)`` reads: every bundled preset for ``"auto"``, else one."""
+    if preset in ("", "auto"):
+        return [PRESET_DIR / f"{n}.json" for n in bundled_names()]
+    return [preset_path(preset)]
+
+
+def load_preset(name_or_path: str | os.PathLike) -> Preset:
+    """A bundled preset by name (``"mixamo"``) or any preset file by path."""
+    path = preset_path(name_or_path)
     try:
         stat = path.stat()
     except FileNotFoundError:
@@ -380,7 +393,7 @@ def bundled_names() -> list[str]:
 
 def bundled_presets() -> list[Preset]:
     """Every preset in ``presets/``, loaded and validated."""
-    return [load_preset(PRESET_DIR / f"{n}.json") for n in bundled_names()]
+    return [load_preset(p) for p in preset_files("auto")]
 
 
 def user_preset(base: Preset, bone_map: Mapping[str, str], *, name: str) -> Preset:

@@ -913,9 +913,10 @@ def take_inputs(ik: IKRig, result, clamp: bool):
 
 
 def run_take(ik: IKRig, writer, result, *, hands=None, clamp: bool = True, progress=None,
-             batch: int = BATCH_FRAMES):
+             batch: int = BATCH_FRAMES, leave: bool = True):
     """``run_take_steps`` run to its end (``progress(last frame done, frames)`` after each batch)."""
-    return drain(run_take_steps(ik, writer, result, hands=hands, clamp=clamp, batch=batch), _last_frame(progress))
+    return drain(run_take_steps(ik, writer, result, hands=hands, clamp=clamp, batch=batch, leave=leave),
+                 _last_frame(progress))
 
 
 def _last_frame(progress):
@@ -923,7 +924,8 @@ def _last_frame(progress):
     return None if progress is None else (lambda done, total: progress(done - 1, total))
 
 
-def run_take_steps(ik: IKRig, writer, result, *, hands=None, clamp: bool = True, batch: int = BATCH_FRAMES):
+def run_take_steps(ik: IKRig, writer, result, *, hands=None, clamp: bool = True, batch: int = BATCH_FRAMES,
+                   leave: bool = True):
     """Pose ``writer``'s rig with IK on over a whole take: ``(local quats (F, B, 4), root (F, 3), contacts (F, 2))``.
 
     ``result`` is a ``core.pipeline.TakeResult``; the FK pose is first clamped
@@ -939,6 +941,10 @@ def run_take_steps(ik: IKRig, writer, result, *, hands=None, clamp: bool = True,
     A generator: it yields ``(frames done, frames)`` after each depsgraph update (at most ``batch``
     frames of Blender work each), so a modal job can spread a bake over its events; ``run_take`` runs it
     at once.
+
+    The rig itself is left as ``run_take_frames`` leaves it (the last frame's pose, targets and curls,
+    evaluated); ``leave=False`` skips that on the batched path, for a caller that reads none of it (a bake
+    resets the pose and removes the IK after its last performer).
     """
     if batch <= 1 or ik.obj.pose.ik_solver != "LEGACY" or len(result.time) < 2:
         return (yield from run_take_frames_steps(ik, writer, result, hands=hands, clamp=clamp))
@@ -958,7 +964,9 @@ def run_take_steps(ik: IKRig, writer, result, *, hands=None, clamp: bool = True,
         placements = _Placements(ik, targets, bases, lifts, copies.effectors)
         written, matrices = yield from _evaluate_in_batches(copies, quats, roots, placements, fingers)
         evaluated = order[copies.bones]
-    _leave_like_frames(ik, writer, quats, roots, targets, fingers, bases, float(lifts[-1]) if len(lifts) else 0.0)
+    if leave:
+        _leave_like_frames(ik, writer, quats, roots, targets, fingers, bases,
+                           float(lifts[-1]) if len(lifts) else 0.0)
     return _visual_rotations(ik, order, written, evaluated, matrices), roots, contacts
 
 

@@ -13,6 +13,7 @@ conversion of docs/DESIGN.md, before smoothing or filtering), ``input_states (P,
 from __future__ import annotations
 
 import copy
+import hashlib
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,6 +27,7 @@ from ...core.coords import take_camera_pose
 from ...core.pipeline import PerformerPipeline, PipelineSettings, TakeResult
 from ...core.plausibility import untangle_ids
 from ...core.retarget import bind_preset
+from ...core.rig import RestData
 from ...core.skeleton import CANONICAL, Take
 from ...errors import ConfigError, RigError
 from ...io import read_take
@@ -63,6 +65,30 @@ def load_rig_file(path: str | os.PathLike, *, load_ui: bool = True) -> None:
         result = bpy.ops.import_scene.gltf(filepath=str(path))
     if "FINISHED" not in result:
         raise ConfigError(f"rig {path}: Blender could not import it ({result})")
+
+
+_BOUND: dict[tuple, tuple] = {}
+
+
+def bound_rig(rest: RestData, preset: str = "auto"):
+    """``bind_preset(rest, preset)``, worked out once per rest pose, preset and version of the preset files it
+    reads (a batch worker binds the same rig take after take: ~5 ms each); every caller gets its own copy."""
+    h = hashlib.sha256(repr((rest.name, list(rest.bone_names))).encode())
+    for a in (rest.parents, rest.rest_matrices, rest.tails, rest.object_matrix):
+        h.update(np.ascontiguousarray(a).tobytes())
+    files = []
+    for path in presets_mod.preset_files(preset):
+        try:
+            stat = path.stat()
+            files.append((str(path), stat.st_mtime_ns, stat.st_size))
+        except OSError:  # bind_preset says what is wrong with it
+            files.append((str(path), None, None))
+    key = (h.hexdigest(), preset, tuple(files))
+    if key not in _BOUND:
+        if len(_BOUND) >= 8:
+            _BOUND.clear()
+        _BOUND[key] = bind_preset(rest, preset)
+    return copy.deepcopy(_BOUND[key])
 
 
 def pick_armature(name: str | None, preset: str = "auto") -> bpy.types.Object:
@@ -195,7 +221,7 @@ def bake_results(input_path, rig_path, *, armature: str | None = None, preset: s
     load_rig_file(rig_path, load_ui=load_ui)
     obj = pick_armature(armature, preset)
     rest = rest_data(obj)
-    rig, match = bind_preset(rest, preset)
+    rig, match = bound_rig(rest, preset)
     chosen, bone_map = rig.preset, rig.bone_map
     for w in rig.warnings:
         report(f"warning: {w}")
@@ -321,8 +347,9 @@ def _apply_ik(obj, rig, take: Take, bodies: list[str], results: list[TakeResult]
             for b in f.bodies:
                 if b.id == body_id and b.hands is not None:
                     hands[i] = b.hands
+        # The next performer's IK starts from the pose this one leaves; after the last, bake resets the pose.
         local, roots, _ = IK.run_take(ikr, writer, results[k], hands=hands if hands.any() else None,
-                                      batch=BAKE_BATCH_FRAMES)
+                                      batch=BAKE_BATCH_FRAMES, leave=k < len(bodies) - 1)
         results[k].quats = local
         if roots is not None:
             results[k].root_location = roots

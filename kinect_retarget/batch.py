@@ -60,7 +60,7 @@ from .reader.client import PACKAGE_DIR
 STAMP = ".batch.json"
 TMP_PREFIX = ".tmp-"
 LOCK_NAME = ".batch.lock"
-BAKE_FLAGS = ("no_filter", "no_ik", "no_root")
+BAKE_FLAGS = ("no_filter", "no_ik", "no_root", "no_compress")
 DASK_TASK = "kinect_retarget.dask_task:run_take"
 
 
@@ -74,6 +74,7 @@ class BakeOptions:
     no_filter: bool = False
     no_ik: bool = False
     no_root: bool = False
+    no_compress: bool = False
     body: int | None = None
     dump: bool = True
     bvh: bool = False

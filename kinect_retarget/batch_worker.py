@@ -13,7 +13,8 @@ reopening the rig's pristine ``.blend`` (a few ms): every Action, slot,
 temporary object, constraint, pose and scene setting of take N is gone before
 take N+1 starts. The rig is loaded once (a ``.fbx``/``.glb`` imported) and saved
 as that pristine ``.blend``, uncompressed, in a private temporary folder; it is
-reopened without its UI, and the takes' ``.blend`` files are saved uncompressed.
+reopened without its UI. The takes' ``.blend`` files are compressed when the rig
+file was, as ``bake`` saves them (``--no-compress``: never).
 
 A request with ``"kind": "root_row"`` and a ``take`` scores that take on the rig instead of baking it:
 one row of the evaluation's root table (``cli.eval_root.score_row``: IK off and on, every frame checked),
@@ -83,7 +84,7 @@ def bake_kwargs(request: dict) -> dict:
     args = _parser().parse_args(argv)
     return dict(out=args.out, armature=args.armature, preset=args.preset, use_filter=not args.no_filter,
                 use_root=not args.no_root, use_ik=not args.no_ik, smoothing=args.smoothing, body=args.body,
-                bvh=args.bvh, fbx=args.fbx, dump=args.dump)
+                bvh=args.bvh, fbx=args.fbx, dump=args.dump, compress=False if args.no_compress else None)
 
 
 def _fault(name: str) -> str | None:
@@ -113,17 +114,19 @@ class Worker:
 
         self.headless = headless
         self.rig = str(rig)
+        self.compressed = headless.rig_file_compressed(self.rig)  # how `bake` would save the takes
         headless.load_rig_file(self.rig)
         self._private = tempfile.TemporaryDirectory(prefix="kr-worker-")
         os.chmod(self._private.name, 0o700)
         self.pristine = str(Path(self._private.name) / "rig.blend")
-        # Uncompressed: reopening it skips the rig file's decompression, and every take's .blend, saved
-        # from it, skips compressing (docs/USER_GUIDE.md, "Batch": larger files, less time).
+        # Uncompressed: reopening it skips the rig file's decompression (the takes are saved as `bake` would).
         bpy.ops.wm.save_as_mainfile(filepath=self.pristine, check_existing=False, copy=True, compress=False)
         self.headless.load_rig_file(self.pristine, load_ui=False)
 
     def bake(self, request: dict, answer) -> dict:
         kwargs = bake_kwargs(request)
+        if kwargs["compress"] is None:
+            kwargs["compress"] = self.compressed
         take = read_take(request["take"])
         answer({"event": "started", "id": request["id"], "frames": len(take.frames)})
         fault = _fault(request["name"])

@@ -1,7 +1,7 @@
 """``bake``: retarget a take onto a rig headless and save .blend (and optionally .bvh, .fbx, a .npz dump).
 
 ``python -m kinect_retarget bake INPUT --rig RIG.(blend|fbx|glb) [--armature NAME]
-[--preset auto|NAME] [--no-filter] [--no-ik] [--no-root] [--body N] --out OUT.blend
+[--preset auto|NAME] [--no-filter] [--no-ik] [--no-root] [--body N] --out OUT.blend [--no-compress]
 [--bvh OUT.bvh] [--fbx OUT.fbx] [--dump OUT.npz]`` (docs/DESIGN.md#command-line). Needs the bpy module.
 """
 
@@ -24,6 +24,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--no-root", action="store_true", help="no root motion: the root bone stays in place")
     parser.add_argument("--body", help="only this body (its id, or its index in order of appearance)")
     parser.add_argument("--out", required=True, help="output .blend")
+    parser.add_argument("--no-compress", action="store_true",
+                        help="save the .blend uncompressed (default: compressed when the rig file is)")
     parser.add_argument("--bvh", help="also export BVH (one file per performer)")
     parser.add_argument("--fbx", help="also export FBX")
     parser.add_argument("--dump", help="also write the evaluated pose arrays (.npz, docs/DESIGN.md#command-line)")
@@ -42,7 +44,7 @@ def run(args) -> int:
     summary = bake_cli.bake(args.input, args.rig, out=args.out, armature=args.armature, preset=args.preset,
                             use_filter=not args.no_filter, use_root=not args.no_root, use_ik=not args.no_ik,
                             smoothing=args.smoothing, body=args.body,
-                            bvh=args.bvh, fbx=args.fbx, dump=args.dump,
+                            bvh=args.bvh, fbx=args.fbx, dump=args.dump, compress=False if args.no_compress else None,
                             report=lambda line: print(line, file=sys.stderr))
     print(f"baked {len(summary.bodies)} performer(s) × {summary.frames} frames onto "
           f"{', '.join(summary.armatures)} with preset {summary.preset!r}"

@@ -27,6 +27,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-filter", action="store_true")
     p.add_argument("--no-ik", action="store_true")
     p.add_argument("--no-root", action="store_true")
+    p.add_argument("--no-compress", action="store_true",
+                   help="save the .blend files uncompressed (faster to write, several times larger)")
     p.add_argument("--no-dump", action="store_true", help="do not write the .npz dump of each take")
     p.add_argument("--bvh", action="store_true", help="also export <take>.bvh")
     p.add_argument("--fbx", action="store_true", help="also export <take>.fbx")
@@ -53,7 +55,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"error: rig file {rig} not found", file=sys.stderr)
         return 2
     options = BakeOptions(rig=str(rig.resolve()), armature=args.armature, preset=args.preset,
-                          no_filter=args.no_filter, no_ik=args.no_ik, no_root=args.no_root, body=args.body,
+                          no_filter=args.no_filter, no_ik=args.no_ik, no_root=args.no_root,
+                          no_compress=args.no_compress, body=args.body,
                           dump=not args.no_dump, bvh=args.bvh, fbx=args.fbx)
     if args.timeout <= 0 or args.timeout_per_frame < 0 or args.recycle_after < 1 or args.worker_memory_mb <= 0:
         print("error: --timeout, --recycle-after and --worker-memory-mb must be positive", file=sys.stderr)

@@ -238,6 +238,17 @@ def test_concurrent_blenders_run_on_cpus_of_their_own_with_one_blas_thread(takes
         worker.stop()
 
 
+def test_take_blend_files_are_compressed_as_the_rig_file_unless_asked_not_to(takes, tmp_path):
+    assert RIG.read_bytes()[:4] == b"\x28\xb5\x2f\xfd"  # the bundled rig is saved compressed (zstd)
+    for label, opts in (("as_rig", _options(no_ik=True)), ("plain", _options(no_ik=True, no_compress=True))):
+        results = run_batch(str(takes / "take0.krec"), tmp_path / label, opts, jobs=1, progress=False)
+        assert [r["status"] for r in results] == ["ok"]
+    # The worker reopens an uncompressed copy of the rig between takes; what it saves follows the rig file.
+    assert (tmp_path / "as_rig" / "take0" / "take0.blend").read_bytes()[:4] == b"\x28\xb5\x2f\xfd"
+    assert (tmp_path / "plain" / "take0" / "take0.blend").read_bytes()[:7] == b"BLENDER"
+    assert _arrays_equal(tmp_path / "as_rig" / "take0" / "take0.npz", tmp_path / "plain" / "take0" / "take0.npz") == []
+
+
 def test_a_worker_is_recycled_after_n_takes(takes, tmp_path):
     results = run_batch(str(takes / "take*.krec"), tmp_path / "out", _options(no_ik=True), jobs=1, progress=False,
                         limits=Limits(recycle_after=2))

@@ -91,6 +91,17 @@ def bound_rig(rest: RestData, preset: str = "auto"):
     return copy.deepcopy(_BOUND[key])
 
 
+def rig_file_compressed(path: str | os.PathLike) -> bool:
+    """Whether ``bake`` saves a take baked onto this rig file compressed: a ``.blend`` saved compressed (zstd or,
+    before Blender 3.0, gzip), or an imported ``.fbx``/``.glb`` under the preferences' *Compress File*."""
+    path = Path(path)
+    if path.suffix.lower() != ".blend":
+        return bool(bpy.context.preferences.filepaths.use_file_compression)
+    with open(path, "rb") as fh:
+        head = fh.read(4)
+    return head == b"\x28\xb5\x2f\xfd" or head[:2] == b"\x1f\x8b"
+
+
 def pick_armature(name: str | None, preset: str = "auto") -> bpy.types.Object:
     """The armature called ``name``; else the only one in the file; else the one a preset fits best.
 
@@ -268,10 +279,11 @@ def bake_results(input_path, rig_path, *, armature: str | None = None, preset: s
 def bake(input_path, rig_path, *, out, armature: str | None = None, preset: str = "auto", use_filter: bool = True,
          use_root: bool = True, use_ik: bool = True, smoothing: str = "one_euro", body: str | None = None,
          bvh=None, fbx=None, dump=None, report: Callable[[str], None] = print, take: Take | None = None,
-         load_ui: bool = True) -> BakeSummary:
+         load_ui: bool = True, compress: bool | None = None) -> BakeSummary:
     """Retarget ``input_path`` (anything ``kinect_retarget.io.read_take`` reads) onto ``rig_path``; see module doc.
 
-    ``take``, ``load_ui``: see ``bake_results``. The ``.blend`` is saved compressed when the rig file was.
+    ``take``, ``load_ui``: see ``bake_results``. ``compress``: save the ``.blend`` compressed or not; None: as
+    the rig file was (``rig_file_compressed``).
     """
     baked = bake_results(input_path, rig_path, armature=armature, preset=preset, use_filter=use_filter,
                          use_root=use_root, use_ik=use_ik, smoothing=smoothing, body=body, report=report,
@@ -300,7 +312,8 @@ def bake(input_path, rig_path, *, out, armature: str | None = None, preset: str 
         summary.outputs.append(str(dump))
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    bpy.ops.wm.save_as_mainfile(filepath=str(out.resolve()), check_existing=False)
+    save = {} if compress is None else {"compress": compress}
+    bpy.ops.wm.save_as_mainfile(filepath=str(out.resolve()), check_existing=False, **save)
     summary.outputs.append(str(out))
     if bvh is not None:
         summary.outputs += _export_bvh(bvh, rigs, scene)
@@ -425,5 +438,6 @@ def _export_fbx(path) -> str:
     return str(path)
 
 
-__all__ = ["bake", "bake_results", "BakedTake", "BakeSummary", "load_rig_file", "pick_armature", "choose_bodies",
+__all__ = ["bake", "bake_results", "BakedTake", "BakeSummary", "load_rig_file", "rig_file_compressed", "bound_rig",
+           "pick_armature", "choose_bodies",
            "copy_rig"]

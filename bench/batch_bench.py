@@ -223,6 +223,14 @@ def table_rows(f: dict, fmt) -> list[tuple[str, str, str, str]]:
          f"{fmt(f.get('batch_profile_cpu_s_ik_eval'), '', 3)}) / "
          + " / ".join(fmt(f.get(f"batch_profile_cpu_s_{k}"), "", 3) for k in ("keys", "dump", "rest"))
          + f" = {fmt(f.get('batch_profile_cpu_s_total'), ' s', 3)}", "—"),
+        ("    the same stages' wall seconds (the worker's own clock, one thread waiting on Blender's): read / reopen"
+         " / bind / pipeline / IK (set-up, copies, solve) / keys / dump / rest = take",
+         "batch_profile_wall_s_*",
+         " / ".join(fmt(f.get(f"batch_profile_wall_s_{k}"), "", 3) for k in ("read", "reload", "bind", "pipeline"))
+         + f" / {fmt(f.get('batch_profile_wall_s_ik'), '', 3)} ({fmt(f.get('batch_profile_wall_s_ik_setup'), '', 3)}, "
+         f"{fmt(f.get('batch_profile_wall_s_ik_copies'), '', 3)}, {fmt(f.get('batch_profile_wall_s_ik_eval'), '', 3)}) / "
+         + " / ".join(fmt(f.get(f"batch_profile_wall_s_{k}"), "", 3) for k in ("keys", "dump", "rest"))
+         + f" = {fmt(f.get('batch_profile_wall_s'), ' s', 3)}", "—"),
         (f"  1-frame takes: persistent ({fmt(f.get('batch_takes_1'))}) / process per take "
          f"({fmt(f.get('batch_takes_1_process'))})", "batch_take_s_1 / _process",
          f"{s('batch_take_s_1')} / {s('batch_take_s_1_process')}", "—"),

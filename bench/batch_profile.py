@@ -4,7 +4,7 @@ Runs under bpy (``python -m bench.blender_bench batch_profile``): one
 ``batch_worker.Worker`` in this process bakes simulated takes exactly as a
 batch does (IK on, dump and ``.blend`` written), and each stage's CPU seconds
 (``time.process_time``: every thread of this process, Blender's depsgraph
-threads included) are summed by wrapping the functions that do it. The first
+threads included) and wall seconds are summed by wrapping the functions that do it. The first
 take is not counted (first-time imports and caches). Stages, in the order a
 take runs through them:
 
@@ -52,10 +52,12 @@ TOP = ("read", "reload", "bind", "pipeline", "ik", "keys", "dump")  # disjoint: 
 
 
 class _Timers:
-    """Wrap every stage's functions; ``cpu[stage]`` sums their CPU seconds. ``restore`` unwraps them."""
+    """Wrap every stage's functions; ``cpu[stage]`` and ``wall[stage]`` sum their CPU and wall seconds.
+    ``restore`` unwraps them."""
 
     def __init__(self):
         self.cpu = {s: 0.0 for s in STAGES}
+        self.wall = {s: 0.0 for s in STAGES}
         self._saved = []
         for stage, targets in STAGES.items():
             for owner, name in targets:
@@ -66,22 +68,28 @@ class _Timers:
     def _timed(self, stage, fn):
         if inspect.isgeneratorfunction(fn):  # a step generator: its time is spent while it is iterated
             def timed_steps(*args, **kwargs):
-                c = time.process_time()
+                c, w = time.process_time(), time.perf_counter()
                 try:
                     return (yield from fn(*args, **kwargs))
                 finally:
                     self.cpu[stage] += time.process_time() - c
+                    self.wall[stage] += time.perf_counter() - w
 
             return timed_steps
 
         def timed(*args, **kwargs):
-            c = time.process_time()
+            c, w = time.process_time(), time.perf_counter()
             try:
                 return fn(*args, **kwargs)
             finally:
                 self.cpu[stage] += time.process_time() - c
+                self.wall[stage] += time.perf_counter() - w
 
         return timed
+
+    def clear(self) -> None:
+        self.cpu = dict.fromkeys(self.cpu, 0.0)
+        self.wall = dict.fromkeys(self.wall, 0.0)
 
     def restore(self) -> None:
         for owner, name, fn in reversed(self._saved):
@@ -89,8 +97,8 @@ class _Timers:
 
 
 def batch_profile(n_takes: int, seconds: float = 2.5) -> dict:
-    """``batch_profile_cpu_s_<stage>`` per take (and ``_total``, ``_wall``) over ``n_takes`` counted takes of
-    ``seconds`` each."""
+    """``batch_profile_cpu_s_<stage>`` and ``batch_profile_wall_s_<stage>`` per take (and ``_total``, ``_wall``)
+    over ``n_takes`` counted takes of ``seconds`` each."""
     with tempfile.TemporaryDirectory(prefix="kr-bench-profile-") as tmp:
         tmp = Path(tmp)
         takes = simulated_takes(tmp / "takes", n_takes + 1, seconds=seconds)
@@ -106,7 +114,7 @@ def batch_profile(n_takes: int, seconds: float = 2.5) -> dict:
                 request = {"id": i, "take": str(take), "out_dir": str(out), "name": take.stem, "options": options}
                 if i == 0:
                     worker.bake(request, lambda message: None)
-                    timers.cpu = dict.fromkeys(timers.cpu, 0.0)
+                    timers.clear()
                     continue
                 c, w = time.process_time(), time.perf_counter()
                 frames.append(worker.bake(request, lambda message: None)["frames"])
@@ -119,6 +127,8 @@ def batch_profile(n_takes: int, seconds: float = 2.5) -> dict:
     f["batch_profile_cpu_s_total"] = total / n
     f["batch_profile_wall_s"] = wall / n
     f["batch_profile_cpu_s_rest"] = (total - sum(timers.cpu[s] for s in TOP)) / n
+    f.update({f"batch_profile_wall_s_{s}": v / n for s, v in timers.wall.items()})
+    f["batch_profile_wall_s_rest"] = (wall - sum(timers.wall[s] for s in TOP)) / n
     f["batch_profile_takes"] = n
     f["batch_profile_frames"] = int(round(sum(frames) / n))
     return f

@@ -47,6 +47,8 @@ def test_every_key_present_and_finite(quick_bench):
     top = sum(figures[f"batch_profile_cpu_s_{k}"] for k in ("read", "reload", "bind", "pipeline", "ik", "keys", "dump"))
     assert figures["batch_profile_cpu_s_pipeline"] > 0 and figures["batch_profile_cpu_s_ik"] > 0
     assert top <= figures["batch_profile_cpu_s_total"] + 1e-9 and figures["batch_profile_frames"] == 15
+    wall = sum(figures[f"batch_profile_wall_s_{k}"] for k in ("read", "reload", "bind", "pipeline", "ik", "keys", "dump"))
+    assert figures["batch_profile_wall_s_ik"] > 0 and wall <= figures["batch_profile_wall_s"] + 1e-9
 
 
 def test_bakes_agree_and_batch_outputs_identical(quick_bench):

@@ -219,3 +219,29 @@ def test_bake_onto_the_real_ybot_fbx_with_bvh_and_fbx_exports(tmp_path):
     assert (tmp_path / "y.fbx").stat().st_size > 10_000
     d = np.load(tmp_path / "y.npz")
     assert d["heads"].shape[2] == 65 and np.isfinite(d["heads"]).all()
+
+
+def test_a_bound_rig_is_each_callers_own_and_an_edited_preset_file_is_bound_again(tmp_path):
+    import json
+
+    from kinect_retarget.blender.takes.headless import bound_rig, load_rig_file, pick_armature
+    from kinect_retarget.core.presets import PRESET_DIR
+    from kinect_retarget.core.retarget import bind_preset
+
+    load_rig_file(REPO / "test_blend" / "mixamo.blend")
+    rest = rest_data(pick_armature(None))
+    fresh, _ = bind_preset(rest, "auto")
+    mine, _ = bound_rig(rest, "auto")
+    mine.warnings.append("take N's note")
+    mine.mapped[:] = -1
+    mine.bone_map.clear()
+    again, match = bound_rig(rest, "auto")  # take N+1 gets the binding, not what take N did to its copy
+    assert again.warnings == fresh.warnings and np.array_equal(again.mapped, fresh.mapped)
+    assert again.bone_map == fresh.bone_map and again.preset.name == fresh.preset.name == "mixamo"
+    preset = tmp_path / "mine.json"
+    data = json.loads((PRESET_DIR / "mixamo.json").read_text())
+    preset.write_text(json.dumps({**data, "name": "mine"}))
+    assert bound_rig(rest, str(preset))[0].preset.name == "mine"
+    preset.write_text(json.dumps({**data, "name": "mine, edited"}))  # another size: another version of the file
+    assert bound_rig(rest, str(preset))[0].preset.name == "mine, edited"
+    bpy.ops.wm.read_factory_settings(use_empty=True)

@@ -29,7 +29,6 @@ from __future__ import annotations
 import atexit
 import csv
 import ctypes
-import functools
 import glob
 import hashlib
 import json
@@ -344,33 +343,12 @@ def clean_temporaries(out_dir: Path, run_id: str | None = None) -> None:
 # ---------------------------------------------------------------- one take
 
 
-def _child_setup(cores: frozenset[int] | None = None):  # pragma: no cover - runs in the child
-    """Linux: the bake dies with the batch, even on SIGKILL (no orphaned Blender); it runs on ``cores`` if given."""
+def _child_setup():  # pragma: no cover - runs in the child
+    """Linux: the bake dies with the batch, even on SIGKILL (no orphaned Blender)."""
     try:
         ctypes.CDLL("libc.so.6").prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
     except (OSError, AttributeError):
         pass
-    if cores:
-        try:
-            os.sched_setaffinity(0, cores)
-        except OSError:  # a CPU gone offline since the split: run anywhere
-            pass
-
-
-def core_groups(n: int) -> list[frozenset[int]] | None:
-    """The CPUs this process may use split into ``min(n, CPUs)`` contiguous groups, one per concurrent Blender
-    (the k-th Blender gets group ``k % len``); None for one Blender, or where the OS has no CPU affinity.
-
-    Blender evaluates a depsgraph on as many threads as its CPUs, and numpy's BLAS starts as many: with
-    ``--jobs`` as large as the CPUs, each Blender's threads wait for the others' CPUs and spin. On its own
-    group every Blender is single-threaded there and none waits (docs/BENCHMARKS.md, "Batch"; the outputs
-    do not depend on it). One Blender keeps every CPU.
-    """
-    if n <= 1 or not hasattr(os, "sched_getaffinity"):
-        return None
-    cpus = sorted(os.sched_getaffinity(0))
-    k = min(n, len(cpus))
-    return [frozenset(cpus[i * len(cpus) // k:(i + 1) * len(cpus) // k]) for i in range(k)]
 
 
 # PR_SET_PDEATHSIG fires when the *thread* that started the child ends: start every Blender from one
@@ -383,14 +361,14 @@ BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 joints or bones per frame, which BLAS threads do not speed up but spin on (docs/BENCHMARKS.md, "Batch")."""
 
 
-def _spawn(cmd: list[str], *, cores: frozenset[int] | None = None, **kw) -> subprocess.Popen:
+def _spawn(cmd: list[str], **kw) -> subprocess.Popen:
     env = dict(os.environ)
     # The interpreter and the package of *this* process: on a Dask worker, the worker's own installation.
     package_parent = str(PACKAGE_DIR.parent)
     env["PYTHONPATH"] = os.pathsep.join(p for p in (package_parent, env.get("PYTHONPATH")) if p)
     for var in BLAS_THREADS:
         env.setdefault(var, "1")
-    preexec = functools.partial(_child_setup, cores) if sys.platform.startswith("linux") else None
+    preexec = _child_setup if sys.platform.startswith("linux") else None
     return _SPAWNER.submit(subprocess.Popen, cmd, env=env, preexec_fn=preexec, text=True, **kw).result()
 
 
@@ -419,12 +397,10 @@ def _count_frames(take: str) -> int | None:
         return None
 
 
-def bake_one(job: BatchJob | dict, *, register: Callable[[subprocess.Popen], None] | None = None,
-             cores: frozenset[int] | None = None) -> dict:
+def bake_one(job: BatchJob | dict, *, register: Callable[[subprocess.Popen], None] | None = None) -> dict:
     """Bake one take with its own ``bake`` process into ``out_root/name`` through a temporary folder.
 
     ``--process-per-take``; returns a ``TakeResult`` dict. Runs on the batch's threads and on Dask workers alike.
-    ``cores``: the CPUs the process runs on (``core_groups``), else any.
     """
     if isinstance(job, dict):
         job = BatchJob(**job)
@@ -436,7 +412,7 @@ def bake_one(job: BatchJob | dict, *, register: Callable[[subprocess.Popen], Non
     limit = limits.take_limit(_count_frames(job.take))
     started = time.perf_counter()
     cmd = [sys.executable, "-m", "kinect_retarget", *opts.bake_args(Path(job.take), tmp, job.name)]
-    proc = _spawn(cmd, cores=cores, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc = _spawn(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     if register is not None:
         register(proc)
     try:
@@ -475,11 +451,9 @@ class BlenderWorker:
     never blocks the batch, and ``bake`` waits with a time limit.
     """
 
-    def __init__(self, rig: str, limits: Limits | None = None, cores: frozenset[int] | None = None):
+    def __init__(self, rig: str, limits: Limits | None = None):
         self.rig = str(rig)
         self.limits = limits or Limits()
-        self.cores = cores  # the CPUs its Blender runs on (``core_groups``), each one it starts; None: any
-        self.cpus: list[int] | None = None  # the CPUs the running Blender says it may use
         self.proc: subprocess.Popen | None = None
         self.takes = 0
         self.rss_mb = 0.0
@@ -502,7 +476,7 @@ class BlenderWorker:
         self.takes, self.killed_on_purpose = 0, False
         self._answers = queue.Queue()
         self._stderr = deque(maxlen=40)
-        self.proc = _spawn([sys.executable, "-m", "kinect_retarget.batch_worker", "--rig", self.rig], cores=self.cores,
+        self.proc = _spawn([sys.executable, "-m", "kinect_retarget.batch_worker", "--rig", self.rig],
                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, bufsize=1)
         threading.Thread(target=self._read_answers, args=(self.proc, self._answers), daemon=True).start()
         threading.Thread(target=self._read_stderr, args=(self.proc, self._stderr), daemon=True).start()
@@ -511,7 +485,6 @@ class BlenderWorker:
             self.stop()
             raise WorkerLost(msg.get("error") or f"the Blender worker did not start ({msg})")
         self.rss_mb = self.peak_rss_mb = max(self.peak_rss_mb, float(msg.get("rss_mb") or 0.0))
-        self.cpus = msg.get("cpus")
 
     @staticmethod
     def _read_answers(proc, answers: queue.Queue) -> None:
@@ -765,17 +738,6 @@ def run_local(jobs: list[BatchJob], jobs_n: int, progress: Progress | None = Non
     lock = threading.Lock()
     stop = threading.Event()
     mine = threading.local()
-    groups = core_groups(jobs_n)
-    threads: list[int] = []  # one entry per pool thread that ran a task: its index picks its CPU group
-
-    def cores() -> frozenset[int] | None:
-        if groups is None:
-            return None
-        if not hasattr(mine, "cores"):
-            with lock:
-                mine.cores = groups[len(threads) % len(groups)]
-                threads.append(threading.get_ident())
-        return mine.cores
 
     def register(proc):
         with lock:
@@ -787,10 +749,10 @@ def run_local(jobs: list[BatchJob], jobs_n: int, progress: Progress | None = Non
         if stop.is_set():
             return asdict(TakeResult(job.take, job.name, "interrupted", error="batch stopped"))
         if not job.persistent:
-            return bake_one(job, register=register, cores=cores())
+            return bake_one(job, register=register)
         worker = getattr(mine, "worker", None)
         if worker is None:
-            worker = mine.worker = BlenderWorker(job.options["rig"], Limits(**job.limits), cores=cores())
+            worker = mine.worker = BlenderWorker(job.options["rig"], Limits(**job.limits))
             with lock:
                 workers.append(worker)
         return bake_persistent(job, worker, stopping=stop.is_set)

@@ -20,7 +20,7 @@ A request with ``"kind": "root_row"`` and a ``take`` scores that take on the rig
 one row of the evaluation's root table (``cli.eval_root.score_row``: IK off and on, every frame checked),
 answered in ``done`` as ``"row"`` (``make eval`` runs its rows in these workers, docs/EVALUATION.md §8).
 
-Answers: ``{"event": "ready", "pid": …, "cpus": [the CPUs it may run on]}`` once; per request ``{"event":
+Answers: ``{"event": "ready", "pid": …}`` once; per request ``{"event":
 "started", "id": …, "frames": F}`` when the take is read (the parent scales the
 take's time limit with F), then ``{"event": "done", "id": …, "ok": true|false,
 "frames": F, "rss_mb": …, "error": "one line"}``.
@@ -166,9 +166,8 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as e:  # the parent fails the take with this line and does not retry forever
         answer({"event": "failed", "error": error_line(e)})
         return 2
-    cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
     answer({"event": "ready", "pid": os.getpid(), "seconds": round(time.perf_counter() - started, 3),
-            "rss_mb": round(rss_mb(), 1), "cpus": cpus})
+            "rss_mb": round(rss_mb(), 1)})
     for line in sys.stdin:
         if not line.strip():
             continue

@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from kinect_retarget.batch import (BakeOptions, BatchJob, BlenderWorker, Limits, OutputLock, _spawn, collect_takes,
-                                   core_groups, dask_bake, run_batch)
+from kinect_retarget.batch import (BakeOptions, BatchJob, Limits, OutputLock, _spawn, collect_takes, dask_bake,
+                                   run_batch)
 from kinect_retarget.io import read_take
 from kinect_retarget.io.krec import write_krec
 from kinect_retarget.core.skeleton import J, KINECT_V1, Body, Frame, Take
@@ -210,32 +210,15 @@ def test_a_crashing_and_a_hanging_take_fail_alone(takes, tmp_path, monkeypatch):
     assert again == {"take0": "skipped", "take1": "ok", "take2": "ok", "take3": "skipped"}
 
 
-def test_concurrent_blenders_run_on_cpus_of_their_own_with_one_blas_thread(takes, tmp_path, monkeypatch):
-    groups = core_groups(2)
-    if groups is None or len(groups) < 2:
-        pytest.skip("needs CPU affinity (Linux) and two CPUs")
-    assert core_groups(1) is None  # one Blender keeps every CPU
-    assert not groups[0] & groups[1] and groups[0] | groups[1] == os.sched_getaffinity(0)
+def test_every_blender_a_batch_starts_runs_one_blas_thread_unless_the_user_chose(monkeypatch):
+    probe = "import os; print(os.environ['OPENBLAS_NUM_THREADS'], os.environ['MKL_NUM_THREADS'])"
     monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
-    probe = "import json, os; print(json.dumps([sorted(os.sched_getaffinity(0)), os.environ['OPENBLAS_NUM_THREADS']]))"
-    for group in groups:
-        proc = _spawn([sys.executable, "-c", probe], cores=group, stdout=subprocess.PIPE)
-        out, _ = proc.communicate(timeout=60)
-        assert json.loads(out) == [sorted(group), "1"]
+    monkeypatch.delenv("MKL_NUM_THREADS", raising=False)
+    proc = _spawn([sys.executable, "-c", probe], stdout=subprocess.PIPE)
+    assert proc.communicate(timeout=60)[0].split() == ["1", "1"]
     monkeypatch.setenv("OPENBLAS_NUM_THREADS", "2")  # what the user set stays
     proc = _spawn([sys.executable, "-c", probe], stdout=subprocess.PIPE)
-    assert json.loads(proc.communicate(timeout=60)[0]) == [sorted(os.sched_getaffinity(0)), "2"]
-    # A persistent Blender keeps its group after a restart, and bakes there.
-    worker = BlenderWorker(str(RIG), cores=groups[1])
-    try:
-        for _ in range(2):
-            worker.start()
-            assert worker.cpus == sorted(groups[1])
-        job = BatchJob(take=str(takes / "take0.krec"), name="take0", out_root=str(tmp_path),
-                       options=asdict(_options(no_ik=True)), fingerprint="f")
-        assert worker.bake(job, tmp_path)["ok"] and (tmp_path / "take0.npz").is_file()
-    finally:
-        worker.stop()
+    assert proc.communicate(timeout=60)[0].split() == ["2", "1"]
 
 
 def test_take_blend_files_are_compressed_as_the_rig_file_unless_asked_not_to(takes, tmp_path):

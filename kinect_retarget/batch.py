@@ -59,7 +59,7 @@ from .reader.client import PACKAGE_DIR
 STAMP = ".batch.json"
 TMP_PREFIX = ".tmp-"
 LOCK_NAME = ".batch.lock"
-BAKE_FLAGS = ("no_filter", "no_ik", "no_root")
+BAKE_FLAGS = ("no_filter", "no_ik", "no_root", "no_compress")
 DASK_TASK = "kinect_retarget.dask_task:run_take"
 
 
@@ -73,6 +73,7 @@ class BakeOptions:
     no_filter: bool = False
     no_ik: bool = False
     no_root: bool = False
+    no_compress: bool = False
     body: int | None = None
     dump: bool = True
     bvh: bool = False
@@ -355,11 +356,18 @@ def _child_setup():  # pragma: no cover - runs in the child
 _SPAWNER = ThreadPoolExecutor(max_workers=1, thread_name_prefix="kr-spawn")
 
 
+BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+"""Set to 1 for every Blender a batch starts (unless already set): a bake's numpy work is on arrays of a few
+joints or bones per frame, which BLAS threads do not speed up but spin on (docs/BENCHMARKS.md, "Batch")."""
+
+
 def _spawn(cmd: list[str], **kw) -> subprocess.Popen:
     env = dict(os.environ)
     # The interpreter and the package of *this* process: on a Dask worker, the worker's own installation.
     package_parent = str(PACKAGE_DIR.parent)
     env["PYTHONPATH"] = os.pathsep.join(p for p in (package_parent, env.get("PYTHONPATH")) if p)
+    for var in BLAS_THREADS:
+        env.setdefault(var, "1")
     preexec = _child_setup if sys.platform.startswith("linux") else None
     return _SPAWNER.submit(subprocess.Popen, cmd, env=env, preexec_fn=preexec, text=True, **kw).result()
 

@@ -9,10 +9,12 @@ received is executed or unpickled.
 
 Each take runs exactly the ``bake`` command's code (``blender.takes.headless.bake``)
 with the arguments ``bake`` would parse. Between takes the scene is reset by
-reopening the rig's pristine ``.blend`` (about 10 ms): every Action, slot,
+reopening the rig's pristine ``.blend`` (a few ms): every Action, slot,
 temporary object, constraint, pose and scene setting of take N is gone before
-take N+1 starts. A ``.fbx``/``.glb`` rig is imported once and saved as that
-pristine ``.blend`` in a private temporary folder.
+take N+1 starts. The rig is loaded once (a ``.fbx``/``.glb`` imported) and saved
+as that pristine ``.blend``, uncompressed, in a private temporary folder; it is
+reopened without its UI. The takes' ``.blend`` files are compressed when the rig
+file was, as ``bake`` saves them (``--no-compress``: never).
 
 A request with ``"kind": "root_row"`` and a ``take`` scores that take on the rig instead of baking it:
 one row of the evaluation's root table (``cli.eval_root.score_row``: IK off and on, every frame checked),
@@ -44,7 +46,6 @@ from pathlib import Path
 
 from .batch import BakeOptions
 from .cli import build_parser
-from .cli.eval_root import score_row
 from .errors import ConfigError, FormatError, KinectRetargetError
 from .io import read_take
 
@@ -71,8 +72,9 @@ def rss_mb() -> float:
 
 @lru_cache(maxsize=1)
 def _parser():
-    """The CLI's parser, built once per worker (building it costs more than parsing a take's arguments)."""
-    return build_parser()
+    """The ``bake`` command's parser, built once per worker (building it costs more than parsing a take's
+    arguments)."""
+    return build_parser("bake")
 
 
 def bake_kwargs(request: dict) -> dict:
@@ -82,7 +84,7 @@ def bake_kwargs(request: dict) -> dict:
     args = _parser().parse_args(argv)
     return dict(out=args.out, armature=args.armature, preset=args.preset, use_filter=not args.no_filter,
                 use_root=not args.no_root, use_ik=not args.no_ik, smoothing=args.smoothing, body=args.body,
-                bvh=args.bvh, fbx=args.fbx, dump=args.dump)
+                bvh=args.bvh, fbx=args.fbx, dump=args.dump, compress=False if args.no_compress else None)
 
 
 def _fault(name: str) -> str | None:
@@ -108,21 +110,23 @@ class Worker:
     def __init__(self, rig: str):
         from .blender.takes import headless  # bpy: only after main() has moved Blender's own prints off the answer stream
 
+        import bpy  # likewise
+
         self.headless = headless
         self.rig = str(rig)
-        self.pristine = self.rig
-        if Path(self.rig).suffix.lower() != ".blend":
-            import bpy
-
-            headless.load_rig_file(self.rig)
-            self._private = tempfile.TemporaryDirectory(prefix="kr-worker-")
-            os.chmod(self._private.name, 0o700)
-            self.pristine = str(Path(self._private.name) / "rig.blend")
-            bpy.ops.wm.save_as_mainfile(filepath=self.pristine, check_existing=False, copy=True)
-        self.headless.load_rig_file(self.pristine)
+        self.compressed = headless.rig_file_compressed(self.rig)  # how `bake` would save the takes
+        headless.load_rig_file(self.rig)
+        self._private = tempfile.TemporaryDirectory(prefix="kr-worker-")
+        os.chmod(self._private.name, 0o700)
+        self.pristine = str(Path(self._private.name) / "rig.blend")
+        # Uncompressed: reopening it skips the rig file's decompression (the takes are saved as `bake` would).
+        bpy.ops.wm.save_as_mainfile(filepath=self.pristine, check_existing=False, copy=True, compress=False)
+        self.headless.load_rig_file(self.pristine, load_ui=False)
 
     def bake(self, request: dict, answer) -> dict:
         kwargs = bake_kwargs(request)
+        if kwargs["compress"] is None:
+            kwargs["compress"] = self.compressed
         take = read_take(request["take"])
         answer({"event": "started", "id": request["id"], "frames": len(take.frames)})
         fault = _fault(request["name"])
@@ -132,11 +136,15 @@ class Worker:
             while True:
                 time.sleep(60)
         summary = self.headless.bake(request["take"], self.pristine, take=take, report=lambda line: None,
-                                     **kwargs)
+                                     load_ui=False, **kwargs)
         return {"frames": summary.frames}
 
     def root_row(self, request: dict, answer) -> dict:
         """One row of the root table for ``request["take"]`` on this rig (``cli.eval_root.score_row``)."""
+        # Imported here: only ``make eval``'s workers score rows, and the evaluation's modules are a tenth
+        # of a second of every batch worker's start-up.
+        from .cli.eval_root import score_row
+
         take = read_take(request["take"])
         answer({"event": "started", "id": request["id"], "frames": len(take.frames)})
         return {"frames": len(take.frames), "row": score_row(self.pristine, request["take"], take=take)}

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import replace
+from dataclasses import asdict, replace
 import signal
 import subprocess
 import sys
@@ -15,7 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from kinect_retarget.batch import BakeOptions, BatchJob, Limits, OutputLock, collect_takes, dask_bake, run_batch
+from kinect_retarget.batch import (BakeOptions, BatchJob, Limits, OutputLock, _spawn, collect_takes, dask_bake,
+                                   run_batch)
 from kinect_retarget.io import read_take
 from kinect_retarget.io.krec import write_krec
 from kinect_retarget.core.skeleton import J, KINECT_V1, Body, Frame, Take
@@ -209,6 +210,28 @@ def test_a_crashing_and_a_hanging_take_fail_alone(takes, tmp_path, monkeypatch):
     assert again == {"take0": "skipped", "take1": "ok", "take2": "ok", "take3": "skipped"}
 
 
+def test_every_blender_a_batch_starts_runs_one_blas_thread_unless_the_user_chose(monkeypatch):
+    probe = "import os; print(os.environ['OPENBLAS_NUM_THREADS'], os.environ['MKL_NUM_THREADS'])"
+    monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
+    monkeypatch.delenv("MKL_NUM_THREADS", raising=False)
+    proc = _spawn([sys.executable, "-c", probe], stdout=subprocess.PIPE)
+    assert proc.communicate(timeout=60)[0].split() == ["1", "1"]
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "2")  # what the user set stays
+    proc = _spawn([sys.executable, "-c", probe], stdout=subprocess.PIPE)
+    assert proc.communicate(timeout=60)[0].split() == ["2", "1"]
+
+
+def test_take_blend_files_are_compressed_as_the_rig_file_unless_asked_not_to(takes, tmp_path):
+    assert RIG.read_bytes()[:4] == b"\x28\xb5\x2f\xfd"  # the bundled rig is saved compressed (zstd)
+    for label, opts in (("as_rig", _options(no_ik=True)), ("plain", _options(no_ik=True, no_compress=True))):
+        results = run_batch(str(takes / "take0.krec"), tmp_path / label, opts, jobs=1, progress=False)
+        assert [r["status"] for r in results] == ["ok"]
+    # The worker reopens an uncompressed copy of the rig between takes; what it saves follows the rig file.
+    assert (tmp_path / "as_rig" / "take0" / "take0.blend").read_bytes()[:4] == b"\x28\xb5\x2f\xfd"
+    assert (tmp_path / "plain" / "take0" / "take0.blend").read_bytes()[:7] == b"BLENDER"
+    assert _arrays_equal(tmp_path / "as_rig" / "take0" / "take0.npz", tmp_path / "plain" / "take0" / "take0.npz") == []
+
+
 def test_a_worker_is_recycled_after_n_takes(takes, tmp_path):
     results = run_batch(str(takes / "take*.krec"), tmp_path / "out", _options(no_ik=True), jobs=1, progress=False,
                         limits=Limits(recycle_after=2))
@@ -249,8 +272,6 @@ def test_manifest_paths_outside_the_root_are_refused(takes, tmp_path):
     # A Dask worker checks the job again before it opens anything.
     job = BatchJob(take="/etc/passwd", name="passwd", out_root=str(tmp_path / "out"), options={"rig": str(RIG)},
                    fingerprint="x", root=str(takes))
-    from dataclasses import asdict
-
     with pytest.raises(ConfigError, match="outside"):
         dask_bake(asdict(job))
 

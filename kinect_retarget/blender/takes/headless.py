@@ -13,6 +13,7 @@ conversion of docs/DESIGN.md, before smoothing or filtering), ``input_states (P,
 from __future__ import annotations
 
 import copy
+import hashlib
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,6 +27,7 @@ from ...core.coords import take_camera_pose
 from ...core.pipeline import PerformerPipeline, PipelineSettings, TakeResult
 from ...core.plausibility import untangle_ids
 from ...core.retarget import bind_preset
+from ...core.rig import RestData
 from ...core.skeleton import CANONICAL, Take
 from ...errors import ConfigError, RigError
 from ...io import read_take
@@ -42,8 +44,11 @@ for every take, and for takes of seconds, half of ``ik.BATCH_FRAMES``' copies co
 updates they save (docs/BENCHMARKS.md, "Batch"). The outputs do not depend on it."""
 
 
-def load_rig_file(path: str | os.PathLike) -> None:
-    """Open a ``.blend`` or import an ``.fbx`` / ``.glb`` / ``.gltf`` into an empty file."""
+def load_rig_file(path: str | os.PathLike, *, load_ui: bool = True) -> None:
+    """Open a ``.blend`` or import an ``.fbx`` / ``.glb`` / ``.gltf`` into an empty file.
+
+    ``load_ui=False`` opens a ``.blend`` without its screens and workspaces (a headless Blender shows none;
+    a batch worker reopening its rig between takes saves the time)."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no such rig file: {path}")
@@ -51,7 +56,7 @@ def load_rig_file(path: str | os.PathLike) -> None:
     if ext not in RIG_EXTENSIONS:
         raise ConfigError(f"rig {path}: unsupported type {ext!r}; give a .blend, .fbx, .glb or .gltf")
     if ext == ".blend":
-        bpy.ops.wm.open_mainfile(filepath=str(path))
+        bpy.ops.wm.open_mainfile(filepath=str(path), load_ui=load_ui)
         return
     bpy.ops.wm.read_factory_settings(use_empty=True)
     if ext == ".fbx":
@@ -60,6 +65,41 @@ def load_rig_file(path: str | os.PathLike) -> None:
         result = bpy.ops.import_scene.gltf(filepath=str(path))
     if "FINISHED" not in result:
         raise ConfigError(f"rig {path}: Blender could not import it ({result})")
+
+
+_BOUND: dict[tuple, tuple] = {}
+
+
+def bound_rig(rest: RestData, preset: str = "auto"):
+    """``bind_preset(rest, preset)``, worked out once per rest pose, preset and version of the preset files it
+    reads (a batch worker binds the same rig take after take: ~5 ms each); every caller gets its own copy."""
+    h = hashlib.sha256(repr((rest.name, list(rest.bone_names))).encode())
+    for a in (rest.parents, rest.rest_matrices, rest.tails, rest.object_matrix):
+        h.update(np.ascontiguousarray(a).tobytes())
+    files = []
+    for path in presets_mod.preset_files(preset):
+        try:
+            stat = path.stat()
+            files.append((str(path), stat.st_mtime_ns, stat.st_size))
+        except OSError:  # bind_preset says what is wrong with it
+            files.append((str(path), None, None))
+    key = (h.hexdigest(), preset, tuple(files))
+    if key not in _BOUND:
+        if len(_BOUND) >= 8:
+            _BOUND.clear()
+        _BOUND[key] = bind_preset(rest, preset)
+    return copy.deepcopy(_BOUND[key])
+
+
+def rig_file_compressed(path: str | os.PathLike) -> bool:
+    """Whether ``bake`` saves a take baked onto this rig file compressed: a ``.blend`` saved compressed (zstd or,
+    before Blender 3.0, gzip), or an imported ``.fbx``/``.glb`` under the preferences' *Compress File*."""
+    path = Path(path)
+    if path.suffix.lower() != ".blend":
+        return bool(bpy.context.preferences.filepaths.use_file_compression)
+    with open(path, "rb") as fh:
+        head = fh.read(4)
+    return head == b"\x28\xb5\x2f\xfd" or head[:2] == b"\x1f\x8b"
 
 
 def pick_armature(name: str | None, preset: str = "auto") -> bpy.types.Object:
@@ -175,22 +215,24 @@ class BakedTake:
 def bake_results(input_path, rig_path, *, armature: str | None = None, preset: str = "auto",
                  use_filter: bool = True, use_root: bool = True, use_ik: bool = True, smoothing: str = "one_euro",
                  body: str | None = None, report: Callable[[str], None] = print,
-                 take: Take | None = None, before_ik: Callable[[BakedTake], None] | None = None) -> BakedTake:
+                 take: Take | None = None, before_ik: Callable[[BakedTake], None] | None = None,
+                 load_ui: bool = True) -> BakedTake:
     """Load the rig and run every performer's pipeline (and IK) on ``input_path``: ``bake`` without the keys
     and files. The evaluation of root motion on real rigs scores exactly this.
 
     ``take``: ``input_path`` already read (a batch worker reads it first to scale the take's time limit).
     ``before_ik``: called with the bake as ``use_ik=False`` returns it (its own copy of the results), before
     IK runs: one pipeline run gives both bakes (the pipeline does not depend on IK).
+    ``load_ui``: passed to ``load_rig_file``.
     """
     take = read_take(input_path) if take is None else take
     if not take.frames:
         raise ConfigError(f"{input_path}: the take has no frames")
     bodies = choose_bodies(take, body)
-    load_rig_file(rig_path)
+    load_rig_file(rig_path, load_ui=load_ui)
     obj = pick_armature(armature, preset)
     rest = rest_data(obj)
-    rig, match = bind_preset(rest, preset)
+    rig, match = bound_rig(rest, preset)
     chosen, bone_map = rig.preset, rig.bone_map
     for w in rig.warnings:
         report(f"warning: {w}")
@@ -236,15 +278,16 @@ def bake_results(input_path, rig_path, *, armature: str | None = None, preset: s
 
 def bake(input_path, rig_path, *, out, armature: str | None = None, preset: str = "auto", use_filter: bool = True,
          use_root: bool = True, use_ik: bool = True, smoothing: str = "one_euro", body: str | None = None,
-         bvh=None, fbx=None, dump=None, report: Callable[[str], None] = print, take: Take | None = None
-         ) -> BakeSummary:
+         bvh=None, fbx=None, dump=None, report: Callable[[str], None] = print, take: Take | None = None,
+         load_ui: bool = True, compress: bool | None = None) -> BakeSummary:
     """Retarget ``input_path`` (anything ``kinect_retarget.io.read_take`` reads) onto ``rig_path``; see module doc.
 
-    ``take``: ``input_path`` already read (see ``bake_results``).
+    ``take``, ``load_ui``: see ``bake_results``. ``compress``: save the ``.blend`` compressed or not; None: as
+    the rig file was (``rig_file_compressed``).
     """
     baked = bake_results(input_path, rig_path, armature=armature, preset=preset, use_filter=use_filter,
                          use_root=use_root, use_ik=use_ik, smoothing=smoothing, body=body, report=report,
-                         take=take)
+                         take=take, load_ui=load_ui)
     obj, rig, chosen, match, take = baked.obj, baked.rig, baked.preset, baked.match, baked.take
     bodies, results, keyed, root_name = baked.bodies, baked.results, baked.keyed, baked.root_name
     rest = rig.rest
@@ -269,7 +312,8 @@ def bake(input_path, rig_path, *, out, armature: str | None = None, preset: str 
         summary.outputs.append(str(dump))
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    bpy.ops.wm.save_as_mainfile(filepath=str(out.resolve()), check_existing=False)
+    save = {} if compress is None else {"compress": compress}
+    bpy.ops.wm.save_as_mainfile(filepath=str(out.resolve()), check_existing=False, **save)
     summary.outputs.append(str(out))
     if bvh is not None:
         summary.outputs += _export_bvh(bvh, rigs, scene)
@@ -316,8 +360,9 @@ def _apply_ik(obj, rig, take: Take, bodies: list[str], results: list[TakeResult]
             for b in f.bodies:
                 if b.id == body_id and b.hands is not None:
                     hands[i] = b.hands
+        # The next performer's IK starts from the pose this one leaves; after the last, bake resets the pose.
         local, roots, _ = IK.run_take(ikr, writer, results[k], hands=hands if hands.any() else None,
-                                      batch=BAKE_BATCH_FRAMES)
+                                      batch=BAKE_BATCH_FRAMES, leave=k < len(bodies) - 1)
         results[k].quats = local
         if roots is not None:
             results[k].root_location = roots
@@ -393,5 +438,6 @@ def _export_fbx(path) -> str:
     return str(path)
 
 
-__all__ = ["bake", "bake_results", "BakedTake", "BakeSummary", "load_rig_file", "pick_armature", "choose_bodies",
+__all__ = ["bake", "bake_results", "BakedTake", "BakeSummary", "load_rig_file", "rig_file_compressed", "bound_rig",
+           "pick_armature", "choose_bodies",
            "copy_rig"]

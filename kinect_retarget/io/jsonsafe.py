@@ -14,17 +14,17 @@ from __future__ import annotations
 import json
 import re
 
-import numpy as np
-
 MAX_DEPTH = 32
 """Deepest nesting accepted (a frame is 4 deep: object, bodies, body, joint; meta may add a few)."""
 MAX_DIGITS = 40
 """Longest run of digits in a number (a 64-bit body id is 20 digits; ids travel as strings anyway)."""
 
 _STRING = re.compile(rb'"(?:[^"\\]|\\.)*"', re.DOTALL)
-_DELTA = np.zeros(256, dtype=np.int8)
-_DELTA[[ord("["), ord("{")]] = 1
-_DELTA[[ord("]"), ord("}")]] = -1
+_NOT_BRACKETS = bytes(b for b in range(256) if b not in b"[]{}")
+_OPENS = frozenset(b"[{")
+_DIGIT_MARKS = bytes(57 if 48 <= b <= 57 else 32 for b in range(256))  # a digit reads "9", any other byte " "
+_LONG_NUMBER = b"9" * (MAX_DIGITS + 1)
+
 
 
 class JSONRejected(ValueError):
@@ -32,28 +32,30 @@ class JSONRejected(ValueError):
 
 
 def nesting_depth(data: bytes) -> int:
-    """The deepest bracket nesting of JSON text, strings left out (a vectorised scan, no recursion)."""
+    """The deepest bracket nesting of JSON text, strings left out (a scan, no recursion)."""
     return _depth(_STRING.sub(b'""', data) if b'"' in data else data)
 
 
 def _depth(data: bytes) -> int:
-    if not data:
-        return 0
-    delta = _DELTA[np.frombuffer(data, dtype=np.uint8)]
-    delta = delta[delta != 0]
-    if not delta.size:
-        return 0
-    return int(np.cumsum(delta, dtype=np.int32).max())
+    brackets = data.translate(None, _NOT_BRACKETS)
+    depth = deepest = 0
+    for c in brackets:
+        if c in _OPENS:
+            depth += 1
+            if depth > deepest:
+                deepest = depth
+        else:
+            depth -= 1
+    return deepest
 
 
-def _longest_digit_run(data: bytes) -> int:
-    if not data:
+def _too_deep(data: bytes, max_depth: int) -> int:
+    """``_depth(data)`` when it may exceed ``max_depth``, else 0: text with no more opening brackets than
+    ``max_depth`` (a frame of a take has about 30) cannot nest deeper, and is not scanned."""
+    if data.count(b"[") + data.count(b"{") <= max_depth:
         return 0
-    codes = np.frombuffer(data, dtype=np.uint8)
-    breaks = np.flatnonzero((codes < 48) | (codes > 57))
-    if not breaks.size:
-        return len(data)
-    return int(max(breaks[0], len(data) - 1 - breaks[-1], (np.diff(breaks).max() - 1) if breaks.size > 1 else 0))
+    depth = _depth(data)
+    return depth if depth > max_depth else 0
 
 
 def loads(data: bytes | str, *, max_depth: int = MAX_DEPTH):
@@ -67,10 +69,10 @@ def loads(data: bytes | str, *, max_depth: int = MAX_DEPTH):
         except UnicodeDecodeError:
             raise JSONRejected("not UTF-8 text") from None
     stripped = _STRING.sub(b'""', raw) if b'"' in raw else raw
-    depth = _depth(stripped)
-    if depth > max_depth:
+    depth = _too_deep(stripped, max_depth)
+    if depth:
         raise JSONRejected(f"nested {depth} deep (at most {max_depth})")
-    if _longest_digit_run(stripped) > MAX_DIGITS:
+    if _LONG_NUMBER in stripped.translate(_DIGIT_MARKS):
         raise JSONRejected(f"a number longer than {MAX_DIGITS} digits")
     try:
         return json.loads(data)

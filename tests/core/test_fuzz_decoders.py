@@ -97,6 +97,27 @@ def test_jsonsafe_never_raises_anything_but_its_rejection(text):
         assert str(e)
 
 
+def test_jsonsafe_limits_at_their_edges():
+    """Nesting counts brackets outside strings only, at the limit and one past it, however the brackets are
+    spread (many opening brackets that never nest deep are scanned and accepted); a number of 40 digits
+    passes and one of 41 is refused, in an integer, a fraction or an exponent, but not inside a string."""
+    deep = jsonsafe.MAX_DEPTH
+    assert jsonsafe.loads(b"[" * deep + b"]" * deep) is not None
+    with pytest.raises(jsonsafe.JSONRejected, match=f"nested {deep + 1} deep"):
+        jsonsafe.loads(b"[" * (deep + 1) + b"]" * (deep + 1))
+    wide = b"[" + b",".join([b"[[1]]"] * 40) + b"]"  # 81 opening brackets, 3 deep
+    assert len(jsonsafe.loads(wide)) == 40 and jsonsafe.nesting_depth(wide) == 3
+    quoted = b'{"a": "' + b"[" * 100 + b'"}'
+    assert jsonsafe.loads(quoted) == {"a": "[" * 100} and jsonsafe.nesting_depth(quoted) == 1
+    digits = jsonsafe.MAX_DIGITS
+    for number in (b"9" * digits, b"0." + b"1" * digits, b"1e" + b"2" * (digits - 2)):
+        jsonsafe.loads(b"[" + number + b"]")
+    for number in (b"9" * (digits + 1), b"0." + b"1" * (digits + 1), b"-" + b"3" * (digits + 1)):
+        with pytest.raises(jsonsafe.JSONRejected, match=f"longer than {digits} digits"):
+            jsonsafe.loads(b"[" + number + b"]")
+    assert jsonsafe.loads(b'["' + b"9" * 100 + b'"]') == ["9" * 100]
+
+
 def test_the_two_reported_lines_are_rejected_not_raised():
     """The reproductions: 200,000 ``[`` (RecursionError before) and a 5,000-digit number."""
     for line in (b"[" * 200_000 + b"\n", b'{"type":"frame","t":' + b"7" * 5000 + b"}\n"):

@@ -26,7 +26,6 @@ _DIGIT_MARKS = bytes(57 if 48 <= b <= 57 else 32 for b in range(256))  # a digit
 _LONG_NUMBER = b"9" * (MAX_DIGITS + 1)
 
 
-
 class JSONRejected(ValueError):
     """Text that is not JSON within our limits; ``str()`` is the reason, without the text."""
 
@@ -49,15 +48,6 @@ def _depth(data: bytes) -> int:
     return deepest
 
 
-def _too_deep(data: bytes, max_depth: int) -> int:
-    """``_depth(data)`` when it may exceed ``max_depth``, else 0: text with no more opening brackets than
-    ``max_depth`` (a frame of a take has about 30) cannot nest deeper, and is not scanned."""
-    if data.count(b"[") + data.count(b"{") <= max_depth:
-        return 0
-    depth = _depth(data)
-    return depth if depth > max_depth else 0
-
-
 def loads(data: bytes | str, *, max_depth: int = MAX_DEPTH):
     """The parsed value of ``data``; ``JSONRejected`` for invalid text, too deep a nesting or too long a number."""
     if isinstance(data, str):
@@ -69,9 +59,10 @@ def loads(data: bytes | str, *, max_depth: int = MAX_DEPTH):
         except UnicodeDecodeError:
             raise JSONRejected("not UTF-8 text") from None
     stripped = _STRING.sub(b'""', raw) if b'"' in raw else raw
-    depth = _too_deep(stripped, max_depth)
-    if depth:
-        raise JSONRejected(f"nested {depth} deep (at most {max_depth})")
+    if stripped.count(b"[") + stripped.count(b"{") > max_depth:  # fewer opening brackets cannot nest deeper
+        depth = _depth(stripped)  # (a frame of a take has about 30, and is not scanned)
+        if depth > max_depth:
+            raise JSONRejected(f"nested {depth} deep (at most {max_depth})")
     if _LONG_NUMBER in stripped.translate(_DIGIT_MARKS):
         raise JSONRejected(f"a number longer than {MAX_DIGITS} digits")
     try:

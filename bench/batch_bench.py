@@ -196,6 +196,15 @@ def batch_speedup(n_takes: int, *, seconds_per_take: float = 2.5, check_alone: i
     return f
 
 
+def _profile_figures(f: dict, fmt, kind: str, total: str, pipeline_parts: tuple[str, ...]) -> str:
+    """The profile row's figures: the stages' ``kind`` ("cpu" or "wall") seconds, ``pipeline_parts`` in brackets
+    after the pipeline, the IK's parts after the IK, then ``total``."""
+    v = lambda stage: fmt(f.get(f"batch_profile_{kind}_s_{stage}"), "", 3)
+    pipeline = v("pipeline") + (f" ({', '.join(v(k) for k in pipeline_parts)})" if pipeline_parts else "")
+    return (f"{v('read')} / {v('reload')} / {v('bind')} / {pipeline} / {v('ik')} ({v('ik_setup')}, {v('ik_copies')}, "
+            f"{v('ik_eval')}) / {v('keys')} / {v('dump')} / {v('rest')} = {fmt(f.get(total), ' s', 3)}")
+
+
 def table_rows(f: dict, fmt) -> list[tuple[str, str, str, str]]:
     """The batch rows of docs/BENCHMARKS.md (``fmt`` is the report's number formatter)."""
     s = lambda key, d=3: fmt(f.get(key), " s", d)
@@ -216,21 +225,11 @@ def table_rows(f: dict, fmt) -> list[tuple[str, str, str, str]]:
          "plausibility gate, turning filter) / IK (of which set-up, rig copies, depsgraph solve) / keys / dump / "
          "rest (saving the `.blend`) = total",
          "batch_profile_cpu_s_*",
-         " / ".join(fmt(f.get(f"batch_profile_cpu_s_{k}"), "", 3) for k in ("read", "reload", "bind"))
-         + f" / {fmt(f.get('batch_profile_cpu_s_pipeline'), '', 3)} ({fmt(f.get('batch_profile_cpu_s_gate'), '', 3)}, "
-         f"{fmt(f.get('batch_profile_cpu_s_turning'), '', 3)}) / {fmt(f.get('batch_profile_cpu_s_ik'), '', 3)} "
-         f"({fmt(f.get('batch_profile_cpu_s_ik_setup'), '', 3)}, {fmt(f.get('batch_profile_cpu_s_ik_copies'), '', 3)}, "
-         f"{fmt(f.get('batch_profile_cpu_s_ik_eval'), '', 3)}) / "
-         + " / ".join(fmt(f.get(f"batch_profile_cpu_s_{k}"), "", 3) for k in ("keys", "dump", "rest"))
-         + f" = {fmt(f.get('batch_profile_cpu_s_total'), ' s', 3)}", "—"),
+         _profile_figures(f, fmt, "cpu", "batch_profile_cpu_s_total", ("gate", "turning")), "—"),
         ("    the same stages' wall seconds (the worker's own clock, one thread waiting on Blender's): read / reopen"
          " / bind / pipeline / IK (set-up, copies, solve) / keys / dump / rest = take",
          "batch_profile_wall_s_*",
-         " / ".join(fmt(f.get(f"batch_profile_wall_s_{k}"), "", 3) for k in ("read", "reload", "bind", "pipeline"))
-         + f" / {fmt(f.get('batch_profile_wall_s_ik'), '', 3)} ({fmt(f.get('batch_profile_wall_s_ik_setup'), '', 3)}, "
-         f"{fmt(f.get('batch_profile_wall_s_ik_copies'), '', 3)}, {fmt(f.get('batch_profile_wall_s_ik_eval'), '', 3)}) / "
-         + " / ".join(fmt(f.get(f"batch_profile_wall_s_{k}"), "", 3) for k in ("keys", "dump", "rest"))
-         + f" = {fmt(f.get('batch_profile_wall_s'), ' s', 3)}", "—"),
+         _profile_figures(f, fmt, "wall", "batch_profile_wall_s", ()), "—"),
         (f"  1-frame takes: persistent ({fmt(f.get('batch_takes_1'))}) / process per take "
          f"({fmt(f.get('batch_takes_1_process'))})", "batch_take_s_1 / _process",
          f"{s('batch_take_s_1')} / {s('batch_take_s_1_process')}", "—"),

@@ -348,6 +348,19 @@ def preset_files(preset: str) -> list[Path]:
     return [preset_path(preset)]
 
 
+def preset_files_version(preset: str) -> tuple:
+    """What ``preset_files(preset)`` are now: each path with its ``(mtime_ns, size)``, the key ``load_preset``
+    caches a parsed file under (``(None, None)`` for a file that cannot be read: loading it says why)."""
+    version = []
+    for path in preset_files(preset):
+        try:
+            stat = path.stat()
+            version.append((str(path), stat.st_mtime_ns, stat.st_size))
+        except OSError:
+            version.append((str(path), None, None))
+    return tuple(version)
+
+
 def load_preset(name_or_path: str | os.PathLike) -> Preset:
     """A bundled preset by name (``"mixamo"``) or any preset file by path."""
     path = preset_path(name_or_path)

@@ -76,14 +76,7 @@ def bound_rig(rest: RestData, preset: str = "auto"):
     h = hashlib.sha256(repr((rest.name, list(rest.bone_names))).encode())
     for a in (rest.parents, rest.rest_matrices, rest.tails, rest.object_matrix):
         h.update(np.ascontiguousarray(a).tobytes())
-    files = []
-    for path in presets_mod.preset_files(preset):
-        try:
-            stat = path.stat()
-            files.append((str(path), stat.st_mtime_ns, stat.st_size))
-        except OSError:  # bind_preset says what is wrong with it
-            files.append((str(path), None, None))
-    key = (h.hexdigest(), preset, tuple(files))
+    key = (h.hexdigest(), preset, presets_mod.preset_files_version(preset))
     if key not in _BOUND:
         if len(_BOUND) >= 8:
             _BOUND.clear()

@@ -146,17 +146,10 @@ class _Level:
     transforms: list           # [(k, transform)] for non-humanoid entries
     twisted: bool
     head_share: np.ndarray     # (K,) share of the head twist each bone reaches (0 off the neck–head chain)
-    # Derived once per rig (``__post_init__``), so a frame's solve does no index arithmetic of its own:
-    twist_line: np.ndarray = field(init=False)   # (K,) the twist is a line between two joints
-    twist_hinge: np.ndarray = field(init=False)  # (K,) the twist is a hinge's bend
-    remaps: list = field(init=False)             # [(k, facing, remap)] of the transforms that remap directions
     headed: bool = field(init=False)             # a bone of the level reaches a share of the head twist
 
     def __post_init__(self):
-        self.twist_line = self.twist_kind == 1
-        self.twist_hinge = self.twist_kind == 2
-        self.remaps = [(k, tr[0], tr[1]) for k, tr in self.transforms if tr[1] is not None]
-        self.headed = bool(self.head_share.any())
+        self.headed = bool(self.head_share.any())  # once per rig, not per frame
 
 
 def _levels(rig: "RetargetRig") -> list[_Level]:
@@ -552,13 +545,11 @@ def _spine_twist(rig: RetargetRig, Qw: np.ndarray) -> np.ndarray:
     tail), so every head stays where the solve put it, and the chain's top keeps the chest's solved
     rotation: the neck, the shoulders and the arms are exactly as without the spread."""
     pel, che = rig.spine_ends
-    up = rig.world_to_armature @ np.array([0.0, 0.0, 1.0])
-    up = up / np.linalg.norm(up)
+    up, above, bone_axes, share_above, share_below, rest_conj, rest_q = _spine_constants(rig)
     qp, qc = Qw[:, pel], Qw[:, che]
     rel = quat_multiply(qc, quat_conjugate(qp))
     delta = 2.0 * np.arctan2(rel[:, 1:] @ up, rel[:, 0])
     delta = (delta + np.pi) % (2.0 * np.pi) - np.pi
-    above, bone_axes, share_above, share_below, rest_conj, rest_q = _spine_constants(rig)
     # Every chain bone at once: its base (the pelvis below the chest bone, the chest from it on) turned
     # about its own axis by its share; its local rotation is relative to the chain bone below it.
     base = np.where(above[:, None], qc[:, None], qp[:, None])                          # (N, C, 4)
@@ -570,16 +561,17 @@ def _spine_twist(rig: RetargetRig, Qw: np.ndarray) -> np.ndarray:
 
 
 def _spine_constants(rig: RetargetRig) -> tuple[np.ndarray, ...]:
-    """The spine chain's per-rig constants for ``_spine_twist``, computed once per rig: ``(above (C,) the bone
-    is the chest bone or above it, rest axes (C, 3) head → tail, share − 1 (C,), share (C,), conjugated rest
-    quaternions (C, 4), rest quaternions (C, 4))``."""
+    """The spine chain's per-rig constants for ``_spine_twist``, computed once per rig: ``(up (3,) world +Z in
+    armature space, above (C,) the bone is the chest bone or above it, rest axes (C, 3) head → tail,
+    share − 1 (C,), share (C,), conjugated rest quaternions (C, 4), rest quaternions (C, 4))``."""
     cached = rig.__dict__.get("_spine_constants")
     if cached is None:
         chain = rig.spine_chain
         above = np.logical_or.accumulate(chain == int(rig.mapped[rig.spine_ends[1]]))
         share = np.asarray(rig.spine_share, dtype=np.float64)
         rest_q = rig.rest_quat[chain]
-        cached = (above, rig.rest.tails[chain] - rig.rest.heads[chain], share - 1.0, share,
+        up = rig.world_to_armature @ np.array([0.0, 0.0, 1.0])
+        cached = (up / np.linalg.norm(up), above, rig.rest.tails[chain] - rig.rest.heads[chain], share - 1.0, share,
                   quat_conjugate(rest_q), rest_q)
         rig.__dict__["_spine_constants"] = cached
     return cached
@@ -715,12 +707,13 @@ def _level_plan(rig: RetargetRig) -> _LevelPlan:
 
     A = rig.world_to_armature
     up, _ = unit_and_norm(A @ np.array([0.0, 0.0, 1.0]))
+    twist_kind = stacked("twist_kind")
+    transforms = [(sl.start + k, tr) for lv, sl in zip(levels, slices) for k, tr in lv.transforms]
     plan = _LevelPlan(
         slices=slices, base=padded("base"), lead=padded("lead"), columns=np.arange(at),
-        rest_dir=stacked("rest_dir"), twist_joints=stacked("twist_joints"), twist_line=stacked("twist_line"),
-        twist_hinge=stacked("twist_hinge"),
-        transforms=[(sl.start + k, tr) for lv, sl in zip(levels, slices) for k, tr in lv.transforms],
-        remaps=[(sl.start + k, f, r) for lv, sl in zip(levels, slices) for k, f, r in lv.remaps],
+        rest_dir=stacked("rest_dir"), twist_joints=stacked("twist_joints"), twist_line=twist_kind == 1,
+        twist_hinge=twist_kind == 2, transforms=transforms,
+        remaps=[(k, tr[0], tr[1]) for k, tr in transforms if tr[1] is not None],
         twisted=[sl for lv, sl in zip(levels, slices) if lv.twisted], up=up)
     rig.__dict__["_level_plan"] = plan
     return plan

@@ -230,7 +230,6 @@ class PlausibilityGate:
         self._samples = np.empty((REFERENCE_FRAMES, len(SEGMENTS)))  # the first rows: segment lengths learnt
         self._learnt = 0  # rows of ``_samples`` filled
         self._finite = np.zeros(len(SEGMENTS), dtype=np.intp)  # per segment, the learnt rows that measure it
-        self._frame_lengths: np.ndarray | None = None  # this frame's segment lengths (``_bone_lengths``)
         self.reference: np.ndarray | None = None  # per SEGMENTS, metres (NaN: unknown)
         self._legs_of: tuple[np.ndarray | None, tuple[float, float] | None] = (None, None)  # leg_lengths' last answer
         self.counts = {r: 0 for r in RULES}
@@ -256,7 +255,7 @@ class PlausibilityGate:
         ok = (st > NOT_TRACKED) & np.isfinite(p).all(-1)
         flags: dict[int, str] = {}
         self._teleports(float(t), p, ok, flags)
-        self._bone_lengths(p, ok, flags)
+        lengths = self._bone_lengths(p, ok, flags)
         self._legs(p, ok, flags)
         for j, rule in flags.items():
             self.counts[rule] += 1
@@ -267,7 +266,7 @@ class PlausibilityGate:
         good[list(flags)] = False
         self._last_pos[good] = p[good]
         self._last_t[good] = float(t)
-        self._learn(p, good, st)
+        self._learn(good, st, lengths)
         if self.stance:
             self._stance_legs(float(t), p, st, good)
         return GateResult(p, st, flags)
@@ -354,8 +353,9 @@ class PlausibilityGate:
     def _lengths(self, p: np.ndarray) -> np.ndarray:
         return vector_norm(p[_SEG[:, 1]] - p[_SEG[:, 0]])
 
-    def _bone_lengths(self, p: np.ndarray, ok: np.ndarray, flags: dict) -> None:
-        lengths = self._frame_lengths = self._lengths(p)
+    def _bone_lengths(self, p: np.ndarray, ok: np.ndarray, flags: dict) -> np.ndarray:
+        """Flags the joints of broken segments; returns every segment's length in ``p`` (``_learn`` takes them)."""
+        lengths = self._lengths(p)
         both = ok[_SEG[:, 0]] & ok[_SEG[:, 1]]
         broken = np.zeros(len(SEGMENTS), dtype=bool)
         if self.reference is not None:
@@ -374,6 +374,7 @@ class PlausibilityGate:
             j = int(max(joints[counts == best], key=lambda x: _DEPTH.get(int(x), 0)))
             flags.setdefault(j, "bone_length")
             broken &= ~((_SEG[:, 0] == j) | (_SEG[:, 1] == j))
+        return lengths
 
     def _legs(self, p: np.ndarray, ok: np.ndarray, flags: dict) -> None:
         pel, chest = J["SpineBase"], J["SpineShoulder"]
@@ -424,7 +425,7 @@ class PlausibilityGate:
             return float("nan")
         return float(self.reference[SEGMENTS.index((a, b))])
 
-    def _learn(self, p: np.ndarray, good: np.ndarray, st: np.ndarray) -> None:
+    def _learn(self, good: np.ndarray, st: np.ndarray, lengths: np.ndarray) -> None:
         if self._learnt >= REFERENCE_FRAMES:
             return
         tracked = good & (st >= TRACKED)
@@ -433,7 +434,7 @@ class PlausibilityGate:
             return
         # A segment with both ends good has the length ``_bone_lengths`` measured: holding moves no good joint.
         row = self._samples[self._learnt]
-        row[:] = np.where(both, self._frame_lengths, np.nan)
+        row[:] = np.where(both, lengths, np.nan)
         self._learnt += 1
         self._finite += np.isfinite(row)
         if self._learnt >= MIN_REFERENCE_FRAMES:

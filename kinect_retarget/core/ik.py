@@ -37,6 +37,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from .quat import vector_norm
 from .skeleton import HAND_CLOSED, HAND_LASSO, HAND_OPEN, J, TRACKED
 
 CHAINS = ("spine", "arm.L", "arm.R", "leg.L", "leg.R")
@@ -77,7 +78,7 @@ def calibrate_lengths(positions: np.ndarray, states: np.ndarray, *, min_frames: 
         ok = (st[:, J[a]] >= TRACKED) & (st[:, J[b]] >= TRACKED)
         ok &= np.isfinite(p[:, J[a]]).all(-1) & np.isfinite(p[:, J[b]]).all(-1)
         if ok.sum() >= min_frames:
-            out[name] = float(np.median(_vnorm(p[ok, J[b]] - p[ok, J[a]])))
+            out[name] = float(np.median(vector_norm(p[ok, J[b]] - p[ok, J[a]])))
     return out
 
 
@@ -209,14 +210,9 @@ def min_reach(lengths: tuple[float, float], max_flexion_deg: float = 140.0) -> f
     return float(np.sqrt(max(u * u + l * l - 2 * u * l * np.cos(inner), 0.0)))
 
 
-def _vnorm(v: np.ndarray) -> np.ndarray:
-    """Lengths of vectors ``v (..., 3)``: ``(...)``."""
-    return np.sqrt((v * v).sum(-1))
-
-
 def _vunit(v: np.ndarray) -> np.ndarray:
     """``v (..., 3)`` scaled to unit length; vectors shorter than 1e-9 become zero."""
-    n = _vnorm(v)
+    n = vector_norm(v)
     ok = n > 1e-9
     return np.where(ok[..., None], v / np.where(ok, n, 1.0)[..., None], 0.0)
 
@@ -262,12 +258,12 @@ def reach_targets(char_base: np.ndarray, char_lengths, base: np.ndarray, mid: np
     lengths = np.asarray(char_lengths, dtype=np.float64)
     upper_len, lower_len = lengths[..., 0], lengths[..., 1]
     upper = mid - base
-    performer_len = _vnorm(upper) + _vnorm(tip - mid)
+    performer_len = vector_norm(upper) + vector_norm(tip - mid)
     if performer_length is not None:
         calibrated = np.asarray(performer_length, dtype=np.float64)
         performer_len = np.where(np.isfinite(calibrated), calibrated, performer_len)
     d = tip - base
-    reach = np.minimum(_vnorm(d) / np.maximum(performer_len, 1e-6), 1.0)
+    reach = np.minimum(vector_norm(d) / np.maximum(performer_len, 1e-6), 1.0)
     direction = _vunit(d)
     low = _min_reaches(lengths)
     target = char_base + direction * np.maximum(reach * (upper_len + lower_len), low)[..., None]
@@ -276,11 +272,11 @@ def reach_targets(char_base: np.ndarray, char_lengths, base: np.ndarray, mid: np
     if bend_prior is not None:
         prior = np.asarray(bend_prior, dtype=np.float64)
         prior = _vunit(prior - (prior * direction).sum(-1)[..., None] * direction)
-        offset = offset + prior * (BEND_PRIOR_WEIGHT * _vnorm(upper))[..., None]
+        offset = offset + prior * (BEND_PRIOR_WEIGHT * vector_norm(upper))[..., None]
     bend = _vunit(offset)
     straight = ~bend.any(-1)
     bend[straight] = (0.0, -1.0, 0.0)  # straight limb: any pole in front keeps the plane stable
-    along = along_len / np.maximum(_vnorm(upper), 1e-6)
+    along = along_len / np.maximum(vector_norm(upper), 1e-6)
     pole = char_base + direction * (along * upper_len)[..., None] + bend * upper_len[..., None]
     return target, pole
 
@@ -388,7 +384,7 @@ def flat_on_floor_many(rotations: np.ndarray, ankles: np.ndarray, points: np.nda
         low = tips[rows, deepest]
         dip = floor[deepest] - low[:, 2]
         d = low - ankles
-        reach = _vnorm(d[:, :2])
+        reach = vector_norm(d[:, :2])
         active &= (dip > 1e-4) & (reach >= 1e-3)
         if not active.any():
             break
@@ -436,7 +432,7 @@ def push_out_of_capsules(points: np.ndarray, a: np.ndarray, b: np.ndarray, radiu
     s = np.minimum(np.maximum(((points - a) * ab).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-12), 0.0), 1.0)
     closest = a + s[:, None] * ab
     off = points - closest
-    d = _vnorm(off)
+    d = vector_norm(off)
     inside = d < radius
     centre = inside & (d < 1e-9)
     off[centre] = (0.0, -1.0, 0.0)
@@ -450,7 +446,7 @@ def keep_reachable_many(base: np.ndarray, target: np.ndarray, lengths: tuple[flo
                         keep_height: bool = False) -> np.ndarray:
     """``_keep_reachable`` for many frames: ``base``, ``target`` ``(N, 3)``."""
     d = target - base
-    n = _vnorm(d)
+    n = vector_norm(d)
     low = min_reach(tuple(lengths))
     out = target.copy()
     short = n < low
@@ -464,7 +460,7 @@ def keep_reachable_many(base: np.ndarray, target: np.ndarray, lengths: tuple[flo
     dz = d[:, 2]
     move = short & (np.abs(dz) < low)
     h = d[:, :2]
-    hn = _vnorm(h)
+    hn = vector_norm(h)
     direction = np.where((hn > 1e-6)[:, None], h / np.where(hn > 1e-6, hn, 1.0)[:, None], np.array([0.0, -1.0]))
     out[move, :2] = base[move, :2] + direction[move] * np.sqrt(np.maximum(low * low - dz[move] ** 2, 0.0))[:, None]
     return out
@@ -588,7 +584,7 @@ class IKTargets:
                 prior[:, legs] = _performer_front(joints)[:, None]
             target, pole = reach_targets(char_base, lengths, base_j, mid_j, tip_j, performer_length=calibrated,
                                          bend_prior=prior)
-            measured = _vnorm(mid_j - base_j) + _vnorm(tip_j - mid_j)
+            measured = vector_norm(mid_j - base_j) + vector_norm(tip_j - mid_j)
             performer_leg = np.where(np.isfinite(calibrated), calibrated, measured)
             gain = lengths.sum(-1) / np.maximum(performer_leg, 1e-6)
             fwd = np.array([0.0, -1.0, 0.0])

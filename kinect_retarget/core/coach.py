@@ -943,9 +943,18 @@ def pose_deviation(ref: Reference, pose: np.ndarray, confidence: np.ndarray | No
     distance, path = dtw((cost * w[:, None]).sum(-1) / w.sum(-1)[:, None])
     wp = w[path[:, 0]]
     joints = (d[path[:, 0], path[:, 1]] * wp).sum(0) / wp.sum(0)
-    stretch = max(len(pose) / ref.length, ref.length / len(pose))
-    value = distance / (POSE_NOISE_M + POSE_SHARE * float(ref.pose_motion.mean())) * stretch ** TIMING_EXPONENT
+    value = distance / pose_normaliser(ref) * timing_factor(ref, len(pose))
     return PoseDeviation(float(value), distance, joints, path)
+
+
+def pose_normaliser(ref: Reference) -> float:
+    """How far a correct repetition's pose strays (m): ``POSE_NOISE_M`` + ``POSE_SHARE`` × the mean motion."""
+    return POSE_NOISE_M + POSE_SHARE * float(ref.pose_motion.mean())
+
+
+def timing_factor(ref: Reference, frames: int) -> float:
+    """``max(N / L, L / N) ** TIMING_EXPONENT`` of a repetition of ``frames`` against the reference's length."""
+    return max(frames / ref.length, ref.length / frames) ** TIMING_EXPONENT
 
 
 def _rep_score(ref: Reference, times: np.ndarray, user: np.ndarray, idx: np.ndarray,

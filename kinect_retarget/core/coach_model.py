@@ -37,6 +37,7 @@ import numpy as np
 
 from ..errors import ModelError
 from . import coach
+from .skeleton import CANONICAL, MIRROR, J
 
 MODEL_FORMAT = "kinect_retarget.coach_model"
 MODEL_VERSION = 1
@@ -49,8 +50,7 @@ MIX = 0.5
 MEDIAN_SCORE = 90.0
 """The overall score of a repetition as far off as the training people's median correct one."""
 
-_TWIN = np.array([coach.POSE_JOINTS.index(n.replace("Left", "#").replace("Right", "Left").replace("#", "Right"))
-                  for n in coach.POSE_JOINTS])
+_TWIN = np.array([coach.POSE_JOINTS.index(CANONICAL.joints[MIRROR[J[n]]]) for n in coach.POSE_JOINTS])
 """Each pose joint's left/right twin (itself on the midline)."""
 
 
@@ -61,7 +61,7 @@ def displacement(ref: coach.Reference, pose: np.ndarray, path: np.ndarray) -> np
     ``path (K, 2)`` is its DTW path. Per reference frame, the joint's mean
     displacement (vector) over the user frames matched to it; its length is
     read at ``PHASES`` evenly spaced points of the reference's time and divided
-    by ``POSE_NOISE_M`` + ``POSE_SHARE`` × the reference's mean joint motion.
+    by ``coach.pose_normaliser``.
     """
     pose = coach._turned_onto(np.asarray(pose, float), ref.pose)
     diff = np.zeros(ref.pose.shape)
@@ -74,12 +74,7 @@ def displacement(ref: coach.Reference, pose: np.ndarray, path: np.ndarray) -> np
     frac = (at - lo)[:, None, None]
     hi = np.minimum(lo + 1, ref.length - 1)
     sampled = diff[lo] * (1 - frac) + diff[hi] * frac
-    normaliser = coach.POSE_NOISE_M + coach.POSE_SHARE * float(ref.pose_motion.mean())
-    return np.linalg.norm(sampled, axis=-1) / normaliser
-
-
-def _stretch(ref: coach.Reference, pose: np.ndarray) -> float:
-    return max(len(pose) / ref.length, ref.length / len(pose)) ** coach.TIMING_EXPONENT
+    return np.linalg.norm(sampled, axis=-1) / coach.pose_normaliser(ref)
 
 
 @dataclass
@@ -92,7 +87,7 @@ class ExerciseModel:
     spread_scale: float
 
     def _spread(self, ref: coach.Reference, pose: np.ndarray, path: np.ndarray) -> float:
-        return float((displacement(ref, pose, path) / self.sigma).mean()) * _stretch(ref, pose)
+        return float((displacement(ref, pose, path) / self.sigma).mean()) * coach.timing_factor(ref, len(pose))
 
     def deviation(self, ref: coach.Reference, pose: np.ndarray,
                   confidence: np.ndarray | None = None) -> coach.PoseDeviation:

@@ -148,9 +148,9 @@ def entry_arrays(e: Entry):
 class Dataset:
     """Window features with their labels, groups (source stretches), subjects and manifest entries.
 
-    ``augmented`` marks the varied copies ``build_dataset(augment=N)`` adds for
-    training; evaluation uses only the other windows. ``copy`` numbers them: 0 for
-    a real window, k for its k-th copy (``bags`` deals the copies into draws).
+    ``copy`` numbers the varied copies ``build_dataset(augment=N)`` adds for
+    training: 0 for a real window, k for its k-th copy (``bags`` deals the copies
+    into draws); ``augmented`` marks them. Evaluation uses only the real windows.
     """
 
     features: np.ndarray
@@ -159,12 +159,15 @@ class Dataset:
     subjects: np.ndarray
     starts: np.ndarray = field(default_factory=lambda: np.zeros(0))
     entries: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
-    augmented: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
     copy: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+
+    @property
+    def augmented(self) -> np.ndarray:
+        return self.copy > 0
 
     def subset(self, keep: np.ndarray) -> "Dataset":
         return Dataset(self.features[keep], self.labels[keep], self.groups[keep], self.subjects[keep],
-                       self.starts[keep], self.entries[keep], self.augmented[keep], self.copy[keep])
+                       self.starts[keep], self.entries[keep], self.copy[keep])
 
     def bags(self, count: int) -> np.ndarray | None:
         """Which of ``count`` draws each window trains in, for ``actions.train(bags=...)``: the copies of
@@ -172,10 +175,11 @@ class Dataset:
         (in every draw). None for one draw (a single model)."""
         if count <= 1:
             return None
-        per_draw = int(self.copy.max()) // count if len(self.copy) else 0
-        if per_draw < 1 or int(self.copy.max()) != per_draw * count:
+        copies = int(self.copy.max(initial=0))
+        per_draw = copies // count
+        if per_draw < 1 or copies != per_draw * count:
             raise ConfigError(f"{count} draws need a multiple of {count} augmented copies per window; "
-                              f"the dataset has {int(self.copy.max()) if len(self.copy) else 0}")
+                              f"the dataset has {copies}")
         return np.where(self.copy > 0, (self.copy - 1) // per_draw, -1)
 
 
@@ -232,6 +236,6 @@ def build_dataset(entries: list[Entry], config: actions.WindowConfig = actions.W
                 copy.append(k)
     if not feats:
         raise ConfigError("the manifest gives no window; every stretch needs at least four frames with a body")
-    copy = np.array(copy, dtype=int)
     return Dataset(np.array(feats), np.array(labels, dtype=str), np.array(groups, dtype=str),
-                   np.array(subjects, dtype=str), np.array(starts), np.array(index, dtype=int), copy > 0, copy)
+                   np.array(subjects, dtype=str), np.array(starts), np.array(index, dtype=int),
+                   np.array(copy, dtype=int))

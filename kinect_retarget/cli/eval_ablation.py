@@ -336,11 +336,10 @@ def _novelty_within(cols: np.ndarray) -> np.ndarray:
     return np.flatnonzero(np.isin(cols, actions.novelty_columns()))
 
 
-def msr_split_accuracy(ds, train_subjects, test_subjects, groups=None, **train_kwargs):
+def msr_split_accuracy(ds, train_subjects, test_subjects, groups=None, bags: int = 1, **train_kwargs):
     """``(report, model)``: one label per file of the test subjects from a model of the train subjects
-    (``bags`` in ``train_kwargs``: that many SVMs averaged over draws of the copies)."""
+    (``bags``: that many SVMs averaged over draws of the copies)."""
 
-    bags = train_kwargs.pop("bags", 1)
     cols = None
     if groups is not None:
         cols = _group_columns(groups)

@@ -68,6 +68,7 @@ import numpy as np
 
 from ..errors import ConfigError, ModelError
 from .coords import line_yaw_deg, wrap_deg
+from .quat import cross3, vector_norm
 from .skeleton import INFERRED, J, TRACKED
 from .turning import TurningFilter, TurningSettings, run_filter
 
@@ -149,28 +150,18 @@ POSE_SCALE = 1.0
 
 
 # The per-frame helpers below avoid numpy's conveniences (``np.linalg.norm``, ``np.cross``, ``np.stack``)
-# whose Python-side handling costs more than the arithmetic on one frame (the online coach's case).
-_YZX, _ZXY = np.array([1, 2, 0]), np.array([2, 0, 1])
-
-
-def _norm(v: np.ndarray) -> np.ndarray:
-    """``|v|`` ``(..., 1)`` of vectors ``(..., 3)``."""
-    return np.sqrt((v * v).sum(-1, keepdims=True))
+# whose Python-side handling costs more than the arithmetic on one frame (the online coach's case); the
+# lengths and cross products are core.quat's.
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
-    n = _norm(v)
+    n = vector_norm(v, keepdims=True)
     return v / np.where(n > 1e-9, n, 1.0)
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``a × b`` of vectors ``(..., 3)``: component k is ``a[k+1]·b[k+2] − a[k+2]·b[k+1]``."""
-    return a[..., _YZX] * b[..., _ZXY] - a[..., _ZXY] * b[..., _YZX]
 
 
 def _angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Angle in degrees between vectors ``(..., 3)``, by atan2 (exact near 0° and 180°)."""
-    return np.degrees(np.arctan2(_norm(_cross(a, b))[..., 0], (a * b).sum(-1)))
+    return np.degrees(np.arctan2(vector_norm(cross3(a, b)), (a * b).sum(-1)))
 
 
 def line_yaws(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -190,7 +181,7 @@ def _frame(yaw_deg: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     x = np.zeros(z.shape)
     x[..., 0], x[..., 1] = np.cos(r), np.sin(r)
     x = _unit(x - (x * z).sum(-1, keepdims=True) * z)
-    return x, _cross(x, z)
+    return x, cross3(x, z)
 
 
 def _pairs(*names: tuple[str, str]) -> tuple[np.ndarray, np.ndarray]:

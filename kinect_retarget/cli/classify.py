@@ -65,6 +65,9 @@ def _training_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--whole", action="store_true",
                    help="one window per manifest entry, its whole stretch (one label per file, e.g. MSR Action3D); "
                         "a model trained so is evaluated so")
+    p.add_argument("--dtw-weight", type=float, default=0.0, metavar="W",
+                   help="fuse a DTW nearest-neighbour model on the windows' joint-angle sequences into the SVM's "
+                        "one-vs-one decisions with weight W (0: the SVM alone; docs/EVALUATION.md §6)")
     p.add_argument("--min-vote-share", type=float, default=0.6,
                    help="share of one-vs-one votes the winner needs, else 'none of these'")
     p.add_argument("--novelty-margin", type=float, default=actions.NOVELTY_MARGIN,
@@ -76,6 +79,8 @@ def _config(args) -> actions.WindowConfig:
         raise ConfigError("--window and --hop must be positive seconds")
     if args.augment < 0:
         raise ConfigError("--augment must be 0 or more copies")
+    if args.dtw_weight < 0:
+        raise ConfigError("--dtw-weight must be 0 or more")
     if args.bags < 1 or (args.bags > 1 and args.augment < 1):
         raise ConfigError("--bags must be 1 or more, and more than 1 needs --augment copies to draw")
     return actions.WindowConfig(length=args.window, hop=args.hop)
@@ -83,7 +88,7 @@ def _config(args) -> actions.WindowConfig:
 
 def _train_kwargs(args) -> dict:
     return {"C": args.C, "gamma_factor": args.gamma_factor, "min_vote_share": args.min_vote_share,
-            "novelty_margin": args.novelty_margin}
+            "novelty_margin": args.novelty_margin, "dtw_weight": args.dtw_weight}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -91,17 +96,19 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _dataset(path: Path, config: actions.WindowConfig, subjects: str | None = None, augment: int = 0,
-             whole: bool = False, seed: int = 0):
+             whole: bool = False, seed: int = 0, sequences: bool = False):
     return build_dataset(select_subjects(read_manifest(path), subjects), config, augment=augment, seed=seed,
-                         whole=whole)
+                         whole=whole, sequences=sequences)
 
 
 def _train(args) -> int:
     config = _config(args)
     t0 = time.perf_counter()
-    ds = _dataset(args.data, config, args.subjects, args.augment * args.bags, args.whole, args.seed)
+    ds = _dataset(args.data, config, args.subjects, args.augment * args.bags, args.whole, args.seed,
+                  args.dtw_weight > 0)
     real = ~ds.augmented
     model = actions.train(ds.features, ds.labels, config=config, references=real, bags=ds.bags(args.bags),
+                          sequences=ds.sequences,
                           **_train_kwargs(args),
                           meta={"manifest": str(args.data), "windows": int(real.sum()), "augment": args.augment,
                                 "bags": args.bags, "seed": args.seed, "subjects": args.subjects,
@@ -143,7 +150,8 @@ def report(true: np.ndarray, pred: list, labels: list[str], unit: str = "windows
 def entry_predictions(model: actions.ActionModel, ds, *, reject: bool = True):
     """``(entry ids, true labels, predicted labels)``: one label per manifest entry, the vote of its windows."""
     real = ~ds.augmented
-    pred, _, _ = model.predict(ds.features[real], reject=reject)
+    seqs = ds.sequences[real] if model.fused and ds.sequences is not None else None
+    pred, _, _ = model.predict(ds.features[real], reject=reject, sequences=seqs)
     ids, true, out = [], [], []
     for e in np.unique(ds.entries[real]):
         sel = ds.entries[real] == e
@@ -172,13 +180,14 @@ def _write_json(path: Path | None, data: dict) -> None:
 
 def _eval(args) -> int:
     model = actions.ActionModel.load(args.model)
-    ds = _dataset(args.data, model.config, args.subjects, whole=bool(model.meta.get("whole")))
+    ds = _dataset(args.data, model.config, args.subjects, whole=bool(model.meta.get("whole")),
+                  sequences=model.fused)
     labels = sorted(set(map(str, model.classes)) | set(map(str, ds.labels)))
     if args.per == "entry":
         _ids, true, pred = entry_predictions(model, ds, reject=not args.no_reject)
         rep = report(true, pred, labels, unit="entries")
     else:
-        pred, _, _ = model.predict(ds.features, reject=not args.no_reject)
+        pred, _, _ = model.predict(ds.features, reject=not args.no_reject, sequences=ds.sequences)
         rep = report(ds.labels, pred, labels)
     _print_report(rep)
     _write_json(args.json, rep)
@@ -234,13 +243,14 @@ def cross_validate(ds, *, by: str = "group", folds: int = 2, config=actions.Wind
             continue
         train_part = ds.subset(~test)
         model = actions.train(train_part.features, train_part.labels, config=config,
-                              references=~train_part.augmented, bags=train_part.bags(bags), **train_kwargs)
+                              references=~train_part.augmented, bags=train_part.bags(bags),
+                              sequences=train_part.sequences, **train_kwargs)
         held = ds.subset(test & ~ds.augmented)
         if per == "entry":
             _ids, t, p = entry_predictions(model, held)
         else:
             t = held.labels
-            p, _, _ = model.predict(held.features)
+            p, _, _ = model.predict(held.features, sequences=held.sequences)
         true += list(t)
         pred += list(p)
     evaluable = sorted(set(ds.labels[fold >= 0]))
@@ -255,7 +265,8 @@ def _cv(args) -> int:
     if args.folds < 2:
         raise ConfigError("--folds must be at least 2")
     config = _config(args)
-    ds = _dataset(args.data, config, args.subjects, args.augment * args.bags, args.whole, args.seed)
+    ds = _dataset(args.data, config, args.subjects, args.augment * args.bags, args.whole, args.seed,
+                  args.dtw_weight > 0)
     rep = cross_validate(ds, by=args.by, folds=args.folds, config=config, per=args.per, bags=args.bags,
                          **_train_kwargs(args))
     _print_report(rep)

@@ -201,16 +201,11 @@ def body_size(positions: np.ndarray, fallback: np.ndarray | None = None) -> floa
     return 0.5
 
 
-def window_features(times: np.ndarray, positions: np.ndarray, samples: int = 24, *,
-                    normalise_size: bool | str = True, normalise_facing: bool | str = True) -> np.ndarray:
-    """Feature vector ``(D,)`` of one window: ``times (F,)`` s, canonical ``positions (F, 25, 3)`` world metres.
-
-    The window is resampled to ``samples`` instants over its own duration, so a
-    window of any length (a stretch shorter than the model's window too) gives
-    the same layout; speeds are per second. ``normalise_size`` and
-    ``normalise_facing`` exist for the ablation (docs/EVALUATION.md §6); the
-    classifier always uses both.
-    """
+def window_body(times: np.ndarray, positions: np.ndarray, samples: int = 24, *,
+                normalise_size: bool | str = True, normalise_facing: bool | str = True):
+    """``(body (S, 16, 3), hip_yaw (S,), shoulder_yaw (S,))`` of one window: the ``FEATURE_JOINTS`` resampled
+    to ``samples`` instants over the window and put in the window's frame (facing −Y, the floor at 0, centred
+    on the pelvis's mean, in units of ``body_size``); the yaws are the hip and shoulder lines' in the world."""
     times = np.asarray(times, float)
     p = resample(times, _fill(np.asarray(positions, float)), samples)  # (S, 16, 3)
     hip_l, hip_r = FEATURE_JOINTS.index("HipLeft"), FEATURE_JOINTS.index("HipRight")
@@ -232,7 +227,22 @@ def window_features(times: np.ndarray, positions: np.ndarray, samples: int = 24,
         size = torso if torso > 1e-3 else 0.5
     floor = float(np.min(p[:, :, 2]))
     origin = np.array([pelvis[:, 0].mean(), pelvis[:, 1].mean(), floor])
-    body = ((p - origin) @ rot.T) / size  # window frame: facing −Y, floor at 0, torso lengths
+    return ((p - origin) @ rot.T) / size, hip_yaw, sh_yaw
+
+
+def window_features(times: np.ndarray, positions: np.ndarray, samples: int = 24, *,
+                    normalise_size: bool | str = True, normalise_facing: bool | str = True) -> np.ndarray:
+    """Feature vector ``(D,)`` of one window: ``times (F,)`` s, canonical ``positions (F, 25, 3)`` world metres.
+
+    The window is resampled to ``samples`` instants over its own duration, so a
+    window of any length (a stretch shorter than the model's window too) gives
+    the same layout; speeds are per second. ``normalise_size`` and
+    ``normalise_facing`` exist for the ablation (docs/EVALUATION.md §6); the
+    classifier always uses both.
+    """
+    times = np.asarray(times, float)
+    body, hip_yaw, sh_yaw = window_body(times, positions, samples, normalise_size=normalise_size,
+                                        normalise_facing=normalise_facing)  # facing −Y, floor at 0, size units
     rel = body - body[:, :1, :] * np.array([1.0, 1.0, 0.0])  # each joint relative to the pelvis (x, y)
     rel[:, 0, :2] = body[:, 0, :2]  # the pelvis keeps its own travel
     per_second = (samples - 1) / max(float(times[-1] - times[0]), 1e-3)
@@ -272,6 +282,34 @@ def window_features(times: np.ndarray, positions: np.ndarray, samples: int = 24,
         float(np.log1p(total)),                                        # how much moves at all (last)
     ])
     return np.concatenate([stats.ravel(), pyramid, angles, angle_pyramid, angle_cov, descriptors])
+
+
+def window_sequence(times: np.ndarray, positions: np.ndarray, samples: int = 24) -> np.ndarray:
+    """The window as a sequence for the nearest-neighbour model: its ``ANGLE_SIGNALS`` ``(S, 23)`` at ``samples``
+    instants of the normalised body (``window_body``), in time order, which the whole-window statistics lose."""
+    return angle_signals(window_body(times, positions, samples)[0])
+
+
+def dtw_distances(query: np.ndarray, references: np.ndarray) -> np.ndarray:
+    """Dynamic-time-warping distance ``(N,)`` of ``query (S, D)`` to each of ``references (N, S, D)``.
+
+    The cost of a pair of instants is their Euclidean distance; a path runs from
+    the first pair to the last, one step right, down or diagonal at a time; the
+    distance is the cheapest path's summed cost over ``2 S`` (path lengths run
+    from S to 2 S - 1). One pass over the S × S grid, all references at once.
+    """
+    q, r = np.asarray(query, float), np.asarray(references, float)
+    cost = np.sqrt(np.maximum((q * q).sum(-1)[None, :, None] + (r * r).sum(-1)[:, None, :]
+                              - 2.0 * np.einsum("id,njd->nij", q, r), 0.0))  # (N, S, S)
+    s = q.shape[0]
+    acc = np.empty_like(cost)
+    acc[:, 0] = np.cumsum(cost[:, 0], axis=1)
+    for i in range(1, s):
+        row, prev = acc[:, i], acc[:, i - 1]
+        row[:, 0] = prev[:, 0] + cost[:, i, 0]
+        for j in range(1, s):
+            row[:, j] = cost[:, i, j] + np.minimum(np.minimum(prev[:, j], prev[:, j - 1]), row[:, j - 1])
+    return acc[:, -1, -1] / (2 * s)
 
 
 def feature_names() -> list[str]:
@@ -439,6 +477,10 @@ class ActionModel:
     min_vote_share: float = 0.6
     min_energy: float = 0.0
     meta: dict = field(default_factory=dict)
+    dtw_weight: float = 0.0             # > 0: the nearest-neighbour model's votes are fused in (``fuse_ovo``)
+    dtw_references: np.ndarray | None = None  # (R, S, 23) real training windows' ``window_sequence``, scaled
+    dtw_labels: np.ndarray | None = None      # (R,) int
+    dtw_scale: np.ndarray | None = None       # (23,) the signals' spread over the references' instants
 
     # ------------------------------------------------------------ prediction
 
@@ -466,9 +508,33 @@ class ActionModel:
         k = _rbf(x_scaled, self.support_vectors, self.gamma, self._sv_sq)  # (N, S)
         return k @ self._pair_weights + self.intercept
 
-    def votes(self, x_scaled: np.ndarray) -> np.ndarray:
-        """One-vs-one votes per class ``(N, C)``."""
-        win = self.decision_ovo(x_scaled) > 0  # (N, P): True = the pair's first class wins
+    @property
+    def fused(self) -> bool:
+        """Whether predictions need the windows' sequences (``window_sequence``) as well as their features."""
+        return self.dtw_weight > 0 and self.dtw_references is not None
+
+    def dtw_scores(self, sequences: np.ndarray) -> np.ndarray:
+        """The nearest-neighbour model's class scores ``(N, C)`` of ``sequences (N, S, 23)``: minus the DTW
+        distance to the nearest reference of each class, standardised over the classes for each window."""
+        score = np.empty((len(sequences), len(self.classes)))
+        for n, seq in enumerate(sequences):
+            d = dtw_distances(seq / self.dtw_scale, self.dtw_references)
+            score[n] = [-d[self.dtw_labels == k].min(initial=np.inf) for k in range(len(self.classes))]
+        score[~np.isfinite(score)] = score[np.isfinite(score)].min()  # a class without references: last
+        return (score - score.mean(1, keepdims=True)) / (score.std(1, keepdims=True) + 1e-12)
+
+    def fuse_ovo(self, decision: np.ndarray, scores: np.ndarray) -> np.ndarray:
+        """One-vs-one decisions ``(N, P)`` with a second model's class ``scores (N, C)`` fused in: each pair's
+        decision plus ``dtw_weight`` × the difference of the pair's two scores (late fusion; the vote follows)."""
+        return decision + self.dtw_weight * (scores[:, self._pair_i] - scores[:, self._pair_j])
+
+    def votes(self, x_scaled: np.ndarray, sequences: np.ndarray | None = None) -> np.ndarray:
+        """One-vs-one votes per class ``(N, C)`` (fused with the nearest-neighbour model when it has one and
+        ``sequences`` are given)."""
+        decision = self.decision_ovo(x_scaled)
+        if self.fused and sequences is not None:
+            decision = self.fuse_ovo(decision, self.dtw_scores(sequences))
+        win = decision > 0  # (N, P): True = the pair's first class wins
         c = len(self.classes)
         first = np.eye(c)[self._pair_i]   # (P, C)
         second = np.eye(c)[self._pair_j]
@@ -477,10 +543,11 @@ class ActionModel:
     def scale_features(self, features: np.ndarray) -> np.ndarray:
         return (np.atleast_2d(features) - self.mean) / self.scale
 
-    def predict(self, features: np.ndarray, *, reject: bool = True):
-        """``(labels list[str | None], confidence (N,), winner (N,) int)`` for ``features (N, D)``."""
+    def predict(self, features: np.ndarray, *, reject: bool = True, sequences: np.ndarray | None = None):
+        """``(labels list[str | None], confidence (N,), winner (N,) int)`` for ``features (N, D)`` (and, for a
+        fused model, the windows' ``sequences (N, S, 23)``; without them it is the SVM alone)."""
         x = self.scale_features(features)
-        v = self.votes(x)
+        v = self.votes(x, sequences)
         winner = v.argmax(1)
         share = v.max(1) / max(len(self.classes) - 1, 1)
         xn = x if self.novelty_columns is None else x[:, self.novelty_columns]
@@ -512,7 +579,10 @@ class ActionModel:
                                   else self.novelty_columns).astype(np.int64),
                  window=np.array([self.config.length, self.config.hop, self.config.samples], dtype=float),
                  min_vote_share=np.array(self.min_vote_share), min_energy=np.array(self.min_energy),
-                 feature_count=np.array(self.mean.shape[0]), meta=np.array(json.dumps(self.meta)))
+                 feature_count=np.array(self.mean.shape[0]), meta=np.array(json.dumps(self.meta)),
+                 **({} if not self.fused else {
+                     "dtw_weight": np.array(self.dtw_weight), "dtw_references": self.dtw_references.astype(np.float32),
+                     "dtw_labels": self.dtw_labels.astype(np.int64), "dtw_scale": self.dtw_scale}))
         tmp.replace(path)
         return path
 
@@ -545,6 +615,8 @@ class ActionModel:
                                                 "train_labels", "novelty_radius", "novelty_columns", "window",
                                                 "min_vote_share",
                                                 "min_energy", "feature_count", "meta")}
+                arrays.update({k: data[k] for k in ("dtw_weight", "dtw_references", "dtw_labels", "dtw_scale")
+                               if k in data.files})  # a fused model's nearest-neighbour part
             except KeyError as e:
                 raise ModelError(f"{path}: action model lacks {e}") from None
             except ValueError as e:  # object arrays need pickle: refused
@@ -583,6 +655,16 @@ class ActionModel:
         except json.JSONDecodeError:
             meta = {}
         w = a["window"]
+        dtw = {}
+        if "dtw_weight" in a:
+            check(all(k in a for k in ("dtw_references", "dtw_labels", "dtw_scale")), "nearest-neighbour arrays")
+            refs, lab, scale = a["dtw_references"], a["dtw_labels"], a["dtw_scale"]
+            check(refs.ndim == 3 and refs.shape[2] == len(ANGLE_SIGNALS) and refs.dtype.kind == "f"
+                  and np.isfinite(refs).all() and lab.shape == (len(refs),) and lab.dtype.kind == "i"
+                  and ((lab >= 0) & (lab < c)).all() and scale.shape == (len(ANGLE_SIGNALS),)
+                  and (scale > 0).all() and float(a["dtw_weight"]) >= 0, "nearest-neighbour arrays")
+            dtw = {"dtw_weight": float(a["dtw_weight"]), "dtw_references": refs.astype(float),
+                   "dtw_labels": lab.astype(int), "dtw_scale": scale.astype(float)}
         return cls(classes=classes, mean=a["mean"], scale=a["scale"], support_vectors=sv,
                    dual_coef=a["dual_coef"], intercept=a["intercept"], n_support=a["n_support"].astype(int),
                    gamma=float(a["gamma"]), train_features=a["train_features"],
@@ -590,14 +672,15 @@ class ActionModel:
                    novelty_columns=cols.astype(np.intp),
                    config=WindowConfig(float(w[0]), float(w[1]), int(w[2])),
                    min_vote_share=float(a["min_vote_share"]), min_energy=float(a["min_energy"]),
-                   meta=meta if isinstance(meta, dict) else {})
+                   meta=meta if isinstance(meta, dict) else {}, **dtw)
 
 
 def train(features: np.ndarray, labels: Sequence[str], *, config: WindowConfig = WindowConfig(),
           C: float = 10.0, gamma_factor: float = 0.3, min_vote_share: float = 0.6,
           novelty_quantile: float = 0.98, novelty_margin: float = NOVELTY_MARGIN,
           references: np.ndarray | None = None, novelty_cols: np.ndarray | None = None,
-          bags: np.ndarray | None = None, meta: dict | None = None) -> ActionModel:
+          bags: np.ndarray | None = None, sequences: np.ndarray | None = None, dtw_weight: float = 0.0,
+          meta: dict | None = None) -> ActionModel:
     """Fit the scaler and the SVM on ``features (N, D)`` with string ``labels (N,)``.
 
     The RBF width is ``gamma_factor / D`` on standardised features
@@ -614,6 +697,10 @@ def train(features: np.ndarray, labels: Sequence[str], *, config: WindowConfig =
     in every draw), all on the one scaler and RBF width; the model averages their
     decision values. With one width and scaling the average of K RBF SVMs is one
     RBF SVM (``_merge_svms``), so the model keeps the same arrays and runtime.
+
+    ``dtw_weight`` > 0 with ``sequences (N, S, 23)`` (``window_sequence``) adds a
+    second model: the real windows' sequences as DTW nearest-neighbour references,
+    fused into the SVM's one-vs-one decisions with that weight (``ActionModel.fuse_ovo``).
     """
     from sklearn.preprocessing import StandardScaler
     from sklearn.svm import SVC
@@ -662,13 +749,22 @@ def train(features: np.ndarray, labels: Sequence[str], *, config: WindowConfig =
     dual, intercept = np.array(dual, float), np.array(intercept, float)
     if len(classes) == 2:  # scikit-learn gives two classes the opposite sign (positive = the second class)
         dual, intercept = -dual, -intercept
+    dtw = {}
+    if dtw_weight > 0:
+        if sequences is None:
+            raise ModelError("a nearest-neighbour weight needs the windows' sequences")
+        seqs = np.asarray(sequences, float)[refs]
+        spread = seqs.reshape(-1, seqs.shape[-1]).std(0)
+        spread = np.where(spread > 1e-9, spread, 1.0)
+        dtw = {"dtw_weight": float(dtw_weight), "dtw_references": seqs / spread, "dtw_labels": y[refs],
+               "dtw_scale": spread}
     return ActionModel(classes=classes, mean=scaler.mean_.copy(), scale=scale,
                        support_vectors=np.array(sv, float), dual_coef=dual,
                        intercept=intercept, n_support=np.asarray(n_support).astype(int),
                        gamma=float(gamma), train_features=xn[refs], train_labels=y[refs], novelty_radius=radius,
                        novelty_columns=cols,
                        config=config, min_vote_share=min_vote_share,
-                       min_energy=float(np.quantile(energy, 0.01) * 0.5), meta=dict(meta or {}))
+                       min_energy=float(np.quantile(energy, 0.01) * 0.5), meta=dict(meta or {}), **dtw)
 
 
 def _merge_svms(fits, y: np.ndarray):
@@ -735,7 +831,8 @@ class ActionRecognizer:
             decided = None
         else:
             feats = window_features(times[ok], pos[ok], self.model.config.samples)
-            labels, conf, _ = self.model.predict(feats[None])
+            seqs = window_sequence(times[ok], pos[ok], self.model.config.samples)[None] if self.model.fused else None
+            labels, conf, _ = self.model.predict(feats[None], sequences=seqs)
             decided, self.confidence = labels[0], float(conf[0])
         prev, n = self._streak
         self._streak = (decided, n + 1 if decided == prev else 1)

@@ -150,7 +150,8 @@ class Dataset:
 
     ``copy`` numbers the varied copies ``build_dataset(augment=N)`` adds for
     training: 0 for a real window, k for its k-th copy (``bags`` deals the copies
-    into draws); ``augmented`` marks them. Evaluation uses only the real windows.
+    into draws); ``augmented`` marks them. Evaluation uses only the real windows. ``sequences`` are
+    the windows' angle-signal sequences for the nearest-neighbour model (``build_dataset(sequences=True)``).
     """
 
     features: np.ndarray
@@ -160,6 +161,7 @@ class Dataset:
     starts: np.ndarray = field(default_factory=lambda: np.zeros(0))
     entries: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
     copy: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    sequences: np.ndarray | None = None  # (N, S, 23) ``actions.window_sequence`` of every window, when asked for
 
     @property
     def augmented(self) -> np.ndarray:
@@ -167,7 +169,8 @@ class Dataset:
 
     def subset(self, keep: np.ndarray) -> "Dataset":
         return Dataset(self.features[keep], self.labels[keep], self.groups[keep], self.subjects[keep],
-                       self.starts[keep], self.entries[keep], self.copy[keep])
+                       self.starts[keep], self.entries[keep], self.copy[keep],
+                       None if self.sequences is None else self.sequences[keep])
 
     def bags(self, count: int) -> np.ndarray | None:
         """Which of ``count`` draws each window trains in, for ``actions.train(bags=...)``: the copies of
@@ -198,7 +201,7 @@ def select_subjects(entries: list[Entry], subjects: str | None) -> list[Entry]:
 def build_dataset(entries: list[Entry], config: actions.WindowConfig = actions.WindowConfig(), *,
                   augment: int = 0, seed: int = 0, mirror: bool | None = None,
                   feature_options: dict | None = None, augment_options: dict | None = None,
-                  whole: bool = False) -> Dataset:
+                  whole: bool = False, sequences: bool = False) -> Dataset:
     """Windows of every entry; an entry shorter than one window gives one window of its whole stretch.
 
     With ``whole`` every entry is one window, its whole stretch (one label per
@@ -211,11 +214,12 @@ def build_dataset(entries: list[Entry], config: actions.WindowConfig = actions.W
     entry gets the same copies whichever other entries are read (a subset by
     ``--subjects`` trains on the copies the whole manifest would have made).
     ``feature_options`` go to ``window_features`` and ``augment_options`` to
-    ``augment`` (the ablation switches normalisations and the tilt off with them).
+    ``augment`` (the ablation switches normalisations and the tilt off with them). With
+    ``sequences`` every window's ``actions.window_sequence`` is kept too (the nearest-neighbour model).
     """
     opts = dict(feature_options or {})
     aug_opts = dict(augment_options or {})
-    feats, labels, groups, subjects, starts, index, copy = [], [], [], [], [], [], []
+    feats, labels, groups, subjects, starts, index, copy, seqs = [], [], [], [], [], [], [], []
     for e in entries:
         t, p, _s, speed = entry_arrays(e)
         rng = np.random.default_rng([seed, e.seed_key])
@@ -228,6 +232,8 @@ def build_dataset(entries: list[Entry], config: actions.WindowConfig = actions.W
             copies = [(wt, wp)] + [actions.augment(wt, wp, rng, mirror=flip, **aug_opts) for _ in range(augment)]
             for k, (ct, cp) in enumerate(copies):
                 feats.append(actions.window_features(ct, cp, config.samples, **opts))
+                if sequences:
+                    seqs.append(actions.window_sequence(ct, cp, config.samples))
                 labels.append(e.label)
                 groups.append(e.group)
                 subjects.append(e.subject or e.group)
@@ -238,4 +244,4 @@ def build_dataset(entries: list[Entry], config: actions.WindowConfig = actions.W
         raise ConfigError("the manifest gives no window; every stretch needs at least four frames with a body")
     return Dataset(np.array(feats), np.array(labels, dtype=str), np.array(groups, dtype=str),
                    np.array(subjects, dtype=str), np.array(starts), np.array(index, dtype=int),
-                   np.array(copy, dtype=int))
+                   np.array(copy, dtype=int), np.array(seqs) if sequences else None)

@@ -500,3 +500,115 @@ def test_the_first_copies_of_a_larger_whole_file_build_are_a_smaller_build():
     assert np.array_equal(first.features, two.features) and np.array_equal(first.copy, two.copy)
     windows_four, windows_two = build_dataset(entries, augment=4), build_dataset(entries, augment=2)
     assert np.array_equal(windows_four.features[windows_four.copy == 0], windows_two.features[windows_two.copy == 0])
+
+
+def _plain_dtw(a, b):
+    """Textbook dynamic time warping of two sequences (S, D), one cell at a time, over 2 S."""
+    n, m = len(a), len(b)
+    acc = [[np.inf] * (m + 1) for _ in range(n + 1)]
+    acc[0][0] = 0.0
+    for i in range(1, n + 1):
+        for j in range(1, m + 1):
+            cost = float(np.sqrt(sum((x - y) ** 2 for x, y in zip(a[i - 1], b[j - 1]))))
+            acc[i][j] = cost + min(acc[i - 1][j], acc[i][j - 1], acc[i - 1][j - 1])
+    return acc[n][m] / (2 * n)
+
+
+def test_dtw_distances_match_a_plain_implementation(rng):
+    q = rng.normal(size=(9, 4))
+    refs = rng.normal(size=(5, 9, 4))
+    refs[0] = q
+    refs[1] = np.repeat(q[::3], 3, axis=0)  # the same motion, held at every third instant
+    d = actions.dtw_distances(q, refs)
+    assert np.allclose(d, [_plain_dtw(q, r) for r in refs], atol=1e-12)
+    assert d[0] == pytest.approx(0.0, abs=1e-9)
+    assert d[1] < np.sqrt(((q - refs[1]) ** 2).sum(-1)).sum() / 18  # warping finds a cheaper alignment than 1:1
+
+
+@pytest.fixture(scope="module")
+def sequence_data():
+    entries = [e for e in read_manifest(MANIFEST) if e.label in ("squat", "kick", "twist", "toe_touch")]
+    return build_dataset(entries, augment=2, sequences=True)
+
+
+def test_fused_model_votes_on_svm_decisions_plus_weighted_nearest_neighbour_scores(tmp_path, sequence_data):
+    """The fusion against a plain reference: DTW to every real training window (plain loops), each class's
+    nearest, standardised over the classes; every one-vs-one decision plus weight × the pair's difference."""
+    ds = sequence_data
+    real = ~ds.augmented
+    assert ds.sequences.shape == (len(ds.labels), 24, len(actions.ANGLE_SIGNALS))
+    nth = np.cumsum(real) - 1  # each real window's number
+    train_rows = real & (nth % 3 != 0)
+    probe = real & (nth % 3 == 0)
+    probe_idx = np.flatnonzero(probe)[:12]
+    fit = ~probe
+    kw = dict(references=train_rows[fit], bags=None, sequences=ds.sequences[fit])
+    fused = actions.train(ds.features[fit], ds.labels[fit], dtw_weight=0.7, **kw)
+    plain = actions.train(ds.features[fit], ds.labels[fit], **kw)
+    assert not plain.fused and fused.fused and len(fused.dtw_references) == int(train_rows.sum())
+
+    refs = ds.sequences[train_rows]
+    spread = refs.reshape(-1, refs.shape[-1]).std(0)
+    ref_y = np.searchsorted(fused.classes, ds.labels[train_rows])
+    feats, seqs = ds.features[probe_idx], ds.sequences[probe_idx]
+    dec = plain.decision_ovo(plain.scale_features(feats))
+    assert np.allclose(fused.decision_ovo(fused.scale_features(feats)), dec)  # the same SVM
+    c = len(fused.classes)
+    pairs = [(i, j) for i in range(c) for j in range(i + 1, c)]
+    expected, zs = [], []
+    for n in range(len(probe_idx)):
+        dist = np.array([_plain_dtw(seqs[n] / spread, r / spread) for r in refs])
+        score = np.array([-dist[ref_y == k].min() for k in range(c)])
+        z = (score - score.mean()) / score.std()
+        zs.append(z)
+        votes = np.zeros(c)
+        for p, (i, j) in enumerate(pairs):
+            votes[i if dec[n, p] + 0.7 * (z[i] - z[j]) > 0 else j] += 1
+        expected.append(str(fused.classes[votes.argmax()]))
+    assert np.allclose(fused.dtw_scores(seqs), zs, atol=1e-9)
+    assert np.allclose(fused.fuse_ovo(dec, np.array(zs)),
+                       [[dec[n, p] + 0.7 * (z[i] - z[j]) for p, (i, j) in enumerate(pairs)] for n, z in enumerate(zs)])
+    got, _, _ = fused.predict(feats, reject=False, sequences=seqs)
+    assert got == expected
+    # Without sequences, or with weight 0, it is the SVM alone; a very large weight is the nearest neighbour.
+    alone = plain.predict(feats, reject=False)[0]
+    assert fused.predict(feats, reject=False)[0] == alone
+    loud = actions.train(ds.features[fit], ds.labels[fit], dtw_weight=1e6, **kw)
+    nearest = loud.classes[loud.dtw_scores(seqs).argmax(1)]
+    assert loud.predict(feats, reject=False, sequences=seqs)[0] == nearest.tolist()
+    # Saved and read back it predicts the same.
+    back = actions.ActionModel.load(fused.save(tmp_path / "fused.npz"))
+    assert back.fused and back.dtw_weight == pytest.approx(0.7)
+    assert back.predict(feats, reject=False, sequences=seqs)[0] == got
+    arrays = dict(np.load(tmp_path / "fused.npz", allow_pickle=False))
+    arrays["dtw_labels"] = arrays["dtw_labels"][:-1]
+    np.savez(tmp_path / "bad.npz", **arrays)
+    with pytest.raises(ModelError, match="nearest-neighbour"):
+        actions.ActionModel.load(tmp_path / "bad.npz")
+    with pytest.raises(ModelError, match="sequences"):
+        actions.train(ds.features[fit], ds.labels[fit], dtw_weight=0.5, references=train_rows[fit])
+
+
+def test_classify_cli_dtw_weight_trains_a_fused_model_the_recognizer_uses(tmp_path):
+    from kinect_retarget.cli import main
+
+    entries = [e for e in read_manifest(MANIFEST) if e.label in ("squat", "kick", "twist")]
+    small = [{k: v for k, v in (("file", str(e.file.resolve())), ("label", e.label), ("start", e.start),
+                                ("end", e.end), ("simulate", e.simulate)) if v is not None} for e in entries]
+    man = tmp_path / "m.json"
+    man.write_text(json.dumps(small))
+    model = tmp_path / "fused.npz"
+    assert main(["classify", "train", "--data", str(man), "--out", str(model), "--dtw-weight", "0.3"]) == 0
+    m = actions.ActionModel.load(model)
+    assert m.fused and m.dtw_weight == pytest.approx(0.3)
+    out = tmp_path / "eval.json"
+    assert main(["classify", "eval", "--model", str(model), "--data", str(man), "--per", "entry",
+                 "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["accuracy"] > 0.9
+    t, p, s = world_arrays(_cmu_take(), 0)
+    rec = actions.ActionRecognizer(m)
+    seen = {rec.push(ti, pi, si) for ti, pi, si in zip(t, p, s)}
+    assert "squat" in seen
+    r = subprocess.run([sys.executable, "-m", "kinect_retarget", "classify", "cv", "--data", str(man),
+                        "--dtw-weight", "-1"], cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2 and "--dtw-weight" in r.stderr and r.stderr.count("\n") == 1

@@ -276,6 +276,10 @@ MSR_SINGLE_COPIES = 8
 MSR_DRAWS = (0, 1, 2, 3, 4)
 """Augmentation seeds the last changes are measured over: one draw of the random copies moves the odd→even
 figure by up to three files, more than the changes themselves (docs/EVALUATION.md §6)."""
+MSR_DTW_WEIGHT = 0.2
+"""Weight of the DTW nearest-neighbour model fused into the final model in the last ablation row
+(``classify --dtw-weight``): of 0.1/0.2/0.3/0.5/1 the best on the odd subjects' CV, where it ties the SVM alone
+(134 of 143 files on seeds 0–2), so the final model does not use it (docs/EVALUATION.md §6)."""
 MSR_PREVIOUS = {"C": 10.0, "gamma_factor": 0.1, "novelty_margin": 3.0}
 """The SVM settings the same cross-validation chose before the angle covariance and whole-file windows."""
 
@@ -322,6 +326,8 @@ def _msr_rows():
         ("final without facing normalisation", w, a * s["bags"], {}, False, True, every,
          {"normalise_facing": False}, bagged),
         ("final + mirrored copies (left-handed performers)", w, a * s["bags"], {}, True, True, every, {}, bagged),
+        (f"final + DTW nearest neighbour on the joint-angle sequences, fused with weight {MSR_DTW_WEIGHT:g}",
+         w, a * s["bags"], {}, False, True, every, {}, {**bagged, "dtw_weight": MSR_DTW_WEIGHT}),
     )
 
 
@@ -350,25 +356,27 @@ def msr_split_accuracy(ds, train_subjects, test_subjects, groups=None, bags: int
         train_part.features = train_part.features[:, cols]
         test_part.features = test_part.features[:, cols]
     model = actions.train(train_part.features, train_part.labels, references=~train_part.augmented,
-                          bags=train_part.bags(bags), **train_kwargs)
+                          bags=train_part.bags(bags), sequences=train_part.sequences, **train_kwargs)
     _ids, true, pred = entry_predictions(model, test_part)
     return report(true, pred, sorted(set(true)), unit="files"), model
 
 
-def _msr_dataset(entries, cache: dict, key: tuple, copies: int):
+def _msr_dataset(entries, cache: dict, key: tuple, copies: int, sequences: bool = False):
     """The MSR dataset of ``key`` = (window s, augment options, mirror, whole, feature options, seed) with at
     least ``copies`` augmented copies per file. With one window per file (``whole``) the first n copies of a
     larger build are the n copies a build of n makes (each file's generator draws them in order), so rows that
     differ only in the number of copies share one build and take ``ds.copy <= n``; windows of a longer file
-    draw one after the other, so without ``whole`` each number of copies is its own build."""
+    draw one after the other, so without ``whole`` each number of copies is its own build. ``sequences``: with
+    the windows' sequences (a fused row)."""
 
     window, aug_opts, mirror, whole, opts, seed = key
     if not whole:
         key = (*key, copies)
-    if key not in cache or int(cache[key].copy.max(initial=0)) < copies:
+    if (key not in cache or int(cache[key].copy.max(initial=0)) < copies
+            or (sequences and cache[key].sequences is None)):
         cache[key] = build_dataset(entries, actions.WindowConfig(length=window), augment=copies, seed=seed,
                                    mirror=mirror, feature_options=dict(opts), augment_options=dict(aug_opts),
-                                   whole=whole)
+                                   whole=whole, sequences=sequences)
     return cache[key]
 
 
@@ -424,12 +432,15 @@ def section_classifier_msr(ctx: EvalContext) -> SectionResult:
         return window, tuple(sorted(aug_opts.items())), mirror, whole, tuple(sorted(opts.items())), 0
 
     need: dict = {}
-    for _name, window, aug, aug_opts, mirror, whole, _groups, opts, _svm in _msr_rows():
+    fused = set()
+    for _name, window, aug, aug_opts, mirror, whole, _groups, opts, svm in _msr_rows():
         key = key_of(window, aug_opts, mirror, whole, opts)
         need[key] = max(need.get(key, 0), aug)
+        if svm.get("dtw_weight"):
+            fused.add(key)
     for name, window, aug, aug_opts, mirror, whole, groups, opts, svm in _msr_rows():
         key = key_of(window, aug_opts, mirror, whole, opts)
-        ds = _msr_dataset(entries, cache, key, need[key])
+        ds = _msr_dataset(entries, cache, key, need[key], sequences=key in fused)
         ds = ds.subset(ds.copy <= aug)
         rep, _model = msr_split_accuracy(ds, MSR_TRAIN, MSR_TEST, groups=groups, **svm)
         odd = ds.subset(np.isin(ds.subjects, MSR_TRAIN))

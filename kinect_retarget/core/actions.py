@@ -296,20 +296,20 @@ def dtw_distances(query: np.ndarray, references: np.ndarray) -> np.ndarray:
     The cost of a pair of instants is their Euclidean distance; a path runs from
     the first pair to the last, one step right, down or diagonal at a time; the
     distance is the cheapest path's summed cost over ``2 S`` (path lengths run
-    from S to 2 S - 1). One pass over the S × S grid, all references at once.
+    from S to 2 S - 1). The grid is filled one anti-diagonal at a time (each cell
+    needs only the two before it), all references at once: 2 S - 1 steps.
     """
     q, r = np.asarray(query, float), np.asarray(references, float)
-    cost = np.sqrt(np.maximum((q * q).sum(-1)[None, :, None] + (r * r).sum(-1)[:, None, :]
-                              - 2.0 * np.einsum("id,njd->nij", q, r), 0.0))  # (N, S, S)
+    dot = (r @ q.T).transpose(2, 1, 0)  # (S query, S reference, N): the references last, contiguous per cell
+    cost = np.sqrt(np.maximum((q * q).sum(-1)[:, None, None] + (r * r).sum(-1).T[None] - 2.0 * dot, 0.0))
     s = q.shape[0]
-    acc = np.empty_like(cost)
-    acc[:, 0] = np.cumsum(cost[:, 0], axis=1)
-    for i in range(1, s):
-        row, prev = acc[:, i], acc[:, i - 1]
-        row[:, 0] = prev[:, 0] + cost[:, i, 0]
-        for j in range(1, s):
-            row[:, j] = cost[:, i, j] + np.minimum(np.minimum(prev[:, j], prev[:, j - 1]), row[:, j - 1])
-    return acc[:, -1, -1] / (2 * s)
+    acc = np.full((s + 1, s + 1, len(r)), np.inf)  # acc[i + 1, j + 1]: the cheapest path to (i, j)
+    acc[0, 0] = 0.0
+    for k in range(2 * s - 1):
+        i = np.arange(max(0, k - s + 1), min(k, s - 1) + 1)
+        j = k - i
+        acc[i + 1, j + 1] = cost[i, j] + np.minimum(np.minimum(acc[i, j + 1], acc[i + 1, j]), acc[i, j])
+    return acc[s, s] / (2 * s)
 
 
 def feature_names() -> list[str]:

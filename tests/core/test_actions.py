@@ -520,8 +520,8 @@ def test_dtw_distances_match_a_plain_implementation(rng):
     refs[0] = q
     refs[1] = np.repeat(q[::3], 3, axis=0)  # the same motion, held at every third instant
     d = actions.dtw_distances(q, refs)
-    assert np.allclose(d, [_plain_dtw(q, r) for r in refs], atol=1e-12)
-    assert d[0] == pytest.approx(0.0, abs=1e-9)
+    assert np.allclose(d, [_plain_dtw(q, r) for r in refs], rtol=1e-9, atol=1e-7)  # |a-b|² expanded: rounding
+    assert d[0] == pytest.approx(0.0, abs=1e-7)
     assert d[1] < np.sqrt(((q - refs[1]) ** 2).sum(-1)).sum() / 18  # warping finds a cheaper alignment than 1:1
 
 

@@ -225,14 +225,21 @@ def file_sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def fingerprint(take: Path, options: BakeOptions) -> str:
-    """What the outputs depend on: the take's bytes, the rig's bytes and the options."""
+def fingerprint(take: Path, options: BakeOptions, shared: bytes | None = None) -> str:
+    """What the outputs depend on: the take's bytes, the rig's bytes and the options.
+
+    ``shared``: ``shared_fingerprint(options)``, worked out once for every take of a batch."""
     h = hashlib.sha256()
     h.update(file_sha256(take).encode())
-    rig = Path(options.rig)
-    h.update(file_sha256(rig).encode() if rig.is_file() else options.rig.encode())
-    h.update(json.dumps(asdict(options), sort_keys=True).encode())
+    h.update(shared_fingerprint(options) if shared is None else shared)
     return h.hexdigest()
+
+
+def shared_fingerprint(options: BakeOptions) -> bytes:
+    """The part of every take's fingerprint the takes share: the rig's bytes and the options."""
+    rig = Path(options.rig)
+    return ((file_sha256(rig).encode() if rig.is_file() else options.rig.encode())
+            + json.dumps(asdict(options), sort_keys=True).encode())
 
 
 def is_done(job: BatchJob) -> bool:
@@ -455,6 +462,7 @@ class BlenderWorker:
         self.rig = str(rig)
         self.limits = limits or Limits()
         self.proc: subprocess.Popen | None = None
+        self._launched: float | None = None  # when a Blender was launched whose "ready" is still to be read
         self.takes = 0
         self.rss_mb = 0.0
         self.peak_rss_mb = 0.0
@@ -471,16 +479,26 @@ class BlenderWorker:
     def pid(self) -> int | None:
         return self.proc.pid if self.proc is not None else None
 
-    def start(self) -> None:
+    def launch(self) -> "BlenderWorker":
+        """Start the Blender and return at once: it imports bpy and loads the rig while the caller goes on
+        (``run_batch`` plans the batch meanwhile); the first take, or ``start``, waits for it."""
         self.stop()
         self.takes, self.killed_on_purpose = 0, False
         self._answers = queue.Queue()
         self._stderr = deque(maxlen=40)
         self.proc = _spawn([sys.executable, "-m", "kinect_retarget.batch_worker", "--rig", self.rig],
                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, bufsize=1)
+        self._launched = time.monotonic()
         threading.Thread(target=self._read_answers, args=(self.proc, self._answers), daemon=True).start()
         threading.Thread(target=self._read_stderr, args=(self.proc, self._stderr), daemon=True).start()
-        msg = self._next(self.limits.start_timeout, "start Blender and load the rig")
+        return self
+
+    def start(self) -> None:
+        """Launch the Blender unless it was, and wait (``Limits.start_timeout`` from its launch) until it is ready."""
+        if self._launched is None:
+            self.launch()
+        waited, self._launched = time.monotonic() - self._launched, None
+        msg = self._next(self.limits.start_timeout - waited, "start Blender and load the rig")
         if msg.get("event") != "ready":
             self.stop()
             raise WorkerLost(msg.get("error") or f"the Blender worker did not start ({msg})")
@@ -534,7 +552,7 @@ class BlenderWorker:
     def ask(self, fields: dict) -> dict:
         """Send one request (``fields`` and a fresh id: a bake, or ``kind`` and its fields, see
         ``batch_worker``); the worker's ``done`` answer. ``WorkerLost`` when it dies or passes the take's limit."""
-        if not self.alive:
+        if self._launched is not None or not self.alive:
             self.start()
         self._ids += 1
         request = {"id": self._ids, **fields}
@@ -569,9 +587,12 @@ class BlenderWorker:
             self.proc.wait(timeout=30)
 
     def stop(self) -> None:
-        """Close its input (the worker finishes and exits); kill it if it does not within 10 s."""
+        """Close its input (the worker finishes and exits); kill it if it does not within 10 s, or at once if it
+        was launched and never asked anything."""
         if self.proc is None:
             return
+        if self._launched is not None:
+            self.kill()
         if self.proc.poll() is None:
             try:
                 self.proc.stdin.close()
@@ -583,7 +604,7 @@ class BlenderWorker:
                 pipe.close()
             except (OSError, ValueError):
                 pass
-        self.proc = None
+        self.proc, self._launched = None, None
 
 
 def bake_persistent(job: BatchJob | dict, worker: BlenderWorker, *,
@@ -716,25 +737,30 @@ def plan(spec: str, out_dir: Path, options: BakeOptions, *, limits: Limits | Non
         root = p.parent
     limits = limits or Limits()
     out_dir.mkdir(parents=True, exist_ok=True)
+    # Worked out once, not per take: the rig's hash, the options and limits as dicts, the folders.
+    shared = shared_fingerprint(options)
+    opts, lims = asdict(options), asdict(limits)
+    out_root, top = str(out_dir.resolve()), None if root is None else str(Path(root).resolve())
     jobs = []
     for take, name in zip(takes, output_names(takes)):
-        fp = fingerprint(take, options) if take.is_file() else "missing"
-        jobs.append(BatchJob(take=str(take), name=name, out_root=str(out_dir.resolve()), options=asdict(options),
-                             fingerprint=fp, run_id=run_id, root=None if root is None else str(Path(root).resolve()),
-                             persistent=persistent, limits=asdict(limits)))
+        fp = fingerprint(take, options, shared) if take.is_file() else "missing"
+        jobs.append(BatchJob(take=str(take), name=name, out_root=out_root, options=dict(opts), fingerprint=fp,
+                             run_id=run_id, root=top, persistent=persistent, limits=dict(lims)))
     return jobs
 
 
 def run_local(jobs: list[BatchJob], jobs_n: int, progress: Progress | None = None,
-              results: list[dict] | None = None) -> list[dict]:
+              results: list[dict] | None = None, launched: list[BlenderWorker] | None = None) -> list[dict]:
     """Bake on ``jobs_n`` concurrent Blenders (persistent, or one per take), appending to ``results``.
 
-    Ctrl-C stops the running bakes (their temporary folders are dropped) and
-    keeps every finished take.
+    ``launched``: persistent workers already started (``BlenderWorker.launch``), used before any new one;
+    every worker is stopped on return. Ctrl-C stops the running bakes (their temporary folders are dropped)
+    and keeps every finished take.
     """
     results = [] if results is None else results
     running: set[subprocess.Popen] = set()
-    workers: list[BlenderWorker] = []
+    spare: list[BlenderWorker] = list(launched or [])
+    workers: list[BlenderWorker] = list(spare)
     lock = threading.Lock()
     stop = threading.Event()
     mine = threading.local()
@@ -752,9 +778,12 @@ def run_local(jobs: list[BatchJob], jobs_n: int, progress: Progress | None = Non
             return bake_one(job, register=register)
         worker = getattr(mine, "worker", None)
         if worker is None:
-            worker = mine.worker = BlenderWorker(job.options["rig"], Limits(**job.limits))
             with lock:
-                workers.append(worker)
+                worker = spare.pop() if spare else None
+                if worker is None:
+                    worker = BlenderWorker(job.options["rig"], Limits(**job.limits))
+                    workers.append(worker)
+            mine.worker = worker
         return bake_persistent(job, worker, stopping=stop.is_set)
 
     pool = ThreadPoolExecutor(max_workers=max(1, jobs_n), thread_name_prefix="kr-batch")
@@ -855,6 +884,20 @@ def run_batch(spec: str, out_dir: Path, options: BakeOptions, *, jobs: int | Non
     """Plan, skip what is done, bake the rest, write the summary; returns every take's result."""
     out_dir = Path(out_dir)
     run_id = new_run_id()
+    jobs_n = jobs or os.cpu_count() or 1
+    # The local workers start first: Blender imports and loads the rig while the takes are planned and checked.
+    local = persistent and not scheduler
+    launched = [BlenderWorker(options.rig, limits).launch() for _ in range(jobs_n)] if local else []
+    try:
+        return _run_batch(spec, out_dir, options, run_id, jobs_n, launched, scheduler=scheduler, progress=progress,
+                          limits=limits, root=root, persistent=persistent, stream=stream)
+    finally:
+        for w in launched:
+            w.stop()
+
+
+def _run_batch(spec: str, out_dir: Path, options: BakeOptions, run_id: str, jobs_n: int,
+               launched: list[BlenderWorker], *, scheduler, progress, limits, root, persistent, stream) -> list[dict]:
     todo = plan(spec, out_dir, options, limits=limits, root=root, persistent=persistent, run_id=run_id)
     with OutputLock(out_dir):
         clean_temporaries(out_dir)  # no other live run can own them: we hold the folder's lock
@@ -873,8 +916,10 @@ def run_batch(spec: str, out_dir: Path, options: BakeOptions, *, jobs: int | Non
             if scheduler:
                 run_dask(pending, scheduler, bar, results, info)
             else:
-                info["jobs"] = jobs or os.cpu_count() or 1
-                run_local(pending, info["jobs"], bar, results)
+                info["jobs"] = jobs_n
+                for surplus in launched[len(pending):]:  # fewer takes to bake than workers
+                    surplus.stop()
+                run_local(pending, jobs_n, bar, results, launched[:len(pending)])
         except KeyboardInterrupt:
             finished = {r["name"] for r in results}
             for j in pending:

@@ -36,6 +36,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import signal
 import sys
 import tempfile
@@ -123,6 +124,14 @@ class Worker:
         bpy.ops.wm.save_as_mainfile(filepath=self.pristine, check_existing=False, copy=True, compress=False)
         self.headless.load_rig_file(self.pristine, load_ui=False)
 
+    def close(self) -> None:
+        """Remove this worker's files: its pristine rig and Blender's session temporary folder (what Blender's
+        own exit would remove; ``main`` ends the process without that exit)."""
+        import bpy  # loaded by __init__ already
+
+        self._private.cleanup()
+        shutil.rmtree(bpy.app.tempdir, ignore_errors=True)
+
     def bake(self, request: dict, answer) -> dict:
         kwargs = bake_kwargs(request)
         if kwargs["compress"] is None:
@@ -186,8 +195,16 @@ def main(argv: list[str] | None = None) -> int:
             reply = {"ok": False, "error": error_line(e)}
         answer({"event": "done", "id": rid, **reply, "seconds": round(time.perf_counter() - t0, 3),
                 "rss_mb": round(rss_mb(), 1)})
+    worker.close()
+    out.close()
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    code = main()
+    if code != 0:
+        sys.exit(code)
+    # A worker that baked ends without Blender's teardown (freeing every data-block and module: ~0.07 s, which
+    # the batch waits for): its answers are flushed and ``Worker.close`` removed its files.
+    sys.stderr.flush()
+    os._exit(0)

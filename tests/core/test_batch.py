@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from kinect_retarget import batch as batch_mod
 from kinect_retarget.batch import (BakeOptions, BatchJob, Limits, OutputLock, _spawn, collect_takes, dask_bake,
                                    run_batch)
 from kinect_retarget.io import read_take
@@ -219,6 +220,39 @@ def test_every_blender_a_batch_starts_runs_one_blas_thread_unless_the_user_chose
     monkeypatch.setenv("OPENBLAS_NUM_THREADS", "2")  # what the user set stays
     proc = _spawn([sys.executable, "-c", probe], stdout=subprocess.PIPE)
     assert proc.communicate(timeout=60)[0].split() == ["2", "1"]
+
+
+def test_workers_launched_before_planning_never_outlive_the_batch(takes, tmp_path, monkeypatch):
+    started = []
+
+    def spawn(cmd, **kw):
+        proc = _spawn(cmd, **kw)
+        started.append(proc)
+        return proc
+
+    monkeypatch.setattr(batch_mod, "_spawn", spawn)
+    # The workers start before the takes are planned: a plan that fails kills them.
+    with pytest.raises(ConfigError, match="no takes match"):
+        run_batch(str(takes / "none*.krec"), tmp_path / "out", _options(no_ik=True), jobs=2, progress=False)
+    assert len(started) == 2 and all(p.poll() is not None for p in started)
+    # One take to bake on two launched workers: the spare one is stopped, the other bakes it.
+    first = run_batch(str(takes / "take0.krec"), tmp_path / "out", _options(no_ik=True), jobs=2, progress=False)
+    assert [r["status"] for r in first] == ["ok"] and first[0]["worker"] in [p.pid for p in started[2:]]
+    # Nothing left to bake: both are stopped without a take.
+    again = run_batch(str(takes / "take0.krec"), tmp_path / "out", _options(no_ik=True), jobs=2, progress=False)
+    assert [r["status"] for r in again] == ["skipped"]
+    assert len(started) == 6 and all(p.poll() is not None for p in started)
+
+
+def test_a_worker_that_baked_leaves_no_files_behind(takes, tmp_path, monkeypatch):
+    scratch = tmp_path / "scratch"  # the temporary folder of the workers (Python's and Blender's)
+    scratch.mkdir()
+    monkeypatch.setenv("TMPDIR", str(scratch))
+    results = run_batch(str(takes / "take*.krec"), tmp_path / "out", _options(no_ik=True), jobs=1, progress=False,
+                        limits=Limits(recycle_after=2))
+    assert [r["status"] for r in results] == ["ok"] * 4 and len({r["worker"] for r in results}) == 2
+    # Each worker ends without Blender's own exit: it removed its pristine rig and Blender's session folder.
+    assert list(scratch.iterdir()) == []
 
 
 def test_take_blend_files_are_compressed_as_the_rig_file_unless_asked_not_to(takes, tmp_path):

@@ -381,11 +381,12 @@ class IKRig:
             state["constraints"].append([pb.name, con.name])
         self.obj[STATE_KEY] = json.dumps(state)
         found = {}
-        for cname, chain in self.chains.items():
-            con = pose[chain.bones[-1]].constraints[f"{CONSTRAINT_NAME} {cname}"]
-            if con.pole_target is not None:
-                found[cname] = self._calibrate_pole_angle(chain, con, known=known.get(cname))
-                con.pole_angle = found[cname].angle
+        with meshes_off(self.obj):  # the search reads bones only: no mesh is deformed per angle tried
+            for cname, chain in self.chains.items():
+                con = pose[chain.bones[-1]].constraints[f"{CONSTRAINT_NAME} {cname}"]
+                if con.pole_target is not None:
+                    found[cname] = self._calibrate_pole_angle(chain, con, known=known.get(cname))
+                    con.pole_angle = found[cname].angle
         _POLE_ANGLES[key] = found
         self.place_at_rest()
         return list(self.chains)

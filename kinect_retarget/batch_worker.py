@@ -115,6 +115,7 @@ class Worker:
 
         self.headless = headless
         self.rig = str(rig)
+        self.blender_tmp = bpy.app.tempdir  # Blender's session folder, which it removes when it exits
         self.compressed = headless.rig_file_compressed(self.rig)  # how `bake` would save the takes
         headless.load_rig_file(self.rig)
         self._private = tempfile.TemporaryDirectory(prefix="kr-worker-")
@@ -127,10 +128,8 @@ class Worker:
     def close(self) -> None:
         """Remove this worker's files: its pristine rig and Blender's session temporary folder (what Blender's
         own exit would remove; ``main`` ends the process without that exit)."""
-        import bpy  # loaded by __init__ already
-
         self._private.cleanup()
-        shutil.rmtree(bpy.app.tempdir, ignore_errors=True)
+        shutil.rmtree(self.blender_tmp, ignore_errors=True)
 
     def bake(self, request: dict, answer) -> dict:
         kwargs = bake_kwargs(request)

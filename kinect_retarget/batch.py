@@ -607,6 +607,19 @@ class BlenderWorker:
         self.proc, self._launched = None, None
 
 
+def stop_all(workers: Iterable[BlenderWorker]) -> None:
+    """Stop every worker, closing all their inputs first so that they end together, not one after another."""
+    workers = list(workers)
+    for w in workers:
+        if w.proc is not None and w._launched is None and w.proc.poll() is None:
+            try:
+                w.proc.stdin.close()
+            except OSError:
+                pass
+    for w in workers:
+        w.stop()
+
+
 def bake_persistent(job: BatchJob | dict, worker: BlenderWorker, *,
                     stopping: Callable[[], bool] = lambda: False) -> dict:
     """Bake one take on a persistent Blender into ``out_root/name`` through a temporary folder."""
@@ -809,8 +822,7 @@ def run_local(jobs: list[BatchJob], jobs_n: int, progress: Progress | None = Non
         pool.shutdown(wait=True)
         raise
     finally:
-        for w in workers:
-            w.stop()
+        stop_all(workers)
     pool.shutdown(wait=True)
     return results
 
@@ -892,8 +904,7 @@ def run_batch(spec: str, out_dir: Path, options: BakeOptions, *, jobs: int | Non
         return _run_batch(spec, out_dir, options, run_id, jobs_n, launched, scheduler=scheduler, progress=progress,
                           limits=limits, root=root, persistent=persistent, stream=stream)
     finally:
-        for w in launched:
-            w.stop()
+        stop_all(launched)
 
 
 def _run_batch(spec: str, out_dir: Path, options: BakeOptions, run_id: str, jobs_n: int,

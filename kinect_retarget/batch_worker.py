@@ -36,6 +36,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import signal
 import sys
 import tempfile
@@ -114,6 +115,7 @@ class Worker:
 
         self.headless = headless
         self.rig = str(rig)
+        self.blender_tmp = bpy.app.tempdir  # Blender's session folder, which it removes when it exits
         self.compressed = headless.rig_file_compressed(self.rig)  # how `bake` would save the takes
         headless.load_rig_file(self.rig)
         self._private = tempfile.TemporaryDirectory(prefix="kr-worker-")
@@ -122,6 +124,12 @@ class Worker:
         # Uncompressed: reopening it skips the rig file's decompression (the takes are saved as `bake` would).
         bpy.ops.wm.save_as_mainfile(filepath=self.pristine, check_existing=False, copy=True, compress=False)
         self.headless.load_rig_file(self.pristine, load_ui=False)
+
+    def close(self) -> None:
+        """Remove this worker's files: its pristine rig and Blender's session temporary folder (what Blender's
+        own exit would remove; ``main`` ends the process without that exit)."""
+        self._private.cleanup()
+        shutil.rmtree(self.blender_tmp, ignore_errors=True)
 
     def bake(self, request: dict, answer) -> dict:
         kwargs = bake_kwargs(request)
@@ -186,8 +194,16 @@ def main(argv: list[str] | None = None) -> int:
             reply = {"ok": False, "error": error_line(e)}
         answer({"event": "done", "id": rid, **reply, "seconds": round(time.perf_counter() - t0, 3),
                 "rss_mb": round(rss_mb(), 1)})
+    worker.close()
+    out.close()
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    code = main()
+    if code != 0:
+        sys.exit(code)
+    # A worker that baked ends without Blender's teardown (freeing every data-block and module: ~0.07 s, which
+    # the batch waits for): its answers are flushed and ``Worker.close`` removed its files.
+    sys.stderr.flush()
+    os._exit(0)

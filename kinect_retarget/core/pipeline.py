@@ -388,9 +388,9 @@ class PerformerPipeline:
         face = None if face_yaw is None else self.face_world(np.asarray(face_yaw, dtype=np.float64))
         if face is not None and np.shape(face) != (F,):
             raise ConfigError(f"pipeline.run: face_yaw {np.shape(face)} and times {t.shape} disagree")
+        gated, gst = self.gate.update_take(t, world, wst)  # the gate reads nothing the filters do
         for i in range(F):
-            g, gst, _ = self.gate_frame(t[i], world[i], wst[i])
-            filt[i], fst[i], yaw[i], corr[i] = self._filter_one(t[i], g, gst, None if face is None else face[i])
+            filt[i], fst[i], yaw[i], corr[i] = self._filter_one(t[i], gated[i], gst[i], None if face is None else face[i])
             if self.chest_yaw_deg is not None:
                 chest[i] = self.chest_yaw_deg
             head[i] = self.head_twist_deg

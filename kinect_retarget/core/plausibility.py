@@ -50,6 +50,8 @@ was held). Defaults are documented in docs/EVALUATION.md "Root motion under trac
 
 from __future__ import annotations
 
+import math
+from bisect import insort
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -84,8 +86,9 @@ LEG_SEGMENT_RANGE_M = {("HipLeft", "KneeLeft"): (0.15, 0.7), ("KneeLeft", "Ankle
                        ("HipRight", "KneeRight"): (0.15, 0.7), ("KneeRight", "AnkleRight"): (0.15, 0.7)}
 """Thigh and shin lengths outside these are not a person's, whatever the first frames say."""
 _SPINE = (("SpineBase", "SpineMid"), ("SpineMid", "SpineShoulder"))
-_RANGED = [(k, *LEG_SEGMENT_RANGE_M[seg]) for k, seg in enumerate(SEGMENTS) if seg in LEG_SEGMENT_RANGE_M]
-"""``(segment index, shortest, longest)`` of every segment ``LEG_SEGMENT_RANGE_M`` bounds."""
+_SHORTEST = np.array([LEG_SEGMENT_RANGE_M.get(seg, (-np.inf, np.inf))[0] for seg in SEGMENTS])
+_LONGEST = np.array([LEG_SEGMENT_RANGE_M.get(seg, (-np.inf, np.inf))[1] for seg in SEGMENTS])
+"""Per segment the bounds of ``LEG_SEGMENT_RANGE_M`` (unbounded for the others)."""
 _RULE_SEGMENTS = np.array([seg in LEG_SEGMENT_RANGE_M or seg in _SPINE for seg in SEGMENTS])
 """The segments the ``bone_length`` rule judges: thighs, shins and the spine. Shoulder, hip and foot
 offsets are too short and arms too often foreshortened for a length test (they stay in the measured
@@ -193,6 +196,33 @@ def malformed_reason(positions, states=None, *, up_axis: int | None = None) -> s
     return None
 
 
+def surely_well_formed(positions: np.ndarray, states: np.ndarray) -> np.ndarray:
+    """``(F,)`` True for the frames of ``positions (F, 25, 3)``, ``states (F, 25)`` that ``malformed_reason(...,
+    up_axis=2)`` surely passes: every coordinate finite, at least four joints judged, and every test passed by
+    a margin where the test is not exact (the flatness bound of ``_far_from_planar`` by 2 %). False leaves the
+    frame to ``malformed_reason`` (a whole take's frames tested at once; most are plain bodies)."""
+    p = positions
+    reported = states > NOT_TRACKED
+    judged = reported | ~(reported.any(-1) & ~reported.all(-1))[:, None]  # every joint when all or none reported
+    count = judged.sum(-1)
+    with np.errstate(all="ignore"):
+        finite = np.isfinite(p).all((-2, -1))
+        mask = judged[..., None]
+        top = np.where(mask, p, -np.inf).max(-2)
+        bottom = np.where(mask, p, np.inf).min(-2)
+        extent = top - bottom
+        widest = extent.max(-1)
+        fine = finite & (count >= 4) & (np.maximum(top.max(-1), -bottom.min(-1)) <= MAX_COORDINATE_M)
+        fine &= (widest <= MAX_EXTENT_M) & (widest >= MIN_EXTENT_M) & (extent[:, 2] >= FLAT_M)
+        centred = np.where(mask, p - (np.where(mask, p, 0.0).sum(-2) / count[:, None])[:, None], 0.0)
+        c = np.einsum("fji,fjk->fik", centred, centred)
+        a, b, cc, d, e, f = c[:, 0, 0], c[:, 0, 1], c[:, 0, 2], c[:, 1, 1], c[:, 1, 2], c[:, 2, 2]
+        trace = a + d + f
+        det = a * (d * f - e * e) - b * (b * f - e * cc) + cc * (b * e - d * cc)
+        fine &= (trace > 0.0) & (4.0 * det / (trace * trace) >= 1.02 * 2.0 * PLANAR_M * PLANAR_M * count)
+    return fine
+
+
 @dataclass
 class GateResult:
     """One frame through the gate: ``positions (25, 3)``, ``states (25,)`` (held joints: last plausible
@@ -213,6 +243,20 @@ def _group_speed(j: int) -> float:
 
 
 _SPEED = np.array([_group_speed(j) for j in range(NUM_JOINTS)])
+_LEG_ENDS = [J[n] for n in ("KneeLeft", "AnkleLeft", "KneeRight", "AnkleRight")]
+
+
+class _Geometry:
+    """What the gate reads of frames ``p (F, 25, 3)``, ``st (F, 25)`` before any joint is held, for all of them at
+    once: ``ok (F, 25)`` usable joints (reported, finite), ``lengths (F, S)`` every ``SEGMENTS`` length,
+    ``both (F, S)`` both ends usable, ``out_of_range (F, S)`` judged segments outside ``LEG_SEGMENT_RANGE_M``."""
+
+    def __init__(self, p: np.ndarray, st: np.ndarray):
+        self.ok = (st > NOT_TRACKED) & np.isfinite(p).all(-1)
+        self.lengths = vector_norm(p[:, _SEG[:, 1]] - p[:, _SEG[:, 0]])
+        self.both = self.ok[:, _SEG[:, 0]] & self.ok[:, _SEG[:, 1]]
+        within = (self.lengths >= _SHORTEST) & (self.lengths <= _LONGEST)
+        self.out_of_range = self.both & ~within & _RULE_SEGMENTS
 
 
 class PlausibilityGate:
@@ -227,11 +271,11 @@ class PlausibilityGate:
     def reset(self) -> None:
         self._last_pos = np.full((NUM_JOINTS, 3), np.nan)
         self._last_t = np.full(NUM_JOINTS, np.nan)
-        self._samples = np.empty((REFERENCE_FRAMES, len(SEGMENTS)))  # the first rows: segment lengths learnt
-        self._learnt = 0  # rows of ``_samples`` filled
-        self._finite = np.zeros(len(SEGMENTS), dtype=np.intp)  # per segment, the learnt rows that measure it
+        self._learnt = 0  # frames whose segment lengths were learnt
+        self._sorted: list[list[float]] = [[] for _ in SEGMENTS]  # per segment, the lengths learnt, in order
         self.reference: np.ndarray | None = None  # per SEGMENTS, metres (NaN: unknown)
         self._legs_of: tuple[np.ndarray | None, tuple[float, float] | None] = (None, None)  # leg_lengths' last answer
+        self._bounds_of: tuple = (None, None)  # _reference_bounds' last answer
         self.counts = {r: 0 for r in RULES}
         self.rejected = 0
         self.last_rejection: str | None = None
@@ -244,31 +288,72 @@ class PlausibilityGate:
         self.frames += 1
         reason = malformed_reason(positions, states, up_axis=2)
         if reason is not None:
-            self.rejected += 1
-            self.last_rejection = reason
-            return GateResult(np.full((NUM_JOINTS, 3), np.nan), np.zeros(NUM_JOINTS, dtype=np.int8), {}, reason)
+            return self._reject(reason)
         p = np.array(positions, dtype=np.float64)
         st = (np.where(np.isfinite(p).all(-1), TRACKED, NOT_TRACKED) if states is None
               else np.asarray(states)).astype(np.int8).copy()
         if not self.enabled:
             return GateResult(p, st)
-        ok = (st > NOT_TRACKED) & np.isfinite(p).all(-1)
+        frame = _Geometry(p[None], st[None])
+        return self._gate(float(t), p, st, frame.ok[0], frame.lengths[0], frame.both[0], frame.out_of_range[0])
+
+    def update_take(self, times, positions, states=None) -> tuple[np.ndarray, np.ndarray]:
+        """``update`` over every frame of a take ``positions (F, 25, 3)`` (Blender world), ``states (F, 25)`` or None:
+        ``(positions (F, 25, 3), states (F, 25))``, rejected frames absent (NaN, state 0).
+
+        The same frames as ``update`` one at a time, with what does not depend on the gate's state (the
+        malformed test of the usual frame, the usable joints, the segment lengths) worked out for every
+        frame at once."""
+        t = np.asarray(times, dtype=np.float64)
+        p = np.array(positions, dtype=np.float64)
+        F = len(t)
+        if p.shape != (F, NUM_JOINTS, 3) or (states is not None and np.shape(states) != (F, NUM_JOINTS)):
+            rows = [self.update(t[i], p[i], None if states is None else states[i]) for i in range(F)]
+            return (np.stack([r.positions for r in rows]).reshape(F, NUM_JOINTS, 3),
+                    np.stack([r.states for r in rows]).reshape(F, NUM_JOINTS))
+        st = (np.where(np.isfinite(p).all(-1), TRACKED, NOT_TRACKED) if states is None
+              else np.asarray(states)).astype(np.int8)
+        usual = surely_well_formed(p, st)
+        frame = _Geometry(p, st) if self.enabled else None
+        for i, ti in enumerate(t.tolist()):
+            self.frames += 1
+            if not usual[i]:
+                reason = malformed_reason(p[i], None if states is None else states[i], up_axis=2)
+                if reason is not None:
+                    res = self._reject(reason)
+                    p[i], st[i] = res.positions, res.states
+                    continue
+            if frame is not None:
+                self._gate(ti, p[i], st[i], frame.ok[i], frame.lengths[i], frame.both[i], frame.out_of_range[i])
+        return p, st
+
+    def _reject(self, reason: str) -> GateResult:
+        self.rejected += 1
+        self.last_rejection = reason
+        return GateResult(np.full((NUM_JOINTS, 3), np.nan), np.zeros(NUM_JOINTS, dtype=np.int8), {}, reason)
+
+    def _gate(self, t: float, p: np.ndarray, st: np.ndarray, ok: np.ndarray, lengths: np.ndarray, both: np.ndarray,
+              out_of_range: np.ndarray) -> GateResult:
+        """The rules on one well-formed frame ``p``, ``st`` (edited in place: holds and stance) given its
+        ``_Geometry`` row (``ok`` usable joints, segment ``lengths``, ``both`` ends usable, ``out_of_range``)."""
         flags: dict[int, str] = {}
-        self._teleports(float(t), p, ok, flags)
-        lengths = self._bone_lengths(p, ok, flags)
+        self._teleports(t, p, ok, flags)
+        self._bone_lengths(lengths, both, out_of_range, flags)
         self._legs(p, ok, flags)
-        for j, rule in flags.items():
-            self.counts[rule] += 1
-            st[j] = NOT_TRACKED
-            if np.isfinite(self._last_pos[j]).all():
-                p[j] = self._last_pos[j]
-        good = ok.copy()
-        good[list(flags)] = False
+        good = ok
+        if flags:
+            for j, rule in flags.items():
+                self.counts[rule] += 1
+                st[j] = NOT_TRACKED
+                if np.isfinite(self._last_pos[j]).all():
+                    p[j] = self._last_pos[j]
+            good = ok.copy()
+            good[list(flags)] = False
         self._last_pos[good] = p[good]
-        self._last_t[good] = float(t)
+        self._last_t[good] = t
         self._learn(good, st, lengths)
         if self.stance:
-            self._stance_legs(float(t), p, st, good)
+            self._stance_legs(t, p, st, good)
         return GateResult(p, st, flags)
 
     def _stance_legs(self, t: float, p: np.ndarray, st: np.ndarray, good: np.ndarray) -> None:
@@ -281,6 +366,8 @@ class PlausibilityGate:
         """
         pel = J["SpineBase"]
         if not (good[pel] and p[pel, 2] > STANDING_PELVIS_Z):  # a pelvis that low: kneeling, or a wrong floor
+            return
+        if good[_LEG_ENDS].all():  # both legs seen: nothing to stand
             return
         hips = (J["HipLeft"], J["HipRight"])
         line = p[hips[0]] - p[hips[1]] if good[hips[0]] and good[hips[1]] else np.array([1.0, 0.0, 0.0])
@@ -350,22 +437,14 @@ class PlausibilityGate:
         for j in np.flatnonzero(bad):
             flags[int(j)] = "teleport"
 
-    def _lengths(self, p: np.ndarray) -> np.ndarray:
-        return vector_norm(p[_SEG[:, 1]] - p[_SEG[:, 0]])
-
-    def _bone_lengths(self, p: np.ndarray, ok: np.ndarray, flags: dict) -> np.ndarray:
-        """Flags the joints of broken segments; returns every segment's length in ``p`` (``_learn`` takes them)."""
-        lengths = self._lengths(p)
-        both = ok[_SEG[:, 0]] & ok[_SEG[:, 1]]
-        broken = np.zeros(len(SEGMENTS), dtype=bool)
+    def _bone_lengths(self, lengths: np.ndarray, both: np.ndarray, out_of_range: np.ndarray, flags: dict) -> None:
+        """Flags the joints of broken segments (``lengths``, ``both`` and ``out_of_range`` of the frame's ``_Geometry``)."""
+        broken = out_of_range
         if self.reference is not None:
-            ref = self.reference
-            known = both & np.isfinite(ref)
-            broken |= known & (np.abs(lengths - np.where(known, ref, 0.0)) > BONE_TOLERANCE * ref + BONE_SLACK_M)
-        for k, lo, hi in _RANGED:
-            if both[k] and not lo <= lengths[k] <= hi:
-                broken[k] = True
-        broken &= _RULE_SEGMENTS
+            ref, measured, allowed = self._reference_bounds()
+            broken = broken | (both & measured & (np.abs(lengths - ref) > allowed))
+        if not broken.any():
+            return
         # Greedy: the joint that explains the most broken segments is held (ties: the one farther from the trunk).
         while broken.any():
             ends = _SEG[broken]
@@ -373,8 +452,15 @@ class PlausibilityGate:
             best = counts.max()
             j = int(max(joints[counts == best], key=lambda x: _DEPTH.get(int(x), 0)))
             flags.setdefault(j, "bone_length")
-            broken &= ~((_SEG[:, 0] == j) | (_SEG[:, 1] == j))
-        return lengths
+            broken = broken & ~((_SEG[:, 0] == j) | (_SEG[:, 1] == j))
+
+    def _reference_bounds(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(reference with 0 where unknown, known, allowed departure)`` of the current ``reference`` (cached)."""
+        ref = self.reference
+        if self._bounds_of[0] is not ref:
+            measured = np.isfinite(ref) & _RULE_SEGMENTS
+            self._bounds_of = (ref, (np.where(measured, ref, 0.0), measured, BONE_TOLERANCE * ref + BONE_SLACK_M))
+        return self._bounds_of[1]
 
     def _legs(self, p: np.ndarray, ok: np.ndarray, flags: dict) -> None:
         pel, chest = J["SpineBase"], J["SpineShoulder"]
@@ -433,17 +519,15 @@ class PlausibilityGate:
         if not both.any():
             return
         # A segment with both ends good has the length ``_bone_lengths`` measured: holding moves no good joint.
-        row = self._samples[self._learnt]
-        row[:] = np.where(both, lengths, np.nan)
+        # Each segment's lengths stay sorted, so the median is two picks (``nanmedian_columns``, bit for bit).
+        for k, v in zip(np.flatnonzero(both).tolist(), lengths[both].tolist()):
+            insort(self._sorted[k], v)
         self._learnt += 1
-        self._finite += np.isfinite(row)
         if self._learnt >= MIN_REFERENCE_FRAMES:
-            rows = self._samples[:self._learnt]
-            enough = self._finite >= MIN_REFERENCE_FRAMES
-            with np.errstate(all="ignore"):
-                med = nanmedian_columns(np.where(enough, rows, 0.0)) if enough.any() else None
-            if med is not None:
-                self.reference = np.where(enough, med, np.nan)
+            med = [(s[(len(s) - 1) // 2] + s[len(s) // 2]) / 2.0 if len(s) >= MIN_REFERENCE_FRAMES else math.nan
+                   for s in self._sorted]
+            if any(v == v for v in med):
+                self.reference = np.array(med)
 
 
 def _nanmean(values: np.ndarray) -> float:
@@ -453,21 +537,6 @@ def _nanmean(values: np.ndarray) -> float:
         if v == v:
             total, count = total + v, count + 1
     return total / count
-
-
-def nanmedian_columns(rows: np.ndarray) -> np.ndarray:
-    """``np.nanmedian(rows, axis=0)`` of a 2-D array, bit for bit, without its masked-array detour.
-
-    Each column's finite values sorted (NaN sorts last), the mean of its two middle ones (the
-    same one twice for an odd count); NaN for a column with none.
-    """
-    s = np.sort(rows, axis=0)
-    n = np.isfinite(rows).sum(axis=0)
-    cols = np.arange(rows.shape[1])
-    lo, hi = np.maximum(n - 1, 0) // 2, n // 2
-    with np.errstate(invalid="ignore"):
-        med = (s[lo, cols] + s[hi, cols]) / 2.0
-    return np.where(n > 0, med, np.nan)
 
 
 SWAP_MIN_M = 0.3
@@ -547,11 +616,7 @@ def gate_take(times, positions, states=None, *, enabled: bool = True
     p = np.asarray(positions, dtype=np.float64)
     st = None if states is None else np.asarray(states)
     gate = PlausibilityGate(enabled=enabled)
-    out_p = np.empty((len(t), NUM_JOINTS, 3))
-    out_s = np.empty((len(t), NUM_JOINTS), dtype=np.int8)
-    for i in range(len(t)):
-        res = gate.update(t[i], p[i], None if st is None else st[i])
-        out_p[i], out_s[i] = res.positions, res.states
+    out_p, out_s = gate.update_take(t, p, st)
     return out_p, out_s, gate
 
 

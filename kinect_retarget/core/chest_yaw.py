@@ -269,15 +269,15 @@ def place_shoulders(positions, yaw_deg: float, width: float, *, leaned: bool = T
             beta = (line[0] * ax[0] + line[1] * ax[1] + line[2] * ax[2]) * an / (1.0 - an * an)
             line[0] += beta * fwd[0]
             line[1] += beta * fwd[1]
-    for k, (shoulder, sign) in enumerate(((SHOULDERS[0], 1.0), (SHOULDERS[1], -1.0))):
+    for k, (shoulder, sign, was) in enumerate(((SHOULDERS[0], 1.0, (lx, ly, lz)), (SHOULDERS[1], -1.0, (rx, ry, rz)))):
         half = sign * 0.5
-        moved = np.array([mid[0] + half * line[0], mid[1] + half * line[1], mid[2] + half * line[2]])
-        step = moved - p[shoulder]
+        moved = [mid[0] + half * line[0], mid[1] + half * line[1], mid[2] + half * line[2]]
         p[shoulder] = moved
         if carry_arms:
+            sx, sy, sz = moved[0] - was[0], moved[1] - was[1], moved[2] - was[2]
             arm = ARM_JOINTS[k]
-            ok = np.isfinite(p[arm]).all(axis=1)
-            p[arm[ok]] += step
+            p[arm] = [[x + sx, y + sy, z + sz] if math.isfinite(x) and math.isfinite(y) and math.isfinite(z)
+                      else [x, y, z] for x, y, z in p[arm].tolist()]
     return p
 
 

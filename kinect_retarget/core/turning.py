@@ -361,21 +361,24 @@ def _confidence(states: np.ndarray, pair: tuple[int, int], inferred_weight: floa
     return 1.0 if s >= TRACKED else (inferred_weight if s == INFERRED else 0.0)
 
 
-def _usable(positions: np.ndarray, states: np.ndarray, pair: tuple[int, int]) -> bool:
-    a, b = pair
-    if not min(states[a], states[b]) > 0:
-        return False
-    return all(map(math.isfinite, positions[a].tolist() + positions[b].tolist()))  # per frame: no numpy temporaries
+def _joint_ok(positions: np.ndarray, states: np.ndarray) -> list[bool]:
+    """Per joint of one frame: reported (state > 0) with finite coordinates (what ``_usable`` asks of a pair)."""
+    return ((states > 0) & np.isfinite(positions).all(axis=1)).tolist()
+
+
+def _usable(ok: list[bool], pair: tuple[int, int]) -> bool:
+    """Both joints of ``pair`` usable, by the frame's ``_joint_ok`` (worked out once a frame, asked ten times)."""
+    return ok[pair[0]] and ok[pair[1]]
 
 
 _FEET = ((J["AnkleLeft"], J["FootLeft"]), (J["AnkleRight"], J["FootRight"]))
 
 
-def _feet_forward(p: np.ndarray, st: np.ndarray) -> np.ndarray | None:
+def _feet_forward(p: np.ndarray, ok: list[bool]) -> np.ndarray | None:
     """Unit facing direction (XY) from the ankle→foot vectors, or None when the feet are not usable."""
     x = y = 0.0  # Python floats: per frame, two numpy temporaries per foot cost more than the sums
     for ankle, foot in _FEET:
-        if _usable(p, st, (ankle, foot)):
+        if _usable(ok, (ankle, foot)):
             x += float(p[foot, 0] - p[ankle, 0])
             y += float(p[foot, 1] - p[ankle, 1])
     n = math.hypot(x, y)
@@ -524,7 +527,8 @@ class TurningFilter:
         st = np.full(p.shape[:2], TRACKED, np.int8) if states is None else np.asarray(states, np.int8)
         ws, wh, facing = [], [], []
         for i in range(len(p)):
-            if not (_usable(p[i], st[i], SHOULDERS) and _usable(p[i], st[i], HIPS)):
+            ok = _joint_ok(p[i], st[i])
+            if not (_usable(ok, SHOULDERS) and _usable(ok, HIPS)):
                 continue
             ws.append(image_width(p[i], SHOULDERS))
             wh.append(image_width(p[i], HIPS))
@@ -550,11 +554,11 @@ class TurningFilter:
         self._calibrated_fixed = True
         return out
 
-    def _calibrate_online(self, t: float, p: np.ndarray, st: np.ndarray) -> None:
+    def _calibrate_online(self, t: float, p: np.ndarray, st: np.ndarray, ok: list[bool]) -> None:
         s, c = self.settings, self._cal
         if self._calibrated_fixed or not s.calibrate or not self.variant.calibrates or c.frontal_shoulders is not None:
             return
-        if not (_usable(p, st, SHOULDERS) and _usable(p, st, HIPS)) or min(st[list(SHOULDERS + HIPS)]) < TRACKED:
+        if not (_usable(ok, SHOULDERS) and _usable(ok, HIPS)) or min(st[list(SHOULDERS + HIPS)]) < TRACKED:
             return
         if _fold(line_yaw(p, SHOULDERS)) > s.facing_tolerance_deg:  # facing or back-facing: both show the full width
             return
@@ -584,7 +588,7 @@ class TurningFilter:
     def _region_algorithm1(self, p: np.ndarray, st: np.ndarray) -> None:
         """Algorithm 1's region: flip on a confident change of the sensor's shoulder depth order near side-on."""
         s = self.settings
-        if not _usable(p, st, SHOULDERS):
+        if not _usable(_joint_ok(p, st), SHOULDERS):
             return
         d = p[SHOULDERS[0]] - p[SHOULDERS[1]]
         # Near side-on, measured on the line itself: a turn that passes through facing changes the
@@ -616,13 +620,14 @@ class TurningFilter:
             positions, states = self.relabel(t, positions, states)
         self._relabelled_since_update = False
         p, st = check_body(positions, states)
-        if not (_usable(p, st, SHOULDERS) and _usable(p, st, HIPS)):
+        ok = _joint_ok(p, st)
+        if not (_usable(ok, SHOULDERS) and _usable(ok, HIPS)):
             if self._last is None:
                 return TurnResult(0.0, 0.0, 0.0, self.region, 0.0, self.calibrated, 0.0, 0.0, held=True,
                                   estimated=False)
             return replace(self._last, held=True, region=self.region)
-        self._calibrate_online(t, p, st)
-        res = self.variant.estimate(self, p, st, face_yaw_deg)
+        self._calibrate_online(t, p, st, ok)
+        res = self.variant.estimate(self, p, st, face_yaw_deg, ok)
         res.raw_yaw_deg = self._unwrap("raw_yaw_deg", line_yaw(p[MIRROR] if self._swapped() else p, HIPS))
         res.raw_chest_yaw_deg = self._unwrap("raw_chest_yaw_deg", line_yaw(p[MIRROR] if self._swapped() else p, SHOULDERS))
         self._before_last, self._last = self._last, res
@@ -668,7 +673,8 @@ class PaperVariant:
     def _signed(self, f, phi_deg: float, eps: int) -> float:
         return eps * phi_deg if f.region > 0 else eps * (180.0 - phi_deg)
 
-    def estimate(self, f, p: np.ndarray, st: np.ndarray, face_yaw_deg: float | None = None) -> TurnResult:
+    def estimate(self, f, p: np.ndarray, st: np.ndarray, face_yaw_deg: float | None = None,
+                 ok: list[bool] | None = None) -> TurnResult:
         """Eq. 1 over the widths' angles (corrected Eq. 4), signed by Algorithm 1's direction and region."""
         s = f.settings
         (s_max, s_min), (h_max, h_min) = f.thresholds()
@@ -726,6 +732,7 @@ class RobustVariant:
         against a region that disagrees with them (and set it on the first frame they are clear)."""
         s = f.settings
         ok = np.isfinite(p).all(axis=1) & (st > 0)
+        ok_list = ok.tolist()
         prev = f._last_body
         if prev is not None and t - f._last_body_t <= s.swap_gap_s:
             p0, ok0 = prev
@@ -739,14 +746,14 @@ class RobustVariant:
                 if traded < s.swap_cost_ratio * kept and kept - traded > s.swap_min_evidence_m2:
                     f.region = -f.region
                     f._feet_disagree = 0.0
-        if ok.any():
-            f._last_body = (p.copy(), ok.copy())
+        if any(ok_list):
+            f._last_body = (p.copy(), ok)
             f._last_body_t = t
-        forward = _feet_forward(p, st)
+        forward = _feet_forward(p, ok_list)
         if forward is None:
             return
         left = np.array([-forward[1], forward[0]])  # the feet's forward rotated +90° about Z: the body's left
-        line_score = self._feet_line_score(f, p, st, left)
+        line_score = self._feet_line_score(f, p, ok_list, left)
         if not f._feet_seen:
             # Start-up: a performer may start side-on or back-facing, labels already swapped, and no
             # swap has been seen to flip the region from. Until the lines are clearly across the image
@@ -770,7 +777,7 @@ class RobustVariant:
             f.region = -f.region
             f._feet_disagree = 0.0
 
-    def _feet_line_score(self, f, p: np.ndarray, st: np.ndarray, left: np.ndarray) -> float | None:
+    def _feet_line_score(self, f, p: np.ndarray, ok: list[bool], left: np.ndarray) -> float | None:
         """Mean ``cos`` between the sensor-labelled shoulder/hip lines and the feet's left (+1: labels
         as the feet expect, −1: swapped), over lines well across the image; None without one.
 
@@ -780,7 +787,7 @@ class RobustVariant:
         votes = []
         lx, ly = float(left[0]), float(left[1])
         for pair in (SHOULDERS, HIPS):
-            if _usable(p, st, pair):
+            if _usable(ok, pair):
                 dx, dy = float(p[pair[0], 0] - p[pair[1], 0]), float(p[pair[0], 1] - p[pair[1], 1])
                 n = math.hypot(dx, dy)
                 if n >= s.min_line_m and abs(dx) / n >= s.feet_min_across:
@@ -862,12 +869,13 @@ class RobustVariant:
         f._jumps[name] = 0
         return value
 
-    def estimate(self, f, p: np.ndarray, st: np.ndarray, face_yaw_deg: float | None = None) -> TurnResult:
+    def estimate(self, f, p: np.ndarray, st: np.ndarray, face_yaw_deg: float | None = None,
+                 ok: list[bool] | None = None) -> TurnResult:
         """Pelvis and chest from the relabelled lines' own angles, the root fused from both (module doc)."""
         s = f.settings
         self._observe_lengths(f, p, st)
         fs, fh = f.frontal_widths()
-        forward = _feet_forward(p, st)
+        forward = _feet_forward(p, _joint_ok(p, st) if ok is None else ok)
         feet = None if forward is None else math.degrees(math.atan2(forward[0], -forward[1]))
         chest, w_c = self._line_estimate(f, p, st, SHOULDERS, fs, self._predicted(f, "chest_yaw_deg"), feet)
         pelvis, w_p = self._line_estimate(f, p, st, HIPS, fh, self._predicted(f, "pelvis_yaw_deg"), feet)

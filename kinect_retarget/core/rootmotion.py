@@ -155,9 +155,7 @@ class FootGround:
                 b = int(rest.parents[b])
         self.bones = np.array(sorted(keep), dtype=np.intp)
         position = {int(b): k for k, b in enumerate(self.bones)}
-        self.rest = RestData([rest.bone_names[b] for b in self.bones],
-                             [position.get(int(rest.parents[b]), -1) for b in self.bones],
-                             rest.rest_matrices[self.bones], rest.tails[self.bones], rest.object_matrix, rest.name)
+        self.rest = rest.subset(self.bones)
         self.root = position[root.index]
         self.feet = np.array([position[b] for b in feet], dtype=np.intp)
         self.rest_low = float(rest.world_heads()[feet, 2].min()) if feet else 0.0

@@ -39,7 +39,7 @@ STAGES = {  # stage: the (owner, attribute) whose calls it sums
     "reload": [(headless, "load_rig_file")],
     "bind": [(headless, "pick_armature"), (headless, "rest_data"), (headless, "bound_rig")],
     "pipeline": [(PerformerPipeline, "run")],
-    "gate": [(plausibility.PlausibilityGate, "update")],
+    "gate": [(plausibility.PlausibilityGate, "update_take")],
     "turning": [(turning.TurningFilter, "update"), (turning.TurningFilter, "relabel")],
     "ik": [(headless, "_apply_ik")],
     "ik_setup": [(IK.IKRig, "setup")],

@@ -10,6 +10,7 @@ a joint never seen stays NaN.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -197,7 +198,7 @@ class OneEuroSmoother:
         self._t = t
         ok = _valid(p, states)
         if ok.all() and self._seen.all():  # every joint followed on: the steps below on whole arrays
-            a_d = _alpha(self.d_cutoff, dt)
+            a_d = 1.0 / (1.0 + (1.0 / (2.0 * math.pi * self.d_cutoff)) / dt)  # _alpha on Python floats
             dx = a_d * ((p - self._x) / dt) + (1.0 - a_d) * self._dx
             a = _alpha(self.min_cutoff + self.beta * vector_norm(dx), dt)[:, None]
             self._x = a * p + (1.0 - a) * self._x

@@ -442,7 +442,7 @@ class TurningFilter:
         self.variant = STRATEGIES[s.variant]
         self.region = 1
         self._depth_sign = 0  # last confident sign of the sensor-labelled shoulder depth order
-        self._last_body = None  # robust: (positions, valid) of the last frame with a body, sensor labels
+        self._last_body = None  # robust: (positions, usable left/right pairs) of the last frame with a body, sensor labels
         self._last_body_t = None
         self._feet_disagree = 0.0
         self._feet_seen = False
@@ -582,7 +582,7 @@ class TurningFilter:
         self.variant.region(self, t, p, st)
         self._relabelled_since_update = True
         if self.settings.swaps and self.region < 0:
-            return p[MIRROR].copy(), st[MIRROR].copy()
+            return p[MIRROR], st[MIRROR]  # indexing copies
         return p.copy(), st.copy()
 
     def _region_algorithm1(self, p: np.ndarray, st: np.ndarray) -> None:
@@ -719,10 +719,11 @@ class RobustVariant:
 
     def _observe_lengths(self, f, p: np.ndarray, st: np.ndarray) -> None:
         for pair in (SHOULDERS, HIPS):
-            if _confidence(st, pair, 0.0) >= 1.0 and all(map(math.isfinite, p[pair[0]].tolist() + p[pair[1]].tolist())):
-                d = p[pair[0]] - p[pair[1]]
-                if _fold(math.degrees(math.atan2(d[1], d[0]))) < 30.0:
-                    f._lengths[pair].append(math.hypot(d[0], d[1]))
+            a, b = p[pair[0]].tolist(), p[pair[1]].tolist()
+            if _confidence(st, pair, 0.0) >= 1.0 and all(map(math.isfinite, a + b)):
+                dx, dy = a[0] - b[0], a[1] - b[1]
+                if _fold(math.degrees(math.atan2(dy, dx))) < 30.0:
+                    f._lengths[pair].append(math.hypot(dx, dy))
                     f._lengths_added[pair] += 1
 
     def _region_swaps(self, f, t: float, p: np.ndarray, st: np.ndarray) -> None:
@@ -733,13 +734,14 @@ class RobustVariant:
         s = f.settings
         ok = np.isfinite(p).all(axis=1) & (st > 0)
         ok_list = ok.tolist()
+        pairs = ok[_LEFT] & ok[_RIGHT]  # the left/right pairs with both joints usable
         prev = f._last_body
         if prev is not None and t - f._last_body_t <= s.swap_gap_s:
-            p0, ok0 = prev
-            both = ok[_LEFT] & ok[_RIGHT] & ok0[_LEFT] & ok0[_RIGHT]
-            if both.sum() >= s.swap_min_pairs:
-                L, R = p[_LEFT][both], p[_RIGHT][both]
-                L0, R0 = p0[_LEFT][both], p0[_RIGHT][both]
+            p0, pairs0 = prev
+            both = pairs & pairs0
+            if np.count_nonzero(both) >= s.swap_min_pairs:
+                left, right = _LEFT[both], _RIGHT[both]
+                L, R, L0, R0 = p[left], p[right], p0[left], p0[right]
                 total = np.add.reduce  # np.sum over every element, without its wrapper
                 kept = float(total((L - L0) ** 2, axis=None) + total((R - R0) ** 2, axis=None))
                 traded = float(total((L - R0) ** 2, axis=None) + total((R - L0) ** 2, axis=None))
@@ -747,7 +749,7 @@ class RobustVariant:
                     f.region = -f.region
                     f._feet_disagree = 0.0
         if any(ok_list):
-            f._last_body = (p.copy(), ok)
+            f._last_body = (p.copy(), pairs)
             f._last_body_t = t
         forward = _feet_forward(p, ok_list)
         if forward is None:
@@ -805,11 +807,11 @@ class RobustVariant:
         the say an inferred joint loses. Near facing the line's angle is far less noisy than the width's.
         """
         s = f.settings
-        d = p[pair[0]] - p[pair[1]]
+        d = (p[pair[0]] - p[pair[1]]).tolist()  # Python floats: per frame
         line = math.degrees(math.atan2(d[1], d[0]))
         conf = _confidence(st, pair, s.inferred_weight)
         phi_l = _fold(line)
-        phi_w = math.degrees(arccos_angle(image_width(p, pair), frontal))
+        phi_w = math.degrees(arccos_angle(math.hypot(d[0], d[2]), frontal))  # image_width
         b = max(min(max((phi_w - 40.0) / 30.0, 0.0), 1.0), 1.0 - conf)
         phi = (1.0 - b) * phi_l + b * phi_w
         front = abs(wrap_deg(line)) <= 90.0

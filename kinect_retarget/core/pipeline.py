@@ -233,8 +233,8 @@ class PerformerPipeline:
             return p.copy(), st.copy()
         return self.camera.apply(p, st)
 
-    def _filter_one(self, t: float, p: np.ndarray, st: np.ndarray,
-                    face_deg: float | None = None) -> tuple[np.ndarray, np.ndarray, float, float]:
+    def _filter_one(self, t: float, p: np.ndarray, st: np.ndarray, face_deg: float | None = None,
+                    relabelled: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray, float, float]:
         """Relabel → turning filter, and relabel → smooth, for one world frame.
 
         The relabel decides on the unsmoothed body; the jitter smoother runs on the relabelled
@@ -242,13 +242,14 @@ class PerformerPipeline:
         relabelled body, or the smoothed one with ``turning_on_smoothed=True``. The correction into
         character space is measured on the smoothed body it is applied to. ``face_deg`` the face yaw
         in world (None: none) sets ``head_twist_deg`` against the chest yaw in character space (the
-        chest drive's, else the body's shoulder line).
+        chest drive's, else the body's shoulder line). ``relabelled``: the relabel's answer for this frame when
+        the caller has it (``TurningFilter.relabel_take``).
         Returns ``(smoothed positions, states, yaw_deg, correction_deg)``.
         """
         res = None
         chest = None
         if self.turning is not None:
-            p, st = self.turning.relabel(t, p, st)
+            p, st = self.turning.relabel(t, p, st) if relabelled is None else relabelled
             if not self.settings.turning_on_smoothed:
                 res = self.turning.update(t, p, st)
                 if self.chest is not None:
@@ -389,8 +390,10 @@ class PerformerPipeline:
         if face is not None and np.shape(face) != (F,):
             raise ConfigError(f"pipeline.run: face_yaw {np.shape(face)} and times {t.shape} disagree")
         gated, gst = self.gate.update_take(t, world, wst)  # the gate reads nothing the filters do
+        relabels = None if self.turning is None else self.turning.relabel_take(t, gated, gst)
         for i in range(F):
-            filt[i], fst[i], yaw[i], corr[i] = self._filter_one(t[i], gated[i], gst[i], None if face is None else face[i])
+            filt[i], fst[i], yaw[i], corr[i] = self._filter_one(t[i], gated[i], gst[i], None if face is None else face[i],
+                                                                None if relabels is None else next(relabels))
             if self.chest_yaw_deg is not None:
                 chest[i] = self.chest_yaw_deg
             head[i] = self.head_twist_deg

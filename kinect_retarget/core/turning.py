@@ -350,6 +350,37 @@ def percentile_linear(values, q: float) -> float:
     return float(b - diff * (1.0 - gamma) if gamma >= 0.5 else a + diff * gamma)
 
 
+def _trades(kept: float, traded: float, s: "TurningSettings"):
+    """The pair-trade rule on the squared distances of keeping the labels and of trading them (``RobustVariant``)."""
+    return (traded < s.swap_cost_ratio * kept) & (kept - traded > s.swap_min_evidence_m2)
+
+
+def pair_trades(times: np.ndarray, positions: np.ndarray, states: np.ndarray, s: "TurningSettings") -> list:
+    """Per frame of a take (sensor labels) whether its left/right pairs traded places since the last frame with a
+    body, by the robust region rule (``RobustVariant._region_swaps``): True, False, or None where the sums come
+    within 1e-9 of a threshold (numpy adds a frame's few pairs in another order than all frames' at once;
+    the frame is then tested on its own) and before the take's first body (the filter's last one decides)."""
+    ok = np.isfinite(positions).all(-1) & (states > 0)
+    pairs = ok[:, _LEFT] & ok[:, _RIGHT]
+    frames = np.arange(len(times))
+    last = np.maximum.accumulate(np.where(ok.any(-1), frames, -1))
+    prev = np.r_[-1, last[:-1]]  # the last frame with a body before each
+    before = np.maximum(prev, 0)
+    both = pairs & pairs[before]
+    tested = (prev >= 0) & (times - times[before] <= s.swap_gap_s) & (np.count_nonzero(both, axis=-1) >= s.swap_min_pairs)
+    L, R = positions[:, _LEFT], positions[:, _RIGHT]
+    with np.errstate(invalid="ignore"):
+        def cost(a, b):
+            return np.where(both, ((a - b) ** 2).sum(-1), 0.0).sum(-1)
+        kept = cost(L, L[before]) + cost(R, R[before])
+        traded = cost(L, R[before]) + cost(R, L[before])
+        scale = 1e-9 * (kept + traded + s.swap_min_evidence_m2)
+        clear = (np.abs(traded - s.swap_cost_ratio * kept) > scale) & (np.abs(kept - traded - s.swap_min_evidence_m2) > scale)
+        answer = _trades(kept, traded, s) & tested
+    return [None if p < 0 or (k and not c) else bool(a)
+            for a, c, k, p in zip(answer.tolist(), clear.tolist(), tested.tolist(), prev.tolist())]
+
+
 def _fold(deg: float) -> float:
     """Unsigned angle from facing, folded onto [0, 90]: 0 facing or back, 90 side-on."""
     a = abs(wrap_deg(deg))
@@ -579,7 +610,27 @@ class TurningFilter:
         change). Call before any smoothing.
         """
         p, st = check_body(positions, states)
-        self.variant.region(self, t, p, st)
+        return self._relabel(t, p, st)
+
+    def relabel_take(self, times, positions, states):
+        """``relabel`` over a whole take ``times (F,)``, ``positions (F, 25, 3)``, ``states (F, 25)`` int8, one
+        frame per ``next()`` (so that each frame's ``update`` can follow it): the same bodies as ``relabel``
+        frame after frame, the robust variant's pair-trade test worked out for every frame at once
+        (``pair_trades``)."""
+        t = np.asarray(times, dtype=np.float64)
+        p = np.asarray(positions, dtype=np.float64)
+        st = np.asarray(states, dtype=np.int8)
+        if p.shape != (len(t), NUM_JOINTS, 3) or st.shape != (len(t), NUM_JOINTS):
+            raise ConfigError(f"relabel_take: expected times (F,), positions (F, 25, 3), states (F, 25); got "
+                              f"{t.shape}, {p.shape}, {st.shape}")
+        trades = pair_trades(t, p, st, self.settings) if self.variant.name == "robust" and self.settings.swaps \
+            else [None] * len(t)
+        for i in range(len(t)):
+            yield self._relabel(t[i], p[i], st[i], trades[i])
+
+    def _relabel(self, t: float, p: np.ndarray, st: np.ndarray, trade: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``relabel`` of a checked body; ``trade``: ``pair_trades``' answer for this frame (None: test it here)."""
+        self.variant.region(self, t, p, st, trade)
         self._relabelled_since_update = True
         if self.settings.swaps and self.region < 0:
             return p[MIRROR], st[MIRROR]  # indexing copies
@@ -657,7 +708,7 @@ class PaperVariant:
     calibrates = False  # never calibrated: the published thresholds only
     provisional_frontal = False  # frontal widths before calibration: the published d_max
 
-    def region(self, f, t: float, p: np.ndarray, st: np.ndarray) -> None:
+    def region(self, f, t: float, p: np.ndarray, st: np.ndarray, trade: bool | None = None) -> None:
         f._region_algorithm1(p, st)
 
     def _direction(self, f, p: np.ndarray) -> int:
@@ -711,9 +762,9 @@ class RobustVariant:
     calibrates = True
     provisional_frontal = True  # until calibrated, frontal widths from recent line lengths
 
-    def region(self, f, t: float, p: np.ndarray, st: np.ndarray) -> None:
+    def region(self, f, t: float, p: np.ndarray, st: np.ndarray, trade: bool | None = None) -> None:
         if f.settings.swaps:
-            self._region_swaps(f, t, p, st)
+            self._region_swaps(f, t, p, st, trade)
         else:
             f._region_algorithm1(p, st)
 
@@ -726,17 +777,22 @@ class RobustVariant:
                     f._lengths[pair].append(math.hypot(dx, dy))
                     f._lengths_added[pair] += 1
 
-    def _region_swaps(self, f, t: float, p: np.ndarray, st: np.ndarray) -> None:
+    def _region_swaps(self, f, t: float, p: np.ndarray, st: np.ndarray, trade: bool | None = None) -> None:
         """Our region rule: a sensor's label swap shows as every left/right pair of joints trading
         places between consecutive frames, so the swapped assignment explains the new frame much
         better than the kept one; the feet, which point forward whatever their labels, vote slowly
-        against a region that disagrees with them (and set it on the first frame they are clear)."""
+        against a region that disagrees with them (and set it on the first frame they are clear).
+        ``trade``: whether the pairs traded places since the last body (``pair_trades``; None: tested here)."""
         s = f.settings
         ok = np.isfinite(p).all(axis=1) & (st > 0)
         ok_list = ok.tolist()
         pairs = ok[_LEFT] & ok[_RIGHT]  # the left/right pairs with both joints usable
         prev = f._last_body
-        if prev is not None and t - f._last_body_t <= s.swap_gap_s:
+        if trade is not None:
+            if trade:
+                f.region = -f.region
+                f._feet_disagree = 0.0
+        elif prev is not None and t - f._last_body_t <= s.swap_gap_s:
             p0, pairs0 = prev
             both = pairs & pairs0
             if np.count_nonzero(both) >= s.swap_min_pairs:
@@ -745,7 +801,7 @@ class RobustVariant:
                 total = np.add.reduce  # np.sum over every element, without its wrapper
                 kept = float(total((L - L0) ** 2, axis=None) + total((R - R0) ** 2, axis=None))
                 traded = float(total((L - R0) ** 2, axis=None) + total((R - L0) ** 2, axis=None))
-                if traded < s.swap_cost_ratio * kept and kept - traded > s.swap_min_evidence_m2:
+                if _trades(kept, traded, s):
                     f.region = -f.region
                     f._feet_disagree = 0.0
         if any(ok_list):

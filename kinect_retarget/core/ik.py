@@ -168,16 +168,19 @@ class FootContact:
     def __init__(self, settings: IKSettings):
         self.s = settings
         self.in_contact = False
-        self._last: tuple[float, np.ndarray] | None = None
+        self._last: tuple[float, tuple[float, float, float]] | None = None  # time and ankle
         self.speed = 0.0
 
     def update(self, t: float, ankle: np.ndarray, standing_height: float) -> bool:
+        x, y, z = ankle.tolist()  # Python floats (the bits ``_norm`` gives, see ``_lift_needed``)
         if self._last is not None and t > self._last[0]:
-            v = _norm((ankle[:2] - self._last[1][:2])) / (t - self._last[0])
-            vz = abs(ankle[2] - self._last[1][2]) / (t - self._last[0])
+            lx, ly, lz = self._last[1]
+            dx, dy = x - lx, y - ly
+            v = (dx * dx + dy * dy) ** 0.5 / (t - self._last[0])
+            vz = abs(z - lz) / (t - self._last[0])
             self.speed = 0.6 * self.speed + 0.4 * math.hypot(v, vz)
-        self._last = (t, ankle.copy())
-        h = float(ankle[2] - standing_height)
+        self._last = (t, (x, y, z))
+        h = float(z - standing_height)
         if self.in_contact:
             if h > self.s.release_height or self.speed > self.s.release_speed:
                 self.in_contact = False
@@ -296,25 +299,32 @@ def reach_target(char_base: np.ndarray, char_lengths: tuple[float, float], base:
     return target[0], pole[0]
 
 
-def _lift_needed(hip: np.ndarray, foot: np.ndarray, lengths: tuple[float, float]) -> float:
-    """How far (m) the hip must rise so a planted ``foot`` target stays at least ``min_reach`` away.
+# Per frame the state machine's lengths are taken on Python floats: ``_norm``'s dot product adds the squares in
+# order, ``(x·x + y·y) + z·z``, and the root is the same ``** 0.5``, so a float triple gives its bits.
+
+def _lift_needed(hip, foot, lengths: tuple[float, float]) -> float:
+    """How far (m) the hip must rise so a planted ``foot`` target stays at least ``min_reach`` away
+    (``hip``, ``foot``: three floats each).
 
     A character whose hips sink lower than its legs can fold (a deep squat on
     shorter legs) is lifted instead of having its feet pushed through the floor.
     """
     low = min_reach(lengths)
-    h = _norm((hip - foot)[:2])
+    dx, dy = hip[0] - foot[0], hip[1] - foot[1]
+    h = (dx * dx + dy * dy) ** 0.5
     if h >= low:
         return 0.0
     need = foot[2] + math.sqrt(low * low - h * h) - hip[2]
     return float(max(need, 0.0))
 
 
-def _drop_needed(hip: np.ndarray, foot: np.ndarray, lengths: tuple[float, float], reach: float = 0.995) -> float:
-    """How far (m, ≤ 0) the hip must come down for a planted ``foot`` target to be within the leg's reach."""
+def _drop_needed(hip, foot, lengths: tuple[float, float], reach: float = 0.995) -> float:
+    """How far (m, ≤ 0) the hip must come down for a planted ``foot`` target to be within the leg's reach
+    (``hip``, ``foot``: three floats each)."""
     full = reach * (lengths[0] + lengths[1])
-    h = _norm((hip - foot)[:2])
-    if _norm(hip - foot) <= full or h >= full:
+    dx, dy, dz = hip[0] - foot[0], hip[1] - foot[1], hip[2] - foot[2]
+    h = (dx * dx + dy * dy) ** 0.5
+    if ((dx * dx + dy * dy) + dz * dz) ** 0.5 <= full or h >= full:
         return 0.0
     return float(min(foot[2] + math.sqrt(full * full - h * h) - hip[2], 0.0))
 
@@ -683,13 +693,16 @@ class IKTargets:
         raises: list[float] = []
         lowers: list[float] = []
         legs_seen: list[tuple] = []
+        leg = None  # the character's longest leg (m), once a frame
         moved_root = False
         # Legs first: where the planted feet are decides how low the hips may go.
         for chain in ("leg.L", "leg.R", "spine", "arm.L", "arm.R"):
             if chain == "spine" and self.root_lift != 0.0:
                 lift = np.array([0.0, 0.0, self.root_lift])
-                bases = {k: v + lift for k, v in bases.items()}
-                if char_spine is not None:
+                # From here on the spine's target reads its bases, and ``finish`` the arms' and the torso's.
+                bases = {k: v + lift for k, v in bases.items()} if finish else \
+                    {**bases, **{k: bases[k] + lift for k in ("spine", "pelvis") if k in bases}}
+                if finish and char_spine is not None:
                     char_spine = tuple(v + lift for v in char_spine)
             if not self.s.enabled.get(chain, True):
                 continue
@@ -706,13 +719,16 @@ class IKTargets:
                 tgt = self._foot_lock(chain, t, tgt, dt, floor_z, ankle_height)
                 # Only a foot the sensor sees this frame moves the root: a held one is a guess.
                 if not tgt.held:
-                    raises.append(_lift_needed(bases[chain], tgt.target, self.lengths[chain]))
+                    hip, foot = bases[chain].tolist(), tgt.target.tolist()
+                    raises.append(_lift_needed(hip, foot, self.lengths[chain]))
                     if tgt.locked:
-                        lowers.append(_drop_needed(bases[chain], tgt.target, self.lengths[chain]))
-                    legs_seen.append((bases[chain], tgt.target.copy(), self.lengths[chain], tgt.locked))
+                        lowers.append(_drop_needed(hip, foot, self.lengths[chain]))
+                    legs_seen.append((hip, foot, self.lengths[chain], tgt.locked))
                 # Hips too low for a planted foot: lift; too high to reach it: lower (root height from contact).
                 wanted = max(raises, default=0.0) if max(raises, default=0.0) > 0.0 else min(lowers, default=0.0)
-                self.root_lift = self._bounded_lift(wanted, legs_seen, dt, floor_z, ankle_height)
+                if leg is None:
+                    leg = max((sum(v) for k, v in self.lengths.items() if k.startswith("leg")), default=1.0)
+                self.root_lift = self._bounded_lift(wanted, legs_seen, dt, floor_z, ankle_height, leg)
                 moved_root = True
             if finish and chain.startswith("arm") and char_spine is not None:
                 radius = self.s.torso_radius * self.scale
@@ -732,15 +748,16 @@ class IKTargets:
             self._prev_lift = self.root_lift
         return out
 
-    def _bounded_lift(self, wanted: float, legs: list[tuple], dt: float, floor_z: float, ankle_height: float) -> float:
+    def _bounded_lift(self, wanted: float, legs: list[tuple], dt: float, floor_z: float, ankle_height: float,
+                      leg: float) -> float:
         """The root-height correction ``wanted`` (m) within its bounds (``IKSettings.max_root_*``).
 
-        ``legs``: ``(hip base, foot target, (upper, lower), locked)`` of the legs seen so far this frame.
+        ``legs``: ``(hip base, foot target, (upper, lower), locked)`` of the legs seen so far this frame (the
+        points as three floats); ``leg``: the character's longest leg (m).
         In order: at most ``max_root_correction`` leg lengths; at most ``max_root_speed`` leg lengths per
         second from the last frame's; no higher than a planted foot's leg reaches; no lower than a full
         crouch above the floor unless the uncorrected hips already are that low (lying down).
         """
-        leg = max((sum(v) for k, v in self.lengths.items() if k.startswith("leg")), default=1.0)
         cap = self.s.max_root_correction * leg
         lift = min(max(wanted, -cap), cap)
         if self._prev_lift is not None and dt > 0.0:
@@ -750,7 +767,8 @@ class IKTargets:
             if not locked:
                 continue
             full = 0.995 * (lengths[0] + lengths[1])
-            h = _norm((hip - foot)[:2])
+            dx, dy = hip[0] - foot[0], hip[1] - foot[1]
+            h = (dx * dx + dy * dy) ** 0.5
             if h < full:
                 lift = min(lift, foot[2] + math.sqrt(full * full - h * h) - hip[2])
         for hip, _foot, lengths, _locked in legs:

@@ -47,7 +47,6 @@ import numpy as np
 
 from ..errors import ConfigError
 from .coords import wrap_deg
-from .quat import length
 from .skeleton import INFERRED, TRACKED, J
 from .turning import SHOULDERS, TurningFilter, TurningSettings
 
@@ -108,11 +107,12 @@ def _weight(state: int, inferred_weight: float) -> float:
 
 def _elevation_deg(p: np.ndarray, shoulder: int, elbow: int) -> float:
     """Angle (degrees) of the upper arm from hanging straight down; NaN without both joints."""
-    d = p[elbow] - p[shoulder]
-    n = length(d)
-    if not (np.isfinite(n) and n > 1e-6):
+    (sx, sy, sz), (ex, ey, ez) = p[shoulder].tolist(), p[elbow].tolist()
+    dx, dy, dz = ex - sx, ey - sy, ez - sz
+    n = math.sqrt((dx * dx + dy * dy) + dz * dz)  # ``length``: its dot product adds in this order
+    if not (math.isfinite(n) and n > 1e-6):
         return math.nan
-    return math.degrees(math.acos(min(max(-float(d[2]) / n, -1.0), 1.0)))
+    return math.degrees(math.acos(min(max(-dz / n, -1.0), 1.0)))
 
 
 def arm_weight(positions, settings: "ChestYawSettings") -> float:
@@ -156,8 +156,8 @@ class ChestYawEstimator:
         """This frame's chosen reading (degrees, near ``prediction`` when given), or None when unusable."""
         s = self.settings
         p = np.asarray(positions, dtype=np.float64)
-        left, right = p[SHOULDERS[0]], p[SHOULDERS[1]]
-        if not (np.isfinite(left).all() and np.isfinite(right).all()) or not (frontal_width > 1e-3):
+        (lx, ly, lz), (rx, ry, rz) = p[SHOULDERS[0]].tolist(), p[SHOULDERS[1]].tolist()
+        if not all(map(math.isfinite, (lx, ly, lz, rx, ry, rz))) or not (frontal_width > 1e-3):
             return None
         conf = 1.0
         if states is not None:
@@ -165,9 +165,8 @@ class ChestYawEstimator:
             conf = min(_weight(int(st[SHOULDERS[0]]), s.inferred_weight), _weight(int(st[SHOULDERS[1]]), s.inferred_weight))
             if conf <= 0.0:
                 return None
-        d = left - right
-        across, depth = float(d[0]), float(d[1])
-        width = abs(across) if s.across_only else math.hypot(across, float(d[2]))
+        across, depth = lx - rx, ly - ry
+        width = abs(across) if s.across_only else math.hypot(across, lz - rz)
         if width < 1e-6 and abs(depth) < 1e-6:
             return None  # both shoulders at one point: no line
         phi_w = math.degrees(math.acos(min(max(width / frontal_width, 0.0), 1.0)))

@@ -27,6 +27,7 @@ a face yaw, the neck and head twist by the face yaw relative to the chest
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 from typing import Sequence
 
@@ -42,7 +43,7 @@ from .rootmotion import FootGround, RootMotion, RootMotionSettings, root_rig_for
 from .skeleton import J, NUM_JOINTS, TRACKED
 from .smoothing import make_smoother
 from .steps import drain
-from .turning import TurningFilter, TurningSettings
+from .turning import TurningFilter, TurningSettings, line_yaw
 
 TORSO_DRIVES = ("chest", "pelvis")
 """``PipelineSettings.torso_drive``: ``"chest"`` — the filtered pelvis yaw turns the body and the chest-yaw
@@ -259,8 +260,8 @@ class PerformerPipeline:
             res = self.turning.update(t, p, st)
             if self.chest is not None:
                 chest = self.chest.update(p, st, self.turning.frontal_widths()[0], res.chest_yaw_deg, res.yaw_deg)
-        raw = float(hip_line_yaw_deg(p))
-        if np.isfinite(raw):
+        raw = line_yaw(p, HIPS)  # hip_line_yaw_deg of one frame, on Python floats
+        if math.isfinite(raw):
             ref = self._raw_unwrapped
             self._raw_unwrapped = raw if ref is None else ref + float(wrap_deg(raw - ref))
         raw_u = self._raw_unwrapped if self._raw_unwrapped is not None else 0.0

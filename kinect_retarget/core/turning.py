@@ -50,7 +50,7 @@ from dataclasses import dataclass, field, fields, replace
 import numpy as np
 
 from ..errors import ConfigError
-from .coords import line_yaw_deg, wrap_deg
+from .coords import wrap_deg
 from .skeleton import INFERRED, J, MIRROR, NUM_JOINTS, TRACKED
 
 VARIANTS = ("paper", "paper_calibrated", "robust")
@@ -300,8 +300,10 @@ def image_width(positions: np.ndarray, pair: tuple[int, int]) -> float:
 
 
 def line_yaw(positions: np.ndarray, pair: tuple[int, int]) -> float:
-    """Yaw (degrees) of the body whose left−right vector is this pair's: ``atan2(Δy, Δx)``."""
-    return float(line_yaw_deg(positions[pair[0]], positions[pair[1]]))
+    """Yaw (degrees) of the body whose left−right vector is this pair's: ``atan2(Δy, Δx)`` (``line_yaw_deg`` of one
+    line, on Python floats: math's atan2 and degrees give numpy's bits)."""
+    (ax, ay, _), (bx, by, _) = positions[pair[0]].tolist(), positions[pair[1]].tolist()
+    return math.degrees(math.atan2(ay - by, ax - bx))
 
 
 def otsu_two_thresholds(values: np.ndarray, *, bins: int = 64) -> tuple[float, float]:
@@ -403,6 +405,8 @@ def _usable(ok: list[bool], pair: tuple[int, int]) -> bool:
 
 
 _FEET = ((J["AnkleLeft"], J["FootLeft"]), (J["AnkleRight"], J["FootRight"]))
+_MIRRORED_HIPS = (int(MIRROR[HIPS[0]]), int(MIRROR[HIPS[1]]))
+_MIRRORED_SHOULDERS = (int(MIRROR[SHOULDERS[0]]), int(MIRROR[SHOULDERS[1]]))
 
 
 def _feet_forward(p: np.ndarray, ok: list[bool]) -> np.ndarray | None:
@@ -679,8 +683,10 @@ class TurningFilter:
             return replace(self._last, held=True, region=self.region)
         self._calibrate_online(t, p, st, ok)
         res = self.variant.estimate(self, p, st, face_yaw_deg, ok)
-        res.raw_yaw_deg = self._unwrap("raw_yaw_deg", line_yaw(p[MIRROR] if self._swapped() else p, HIPS))
-        res.raw_chest_yaw_deg = self._unwrap("raw_chest_yaw_deg", line_yaw(p[MIRROR] if self._swapped() else p, SHOULDERS))
+        swapped = self._swapped()  # the sensor's labels: the pairs' mirror rows
+        res.raw_yaw_deg = self._unwrap("raw_yaw_deg", line_yaw(p, _MIRRORED_HIPS if swapped else HIPS))
+        res.raw_chest_yaw_deg = self._unwrap("raw_chest_yaw_deg",
+                                             line_yaw(p, _MIRRORED_SHOULDERS if swapped else SHOULDERS))
         self._before_last, self._last = self._last, res
         return res
 

@@ -367,7 +367,7 @@ class PlausibilityGate:
         pel = J["SpineBase"]
         if not (good[pel] and p[pel, 2] > STANDING_PELVIS_Z):  # a pelvis that low: kneeling, or a wrong floor
             return
-        if good[_LEG_ENDS].all():  # both legs seen: nothing to stand
+        if np.count_nonzero(good[_LEG_ENDS]) == len(_LEG_ENDS):  # both legs seen: nothing to stand
             return
         hips = (J["HipLeft"], J["HipRight"])
         line = p[hips[0]] - p[hips[1]] if good[hips[0]] and good[hips[1]] else np.array([1.0, 0.0, 0.0])
@@ -425,13 +425,13 @@ class PlausibilityGate:
 
     def _teleports(self, t: float, p: np.ndarray, ok: np.ndarray, flags: dict) -> None:
         known = ok & np.isfinite(self._last_t)
-        if not known.any():
+        if not np.count_nonzero(known):  # (``count_nonzero``: per frame, a quarter of ``any``'s cost)
             return
         dt = np.maximum(t - self._last_t, 1.0 / 30.0)
         allowed = _SPEED * dt + TELEPORT_SLACK_M
         step = vector_norm(p - self._last_pos)
         bad = known & (step > allowed)
-        if bad.any():  # a Left/Right label swap (back-facing) moves names, not joints
+        if np.count_nonzero(bad):  # a Left/Right label swap (back-facing) moves names, not joints
             twin = vector_norm(p - self._last_pos[MIRROR])
             bad &= ~(np.isfinite(twin) & (twin <= allowed[MIRROR]))
         for j in np.flatnonzero(bad):
@@ -443,7 +443,7 @@ class PlausibilityGate:
         if self.reference is not None:
             ref, measured, allowed = self._reference_bounds()
             broken = broken | (both & measured & (np.abs(lengths - ref) > allowed))
-        if not broken.any():
+        if not np.count_nonzero(broken):
             return
         # Greedy: the joint that explains the most broken segments is held (ties: the one farther from the trunk).
         while broken.any():
@@ -516,7 +516,7 @@ class PlausibilityGate:
             return
         tracked = good & (st >= TRACKED)
         both = tracked[_SEG[:, 0]] & tracked[_SEG[:, 1]]
-        if not both.any():
+        if not np.count_nonzero(both):
             return
         # A segment with both ends good has the length ``_bone_lengths`` measured: holding moves no good joint.
         # Each segment's lengths stay sorted, so the median is two picks (``nanmedian_columns``, bit for bit).

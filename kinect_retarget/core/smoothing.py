@@ -197,7 +197,7 @@ class OneEuroSmoother:
         dt = self.fallback_dt if self._t is None or not (t > self._t) else float(t - self._t)
         self._t = t
         ok = _valid(p, states)
-        if ok.all() and self._seen.all():  # every joint followed on: the steps below on whole arrays
+        if np.count_nonzero(ok & self._seen) == n:  # every joint followed on: the steps below on whole arrays
             a_d = 1.0 / (1.0 + (1.0 / (2.0 * math.pi * self.d_cutoff)) / dt)  # _alpha on Python floats
             dx = a_d * ((p - self._x) / dt) + (1.0 - a_d) * self._dx
             a = _alpha(self.min_cutoff + self.beta * vector_norm(dx), dt)[:, None]

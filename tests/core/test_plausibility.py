@@ -237,16 +237,33 @@ def test_a_take_with_a_flat_frame_bakes_and_holds(rig):
 
 
 def test_the_reference_median_is_numpys_nanmedian_bit_for_bit():
+    # The gate keeps each segment's learnt lengths sorted and picks the middle two: np.nanmedian of the learnt
+    # rows (NaN where a segment was not measured, a column with too few rows left unknown), to the bit.
     rng = np.random.default_rng(7)
-    for _ in range(500):
-        rows = rng.random((int(rng.integers(1, 61)), 24)) * 0.6
-        rows[rng.random(rows.shape) < rng.random()] = np.nan
-        rows[:, int(rng.integers(24))] = 0.0  # a column the gate zeroes (too few samples)
-        rows[:, int(rng.integers(24))] = np.nan  # a column never measured
+    for _ in range(40):
+        gate = G.PlausibilityGate(stance=False)
+        drop = rng.random() * 0.5
+        rows = []
+        for i in range(G.REFERENCE_FRAMES + 5):
+            p = standing() + rng.normal(size=(25, 3)) * 0.003
+            st = np.where(rng.random(25) < drop, rng.choice([NOT_TRACKED, INFERRED], 25), TRACKED).astype(np.int8)
+            before = gate._learnt
+            res = gate.update(i / 30, p, st)
+            assert not res.flags
+            if gate._learnt > before:
+                ok = res.states >= TRACKED
+                both = ok[G._SEG[:, 0]] & ok[G._SEG[:, 1]]
+                rows.append(np.where(both, np.linalg.norm(p[G._SEG[:, 1]] - p[G._SEG[:, 0]], axis=-1), np.nan))
+        if len(rows) < G.MIN_REFERENCE_FRAMES:
+            continue
+        rows = np.array(rows)
+        enough = np.isfinite(rows).sum(0) >= G.MIN_REFERENCE_FRAMES
+        if not enough.any():
+            continue
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)  # "All-NaN slice"
-            expected = np.nanmedian(rows, axis=0)
-        assert np.array_equal(G.nanmedian_columns(rows), expected, equal_nan=True)
+            expected = np.where(enough, np.nanmedian(np.where(enough, rows, 0.0), axis=0), np.nan)
+        assert np.array_equal(gate.reference, expected, equal_nan=True)
 
 
 def test_the_planar_bound_only_ever_spares_the_svd_of_solid_bodies():

@@ -1,6 +1,7 @@
 """The whole-take paths of the bake (``PlausibilityGate.update_take``, ``TurningFilter.relabel_take``) against the
 frame-by-frame calls live capture makes: the same bodies to the bit, the same state after, on real takes with
-faults put in (teleports, lost legs, malformed frames) and a sensor's label swap."""
+faults put in (teleports, lost legs, malformed frames) and a sensor's label swap. (The gate's reference median
+against numpy's: tests/core/test_plausibility.py.)"""
 
 from __future__ import annotations
 
@@ -87,25 +88,6 @@ def test_frames_surely_well_formed_are_well_formed_and_most_real_ones_are():
         for i in np.flatnonzero(sure):
             assert G.malformed_reason(q[i], s[i], up_axis=2) is None
     assert not G.surely_well_formed(p, s)[len(t) // 2 + 2:len(t) // 2 + 9:2].any()
-
-
-def test_the_reference_lengths_are_numpys_median_of_the_learnt_frames():
-    t, p, s = world(TAKES[1])
-    gate = G.PlausibilityGate()
-    learnt = []
-    for i in range(G.REFERENCE_FRAMES + 5):
-        before = gate._learnt
-        res = gate.update(t[i], p[i], s[i])
-        if gate._learnt > before:  # every joint of a clean take is good: its lengths were learnt as measured
-            ok = res.states >= 2
-            both = ok[G._SEG[:, 0]] & ok[G._SEG[:, 1]]
-            lengths = np.linalg.norm(p[i][G._SEG[:, 1]] - p[i][G._SEG[:, 0]], axis=-1)
-            learnt.append(np.where(both, lengths, np.nan))
-    rows = np.array(learnt)
-    enough = np.isfinite(rows).sum(0) >= G.MIN_REFERENCE_FRAMES
-    with np.errstate(all="ignore"):
-        expected = np.where(enough, np.nanmedian(np.where(enough, rows, 0.0), axis=0), np.nan)
-    assert gate._learnt == G.REFERENCE_FRAMES and same(gate.reference, expected)
 
 
 def swapped_midway(p, s):

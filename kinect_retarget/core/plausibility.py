@@ -86,6 +86,7 @@ LEG_SEGMENT_RANGE_M = {("HipLeft", "KneeLeft"): (0.15, 0.7), ("KneeLeft", "Ankle
                        ("HipRight", "KneeRight"): (0.15, 0.7), ("KneeRight", "AnkleRight"): (0.15, 0.7)}
 """Thigh and shin lengths outside these are not a person's, whatever the first frames say."""
 _SPINE = (("SpineBase", "SpineMid"), ("SpineMid", "SpineShoulder"))
+_HIP_OFFSET = SEGMENTS.index(("SpineBase", "HipLeft"))
 _SHORTEST = np.array([LEG_SEGMENT_RANGE_M.get(seg, (-np.inf, np.inf))[0] for seg in SEGMENTS])
 _LONGEST = np.array([LEG_SEGMENT_RANGE_M.get(seg, (-np.inf, np.inf))[1] for seg in SEGMENTS])
 """Per segment the bounds of ``LEG_SEGMENT_RANGE_M`` (unbounded for the others)."""
@@ -463,35 +464,40 @@ class PlausibilityGate:
         return self._bounds_of[1]
 
     def _legs(self, p: np.ndarray, ok: np.ndarray, flags: dict) -> None:
-        pel, chest = J["SpineBase"], J["SpineShoulder"]
+        # Per frame on a few joints: Python floats (``length``'s dot product adds in the order written here).
+        pel = J["SpineBase"]
         if not (ok[pel] and pel not in flags):
             return
-        standing = self._standing(p, ok)
+        okl = ok.tolist()
+        z = p[:, 2].tolist()
         sides = {}
         for side, (knee, ankle, foot) in _LEG_SIDES.items():
-            if ok[knee] and ok[ankle] and knee not in flags and ankle not in flags:
+            if okl[knee] and okl[ankle] and knee not in flags and ankle not in flags:
                 sides[side] = (knee, ankle, foot)
-        if standing:
+        if self._standing(p, ok):
             # Both shins level or upside down while the knees are off the floor (not kneeling), or an
             # ankle up near the pelvis: the sensor has the lower legs wrong. One raised shin is a kick.
-            level = [s for s, (k, a, _f) in sides.items()
-                     if p[k, 2] > KNEELING_KNEE_Z and p[a, 2] > p[k, 2] - LEVEL_SHIN_M]
+            level = [s for s, (k, a, _f) in sides.items() if z[k] > KNEELING_KNEE_Z and z[a] > z[k] - LEVEL_SHIN_M]
             for side, (knee, ankle, foot) in sides.items():
-                near_pelvis = p[ankle, 2] > p[pel, 2] - ANKLE_UNDER_PELVIS_M
+                near_pelvis = z[ankle] > z[pel] - ANKLE_UNDER_PELVIS_M
                 if near_pelvis or (len(level) == 2 and side in level):
                     flags.setdefault(ankle, "ankle_above_knee")
-                    if ok[foot]:
+                    if okl[foot]:
                         flags.setdefault(foot, "ankle_above_knee")
         legs = self.leg_lengths
-        hip_offset = self._ref("SpineBase", "HipLeft")
         if legs is None:
             return
-        reach = (sum(legs) + (hip_offset if np.isfinite(hip_offset) else 0.1)) * (1.0 + LEFT_BEHIND_TOLERANCE)
+        hip_offset = float(self.reference[_HIP_OFFSET])
+        reach = (sum(legs) + (hip_offset if math.isfinite(hip_offset) else 0.1)) * (1.0 + LEFT_BEHIND_TOLERANCE)
+        px, py, pz = p[pel].tolist()
         for side, (knee, ankle, foot) in _LEG_SIDES.items():
-            if ok[ankle] and ankle not in flags and length(p[ankle] - p[pel]) > reach:
-                for j in (knee, ankle, foot):
-                    if ok[j]:
-                        flags.setdefault(j, "leg_left_behind")
+            if okl[ankle] and ankle not in flags:
+                ax, ay, az = p[ankle].tolist()
+                dx, dy, dz = ax - px, ay - py, az - pz
+                if math.sqrt((dx * dx + dy * dy) + dz * dz) > reach:
+                    for j in (knee, ankle, foot):
+                        if okl[j]:
+                            flags.setdefault(j, "leg_left_behind")
 
     @staticmethod
     def _standing(p: np.ndarray, ok: np.ndarray) -> bool:
@@ -499,17 +505,13 @@ class PlausibilityGate:
         pel, chest = J["SpineBase"], J["SpineShoulder"]
         if not ok[pel]:
             return False
-        if p[pel, 2] > STANDING_PELVIS_Z:
+        (px, py, pz), (cx, cy, cz) = p[pel].tolist(), p[chest].tolist()
+        if pz > STANDING_PELVIS_Z:
             return True
         if not ok[chest]:
             return False
-        trunk = p[chest] - p[pel]
-        return bool(trunk[2] > UPRIGHT_COS * max(length(trunk), 1e-6))
-
-    def _ref(self, a: str, b: str) -> float:
-        if self.reference is None:
-            return float("nan")
-        return float(self.reference[SEGMENTS.index((a, b))])
+        dx, dy, dz = cx - px, cy - py, cz - pz
+        return dz > UPRIGHT_COS * max(math.sqrt((dx * dx + dy * dy) + dz * dz), 1e-6)  # ``length(trunk)``
 
     def _learn(self, good: np.ndarray, st: np.ndarray, lengths: np.ndarray) -> None:
         if self._learnt >= REFERENCE_FRAMES:

@@ -872,12 +872,13 @@ class RobustVariant:
         d = (p[pair[0]] - p[pair[1]]).tolist()  # Python floats: per frame
         line = math.degrees(math.atan2(d[1], d[0]))
         conf = _confidence(st, pair, s.inferred_weight)
-        phi_l = _fold(line)
+        wrapped = wrap_deg(line)
+        phi_l = 180.0 - abs(wrapped) if abs(wrapped) > 90.0 else abs(wrapped)  # _fold(line)
         phi_w = math.degrees(arccos_angle(math.hypot(d[0], d[2]), frontal))  # image_width
         b = max(min(max((phi_w - 40.0) / 30.0, 0.0), 1.0), 1.0 - conf)
         phi = (1.0 - b) * phi_l + b * phi_w
-        front = abs(wrap_deg(line)) <= 90.0
-        yaw = (1.0 if wrap_deg(line) >= 0 else -1.0) * (phi if front else 180.0 - phi)
+        front = abs(wrapped) <= 90.0
+        yaw = (1.0 if wrapped >= 0 else -1.0) * (phi if front else 180.0 - phi)
         # A hidden joint's depth is a guess, so when the depth span is weak (below depth_trust_m, or
         # below half of what the angle implies) the depth-mirrored reading (−yaw) may be the true one:
         # the feet (pointing forward whatever their labels) decide when they clearly prefer it; without

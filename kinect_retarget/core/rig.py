@@ -101,6 +101,17 @@ class RestData:
         self.__dict__["_parent_relative"] = (self.rest_matrices, rel)
         return rel
 
+    def inverse_object_matrix(self) -> np.ndarray:
+        """``object_matrix⁻¹`` (world → armature), computed once per ``object_matrix`` array (see ``parent_relative``).
+        Both caches travel with a deep copy: a rig bound once and copied per take inverts nothing again."""
+        cached = self.__dict__.get("_inverse_object")
+        if cached is not None and cached[0] is self.object_matrix:
+            return cached[1]
+        inv = np.linalg.inv(self.object_matrix)
+        inv.flags.writeable = False
+        self.__dict__["_inverse_object"] = (self.object_matrix, inv)
+        return inv
+
     def subset(self, bones) -> "RestData":
         """The rest data of ``bones`` (indices in hierarchy order, each one's parent among them unless it is a
         root), its parent-relative matrices taken from this one's (the same inverse per bone, no second one)."""

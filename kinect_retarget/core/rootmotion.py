@@ -125,8 +125,10 @@ class RootRig:
         hip = float(heads[i, 2] - ankle_z)
         if hip <= 1e-6:
             raise RigError(f"root bone {root_bone!r} of {rest.name!r} is not above its feet; cannot scale root motion")
-        return cls(i, root_bone, heads[i].copy(), ankle_z, hip, rest.rest_matrices[i].copy(),
+        root = cls(i, root_bone, heads[i].copy(), ankle_z, hip, rest.rest_matrices[i].copy(),
                    rest.object_matrix.copy())
+        object.__setattr__(root, "_inverse", rest.inverse_object_matrix())  # the rig's, inverted once per rig
+        return root
 
 
 class FootGround:

@@ -8,6 +8,9 @@ random values from 1e-8 to 1e8 and several broadcasting shapes (docs/ARCHITECTUR
 
 from __future__ import annotations
 
+import copy
+import math
+
 import numpy as np
 import pytest
 
@@ -85,3 +88,41 @@ def test_rest_relative_matrices_follow_a_new_rest_array():
     moved[1, :3, 3] += 1.0
     rest.rest_matrices = moved
     np.testing.assert_array_equal(rest.parent_relative()[2], np.linalg.inv(moved[1]) @ moved[2])
+
+
+def test_a_subset_and_a_deep_copy_of_rest_data_keep_its_inverses(monkeypatch):
+    rng = np.random.default_rng(3)
+    mats = np.tile(np.eye(4), (4, 1, 1))
+    mats[:, :3, :3] = np.linalg.qr(rng.normal(size=(4, 3, 3)))[0]
+    mats[:, :3, 3] = rng.normal(size=(4, 3))
+    obj = np.eye(4)
+    obj[:3, :3] *= 0.01
+    rest = RestData(["a", "b", "c", "d"], [-1, 0, 1, 0], mats, rng.normal(size=(4, 3)), obj)
+    sub = rest.subset([0, 1, 2])  # each bone's inverse as the whole rig's, to the bit
+    fresh = RestData(["a", "b", "c"], [-1, 0, 1], mats[:3].copy(), rest.tails[:3].copy(), obj)
+    np.testing.assert_array_equal(sub.parent_relative(), fresh.parent_relative())
+    with pytest.raises(ValueError, match="parent"):
+        rest.subset([1, 2])
+    np.testing.assert_array_equal(rest.inverse_object_matrix(), np.linalg.inv(obj))
+    copied = copy.deepcopy(rest)  # what a batch worker hands each take of a rig bound once
+
+    def no_inverse(*_a, **_k):
+        raise AssertionError("inverted again")
+
+    monkeypatch.setattr(np.linalg, "inv", no_inverse)
+    np.testing.assert_array_equal(copied.parent_relative(), rest.parent_relative())
+    np.testing.assert_array_equal(copied.inverse_object_matrix(), rest.inverse_object_matrix())
+
+
+def test_the_per_frame_python_floats_give_numpys_bits():
+    # What the per-frame code on Python floats relies on (core.ik, core.plausibility, core.turning, core.chest_yaw):
+    # a 3-vector's np.dot adds its squares in order, math's atan2 and degrees are numpy's. (math.hypot is not
+    # np.hypot, so each place keeps the one it had.)
+    rng = np.random.default_rng(5)
+    v = rng.normal(size=(20000, 3)) * 10.0 ** rng.uniform(-4, 2, size=(20000, 1))
+    for row, (x, y, z) in zip(v, v.tolist()):
+        assert float(np.dot(row, row)) ** 0.5 == ((x * x + y * y) + z * z) ** 0.5
+        assert length(row) == math.sqrt((x * x + y * y) + z * z)
+        assert float(np.dot(row[:2], row[:2])) ** 0.5 == (x * x + y * y) ** 0.5
+    yaw = np.degrees(np.arctan2(v[:, 1], v[:, 0]))
+    assert yaw.tolist() == [math.degrees(math.atan2(y, x)) for x, y, _ in v.tolist()]

@@ -40,7 +40,7 @@ STAGES = {  # stage: the (owner, attribute) whose calls it sums
     "bind": [(headless, "pick_armature"), (headless, "rest_data"), (headless, "bound_rig")],
     "pipeline": [(PerformerPipeline, "run")],
     "gate": [(plausibility.PlausibilityGate, "update_take")],
-    "turning": [(turning.TurningFilter, "update"), (turning.TurningFilter, "relabel")],
+    "turning": [(turning.TurningFilter, "update"), (turning.TurningFilter, "_relabel")],  # relabel and relabel_take call _relabel
     "ik": [(headless, "_apply_ik")],
     "ik_setup": [(IK.IKRig, "setup")],
     "ik_copies": [(IK._EvaluationCopies, "_build")],

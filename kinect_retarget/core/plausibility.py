@@ -521,7 +521,7 @@ class PlausibilityGate:
         if not np.count_nonzero(both):
             return
         # A segment with both ends good has the length ``_bone_lengths`` measured: holding moves no good joint.
-        # Each segment's lengths stay sorted, so the median is two picks (``nanmedian_columns``, bit for bit).
+        # Each segment's lengths stay sorted, so the median is two picks (np.nanmedian's, bit for bit).
         for k, v in zip(np.flatnonzero(both).tolist(), lengths[both].tolist()):
             insort(self._sorted[k], v)
         self._learnt += 1

@@ -47,7 +47,6 @@ import numpy as np
 
 from ..errors import ConfigError
 from .coords import wrap_deg
-from .quat import length
 from .skeleton import INFERRED, TRACKED, J
 from .turning import SHOULDERS, TurningFilter, TurningSettings
 
@@ -108,11 +107,12 @@ def _weight(state: int, inferred_weight: float) -> float:
 
 def _elevation_deg(p: np.ndarray, shoulder: int, elbow: int) -> float:
     """Angle (degrees) of the upper arm from hanging straight down; NaN without both joints."""
-    d = p[elbow] - p[shoulder]
-    n = length(d)
-    if not (np.isfinite(n) and n > 1e-6):
+    (sx, sy, sz), (ex, ey, ez) = p[shoulder].tolist(), p[elbow].tolist()
+    dx, dy, dz = ex - sx, ey - sy, ez - sz
+    n = math.sqrt((dx * dx + dy * dy) + dz * dz)  # ``length``: its dot product adds in this order
+    if not (math.isfinite(n) and n > 1e-6):
         return math.nan
-    return math.degrees(math.acos(min(max(-float(d[2]) / n, -1.0), 1.0)))
+    return math.degrees(math.acos(min(max(-dz / n, -1.0), 1.0)))
 
 
 def arm_weight(positions, settings: "ChestYawSettings") -> float:
@@ -156,8 +156,8 @@ class ChestYawEstimator:
         """This frame's chosen reading (degrees, near ``prediction`` when given), or None when unusable."""
         s = self.settings
         p = np.asarray(positions, dtype=np.float64)
-        left, right = p[SHOULDERS[0]], p[SHOULDERS[1]]
-        if not (np.isfinite(left).all() and np.isfinite(right).all()) or not (frontal_width > 1e-3):
+        (lx, ly, lz), (rx, ry, rz) = p[SHOULDERS[0]].tolist(), p[SHOULDERS[1]].tolist()
+        if not all(map(math.isfinite, (lx, ly, lz, rx, ry, rz))) or not (frontal_width > 1e-3):
             return None
         conf = 1.0
         if states is not None:
@@ -165,9 +165,8 @@ class ChestYawEstimator:
             conf = min(_weight(int(st[SHOULDERS[0]]), s.inferred_weight), _weight(int(st[SHOULDERS[1]]), s.inferred_weight))
             if conf <= 0.0:
                 return None
-        d = left - right
-        across, depth = float(d[0]), float(d[1])
-        width = abs(across) if s.across_only else math.hypot(across, float(d[2]))
+        across, depth = lx - rx, ly - ry
+        width = abs(across) if s.across_only else math.hypot(across, lz - rz)
         if width < 1e-6 and abs(depth) < 1e-6:
             return None  # both shoulders at one point: no line
         phi_w = math.degrees(math.acos(min(max(width / frontal_width, 0.0), 1.0)))
@@ -186,11 +185,11 @@ class ChestYawEstimator:
                     cost += s.depth_weight * depth_ev
                 if (across >= 0.0) != front:
                     cost += s.across_weight * across_ev
-                if prediction is not None:
-                    c = prediction + wrap_deg(c - prediction)
+                if prediction is not None:  # wrap_deg written out: four candidates a frame
+                    c = prediction + (((c - prediction) + 180.0) % 360.0 - 180.0)
                     cost += abs(c - prediction)
                 if reference is not None:
-                    cost += s.reference_weight * abs(wrap_deg(c - reference))
+                    cost += s.reference_weight * abs(((c - reference) + 180.0) % 360.0 - 180.0)
                 if cost < best_cost:
                     best, best_cost = c, cost
         return best
@@ -269,15 +268,15 @@ def place_shoulders(positions, yaw_deg: float, width: float, *, leaned: bool = T
             beta = (line[0] * ax[0] + line[1] * ax[1] + line[2] * ax[2]) * an / (1.0 - an * an)
             line[0] += beta * fwd[0]
             line[1] += beta * fwd[1]
-    for k, (shoulder, sign) in enumerate(((SHOULDERS[0], 1.0), (SHOULDERS[1], -1.0))):
+    for k, (shoulder, sign, was) in enumerate(((SHOULDERS[0], 1.0, (lx, ly, lz)), (SHOULDERS[1], -1.0, (rx, ry, rz)))):
         half = sign * 0.5
-        moved = np.array([mid[0] + half * line[0], mid[1] + half * line[1], mid[2] + half * line[2]])
-        step = moved - p[shoulder]
+        moved = [mid[0] + half * line[0], mid[1] + half * line[1], mid[2] + half * line[2]]
         p[shoulder] = moved
         if carry_arms:
+            sx, sy, sz = moved[0] - was[0], moved[1] - was[1], moved[2] - was[2]
             arm = ARM_JOINTS[k]
-            ok = np.isfinite(p[arm]).all(axis=1)
-            p[arm[ok]] += step
+            p[arm] = [[x + sx, y + sy, z + sz] if math.isfinite(x) and math.isfinite(y) and math.isfinite(z)
+                      else [x, y, z] for x, y, z in p[arm].tolist()]
     return p
 
 

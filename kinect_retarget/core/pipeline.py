@@ -27,6 +27,7 @@ a face yaw, the neck and head twist by the face yaw relative to the chest
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 from typing import Sequence
 
@@ -42,7 +43,7 @@ from .rootmotion import FootGround, RootMotion, RootMotionSettings, root_rig_for
 from .skeleton import J, NUM_JOINTS, TRACKED
 from .smoothing import make_smoother
 from .steps import drain
-from .turning import TurningFilter, TurningSettings
+from .turning import TurningFilter, TurningSettings, line_yaw
 
 TORSO_DRIVES = ("chest", "pelvis")
 """``PipelineSettings.torso_drive``: ``"chest"`` — the filtered pelvis yaw turns the body and the chest-yaw
@@ -233,8 +234,8 @@ class PerformerPipeline:
             return p.copy(), st.copy()
         return self.camera.apply(p, st)
 
-    def _filter_one(self, t: float, p: np.ndarray, st: np.ndarray,
-                    face_deg: float | None = None) -> tuple[np.ndarray, np.ndarray, float, float]:
+    def _filter_one(self, t: float, p: np.ndarray, st: np.ndarray, face_deg: float | None = None,
+                    relabelled: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray, float, float]:
         """Relabel → turning filter, and relabel → smooth, for one world frame.
 
         The relabel decides on the unsmoothed body; the jitter smoother runs on the relabelled
@@ -242,13 +243,14 @@ class PerformerPipeline:
         relabelled body, or the smoothed one with ``turning_on_smoothed=True``. The correction into
         character space is measured on the smoothed body it is applied to. ``face_deg`` the face yaw
         in world (None: none) sets ``head_twist_deg`` against the chest yaw in character space (the
-        chest drive's, else the body's shoulder line).
+        chest drive's, else the body's shoulder line). ``relabelled``: the relabel's answer for this frame when
+        the caller has it (``TurningFilter.relabel_take``).
         Returns ``(smoothed positions, states, yaw_deg, correction_deg)``.
         """
         res = None
         chest = None
         if self.turning is not None:
-            p, st = self.turning.relabel(t, p, st)
+            p, st = self.turning.relabel(t, p, st) if relabelled is None else relabelled
             if not self.settings.turning_on_smoothed:
                 res = self.turning.update(t, p, st)
                 if self.chest is not None:
@@ -258,8 +260,8 @@ class PerformerPipeline:
             res = self.turning.update(t, p, st)
             if self.chest is not None:
                 chest = self.chest.update(p, st, self.turning.frontal_widths()[0], res.chest_yaw_deg, res.yaw_deg)
-        raw = float(hip_line_yaw_deg(p))
-        if np.isfinite(raw):
+        raw = line_yaw(p, HIPS)  # hip_line_yaw_deg of one frame, on Python floats
+        if math.isfinite(raw):
             ref = self._raw_unwrapped
             self._raw_unwrapped = raw if ref is None else ref + float(wrap_deg(raw - ref))
         raw_u = self._raw_unwrapped if self._raw_unwrapped is not None else 0.0
@@ -388,9 +390,11 @@ class PerformerPipeline:
         face = None if face_yaw is None else self.face_world(np.asarray(face_yaw, dtype=np.float64))
         if face is not None and np.shape(face) != (F,):
             raise ConfigError(f"pipeline.run: face_yaw {np.shape(face)} and times {t.shape} disagree")
+        gated, gst = self.gate.update_take(t, world, wst)  # the gate reads nothing the filters do
+        relabels = None if self.turning is None else self.turning.relabel_take(t, gated, gst)
         for i in range(F):
-            g, gst, _ = self.gate_frame(t[i], world[i], wst[i])
-            filt[i], fst[i], yaw[i], corr[i] = self._filter_one(t[i], g, gst, None if face is None else face[i])
+            filt[i], fst[i], yaw[i], corr[i] = self._filter_one(t[i], gated[i], gst[i], None if face is None else face[i],
+                                                                None if relabels is None else next(relabels))
             if self.chest_yaw_deg is not None:
                 chest[i] = self.chest_yaw_deg
             head[i] = self.head_twist_deg

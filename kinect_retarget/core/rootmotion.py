@@ -125,8 +125,10 @@ class RootRig:
         hip = float(heads[i, 2] - ankle_z)
         if hip <= 1e-6:
             raise RigError(f"root bone {root_bone!r} of {rest.name!r} is not above its feet; cannot scale root motion")
-        return cls(i, root_bone, heads[i].copy(), ankle_z, hip, rest.rest_matrices[i].copy(),
+        root = cls(i, root_bone, heads[i].copy(), ankle_z, hip, rest.rest_matrices[i].copy(),
                    rest.object_matrix.copy())
+        object.__setattr__(root, "_inverse", rest.inverse_object_matrix())  # the rig's, inverted once per rig
+        return root
 
 
 class FootGround:
@@ -155,9 +157,7 @@ class FootGround:
                 b = int(rest.parents[b])
         self.bones = np.array(sorted(keep), dtype=np.intp)
         position = {int(b): k for k, b in enumerate(self.bones)}
-        self.rest = RestData([rest.bone_names[b] for b in self.bones],
-                             [position.get(int(rest.parents[b]), -1) for b in self.bones],
-                             rest.rest_matrices[self.bones], rest.tails[self.bones], rest.object_matrix, rest.name)
+        self.rest = rest.subset(self.bones)
         self.root = position[root.index]
         self.feet = np.array([position[b] for b in feet], dtype=np.intp)
         self.rest_low = float(rest.world_heads()[feet, 2].min()) if feet else 0.0

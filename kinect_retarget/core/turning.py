@@ -50,7 +50,7 @@ from dataclasses import dataclass, field, fields, replace
 import numpy as np
 
 from ..errors import ConfigError
-from .coords import line_yaw_deg, wrap_deg
+from .coords import wrap_deg
 from .skeleton import INFERRED, J, MIRROR, NUM_JOINTS, TRACKED
 
 VARIANTS = ("paper", "paper_calibrated", "robust")
@@ -300,8 +300,10 @@ def image_width(positions: np.ndarray, pair: tuple[int, int]) -> float:
 
 
 def line_yaw(positions: np.ndarray, pair: tuple[int, int]) -> float:
-    """Yaw (degrees) of the body whose left−right vector is this pair's: ``atan2(Δy, Δx)``."""
-    return float(line_yaw_deg(positions[pair[0]], positions[pair[1]]))
+    """Yaw (degrees) of the body whose left−right vector is this pair's: ``atan2(Δy, Δx)`` (``line_yaw_deg`` of one
+    line, on Python floats: math's atan2 and degrees give numpy's bits)."""
+    (ax, ay, _), (bx, by, _) = positions[pair[0]].tolist(), positions[pair[1]].tolist()
+    return math.degrees(math.atan2(ay - by, ax - bx))
 
 
 def otsu_two_thresholds(values: np.ndarray, *, bins: int = 64) -> tuple[float, float]:
@@ -350,6 +352,37 @@ def percentile_linear(values, q: float) -> float:
     return float(b - diff * (1.0 - gamma) if gamma >= 0.5 else a + diff * gamma)
 
 
+def _trades(kept: float, traded: float, s: "TurningSettings"):
+    """The pair-trade rule on the squared distances of keeping the labels and of trading them (``RobustVariant``)."""
+    return (traded < s.swap_cost_ratio * kept) & (kept - traded > s.swap_min_evidence_m2)
+
+
+def pair_trades(times: np.ndarray, positions: np.ndarray, states: np.ndarray, s: "TurningSettings") -> list:
+    """Per frame of a take (sensor labels) whether its left/right pairs traded places since the last frame with a
+    body, by the robust region rule (``RobustVariant._region_swaps``): True, False, or None where the sums come
+    within 1e-9 of a threshold (numpy adds a frame's few pairs in another order than all frames' at once;
+    the frame is then tested on its own) and before the take's first body (the filter's last one decides)."""
+    ok = np.isfinite(positions).all(-1) & (states > 0)
+    pairs = ok[:, _LEFT] & ok[:, _RIGHT]
+    frames = np.arange(len(times))
+    last = np.maximum.accumulate(np.where(ok.any(-1), frames, -1))
+    prev = np.r_[-1, last[:-1]]  # the last frame with a body before each
+    before = np.maximum(prev, 0)
+    both = pairs & pairs[before]
+    tested = (prev >= 0) & (times - times[before] <= s.swap_gap_s) & (np.count_nonzero(both, axis=-1) >= s.swap_min_pairs)
+    L, R = positions[:, _LEFT], positions[:, _RIGHT]
+    with np.errstate(invalid="ignore"):
+        def cost(a, b):
+            return np.where(both, ((a - b) ** 2).sum(-1), 0.0).sum(-1)
+        kept = cost(L, L[before]) + cost(R, R[before])
+        traded = cost(L, R[before]) + cost(R, L[before])
+        scale = 1e-9 * (kept + traded + s.swap_min_evidence_m2)
+        clear = (np.abs(traded - s.swap_cost_ratio * kept) > scale) & (np.abs(kept - traded - s.swap_min_evidence_m2) > scale)
+        answer = _trades(kept, traded, s) & tested
+    return [None if p < 0 or (k and not c) else bool(a)
+            for a, c, k, p in zip(answer.tolist(), clear.tolist(), tested.tolist(), prev.tolist())]
+
+
 def _fold(deg: float) -> float:
     """Unsigned angle from facing, folded onto [0, 90]: 0 facing or back, 90 side-on."""
     a = abs(wrap_deg(deg))
@@ -361,21 +394,26 @@ def _confidence(states: np.ndarray, pair: tuple[int, int], inferred_weight: floa
     return 1.0 if s >= TRACKED else (inferred_weight if s == INFERRED else 0.0)
 
 
-def _usable(positions: np.ndarray, states: np.ndarray, pair: tuple[int, int]) -> bool:
-    a, b = pair
-    if not min(states[a], states[b]) > 0:
-        return False
-    return all(map(math.isfinite, positions[a].tolist() + positions[b].tolist()))  # per frame: no numpy temporaries
+def _joint_ok(positions: np.ndarray, states: np.ndarray) -> list[bool]:
+    """Per joint of one frame: reported (state > 0) with finite coordinates (what ``_usable`` asks of a pair)."""
+    return ((states > 0) & np.isfinite(positions).all(axis=1)).tolist()
+
+
+def _usable(ok: list[bool], pair: tuple[int, int]) -> bool:
+    """Both joints of ``pair`` usable, by the frame's ``_joint_ok`` (worked out once a frame, asked ten times)."""
+    return ok[pair[0]] and ok[pair[1]]
 
 
 _FEET = ((J["AnkleLeft"], J["FootLeft"]), (J["AnkleRight"], J["FootRight"]))
+_MIRRORED_HIPS = (int(MIRROR[HIPS[0]]), int(MIRROR[HIPS[1]]))
+_MIRRORED_SHOULDERS = (int(MIRROR[SHOULDERS[0]]), int(MIRROR[SHOULDERS[1]]))
 
 
-def _feet_forward(p: np.ndarray, st: np.ndarray) -> np.ndarray | None:
+def _feet_forward(p: np.ndarray, ok: list[bool]) -> np.ndarray | None:
     """Unit facing direction (XY) from the ankle→foot vectors, or None when the feet are not usable."""
     x = y = 0.0  # Python floats: per frame, two numpy temporaries per foot cost more than the sums
     for ankle, foot in _FEET:
-        if _usable(p, st, (ankle, foot)):
+        if _usable(ok, (ankle, foot)):
             x += float(p[foot, 0] - p[ankle, 0])
             y += float(p[foot, 1] - p[ankle, 1])
     n = math.hypot(x, y)
@@ -439,7 +477,7 @@ class TurningFilter:
         self.variant = STRATEGIES[s.variant]
         self.region = 1
         self._depth_sign = 0  # last confident sign of the sensor-labelled shoulder depth order
-        self._last_body = None  # robust: (positions, valid) of the last frame with a body, sensor labels
+        self._last_body = None  # robust: (positions, usable left/right pairs) of the last frame with a body, sensor labels
         self._last_body_t = None
         self._feet_disagree = 0.0
         self._feet_seen = False
@@ -524,7 +562,8 @@ class TurningFilter:
         st = np.full(p.shape[:2], TRACKED, np.int8) if states is None else np.asarray(states, np.int8)
         ws, wh, facing = [], [], []
         for i in range(len(p)):
-            if not (_usable(p[i], st[i], SHOULDERS) and _usable(p[i], st[i], HIPS)):
+            ok = _joint_ok(p[i], st[i])
+            if not (_usable(ok, SHOULDERS) and _usable(ok, HIPS)):
                 continue
             ws.append(image_width(p[i], SHOULDERS))
             wh.append(image_width(p[i], HIPS))
@@ -550,11 +589,11 @@ class TurningFilter:
         self._calibrated_fixed = True
         return out
 
-    def _calibrate_online(self, t: float, p: np.ndarray, st: np.ndarray) -> None:
+    def _calibrate_online(self, t: float, p: np.ndarray, st: np.ndarray, ok: list[bool]) -> None:
         s, c = self.settings, self._cal
         if self._calibrated_fixed or not s.calibrate or not self.variant.calibrates or c.frontal_shoulders is not None:
             return
-        if not (_usable(p, st, SHOULDERS) and _usable(p, st, HIPS)) or min(st[list(SHOULDERS + HIPS)]) < TRACKED:
+        if not (_usable(ok, SHOULDERS) and _usable(ok, HIPS)) or min(st[list(SHOULDERS + HIPS)]) < TRACKED:
             return
         if _fold(line_yaw(p, SHOULDERS)) > s.facing_tolerance_deg:  # facing or back-facing: both show the full width
             return
@@ -575,16 +614,36 @@ class TurningFilter:
         change). Call before any smoothing.
         """
         p, st = check_body(positions, states)
-        self.variant.region(self, t, p, st)
+        return self._relabel(t, p, st)
+
+    def relabel_take(self, times, positions, states):
+        """``relabel`` over a whole take ``times (F,)``, ``positions (F, 25, 3)``, ``states (F, 25)`` int8, one
+        frame per ``next()`` (so that each frame's ``update`` can follow it): the same bodies as ``relabel``
+        frame after frame, the robust variant's pair-trade test worked out for every frame at once
+        (``pair_trades``)."""
+        t = np.asarray(times, dtype=np.float64)
+        p = np.asarray(positions, dtype=np.float64)
+        st = np.asarray(states, dtype=np.int8)
+        if p.shape != (len(t), NUM_JOINTS, 3) or st.shape != (len(t), NUM_JOINTS):
+            raise ConfigError(f"relabel_take: expected times (F,), positions (F, 25, 3), states (F, 25); got "
+                              f"{t.shape}, {p.shape}, {st.shape}")
+        trades = pair_trades(t, p, st, self.settings) if self.variant.name == "robust" and self.settings.swaps \
+            else [None] * len(t)
+        for i in range(len(t)):
+            yield self._relabel(t[i], p[i], st[i], trades[i])
+
+    def _relabel(self, t: float, p: np.ndarray, st: np.ndarray, trade: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``relabel`` of a checked body; ``trade``: ``pair_trades``' answer for this frame (None: test it here)."""
+        self.variant.region(self, t, p, st, trade)
         self._relabelled_since_update = True
         if self.settings.swaps and self.region < 0:
-            return p[MIRROR].copy(), st[MIRROR].copy()
+            return p[MIRROR], st[MIRROR]  # indexing copies
         return p.copy(), st.copy()
 
     def _region_algorithm1(self, p: np.ndarray, st: np.ndarray) -> None:
         """Algorithm 1's region: flip on a confident change of the sensor's shoulder depth order near side-on."""
         s = self.settings
-        if not _usable(p, st, SHOULDERS):
+        if not _usable(_joint_ok(p, st), SHOULDERS):
             return
         d = p[SHOULDERS[0]] - p[SHOULDERS[1]]
         # Near side-on, measured on the line itself: a turn that passes through facing changes the
@@ -616,15 +675,18 @@ class TurningFilter:
             positions, states = self.relabel(t, positions, states)
         self._relabelled_since_update = False
         p, st = check_body(positions, states)
-        if not (_usable(p, st, SHOULDERS) and _usable(p, st, HIPS)):
+        ok = _joint_ok(p, st)
+        if not (_usable(ok, SHOULDERS) and _usable(ok, HIPS)):
             if self._last is None:
                 return TurnResult(0.0, 0.0, 0.0, self.region, 0.0, self.calibrated, 0.0, 0.0, held=True,
                                   estimated=False)
             return replace(self._last, held=True, region=self.region)
-        self._calibrate_online(t, p, st)
-        res = self.variant.estimate(self, p, st, face_yaw_deg)
-        res.raw_yaw_deg = self._unwrap("raw_yaw_deg", line_yaw(p[MIRROR] if self._swapped() else p, HIPS))
-        res.raw_chest_yaw_deg = self._unwrap("raw_chest_yaw_deg", line_yaw(p[MIRROR] if self._swapped() else p, SHOULDERS))
+        self._calibrate_online(t, p, st, ok)
+        res = self.variant.estimate(self, p, st, face_yaw_deg, ok)
+        swapped = self._swapped()  # the sensor's labels: the pairs' mirror rows
+        res.raw_yaw_deg = self._unwrap("raw_yaw_deg", line_yaw(p, _MIRRORED_HIPS if swapped else HIPS))
+        res.raw_chest_yaw_deg = self._unwrap("raw_chest_yaw_deg",
+                                             line_yaw(p, _MIRRORED_SHOULDERS if swapped else SHOULDERS))
         self._before_last, self._last = self._last, res
         return res
 
@@ -652,7 +714,7 @@ class PaperVariant:
     calibrates = False  # never calibrated: the published thresholds only
     provisional_frontal = False  # frontal widths before calibration: the published d_max
 
-    def region(self, f, t: float, p: np.ndarray, st: np.ndarray) -> None:
+    def region(self, f, t: float, p: np.ndarray, st: np.ndarray, trade: bool | None = None) -> None:
         f._region_algorithm1(p, st)
 
     def _direction(self, f, p: np.ndarray) -> int:
@@ -668,7 +730,8 @@ class PaperVariant:
     def _signed(self, f, phi_deg: float, eps: int) -> float:
         return eps * phi_deg if f.region > 0 else eps * (180.0 - phi_deg)
 
-    def estimate(self, f, p: np.ndarray, st: np.ndarray, face_yaw_deg: float | None = None) -> TurnResult:
+    def estimate(self, f, p: np.ndarray, st: np.ndarray, face_yaw_deg: float | None = None,
+                 ok: list[bool] | None = None) -> TurnResult:
         """Eq. 1 over the widths' angles (corrected Eq. 4), signed by Algorithm 1's direction and region."""
         s = f.settings
         (s_max, s_min), (h_max, h_min) = f.thresholds()
@@ -705,48 +768,56 @@ class RobustVariant:
     calibrates = True
     provisional_frontal = True  # until calibrated, frontal widths from recent line lengths
 
-    def region(self, f, t: float, p: np.ndarray, st: np.ndarray) -> None:
+    def region(self, f, t: float, p: np.ndarray, st: np.ndarray, trade: bool | None = None) -> None:
         if f.settings.swaps:
-            self._region_swaps(f, t, p, st)
+            self._region_swaps(f, t, p, st, trade)
         else:
             f._region_algorithm1(p, st)
 
     def _observe_lengths(self, f, p: np.ndarray, st: np.ndarray) -> None:
         for pair in (SHOULDERS, HIPS):
-            if _confidence(st, pair, 0.0) >= 1.0 and all(map(math.isfinite, p[pair[0]].tolist() + p[pair[1]].tolist())):
-                d = p[pair[0]] - p[pair[1]]
-                if _fold(math.degrees(math.atan2(d[1], d[0]))) < 30.0:
-                    f._lengths[pair].append(math.hypot(d[0], d[1]))
+            a, b = p[pair[0]].tolist(), p[pair[1]].tolist()
+            if _confidence(st, pair, 0.0) >= 1.0 and all(map(math.isfinite, a + b)):
+                dx, dy = a[0] - b[0], a[1] - b[1]
+                if _fold(math.degrees(math.atan2(dy, dx))) < 30.0:
+                    f._lengths[pair].append(math.hypot(dx, dy))
                     f._lengths_added[pair] += 1
 
-    def _region_swaps(self, f, t: float, p: np.ndarray, st: np.ndarray) -> None:
+    def _region_swaps(self, f, t: float, p: np.ndarray, st: np.ndarray, trade: bool | None = None) -> None:
         """Our region rule: a sensor's label swap shows as every left/right pair of joints trading
         places between consecutive frames, so the swapped assignment explains the new frame much
         better than the kept one; the feet, which point forward whatever their labels, vote slowly
-        against a region that disagrees with them (and set it on the first frame they are clear)."""
+        against a region that disagrees with them (and set it on the first frame they are clear).
+        ``trade``: whether the pairs traded places since the last body (``pair_trades``; None: tested here)."""
         s = f.settings
         ok = np.isfinite(p).all(axis=1) & (st > 0)
+        ok_list = ok.tolist()
+        pairs = ok[_LEFT] & ok[_RIGHT]  # the left/right pairs with both joints usable
         prev = f._last_body
-        if prev is not None and t - f._last_body_t <= s.swap_gap_s:
-            p0, ok0 = prev
-            both = ok[_LEFT] & ok[_RIGHT] & ok0[_LEFT] & ok0[_RIGHT]
-            if both.sum() >= s.swap_min_pairs:
-                L, R = p[_LEFT][both], p[_RIGHT][both]
-                L0, R0 = p0[_LEFT][both], p0[_RIGHT][both]
+        if trade is not None:
+            if trade:
+                f.region = -f.region
+                f._feet_disagree = 0.0
+        elif prev is not None and t - f._last_body_t <= s.swap_gap_s:
+            p0, pairs0 = prev
+            both = pairs & pairs0
+            if np.count_nonzero(both) >= s.swap_min_pairs:
+                left, right = _LEFT[both], _RIGHT[both]
+                L, R, L0, R0 = p[left], p[right], p0[left], p0[right]
                 total = np.add.reduce  # np.sum over every element, without its wrapper
                 kept = float(total((L - L0) ** 2, axis=None) + total((R - R0) ** 2, axis=None))
                 traded = float(total((L - R0) ** 2, axis=None) + total((R - L0) ** 2, axis=None))
-                if traded < s.swap_cost_ratio * kept and kept - traded > s.swap_min_evidence_m2:
+                if _trades(kept, traded, s):
                     f.region = -f.region
                     f._feet_disagree = 0.0
-        if ok.any():
-            f._last_body = (p.copy(), ok.copy())
+        if any(ok_list):
+            f._last_body = (p.copy(), pairs)
             f._last_body_t = t
-        forward = _feet_forward(p, st)
+        forward = _feet_forward(p, ok_list)
         if forward is None:
             return
         left = np.array([-forward[1], forward[0]])  # the feet's forward rotated +90° about Z: the body's left
-        line_score = self._feet_line_score(f, p, st, left)
+        line_score = self._feet_line_score(f, p, ok_list, left)
         if not f._feet_seen:
             # Start-up: a performer may start side-on or back-facing, labels already swapped, and no
             # swap has been seen to flip the region from. Until the lines are clearly across the image
@@ -770,7 +841,7 @@ class RobustVariant:
             f.region = -f.region
             f._feet_disagree = 0.0
 
-    def _feet_line_score(self, f, p: np.ndarray, st: np.ndarray, left: np.ndarray) -> float | None:
+    def _feet_line_score(self, f, p: np.ndarray, ok: list[bool], left: np.ndarray) -> float | None:
         """Mean ``cos`` between the sensor-labelled shoulder/hip lines and the feet's left (+1: labels
         as the feet expect, −1: swapped), over lines well across the image; None without one.
 
@@ -780,7 +851,7 @@ class RobustVariant:
         votes = []
         lx, ly = float(left[0]), float(left[1])
         for pair in (SHOULDERS, HIPS):
-            if _usable(p, st, pair):
+            if _usable(ok, pair):
                 dx, dy = float(p[pair[0], 0] - p[pair[1], 0]), float(p[pair[0], 1] - p[pair[1], 1])
                 n = math.hypot(dx, dy)
                 if n >= s.min_line_m and abs(dx) / n >= s.feet_min_across:
@@ -798,15 +869,16 @@ class RobustVariant:
         the say an inferred joint loses. Near facing the line's angle is far less noisy than the width's.
         """
         s = f.settings
-        d = p[pair[0]] - p[pair[1]]
+        d = (p[pair[0]] - p[pair[1]]).tolist()  # Python floats: per frame
         line = math.degrees(math.atan2(d[1], d[0]))
         conf = _confidence(st, pair, s.inferred_weight)
-        phi_l = _fold(line)
-        phi_w = math.degrees(arccos_angle(image_width(p, pair), frontal))
+        wrapped = wrap_deg(line)
+        phi_l = 180.0 - abs(wrapped) if abs(wrapped) > 90.0 else abs(wrapped)  # _fold(line)
+        phi_w = math.degrees(arccos_angle(math.hypot(d[0], d[2]), frontal))  # image_width
         b = max(min(max((phi_w - 40.0) / 30.0, 0.0), 1.0), 1.0 - conf)
         phi = (1.0 - b) * phi_l + b * phi_w
-        front = abs(wrap_deg(line)) <= 90.0
-        yaw = (1.0 if wrap_deg(line) >= 0 else -1.0) * (phi if front else 180.0 - phi)
+        front = abs(wrapped) <= 90.0
+        yaw = (1.0 if wrapped >= 0 else -1.0) * (phi if front else 180.0 - phi)
         # A hidden joint's depth is a guess, so when the depth span is weak (below depth_trust_m, or
         # below half of what the angle implies) the depth-mirrored reading (−yaw) may be the true one:
         # the feet (pointing forward whatever their labels) decide when they clearly prefer it; without
@@ -862,12 +934,13 @@ class RobustVariant:
         f._jumps[name] = 0
         return value
 
-    def estimate(self, f, p: np.ndarray, st: np.ndarray, face_yaw_deg: float | None = None) -> TurnResult:
+    def estimate(self, f, p: np.ndarray, st: np.ndarray, face_yaw_deg: float | None = None,
+                 ok: list[bool] | None = None) -> TurnResult:
         """Pelvis and chest from the relabelled lines' own angles, the root fused from both (module doc)."""
         s = f.settings
         self._observe_lengths(f, p, st)
         fs, fh = f.frontal_widths()
-        forward = _feet_forward(p, st)
+        forward = _feet_forward(p, _joint_ok(p, st) if ok is None else ok)
         feet = None if forward is None else math.degrees(math.atan2(forward[0], -forward[1]))
         chest, w_c = self._line_estimate(f, p, st, SHOULDERS, fs, self._predicted(f, "chest_yaw_deg"), feet)
         pelvis, w_p = self._line_estimate(f, p, st, HIPS, fh, self._predicted(f, "pelvis_yaw_deg"), feet)

@@ -80,10 +80,10 @@ def bound_rig(rest: RestData, preset: str = "auto"):
     if key not in _BOUND:
         if len(_BOUND) >= 8:
             _BOUND.clear()
-        rig = bind_preset(rest, preset)
-        rig.rest.parent_relative()  # cached now, so that every take's deep copy carries them: no inverse per take
-        rig.rest.inverse_object_matrix()
-        _BOUND[key] = rig
+        bound = bind_preset(rest, preset)
+        bound[0].rest.parent_relative()  # cached now, so that every take's deep copy carries them: no inverse per take
+        bound[0].rest.inverse_object_matrix()
+        _BOUND[key] = bound
     return copy.deepcopy(_BOUND[key])
 
 

@@ -14,7 +14,9 @@ from __future__ import annotations
 
 import copy
 import hashlib
+import io
 import os
+import pickle
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -67,12 +69,36 @@ def load_rig_file(path: str | os.PathLike, *, load_ui: bool = True) -> None:
         raise ConfigError(f"rig {path}: Blender could not import it ({result})")
 
 
-_BOUND: dict[tuple, tuple] = {}
+_BOUND: dict[tuple, bytes] = {}
+
+
+class _LayoutPickler(pickle.Pickler):
+    """A pickler whose arrays come back laid out in memory as ``copy.deepcopy`` lays them out (``order="K"``):
+    numpy pickles any array that is neither C- nor F-contiguous as a C-contiguous one, and a layout can change
+    which path, and so which last bits, a numpy routine takes."""
+
+    def reducer_override(self, obj):
+        if type(obj) is not np.ndarray or obj.flags.c_contiguous or obj.flags.f_contiguous:
+            return NotImplemented
+        compact = obj.copy(order="K")
+        axes = np.argsort([-s for s in compact.strides], kind="stable")
+        return _keep_layout, (np.ascontiguousarray(compact.transpose(axes)), np.argsort(axes).tolist())
+
+
+def _keep_layout(c_array: np.ndarray, axes: list[int]) -> np.ndarray:
+    return c_array.transpose(axes).copy(order="K")
+
+
+def _frozen(value) -> bytes:
+    buffer = io.BytesIO()
+    _LayoutPickler(buffer, protocol=4).dump(value)  # protocol 5 would give read-only arrays back
+    return buffer.getvalue()
 
 
 def bound_rig(rest: RestData, preset: str = "auto"):
     """``bind_preset(rest, preset)``, worked out once per rest pose, preset and version of the preset files it
-    reads (a batch worker binds the same rig take after take: ~5 ms each); every caller gets its own copy."""
+    reads (a batch worker binds the same rig take after take: ~5 ms each); every caller gets its own copy
+    (unpickled: a quarter of what ``copy.deepcopy`` takes, the same values and array layouts)."""
     h = hashlib.sha256(repr((rest.name, list(rest.bone_names))).encode())
     for a in (rest.parents, rest.rest_matrices, rest.tails, rest.object_matrix):
         h.update(np.ascontiguousarray(a).tobytes())
@@ -83,8 +109,8 @@ def bound_rig(rest: RestData, preset: str = "auto"):
         bound = bind_preset(rest, preset)
         bound[0].rest.parent_relative()  # cached now, so that every take's deep copy carries them: no inverse per take
         bound[0].rest.inverse_object_matrix()
-        _BOUND[key] = bound
-    return copy.deepcopy(_BOUND[key])
+        _BOUND[key] = _frozen(bound)
+    return pickle.loads(_BOUND[key])
 
 
 def rig_file_compressed(path: str | os.PathLike) -> bool:

@@ -24,6 +24,7 @@ would aim the far-away tail (docs/DESIGN.md#ik).
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import json
 import re
@@ -68,6 +69,10 @@ STATE_KEY = "KR_IK_STATE"
 # chain the angle and where the search left the target and the pole. A process that bakes the same rig many
 # times (a batch worker) searches once per rig state.
 _POLE_ANGLES: dict[str, dict[str, "_PoleFound"]] = {}
+_RIG_FACT_NAMES = ("warnings", "chains", "floor_z", "ankle_height", "fingers", "anatomy", "limits", "root_bone",
+                   "lift_per_metre", "feet", "foot_floors")
+# ``IKRig._rig_facts`` by the digest of what the rig was bound from (``IKRig``'s ``rig_key``).
+_RIG_FACTS: dict[str, dict] = {}
 _SIDE = {"left": re.compile(r"(^|[^a-z])(left|l)([^a-z]|$)|\.l$|_l$", re.I),
          "right": re.compile(r"(^|[^a-z])(right|r)([^a-z]|$)|\.r$|_r$", re.I)}
 
@@ -153,31 +158,33 @@ class IKRig:
     """
 
     def __init__(self, obj: bpy.types.Object, rig, settings: IKSettings | None = None, *,
-                 calibration: dict | None = None):
+                 calibration: dict | None = None, rig_key: str | None = None):
+        """``rig_key``: a digest of everything ``rig`` was bound from (``headless.binding_key``); the facts
+        ``_rig_facts`` works out of the rig alone are then worked out once per key (a batch worker binds the
+        same rig take after take), and every IKRig gets its own copy of them."""
         if obj is None or obj.type != "ARMATURE":
             raise RigError("IK needs an armature object")
         self.obj = obj
         self.rig = rig
         self.rest = rig.rest
         self.settings = settings or IKSettings()
-        self.warnings: list[str] = []
-        self.chains = self._resolve_chains()
-        scale = float(self.rest.unit_scale())
-        heads = self.rest.world_heads()
-        self.floor_z = self.rest.floor_z([rig.bone_map.get(b, b) for b in rig.preset.foot_bones.values()])
-        self.ankle_height = self._ankle_height()
+        self._unit = float(self.rest.unit_scale())
+        facts = _RIG_FACTS.get(rig_key) if rig_key is not None else None
+        if facts is None:
+            facts = self._rig_facts()
+            if rig_key is not None:
+                if len(_RIG_FACTS) >= 8:
+                    _RIG_FACTS.clear()
+                _RIG_FACTS[rig_key] = copy.deepcopy(facts)
+        else:
+            for name, value in copy.deepcopy(facts).items():
+                setattr(self, name, value)
         lengths = {c.name: (c.upper, c.lower) for c in self.chains.values() if c.name != "spine"}
         calibration = calibration or {}
         sigma = self._body_scale(calibration.get("performer_hip_height"))
         self.targets = IKTargets(lengths, self.settings, scale=sigma, performer_lengths=performer_lengths(calibration))
         self._curls_applied: dict = {}
         self._base_rest_cache = None
-        self.fingers = {s: finger_bones(self.rest.bone_names, s) for s in ("left", "right")}
-        self.anatomy = limit_table(rig)  # the range of motion IK keeps (docs/DESIGN.md#ik)
-        self.limits = prebent(self.anatomy)  # ...with the hinges' least flexion IK starts from
-        self._unit = scale
-        self.root_bone, self.lift_per_metre = self._root_lift_axis()
-        self.feet = self._resolve_feet()
         self.effectors = self.effectors_for(obj.data)
         # Limbs whose tip's tail is not their joint (``effectors``): ``solve_limbs`` poses them, not Blender's IK.
         self.analytic = [c for c in self.effectors if c != "spine" and len(self.chains[c].bones) == 2
@@ -185,6 +192,20 @@ class IKRig:
         self._solved: set[str] = set()
 
     # ------------------------------------------------------------ rig facts
+
+    def _rig_facts(self) -> dict:
+        """What ``__init__`` works out of ``self.rig`` alone, by attribute name (also set on ``self``)."""
+        rig = self.rig
+        self.warnings: list[str] = []
+        self.chains = self._resolve_chains()
+        self.floor_z = self.rest.floor_z([rig.bone_map.get(b, b) for b in rig.preset.foot_bones.values()])
+        self.ankle_height = self._ankle_height()
+        self.fingers = {s: finger_bones(self.rest.bone_names, s) for s in ("left", "right")}
+        self.anatomy = limit_table(rig)  # the range of motion IK keeps (docs/DESIGN.md#ik)
+        self.limits = prebent(self.anatomy)  # ...with the hinges' least flexion IK starts from
+        self.root_bone, self.lift_per_metre = self._root_lift_axis()
+        self.feet = self._resolve_feet()  # and ``foot_floors``
+        return {name: getattr(self, name) for name in _RIG_FACT_NAMES}
 
     def _world_tails(self) -> np.ndarray:
         t = np.c_[self.rest.tails, np.ones(len(self.rest.tails))]

@@ -95,14 +95,20 @@ def _frozen(value) -> bytes:
     return buffer.getvalue()
 
 
+def binding_key(rest: RestData, preset: str = "auto") -> tuple:
+    """What ``bind_preset(rest, preset)`` depends on: a digest of the rest pose, the preset and the version of
+    the preset files it reads."""
+    h = hashlib.sha256(repr((rest.name, list(rest.bone_names))).encode())
+    for a in (rest.parents, rest.rest_matrices, rest.tails, rest.object_matrix):
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest(), preset, presets_mod.preset_files_version(preset)
+
+
 def bound_rig(rest: RestData, preset: str = "auto"):
     """``bind_preset(rest, preset)``, worked out once per rest pose, preset and version of the preset files it
     reads (a batch worker binds the same rig take after take: ~5 ms each); every caller gets its own copy
     (unpickled: a quarter of what ``copy.deepcopy`` takes, the same values and array layouts)."""
-    h = hashlib.sha256(repr((rest.name, list(rest.bone_names))).encode())
-    for a in (rest.parents, rest.rest_matrices, rest.tails, rest.object_matrix):
-        h.update(np.ascontiguousarray(a).tobytes())
-    key = (h.hexdigest(), preset, presets_mod.preset_files_version(preset))
+    key = binding_key(rest, preset)
     if key not in _BOUND:
         if len(_BOUND) >= 8:
             _BOUND.clear()
@@ -294,7 +300,7 @@ def bake_results(input_path, rig_path, *, armature: str | None = None, preset: s
         before_ik(BakedTake(obj, rig, chosen, match, take, bodies, copy.deepcopy(results), list(sigmas),
                             list(keyed), root_name, list(messages)))
     if followers is None and wants_ik:
-        keyed += _apply_ik(obj, rig, take, bodies, results, root_name)
+        keyed += _apply_ik(obj, rig, take, bodies, results, root_name, rig_key=repr(binding_key(rest, preset)))
     return BakedTake(obj, rig, chosen, match, take, bodies, results, sigmas, keyed, root_name, messages)
 
 
@@ -365,8 +371,10 @@ def _evaluated_keys(obj, rig, results: list[TakeResult], root_name, report, *, s
     return list(writer.correction.followers)
 
 
-def _apply_ik(obj, rig, take: Take, bodies: list[str], results: list[TakeResult], root_name) -> list[str]:
+def _apply_ik(obj, rig, take: Take, bodies: list[str], results: list[TakeResult], root_name, *,
+              rig_key: str | None = None) -> list[str]:
     """Run every performer through the IK constraints and keep the visual result as FK (``results`` edited).
+    ``rig_key``: ``IK.IKRig``'s, for a ``rig`` that ``bound_rig`` bound.
 
     The constraints are removed again, so the saved rig carries plain keys that
     reproduce the IK pose (what exporters need). Returns the finger bones the
@@ -375,7 +383,7 @@ def _apply_ik(obj, rig, take: Take, bodies: list[str], results: list[TakeResult]
     writer = PoseWriter(obj, rig.rest.bone_names, driven=rig.driven_names, root_bone=root_name)
     fingers: list[str] = []
     for k, body_id in enumerate(bodies):
-        ikr = IK.IKRig(obj, rig)
+        ikr = IK.IKRig(obj, rig, rig_key=rig_key)
         ikr.setup()
         hands = np.zeros((len(take.frames), 2), dtype=int)
         for i, f in enumerate(take.frames):

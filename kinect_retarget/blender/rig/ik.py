@@ -832,10 +832,8 @@ def remove_ik(obj: bpy.types.Object) -> bool:
             setattr(pb, f"ik_max_{axis}", hi)
             if locked:
                 setattr(pb, f"lock_ik_{axis}", bool(locked[0]))
-    for name in state.get("objects", []):
-        ob = bpy.data.objects.get(name)
-        if ob is not None:
-            bpy.data.objects.remove(ob, do_unlink=True)
+    gone = [bpy.data.objects.get(name) for name in state.get("objects", [])]
+    bpy.data.batch_remove([ob for ob in gone if ob is not None])  # one relations update for all, not one each
     coll = bpy.data.collections.get(state.get("collection", ""))
     if coll is not None:
         bpy.data.collections.remove(coll)

@@ -9,6 +9,7 @@ at a time.
 
 from __future__ import annotations
 
+from functools import lru_cache
 from typing import Iterable, Mapping
 
 import bpy
@@ -64,7 +65,11 @@ def fcurves(action: bpy.types.Action, slot: bpy.types.ActionSlot) -> list[bpy.ty
 
 def ensure_fcurve(action, slot, data_path: str, index: int = 0, group: str | None = None) -> bpy.types.FCurve:
     """The F-curve for ``data_path[index]``, created (in ``group``) when missing."""
-    bag = channelbag(action, slot)
+    return _fcurve_in(channelbag(action, slot), data_path, index, group)
+
+
+def _fcurve_in(bag, data_path: str, index: int, group: str | None) -> bpy.types.FCurve:
+    """``ensure_fcurve`` in the channel bag ``bag``."""
     fc = bag.fcurves.find(data_path, index=index)
     if fc is None:
         fc = bag.fcurves.new(data_path, index=index)
@@ -86,9 +91,15 @@ def set_keys(fc: bpy.types.FCurve, frames: np.ndarray, values: np.ndarray, *, in
     co = np.empty(2 * n, dtype=np.float32)
     co[0::2], co[1::2] = frames, values
     fc.keyframe_points.foreach_set("co", co)
-    ip = bpy.types.Keyframe.bl_rna.properties["interpolation"].enum_items[interpolation].value
+    ip = _interpolation_value(interpolation)
     fc.keyframe_points.foreach_set("interpolation", np.full(n, ip, dtype=np.int32))
     fc.update()
+
+
+@lru_cache(maxsize=None)
+def _interpolation_value(name: str) -> int:
+    """The integer ``Keyframe.interpolation`` stores for the enum item ``name``."""
+    return bpy.types.Keyframe.bl_rna.properties["interpolation"].enum_items[name].value
 
 
 def write_channels(action, slot, frames: np.ndarray, channels: Mapping[ChannelKey, np.ndarray],
@@ -98,8 +109,10 @@ def write_channels(action, slot, frames: np.ndarray, channels: Mapping[ChannelKe
     Returns the number of keys written.
     """
     total = 0
+    bag = channelbag(action, slot)
+    frames = np.asarray(frames, dtype=np.float32)  # once for every channel (``set_keys`` writes float32)
     for (path, index), values in channels.items():
-        fc = ensure_fcurve(action, slot, path, index, (groups or {}).get(path))
+        fc = _fcurve_in(bag, path, index, (groups or {}).get(path))
         set_keys(fc, frames, values)
         total += len(frames)
     return total

@@ -238,6 +238,9 @@ def test_a_bound_rig_is_each_callers_own_and_an_edited_preset_file_is_bound_agai
     again, match = bound_rig(rest, "auto")  # take N+1 gets the binding, not what take N did to its copy
     assert again.warnings == fresh.warnings and np.array_equal(again.mapped, fresh.mapped)
     assert again.bone_map == fresh.bone_map and again.preset.name == fresh.preset.name == "mixamo"
+    # Laid out as the binding's own arrays are (a transposed view comes back strided the same way).
+    assert again.rest.rest_matrices.strides == fresh.rest.rest_matrices.strides
+    assert not again.rest.rest_matrices.flags.c_contiguous and again.rest.rest_matrices.flags.writeable
     for cache in ("_parent_relative", "_inverse_object"):  # each copy carries the rest inverses: none per take
         assert again.rest.__dict__[cache][0] is getattr(again.rest, "rest_matrices" if cache == "_parent_relative"
                                                         else "object_matrix")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import pickle
 import sys
 
 import numpy as np
@@ -254,6 +255,26 @@ def test_knees_are_hinges_so_planted_feet_reach_the_floor_not_below_it():
                         use_ik=True)
     assert result["bad_frames"] == 0, result
     assert result["sink"] <= 0.005, result  # was 2.6 cm
+
+
+def test_ik_rigs_of_one_rig_key_each_get_the_rig_facts_as_worked_out_afresh():
+    # A batch worker's IKRig of take N+1 reuses what take N's worked out of the same bound rig, not what
+    # take N's IKRig did to its copy.
+    obj, rest, rig, _ = _rig()
+    IK._RIG_FACTS.clear()
+    fresh = IK.IKRig(obj, rig)
+    for _take in range(2):  # the IKRig that works them out, then one that reuses them: neither leaks its edits
+        mine = IK.IKRig(obj, rig, rig_key="one rig")
+        mine.limits[next(iter(mine.limits))][0][:] = 99.0
+        mine.feet[next(iter(mine.feet))][1][:] = 0.0
+        mine.chains.clear()
+        mine.warnings.append("take N's note")
+    again = IK.IKRig(obj, rig, rig_key="one rig")
+    assert len(IK._RIG_FACTS) == 1 and again.chains and again.limits and again.feet
+    for name in IK._RIG_FACT_NAMES:
+        assert pickle.dumps(getattr(again, name)) == pickle.dumps(getattr(fresh, name)), name
+    assert again.effectors == fresh.effectors and again.analytic == fresh.analytic
+    IK._RIG_FACTS.clear()
 
 
 def test_a_set_up_that_knows_its_pole_angles_leaves_the_rig_as_the_search_does():

@@ -1081,6 +1081,7 @@ class _Placements:
                  effectors: dict | None = None):
         pose = ik.obj.pose.bones
         self.chains, self.feet = [], []
+        frame_bases = None
         for cname, chain in ik.chains.items():
             con = pose[chain.bones[-1]].constraints.get(f"{CONSTRAINT_NAME} {cname}")
             if con is None:
@@ -1090,7 +1091,8 @@ class _Placements:
             aims = [None if t is None else t.target for t in chain_targets]
             effectors = ik.effectors if effectors is None else effectors
             if cname in effectors and bases is not None:
-                frame_bases = [{k: v[f] for k, v in bases.items()} for f in range(len(targets))]
+                if frame_bases is None:  # the same for every chain
+                    frame_bases = [{k: v[f] for k, v in bases.items()} for f in range(len(targets))]
                 aims = [None if t is None else ik.effectors_of(cname, t, frame_bases[f],
                                                                 0.0 if lifts is None else float(lifts[f]), effectors)
                         for f, t in enumerate(chain_targets)]
@@ -1135,15 +1137,23 @@ class _FingerTrack:
         F = len(curls)
         self.applied, self.written, self.version = {}, {}, {}
         for s, side in enumerate(ik.fingers):
-            applied, written = np.zeros((F, 5)), np.zeros(F, dtype=bool)
-            last = self.before.get(side)
-            for f in range(F):
-                curl = curls[f, s]
-                if last is None or np.abs(last - curl).max() >= 1e-4:
-                    last = curl.copy()
+            # Python floats, not a 5-element array per frame: the same doubles, compared as numpy does (a NaN
+            # difference makes ``max`` NaN there: not a change).
+            before = self.before.get(side)
+            last = None if before is None else before.tolist()
+            applied, written = [], [False] * F
+            for f, curl in enumerate(curls[:, s].tolist()):
+                if last is None:
+                    changed = True
+                else:
+                    gaps = [abs(a - b) for a, b in zip(last, curl)]
+                    changed = all(g == g for g in gaps) and max(gaps) >= 1e-4
+                if changed:
+                    last = curl
                     written[f] = True
-                applied[f] = last
-            self.applied[side], self.written[side] = applied, written.tolist()
+                applied.append(last)
+            self.applied[side] = np.array(applied, dtype=np.float64).reshape(F, 5)
+            self.written[side] = written
             self.version[side] = np.cumsum(written).tolist()  # frames with the same number show the same curl
 
     def state_before(self, f: int) -> dict:

@@ -13,6 +13,7 @@ import math
 import os
 import time
 import warnings
+from itertools import chain
 from pathlib import Path
 from typing import Iterable, Iterator, Sequence
 
@@ -124,6 +125,7 @@ def header_from_dict(d: object, *, path=None, line: int | None = 1) -> TakeHeade
 
 _PLAIN_COORDINATES = {float, int, type(None)}
 """The JSON value types ``_finite_or_nan`` takes as they are (a bool is not a coordinate)."""
+_LIST, _THREE, _INT = frozenset({list}), frozenset({3}), frozenset({int})
 
 
 def _finite_or_nan(v) -> float:
@@ -144,28 +146,34 @@ def body_from_dict(d: object, n_joints: int) -> Body:
     if not isinstance(p, list) or len(p) != n_joints:
         raise ValueError(f"body {d['id']}: 'p' must list {n_joints} joints, got "
                          f"{len(p) if isinstance(p, list) else type(p).__name__}")
-    if all(type(row) is list and len(row) == 3 for row in p) and {
-            type(c) for row in p for c in row} <= _PLAIN_COORDINATES:
-        pos = np.array(p, dtype=np.float64)  # what the checks below give, in one conversion (None → NaN)
+    # Types and lengths gathered by map (C loops: a frame's 75 coordinates cost microseconds, not a Python loop).
+    if set(map(type, p)) <= _LIST and set(map(len, p)) <= _THREE and (
+            kinds := set(map(type, chain.from_iterable(p)))) <= _PLAIN_COORDINATES:
+        if type(None) in kinds:
+            pos = np.array(p, dtype=np.float64)  # what the checks below give, in one conversion (None → NaN)
+        else:  # numbers only: fromiter reads them without a nested-list walk
+            pos = np.fromiter(chain.from_iterable(p), np.float64, 3 * n_joints).reshape(n_joints, 3)
     else:
         pos = np.empty((n_joints, 3))
         for i, row in enumerate(p):
             if not isinstance(row, list) or len(row) != 3:
                 raise ValueError(f"body {d['id']}: joint {i} must be [x, y, z]")
             pos[i] = [_finite_or_nan(c) for c in row]
-    if np.isinf(pos).any():
+    finite = np.isfinite(pos).all(axis=1)
+    all_finite = np.count_nonzero(finite) == n_joints
+    if not all_finite and np.isinf(pos).any():
         raise ValueError(f"body {d['id']}: infinite coordinate")
     s = d.get("s")
     if s is None:
         states = np.full(n_joints, 2, dtype=np.int8)
     else:
         if not isinstance(s, list) or len(s) != n_joints or not (
-                {type(v) for v in s} <= {int} and 0 <= min(s) and max(s) <= 2 or all(
+                set(map(type, s)) <= _INT and 0 <= min(s) and max(s) <= 2 or all(
                 isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= 2 for v in s)):
             raise ValueError(f"body {d['id']}: 's' must list {n_joints} states in 0..2")
         states = np.array(s, dtype=np.int8)
-    # A NaN position cannot be tracked, whatever the source said.
-    states[~np.isfinite(pos).all(axis=1)] = 0
+    if not all_finite:  # a NaN position cannot be tracked, whatever the source said
+        states[~finite] = 0
     q = d.get("q")
     orient = None
     if q is not None:

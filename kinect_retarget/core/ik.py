@@ -48,6 +48,8 @@ LIMBS = {
     "leg.L": ("HipLeft", "KneeLeft", "AnkleLeft"),
     "leg.R": ("HipRight", "KneeRight", "AnkleRight"),
 }
+_LEGS, _ARMS = frozenset({"leg.L", "leg.R"}), frozenset({"arm.L", "arm.R"})
+"""The leg and arm chains: the per-frame paths test membership (a set look-up, not a ``startswith`` call)."""
 FINGERS = ("thumb", "index", "middle", "ring", "pinky")
 # Segments a T-pose calibrates (performer limb lengths), joint pairs from base to tip.
 SEGMENTS = {
@@ -715,7 +717,7 @@ class IKTargets:
                                   held.influence, held=True)
             else:
                 tgt = self._hold_or_follow(chain, tgt, tracked[chain], dt, floor_z + ankle_height)
-            if chain.startswith("leg") and not self.s.seated:
+            if chain in _LEGS and not self.s.seated:
                 tgt = self._foot_lock(chain, t, tgt, dt, floor_z, ankle_height)
                 # Only a foot the sensor sees this frame moves the root: a held one is a guess.
                 if not tgt.held:
@@ -730,14 +732,14 @@ class IKTargets:
                     leg = max((sum(v) for k, v in self.lengths.items() if k.startswith("leg")), default=1.0)
                 self.root_lift = self._bounded_lift(wanted, legs_seen, dt, floor_z, ankle_height, leg)
                 moved_root = True
-            if finish and chain.startswith("arm") and char_spine is not None:
+            if finish and chain in _ARMS and char_spine is not None:
                 radius = self.s.torso_radius * self.scale
                 tgt.target = push_out_of_capsule(tgt.target, char_spine[0], char_spine[1], radius)
-            if chain.startswith("leg"):
+            if chain in _LEGS:
                 self.leg_lift[chain] = self.root_lift  # the hip height this leg's reach limit uses
             if finish and chain in LIMBS and chain in bases:
-                base = bases[chain] + (_UP * self.root_lift if chain.startswith("leg") else 0.0)
-                tgt.target = _keep_reachable(base, tgt.target, self.lengths[chain], keep_height=chain.startswith("leg"))
+                base = bases[chain] + (_UP * self.root_lift if chain in _LEGS else 0.0)
+                tgt.target = _keep_reachable(base, tgt.target, self.lengths[chain], keep_height=chain in _LEGS)
             tgt.influence *= float(self.s.influence.get(chain, 1.0))
             out[chain] = tgt
         if hands is not None:
@@ -787,18 +789,18 @@ class IKTargets:
                 return None
             length = _norm(bases["spine"] - bases["pelvis"])
             return ChainTarget(bases["pelvis"] + direction * length, None, 1.0)
-        if self.s.seated and chain.startswith("leg"):
+        if self.s.seated and chain in _LEGS:
             seated = raw.get(f"{chain} seated")
             return None if seated is None else ChainTarget(seated[0].copy(), seated[1].copy(), 1.0)
         limb = raw.get(chain)
         if limb is None:
             return None
         target, pole, tip_z, gain = limb
-        if lift is not None and chain.startswith("arm"):  # the arms hang from the lifted chest
+        if lift is not None and chain in _ARMS:  # the arms hang from the lifted chest
             target, pole = target + lift, pole + lift
         else:
             target, pole = target.copy(), pole.copy()
-        if chain.startswith("leg"):
+        if chain in _LEGS:
             # Feet are grounded: their height above the floor is the performer's ankle height above
             # its lowest recent value, scaled to the character's legs, whatever the root does.
             low = self._ankle_floor[chain]
@@ -812,10 +814,10 @@ class IKTargets:
     def _hold_or_follow(self, chain, tgt: ChainTarget, tracked: bool, dt, standing: float) -> ChainTarget:
         held = self._held[chain]
         self._untracked_s[chain] = 0.0 if tracked else self._untracked_s[chain] + dt
-        stale = chain.startswith("leg") and self._untracked_s[chain] > self.s.hold_s
+        stale = chain in _LEGS and self._untracked_s[chain] > self.s.hold_s
         if not tracked and held is not None and not stale:
             self._glide[chain] = None
-            if chain.startswith("leg") and not self.s.seated and held.target[2] > standing:
+            if chain in _LEGS and not self.s.seated and held.target[2] > standing:
                 a = 1.0 if self.s.held_foot_down_s <= 0 else min(1.0, dt / self.s.held_foot_down_s)
                 held.target[2] -= a * (held.target[2] - standing)  # the held foot comes down (held_foot_down_s)
             return ChainTarget(held.target.copy(), None if held.pole is None else held.pole.copy(),

@@ -544,8 +544,10 @@ class RootMotion:
         ``FootGround``: a held root under FK legs that straighten put the feet 27 cm under the floor)."""
         out = world.copy()
         last = self._last_target
+        finite = np.isfinite(world).all(axis=1).tolist()  # row i is as given until the loop reaches it
+        present = np.asarray(present).tolist()
         for i in range(len(out)):
-            if np.isfinite(out[i]).all():
+            if finite[i]:
                 last = out[i].copy()
             elif present[i] and last is not None:
                 out[i] = last
@@ -565,8 +567,10 @@ class RootMotion:
             floor = _rising_ahead(floor, present, limit)
         out = world.copy()
         prev = self._last_world
+        finite = np.isfinite(world).all(axis=1).tolist()  # row i is as given until the loop reaches it
+        present = np.asarray(present).tolist()
         for i in range(len(out)):
-            if not present[i] or not np.isfinite(out[i]).all():
+            if not present[i] or not finite[i]:
                 prev = None if not present[i] else prev
                 continue
             if prev is not None:

@@ -57,7 +57,7 @@ class HoltParameters:
 
 
 def _valid(positions: np.ndarray, states: np.ndarray | None) -> np.ndarray:
-    ok = np.isfinite(positions).all(axis=-1)
+    ok = np.logical_and.reduce(np.isfinite(positions), axis=-1)  # .all(axis=-1) without its Python wrapper
     if states is not None:
         ok &= np.asarray(states) > 0
     return ok

@@ -268,21 +268,23 @@ def place_shoulders(positions, yaw_deg: float, width: float, *, leaned: bool = T
             beta = (line[0] * ax[0] + line[1] * ax[1] + line[2] * ax[2]) * an / (1.0 - an * an)
             line[0] += beta * fwd[0]
             line[1] += beta * fwd[1]
-    for k, (shoulder, sign, was) in enumerate(((SHOULDERS[0], 1.0, (lx, ly, lz)), (SHOULDERS[1], -1.0, (rx, ry, rz)))):
+    shifts = []
+    for shoulder, sign, was in ((SHOULDERS[0], 1.0, (lx, ly, lz)), (SHOULDERS[1], -1.0, (rx, ry, rz))):
         half = sign * 0.5
         moved = [mid[0] + half * line[0], mid[1] + half * line[1], mid[2] + half * line[2]]
         p[shoulder] = moved
-        if carry_arms:
-            sx, sy, sz = moved[0] - was[0], moved[1] - was[1], moved[2] - was[2]
-            arm = ARM_JOINTS[k]
-            p[arm] = [[x + sx, y + sy, z + sz] if math.isfinite(x) and math.isfinite(y) and math.isfinite(z)
-                      else [x, y, z] for x, y, z in p[arm].tolist()]
+        shifts.append([[moved[0] - was[0], moved[1] - was[1], moved[2] - was[2]]])
+    if carry_arms:  # both arms in one step; a joint with a coordinate that is not finite stays as it was
+        arms = p[_BOTH_ARMS]
+        carried = arms + np.array(shifts)
+        p[_BOTH_ARMS] = np.where(np.isfinite(arms).all(axis=2, keepdims=True), carried, arms)
     return p
 
 
 ARM_JOINTS = tuple(np.array([J[f"{n}{side}"] for n in ("Elbow", "Wrist", "Hand", "HandTip", "Thumb")])
                    for side in ("Left", "Right"))
 """The joints of each arm below the shoulder (left, right): what ``place_shoulders`` carries with it."""
+_BOTH_ARMS = np.stack(ARM_JOINTS)  # (2, 5): p[_BOTH_ARMS] is (2, 5, 3)
 
 
 def run_chest_yaw(times, positions, states=None, turning: TurningSettings | None = None,

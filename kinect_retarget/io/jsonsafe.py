@@ -58,12 +58,22 @@ def loads(data: bytes | str, *, max_depth: int = MAX_DEPTH):
             data = raw.decode("utf-8")
         except UnicodeDecodeError:
             raise JSONRejected("not UTF-8 text") from None
-    stripped = _STRING.sub(b'""', raw) if b'"' in raw else raw
-    if stripped.count(b"[") + stripped.count(b"{") > max_depth:  # fewer opening brackets cannot nest deeper
-        depth = _depth(stripped)  # (a frame of a take has about 30, and is not scanned)
+    # Both tests first on the text as it is: strings only add brackets and digits (taking them out joins no
+    # digit runs), so only a test that fails is done again without them.
+    opens = raw.count(b"[") + raw.count(b"{")
+    long_number = _LONG_NUMBER in raw.translate(_DIGIT_MARKS)
+    stripped = raw
+    if (opens > max_depth or long_number) and b'"' in raw:
+        stripped = _STRING.sub(b'""', raw)
+        if opens > max_depth:
+            opens = stripped.count(b"[") + stripped.count(b"{")
+        if long_number:
+            long_number = _LONG_NUMBER in stripped.translate(_DIGIT_MARKS)
+    if opens > max_depth:  # fewer opening brackets cannot nest deeper
+        depth = _depth(stripped)  # (a one-body frame of a take has about 30, and is not scanned)
         if depth > max_depth:
             raise JSONRejected(f"nested {depth} deep (at most {max_depth})")
-    if _LONG_NUMBER in stripped.translate(_DIGIT_MARKS):
+    if long_number:
         raise JSONRejected(f"a number longer than {MAX_DIGITS} digits")
     try:
         return json.loads(data)

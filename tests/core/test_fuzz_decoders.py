@@ -116,6 +116,11 @@ def test_jsonsafe_limits_at_their_edges():
         with pytest.raises(jsonsafe.JSONRejected, match=f"longer than {digits} digits"):
             jsonsafe.loads(b"[" + number + b"]")
     assert jsonsafe.loads(b'["' + b"9" * 100 + b'"]') == ["9" * 100]
+    # A quoted run does not hide a long number beside it, nor quoted brackets a real nesting past the limit.
+    with pytest.raises(jsonsafe.JSONRejected, match=f"longer than {digits} digits"):
+        jsonsafe.loads(b'["' + b"9" * 100 + b'", ' + b"9" * (digits + 1) + b"]")
+    with pytest.raises(jsonsafe.JSONRejected, match=f"nested {deep + 1} deep"):
+        jsonsafe.loads(b"[" * (deep + 1) + b'"[{"' + b"]" * (deep + 1))
 
 
 def test_the_two_reported_lines_are_rejected_not_raised():

@@ -518,6 +518,22 @@ class RawTargets:
             out["spine"] = self.spine[0][f]
         return out
 
+    def frames(self, count: int):
+        """``frame(f)`` for ``f`` in ``range(count)``, the per-frame scalars read out once a take."""
+        limbs = [(chain, target, pole, np.asarray(valid).tolist(), np.asarray(tip_z, dtype=np.float64).tolist(),
+                  np.asarray(gain, dtype=np.float64).tolist())
+                 for chain, (target, pole, valid, tip_z, gain) in self.limbs.items()]
+        spine_ok = None if self.spine is None else np.asarray(self.spine[1]).tolist()
+        for f in range(count):
+            out: dict = {}
+            for chain, target, pole, valid, tip_z, gain in limbs:
+                out[chain] = (target[f], pole[f], tip_z[f], gain[f]) if valid[f] else None
+            for chain, (target, pole) in self.seated.items():
+                out[f"{chain} seated"] = (target[f], pole[f])
+            if spine_ok is not None and spine_ok[f]:
+                out["spine"] = self.spine[0][f]
+            yield out
+
 
 def _performer_front(joints: np.ndarray) -> np.ndarray:
     """The performer's horizontal front ``(F, 3)`` from the hips (right → left hip, turned a quarter about
@@ -645,10 +661,10 @@ class IKTargets:
         keys = [k for k, v in char_bases.items() if np.ndim(v) == 2]
         out, lifts, curls = [], np.zeros(F), np.zeros((F, 2, 5))
         leg_lifts = {"leg.L": np.zeros(F), "leg.R": np.zeros(F)}
-        for f in range(F):
+        for f, raw_f in zip(range(F), raw.frames(F)):
             bases = {k: char_bases[k][f] for k in keys}
             spine = None if char_spine is None else (char_spine[0][f], char_spine[1][f])
-            out.append(self._advance(float(times[f]), raw.frame(f), dict(zip(CHAINS, tracked_rows[f])), bases,
+            out.append(self._advance(float(times[f]), raw_f, dict(zip(CHAINS, tracked_rows[f])), bases,
                                      floor_z, ankle_height, None if hands is None else tuple(hands[f]), spine,
                                      finish=False))
             lifts[f] = self.root_lift

@@ -274,7 +274,8 @@ class PerformerPipeline:
         if chest is not None:  # the shoulders at the chest yaw in character space, i.e. chest − corr here
             # The measured horizontal width (not the calibrated frontal one): the upper arms keep their
             # direction within 1° of the unplaced ones (docs/EVALUATION.md §2a).
-            width = float(np.hypot(*(p[J["ShoulderLeft"]] - p[J["ShoulderRight"]])[:2]))
+            (lx, ly), (rx, ry) = p[J["ShoulderLeft"], :2].tolist(), p[J["ShoulderRight"], :2].tolist()
+            width = float(np.hypot(lx - rx, ly - ry))  # np.hypot (not math.hypot: its bits differ) on floats
             p = place_shoulders(p, chest - corr, width)
         self._face_one(t, face_deg, chest, p, corr)
         return p, st, yaw, corr

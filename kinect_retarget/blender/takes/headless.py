@@ -107,7 +107,8 @@ def binding_key(rest: RestData, preset: str = "auto") -> tuple:
 def bound_rig(rest: RestData, preset: str = "auto"):
     """``bind_preset(rest, preset)``, worked out once per rest pose, preset and version of the preset files it
     reads (a batch worker binds the same rig take after take: ~5 ms each); every caller gets its own copy
-    (unpickled: a quarter of what ``copy.deepcopy`` takes, the same values and array layouts)."""
+    (unpickled from the bytes this process made of its own binding, never from anything received: a quarter
+    of what ``copy.deepcopy`` takes, the same values and array layouts)."""
     key = binding_key(rest, preset)
     if key not in _BOUND:
         if len(_BOUND) >= 8:

@@ -794,11 +794,7 @@ class RobustVariant:
         ok_list = ok.tolist()
         pairs = ok[_LEFT] & ok[_RIGHT]  # the left/right pairs with both joints usable
         prev = f._last_body
-        if trade is not None:
-            if trade:
-                f.region = -f.region
-                f._feet_disagree = 0.0
-        elif prev is not None and t - f._last_body_t <= s.swap_gap_s:
+        if trade is None and prev is not None and t - f._last_body_t <= s.swap_gap_s:
             p0, pairs0 = prev
             both = pairs & pairs0
             if np.count_nonzero(both) >= s.swap_min_pairs:
@@ -807,9 +803,10 @@ class RobustVariant:
                 total = np.add.reduce  # np.sum over every element, without its wrapper
                 kept = float(total((L - L0) ** 2, axis=None) + total((R - R0) ** 2, axis=None))
                 traded = float(total((L - R0) ** 2, axis=None) + total((R - L0) ** 2, axis=None))
-                if _trades(kept, traded, s):
-                    f.region = -f.region
-                    f._feet_disagree = 0.0
+                trade = _trades(kept, traded, s)
+        if trade:
+            f.region = -f.region
+            f._feet_disagree = 0.0
         if any(ok_list):
             f._last_body = (p.copy(), pairs)
             f._last_body_t = t

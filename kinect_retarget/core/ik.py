@@ -507,19 +507,9 @@ class RawTargets:
     spine: tuple | None
     tracked: dict
 
-    def frame(self, f: int) -> dict:
-        """Frame ``f``'s raw targets per chain (rows, to be copied before they are changed), None where absent."""
-        out: dict = {}
-        for chain, (target, pole, valid, tip_z, gain) in self.limbs.items():
-            out[chain] = (target[f], pole[f], float(tip_z[f]), float(gain[f])) if valid[f] else None
-        for chain, (target, pole) in self.seated.items():
-            out[f"{chain} seated"] = (target[f], pole[f])
-        if self.spine is not None and self.spine[1][f]:
-            out["spine"] = self.spine[0][f]
-        return out
-
     def frames(self, count: int):
-        """``frame(f)`` for ``f`` in ``range(count)``, the per-frame scalars read out once a take."""
+        """Per frame ``f`` in ``range(count)`` its raw targets per chain (rows, to be copied before they are changed),
+        None where absent; the per-frame scalars read out once a take."""
         limbs = [(chain, target, pole, np.asarray(valid).tolist(), np.asarray(tip_z, dtype=np.float64).tolist(),
                   np.asarray(gain, dtype=np.float64).tolist())
                  for chain, (target, pole, valid, tip_z, gain) in self.limbs.items()]
@@ -645,7 +635,7 @@ class IKTargets:
         bases1 = {k: np.asarray(v, dtype=np.float64)[None] for k, v in char_bases.items() if np.ndim(v) == 1}
         raw = self.raw_targets(np.asarray(joints, dtype=np.float64)[None], np.asarray(states)[None], bases1)
         tracked = {c: bool(raw.tracked[c][0]) for c in CHAINS}
-        return self._advance(t, raw.frame(0), tracked, char_bases, floor_z, ankle_height, hands, char_spine)
+        return self._advance(t, next(raw.frames(1)), tracked, char_bases, floor_z, ankle_height, hands, char_spine)
 
     def update_take(self, times: np.ndarray, joints: np.ndarray, states: np.ndarray, char_bases: dict[str, np.ndarray],
                     *, floor_z: float = 0.0, ankle_height: float = 0.08, hands: np.ndarray | None = None,
@@ -661,7 +651,7 @@ class IKTargets:
         keys = [k for k, v in char_bases.items() if np.ndim(v) == 2]
         out, lifts, curls = [], np.zeros(F), np.zeros((F, 2, 5))
         leg_lifts = {"leg.L": np.zeros(F), "leg.R": np.zeros(F)}
-        for f, raw_f in zip(range(F), raw.frames(F)):
+        for f, raw_f in enumerate(raw.frames(F)):
             bases = {k: char_bases[k][f] for k in keys}
             spine = None if char_spine is None else (char_spine[0][f], char_spine[1][f])
             out.append(self._advance(float(times[f]), raw_f, dict(zip(CHAINS, tracked_rows[f])), bases,

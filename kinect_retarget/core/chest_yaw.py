@@ -185,11 +185,11 @@ class ChestYawEstimator:
                     cost += s.depth_weight * depth_ev
                 if (across >= 0.0) != front:
                     cost += s.across_weight * across_ev
-                if prediction is not None:  # wrap_deg written out: four candidates a frame
-                    c = prediction + (((c - prediction) + 180.0) % 360.0 - 180.0)
+                if prediction is not None:
+                    c = prediction + wrap_deg(c - prediction)
                     cost += abs(c - prediction)
                 if reference is not None:
-                    cost += s.reference_weight * abs(((c - reference) + 180.0) % 360.0 - 180.0)
+                    cost += s.reference_weight * abs(wrap_deg(c - reference))
                 if cost < best_cost:
                     best, best_cost = c, cost
         return best

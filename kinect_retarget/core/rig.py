@@ -117,10 +117,10 @@ class RestData:
         root), its parent-relative matrices taken from this one's (the same inverse per bone, no second one)."""
         bones = np.asarray(bones, dtype=np.intp)
         position = {int(b): k for k, b in enumerate(bones)}
-        sub = RestData([self.bone_names[b] for b in bones], [position.get(int(self.parents[b]), -1) for b in bones],
-                       self.rest_matrices[bones], self.tails[bones], self.object_matrix, self.name)
         if any(self.parents[b] >= 0 and int(self.parents[b]) not in position for b in bones):
             raise ValueError(f"rest data of {self.name}: a subset must keep every bone's parent")
+        sub = RestData([self.bone_names[b] for b in bones], [position.get(int(self.parents[b]), -1) for b in bones],
+                       self.rest_matrices[bones], self.tails[bones], self.object_matrix, self.name)
         rel = self.parent_relative()[bones]
         rel.flags.writeable = False
         sub.__dict__["_parent_relative"] = (sub.rest_matrices, rel)

@@ -155,7 +155,9 @@ class HoltSmoother:
         return self._out.copy()
 
 
-def _alpha(cutoff_hz: np.ndarray | float, dt: float) -> np.ndarray:
+def _alpha(cutoff_hz: np.ndarray | float, dt: float) -> np.ndarray | float:
+    if isinstance(cutoff_hz, (float, int)):  # one cutoff (per frame): Python floats, the same operations
+        return 1.0 / (1.0 + (1.0 / (2.0 * math.pi * cutoff_hz)) / dt)
     tau = 1.0 / (2.0 * np.pi * np.asarray(cutoff_hz))
     return 1.0 / (1.0 + tau / dt)
 
@@ -198,7 +200,7 @@ class OneEuroSmoother:
         self._t = t
         ok = _valid(p, states)
         if np.count_nonzero(ok & self._seen) == n:  # every joint followed on: the steps below on whole arrays
-            a_d = 1.0 / (1.0 + (1.0 / (2.0 * math.pi * self.d_cutoff)) / dt)  # _alpha on Python floats
+            a_d = _alpha(self.d_cutoff, dt)
             dx = a_d * ((p - self._x) / dt) + (1.0 - a_d) * self._dx
             a = _alpha(self.min_cutoff + self.beta * vector_norm(dx), dt)[:, None]
             self._x = a * p + (1.0 - a) * self._x

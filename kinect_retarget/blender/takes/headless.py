@@ -104,12 +104,13 @@ def binding_key(rest: RestData, preset: str = "auto") -> tuple:
     return h.hexdigest(), preset, presets_mod.preset_files_version(preset)
 
 
-def bound_rig(rest: RestData, preset: str = "auto"):
+def bound_rig(rest: RestData, preset: str = "auto", *, key: tuple | None = None):
     """``bind_preset(rest, preset)``, worked out once per rest pose, preset and version of the preset files it
     reads (a batch worker binds the same rig take after take: ~5 ms each); every caller gets its own copy
     (unpickled from the bytes this process made of its own binding, never from anything received: a quarter
-    of what ``copy.deepcopy`` takes, the same values and array layouts)."""
-    key = binding_key(rest, preset)
+    of what ``copy.deepcopy`` takes, the same values and array layouts). ``key``: ``binding_key(rest, preset)``
+    when the caller has it already."""
+    key = binding_key(rest, preset) if key is None else key
     if key not in _BOUND:
         if len(_BOUND) >= 8:
             _BOUND.clear()
@@ -261,7 +262,8 @@ def bake_results(input_path, rig_path, *, armature: str | None = None, preset: s
     load_rig_file(rig_path, load_ui=load_ui)
     obj = pick_armature(armature, preset)
     rest = rest_data(obj)
-    rig, match = bound_rig(rest, preset)
+    binding = binding_key(rest, preset)  # one digest and one look at the preset files per take
+    rig, match = bound_rig(rest, preset, key=binding)
     chosen, bone_map = rig.preset, rig.bone_map
     for w in rig.warnings:
         report(f"warning: {w}")
@@ -301,7 +303,7 @@ def bake_results(input_path, rig_path, *, armature: str | None = None, preset: s
         before_ik(BakedTake(obj, rig, chosen, match, take, bodies, copy.deepcopy(results), list(sigmas),
                             list(keyed), root_name, list(messages)))
     if followers is None and wants_ik:
-        keyed += _apply_ik(obj, rig, take, bodies, results, root_name, rig_key=repr(binding_key(rest, preset)))
+        keyed += _apply_ik(obj, rig, take, bodies, results, root_name, rig_key=repr(binding))
     return BakedTake(obj, rig, chosen, match, take, bodies, results, sigmas, keyed, root_name, messages)
 
 

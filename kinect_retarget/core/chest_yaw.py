@@ -47,6 +47,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from .coords import wrap_deg
+from .quat import length3
 from .skeleton import INFERRED, TRACKED, J
 from .turning import SHOULDERS, TurningFilter, TurningSettings
 
@@ -108,8 +109,8 @@ def _weight(state: int, inferred_weight: float) -> float:
 def _elevation_deg(p: np.ndarray, shoulder: int, elbow: int) -> float:
     """Angle (degrees) of the upper arm from hanging straight down; NaN without both joints."""
     (sx, sy, sz), (ex, ey, ez) = p[shoulder].tolist(), p[elbow].tolist()
-    dx, dy, dz = ex - sx, ey - sy, ez - sz
-    n = math.sqrt((dx * dx + dy * dy) + dz * dz)  # ``length``: its dot product adds in this order
+    dz = ez - sz
+    n = length3(ex - sx, ey - sy, dz)
     if not (math.isfinite(n) and n > 1e-6):
         return math.nan
     return math.degrees(math.acos(min(max(-dz / n, -1.0), 1.0)))

@@ -56,7 +56,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .quat import length, vector_norm
+from .quat import length, length3, vector_norm
 from .skeleton import INFERRED, J, MIRROR, NOT_TRACKED, NUM_JOINTS, TRACKED
 
 MAX_COORDINATE_M = 100.0
@@ -493,8 +493,7 @@ class PlausibilityGate:
         for side, (knee, ankle, foot) in _LEG_SIDES.items():
             if okl[ankle] and ankle not in flags:
                 ax, ay, az = p[ankle].tolist()
-                dx, dy, dz = ax - px, ay - py, az - pz
-                if math.sqrt((dx * dx + dy * dy) + dz * dz) > reach:
+                if length3(ax - px, ay - py, az - pz) > reach:
                     for j in (knee, ankle, foot):
                         if okl[j]:
                             flags.setdefault(j, "leg_left_behind")
@@ -510,8 +509,8 @@ class PlausibilityGate:
             return True
         if not ok[chest]:
             return False
-        dx, dy, dz = cx - px, cy - py, cz - pz
-        return dz > UPRIGHT_COS * max(math.sqrt((dx * dx + dy * dy) + dz * dz), 1e-6)  # ``length(trunk)``
+        dz = cz - pz
+        return dz > UPRIGHT_COS * max(length3(cx - px, cy - py, dz), 1e-6)  # ``length(trunk)``
 
     def _learn(self, good: np.ndarray, st: np.ndarray, lengths: np.ndarray) -> None:
         if self._learnt >= REFERENCE_FRAMES:

@@ -50,6 +50,12 @@ def length(v: np.ndarray) -> float:
     return math.sqrt(float(v.dot(v)))
 
 
+def length3(x: float, y: float, z: float) -> float:
+    """``length`` of the vector ``(x, y, z)`` given as Python floats: its dot product adds ``(x·x + y·y) + z·z``,
+    so the bits are the same."""
+    return math.sqrt((x * x + y * y) + z * z)
+
+
 def vector_norm(v: np.ndarray, keepdims: bool = False) -> np.ndarray:
     """``np.linalg.norm(v, axis=-1)`` of real ``v (..., n)``, the same sum and root without its checks."""
     return np.sqrt(np.add.reduce(v * v, axis=-1, keepdims=keepdims))

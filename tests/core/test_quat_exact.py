@@ -14,7 +14,8 @@ import math
 import numpy as np
 import pytest
 
-from kinect_retarget.core.quat import cross3, length, matrix_from_quat, quat_from_axis_angle, quat_multiply, vector_norm
+from kinect_retarget.core.quat import (cross3, length, length3, matrix_from_quat, quat_from_axis_angle,
+                                       quat_multiply, vector_norm)
 from kinect_retarget.core.rig import RestData
 from kinect_retarget.core.turning import percentile_linear
 
@@ -122,7 +123,7 @@ def test_the_per_frame_python_floats_give_numpys_bits():
     v = rng.normal(size=(20000, 3)) * 10.0 ** rng.uniform(-4, 2, size=(20000, 1))
     for row, (x, y, z) in zip(v, v.tolist()):
         assert float(np.dot(row, row)) ** 0.5 == ((x * x + y * y) + z * z) ** 0.5
-        assert length(row) == math.sqrt((x * x + y * y) + z * z)
+        assert length(row) == math.sqrt((x * x + y * y) + z * z) == length3(x, y, z)
         assert float(np.dot(row[:2], row[:2])) ** 0.5 == (x * x + y * y) ** 0.5
     yaw = np.degrees(np.arctan2(v[:, 1], v[:, 0]))
     assert yaw.tolist() == [math.degrees(math.atan2(y, x)) for x, y, _ in v.tolist()]

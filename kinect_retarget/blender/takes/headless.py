@@ -115,7 +115,7 @@ def bound_rig(rest: RestData, preset: str = "auto", *, key: tuple | None = None)
         if len(_BOUND) >= 8:
             _BOUND.clear()
         bound = bind_preset(rest, preset)
-        bound[0].rest.parent_relative()  # cached now, so that every take's deep copy carries them: no inverse per take
+        bound[0].rest.parent_relative()  # cached now, so that every take's copy carries them: no inverse per take
         bound[0].rest.inverse_object_matrix()
         _BOUND[key] = _frozen(bound)
     return pickle.loads(_BOUND[key])

@@ -116,7 +116,10 @@ def render(f: dict) -> str:
         f"{m.get('memory_gb')} GB, Python {m.get('python')}, bpy {m.get('bpy')}, {m.get('platform')}. "
         f"The run took {_fmt(f.get('bench_seconds'), ' s', 0)}; 1-minute load average "
         f"{_fmt(f.get('load_average_1min', {}).get('before'), '', 2)} before, "
-        f"{_fmt(f.get('load_average_1min', {}).get('after'), '', 2)} after (other processes share this machine)."
+        f"{_fmt(f.get('load_average_1min', {}).get('after'), '', 2)} after (other processes share this machine). "
+        f"Every process it starts imports the package from bytecode, as an installed package does (the "
+        f"{_fmt(f.get('bench_modules_compiled'))} modules are compiled first: this machine sets "
+        f"`PYTHONDONTWRITEBYTECODE=1`)."
         + (" **Quick run (`--quick`): small sizes, figures not to be quoted.**" if f.get("quick") else ""),
         "",
         "The paper's column is Kang et al. 2019, Table 1: their Unity/C# system on an Intel i7-6700 "

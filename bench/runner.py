@@ -9,7 +9,9 @@ be quoted.
 
 from __future__ import annotations
 
+import compileall
 import datetime
+import importlib.util
 import json
 import math
 import os
@@ -48,6 +50,23 @@ FULL = Sizes(core_frames_1=900, core_frames_6=300, classifier_frames=1800, recv_
              batch_takes=40, batch_check_alone=2)
 QUICK = Sizes(core_frames_1=60, core_frames_6=20, classifier_frames=200, recv_seconds=2.0,
               batch_takes=2, batch_check_alone=1)
+
+
+def compile_package() -> int:
+    """Write the bytecode of ``kinect_retarget`` and ``bench`` beside their sources (``__pycache__``, which git
+    and the extension build ignore); returns how many of their modules have it.
+
+    An installed package imports from bytecode: ``pip install`` compiles it, and Python writes it at a module's
+    first import. This machine sets ``PYTHONDONTWRITEBYTECODE=1``, so a checkout would compile every module again
+    in every process the benchmark starts (about 0.15 s a batch worker, docs/BENCHMARKS.md). Compiled first,
+    the Blender parts, batch workers and ``bake`` processes all start as an installed package does. A checkout
+    that cannot be written is measured as it is (the report gives the count).
+    """
+    modules = [p for package in ("kinect_retarget", "bench") for p in sorted((REPO / package).rglob("*.py"))
+               if "__pycache__" not in p.parts]
+    for path in modules:
+        compileall.compile_file(path, quiet=2)
+    return sum(1 for p in modules if Path(importlib.util.cache_from_source(str(p))).is_file())
 
 
 def run_blender_part(part: str, quick: bool, folder: Path) -> dict:
@@ -105,6 +124,7 @@ def run_all(out: str | os.PathLike, table: str | os.PathLike | None = None, *, q
         figures.update({k: v for k, v in result.items() if k not in ("peak_rss_mb", "bpy_version")})
         report(f"bench: {name} done in {time.monotonic() - t0:.1f} s")
 
+    figures["bench_modules_compiled"] = compile_package()
     with tempfile.TemporaryDirectory(prefix="kr-bench-") as tmp:
         tmp = Path(tmp)
         step("core", lambda: {"core_fps_1": core_fps(1, sizes.core_frames_1),

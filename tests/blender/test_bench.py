@@ -6,11 +6,13 @@ The bpy parts run in subprocesses of this interpreter (bpy 4.5 or 5.0.1).
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import math
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -63,6 +65,15 @@ def test_bakes_agree_and_batch_outputs_identical(quick_bench):
     assert figures["bake_visual_bones_compared"] >= figures["bake_fk_bones_compared"]
     assert figures["batch_outputs_identical"] is True
     assert figures["batch_checked_one_by_one"] >= 1
+
+
+def test_the_package_is_measured_from_bytecode(quick_bench):
+    """Every module of the package is compiled before anything is timed, as an installed package is."""
+    figures, table, _ = quick_bench
+    modules = [p for p in (REPO / "kinect_retarget").rglob("*.py") if "__pycache__" not in p.parts]
+    assert figures["bench_modules_compiled"] >= len(modules) > 100
+    assert all(Path(importlib.util.cache_from_source(str(p))).is_file() for p in modules)
+    assert f"the {figures['bench_modules_compiled']:,} modules are compiled first" in table
 
 
 def test_machine_is_described(quick_bench):

@@ -596,8 +596,9 @@ class BlenderWorker:
         if self.proc.poll() is None:
             try:
                 self.proc.stdin.close()
-                self.proc.wait(timeout=10)
-            except (OSError, subprocess.TimeoutExpired):
+            except OSError:
+                pass
+            if not _exits_within(self.proc, 10.0):
                 self.kill()
         for pipe in (self.proc.stdin, self.proc.stdout, self.proc.stderr):
             try:
@@ -605,6 +606,16 @@ class BlenderWorker:
             except (OSError, ValueError):
                 pass
         self.proc, self._launched = None, None
+
+
+def _exits_within(proc: subprocess.Popen, seconds: float) -> bool:
+    """Whether ``proc`` ends within ``seconds``. The wait blocks in a helper thread: ``Popen.wait`` with a timeout
+    polls, sleeping up to 50 ms between looks, and a batch's end waited out about 20 ms of that for a worker
+    that exits in a few."""
+    waiter = threading.Thread(target=proc.wait, daemon=True)
+    waiter.start()
+    waiter.join(seconds)
+    return proc.returncode is not None
 
 
 def stop_all(workers: Iterable[BlenderWorker]) -> None:

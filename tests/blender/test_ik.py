@@ -304,3 +304,72 @@ def test_a_set_up_that_knows_its_pole_angles_leaves_the_rig_as_the_search_does()
     IK._POLE_ANGLES.clear()
     again, cons_again = set_up()  # searched again from the same state: the same
     assert cons_again == cons and np.array_equal(again, searched)
+
+
+def test_the_pole_chains_searched_together_find_what_each_one_searched_alone_finds(monkeypatch):
+    # ``setup`` searches the four pole chains in one depsgraph update per angle tried; each chain must find
+    # the angle, target and pole of the one-chain-at-a-time search to the last bit, and leave the same rig.
+    # From the rest pose and from a pose with Euler and quaternion bones (a second performer's set-up).
+    obj, rest, rig, _ = _rig()
+    calls = []
+    for name in ("_calibrate_pole_angle", "_calibrate_pole_angles"):
+        real = getattr(IK.IKRig, name)
+        monkeypatch.setattr(IK.IKRig, name, lambda self, *a, _real=real, _name=name, **k: (
+            calls.append(_name), _real(self, *a, **k))[1])
+    searchable = IK.IKRig._searchable_together
+
+    def set_up(together, start):
+        for pb, (mode, quat, euler) in zip(obj.pose.bones, start):
+            pb.rotation_mode, pb.rotation_quaternion, pb.rotation_euler = mode, quat, euler
+        IK._POLE_ANGLES.clear()
+        calls.clear()
+        monkeypatch.setattr(IK.IKRig, "_searchable_together",
+                            lambda self, poled: searchable(self, poled) and together)
+        ikr = IK.IKRig(obj, rig)
+        ikr.setup()
+        (found,) = IK._POLE_ANGLES.values()
+        pose = obj.pose.bones
+        data = {p: np.empty(len(pose) * w, np.float32) for p, w in (("rotation_quaternion", 4),
+                                                                      ("rotation_euler", 3))}
+        for p, a in data.items():
+            pose.foreach_get(p, a)
+        cons = [(c.name, c.influence, c.pole_angle, tuple(c.target.location),
+                 tuple(c.pole_target.location) if c.pole_target else None)
+                for pb in pose for c in pb.constraints if c.type == "IK"]
+        bpy.context.view_layer.update()
+        ev = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+        matrices = np.empty(16 * len(pose), dtype=np.float32)
+        ev.pose.bones.foreach_get("matrix", matrices)
+        IK.remove_ik(obj)
+        return found, data, cons, matrices, list(calls)
+
+    rng = np.random.default_rng(5)
+    for posed in (False, True):
+        if posed:
+            for i, pb in enumerate(obj.pose.bones):
+                pb.rotation_mode = ("XYZ", "QUATERNION", "ZXY")[i % 3]
+                pb.rotation_euler = rng.normal(0.0, 0.3, 3)
+                q = rng.normal(0.0, 0.2, 4) + (1.0, 0.0, 0.0, 0.0)
+                pb.rotation_quaternion = q / np.linalg.norm(q)
+        # (the search leaves an Euler chain bone the Euler of its stale quaternion: each starts from one pose)
+        start = [(pb.rotation_mode, tuple(pb.rotation_quaternion), tuple(pb.rotation_euler)) for pb in obj.pose.bones]
+        alone = set_up(False, start)
+        together = set_up(True, start)
+        assert alone[4] == ["_calibrate_pole_angle"] * 4 and together[4] == ["_calibrate_pole_angles"]
+        assert len(together[0]) == 4 and together[0] == alone[0]  # ``_PoleFound`` values exactly equal
+        for a, b in zip(alone[1].values(), together[1].values()):
+            assert np.array_equal(a, b)
+        assert together[2] == alone[2] and np.array_equal(together[3], alone[3])
+    # What could couple two chains' solutions sends the search back to one chain at a time.
+    ikr = IK.IKRig(obj, rig)
+    poled = [c for c in ikr.chains.values() if c.name != "spine"]
+    assert searchable(ikr, poled)
+    obj.pose.ik_solver = "ITASC"
+    assert not searchable(ikr, poled)
+    obj.pose.ik_solver = "LEGACY"
+    extra = obj.pose.bones[poled[0].bones[-1]].constraints.new("COPY_LOCATION")
+    assert not searchable(ikr, poled)
+    obj.pose.bones[poled[0].bones[-1]].constraints.remove(extra)
+    ikr.chains["spine"].bones.append(poled[0].bones[0])  # a bone in two chains
+    assert not searchable(ikr, poled)
+    IK._POLE_ANGLES.clear()

@@ -402,10 +402,15 @@ class IKRig:
             state["constraints"].append([pb.name, con.name])
         self.obj[STATE_KEY] = json.dumps(state)
         found = {}
+        poled = [(cname, chain, con) for cname, chain in self.chains.items()
+                 if (con := pose[chain.bones[-1]].constraints[f"{CONSTRAINT_NAME} {cname}"]).pole_target is not None]
         with meshes_off(self.obj):  # the search reads bones only: no mesh is deformed per angle tried
-            for cname, chain in self.chains.items():
-                con = pose[chain.bones[-1]].constraints[f"{CONSTRAINT_NAME} {cname}"]
-                if con.pole_target is not None:
+            if not known and self._searchable_together([chain for _, chain, _ in poled]):
+                found = self._calibrate_pole_angles(poled)
+                for cname, _, con in poled:
+                    con.pole_angle = found[cname].angle
+            else:
+                for cname, chain, con in poled:
                     found[cname] = self._calibrate_pole_angle(chain, con, known=known.get(cname))
                     con.pole_angle = found[cname].angle
         _POLE_ANGLES[key] = found
@@ -454,6 +459,89 @@ class IKRig:
             con.pole_target.location = known.pole
             con.pole_angle = known.angle
             return known
+        view_layer = bpy.context.view_layer
+        saved = self._bend(chain, con)
+        view_layer.update()
+        mid = self._aim(chain, con)
+
+        def error(angle: float) -> float:
+            con.pole_angle = angle
+            view_layer.update()
+            return self._tip_error(chain, mid, self.obj.evaluated_get(bpy.context.evaluated_depsgraph_get()))
+
+        if known is None:
+            grid = np.radians(np.arange(-180.0, 180.0, 15.0))
+            best = min(grid, key=error)
+            fine = best + np.radians(np.arange(-7.0, 7.5, 1.0))
+            best = float(min(fine, key=error))
+        else:
+            error(known.angle)  # the scene as the search leaves it: the last angle tried, evaluated
+            best = known.angle
+        self._unbend(chain, con, saved)
+        view_layer.update()
+        angle = best if known is not None else (best + np.pi) % (2 * np.pi) - np.pi
+        return _PoleFound(angle, tuple(con.target.location), tuple(con.pole_target.location))
+
+    def _searchable_together(self, poled: list[ChainBones]) -> bool:
+        """Whether the pole chains ``poled`` can be searched at once (``_calibrate_pole_angles``): each angle's
+        solution of one chain must then not depend on what the others are doing. So Blender's legacy solver
+        (it solves each chain's own bone tree), no bone in two chains, no pole chain's bone above a bone of
+        another chain, and nothing else that could couple them: no constraint but ours on any bone, no
+        driver on the armature. Otherwise the chains are searched one at a time, as before."""
+        if self.obj.pose.ik_solver != "LEGACY" or len(poled) < 2:
+            return False
+        if any(ad is not None and len(ad.drivers) for ad in (self.obj.animation_data, self.obj.data.animation_data)):
+            return False
+        if any(not c.name.startswith(CONSTRAINT_NAME) for pb in self.obj.pose.bones for c in pb.constraints):
+            return False
+        bones = self.obj.data.bones
+        owner: dict[str, str] = {}
+        for chain in self.chains.values():
+            for name in chain.bones:
+                if owner.setdefault(name, chain.name) != chain.name:
+                    return False
+        for chain in poled:
+            for name in chain.bones:
+                for below in bones[name].children_recursive:
+                    if owner.get(below.name, chain.name) != chain.name:
+                        return False
+        return True
+
+    def _calibrate_pole_angles(self, poled: list) -> dict[str, "_PoleFound"]:
+        """``_calibrate_pole_angle`` of every chain of ``poled`` ((name, chain, constraint) triples) at once:
+        all bent, aimed and tried in the same depsgraph updates, 39 for any number of chains. Only for chains
+        that ``_searchable_together`` allows; each finds the angle and leaves the target and pole it would alone
+        (tests/blender/test_ik.py compares the two paths)."""
+        view_layer = bpy.context.view_layer
+        saved = {cname: self._bend(chain, con) for cname, chain, con in poled}
+        view_layer.update()
+        mids = {cname: self._aim(chain, con) for cname, chain, con in poled}
+
+        def errors(angles: dict[str, float]) -> dict[str, float]:
+            for cname, _, con in poled:
+                con.pole_angle = angles[cname]
+            view_layer.update()
+            ev = self.obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+            return {cname: self._tip_error(chain, mids[cname], ev) for cname, chain, _ in poled}
+
+        def best_of(tries: dict[str, np.ndarray]) -> dict:
+            # ``min`` over each chain's own errors in order: the first of equal errors, as the one-chain search
+            tried = [errors({cname: tries[cname][i] for cname, _, _ in poled}) for i in range(len(tries[poled[0][0]]))]
+            return {cname: tries[cname][min(range(len(tried)), key=lambda i: tried[i][cname])] for cname, _, _ in poled}
+
+        grid = np.radians(np.arange(-180.0, 180.0, 15.0))
+        best = best_of({cname: grid for cname, _, _ in poled})
+        best = best_of({cname: best[cname] + np.radians(np.arange(-7.0, 7.5, 1.0)) for cname, _, _ in poled})
+        for cname, chain, con in poled:
+            self._unbend(chain, con, saved[cname])
+        view_layer.update()
+        return {cname: _PoleFound((float(best[cname]) + np.pi) % (2 * np.pi) - np.pi, tuple(con.target.location),
+                                  tuple(con.pole_target.location)) for cname, _, con in poled}
+
+    def _bend(self, chain: ChainBones, con) -> tuple:
+        """The pole search's FK pose: the chain straight, its tip bent 60° about its flexion axis, the
+        constraint off. Returns what ``_unbend`` puts back."""
+        pose = self.obj.pose.bones
         tip = pose[chain.bones[-1]]
         lim = self.limits.get(tip.name)
         saved = {n: (pose[n].rotation_mode, tuple(pose[n].rotation_quaternion)) for n in chain.bones}
@@ -472,8 +560,13 @@ class IKRig:
         q[1 + axis] = float(np.sin(half))
         tip.rotation_quaternion = q
         con.influence = 0.0
-        view_layer = bpy.context.view_layer
-        view_layer.update()
+        return saved, influence
+
+    def _aim(self, chain: ChainBones, con) -> np.ndarray:
+        """After ``_bend`` and an update: the target and pole where the bent pose has them, the constraint on.
+        Returns the bent middle joint (world), which the IK solution should reproduce."""
+        pose = self.obj.pose.bones
+        tip = pose[chain.bones[-1]]
         mw = np.array(self.obj.matrix_world)
         world = lambda v: (mw @ np.r_[np.array(v), 1.0])[:3]
         base_head = world(pose[chain.bones[0]].head)
@@ -484,29 +577,22 @@ class IKRig:
         con.target.location = end
         con.pole_target.location = mid + bend * max(chain.upper, 0.1)
         con.influence = 1.0
+        return mid
 
-        def error(angle: float) -> float:
-            con.pole_angle = angle
-            view_layer.update()
-            ev = self.obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
-            m = np.array(ev.matrix_world)
-            return float(np.linalg.norm((m @ np.r_[np.array(ev.pose.bones[tip.name].head), 1.0])[:3] - mid))
+    @staticmethod
+    def _tip_error(chain: ChainBones, mid: np.ndarray, ev) -> float:
+        """How far the evaluated object ``ev`` has the chain's middle joint from the bent pose's ``mid``."""
+        m = np.array(ev.matrix_world)
+        return float(np.linalg.norm((m @ np.r_[np.array(ev.pose.bones[chain.bones[-1]].head), 1.0])[:3] - mid))
 
-        if known is None:
-            grid = np.radians(np.arange(-180.0, 180.0, 15.0))
-            best = min(grid, key=error)
-            fine = best + np.radians(np.arange(-7.0, 7.5, 1.0))
-            best = float(min(fine, key=error))
-        else:
-            error(known.angle)  # the scene as the search leaves it: the last angle tried, evaluated
-            best = known.angle
+    def _unbend(self, chain: ChainBones, con, saved: tuple) -> None:
+        """Undo ``_bend``: the constraint's influence and the chain's rotations as they were."""
+        pose = self.obj.pose.bones
+        rotations, influence = saved
         con.influence = influence
-        for n, (mode, quat) in saved.items():
+        for n, (mode, quat) in rotations.items():
             pose[n].rotation_quaternion = quat
             pose[n].rotation_mode = mode
-        view_layer.update()
-        angle = best if known is not None else (best + np.pi) % (2 * np.pi) - np.pi
-        return _PoleFound(angle, tuple(con.target.location), tuple(con.pole_target.location))
 
     def _empty(self, coll, name, shape, state) -> bpy.types.Object:
         ob = bpy.data.objects.new(name, None)

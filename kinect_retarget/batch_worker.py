@@ -122,8 +122,8 @@ class Worker:
         os.chmod(self._private.name, 0o700)
         self.pristine = str(Path(self._private.name) / "rig.blend")
         # Uncompressed: reopening it skips the rig file's decompression (the takes are saved as `bake` would).
+        # Not reopened here: every request opens it first.
         bpy.ops.wm.save_as_mainfile(filepath=self.pristine, check_existing=False, copy=True, compress=False)
-        self.headless.load_rig_file(self.pristine, load_ui=False)
 
     def close(self) -> None:
         """Remove this worker's files: its pristine rig and Blender's session temporary folder (what Blender's

@@ -467,7 +467,8 @@ class IKRig:
         def error(angle: float) -> float:
             con.pole_angle = angle
             view_layer.update()
-            return self._tip_error(chain, mid, self.obj.evaluated_get(bpy.context.evaluated_depsgraph_get()))
+            ev = self.obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+            return self._tip_error(chain, mid, np.array(ev.matrix_world), ev.pose.bones)
 
         if known is None:
             grid = np.radians(np.arange(-180.0, 180.0, 15.0))
@@ -522,7 +523,8 @@ class IKRig:
                 con.pole_angle = angles[cname]
             view_layer.update()
             ev = self.obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
-            return {cname: self._tip_error(chain, mids[cname], ev) for cname, chain, _ in poled}
+            m, bones = np.array(ev.matrix_world), ev.pose.bones
+            return {cname: self._tip_error(chain, mids[cname], m, bones) for cname, chain, _ in poled}
 
         def best_of(tries: dict[str, np.ndarray]) -> dict:
             # ``min`` over each chain's own errors in order: the first of equal errors, as the one-chain search
@@ -580,10 +582,11 @@ class IKRig:
         return mid
 
     @staticmethod
-    def _tip_error(chain: ChainBones, mid: np.ndarray, ev) -> float:
-        """How far the evaluated object ``ev`` has the chain's middle joint from the bent pose's ``mid``."""
-        m = np.array(ev.matrix_world)
-        return float(np.linalg.norm((m @ np.r_[np.array(ev.pose.bones[chain.bones[-1]].head), 1.0])[:3] - mid))
+    def _tip_error(chain: ChainBones, mid: np.ndarray, m: np.ndarray, bones) -> float:
+        """How far the evaluated pose ``bones`` under world matrix ``m`` has the chain's middle joint from the
+        bent pose's ``mid``."""
+        x, y, z = bones[chain.bones[-1]].head
+        return float(np.linalg.norm((m @ np.array((x, y, z, 1.0)))[:3] - mid))
 
     def _unbend(self, chain: ChainBones, con, saved: tuple) -> None:
         """Undo ``_bend``: the constraint's influence and the chain's rotations as they were."""

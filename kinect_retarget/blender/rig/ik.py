@@ -32,6 +32,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import bpy
+import _bpy  # after bpy, which creates it: operator calls without bpy.ops' view-layer updates (``_mode_set``)
 import numpy as np
 
 from ...core.ik import CHAINS, FINGERS, IKSettings, IKTargets, flat_on_floor, flat_on_floor_many, performer_lengths
@@ -1163,6 +1164,14 @@ class _FingerTrack:
         return {side: self.applied[side][f - 1].copy() for side in self.applied}
 
 
+def _mode_set(mode: str) -> None:
+    """``bpy.ops.object.mode_set(mode=mode)`` without the view-layer update that ``bpy.ops`` runs before and
+    after every operator: around the edit-mode trim those four updates evaluate the trim's holder, and
+    nothing reads it before the copies are built and evaluated (about 2 ms a take). Raises RuntimeError
+    where the operator cannot run, as ``bpy.ops`` does."""
+    _bpy.ops.call("object.mode_set", {"mode": mode})
+
+
 class _EvaluationCopies:
     """Temporary copies of an IK rig, so one depsgraph update evaluates several frames (context manager).
 
@@ -1222,22 +1231,27 @@ class _EvaluationCopies:
         rotations = np.empty(4 * n, dtype=np.float32)
         obj.pose.bones.foreach_get("rotation_quaternion", rotations)
         trimmed = self._trimmed_data(coll, root_name)
+        copies = []
         for k in range(self.count):
             copy = obj.copy()
             self._created.append(copy)
+            copies.append(copy)
             copy.name = f"KR bake {obj.name} {k}"
             if STATE_KEY in copy:
                 del copy[STATE_KEY]
             coll.objects.link(copy)
             if trimmed is not None:
                 copy.data = trimmed
+        # The empties first, then the update: the depsgraph's relations are rebuilt once for the copies and
+        # their empties, not again at the first batch. The constraints found now stay the copies' own: the
+        # update drops only channels of trimmed bones, which carry none of them.
+        targets = [self._own_targets(copy, k, coll) for k, copy in enumerate(copies)]
         if trimmed is not None:
             self.effectors = ik.effectors_for(trimmed)
             bpy.context.view_layer.update()  # the copies' poses drop the trimmed bones' channels
-            names = [pb.name for pb in self._created[-1].pose.bones]
+            names = [pb.name for pb in copies[-1].pose.bones]
             self.bones = np.array([index[name] for name in names], dtype=np.intp)
-        for k, copy in enumerate(self._created[-self.count:]):
-            chains, feet = self._own_targets(copy, k, coll)
+        for copy, (chains, feet) in zip(copies, targets):
             self._rigs.append({"object": copy, "rotations": rotations.reshape(n, 4).copy(), "rows": rows,
                                "source": source, "root": None if root_name is None else copy.pose.bones[root_name],
                                "chains": chains, "feet": feet, "fingers": finger_rows, "curl": {}})
@@ -1287,14 +1301,14 @@ class _EvaluationCopies:
         active = view_layer.objects.active
         try:
             view_layer.objects.active = holder
-            bpy.ops.object.mode_set(mode="EDIT")
+            _mode_set("EDIT")
             try:
                 for bone in list(data.edit_bones):
                     if bone.name not in keep:
                         data.edit_bones.remove(bone)
                 self._plausible_lengths(data)
             finally:
-                bpy.ops.object.mode_set(mode="OBJECT")
+                _mode_set("OBJECT")
         except RuntimeError:  # edit mode refused here: evaluate the whole rig instead
             return None
         finally:
@@ -1412,19 +1426,33 @@ class meshes_off:
     """Context manager: the meshes the armatures ``objs`` deform are not evaluated while a take is baked.
 
     Their Armature modifiers are switched off in the viewport (the pose does not
-    depend on them) and switched back afterwards, even on error.
+    depend on them) and switched back afterwards, even on error. ``hide=True`` also takes those meshes out
+    of the depsgraph (``hide_viewport``, given back afterwards), for a caller that changes the scene frame:
+    a frame change re-evaluates every object that depends on an animated armature, a mesh whose modifier
+    is off included, and one rebuild of the depsgraph's relations costs less than that over a take. An
+    object that still needs a hidden mesh (a constraint target) has the depsgraph evaluate it all the same.
     """
 
-    def __init__(self, *objs):
-        self.mods = [m for o in bpy.data.objects if o.type == "MESH" for m in o.modifiers
-                     if m.type == "ARMATURE" and m.object in objs and m.show_viewport]
+    def __init__(self, *objs, hide: bool = False):
+        self.mods, self.hidden = [], []
+        for o in bpy.data.objects:
+            if o.type != "MESH":
+                continue
+            mods = [m for m in o.modifiers if m.type == "ARMATURE" and m.object in objs and m.show_viewport]
+            self.mods += mods
+            if hide and mods and not o.hide_viewport:
+                self.hidden.append(o)
 
     def __enter__(self):
         for m in self.mods:
             m.show_viewport = False
+        for o in self.hidden:
+            o.hide_viewport = True
         return self
 
     def __exit__(self, *exc):
+        for o in self.hidden:
+            o.hide_viewport = False
         for m in self.mods:
             m.show_viewport = True
 

@@ -416,7 +416,7 @@ def _write_dump(path, times, frames, rigs, results: list[TakeResult]) -> None:
     local = np.empty((2, P, F, B * 3), dtype=np.float32)
     world = np.empty((P, F, 4, 4))
     depsgraph = bpy.context.evaluated_depsgraph_get()
-    with IK.meshes_off(*rigs):  # the bones do not depend on the skin: no mesh is deformed per frame
+    with IK.meshes_off(*rigs, hide=True):  # the bones do not depend on the skin: no mesh is evaluated per frame
         for f in range(F):
             whole = int(np.floor(frames[f]))
             scene.frame_set(whole, subframe=float(frames[f] - whole))

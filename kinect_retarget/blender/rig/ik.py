@@ -1230,7 +1230,6 @@ class _EvaluationCopies:
         n = len(obj.pose.bones)
         rotations = np.empty(4 * n, dtype=np.float32)
         obj.pose.bones.foreach_get("rotation_quaternion", rotations)
-        trimmed = self._trimmed_data(coll, root_name)
         copies = []
         for k in range(self.count):
             copy = obj.copy()
@@ -1240,18 +1239,15 @@ class _EvaluationCopies:
             if STATE_KEY in copy:
                 del copy[STATE_KEY]
             coll.objects.link(copy)
-            if trimmed is not None:
-                copy.data = trimmed
-        # The empties first, then the update: the depsgraph's relations are rebuilt once for the copies and
-        # their empties, not again at the first batch. The constraints found now stay the copies' own: the
-        # update drops only channels of trimmed bones, which carry none of them.
-        targets = [self._own_targets(copy, k, coll) for k, copy in enumerate(copies)]
+        trimmed = self._trimmed_data(coll, root_name, copies)
         if trimmed is not None:
             self.effectors = ik.effectors_for(trimmed)
-            bpy.context.view_layer.update()  # the copies' poses drop the trimmed bones' channels
             names = [pb.name for pb in copies[-1].pose.bones]
             self.bones = np.array([index[name] for name in names], dtype=np.intp)
-        for copy, (chains, feet) in zip(copies, targets):
+        # No update here: the first batch's builds the depsgraph's relations for the copies and their empties
+        # once, and evaluates them.
+        for k, copy in enumerate(copies):
+            chains, feet = self._own_targets(copy, k, coll)
             self._rigs.append({"object": copy, "rotations": rotations.reshape(n, 4).copy(), "rows": rows,
                                "source": source, "root": None if root_name is None else copy.pose.bones[root_name],
                                "chains": chains, "feet": feet, "fingers": finger_rows, "curl": {}})
@@ -1280,9 +1276,11 @@ class _EvaluationCopies:
             feet.append([con, con.target, None])
         return chains, feet
 
-    def _trimmed_data(self, coll, root_name: str | None):
-        """A copy of the rig's Armature data without the bones no constraint reaches, or None (no gain,
-        or not in object mode). The active object is given back whatever happens."""
+    def _trimmed_data(self, coll, root_name: str | None, users: list):
+        """A copy of the rig's Armature data without the bones no constraint reaches, given to the copies
+        ``users``; or None (no gain, or not in object mode: ``users`` keep the rig's own data). Leaving edit
+        mode rebuilds every user's pose from the trimmed bones, keeping the channels (and constraints) of the
+        bones left. The active object is given back whatever happens."""
         obj = self.ik.obj
         keep: set[str] = set()
         for name in constrained_bones(obj) | ({root_name} if root_name else set()):
@@ -1297,6 +1295,8 @@ class _EvaluationCopies:
         holder = bpy.data.objects.new(f"KR bake {obj.name} trim", data)
         self._created.append(holder)
         coll.objects.link(holder)
+        for user in users:
+            user.data = data
         view_layer = bpy.context.view_layer
         active = view_layer.objects.active
         try:
@@ -1309,11 +1309,16 @@ class _EvaluationCopies:
                 self._plausible_lengths(data)
             finally:
                 _mode_set("OBJECT")
-        except RuntimeError:  # edit mode refused here: evaluate the whole rig instead
+        except RuntimeError:  # edit mode refused here (the poses were not rebuilt): evaluate the whole rig instead
+            for user in users:
+                user.data = obj.data
             return None
         finally:
             view_layer.objects.active = active
-        return data if len(data.bones) == len(keep) else None
+        if len(data.bones) != len(keep):  # the users' poses follow the data now: no going back to the rig's
+            raise RigError(f"{obj.name}: trimming a copy of the rig for the IK bake left {len(data.bones)} "
+                           f"bones, not {len(keep)}")
+        return data
 
     def _plausible_lengths(self, data) -> None:
         """In edit mode on the copy's data: bones whose length a file never gave (``RestData.tails`` cut

@@ -811,8 +811,12 @@ def _descends(parents: np.ndarray, b: int, ancestor: int) -> bool:
     return False
 
 
-def remove_ik(obj: bpy.types.Object) -> bool:
-    """Undo ``IKRig.setup`` on ``obj``: constraints, limits, empties and collection. False if none was set up."""
+def remove_ik(obj: bpy.types.Object, *, update: bool = True) -> bool:
+    """Undo ``IKRig.setup`` on ``obj``: constraints, limits, empties and collection. False if none was set up.
+
+    ``update=False`` leaves the view layer to be updated by the caller's next evaluation (a bake keys the
+    rig and then changes frames: an update here would evaluate the rig, and deform its meshes, once more
+    for nothing)."""
     raw = obj.get(STATE_KEY)
     if not raw:
         return False
@@ -839,7 +843,8 @@ def remove_ik(obj: bpy.types.Object) -> bool:
     if coll is not None:
         bpy.data.collections.remove(coll)
     del obj[STATE_KEY]
-    bpy.context.view_layer.update()  # drop the removed empties from the view layer's object list now
+    if update:
+        bpy.context.view_layer.update()  # drop the removed empties from the view layer's object list now
     return True
 
 

@@ -401,7 +401,7 @@ def _apply_ik(obj, rig, take: Take, bodies: list[str], results: list[TakeResult]
             results[k].root_location = roots
         if hands.any():
             fingers = sorted({n for side in ikr.fingers.values() for bones in side.values() for n in bones})
-        IK.remove_ik(obj)
+        IK.remove_ik(obj, update=k < len(bodies) - 1)  # after the last, the keys and the dump's frames come next
     writer.restore_modes()
     return fingers
 

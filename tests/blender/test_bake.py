@@ -251,3 +251,50 @@ def test_a_bound_rig_is_each_callers_own_and_an_edited_preset_file_is_bound_agai
     preset.write_text(json.dumps({**data, "name": "mine, edited"}))  # another size: another version of the file
     assert bound_rig(rest, str(preset))[0].preset.name == "mine, edited"
     bpy.ops.wm.read_factory_settings(use_empty=True)
+
+
+def test_the_dump_reads_the_bones_as_evaluated_with_the_skin_and_gives_the_meshes_back(tmp_path):
+    """The dump takes the meshes the rig deforms out of the depsgraph while it changes frames: the bones it
+    reads are those of the scene with every mesh deforming, and each mesh comes back as it was."""
+    from types import SimpleNamespace
+
+    from kinect_retarget.blender.rig.pose import evaluated_heads_tails
+    from kinect_retarget.blender.takes import headless
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    obj = make_fixtures.make_fixture("mixamo", with_mesh=True)
+    skin = next(o for o in bpy.data.objects if o.type == "MESH")
+    other = skin.copy()  # a second skin, hidden by the user: it stays hidden
+    bpy.context.scene.collection.objects.link(other)
+    other.hide_viewport = True
+    rest = rest_data(obj)
+    F, B = 12, len(rest.bone_names)
+    quats = np.tile([1.0, 0, 0, 0], (F, B, 1))
+    angle = np.linspace(0, 1.5, F)
+    for name in ("mixamorig:LeftForeArm", "mixamorig:RightUpLeg", "mixamorig:Spine1"):
+        quats[:, rest.index(name)] = np.stack([np.cos(angle / 2), np.sin(angle / 2), 0 * angle, 0 * angle], -1)
+    root = np.zeros((F, 3))
+    root[:, 2] = np.linspace(0, 30, F)
+    frames = 1.0 + np.arange(F) * 1.25  # fractional frames: subframes too
+    bake_fk(obj, frames, quats, root, rest.bone_names, root_bone="mixamorig:Hips")
+    times = (frames - 1.0) / 30.0
+    result = SimpleNamespace(input_states=np.full((F, 25), 2, dtype=np.int8), yaw_deg=np.zeros(F),
+                             input_joints=np.zeros((F, 25, 3)))
+    headless._write_dump(tmp_path / "d.npz", times, frames, [obj], [result])
+    assert not skin.hide_viewport and other.hide_viewport
+    assert all(m.show_viewport for m in skin.modifiers)
+    d = np.load(tmp_path / "d.npz")
+    scene = bpy.context.scene
+    moved = []
+    for f in range(F):  # the reference: every frame evaluated with the skin in the depsgraph and deforming
+        whole = int(np.floor(frames[f]))
+        scene.frame_set(whole, subframe=float(frames[f] - whole))
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+        heads, tails, _ = evaluated_heads_tails(obj, depsgraph)
+        np.testing.assert_allclose(d["heads"][0, f], heads, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(d["tails"][0, f], tails, rtol=0, atol=1e-9)
+        mesh = skin.evaluated_get(depsgraph).data
+        co = np.empty(3 * len(mesh.vertices), dtype=np.float32)
+        mesh.vertices.foreach_get("co", co)
+        moved.append(co)
+    assert np.abs(moved[-1] - moved[0]).max() > 0.01  # the skin really deformed in the reference

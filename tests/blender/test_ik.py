@@ -96,6 +96,14 @@ def test_setup_and_removal_leave_the_rig_as_it_was():
                       ("mixamorig:LeftHand", "mixamorig:LeftFoot")])
     assert np.allclose(heads, [rest.heads[rest.bone_names.index(n)] for n in ("mixamorig:LeftHand", "mixamorig:LeftFoot")],
                        atol=0.5)  # centimetres: the armature's own units
+    # Removed without an update (as after a bake's last performer): the next evaluation has none of it.
+    empties = set(json.loads(obj[IK.STATE_KEY])["objects"])
+    assert empties and IK.remove_ik(obj, update=False) is True
+    assert snapshot() == before
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    assert not empties & {o.name for o in bpy.context.view_layer.objects}
+    assert not empties & {inst.object.name for inst in depsgraph.object_instances}
+    assert not any(pb.constraints for pb in obj.evaluated_get(depsgraph).pose.bones)
 
 
 def test_squats_feet_stay_planted(cmu_run):

@@ -118,6 +118,12 @@ def test_outside_object_mode_the_copies_evaluate_the_whole_rig_and_the_mode_stay
     def spy(self):
         out = real(self)
         bones_evaluated.append(len(self.bones))
+        # Built without a depsgraph update: each copy's pose already holds just the bones evaluated, and
+        # every constraint of the rig (the trimmed bones carry none).
+        for copy in self.objects:
+            assert [pb.name for pb in copy.pose.bones] == [obj.pose.bones[i].name for i in self.bones]
+            assert sum(len(pb.constraints) for pb in copy.pose.bones) == sum(len(pb.constraints)
+                                                                           for pb in obj.pose.bones)
         return out
 
     IK._EvaluationCopies.__enter__ = spy

@@ -1235,23 +1235,24 @@ class _EvaluationCopies:
         n = len(obj.pose.bones)
         rotations = np.empty(4 * n, dtype=np.float32)
         obj.pose.bones.foreach_get("rotation_quaternion", rotations)
-        copies = []
+        trimmed = self._trimmed_data(coll, root_name)
         for k in range(self.count):
             copy = obj.copy()
             self._created.append(copy)
-            copies.append(copy)
             copy.name = f"KR bake {obj.name} {k}"
             if STATE_KEY in copy:
                 del copy[STATE_KEY]
             coll.objects.link(copy)
-        trimmed = self._trimmed_data(coll, root_name, copies)
+            if trimmed is not None:
+                copy.data = trimmed  # rebuilds the copy's pose: the trimmed bones' channels go, the rest stay
         if trimmed is not None:
             self.effectors = ik.effectors_for(trimmed)
-            names = [pb.name for pb in copies[-1].pose.bones]
+            names = [pb.name for pb in self._created[-1].pose.bones]
             self.bones = np.array([index[name] for name in names], dtype=np.intp)
         # No update here: the first batch's builds the depsgraph's relations for the copies and their empties
-        # once, and evaluates them.
-        for k, copy in enumerate(copies):
+        # once and evaluates them (an update now would solve every copy's IK once for nothing, and rebuild
+        # the relations again at the first batch).
+        for k, copy in enumerate(self._created[-self.count:]):
             chains, feet = self._own_targets(copy, k, coll)
             self._rigs.append({"object": copy, "rotations": rotations.reshape(n, 4).copy(), "rows": rows,
                                "source": source, "root": None if root_name is None else copy.pose.bones[root_name],
@@ -1281,11 +1282,9 @@ class _EvaluationCopies:
             feet.append([con, con.target, None])
         return chains, feet
 
-    def _trimmed_data(self, coll, root_name: str | None, users: list):
-        """A copy of the rig's Armature data without the bones no constraint reaches, given to the copies
-        ``users``; or None (no gain, or not in object mode: ``users`` keep the rig's own data). Leaving edit
-        mode rebuilds every user's pose from the trimmed bones, keeping the channels (and constraints) of the
-        bones left. The active object is given back whatever happens."""
+    def _trimmed_data(self, coll, root_name: str | None):
+        """A copy of the rig's Armature data without the bones no constraint reaches, or None (no gain,
+        or not in object mode). The active object is given back whatever happens."""
         obj = self.ik.obj
         keep: set[str] = set()
         for name in constrained_bones(obj) | ({root_name} if root_name else set()):
@@ -1300,8 +1299,6 @@ class _EvaluationCopies:
         holder = bpy.data.objects.new(f"KR bake {obj.name} trim", data)
         self._created.append(holder)
         coll.objects.link(holder)
-        for user in users:
-            user.data = data
         view_layer = bpy.context.view_layer
         active = view_layer.objects.active
         try:
@@ -1314,16 +1311,11 @@ class _EvaluationCopies:
                 self._plausible_lengths(data)
             finally:
                 _mode_set("OBJECT")
-        except RuntimeError:  # edit mode refused here (the poses were not rebuilt): evaluate the whole rig instead
-            for user in users:
-                user.data = obj.data
+        except RuntimeError:  # edit mode refused here: evaluate the whole rig instead
             return None
         finally:
             view_layer.objects.active = active
-        if len(data.bones) != len(keep):  # the users' poses follow the data now: no going back to the rig's
-            raise RigError(f"{obj.name}: trimming a copy of the rig for the IK bake left {len(data.bones)} "
-                           f"bones, not {len(keep)}")
-        return data
+        return data if len(data.bones) == len(keep) else None
 
     def _plausible_lengths(self, data) -> None:
         """In edit mode on the copy's data: bones whose length a file never gave (``RestData.tails`` cut
@@ -1439,8 +1431,7 @@ class meshes_off:
     depend on them) and switched back afterwards, even on error. ``hide=True`` also takes those meshes out
     of the depsgraph (``hide_viewport``, given back afterwards), for a caller that changes the scene frame:
     a frame change re-evaluates every object that depends on an animated armature, a mesh whose modifier
-    is off included, and one rebuild of the depsgraph's relations costs less than that over a take. An
-    object that still needs a hidden mesh (a constraint target) has the depsgraph evaluate it all the same.
+    is off included, and one rebuild of the depsgraph's relations costs less than that over a take.
     """
 
     def __init__(self, *objs, hide: bool = False):

@@ -139,3 +139,18 @@ def test_outside_object_mode_the_copies_evaluate_the_whole_rig_and_the_mode_stay
         bpy.ops.object.mode_set(mode="OBJECT")
     assert bones_evaluated[0] < len(obj.pose.bones) == bones_evaluated[1]
     assert _angle_deg(ref_local, local).max() < AGREE_DEG
+
+
+def test_the_number_of_frames_per_update_changes_no_bit_of_the_keys():
+    """A bake picks its frames per update by the take's length (``headless.bake_batch``): every copy is
+    evaluated on its own, so the keys are the same to the last bit whatever the batch."""
+    from kinect_retarget.blender.takes.headless import bake_batch
+
+    assert [bake_batch(f) for f in (2, 6, 75, 1000)] == [2, 2, 5, 8]
+    keys = []
+    for batch in (8, 5, 2):
+        obj, ikr, writer, result, hands = _scene(frames=37)
+        keys.append(IK.run_take(ikr, writer, result, hands=hands, batch=batch, leave=False))
+    for local, roots, contacts in keys[1:]:
+        assert np.array_equal(local, keys[0][0]) and np.array_equal(roots, keys[0][1])
+        assert np.array_equal(contacts, keys[0][2])

@@ -15,6 +15,7 @@ from __future__ import annotations
 import copy
 import hashlib
 import io
+import math
 import os
 import pickle
 from dataclasses import dataclass, field
@@ -41,9 +42,17 @@ from ..rig.rest import find_armatures, rest_data
 
 RIG_EXTENSIONS = (".blend", ".fbx", ".glb", ".gltf")
 BAKE_BATCH_FRAMES = 8
-"""Frames per depsgraph update of a bake's IK pass (``ik.run_take``'s ``batch``): a bake builds the rig copies
-for every take, and for takes of seconds, half of ``ik.BATCH_FRAMES``' copies cost less CPU than the
-updates they save (docs/BENCHMARKS.md, "Batch"). The outputs do not depend on it."""
+"""At most this many frames per depsgraph update of a bake's IK pass (``bake_batch``)."""
+
+
+def bake_batch(frames: int) -> int:
+    """Frames per depsgraph update of a bake's IK pass (``ik.run_take``'s ``batch``) for a take of ``frames``.
+
+    A bake builds the rig copies for every take: one copy costs about what three frames' share of the
+    updates it saves does, so √(F/3) copies, and at most ``BAKE_BATCH_FRAMES`` (more copies per update
+    did not evaluate faster on 2 cores): 5 for a 75-frame take (docs/BENCHMARKS.md, "Batch"). The outputs
+    do not depend on it; at least 2, since ``batch=1`` is the frame-by-frame path."""
+    return max(2, min(BAKE_BATCH_FRAMES, math.ceil(math.sqrt(frames / 3))))
 
 
 def load_rig_file(path: str | os.PathLike, *, load_ui: bool = True) -> None:
@@ -395,7 +404,7 @@ def _apply_ik(obj, rig, take: Take, bodies: list[str], results: list[TakeResult]
                     hands[i] = b.hands
         # The next performer's IK starts from the pose this one leaves; after the last, bake resets the pose.
         local, roots, _ = IK.run_take(ikr, writer, results[k], hands=hands if hands.any() else None,
-                                      batch=BAKE_BATCH_FRAMES, leave=k < len(bodies) - 1)
+                                      batch=bake_batch(len(take.frames)), leave=k < len(bodies) - 1)
         results[k].quats = local
         if roots is not None:
             results[k].root_location = roots

@@ -424,8 +424,8 @@ def _write_dump(path, times, frames, rigs, results: list[TakeResult]) -> None:
     # world metres once for the whole take (what ``evaluated_heads_tails`` does to one frame).
     local = np.empty((2, P, F, B * 3), dtype=np.float32)
     world = np.empty((P, F, 4, 4))
-    depsgraph = bpy.context.evaluated_depsgraph_get()
     with IK.meshes_off(*rigs, hide=True):  # the bones do not depend on the skin: no mesh is evaluated per frame
+        depsgraph = bpy.context.evaluated_depsgraph_get()  # in here: the scene is evaluated once, without them
         for f in range(F):
             whole = int(np.floor(frames[f]))
             scene.frame_set(whole, subframe=float(frames[f] - whole))

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import bpy
+import _bpy  # after bpy, which creates it: operator calls without bpy.ops' view-layer updates (``_mode_set``)
 import numpy as np
 
 from ...core.ik import CHAINS, FINGERS, IKSettings, IKTargets, flat_on_floor, flat_on_floor_many, performer_lengths
@@ -899,8 +900,12 @@ def _descends(parents: np.ndarray, b: int, ancestor: int) -> bool:
     return False
 
 
-def remove_ik(obj: bpy.types.Object) -> bool:
-    """Undo ``IKRig.setup`` on ``obj``: constraints, limits, empties and collection. False if none was set up."""
+def remove_ik(obj: bpy.types.Object, *, update: bool = True) -> bool:
+    """Undo ``IKRig.setup`` on ``obj``: constraints, limits, empties and collection. False if none was set up.
+
+    ``update=False`` leaves the view layer to be updated by the caller's next evaluation (a bake keys the
+    rig and then changes frames: an update here would evaluate the rig, and deform its meshes, once more
+    for nothing)."""
     raw = obj.get(STATE_KEY)
     if not raw:
         return False
@@ -927,7 +932,8 @@ def remove_ik(obj: bpy.types.Object) -> bool:
     if coll is not None:
         bpy.data.collections.remove(coll)
     del obj[STATE_KEY]
-    bpy.context.view_layer.update()  # drop the removed empties from the view layer's object list now
+    if update:
+        bpy.context.view_layer.update()  # drop the removed empties from the view layer's object list now
     return True
 
 
@@ -1252,6 +1258,14 @@ class _FingerTrack:
         return {side: self.applied[side][f - 1].copy() for side in self.applied}
 
 
+def _mode_set(mode: str) -> None:
+    """``bpy.ops.object.mode_set(mode=mode)`` without the view-layer update that ``bpy.ops`` runs before and
+    after every operator: around the edit-mode trim those four updates evaluate the trim's holder, and
+    nothing reads it before the copies are built and evaluated (about 2 ms a take). Raises RuntimeError
+    where the operator cannot run, as ``bpy.ops`` does."""
+    _bpy.ops.call("object.mode_set", {"mode": mode})
+
+
 class _EvaluationCopies:
     """Temporary copies of an IK rig, so one depsgraph update evaluates several frames (context manager).
 
@@ -1319,12 +1333,14 @@ class _EvaluationCopies:
                 del copy[STATE_KEY]
             coll.objects.link(copy)
             if trimmed is not None:
-                copy.data = trimmed
+                copy.data = trimmed  # rebuilds the copy's pose: the trimmed bones' channels go, the rest stay
         if trimmed is not None:
             self.effectors = ik.effectors_for(trimmed)
-            bpy.context.view_layer.update()  # the copies' poses drop the trimmed bones' channels
             names = [pb.name for pb in self._created[-1].pose.bones]
             self.bones = np.array([index[name] for name in names], dtype=np.intp)
+        # No update here: the first batch's builds the depsgraph's relations for the copies and their empties
+        # once and evaluates them (an update now would solve every copy's IK once for nothing, and rebuild
+        # the relations again at the first batch).
         for k, copy in enumerate(self._created[-self.count:]):
             chains, feet = self._own_targets(copy, k, coll)
             self._rigs.append({"object": copy, "rotations": rotations.reshape(n, 4).copy(), "rows": rows,
@@ -1376,14 +1392,14 @@ class _EvaluationCopies:
         active = view_layer.objects.active
         try:
             view_layer.objects.active = holder
-            bpy.ops.object.mode_set(mode="EDIT")
+            _mode_set("EDIT")
             try:
                 for bone in list(data.edit_bones):
                     if bone.name not in keep:
                         data.edit_bones.remove(bone)
                 self._plausible_lengths(data)
             finally:
-                bpy.ops.object.mode_set(mode="OBJECT")
+                _mode_set("OBJECT")
         except RuntimeError:  # edit mode refused here: evaluate the whole rig instead
             return None
         finally:
@@ -1501,19 +1517,32 @@ class meshes_off:
     """Context manager: the meshes the armatures ``objs`` deform are not evaluated while a take is baked.
 
     Their Armature modifiers are switched off in the viewport (the pose does not
-    depend on them) and switched back afterwards, even on error.
+    depend on them) and switched back afterwards, even on error. ``hide=True`` also takes those meshes out
+    of the depsgraph (``hide_viewport``, given back afterwards), for a caller that changes the scene frame:
+    a frame change re-evaluates every object that depends on an animated armature, a mesh whose modifier
+    is off included, and one rebuild of the depsgraph's relations costs less than that over a take.
     """
 
-    def __init__(self, *objs):
-        self.mods = [m for o in bpy.data.objects if o.type == "MESH" for m in o.modifiers
-                     if m.type == "ARMATURE" and m.object in objs and m.show_viewport]
+    def __init__(self, *objs, hide: bool = False):
+        self.mods, self.hidden = [], []
+        for o in bpy.data.objects:
+            if o.type != "MESH":
+                continue
+            mods = [m for m in o.modifiers if m.type == "ARMATURE" and m.object in objs and m.show_viewport]
+            self.mods += mods
+            if hide and mods and not o.hide_viewport:
+                self.hidden.append(o)
 
     def __enter__(self):
         for m in self.mods:
             m.show_viewport = False
+        for o in self.hidden:
+            o.hide_viewport = True
         return self
 
     def __exit__(self, *exc):
+        for o in self.hidden:
+            o.hide_viewport = False
         for m in self.mods:
             m.show_viewport = True
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -11,8 +12,9 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 from kinect_retarget.blender.rig import anim  # noqa: E402
-from kinect_retarget.blender.rig.pose import bake_fk  # noqa: E402
+from kinect_retarget.blender.rig.pose import bake_fk, evaluated_heads_tails  # noqa: E402
 from kinect_retarget.blender.rig.rest import rest_data  # noqa: E402
+from kinect_retarget.blender.takes import headless  # noqa: E402
 from tests.conftest import REPO, SAMPLES, SHARED_DATA, needs_shared  # noqa: E402
 
 make_fixtures = pytest.importorskip("test_blend.make_fixtures")
@@ -256,11 +258,6 @@ def test_a_bound_rig_is_each_callers_own_and_an_edited_preset_file_is_bound_agai
 def test_the_dump_reads_the_bones_as_evaluated_with_the_skin_and_gives_the_meshes_back(tmp_path):
     """The dump takes the meshes the rig deforms out of the depsgraph while it changes frames: the bones it
     reads are those of the scene with every mesh deforming, and each mesh comes back as it was."""
-    from types import SimpleNamespace
-
-    from kinect_retarget.blender.rig.pose import evaluated_heads_tails
-    from kinect_retarget.blender.takes import headless
-
     bpy.ops.wm.read_factory_settings(use_empty=True)
     obj = make_fixtures.make_fixture("mixamo", with_mesh=True)
     skin = next(o for o in bpy.data.objects if o.type == "MESH")

@@ -17,6 +17,7 @@ if str(REPO) not in sys.path:
 from kinect_retarget.blender.rig import ik as IK  # noqa: E402
 from kinect_retarget.blender.rig.pose import PoseWriter  # noqa: E402
 from kinect_retarget.blender.rig.rest import rest_data  # noqa: E402
+from kinect_retarget.blender.takes.headless import bake_batch  # noqa: E402
 from kinect_retarget.core import presets  # noqa: E402
 from kinect_retarget.core.coords import pose_from_floor  # noqa: E402
 from kinect_retarget.core.pipeline import PerformerPipeline, PipelineSettings  # noqa: E402
@@ -144,8 +145,6 @@ def test_outside_object_mode_the_copies_evaluate_the_whole_rig_and_the_mode_stay
 def test_the_number_of_frames_per_update_changes_no_bit_of_the_keys():
     """A bake picks its frames per update by the take's length (``headless.bake_batch``): every copy is
     evaluated on its own, so the keys are the same to the last bit whatever the batch."""
-    from kinect_retarget.blender.takes.headless import bake_batch
-
     assert [bake_batch(f) for f in (2, 6, 75, 1000)] == [2, 2, 5, 8]
     keys = []
     for batch in (8, 5, 2):

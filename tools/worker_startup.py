@@ -37,7 +37,7 @@ def _cpu_seconds(pid: int) -> float:
 
 
 def worker(checkout: Path) -> dict:
-    sys.path.insert(0, str(checkout))
+    sys.path.insert(0, str(checkout))  # the imports below are CHECKOUT's code, so they come after this
     from bench.batch_bench import simulated_takes
     from kinect_retarget.batch import BakeOptions
 
@@ -74,7 +74,7 @@ def worker(checkout: Path) -> dict:
 
 
 def pole(checkout: Path, runs: int = 8) -> dict:
-    sys.path.insert(0, str(checkout))
+    sys.path.insert(0, str(checkout))  # the imports below are CHECKOUT's code, so they come after this
     import bpy
 
     from kinect_retarget.blender.rig import ik as IK

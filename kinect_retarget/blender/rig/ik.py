@@ -54,6 +54,11 @@ _POSE_KEY_PROPS = tuple((f"{a}_{x}", dtype, 1) for a, dtype in (("lock_ik", bool
 """What ``IKRig._setup_key`` reads of every bone and pose bone in bulk: (property, dtype, values per item)."""
 
 
+def _pole_angle(best: float) -> float:
+    """The pole angle the search found, ``best``, in [-π, π)."""
+    return (best + np.pi) % (2 * np.pi) - np.pi
+
+
 @dataclass(frozen=True)
 class _PoleFound:
     """What the pole-angle search of one chain found: the ``angle`` (radians) and where it left the IK
@@ -70,6 +75,9 @@ STATE_KEY = "KR_IK_STATE"
 # chain the angle and where the search left the target and the pole. A process that bakes the same rig many
 # times (a batch worker) searches once per rig state.
 _POLE_ANGLES: dict[str, dict[str, "_PoleFound"]] = {}
+# The pole-angle search's angles (radians): a coarse grid 15° apart, then 1° steps around its best.
+_POLE_GRID = np.radians(np.arange(-180.0, 180.0, 15.0))
+_POLE_FINE = np.radians(np.arange(-7.0, 7.5, 1.0))
 _RIG_FACT_NAMES = ("warnings", "chains", "floor_z", "ankle_height", "fingers", "anatomy", "limits", "root_bone",
                    "lift_per_metre", "feet", "foot_floors")
 # ``IKRig._rig_facts`` by the digest of what the rig was bound from (``IKRig``'s ``rig_key``).
@@ -472,16 +480,14 @@ class IKRig:
             return self._tip_error(chain, mid, np.array(ev.matrix_world), ev.pose.bones)
 
         if known is None:
-            grid = np.radians(np.arange(-180.0, 180.0, 15.0))
-            best = min(grid, key=error)
-            fine = best + np.radians(np.arange(-7.0, 7.5, 1.0))
-            best = float(min(fine, key=error))
+            best = min(_POLE_GRID, key=error)
+            best = float(min(best + _POLE_FINE, key=error))
         else:
             error(known.angle)  # the scene as the search leaves it: the last angle tried, evaluated
             best = known.angle
         self._unbend(chain, con, saved)
         view_layer.update()
-        angle = best if known is not None else (best + np.pi) % (2 * np.pi) - np.pi
+        angle = best if known is not None else _pole_angle(best)
         return _PoleFound(angle, tuple(con.target.location), tuple(con.pole_target.location))
 
     def _searchable_together(self, poled: list[ChainBones]) -> bool:
@@ -532,13 +538,12 @@ class IKRig:
             tried = [errors({cname: tries[cname][i] for cname, _, _ in poled}) for i in range(len(tries[poled[0][0]]))]
             return {cname: tries[cname][min(range(len(tried)), key=lambda i: tried[i][cname])] for cname, _, _ in poled}
 
-        grid = np.radians(np.arange(-180.0, 180.0, 15.0))
-        best = best_of({cname: grid for cname, _, _ in poled})
-        best = best_of({cname: best[cname] + np.radians(np.arange(-7.0, 7.5, 1.0)) for cname, _, _ in poled})
+        best = best_of({cname: _POLE_GRID for cname, _, _ in poled})
+        best = best_of({cname: best[cname] + _POLE_FINE for cname, _, _ in poled})
         for cname, chain, con in poled:
             self._unbend(chain, con, saved[cname])
         view_layer.update()
-        return {cname: _PoleFound((float(best[cname]) + np.pi) % (2 * np.pi) - np.pi, tuple(con.target.location),
+        return {cname: _PoleFound(_pole_angle(float(best[cname])), tuple(con.target.location),
                                   tuple(con.pole_target.location)) for cname, _, con in poled}
 
     def _bend(self, chain: ChainBones, con) -> tuple:
